@@ -1,0 +1,96 @@
+"""Database engine, sessions and the SQLite set-up DESIGN.md's pitfalls ask for.
+
+SQLite: WAL (readers never block the writer), ``busy_timeout`` (a writer waits
+for the lock instead of failing), foreign keys on, and write transactions that
+``BEGIN IMMEDIATE``: with a deferred BEGIN a transaction that reads and then
+writes upgrades its lock late and gets SQLITE_BUSY at once, whatever the
+timeout. pysqlite's own transaction handling is switched off (``isolation_level
+= None``) and SQLAlchemy's ``begin`` event emits the BEGIN itself: the recipe of
+SQLAlchemy's pysqlite docs ("Serializable isolation / Savepoints / Transactional
+DDL"). Read-only sessions (GET requests) begin DEFERRED so they never queue
+behind writers. Nothing here is SQLite-only in effect: on PostgreSQL the hooks
+are not installed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Annotated, Any
+
+from fastapi import Depends, Request
+from sqlalchemy import Engine, create_engine, event
+from sqlalchemy.orm import Session, sessionmaker
+
+BUSY_TIMEOUT_MS = 30_000
+"""How long a writer waits for SQLite's lock before giving up [ms]."""
+
+
+def _install_sqlite_hooks(engine: Engine) -> None:
+    @event.listens_for(engine, "connect")
+    def _on_connect(dbapi_connection: Any, _record: Any) -> None:
+        # Hand BEGIN/COMMIT to SQLAlchemy (also makes DDL transactional).
+        dbapi_connection.isolation_level = None
+        cursor = dbapi_connection.cursor()
+        cursor.execute(f"PRAGMA busy_timeout = {BUSY_TIMEOUT_MS}")
+        cursor.execute("PRAGMA journal_mode = WAL")
+        # NORMAL is durable against a crash of the process (kill -9); only a power
+        # cut can lose the last commits. docs/RELIABILITY.md says so.
+        cursor.execute("PRAGMA synchronous = NORMAL")
+        cursor.execute("PRAGMA foreign_keys = ON")
+        cursor.close()
+
+    @event.listens_for(engine, "begin")
+    def _on_begin(conn: Any) -> None:
+        mode = conn.get_execution_options().get("sqlite_begin", "IMMEDIATE")
+        conn.exec_driver_sql(f"BEGIN {mode}")
+
+
+def make_engine(url: str, **kwargs: Any) -> Engine:
+    """An engine for ``url``; SQLite gets WAL, busy_timeout, foreign keys, BEGIN IMMEDIATE."""
+    if url.startswith("sqlite"):
+        connect_args = kwargs.pop("connect_args", {})
+        connect_args.setdefault("timeout", BUSY_TIMEOUT_MS / 1000)
+        engine = create_engine(url, connect_args=connect_args, **kwargs)
+        _install_sqlite_hooks(engine)
+        return engine
+    return create_engine(url, pool_pre_ping=True, **kwargs)
+
+
+def make_sessionmaker(engine: Engine) -> sessionmaker[Session]:
+    """Sessions that keep their objects readable after commit (responses read them)."""
+    return sessionmaker(bind=engine, expire_on_commit=False)
+
+
+def read_only_bind(engine: Engine) -> Engine:
+    """The same engine, beginning DEFERRED (reads only; never waits for the write lock)."""
+    return engine.execution_options(sqlite_begin="DEFERRED")
+
+
+@contextmanager
+def session_scope(factory: sessionmaker[Session], *, read_only: bool = False) -> Iterator[Session]:
+    """A session that commits at the end of the block or rolls back on an exception."""
+    session = factory(bind=read_only_bind(factory.kw["bind"])) if read_only else factory()
+    try:
+        yield session
+        session.commit()
+    except BaseException:
+        session.rollback()
+        raise
+    finally:
+        session.close()
+
+
+def get_session(request: Request) -> Iterator[Session]:
+    """The request's session: committed when the route returns, rolled back on an error.
+
+    Registered with ``scope="function"`` (see :data:`SessionDep`) so the commit
+    happens before the response is sent: a 201 means the row is on disk.
+    """
+    factory: sessionmaker[Session] = request.app.state.sessionmaker
+    read_only = request.method in ("GET", "HEAD", "OPTIONS")
+    with session_scope(factory, read_only=read_only) as session:
+        yield session
+
+
+SessionDep = Annotated[Session, Depends(get_session, scope="function")]

@@ -1,0 +1,286 @@
+"""ORM tables (SQLAlchemy 2 typed style). DESIGN.md "Data" describes what each holds.
+
+Times are timezone-aware UTC. Units are in the column names where not SI.
+Migrations in ``migrations/`` create exactly this schema; a test checks that
+Alembic's autogenerate finds no difference.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from typing import Any
+
+from sqlalchemy import (
+    JSON,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    MetaData,
+    String,
+    Text,
+    TypeDecorator,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+
+NAMING = {
+    "ix": "ix_%(column_0_label)s",
+    "uq": "uq_%(table_name)s_%(column_0_name)s",
+    "ck": "ck_%(table_name)s_%(constraint_name)s",
+    "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
+    "pk": "pk_%(table_name)s",
+}
+
+JOB_STATUSES = ("queued", "running", "done", "failed")
+ROLES = ("rig", "qa", "viewer", "admin")
+BEARING_ROLES = ("unknown", "reference")
+
+
+def utcnow() -> dt.datetime:
+    """Now, timezone-aware UTC."""
+    return dt.datetime.now(dt.UTC)
+
+
+class UTCDateTime(TypeDecorator[dt.datetime]):
+    """A timestamp stored in UTC and read back timezone-aware (SQLite drops the zone)."""
+
+    impl = DateTime(timezone=True)
+    cache_ok = True
+
+    def process_bind_param(self, value: dt.datetime | None, dialect: Any) -> dt.datetime | None:
+        if value is not None and value.tzinfo is not None:
+            value = value.astimezone(dt.UTC)
+        return value
+
+    def process_result_value(self, value: dt.datetime | None, dialect: Any) -> dt.datetime | None:
+        if value is not None and value.tzinfo is None:
+            value = value.replace(tzinfo=dt.UTC)
+        return value
+
+
+class Base(DeclarativeBase):
+    """Declarative base with constraint names fixed (Alembic batch mode needs names)."""
+
+    metadata = MetaData(naming_convention=NAMING)
+    type_annotation_map = {dt.datetime: UTCDateTime(), dict[str, Any]: JSON, list[Any]: JSON}
+
+
+class Design(Base):
+    """A bearing design and model parameters, in the JSON form of ``bearing-screen simulate``."""
+
+    __tablename__ = "designs"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(200))
+    design_json: Mapped[dict[str, Any]]
+    params_json: Mapped[dict[str, Any]]
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    created_by: Mapped[str] = mapped_column(String(200))
+
+
+class ImpactTest(Base):
+    """An impact-test recording of a design's fixture and what was identified from it."""
+
+    __tablename__ = "impact_tests"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    design_id: Mapped[int] = mapped_column(ForeignKey("designs.id"), index=True)
+    sha256: Mapped[str] = mapped_column(ForeignKey("blobs.sha256"))
+    sample_rate_hz: Mapped[float] = mapped_column(Float)
+    housing_mass_g: Mapped[float | None] = mapped_column(Float)
+    result_json: Mapped[dict[str, Any]]
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    created_by: Mapped[str] = mapped_column(String(200))
+
+
+class Lot(Base):
+    """A production lot; the criterion in force lives on it."""
+
+    __tablename__ = "lots"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    code: Mapped[str] = mapped_column(String(100), unique=True)
+    design_id: Mapped[int | None] = mapped_column(ForeignKey("designs.id"))
+    notes: Mapped[str] = mapped_column(Text, default="")
+    status: Mapped[str] = mapped_column(String(20), default="open")
+    reference_speed_rpm: Mapped[float | None] = mapped_column(Float)
+    fault_speed_rpm: Mapped[float | None] = mapped_column(Float)
+    threshold: Mapped[float] = mapped_column(Float, default=1.0)
+    criterion_source: Mapped[str | None] = mapped_column(String(20))
+    criterion_json: Mapped[dict[str, Any] | None]
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    updated_at: Mapped[dt.datetime] = mapped_column(default=utcnow, onupdate=utcnow)
+    created_by: Mapped[str] = mapped_column(String(200))
+
+    bearings: Mapped[list[Bearing]] = relationship(back_populates="lot", order_by="Bearing.id")
+
+
+class Bearing(Base):
+    """One bearing of a lot: to screen (``unknown``) or a ``reference`` of known grease."""
+
+    __tablename__ = "bearings"
+    __table_args__ = (UniqueConstraint("lot_id", "serial", name="uq_bearings_lot_serial"),)
+    id: Mapped[int] = mapped_column(primary_key=True)
+    lot_id: Mapped[int] = mapped_column(ForeignKey("lots.id"), index=True)
+    serial: Mapped[str] = mapped_column(String(100))
+    role: Mapped[str] = mapped_column(String(20), default="unknown")
+    grease_fraction: Mapped[float | None] = mapped_column(Float)
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    created_by: Mapped[str] = mapped_column(String(200))
+
+    lot: Mapped[Lot] = relationship(back_populates="bearings")
+    recordings: Mapped[list[Recording]] = relationship(
+        back_populates="bearing", order_by="Recording.id"
+    )
+
+
+class Blob(Base):
+    """Raw bytes of an upload, stored once by sha256 under the data dir, never altered."""
+
+    __tablename__ = "blobs"
+    sha256: Mapped[str] = mapped_column(String(64), primary_key=True)
+    size_bytes: Mapped[int] = mapped_column(Integer)
+    path: Mapped[str] = mapped_column(String(300))
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+
+
+class Recording(Base):
+    """One measurement of one bearing at one speed set point, with its ingest features."""
+
+    __tablename__ = "recordings"
+    __table_args__ = (
+        UniqueConstraint("bearing_id", "speed_rpm", "sha256", name="uq_recordings_bearing_speed_sha"),
+    )
+    id: Mapped[int] = mapped_column(primary_key=True)
+    bearing_id: Mapped[int] = mapped_column(ForeignKey("bearings.id"), index=True)
+    speed_rpm: Mapped[float] = mapped_column(Float)
+    measured_speed_rpm: Mapped[float | None] = mapped_column(Float)
+    repeat: Mapped[int | None] = mapped_column(Integer)
+    sample_rate_hz: Mapped[float] = mapped_column(Float)
+    units: Mapped[str] = mapped_column(String(10), default="m/s^2")
+    axis: Mapped[str | None] = mapped_column(String(20))
+    rig: Mapped[str | None] = mapped_column(String(100))
+    operator: Mapped[str | None] = mapped_column(String(100))
+    measured_at: Mapped[dt.datetime | None]
+    sha256: Mapped[str] = mapped_column(ForeignKey("blobs.sha256"), index=True)
+    filename: Mapped[str | None] = mapped_column(String(300))
+    source_format: Mapped[str] = mapped_column(String(20))
+    n_samples: Mapped[int] = mapped_column(Integer)
+    rms_m_s2: Mapped[float] = mapped_column(Float)
+    features_json: Mapped[dict[str, Any]]
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    created_by: Mapped[str] = mapped_column(String(200))
+
+    bearing: Mapped[Bearing] = relationship(back_populates="recordings")
+
+
+class Job(Base):
+    """Heavy work run by the executor; picked up only once its creating transaction committed."""
+
+    __tablename__ = "jobs"
+    __table_args__ = (Index("ix_jobs_status_id", "status", "id"),)
+    id: Mapped[int] = mapped_column(primary_key=True)
+    kind: Mapped[str] = mapped_column(String(40))
+    payload_json: Mapped[dict[str, Any]]
+    status: Mapped[str] = mapped_column(String(10), default="queued")
+    progress: Mapped[float] = mapped_column(Float, default=0.0)
+    error: Mapped[str | None] = mapped_column(Text)
+    result_json: Mapped[dict[str, Any] | None]
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    lot_id: Mapped[int | None] = mapped_column(ForeignKey("lots.id"), index=True)
+    design_id: Mapped[int | None] = mapped_column(ForeignKey("designs.id"))
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    started_at: Mapped[dt.datetime | None]
+    finished_at: Mapped[dt.datetime | None]
+    created_by: Mapped[str] = mapped_column(String(200))
+
+
+class Screening(Base):
+    """One screening of a lot: the JSON of ``bearing-screen screen --json``."""
+
+    __tablename__ = "screenings"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    lot_id: Mapped[int] = mapped_column(ForeignKey("lots.id"), index=True)
+    job_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id"))
+    criterion_json: Mapped[dict[str, Any]]
+    summary_json: Mapped[dict[str, Any]]
+    result_json: Mapped[dict[str, Any]]
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    created_by: Mapped[str] = mapped_column(String(200))
+
+
+class Result(Base):
+    """Per-bearing outcome of a screening (R, verdict), for queries across lots."""
+
+    __tablename__ = "results"
+    __table_args__ = (
+        UniqueConstraint("screening_id", "bearing_id", name="uq_results_screening_bearing"),
+    )
+    id: Mapped[int] = mapped_column(primary_key=True)
+    screening_id: Mapped[int] = mapped_column(ForeignKey("screenings.id"), index=True)
+    bearing_id: Mapped[int] = mapped_column(ForeignKey("bearings.id"), index=True)
+    ratio: Mapped[float | None] = mapped_column(Float)
+    verdict: Mapped[str] = mapped_column(String(20))
+
+
+class User(Base):
+    """A person who logs in at /login; the password is stored as a salted scrypt hash."""
+
+    __tablename__ = "users"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(100), unique=True)
+    role: Mapped[str] = mapped_column(String(10))
+    password_hash: Mapped[str] = mapped_column(String(300))
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    disabled_at: Mapped[dt.datetime | None]
+
+
+class ApiToken(Base):
+    """A bearer token for a rig or script; only the token's sha256 is kept."""
+
+    __tablename__ = "tokens"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(100))
+    role: Mapped[str] = mapped_column(String(10))
+    token_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    prefix: Mapped[str] = mapped_column(String(16))
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    created_by: Mapped[str] = mapped_column(String(200))
+    revoked_at: Mapped[dt.datetime | None]
+
+
+class WebSession(Base):
+    """A browser session (the signed cookie carries its id) and its CSRF token."""
+
+    __tablename__ = "sessions"
+    id: Mapped[str] = mapped_column(String(64), primary_key=True)
+    user_id: Mapped[int] = mapped_column(ForeignKey("users.id"), index=True)
+    csrf_token: Mapped[str] = mapped_column(String(64))
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    expires_at: Mapped[dt.datetime]
+
+    user: Mapped[User] = relationship()
+
+
+class AuditEntry(Base):
+    """Who did what and when: one row for every write."""
+
+    __tablename__ = "audit"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    at: Mapped[dt.datetime] = mapped_column(default=utcnow, index=True)
+    actor: Mapped[str] = mapped_column(String(200))
+    action: Mapped[str] = mapped_column(String(60))
+    target: Mapped[str] = mapped_column(String(300))
+    detail_json: Mapped[dict[str, Any]]
+
+
+class IdempotencyKey(Base):
+    """The answer given to a request with an ``Idempotency-Key``, replayed on a retry."""
+
+    __tablename__ = "idempotency_keys"
+    actor: Mapped[str] = mapped_column(String(200), primary_key=True)
+    key: Mapped[str] = mapped_column(String(200), primary_key=True)
+    method: Mapped[str] = mapped_column(String(10))
+    path: Mapped[str] = mapped_column(String(500))
+    status_code: Mapped[int] = mapped_column(Integer)
+    response_json: Mapped[dict[str, Any]]
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
