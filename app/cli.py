@@ -1,0 +1,35 @@
+"""`bearing-screen` command line: one dispatcher, each command's code in its own module.
+
+Every command is a thin layer over functions that the service calls too
+(DESIGN.md: business logic in plain functions that routers and the CLI share).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from app import simulate_cli
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argparse tree of every subcommand."""
+    parser = argparse.ArgumentParser(
+        prog="bearing-screen",
+        description="Screen ball-bearing lots for an under-lubricated condition.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    # Each module registers its own subcommand(s) and sets `func`.
+    simulate_cli.add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the console script; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

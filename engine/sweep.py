@@ -1,0 +1,209 @@
+"""Speed sweeps and peak speeds (MODEL.md sections 4 and 6).
+
+A sweep is one batch: every (stiffness factor, speed) pair is a scenario of a
+single :func:`engine.dynamics.simulate` call.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from concurrent.futures import Executor
+from dataclasses import dataclass
+
+import numpy as np
+
+from engine.design import BearingDesign, ParameterError, characteristic_frequencies, design_to_json
+from engine.dynamics import ModelParams, params_to_json, simulate
+
+__all__ = ["SweepResult", "sweep", "sweep_to_json", "refine_peak", "parse_speeds", "parse_factors"]
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """rms against speed for each stiffness factor.
+
+    Attributes
+    ----------
+    speeds_rpm : ndarray, (S,)
+    factors : ndarray, (F,)
+        k_b multipliers.
+    rms : ndarray, (F, S)
+        rms of the measured acceleration [m/s^2].
+    rms_halves : ndarray, (F, S, 2)
+    stationary : ndarray of bool, (F, S)
+    peak_speed_rpm : ndarray, (F,)
+        Speed of the global maximum, refined by a parabola through the three
+        grid points around it.
+    peak_rms : ndarray, (F,)
+        The parabola's value at the peak [m/s^2].
+    peak_at_edge : ndarray of bool, (F,)
+        The maximum is at the first or last grid point (returned as that point).
+    contact_stiffness : float
+        Nominal k_b [N/m^1.5].
+    characteristic_frequencies_hz : dict of ndarray
+        FTF, BPFO, BPFI, BSF at each speed [Hz].
+    """
+
+    speeds_rpm: np.ndarray
+    factors: np.ndarray
+    rms: np.ndarray
+    rms_halves: np.ndarray
+    stationary: np.ndarray
+    peak_speed_rpm: np.ndarray
+    peak_rms: np.ndarray
+    peak_at_edge: np.ndarray
+    contact_stiffness: float
+    characteristic_frequencies_hz: dict[str, np.ndarray]
+
+
+def refine_peak(x: np.ndarray, y: np.ndarray) -> tuple[float, float, bool]:
+    """Global maximum of y(x), refined by a parabola through three neighbours (MODEL.md s. 6).
+
+    Parameters
+    ----------
+    x : ndarray
+        Ascending abscissae (e.g. speeds [rpm]); need not be evenly spaced.
+    y : ndarray
+        Values at x.
+
+    Returns
+    -------
+    (x_peak, y_peak, at_edge)
+        The vertex of the parabola through the maximum and its two neighbours;
+        at the edge of the grid (or with fewer than 3 points) the grid point
+        itself, with ``at_edge`` True.
+    """
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    i = int(np.nanargmax(y))
+    if i == 0 or i == len(y) - 1:
+        return float(x[i]), float(y[i]), True
+    x0, x1, x2 = x[i - 1 : i + 2]
+    y0, y1, y2 = y[i - 1 : i + 2]
+    # Vertex of the Lagrange parabola through three points.
+    denom = (x0 - x1) * (x0 - x2) * (x1 - x2)
+    a = (x2 * (y1 - y0) + x1 * (y0 - y2) + x0 * (y2 - y1)) / denom
+    b = (x2**2 * (y0 - y1) + x1**2 * (y2 - y0) + x0**2 * (y1 - y2)) / denom
+    if a >= 0:  # flat or convex: no interior vertex
+        return float(x1), float(y1), False
+    xv = -b / (2 * a)
+    c = y1 - a * x1**2 - b * x1
+    return float(xv), float(a * xv**2 + b * xv + c), False
+
+
+def sweep(
+    design: BearingDesign,
+    params: ModelParams,
+    speeds_rpm: np.ndarray,
+    factors: np.ndarray = (1.0, 1.5),
+    progress: Callable[[float], None] | None = None,
+    executor: Executor | None = None,
+) -> SweepResult:
+    """rms against speed for each stiffness factor, all in one batch.
+
+    Parameters
+    ----------
+    design : BearingDesign
+    params : ModelParams
+    speeds_rpm : array_like, (S,)
+        Ascending shaft speeds [rpm].
+    factors : array_like, (F,)
+        k_b multipliers (1.5: under-lubricated, Stachowiak & Batchelor).
+    progress, executor
+        As :func:`engine.dynamics.simulate`.
+
+    Returns
+    -------
+    SweepResult
+    """
+    speeds = np.asarray(speeds_rpm, dtype=float).ravel()
+    facs = np.asarray(factors, dtype=float).ravel()
+    if speeds.size == 0 or facs.size == 0:
+        raise ParameterError("speeds", "need at least one speed and one factor")
+    result = simulate(
+        design, params, speeds[None, :], facs[:, None], progress=progress, executor=executor
+    )
+    shape = (facs.size, speeds.size)
+    rms = result.rms.reshape(shape)
+    peaks = [refine_peak(speeds, row) for row in rms]
+    return SweepResult(
+        speeds_rpm=speeds,
+        factors=facs,
+        rms=rms,
+        rms_halves=result.rms_halves.reshape(*shape, 2),
+        stationary=result.stationary.reshape(shape),
+        peak_speed_rpm=np.array([p[0] for p in peaks]),
+        peak_rms=np.array([p[1] for p in peaks]),
+        peak_at_edge=np.array([p[2] for p in peaks]),
+        contact_stiffness=result.contact_stiffness,
+        characteristic_frequencies_hz=characteristic_frequencies(design, speeds),
+    )
+
+
+def parse_speeds(text: str) -> np.ndarray:
+    """Speeds from ``start:stop:step`` (stop included when on the grid) or a comma list [rpm].
+
+    Raises
+    ------
+    ParameterError
+        Malformed text, or a speed <= 0.
+    """
+    text = text.strip()
+    try:
+        if ":" in text:
+            parts = [float(p) for p in text.split(":")]
+            if len(parts) != 3:
+                raise ValueError
+            start, stop, step = parts
+            if step <= 0 or stop < start:
+                raise ParameterError("speeds", "start:stop:step needs step > 0 and stop >= start")
+            n = int(np.floor((stop - start) / step + 1e-9)) + 1
+            speeds = start + step * np.arange(n)
+        else:
+            speeds = np.array([float(p) for p in text.split(",") if p.strip()])
+    except ValueError as exc:
+        if isinstance(exc, ParameterError):
+            raise
+        raise ParameterError(
+            "speeds", f"expected start:stop:step or a comma list of rpm, got {text!r}"
+        ) from None
+    if speeds.size == 0:
+        raise ParameterError("speeds", "no speed given")
+    if np.any(speeds <= 0):
+        raise ParameterError("speeds", "every speed must be > 0 rpm")
+    return np.sort(speeds)
+
+
+def parse_factors(text: str) -> np.ndarray:
+    """Stiffness factors from a comma list, each > 0."""
+    try:
+        facs = np.array([float(p) for p in text.split(",") if p.strip()])
+    except ValueError:
+        raise ParameterError("factors", f"expected a comma list of numbers, got {text!r}") from None
+    if facs.size == 0 or np.any(facs <= 0):
+        raise ParameterError("factors", "give at least one factor, each > 0")
+    return facs
+
+
+def sweep_to_json(result: SweepResult, design: BearingDesign, params: ModelParams) -> dict:
+    """The JSON form of a sweep (``bearing-screen simulate --json``; the REST API's too).
+
+    Units are in the key names; ``design`` and ``params`` are the ones actually used.
+    """
+
+    return {
+        "contact_stiffness_n_per_m1_5": result.contact_stiffness,
+        "characteristic_frequencies_hz": {
+            k: v.tolist() for k, v in result.characteristic_frequencies_hz.items()
+        },
+        "speeds_rpm": result.speeds_rpm.tolist(),
+        "factors": result.factors.tolist(),
+        "rms_m_s2": result.rms.tolist(),
+        "rms_halves_m_s2": result.rms_halves.tolist(),
+        "peak_speed_rpm": result.peak_speed_rpm.tolist(),
+        "peak_rms_m_s2": result.peak_rms.tolist(),
+        "peak_at_edge": result.peak_at_edge.tolist(),
+        "stationary": result.stationary.tolist(),
+        "design": design_to_json(design),
+        "params": params_to_json(params),
+    }
