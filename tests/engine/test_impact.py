@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from engine.design import BearingDesign
-from engine.impact import identify_modal, rigid_housing_stiffness
+from engine.dynamics import DEFAULT_PARAMS
+from engine.impact import analyse_impact, identify_modal, rigid_housing_stiffness
 
 FS = 20_000.0
 
@@ -63,3 +64,27 @@ def test_rigid_estimate_is_total_mass_times_omega_squared() -> None:
     d = BearingDesign()
     k = rigid_housing_stiffness(d, 0.010, 546.3)
     assert k == pytest.approx((0.010 + 2 * d.moving_mass) * (2 * math.pi * 546.3) ** 2)
+
+
+def test_housing_from_a_tap_at_the_default_mode_is_the_default_housing() -> None:
+    """MODEL.md section 3: m_h = 10 g, k_h = 3.9613e6 N/m, c_h = 7.96 N s/m puts the mode at 546.3 Hz."""
+
+    d = BearingDesign()
+    r = analyse_impact(tap(546.3, 0.02, seed=11), FS, d, DEFAULT_PARAMS, 0.010)
+    assert r.stiffness == pytest.approx(3.9613e6, rel=0.01)
+    assert r.damping == pytest.approx(7.96, rel=0.10)
+    assert r.model_frequency_hz == pytest.approx(r.modal.natural_frequency_hz, rel=1e-6)
+    # The rigid estimate counts the bearings' moving mass too and is far stiffer.
+    assert r.rigid_stiffness == pytest.approx(
+        (0.010 + 2 * d.moving_mass) * (2 * math.pi * r.modal.natural_frequency_hz) ** 2
+    )
+    assert r.rigid_relative_difference == pytest.approx(
+        (r.rigid_stiffness - r.stiffness) / r.stiffness
+    )
+    assert set(r.to_json()) >= {"natural_frequency_hz", "damping_ratio", "stiffness_n_per_m"}
+
+
+def test_zero_fixture_mass_is_refused() -> None:
+
+    with pytest.raises(ValueError, match="mass"):
+        analyse_impact(tap(546.3, 0.02), FS, BearingDesign(), DEFAULT_PARAMS, 0.0)
