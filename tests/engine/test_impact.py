@@ -74,7 +74,7 @@ def test_housing_from_a_tap_at_the_default_mode_is_the_default_housing() -> None
     assert r.stiffness == pytest.approx(3.9613e6, rel=0.01)
     assert r.damping == pytest.approx(7.96, rel=0.10)
     assert r.model_frequency_hz == pytest.approx(r.modal.natural_frequency_hz, rel=1e-6)
-    # The rigid estimate counts the bearings' moving mass too and is far stiffer.
+    # The rigid estimate ignores the contacts' compliance, so it needs a softer housing.
     assert r.rigid_stiffness == pytest.approx(
         (0.010 + 2 * d.moving_mass) * (2 * math.pi * r.modal.natural_frequency_hz) ** 2
     )
