@@ -3,20 +3,130 @@
 The pages, the HTML report and the CLI draw the same figures (DESIGN.md).
 Functions take JSON-like dicts (the forms the engine's ``*_to_json`` give and
 the service stores), so they work the same on fresh and stored results.
+
+Figures aggregate: box plots are drawn from precomputed box statistics
+(``go.Box`` with ``q1``/``median``/``q3``/``lowerfence``/``upperfence``), never
+from every sample, and long spectra are reduced to their per-bin maxima
+before they reach the browser (:func:`reduce_for_display`), so a lot of a
+thousand bearings or a ten-second recording stays a small page.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping, Sequence
 from typing import Any
 
+import numpy as np
 import plotly.graph_objects as go
+import plotly.io as pio
 
-__all__ = ["PAPER_PEAKS_RPM", "FACTOR_COLOURS", "sweep_figure"]
+__all__ = [
+    "PAPER_PEAKS_RPM",
+    "FACTOR_COLOURS",
+    "GROUP_COLOURS",
+    "VERDICT_COLOURS",
+    "LINE_COLOURS",
+    "bearing_rms_figure",
+    "calibration_factor_figure",
+    "calibration_ratio_figure",
+    "fault_feature_figure",
+    "figure_div",
+    "group_colour",
+    "reduce_for_display",
+    "rms_box_figure",
+    "roc_figure",
+    "spectrum_figure",
+    "speed_shift_figure",
+    "sweep_figure",
+]
 
 PAPER_PEAKS_RPM = {"nominal (paper)": 3815.0, "under-lubricated (paper)": 3960.0}
 """The paper's measured speeds of maximum rms, drawn for reference."""
 
 FACTOR_COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"]
+
+VERDICT_COLOURS = {
+    "pass": "#2e7d32",
+    "fail": "#c62828",
+    "marginal": "#ef8f00",
+    "incomplete": "#8a8f98",
+}
+"""One colour per verdict, the same on every page, the report and the tables."""
+
+GROUP_COLOURS = ["#1f5fbf", "#c62828", "#7b3fa0", "#00897b", "#ef8f00", "#6d4c41", "#5c6bc0"]
+"""Colours of the grease / verdict groups, in the order the groups are listed."""
+
+LINE_COLOURS = {
+    "ftf": "#6d4c41",
+    "bpfo": "#c62828",
+    "bpfi": "#1f5fbf",
+    "bsf": "#2e7d32",
+    "shaft": "#8a8f98",
+}
+"""Colours of the characteristic-frequency markers."""
+
+MAX_DISPLAY_POINTS = 4000
+"""A spectrum is reduced to at most this many points before it is drawn."""
+
+_FONT = "system-ui, -apple-system, 'Segoe UI', Roboto, sans-serif"
+_AXIS = {"gridcolor": "#e6e8ec", "zerolinecolor": "#d0d4da", "linecolor": "#c6cbd4",
+         "ticks": "outside", "tickcolor": "#c6cbd4", "automargin": True}
+
+
+def _layout(fig: go.Figure, title: str, x_title: str, y_title: str, **extra: Any) -> go.Figure:
+    """The calm house style shared by every figure (no heavy template in the JSON)."""
+    fig.update_layout(
+        template="none",
+        title={"text": title, "x": 0.0, "xanchor": "left", "font": {"size": 15}},
+        font={"family": _FONT, "size": 12, "color": "#1d2330"},
+        paper_bgcolor="#ffffff",
+        plot_bgcolor="#ffffff",
+        xaxis={"title": {"text": x_title}, **_AXIS},
+        yaxis={"title": {"text": y_title}, **_AXIS},
+        legend={"orientation": "h", "y": -0.22, "x": 0.0},
+        margin={"t": 50, "r": 20, "b": 40, "l": 60},
+        hoverlabel={"font": {"family": _FONT}},
+        **extra,
+    )
+    return fig
+
+
+def figure_div(fig: go.Figure, div_id: str, *, height_px: int = 420) -> str:
+    """HTML of one figure: a div and the script that draws it with the page's plotly.js.
+
+    plotly.js itself is not included (the page loads it once, or the report
+    inlines it once). The JSON is escaped by plotly (``<`` as ``\\u003c``),
+    so serial numbers or notes can never close the script.
+    """
+    return pio.to_html(
+        fig,
+        full_html=False,
+        include_plotlyjs=False,
+        div_id=div_id,
+        default_height=f"{height_px}px",
+        default_width="100%",
+        config={"responsive": True, "displaylogo": False,
+                "modeBarButtonsToRemove": ["lasso2d", "select2d"]},
+    )
+
+
+def group_colour(index: int) -> str:
+    """The colour of the index-th group."""
+    return GROUP_COLOURS[index % len(GROUP_COLOURS)]
+
+
+def _finite(value: Any) -> float | None:
+    if value is None:
+        return None
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
+# --- simulation --------------------------------------------------------------
 
 
 def sweep_figure(sweep: dict[str, Any], title: str = "Simulated rms against shaft speed") -> go.Figure:
@@ -43,7 +153,407 @@ def sweep_figure(sweep: dict[str, Any], title: str = "Simulated rms against shaf
     for label, rpm in PAPER_PEAKS_RPM.items():
         fig.add_vline(x=rpm, line={"dash": "dot", "color": "#777"},
                       annotation_text=f"{label}: {rpm:.0f}", annotation_position="top left")
-    fig.update_layout(title=title, xaxis_title="shaft speed [rpm]",
-                      yaxis_title="rms acceleration [m/s²]", template="plotly_white",
-                      legend={"orientation": "h", "y": -0.2}, margin={"t": 60})
+    _layout(fig, title, "shaft speed [rpm]", "rms acceleration [m/s²]")
+    fig.update_layout(margin={"t": 60})
+    return fig
+
+
+# --- a lot ---------------------------------------------------------------------
+
+
+def _speed_label(speed_rpm: float) -> str:
+    return f"{float(speed_rpm):.0f}"
+
+
+def rms_box_figure(
+    box_stats: Sequence[Mapping[str, Any]],
+    criterion: Mapping[str, Any] | None = None,
+    *,
+    title: str = "rms per speed and group",
+) -> go.Figure:
+    """Box plots of rms per speed, one box per group at each speed (the paper's Fig. 4).
+
+    Parameters
+    ----------
+    box_stats : sequence of dict
+        One entry per (group, speed): ``group`` (label), ``speed_rpm``, ``n``,
+        ``q1``, ``median``, ``q3``, ``lowerfence``, ``upperfence`` [m/s²]
+        (whiskers as the caller computed them), optionally ``mean``.
+        Groups keep the order of their first appearance.
+    criterion : dict, optional
+        ``reference_speed_rpm`` and ``fault_speed_rpm``: their speeds are
+        marked on the axis.
+    """
+    groups: dict[str, list[Mapping[str, Any]]] = {}
+    for entry in box_stats:
+        groups.setdefault(str(entry["group"]), []).append(entry)
+    speeds = sorted({float(e["speed_rpm"]) for e in box_stats})
+    fig = go.Figure()
+    for i, (group, entries) in enumerate(groups.items()):
+        entries = sorted(entries, key=lambda e: float(e["speed_rpm"]))
+        colour = group_colour(i)
+        fig.add_trace(go.Box(
+            name=group,
+            x=[_speed_label(e["speed_rpm"]) for e in entries],
+            q1=[e["q1"] for e in entries],
+            median=[e["median"] for e in entries],
+            q3=[e["q3"] for e in entries],
+            lowerfence=[e["lowerfence"] for e in entries],
+            upperfence=[e["upperfence"] for e in entries],
+            marker={"color": colour},
+            line={"color": colour, "width": 1.5},
+            fillcolor=_tint(colour),
+            text=[f"n = {e.get('n', '?')}" for e in entries],
+            hoverinfo="y+name+text",
+            offsetgroup=group,
+        ))
+    _layout(fig, title, "shaft speed set point [rpm]", "rms acceleration [m/s²]",
+            boxmode="group", boxgap=0.25, boxgroupgap=0.1)
+    fig.update_xaxes(type="category", categoryorder="array",
+                     categoryarray=[_speed_label(s) for s in speeds])
+    if criterion:
+        _mark_criterion_categories(fig, criterion, speeds)
+    return fig
+
+
+def _tint(hex_colour: str, alpha: float = 0.25) -> str:
+    r, g, b = (int(hex_colour[i:i + 2], 16) for i in (1, 3, 5))
+    return f"rgba({r},{g},{b},{alpha})"
+
+
+def _mark_criterion_categories(
+    fig: go.Figure, criterion: Mapping[str, Any], speeds: Sequence[float]
+) -> None:
+    """Label s_ref and s_fault on a categorical speed axis."""
+    labels = [_speed_label(s) for s in speeds]
+    for key, name in (("reference_speed_rpm", "s_ref"), ("fault_speed_rpm", "s_fault")):
+        value = _finite(criterion.get(key))
+        if value is None or _speed_label(value) not in labels:
+            continue
+        fig.add_annotation(x=_speed_label(value), y=1.0, yref="paper", yanchor="bottom",
+                           text=name, showarrow=False, font={"size": 11, "color": "#4a5263"})
+
+
+def speed_shift_figure(
+    medians: Mapping[str, Mapping[str, Any]],
+    criterion: Mapping[str, Any] | None = None,
+    *,
+    title: str = "Median rms against speed: the speed shift",
+) -> go.Figure:
+    """Median rms against speed per group, each group's peak marked, s_ref and s_fault drawn.
+
+    Parameters
+    ----------
+    medians : dict
+        group label -> ``{"speeds_rpm": [...], "median_rms_m_s2": [...],
+        "peak_speed_rpm"?: float, "peak_rms_m_s2"?: float}``.
+    criterion : dict, optional
+        ``reference_speed_rpm``, ``fault_speed_rpm`` (the set points used) and
+        optionally ``reference_peak_rpm`` / ``fault_peak_rpm`` (refined peaks).
+    """
+    fig = go.Figure()
+    for i, (group, series) in enumerate(medians.items()):
+        colour = group_colour(i)
+        fig.add_trace(go.Scatter(
+            x=series["speeds_rpm"], y=series["median_rms_m_s2"], mode="lines+markers",
+            name=group, line={"color": colour, "width": 2}, marker={"size": 6},
+        ))
+        peak = _finite(series.get("peak_speed_rpm"))
+        peak_rms = _finite(series.get("peak_rms_m_s2"))
+        if peak is not None and peak_rms is not None:
+            fig.add_trace(go.Scatter(
+                x=[peak], y=[peak_rms], mode="markers+text", name=f"peak of {group}",
+                marker={"color": colour, "size": 13, "symbol": "star",
+                        "line": {"color": "#ffffff", "width": 1}},
+                text=[f"{peak:.0f} rpm"], textposition="top center",
+                textfont={"color": colour}, showlegend=False,
+                hovertemplate=f"peak of {group}: %{{x:.0f}} rpm<extra></extra>",
+            ))
+    _layout(fig, title, "shaft speed [rpm]", "median rms acceleration [m/s²]")
+    if criterion:
+        for key, name, colour in (("reference_speed_rpm", "s_ref", "#1f5fbf"),
+                                  ("fault_speed_rpm", "s_fault", "#c62828")):
+            value = _finite(criterion.get(key))
+            if value is None:
+                continue
+            fig.add_vline(x=value, line={"dash": "dash", "color": colour, "width": 1.5},
+                          annotation_text=f"{name} = {value:.0f} rpm",
+                          annotation_position="top left" if name == "s_ref" else "top right",
+                          annotation_font={"color": colour, "size": 11})
+    fig.update_layout(margin={"t": 70})
+    return fig
+
+
+def fault_feature_figure(
+    bearings: Sequence[Mapping[str, Any]],
+    threshold: float = 1.0,
+    *,
+    title: str = "Fault feature R = rms(s_ref) / rms(s_fault) per bearing",
+) -> go.Figure:
+    """R per bearing, coloured by verdict, the threshold drawn (the paper's Fig. 5).
+
+    Parameters
+    ----------
+    bearings : sequence of dict
+        ``serial``, ``ratio`` (None when incomplete), ``verdict``, optionally
+        ``role`` and ``grease_fraction``. Bearings without a ratio are left out
+        (they are counted in the table).
+    threshold : float
+        The pass threshold on R.
+    """
+    fig = go.Figure()
+    indexed = [(i + 1, b) for i, b in enumerate(bearings)]
+    for verdict, colour in VERDICT_COLOURS.items():
+        points = [(i, b) for i, b in indexed
+                  if b.get("verdict") == verdict and _finite(b.get("ratio")) is not None]
+        if not points:
+            continue
+        symbols = ["diamond" if b.get("role") == "reference" else "circle" for _, b in points]
+        fig.add_trace(go.Scatter(
+            x=[i for i, _ in points],
+            y=[float(b["ratio"]) for _, b in points],
+            mode="markers",
+            name=f"{verdict} ({len(points)})",
+            marker={"color": colour, "size": 8 if len(points) < 300 else 5, "symbol": symbols,
+                    "line": {"color": "#ffffff", "width": 0.5}},
+            text=[_bearing_hover(b) for _, b in points],
+            hovertemplate="%{text}<br>R = %{y:.3f}<extra></extra>",
+        ))
+    fig.add_hline(y=threshold, line={"dash": "dash", "color": "#1d2330", "width": 1.2},
+                  annotation_text=f"threshold {threshold:g}", annotation_position="top right")
+    _layout(fig, title, "bearing (in lot order; ◆ reference, ● to screen)", "R")
+    return fig
+
+
+def _bearing_hover(b: Mapping[str, Any]) -> str:
+    text = str(b.get("serial", ""))
+    if b.get("role") == "reference":
+        grease = _finite(b.get("grease_fraction"))
+        text += " (reference" + (f", grease {grease:g})" if grease is not None else ")")
+    return text
+
+
+def roc_figure(roc: Mapping[str, Any], *, title: str = "ROC of R on the reference bearings") -> go.Figure:
+    """The ROC curve of R separating nominal from under-lubricated references.
+
+    Parameters
+    ----------
+    roc : dict
+        ``false_positive_rate`` and ``true_positive_rate`` (lists), optionally
+        ``thresholds``, ``auc``, ``best_threshold`` and the best point's
+        ``best_false_positive_rate`` / ``best_true_positive_rate``. The keys
+        ``fpr`` / ``tpr`` are accepted too.
+    """
+    fpr = list(roc.get("false_positive_rate", roc.get("fpr", [])))
+    tpr = list(roc.get("true_positive_rate", roc.get("tpr", [])))
+    thresholds = roc.get("thresholds")
+    fig = go.Figure()
+    fig.add_trace(go.Scatter(x=[0, 1], y=[0, 1], mode="lines", name="chance",
+                             line={"dash": "dot", "color": "#b0b5bd"}, hoverinfo="skip"))
+    auc = _finite(roc.get("auc"))
+    fig.add_trace(go.Scatter(
+        x=fpr, y=tpr, mode="lines+markers", name="R" + (f" (AUC {auc:.3f})" if auc is not None else ""),
+        line={"color": "#1f5fbf", "shape": "hv"}, marker={"size": 5},
+        text=[f"threshold {t:.3f}" for t in thresholds] if thresholds else None,
+    ))
+    best = _finite(roc.get("best_threshold"))
+    bx, by = _finite(roc.get("best_false_positive_rate")), _finite(roc.get("best_true_positive_rate"))
+    if best is not None and bx is not None and by is not None:
+        fig.add_trace(go.Scatter(x=[bx], y=[by], mode="markers+text", name="best (Youden's J)",
+                                 marker={"color": "#c62828", "size": 12, "symbol": "star"},
+                                 text=[f"R > {best:.3f}"], textposition="bottom right"))
+    _layout(fig, title, "false positive rate (nominal called under-lubricated)",
+            "true positive rate (under-lubricated caught)")
+    fig.update_xaxes(range=[-0.02, 1.02])
+    fig.update_yaxes(range=[-0.02, 1.05])
+    return fig
+
+
+# --- a bearing ----------------------------------------------------------------
+
+
+def bearing_rms_figure(
+    recordings: Sequence[Mapping[str, Any]],
+    criterion: Mapping[str, Any] | None = None,
+    *,
+    title: str = "rms against speed",
+) -> go.Figure:
+    """One bearing's rms against speed: every repeat, and the median per speed.
+
+    Parameters
+    ----------
+    recordings : sequence of dict
+        ``speed_rpm``, ``rms_m_s2``, optionally ``repeat`` and ``id``.
+    criterion : dict, optional
+        ``reference_speed_rpm`` and ``fault_speed_rpm`` are drawn.
+    """
+    by_speed: dict[float, list[float]] = {}
+    for r in recordings:
+        by_speed.setdefault(float(r["speed_rpm"]), []).append(float(r["rms_m_s2"]))
+    speeds = sorted(by_speed)
+    fig = go.Figure()
+    fig.add_trace(go.Scatter(
+        x=[float(r["speed_rpm"]) for r in recordings], y=[float(r["rms_m_s2"]) for r in recordings],
+        mode="markers", name="each recording", marker={"color": "#8a8f98", "size": 7, "opacity": 0.8},
+        text=[f"repeat {r.get('repeat')}" if r.get("repeat") is not None else "" for r in recordings],
+        hovertemplate="%{x:.0f} rpm: %{y:.4g} m/s² %{text}<extra></extra>",
+    ))
+    fig.add_trace(go.Scatter(
+        x=speeds, y=[float(np.median(by_speed[s])) for s in speeds], mode="lines+markers",
+        name="median of repeats", line={"color": "#1f5fbf", "width": 2}, marker={"size": 6},
+    ))
+    _layout(fig, title, "shaft speed set point [rpm]", "rms acceleration [m/s²]")
+    if criterion:
+        for key, name, colour in (("reference_speed_rpm", "s_ref", "#1f5fbf"),
+                                  ("fault_speed_rpm", "s_fault", "#c62828")):
+            value = _finite(criterion.get(key))
+            if value is not None:
+                fig.add_vline(x=value, line={"dash": "dash", "color": colour, "width": 1.2},
+                              annotation_text=name, annotation_font={"color": colour})
+    return fig
+
+
+def reduce_for_display(
+    freq_hz: Sequence[float] | np.ndarray,
+    amplitude: Sequence[float] | np.ndarray,
+    max_points: int = MAX_DISPLAY_POINTS,
+    f_max_hz: float | None = None,
+) -> tuple[list[float], list[float]]:
+    """A spectrum cut at ``f_max_hz`` and reduced to at most ``max_points`` points.
+
+    Each kept point is the largest line of its run of bins (peaks survive;
+    the noise floor thins out), so the drawn spectrum looks like the full one.
+    """
+    f = np.asarray(freq_hz, dtype=float)
+    a = np.asarray(amplitude, dtype=float)
+    if f_max_hz is not None:
+        keep = f <= f_max_hz
+        f, a = f[keep], a[keep]
+    n = f.size
+    if n <= max_points:
+        return f.tolist(), a.tolist()
+    step = math.ceil(n / max_points)
+    m = (n // step) * step
+    blocks = a[:m].reshape(-1, step)
+    idx = blocks.argmax(axis=1) + np.arange(0, m, step)
+    if m < n:
+        idx = np.append(idx, m + int(np.argmax(a[m:])))
+    return f[idx].tolist(), a[idx].tolist()
+
+
+def spectrum_figure(
+    freq_hz: Sequence[float],
+    amplitude: Sequence[float],
+    lines_hz: Mapping[str, float] | None = None,
+    *,
+    harmonics: int = 1,
+    title: str = "Spectrum",
+    y_title: str = "amplitude [m/s²]",
+    x_max_hz: float | None = None,
+    log_y: bool = False,
+) -> go.Figure:
+    """An (envelope) spectrum with the characteristic frequencies marked.
+
+    Parameters
+    ----------
+    freq_hz, amplitude : sequence of float
+        The spectrum (reduce long ones with :func:`reduce_for_display` first).
+    lines_hz : dict, optional
+        name -> frequency [Hz], e.g. ``{"ftf", "bpfo", "bpfi", "bsf", "shaft"}``;
+        each is drawn at 1x and up to ``harmonics`` x.
+    """
+    fig = go.Figure()
+    fig.add_trace(go.Scatter(x=list(freq_hz), y=list(amplitude), mode="lines", name="spectrum",
+                             line={"color": "#1d2330", "width": 1}, showlegend=False,
+                             hovertemplate="%{x:.1f} Hz: %{y:.3g}<extra></extra>"))
+    top = max((float(v) for v in amplitude), default=1.0)
+    span = x_max_hz if x_max_hz is not None else (float(freq_hz[-1]) if len(freq_hz) else 1.0)
+    for name, f0 in (lines_hz or {}).items():
+        f0v = _finite(f0)
+        if f0v is None or f0v <= 0:
+            continue
+        colour = LINE_COLOURS.get(name, "#5c6bc0")
+        xs: list[float | None] = []
+        ys: list[float | None] = []
+        for h in range(1, harmonics + 1):
+            if h * f0v > span:
+                break
+            xs += [h * f0v, h * f0v, None]
+            ys += [0.0, top * 1.05, None]
+        if not xs:
+            continue
+        fig.add_trace(go.Scatter(
+            x=xs, y=ys, mode="lines", name=f"{name.upper()} {f0v:.1f} Hz",
+            line={"color": colour, "dash": "dash", "width": 1.2}, hoverinfo="name",
+        ))
+    _layout(fig, title, "frequency [Hz]", y_title)
+    if x_max_hz is not None:
+        fig.update_xaxes(range=[0, x_max_hz])
+    if log_y:
+        fig.update_yaxes(type="log")
+    return fig
+
+
+# --- calibration ----------------------------------------------------------------
+
+
+def _calibration_groups(calibration: Mapping[str, Any]) -> list[tuple[str, Mapping[str, Any]]]:
+    groups = calibration.get("groups", {})
+    if isinstance(groups, Mapping):
+        return [(str(k), v) for k, v in groups.items()]
+    return [(str(g.get("group", g.get("name", i))), g) for i, g in enumerate(groups)]
+
+
+def calibration_factor_figure(
+    calibration: Mapping[str, Any], *, title: str = "Calibrated stiffness factor per speed"
+) -> go.Figure:
+    """The stiffness factor per speed for each group (the paper's Fig. 8).
+
+    Parameters
+    ----------
+    calibration : dict
+        ``speeds_rpm`` and ``groups``: group -> ``{"factor": [...],
+        "residual"?: [...]}`` (a list of ``{"group", "factor", ...}`` works too;
+        a group may carry its own ``speeds_rpm``).
+    """
+    fig = go.Figure()
+    for i, (group, data) in enumerate(_calibration_groups(calibration)):
+        speeds = data.get("speeds_rpm", calibration.get("speeds_rpm"))
+        fig.add_trace(go.Scatter(x=speeds, y=data["factor"], mode="lines+markers", name=group,
+                                 line={"color": group_colour(i)}, marker={"size": 7}))
+    _layout(fig, title, "shaft speed [rpm]", "stiffness factor k_b / k_b,Hertz")
+    return fig
+
+
+def calibration_ratio_figure(
+    calibration: Mapping[str, Any],
+    *,
+    nominal_group: str | None = None,
+    title: str = "Stiffness factor relative to the nominal group",
+) -> go.Figure:
+    """Each group's factor divided by the nominal group's at each speed (the paper's Fig. 9).
+
+    Uses ``ratio_to_nominal`` per group when the calibration carries it,
+    else divides by the group named ``nominal_group`` (or the first group).
+    """
+    groups = _calibration_groups(calibration)
+    fig = go.Figure()
+    if not groups:
+        return _layout(fig, title, "shaft speed [rpm]", "factor / nominal factor")
+    names = [g for g, _ in groups]
+    nominal = nominal_group if nominal_group in names else str(calibration.get("nominal_group", names[0]))
+    base = dict(groups).get(nominal, groups[0][1])
+    for i, (group, data) in enumerate(groups):
+        if group == nominal:
+            continue
+        speeds = data.get("speeds_rpm", calibration.get("speeds_rpm"))
+        ratio = data.get("ratio_to_nominal")
+        if ratio is None:
+            ratio = [(_finite(a) or math.nan) / (_finite(b) or math.nan)
+                     for a, b in zip(data["factor"], base["factor"], strict=False)]
+        fig.add_trace(go.Scatter(x=speeds, y=ratio, mode="lines+markers", name=f"{group} / {nominal}",
+                                 line={"color": group_colour(i)}, marker={"size": 7}))
+    fig.add_hline(y=1.5, line={"dash": "dot", "color": "#8a8f98"},
+                  annotation_text="1.5 (the model's under-lubrication factor)")
+    _layout(fig, title, "shaft speed [rpm]", "factor / nominal factor")
     return fig
