@@ -294,7 +294,24 @@ def detect_format(filename: str | None = None, content_type: str | None = None) 
 
 # --- CSV ---------------------------------------------------------------------------
 
-_DELIMITERS = (",", ";", "\t")
+_DELIMITERS = (";", "\t", ",")
+"""Tried in this order: a semicolon or tab file may use decimal commas inside its fields."""
+_DECIMAL_COMMA = re.compile(r"^[-+]?\d+,\d+([eE][-+]?\d+)?$")
+
+
+def _pick_delimiter(line: str) -> str | None:
+    return next((d for d in _DELIMITERS if d in line), None)
+
+
+def _refuse_decimal_commas(fields: list[str], line_no: int) -> None:
+    """'0,5' in a semicolon file is a decimal comma: say so, not 'header' or 'not a number'."""
+    for j, f in enumerate(fields):
+        if _DECIMAL_COMMA.match(f):
+            raise RecordingError(
+                f"Line {line_no}, column {j + 1} of the CSV file uses a decimal comma ({f!r}). "
+                f"Export the recording with a decimal point (e.g. 0.5), for instance by choosing "
+                f"an English number format in the export."
+            )
 
 
 def _split_fields(line: str, delimiter: str | None) -> list[str]:
@@ -318,8 +335,10 @@ def _is_time_name(name: str) -> bool:
 def _csv_layout(text_lines: list[tuple[int, str]]) -> tuple[str | None, bool, list[str], int]:
     """(delimiter, has_header, header names, number of columns) from the first lines."""
     first_no, first = text_lines[0]
-    delimiter = next((d for d in _DELIMITERS if d in first), None)
+    delimiter = _pick_delimiter(first)
     fields = _split_fields(first, delimiter)
+    if delimiter != ",":
+        _refuse_decimal_commas(fields, first_no)
     has_header = not all(_is_number(f) for f in fields)
     if has_header:
         if len(text_lines) < 2:
@@ -329,9 +348,12 @@ def _csv_layout(text_lines: list[tuple[int, str]]) -> tuple[str | None, bool, li
             )
         data_no, data_line = text_lines[1]
         if delimiter is None:
-            delimiter = next((d for d in _DELIMITERS if d in data_line), None)
+            delimiter = _pick_delimiter(data_line)
             fields = _split_fields(first, delimiter)
-        n_cols = len(_split_fields(data_line, delimiter))
+        data_fields = _split_fields(data_line, delimiter)
+        if delimiter != ",":
+            _refuse_decimal_commas(data_fields, data_no)
+        n_cols = len(data_fields)
         if len(fields) != n_cols:
             raise RecordingError(
                 f"The CSV header (line {first_no}) has {len(fields)} columns but line {data_no} "
@@ -346,7 +368,8 @@ def _csv_slow(lines: list[tuple[int, str]], delimiter: str | None, n_cols: int) 
     """Line by line, naming the first bad line and column; also the fallback parser."""
     values = np.empty((len(lines), n_cols))
     for i, (line_no, line) in enumerate(lines):
-        fields = _split_fields(line, delimiter)
+        # In a one-column file, a separator on some line means extra columns there.
+        fields = _split_fields(line, delimiter or _pick_delimiter(line))
         if len(fields) != n_cols:
             raise RecordingError(
                 f"Line {line_no} of the CSV file has {len(fields)} columns, but {n_cols} "
@@ -507,7 +530,7 @@ def _rate_from_time(t: np.ndarray, first_line: int) -> float:
         i = int(np.argmax(dt <= 0))
         raise RecordingError(
             f"The CSV time column does not increase at line {first_line + i + 1} "
-            f"({t[i]!r} then {t[i + 1]!r}). The time column must increase from line to line, "
+            f"({float(t[i])!r} then {float(t[i + 1])!r}). The time column must increase from line to line, "
             f"in seconds."
         )
     span = float(t[-1] - t[0])
