@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from app import simulate_cli
+from app import service_cli, simulate_cli
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -21,6 +21,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     # Each module registers its own subcommand(s) and sets `func`.
     simulate_cli.add_parser(sub)
+    service_cli.add_parser(sub)
     return parser
 
 

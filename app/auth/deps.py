@@ -1,0 +1,119 @@
+"""Who is calling, and may they: the ``CurrentUser`` dependency and the role guards.
+
+A request authenticates with ``Authorization: Bearer <token>`` or with the
+session cookie set by ``POST /login``. A cookie is sent by the browser on its
+own, so an unsafe request (POST, PUT, PATCH, DELETE) that authenticates by
+cookie must also carry the session's CSRF token, in the ``X-CSRF-Token``
+header or (for an HTML form) the ``csrf_token`` form field. Bearer requests
+need none: a browser never adds that header by itself.
+"""
+
+from __future__ import annotations
+
+import hmac
+from collections.abc import Callable, Coroutine
+from typing import Annotated, Any
+
+from fastapi import Depends, HTTPException, Request
+from itsdangerous import BadSignature, URLSafeTimedSerializer
+
+from app.auth import service
+from app.auth.service import Principal
+from app.db import SessionDep
+
+SESSION_COOKIE = "bearing_screen_session"
+CSRF_HEADER = "X-CSRF-Token"
+SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
+ALL_ROLES = ("viewer", "rig", "qa", "admin")
+
+
+def cookie_signer(request: Request) -> URLSafeTimedSerializer:
+    """Signs the session id in the cookie with the configured secret key."""
+    return URLSafeTimedSerializer(request.app.state.settings.resolved_secret_key, salt="session")
+
+
+def _unauthorized(detail: str) -> HTTPException:
+    return HTTPException(status_code=401, detail=detail, headers={"WWW-Authenticate": "Bearer"})
+
+
+async def _check_csrf(request: Request, principal: Principal) -> None:
+    sent = request.headers.get(CSRF_HEADER)
+    content_type = request.headers.get("content-type", "")
+    if sent is None and content_type.startswith("application/x-www-form-urlencoded"):
+        # Starlette caches the parsed form, so the route can still read it.
+        sent = (await request.form()).get("csrf_token")  # type: ignore[assignment]
+    if not sent or not hmac.compare_digest(str(sent), principal.csrf_token or ""):
+        raise HTTPException(
+            status_code=403,
+            detail=(
+                f"CSRF token missing or wrong: a request authenticated by the session cookie "
+                f"must send the {CSRF_HEADER} header (or a csrf_token form field) with the "
+                "token of GET /api/v1/auth/me; scripts should use a bearer token instead"
+            ),
+        )
+
+
+async def get_current_user(request: Request, session: SessionDep) -> Principal:
+    """The caller (401 when there are no valid credentials; 403 on a CSRF failure)."""
+    authorization = request.headers.get("authorization")
+    if authorization:
+        scheme, _, token = authorization.partition(" ")
+        if scheme.lower() != "bearer" or not token.strip():
+            raise _unauthorized("Authorization header: expected 'Bearer <token>'")
+        principal = service.token_principal(session, token.strip())
+        if principal is None:
+            raise _unauthorized(
+                "the bearer token is unknown or revoked; create one with "
+                "`bearing-screen token create --role rig --name NAME`"
+            )
+        request.state.principal = principal
+        return principal
+    cookie = request.cookies.get(SESSION_COOKIE)
+    if cookie:
+        settings = request.app.state.settings
+        try:
+            session_id = cookie_signer(request).loads(cookie, max_age=settings.session_hours * 3600)
+        except BadSignature:
+            session_id = None
+        principal = service.session_principal(session, session_id) if session_id else None
+        if principal is None:
+            raise _unauthorized("the session has expired or was ended; log in again at /login")
+        if request.method not in SAFE_METHODS:
+            await _check_csrf(request, principal)
+        request.state.principal = principal
+        return principal
+    raise _unauthorized(
+        "not authenticated: send 'Authorization: Bearer <token>' (create a token with "
+        "`bearing-screen token create --role rig --name NAME`) or log in at /login"
+    )
+
+
+CurrentUser = Annotated[Principal, Depends(get_current_user)]
+
+
+def require_roles(*roles: str) -> Callable[..., Coroutine[Any, Any, Principal]]:
+    """A dependency that lets through only ``roles`` (admin always passes)."""
+    allowed = tuple(dict.fromkeys((*roles, "admin")))
+
+    async def guard(principal: CurrentUser) -> Principal:
+        if principal.role not in allowed:
+            raise HTTPException(
+                status_code=403,
+                detail=(
+                    f"role '{principal.role}' ({principal.actor}) may not do this; "
+                    f"it needs one of: {', '.join(allowed)}"
+                ),
+            )
+        return principal
+
+    return guard
+
+
+Reader = Annotated[Principal, Depends(require_roles(*ALL_ROLES))]
+"""Anyone authenticated: read access."""
+RigWriter = Annotated[Principal, Depends(require_roles("rig", "qa"))]
+"""Posts bearings and recordings to existing lots."""
+QAWriter = Annotated[Principal, Depends(require_roles("qa"))]
+"""Everything on lots and designs."""
+AdminOnly = Annotated[Principal, Depends(require_roles("admin"))]
+"""Tokens and users."""

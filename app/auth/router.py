@@ -1,0 +1,120 @@
+"""``/login``, ``/logout`` (browser) and ``/api/v1`` routes for tokens, users and the caller."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+from fastapi import APIRouter, Form, Request, Response, status
+from fastapi.responses import HTMLResponse, RedirectResponse
+from fastapi.templating import Jinja2Templates
+
+from app.auth import service
+from app.auth.deps import SESSION_COOKIE, AdminOnly, CurrentUser, cookie_signer
+from app.auth.schemas import Me, TokenCreate, TokenCreated, TokenOut, UserCreate, UserOut
+from app.db import SessionDep
+
+templates = Jinja2Templates(directory=str(Path(__file__).parent / "templates"))
+
+pages = APIRouter(tags=["auth"])
+api = APIRouter(prefix="/api/v1", tags=["auth"])
+
+
+def _safe_next(next_url: str | None) -> str:
+    # Only same-site paths: an open redirect would let a link phish the login.
+    if next_url and next_url.startswith("/") and not next_url.startswith("//"):
+        return next_url
+    return "/lots"
+
+
+@pages.get("/login", response_class=HTMLResponse, include_in_schema=False)
+def login_page(request: Request, next: str | None = None) -> HTMLResponse:
+    """The login form."""
+    return templates.TemplateResponse(
+        request, "login.html", {"next": _safe_next(next), "error": None, "username": ""}
+    )
+
+
+@pages.post("/login", include_in_schema=False)
+def login(
+    request: Request,
+    session: SessionDep,
+    username: Annotated[str, Form()],
+    password: Annotated[str, Form()],
+    next: Annotated[str | None, Form()] = None,
+) -> Response:
+    """Check the password; on success set the signed session cookie and go to ``next``."""
+    user = service.authenticate(session, username, password)
+    if user is None:
+        return templates.TemplateResponse(
+            request,
+            "login.html",
+            {"next": _safe_next(next), "error": "Wrong user name or password.", "username": username},
+            status_code=status.HTTP_401_UNAUTHORIZED,
+        )
+    settings = request.app.state.settings
+    web_session = service.start_web_session(session, user, hours=settings.session_hours)
+    response = RedirectResponse(_safe_next(next), status_code=status.HTTP_303_SEE_OTHER)
+    response.set_cookie(
+        SESSION_COOKIE,
+        cookie_signer(request).dumps(web_session.id),
+        max_age=int(settings.session_hours * 3600),
+        httponly=True,
+        samesite="lax",
+        secure=request.url.scheme == "https",
+    )
+    return response
+
+
+@pages.post("/logout", include_in_schema=False)
+def logout(request: Request, session: SessionDep, principal: CurrentUser) -> Response:
+    """End the browser session (a cookie request, so the CSRF token is checked)."""
+    if principal.kind == "user":
+        session_id = cookie_signer(request).loads(request.cookies[SESSION_COOKIE])
+        service.end_web_session(session, session_id)
+    response = RedirectResponse("/login", status_code=status.HTTP_303_SEE_OTHER)
+    response.delete_cookie(SESSION_COOKIE)
+    return response
+
+
+@api.get("/auth/me", response_model=Me)
+def me(principal: CurrentUser) -> Me:
+    """The caller, and for a browser session the CSRF token its writes must send."""
+    return Me(kind=principal.kind, name=principal.name, role=principal.role, csrf_token=principal.csrf_token)
+
+
+@api.post("/tokens", status_code=201, response_model=TokenCreated)
+def create_token(body: TokenCreate, session: SessionDep, principal: AdminOnly) -> TokenCreated:
+    """A new bearer token; the response holds the token, shown this once only."""
+    row, plaintext = service.create_token(session, role=body.role, name=body.name, actor=principal.actor)
+    return TokenCreated(**TokenOut.model_validate(row).model_dump(), token=plaintext)
+
+
+@api.get("/tokens", response_model=list[TokenOut])
+def list_tokens(session: SessionDep, principal: AdminOnly) -> list[TokenOut]:
+    """Every token (never the secret)."""
+    return [TokenOut.model_validate(t) for t in service.list_tokens(session)]
+
+
+@api.delete("/tokens/{token_id}", status_code=204)
+def revoke_token(token_id: int, session: SessionDep, principal: AdminOnly) -> Response:
+    """Revoke a token."""
+    service.revoke_token(session, token_id, actor=principal.actor)
+    return Response(status_code=204)
+
+
+@api.post("/users", status_code=201, response_model=UserOut)
+def create_user(body: UserCreate, session: SessionDep, principal: AdminOnly) -> UserOut:
+    """A new browser user."""
+    user = service.create_user(
+        session, name=body.name, role=body.role, password=body.password, actor=principal.actor
+    )
+    return UserOut.model_validate(user)
+
+
+@api.get("/users", response_model=list[UserOut])
+def list_users(session: SessionDep, principal: AdminOnly) -> list[UserOut]:
+    """Every user."""
+    return [UserOut.model_validate(u) for u in service.list_users(session)]
+
+

@@ -1,0 +1,117 @@
+"""Routes of designs: create, read, simulate (a job), impact test (a recording)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Query, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import JSONResponse
+from sqlalchemy.orm import Session
+
+from app.auth.deps import QAWriter, Reader
+from app.db import SessionDep
+from app.designs import service
+from app.designs.schemas import DesignCreate, DesignOut, SimulateIn
+from app.errors import Invalid
+from app.jobs.schemas import JobOut
+from app.models import Blob
+from app.recordings import parsers
+from app.recordings.router import BODY_DOC, ERRORS
+from app.recordings.service import check_content_type, discard_new_blob
+from app.recordings.store import BlobStore, Upload, receive_upload
+
+router = APIRouter(prefix="/api/v1", tags=["designs"])
+
+
+@router.post("/designs", status_code=201, response_model=DesignOut, responses=ERRORS)
+def create_design(body: DesignCreate, session: SessionDep, principal: QAWriter) -> dict[str, Any]:
+    """A design and model parameters (the JSON of ``bearing-screen simulate --design/--params``)."""
+    row = service.create_design(
+        session, name=body.name, design=body.design, params=body.params, actor=principal.actor
+    )
+    return service.design_json(session, row)
+
+
+@router.get("/designs/{design_id}", response_model=DesignOut, responses=ERRORS)
+def get_design(design_id: int, session: SessionDep, principal: Reader) -> dict[str, Any]:
+    """A design with k_b, characteristic frequencies, impact tests and simulations."""
+    return service.design_json(session, service.get_design(session, design_id))
+
+
+@router.post("/designs/{design_id}/simulate", status_code=202, response_model=JobOut, responses=ERRORS)
+def simulate(
+    design_id: int, body: SimulateIn, request: Request, session: SessionDep, principal: QAWriter
+) -> JobOut:
+    """A speed sweep of the model (a job; its result is ``bearing-screen simulate --json``)."""
+    job = service.start_simulation(
+        session, design_id, speeds=body.speeds, factors=body.factors, actor=principal.actor
+    )
+    session.commit()
+    dispatcher = getattr(request.app.state, "dispatcher", None)
+    if dispatcher is not None:
+        dispatcher.wake()
+    return JobOut.of(job)
+
+
+@router.post("/designs/{design_id}/impact", status_code=201, responses=ERRORS, openapi_extra=BODY_DOC)
+async def impact(
+    design_id: int,
+    request: Request,
+    session: SessionDep,
+    principal: QAWriter,
+    sample_rate_hz: Annotated[float | None, Query(gt=0, le=10_000_000)] = None,
+    units: Annotated[str, Query(pattern=r"^(m/s\^2|m/s2|g)$")] = "m/s^2",
+    mass_g: Annotated[float | None, Query(gt=0, description="fixture modal mass [g]")] = None,
+    band_lo_hz: Annotated[float | None, Query(gt=0)] = None,
+    band_hi_hz: Annotated[float | None, Query(gt=0)] = None,
+) -> JSONResponse:
+    """An impact-test (hammer tap) recording of the fixture: f_n, zeta, k_h, c_h."""
+    settings = request.app.state.settings
+    store: BlobStore = request.app.state.blob_store
+    upload = await receive_upload(request, store, settings.max_upload_bytes)
+    try:
+        check_content_type(upload.content_type, upload.filename)
+        if (band_lo_hz is None) != (band_hi_hz is None):
+            raise Invalid("band_lo_hz, band_hi_hz: give both ends of the band, or neither")
+        band = (band_lo_hz, band_hi_hz) if band_lo_hz is not None else None
+        body = await run_in_threadpool(
+            _impact, session, store, upload, design_id, sample_rate_hz, units, mass_g, band,
+            principal.actor, request.app.state.sessionmaker,
+        )
+    except BaseException:
+        upload.discard()
+        raise
+    return JSONResponse(body, status_code=201)
+
+
+def _impact(
+    session: Session, store: BlobStore, upload: Upload, design_id: int, sample_rate_hz: float | None,
+    units: str, mass_g: float | None, band: tuple[float, float] | None, actor: str, factory: Any,
+) -> dict[str, Any]:
+    data = upload.path.read_bytes()
+    if not data:
+        raise Invalid("file: the body is empty (0 bytes); send the tap recording as the body")
+    try:
+        parsed = parsers.parse_recording(
+            data, filename=upload.filename, content_type=upload.content_type,
+            sample_rate_hz=sample_rate_hz, units=units,
+        )
+    except parsers.RecordingError as exc:
+        raise Invalid(f"{exc.field or 'file'}: {exc.message}") from None
+    service.get_design(session, design_id)
+    try:
+        store.put_file(upload.path, upload.sha256)
+        if session.get(Blob, upload.sha256) is None:
+            session.add(Blob(sha256=upload.sha256, size_bytes=upload.size, path=store.relative_path(upload.sha256)))
+            session.flush()
+        body = service.analyse_impact(
+            session, design_id, samples_m_s2=parsed.samples_m_s2, sample_rate_hz=parsed.sample_rate_hz,
+            sha256=upload.sha256, mass_g=mass_g, band_hz=band, actor=actor,
+        )
+        session.commit()
+    except BaseException:
+        session.rollback()
+        discard_new_blob(factory, store, upload.sha256)  # no row: no file
+        raise
+    return body

@@ -1,0 +1,182 @@
+"""The executor and the dispatcher that feeds it jobs from the database.
+
+The executor is any ``concurrent.futures.Executor``: by default a
+``ProcessPoolExecutor`` with the ``spawn`` start method (no fork of a process
+holding SQLite connections and threads), or, when
+``BEARING_SCREEN_EXECUTOR=tcp://scheduler:8786``, Dask's
+``Client.get_executor(pure=False)`` (``pure=False``: two runs of one job must
+not be merged). Only plain, picklable arguments cross into a worker: the job
+id, the database URL and the data directory; the worker reads the payload and
+writes progress and the outcome to the database itself (SQLite's busy_timeout
+makes that safe).
+
+The dispatcher is one thread in the web process. It polls the job table (and
+is woken when a route commits a job), claims queued jobs up to twice the
+worker count, and watches their futures. A ``BrokenProcessPool`` (a worker was
+killed, e.g. out of memory) recreates the pool and re-queues the jobs that
+were in it, up to ``BEARING_SCREEN_JOB_ATTEMPTS`` tries each; a job is never
+left ``running`` with nothing running it.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import threading
+from concurrent.futures import Executor, Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.db import session_scope
+from app.jobs import service
+from app.jobs.tasks import run_job
+from app.settings import Settings
+
+log = logging.getLogger(__name__)
+
+
+def make_executor(settings: Settings) -> Executor:
+    """The configured executor: a local spawn process pool, or a Dask cluster."""
+    if settings.executor:
+        from distributed import Client  # optional dependency, only for a cluster
+
+        client = Client(settings.executor)
+        return client.get_executor(pure=False)
+    return ProcessPoolExecutor(
+        max_workers=settings.workers, mp_context=multiprocessing.get_context("spawn")
+    )
+
+
+class ExecutorHolder:
+    """The current executor, replaced when a process pool breaks."""
+
+    def __init__(self, settings: Settings) -> None:
+        self._settings = settings
+        self._lock = threading.Lock()
+        self.generation = 0
+        self.executor = make_executor(settings)
+
+    def recreate(self, broken_generation: int) -> None:
+        """A new pool, once per broken generation (several futures report the same break)."""
+        with self._lock:
+            if broken_generation != self.generation:
+                return
+            old = self.executor
+            self.executor = make_executor(self._settings)
+            self.generation += 1
+        old.shutdown(wait=False, cancel_futures=True)
+
+    def shutdown(self) -> None:
+        """Stop the workers (running tasks are abandoned; start-up recovery re-queues them)."""
+        self.executor.shutdown(wait=False, cancel_futures=True)
+
+
+@dataclass
+class _InFlight:
+    job_id: int
+    generation: int
+    future: Future[str]
+
+
+class Dispatcher:
+    """Moves committed queued jobs into the executor and records crashes."""
+
+    def __init__(
+        self, factory: sessionmaker[Session], settings: Settings, holder: ExecutorHolder
+    ) -> None:
+        self._factory = factory
+        self._settings = settings
+        self._holder = holder
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._inflight: dict[int, _InFlight] = {}
+        self._thread = threading.Thread(target=self._loop, name="job-dispatcher", daemon=True)
+        self.poll_seconds = 0.5
+
+    def start(self) -> None:
+        """Start the dispatcher thread."""
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Stop the dispatcher thread (jobs still running stay ``running`` for recovery)."""
+        self._stop.set()
+        self._wake.set()
+        self._thread.join(timeout=10)
+
+    def wake(self) -> None:
+        """Look at the queue now (called after a route commits a job)."""
+        self._wake.set()
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self._reap()
+                self._dispatch()
+            except Exception:  # keep dispatching; the next poll retries
+                log.exception("job dispatcher")
+            self._wake.wait(self.poll_seconds)
+            self._wake.clear()
+
+    def _dispatch(self) -> None:
+        capacity = 2 * max(1, self._settings.workers) - len(self._inflight)
+        if capacity <= 0:
+            return
+        with session_scope(self._factory, read_only=True) as session:
+            ids = service.queued_job_ids(session, capacity)
+        for job_id in ids:
+            with session_scope(self._factory) as session:
+                attempt = service.claim(session, job_id)
+            if attempt is None:
+                continue
+            self._submit(job_id, attempt)
+
+    def _submit(self, job_id: int, attempt: int) -> None:
+        generation = self._holder.generation
+        settings = self._settings
+        try:
+            future = self._holder.executor.submit(
+                run_job,
+                job_id,
+                settings.resolved_database_url,
+                str(settings.resolved_data_dir),
+                attempt,
+            )
+        except (BrokenProcessPool, RuntimeError) as exc:
+            # The pool broke (or was shut down) between two jobs: a new pool, and retry.
+            self._holder.recreate(generation)
+            with session_scope(self._factory) as session:
+                service.requeue_or_fail(
+                    session,
+                    job_id,
+                    max_attempts=settings.job_attempts,
+                    reason=f"the worker pool was broken ({type(exc).__name__})",
+                )
+            self._wake.set()
+            return
+        future.add_done_callback(lambda _f: self._wake.set())
+        self._inflight[job_id] = _InFlight(job_id, generation, future)
+
+    def _reap(self) -> None:
+        for job_id, item in list(self._inflight.items()):
+            if not item.future.done():
+                continue
+            del self._inflight[job_id]
+            exc = item.future.exception()
+            if exc is None:
+                continue  # the worker recorded done or failed itself
+            if isinstance(exc, BrokenProcessPool):
+                self._holder.recreate(item.generation)
+                reason = "the worker process running this job died (killed, or out of memory)"
+                with session_scope(self._factory) as session:
+                    status = service.requeue_or_fail(
+                        session, job_id, max_attempts=self._settings.job_attempts, reason=reason
+                    )
+                log.warning("job %s: worker died; now %s", job_id, status)
+                continue
+            # An error outside the task itself (e.g. the worker could not import).
+            with session_scope(self._factory) as session:
+                job = service.get_job(session, job_id)
+                if job.status == "running":
+                    service.finish(session, job_id, error=f"{type(exc).__name__}: {exc}")

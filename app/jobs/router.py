@@ -1,0 +1,18 @@
+"""``GET /api/v1/jobs/{id}``: poll a job."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from app.auth.deps import Reader
+from app.db import SessionDep
+from app.jobs import service
+from app.jobs.schemas import JobOut
+
+router = APIRouter(prefix="/api/v1", tags=["jobs"])
+
+
+@router.get("/jobs/{job_id}", response_model=JobOut, responses={404: {"description": "no such job"}})
+def get_job(job_id: int, session: SessionDep, principal: Reader) -> JobOut:
+    """A job's status, progress (0-1), error and result."""
+    return JobOut.of(service.get_job(session, job_id))

@@ -1,0 +1,125 @@
+"""Routes of lots, bearings, criterion, screening and results (DESIGN.md's REST contract)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, Request, Response
+from fastapi.responses import JSONResponse, PlainTextResponse
+
+from app.auth.deps import QAWriter, Reader, RigWriter
+from app.db import SessionDep
+from app.jobs.schemas import JobOut
+from app.lots import service
+from app.lots.schemas import BearingCreate, BearingOut, CriterionIn, LotCreate, LotOut
+
+router = APIRouter(prefix="/api/v1", tags=["lots"])
+
+ERRORS: dict[int | str, dict[str, Any]] = {
+    401: {"description": "no or bad credentials"},
+    403: {"description": "the caller's role may not do this"},
+    404: {"description": "unknown lot, bearing or design"},
+    409: {"description": "duplicate, or a state that forbids it"},
+    422: {"description": "a field is wrong; `detail` names it"},
+}
+
+
+def _wake(request: Request) -> None:
+    # The job's row is committed by the session dependency before the response
+    # goes out; the dispatcher polls anyway, this only saves it the wait.
+    dispatcher = getattr(request.app.state, "dispatcher", None)
+    if dispatcher is not None:
+        dispatcher.wake()
+
+
+@router.post("/lots", status_code=201, response_model=LotOut, responses=ERRORS)
+def create_lot(body: LotCreate, session: SessionDep, principal: QAWriter) -> dict[str, Any]:
+    """A new lot."""
+    lot = service.create_lot(
+        session, code=body.code, design_id=body.design_id, notes=body.notes, actor=principal.actor
+    )
+    return service.lot_json(session, lot)
+
+
+@router.get("/lots", response_model=list[LotOut], responses=ERRORS)
+def list_lots(session: SessionDep, principal: Reader) -> list[dict[str, Any]]:
+    """Every lot, newest first."""
+    return service.list_lots(session)
+
+
+@router.get("/lots/{code}", response_model=LotOut, responses=ERRORS)
+def get_lot(code: str, session: SessionDep, principal: Reader) -> dict[str, Any]:
+    """One lot: criterion, counts, latest summary."""
+    return service.lot_json(session, service.get_lot(session, code))
+
+
+@router.post("/lots/{code}/bearings", status_code=201, response_model=BearingOut, responses=ERRORS)
+def create_bearing(code: str, body: BearingCreate, session: SessionDep, principal: RigWriter) -> dict[str, Any]:
+    """A bearing in an existing lot."""
+    bearing = service.create_bearing(
+        session, code=code, serial=body.serial, role=body.role,
+        grease_fraction=body.grease_fraction, actor=principal.actor,
+    )
+    return service.bearing_json(session, bearing, code)
+
+
+@router.get("/lots/{code}/bearings/{serial}", response_model=BearingOut, responses=ERRORS)
+def get_bearing(code: str, serial: str, session: SessionDep, principal: Reader) -> dict[str, Any]:
+    """A bearing, its recordings (with features) and its latest result."""
+    return service.bearing_json(session, service.get_bearing(session, code, serial), code)
+
+
+@router.put(
+    "/lots/{code}/criterion",
+    response_model=LotOut | JobOut,
+    responses={**ERRORS, 202: {"model": JobOut, "description": "derivation started (a job)"}},
+)
+def put_criterion(
+    code: str, body: CriterionIn, request: Request, session: SessionDep, principal: QAWriter
+) -> Any:
+    """Set the criterion by hand (200, the lot), or derive it from references or the model (202, a job)."""
+    if body.source is not None:
+        job = service.start_criterion_job(
+            session, code, source=body.source, threshold=body.threshold, actor=principal.actor
+        )
+        session.commit()
+        _wake(request)
+        return JSONResponse(JobOut.of(job).model_dump(mode="json"), status_code=202)
+    lot = service.set_criterion(
+        session, code,
+        reference_speed_rpm=body.reference_speed_rpm,  # type: ignore[arg-type]
+        fault_speed_rpm=body.fault_speed_rpm,  # type: ignore[arg-type]
+        threshold=body.threshold or 1.0, source="manual", details=None, actor=principal.actor,
+    )
+    return service.lot_json(session, lot)
+
+
+@router.post("/lots/{code}/screen", status_code=202, response_model=JobOut, responses=ERRORS)
+def screen(code: str, request: Request, session: SessionDep, principal: QAWriter) -> JobOut:
+    """Screen the lot with its criterion (a job; poll GET /jobs/{id})."""
+    job = service.start_screen_job(session, code, actor=principal.actor)
+    session.commit()  # the dispatcher sees only committed jobs: commit, then wake it
+    _wake(request)
+    return JobOut.of(job)
+
+
+@router.get(
+    "/lots/{code}/results",
+    responses={
+        **ERRORS,
+        200: {
+            "description": "the JSON of `bearing-screen screen --json`, or CSV with Accept: text/csv",
+            "content": {"application/json": {}, "text/csv": {}},
+        },
+    },
+)
+def results(code: str, request: Request, session: SessionDep, principal: Reader) -> Response:
+    """The latest screening's verdicts: JSON (``criterion``, ``bearings``, ``summary``) or CSV."""
+    data = service.results(session, code)
+    if "text/csv" in request.headers.get("accept", ""):
+        return PlainTextResponse(
+            service.results_csv(data),
+            media_type="text/csv",
+            headers={"Content-Disposition": f'attachment; filename="{code}-results.csv"'},
+        )
+    return JSONResponse(data)

@@ -1,0 +1,91 @@
+"""Request and response bodies of the lot, bearing, criterion and results routes."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+
+class LotCreate(BaseModel):
+    """``POST /lots``."""
+
+    model_config = ConfigDict(extra="forbid")
+    code: str = Field(min_length=1, max_length=100, examples=["LOT-2026-001"])
+    design_id: int | None = Field(default=None, description="a design from POST /designs")
+    notes: str = Field(default="", max_length=10_000)
+
+
+class Criterion(BaseModel):
+    """The criterion in force (``bearing-screen screen --json``'s ``criterion``)."""
+
+    model_config = ConfigDict(extra="allow")
+    reference_speed_rpm: float
+    fault_speed_rpm: float
+    threshold: float
+    source: str | None
+
+
+class LotOut(BaseModel):
+    """A lot with its criterion, counts and latest screening summary."""
+
+    code: str
+    design_id: int | None
+    notes: str
+    status: str
+    criterion: Criterion | None
+    bearings: int
+    recordings: int
+    summary: dict[str, Any] | None
+    screened_at: str | None
+    created_at: str
+    updated_at: str
+    created_by: str
+
+
+class BearingCreate(BaseModel):
+    """``POST /lots/{code}/bearings``."""
+
+    model_config = ConfigDict(extra="forbid")
+    serial: str = Field(min_length=1, max_length=100, examples=["B0001"])
+    role: Literal["unknown", "reference"] = "unknown"
+    grease_fraction: float | None = Field(
+        default=None, gt=0, le=1, description="known grease fraction of a reference: 1.0, 0.5, 0.25 ..."
+    )
+
+
+class BearingOut(BaseModel):
+    """A bearing with its recordings and latest result."""
+
+    lot: str
+    serial: str
+    role: str
+    grease_fraction: float | None
+    created_at: str
+    created_by: str
+    recordings: list[dict[str, Any]]
+    result: dict[str, Any] | None
+
+
+class CriterionIn(BaseModel):
+    """``PUT /lots/{code}/criterion``: by hand (both speeds), or ``{"source": ...}`` to derive it."""
+
+    model_config = ConfigDict(extra="forbid")
+    reference_speed_rpm: float | None = Field(default=None, gt=0, le=100_000)
+    fault_speed_rpm: float | None = Field(default=None, gt=0, le=100_000)
+    threshold: float | None = Field(default=None, gt=0)
+    source: Literal["references", "model"] | None = None
+
+    @model_validator(mode="after")
+    def _one_way(self) -> CriterionIn:
+        manual = self.reference_speed_rpm is not None or self.fault_speed_rpm is not None
+        if self.source is not None and manual:
+            raise ValueError(
+                "give either reference_speed_rpm and fault_speed_rpm (by hand) or source "
+                "('references' or 'model'), not both"
+            )
+        if self.source is None and (self.reference_speed_rpm is None or self.fault_speed_rpm is None):
+            raise ValueError(
+                "give both reference_speed_rpm and fault_speed_rpm, or source: 'references' / 'model'"
+            )
+        return self

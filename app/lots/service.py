@@ -1,0 +1,392 @@
+"""Lots, bearings, the criterion, screening and results: plain functions (routers, jobs, CLI).
+
+The screening itself is ``engine.screening`` on the rms values stored at
+ingest, so the service's verdicts are those of the offline
+``bearing-screen screen`` on the same files.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import re
+from typing import Any
+
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from app import audit
+from app.errors import Conflict, Invalid, NotFound
+from app.models import Bearing, Design, Job, Lot, Recording, Result, Screening
+
+CODE_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
+CRITERION_SOURCES = ("references", "model")
+
+
+def _check_code(value: str, field: str) -> str:
+    if not CODE_RE.match(value):
+        raise Invalid(
+            f"{field}: {value!r} is not allowed; use 1-100 letters, digits, '.', '_' or '-' "
+            "(it appears in URLs), starting with a letter or digit"
+        )
+    return value
+
+
+def get_lot(session: Session, code: str) -> Lot:
+    """The lot, or 404 naming it."""
+    lot = session.scalar(select(Lot).where(Lot.code == code))
+    if lot is None:
+        raise NotFound(f"lot {code!r} does not exist; create it with POST /api/v1/lots")
+    return lot
+
+
+def get_bearing(session: Session, code: str, serial: str) -> Bearing:
+    """The bearing of a lot, or 404 naming what is missing."""
+    lot = get_lot(session, code)
+    bearing = session.scalar(select(Bearing).where(Bearing.lot_id == lot.id, Bearing.serial == serial))
+    if bearing is None:
+        raise NotFound(
+            f"bearing {serial!r} does not exist in lot {code!r}; create it with "
+            f"POST /api/v1/lots/{code}/bearings"
+        )
+    return bearing
+
+
+def create_lot(
+    session: Session, *, code: str, design_id: int | None, notes: str, actor: str
+) -> Lot:
+    """A new lot (409 if the code is taken, 404 for an unknown design)."""
+    _check_code(code, "code")
+    if session.scalar(select(Lot.id).where(Lot.code == code)) is not None:
+        raise Conflict(f"code: a lot {code!r} already exists; choose another code or use that lot")
+    if design_id is not None and session.get(Design, design_id) is None:
+        raise NotFound(f"design_id: design {design_id} does not exist; create it with POST /api/v1/designs")
+    lot = Lot(code=code, design_id=design_id, notes=notes or "", created_by=actor)
+    session.add(lot)
+    session.flush()
+    audit.record(session, actor, "lot.create", f"lot:{code}", design_id=design_id)
+    return lot
+
+
+def criterion_json(lot: Lot) -> dict[str, Any] | None:
+    """The criterion in force, as in ``bearing-screen screen --json``, or None."""
+    if lot.reference_speed_rpm is None or lot.fault_speed_rpm is None:
+        return None
+    out = dict(lot.criterion_json or {})
+    out.update(
+        reference_speed_rpm=lot.reference_speed_rpm,
+        fault_speed_rpm=lot.fault_speed_rpm,
+        threshold=lot.threshold,
+        source=lot.criterion_source,
+    )
+    return out
+
+
+def _latest_screening(session: Session, lot: Lot) -> Screening | None:
+    return session.scalar(
+        select(Screening).where(Screening.lot_id == lot.id).order_by(Screening.id.desc()).limit(1)
+    )
+
+
+def lot_json(session: Session, lot: Lot) -> dict[str, Any]:
+    """The API view of a lot: criterion, counts and the latest screening's summary."""
+    n_bearings = session.scalar(select(func.count(Bearing.id)).where(Bearing.lot_id == lot.id)) or 0
+    n_recordings = session.scalar(
+        select(func.count(Recording.id)).join(Bearing).where(Bearing.lot_id == lot.id)
+    ) or 0
+    screening = _latest_screening(session, lot)
+    return {
+        "code": lot.code,
+        "design_id": lot.design_id,
+        "notes": lot.notes,
+        "status": lot.status,
+        "criterion": criterion_json(lot),
+        "bearings": n_bearings,
+        "recordings": n_recordings,
+        "summary": screening.summary_json if screening else None,
+        "screened_at": screening.created_at.isoformat() if screening else None,
+        "created_at": lot.created_at.isoformat(),
+        "updated_at": lot.updated_at.isoformat(),
+        "created_by": lot.created_by,
+    }
+
+
+def list_lots(session: Session) -> list[dict[str, Any]]:
+    """Every lot, newest first."""
+    lots = session.scalars(select(Lot).order_by(Lot.id.desc()))
+    return [lot_json(session, lot) for lot in lots]
+
+
+def create_bearing(
+    session: Session,
+    *,
+    code: str,
+    serial: str,
+    role: str,
+    grease_fraction: float | None,
+    actor: str,
+) -> Bearing:
+    """A bearing in an existing lot (409 for a serial already in it)."""
+    lot = get_lot(session, code)
+    _check_code(serial, "serial")
+    if role == "reference" and grease_fraction is None:
+        raise Invalid(
+            "grease_fraction: a reference bearing needs its known grease fraction "
+            "(1.0 nominal; e.g. 0.5 or 0.25 under-lubricated)"
+        )
+    if session.scalar(select(Bearing.id).where(Bearing.lot_id == lot.id, Bearing.serial == serial)):
+        raise Conflict(
+            f"serial: bearing {serial!r} already exists in lot {code!r}; serials are unique in a lot "
+            f"(GET /api/v1/lots/{code}/bearings/{serial} shows it)"
+        )
+    bearing = Bearing(
+        lot_id=lot.id, serial=serial, role=role, grease_fraction=grease_fraction, created_by=actor
+    )
+    session.add(bearing)
+    session.flush()
+    lot.updated_at = bearing.created_at
+    audit.record(session, actor, "bearing.create", f"lot:{code}/bearing:{serial}", role=role)
+    return bearing
+
+
+def bearing_json(session: Session, bearing: Bearing, code: str) -> dict[str, Any]:
+    """The API view of a bearing, with its recordings and latest verdict."""
+    from app.recordings.service import recording_json
+
+    lot = bearing.lot
+    screening = _latest_screening(session, lot)
+    verdict = None
+    if screening is not None:
+        verdict = next(
+            (b for b in screening.result_json.get("bearings", []) if b.get("serial") == bearing.serial),
+            None,
+        )
+    recordings = session.scalars(
+        select(Recording).where(Recording.bearing_id == bearing.id).order_by(Recording.speed_rpm, Recording.repeat)
+    )
+    return {
+        "lot": code,
+        "serial": bearing.serial,
+        "role": bearing.role,
+        "grease_fraction": bearing.grease_fraction,
+        "created_at": bearing.created_at.isoformat(),
+        "created_by": bearing.created_by,
+        "recordings": [recording_json(r, lot_code=code, serial=bearing.serial) for r in recordings],
+        "result": verdict,
+    }
+
+
+def set_criterion(
+    session: Session,
+    code: str,
+    *,
+    reference_speed_rpm: float,
+    fault_speed_rpm: float,
+    threshold: float,
+    source: str,
+    details: dict[str, Any] | None,
+    actor: str,
+) -> Lot:
+    """Put a criterion in force on a lot (by hand, or derived by a job)."""
+    from app.recordings.service import check_speed
+
+    lot = get_lot(session, code)
+    check_speed(reference_speed_rpm, "reference_speed_rpm")
+    check_speed(fault_speed_rpm, "fault_speed_rpm")
+    if reference_speed_rpm == fault_speed_rpm:
+        raise Invalid(
+            "fault_speed_rpm: equals reference_speed_rpm, so R would be 1 for every bearing; "
+            "give the speed of maximum rms of under-lubricated bearings"
+        )
+    if not threshold > 0:
+        raise Invalid("threshold: must be > 0 (the default is 1.0)")
+    lot.reference_speed_rpm = reference_speed_rpm
+    lot.fault_speed_rpm = fault_speed_rpm
+    lot.threshold = threshold
+    lot.criterion_source = source
+    lot.criterion_json = details
+    audit.record(
+        session, actor, "criterion.set", f"lot:{code}",
+        reference_speed_rpm=reference_speed_rpm, fault_speed_rpm=fault_speed_rpm,
+        threshold=threshold, source=source,
+    )
+    return lot
+
+
+def start_criterion_job(session: Session, code: str, *, source: str, threshold: float | None, actor: str) -> Job:
+    """Queue the derivation of the criterion from the lot's references or from the model."""
+    from app.jobs.service import create_job
+
+    lot = get_lot(session, code)
+    if source == "model" and lot.design_id is None:
+        raise Invalid(
+            f"source: the model needs the lot's design; lot {code!r} has none. Create the lot "
+            "with a design_id (POST /api/v1/designs first)"
+        )
+    return create_job(
+        session, "criterion", {"lot": code, "source": source, "threshold": threshold},
+        actor=actor, lot_id=lot.id,
+    )
+
+
+def start_screen_job(session: Session, code: str, *, actor: str) -> Job:
+    """Queue the screening of a lot with its criterion (409 when there is none yet)."""
+    from app.jobs.service import create_job
+
+    lot = get_lot(session, code)
+    if lot.reference_speed_rpm is None:
+        raise Conflict(
+            f"lot {code!r} has no criterion yet; PUT /api/v1/lots/{code}/criterion with "
+            '{"reference_speed_rpm", "fault_speed_rpm"} or {"source": "references"} first'
+        )
+    return create_job(session, "screen", {"lot": code}, actor=actor, lot_id=lot.id)
+
+
+# --- screening (in a worker) -----------------------------------------------------------
+
+
+def lot_measurements(session: Session, lot: Lot) -> list[Any]:
+    """The lot's stored rms values as ``engine.screening.Measurement`` objects."""
+    from engine.screening import Measurement
+
+    rows = session.execute(
+        select(
+            Bearing.serial, Bearing.role, Bearing.grease_fraction,
+            Recording.speed_rpm, Recording.repeat, Recording.rms_m_s2,
+        )
+        .join(Recording, Recording.bearing_id == Bearing.id, isouter=True)
+        .where(Bearing.lot_id == lot.id)
+        .order_by(Bearing.id, Recording.speed_rpm, Recording.repeat)
+    )
+    out = []
+    for serial, role, grease, speed, repeat, rms in rows:
+        if speed is None:
+            continue  # a bearing without recordings: listed as incomplete by the results
+        out.append(
+            Measurement(
+                serial=serial, role=role, grease_fraction=grease,
+                speed_rpm=speed, repeat=repeat or 1, rms_m_s2=rms,
+            )
+        )
+    return out
+
+
+def _design_and_params(session: Session, lot: Lot) -> tuple[Any, Any]:
+    from engine.design import design_from_json
+    from engine.dynamics import params_from_json
+
+    design_row = session.get(Design, lot.design_id)
+    design = design_from_json(design_row.design_json)
+    return design, params_from_json(design_row.params_json, design)
+
+
+def criterion_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
+    """Job ``criterion``: derive s_ref and s_fault from references or the model; put it in force."""
+    from app.db import session_scope
+    from engine import screening
+
+    code, source = payload["lot"], payload["source"]
+    with session_scope(ctx.factory, read_only=True) as session:
+        lot = get_lot(session, code)
+        measurements = lot_measurements(session, lot)
+        threshold = payload.get("threshold") or lot.threshold or 1.0
+        if source == "model":
+            design, params = _design_and_params(session, lot)
+    if source == "references":
+        criterion = screening.criterion_from_references(measurements, threshold=threshold)
+    else:
+        criterion = screening.criterion_from_model(
+            measurements, design, params, threshold=threshold, progress=ctx.progress
+        )
+    details = _criterion_details(criterion)
+    with session_scope(ctx.factory) as session:
+        set_criterion(
+            session, code,
+            reference_speed_rpm=float(details["reference_speed_rpm"]),
+            fault_speed_rpm=float(details["fault_speed_rpm"]),
+            threshold=float(details.get("threshold", threshold)),
+            source=source, details=details, actor=ctx.actor,
+        )
+    return {"lot": code, "criterion": details}
+
+
+def _criterion_details(criterion: Any) -> dict[str, Any]:
+    from app.recordings.service import finite_json
+
+    data = criterion.to_json() if hasattr(criterion, "to_json") else dict(vars(criterion))
+    return finite_json(data)
+
+
+def _lot_criterion(lot: Lot) -> Any:
+    from engine.screening import Criterion
+
+    return Criterion(
+        reference_speed_rpm=lot.reference_speed_rpm,
+        fault_speed_rpm=lot.fault_speed_rpm,
+        threshold=lot.threshold,
+        source=lot.criterion_source or "manual",
+    )
+
+
+def screen_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
+    """Job ``screen``: verdicts for every bearing; stored as the lot's latest screening."""
+    from app.db import session_scope
+    from app.recordings.service import finite_json
+    from engine import screening
+
+    code = payload["lot"]
+    with session_scope(ctx.factory, read_only=True) as session:
+        lot = get_lot(session, code)
+        measurements = lot_measurements(session, lot)
+        criterion = _lot_criterion(lot)
+        serials = {b.serial: (b.id, b.role) for b in lot.bearings}
+    ctx.progress(0.2)
+    result = finite_json(screening.screen(measurements, criterion).to_json())
+    ctx.progress(0.8)
+    with session_scope(ctx.factory) as session:
+        lot = get_lot(session, code)
+        row = Screening(
+            lot_id=lot.id, job_id=ctx.job_id, criterion_json=result.get("criterion", {}),
+            summary_json=result.get("summary", {}), result_json=result, created_by=ctx.actor,
+        )
+        session.add(row)
+        session.flush()
+        for b in result.get("bearings", []):
+            bearing_id = serials.get(b["serial"], (None, None))[0]
+            if bearing_id is not None:
+                session.add(Result(
+                    screening_id=row.id, bearing_id=bearing_id,
+                    ratio=b.get("ratio"), verdict=b.get("verdict") or "incomplete",
+                ))
+        lot.status = "screened"
+        audit.record(session, ctx.actor, "lot.screen", f"lot:{code}", job_id=ctx.job_id,
+                     summary=result.get("summary", {}))
+    return {"lot": code, "summary": result.get("summary", {}), "results": f"/api/v1/lots/{code}/results"}
+
+
+def results(session: Session, code: str) -> dict[str, Any]:
+    """The latest screening: the JSON of ``bearing-screen screen --json`` (409 if never screened)."""
+    lot = get_lot(session, code)
+    screening = _latest_screening(session, lot)
+    if screening is None:
+        raise Conflict(f"lot {code!r} has not been screened yet; POST /api/v1/lots/{code}/screen first")
+    return screening.result_json
+
+
+def results_csv(data: dict[str, Any]) -> str:
+    """The results as CSV: one row per bearing, an rms column per speed."""
+    bearings = data.get("bearings", [])
+    speeds = sorted(
+        {s for b in bearings for s in (b.get("rms_by_speed_rpm") or {})}, key=lambda s: float(s)
+    )
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(["serial", "role", "ratio", "verdict", *[f"rms_m_s2_at_{s}_rpm" for s in speeds]])
+    for b in bearings:
+        rms = b.get("rms_by_speed_rpm") or {}
+        writer.writerow([
+            b.get("serial"), b.get("role"),
+            "" if b.get("ratio") is None else repr(float(b["ratio"])),
+            b.get("verdict"), *["" if rms.get(s) is None else repr(float(rms[s])) for s in speeds],
+        ])
+    return out.getvalue()

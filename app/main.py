@@ -1,0 +1,182 @@
+"""The FastAPI application: routers, error handlers, static files, and the lifespan.
+
+``create_app(settings)`` builds the database engine at once (so the app can
+serve requests under any ASGI client); the lifespan upgrades the schema,
+re-queues jobs a crash left ``running``, clears half-received uploads, and
+starts the worker pool and the job dispatcher.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
+from sqlalchemy import text
+from sqlalchemy.exc import IntegrityError, OperationalError
+
+from app.auth import router as auth_router
+from app.db import make_engine, make_sessionmaker, session_scope
+from app.designs.router import router as designs_router
+from app.errors import ServiceError
+from app.jobs import service as jobs_service
+from app.jobs.router import router as jobs_router
+from app.lots.router import router as lots_router
+from app.recordings.router import router as recordings_router
+from app.recordings.store import BlobStore
+from app.settings import Settings, get_settings
+
+log = logging.getLogger("bearing_screen")
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _location(loc: tuple | list) -> str:
+    parts = [str(p) for p in loc]
+    if parts and parts[0] in ("body", "query", "path", "header", "cookie"):
+        where, rest = parts[0], parts[1:]
+        name = ".".join(rest) if rest else "(the whole body)"
+        return f"{name} ({where})"
+    return ".".join(parts)
+
+
+def validation_detail(exc: RequestValidationError) -> str:
+    """One readable sentence per problem, each naming the field and what it needs."""
+    messages = []
+    for err in exc.errors():
+        where = _location(err.get("loc", ()))
+        msg = err.get("msg", "invalid")
+        if err.get("type") == "missing":
+            msg = "is required"
+        elif err.get("type") == "extra_forbidden":
+            msg = "is not a known field; remove it (see /docs for the fields)"
+        elif "input" in err and err.get("type") != "json_invalid":
+            shown = repr(err["input"])
+            msg = f"{msg} (got {shown[:60]})"
+        messages.append(f"{where}: {msg}")
+    return "; ".join(messages) or "the request is not valid"
+
+
+def _install_handlers(app: FastAPI) -> None:
+    @app.exception_handler(ServiceError)
+    async def _service_error(_request: Request, exc: ServiceError) -> JSONResponse:
+        return JSONResponse({"detail": exc.detail}, status_code=exc.status_code)
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation_error(_request: Request, exc: RequestValidationError) -> JSONResponse:
+        # FastAPI's default is a list of dicts; rigs and people read one string.
+        errors = [
+            {k: v for k, v in e.items() if k in ("loc", "msg", "type")} for e in exc.errors()
+        ]
+        return JSONResponse({"detail": validation_detail(exc), "errors": errors}, status_code=422)
+
+    @app.exception_handler(IntegrityError)
+    async def _integrity(_request: Request, exc: IntegrityError) -> JSONResponse:
+        # A unique key taken by a concurrent request between our check and our insert.
+        return JSONResponse(
+            {"detail": f"conflict with a concurrent change ({exc.orig}); send the request again"},
+            status_code=409,
+        )
+
+    @app.exception_handler(OperationalError)
+    async def _operational(_request: Request, exc: OperationalError) -> JSONResponse:
+        log.error("database error: %s", exc)
+        return JSONResponse(
+            {"detail": "the database is busy or unavailable; retry in a few seconds"},
+            status_code=503,
+            headers={"Retry-After": "2"},
+        )
+
+
+def _optional_router(app: FastAPI, module: str) -> None:
+    """Routers of parts built separately (pages, reports) are included once they exist."""
+    try:
+        if importlib.util.find_spec(module) is None:
+            return
+    except ModuleNotFoundError:  # the parent package is not there yet
+        return
+    mod = importlib.import_module(module)
+    router = getattr(mod, "router", None)
+    if router is not None:
+        app.include_router(router)
+
+
+def create_app(settings: Settings | None = None, *, migrate: bool = True, start_workers: bool = True) -> FastAPI:
+    """The application for ``settings`` (default: from the environment)."""
+    settings = settings or get_settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        from app.jobs.pool import Dispatcher, ExecutorHolder
+
+        if migrate:
+            from app.migrate import upgrade
+
+            upgrade(settings.resolved_database_url)
+        removed = app.state.blob_store.clear_temp()
+        if removed:
+            log.warning("removed %d half-received upload(s) left by a previous run", removed)
+        with session_scope(app.state.sessionmaker) as session:
+            requeued = jobs_service.recover(session, max_attempts=settings.job_attempts)
+        if requeued:
+            log.warning("re-queued jobs left running by a previous run: %s", requeued)
+        holder = dispatcher = None
+        if start_workers:
+            holder = ExecutorHolder(settings)
+            dispatcher = Dispatcher(app.state.sessionmaker, settings, holder)
+            app.state.executor = holder
+            app.state.dispatcher = dispatcher
+            dispatcher.start()
+        try:
+            yield
+        finally:
+            if dispatcher is not None:
+                dispatcher.stop()
+            if holder is not None:
+                holder.shutdown()
+            app.state.dispatcher = None
+            app.state.engine.dispose()
+
+    app = FastAPI(
+        title="bearing-screen",
+        version="0.1.0",
+        description=(
+            "Screens lots of small ball bearings for an under-lubricated condition "
+            "(model-based speed-shift method). Authenticate with `Authorization: Bearer <token>` "
+            "(`bearing-screen token create --role rig --name NAME`)."
+        ),
+        lifespan=lifespan,
+    )
+    engine = make_engine(settings.resolved_database_url)
+    app.state.settings = settings
+    app.state.engine = engine
+    app.state.sessionmaker = make_sessionmaker(engine)
+    app.state.blob_store = BlobStore(settings.resolved_data_dir)
+    app.state.dispatcher = None
+    _install_handlers(app)
+
+    @app.get("/healthz", tags=["health"])
+    @app.get("/api/v1/healthz", tags=["health"], include_in_schema=False)
+    def healthz() -> dict[str, str]:
+        """200 when the database answers (no token needed)."""
+        with session_scope(app.state.sessionmaker, read_only=True) as session:
+            session.execute(text("SELECT 1"))
+        return {"status": "ok"}
+
+    app.include_router(auth_router.pages)
+    app.include_router(auth_router.api)
+    app.include_router(lots_router)
+    app.include_router(recordings_router)
+    app.include_router(designs_router)
+    app.include_router(jobs_router)
+    for module in ("app.reports.router", "app.pages.router"):
+        _optional_router(app, module)
+    static = ROOT / "static"
+    if static.is_dir():
+        app.mount("/static", StaticFiles(directory=static), name="static")
+    return app

@@ -1,0 +1,247 @@
+"""Routes that receive recordings (one file, or a lot zip) and hand raw bytes back.
+
+The body is streamed to disk (``store.receive_upload``), parsed and measured
+in a worker thread, and only then is a short write transaction opened: a
+slow client never holds the database's write lock.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Header, Query, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import FileResponse, JSONResponse
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.auth.deps import Reader, RigWriter
+from app.db import SessionDep, session_scope
+from app.errors import Invalid, NotFound
+from app.jobs.schemas import JobOut
+from app.jobs.service import create_job
+from app.lots.service import get_bearing, get_lot
+from app.models import Bearing, Blob, Job, Lot, Recording
+from app.recordings import service
+from app.recordings.schemas import RecordingOut
+from app.recordings.store import BlobStore, Upload, receive_upload
+
+router = APIRouter(prefix="/api/v1", tags=["recordings"])
+
+BODY_DOC = {
+    "requestBody": {
+        "description": (
+            "The recording: the raw body with its Content-Type (text/csv, audio/wav, "
+            "application/x-npy, application/octet-stream = float32 LE, application/x-tdms, "
+            "application/x-matlab-data), or multipart/form-data with the file in the part `file`."
+        ),
+        "required": True,
+        "content": {
+            ct: {"schema": {"type": "string", "format": "binary"}}
+            for ct in (*service.RAW_CONTENT_TYPES,)
+        }
+        | {
+            "multipart/form-data": {
+                "schema": {
+                    "type": "object",
+                    "properties": {"file": {"type": "string", "format": "binary"}},
+                    "required": ["file"],
+                }
+            }
+        },
+    }
+}
+ZIP_DOC = {
+    "requestBody": {
+        "description": "A lot zip (manifest.csv + recordings): raw application/zip, or multipart `file`.",
+        "required": True,
+        "content": {
+            "application/zip": {"schema": {"type": "string", "format": "binary"}},
+            "multipart/form-data": {
+                "schema": {
+                    "type": "object",
+                    "properties": {"file": {"type": "string", "format": "binary"}},
+                    "required": ["file"],
+                }
+            },
+        },
+    }
+}
+ERRORS: dict[int | str, dict[str, Any]] = {
+    401: {"description": "no or bad credentials"},
+    403: {"description": "the caller's role may not do this"},
+    404: {"description": "unknown lot or bearing"},
+    409: {"description": "Idempotency-Key reused for another request"},
+    413: {"description": "body over BEARING_SCREEN_MAX_UPLOAD_MB"},
+    415: {"description": "unsupported Content-Type"},
+    422: {"description": "bad parameter or unreadable file; `detail` says which and why"},
+}
+
+
+def _store(request: Request) -> BlobStore:
+    return request.app.state.blob_store
+
+
+def _check_target(request: Request, code: str, serial: str | None) -> None:
+    # A read-only look before the body is read: a wrong URL fails fast (404)
+    # without streaming megabytes; the write transaction checks again.
+    with session_scope(request.app.state.sessionmaker, read_only=True) as session:
+        if serial is None:
+            get_lot(session, code)
+        else:
+            get_bearing(session, code, serial)
+
+
+@router.post(
+    "/lots/{code}/bearings/{serial}/recordings",
+    status_code=201,
+    response_model=RecordingOut,
+    responses={**ERRORS, 200: {"model": RecordingOut, "description": "the same bytes were stored already"}},
+    openapi_extra=BODY_DOC,
+)
+async def post_recording(
+    code: str,
+    serial: str,
+    request: Request,
+    session: SessionDep,
+    principal: RigWriter,
+    speed_rpm: Annotated[float, Query(gt=0, le=100_000, description="speed set point [rpm]")],
+    sample_rate_hz: Annotated[
+        float | None, Query(gt=0, le=10_000_000, description="[Hz]; needed when the file has none")
+    ] = None,
+    units: Annotated[str, Query(pattern=r"^(m/s\^2|m/s2|g)$", description="m/s^2 or g")] = "m/s^2",
+    repeat: Annotated[int | None, Query(ge=1, description="1, 2 ...; default: the next one")] = None,
+    measured_speed_rpm: Annotated[float | None, Query(gt=0, le=100_000)] = None,
+    axis: Annotated[str | None, Query(max_length=20)] = None,
+    rig: Annotated[str | None, Query(max_length=100)] = None,
+    operator: Annotated[str | None, Query(max_length=100)] = None,
+    measured_at: Annotated[dt.datetime | None, Query(description="ISO 8601")] = None,
+    variable: Annotated[str | None, Query(max_length=100, description=".mat variable / TDMS channel")] = None,
+    idempotency_key: Annotated[str | None, Header(max_length=200)] = None,
+) -> JSONResponse:
+    """One recording of one bearing at one speed: 201 with its id, sha256 and rms; 200 with the
+    existing id when the same bytes were posted for this bearing and speed before."""
+    settings = request.app.state.settings
+    store = _store(request)
+    await run_in_threadpool(_check_target, request, code, serial)
+    upload = await receive_upload(request, store, settings.max_upload_bytes)
+    try:
+        service.check_content_type(upload.content_type, upload.filename)
+        analysis = await run_in_threadpool(
+            service.analyse, upload.path, filename=upload.filename, content_type=upload.content_type,
+            sample_rate_hz=sample_rate_hz, units=units, variable=variable,
+        )
+        meta = service.RecordingMeta(
+            speed_rpm=speed_rpm, units=units, repeat=repeat, measured_speed_rpm=measured_speed_rpm,
+            axis=axis, rig=rig, operator=operator, measured_at=measured_at, filename=upload.filename,
+        )
+        status, body = await run_in_threadpool(
+            _store_and_commit, request, session, upload, analysis, code, serial, meta,
+            principal.actor, idempotency_key,
+        )
+    except BaseException:
+        upload.discard()
+        raise
+    return JSONResponse(body, status_code=status)
+
+
+def _store_and_commit(
+    request: Request,
+    session: Session,
+    upload: Upload,
+    analysis: service.Analysis,
+    code: str,
+    serial: str,
+    meta: service.RecordingMeta,
+    actor: str,
+    key: str | None,
+) -> tuple[int, dict[str, Any]]:
+    """Write the rows and commit here, so a 201 is only sent for a committed row."""
+    store = _store(request)
+    try:
+        result = service.store_recording(
+            session, store, upload, analysis, lot_code=code, serial=serial, meta=meta,
+            actor=actor, idempotency_key=key, request_path=request.url.path,
+        )
+        session.commit()
+    except BaseException:
+        session.rollback()
+        # No row, no file: a raw file placed by this request goes again.
+        service.discard_new_blob(request.app.state.sessionmaker, store, upload.sha256)
+        raise
+    return result
+
+
+@router.post(
+    "/lots/{code}/uploads",
+    status_code=202,
+    response_model=JobOut,
+    responses=ERRORS,
+    openapi_extra=ZIP_DOC,
+)
+async def post_lot_zip(code: str, request: Request, session: SessionDep, principal: RigWriter) -> JSONResponse:
+    """A lot zip (manifest.csv + recordings): checked at once (422 for a missing manifest, a
+    missing file, a ``..`` path), then ingested by a job that creates missing bearings."""
+    settings = request.app.state.settings
+    store = _store(request)
+    await run_in_threadpool(_check_target, request, code, None)
+    upload = await receive_upload(request, store, settings.max_upload_bytes)
+    try:
+        if upload.size == 0:
+            raise Invalid("file: the body is empty (0 bytes); send the lot's .zip as the body")
+        summary = await run_in_threadpool(service.check_lot_zip, upload.path)
+        job = await run_in_threadpool(
+            _queue_zip_job, session, store, upload, code, principal.actor, summary
+        )
+    except BaseException:
+        upload.discard()
+        raise
+    dispatcher = getattr(request.app.state, "dispatcher", None)
+    if dispatcher is not None:
+        dispatcher.wake()
+    return JSONResponse(JobOut.of(job).model_dump(mode="json"), status_code=202)
+
+
+def _queue_zip_job(
+    session: Session, store: BlobStore, upload: Upload, code: str, actor: str, summary: dict[str, Any]
+) -> Job:
+    """Keep the zip as a blob and queue its ingest; committed before the 202 goes out."""
+    lot = get_lot(session, code)
+    store.put_file(upload.path, upload.sha256)
+    if session.get(Blob, upload.sha256) is None:
+        session.add(Blob(sha256=upload.sha256, size_bytes=upload.size, path=store.relative_path(upload.sha256)))
+    job = create_job(
+        session, "ingest_zip",
+        {"lot": code, "zip_sha256": upload.sha256, "recordings": summary["recordings"],
+         "warnings": summary["warnings"], "filename": upload.filename},
+        actor=actor, lot_id=lot.id,
+    )
+    session.commit()  # committed before the dispatcher is woken and before the 202
+    return job
+
+
+@router.get("/recordings/{recording_id}", response_model=RecordingOut, responses=ERRORS)
+def get_recording(recording_id: int, session: SessionDep, principal: Reader) -> dict[str, Any]:
+    """One recording's metadata and features."""
+    row = session.execute(
+        select(Recording, Bearing.serial, Lot.code).join(Bearing).join(Lot).where(Recording.id == recording_id)
+    ).first()
+    if row is None:
+        raise NotFound(f"recording {recording_id} does not exist")
+    rec, serial, code = row
+    return service.recording_json(rec, lot_code=code, serial=serial)
+
+
+@router.get("/recordings/{recording_id}/raw", responses=ERRORS)
+def get_raw(recording_id: int, request: Request, session: SessionDep, principal: Reader) -> FileResponse:
+    """The raw bytes exactly as uploaded."""
+    rec = session.get(Recording, recording_id)
+    if rec is None:
+        raise NotFound(f"recording {recording_id} does not exist")
+    return FileResponse(
+        _store(request).path(rec.sha256),
+        media_type="application/octet-stream",
+        filename=rec.filename or f"recording-{rec.id}.bin",
+    )
+

@@ -1,0 +1,441 @@
+"""Recordings: parse and measure at ingest, store the raw bytes once, deduplicate.
+
+Plain functions shared by the routers, the job worker (zip ingest) and the
+CLI. Parsing is ``app.recordings.parsers`` (the same code as the offline
+``bearing-screen screen``); features are ``engine.signals.recording_features``,
+computed once, here, and stored with the row.
+"""
+
+from __future__ import annotations
+
+import math
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app import audit
+from app.errors import Conflict, Invalid, UnsupportedMediaType
+from app.lots.service import get_bearing, get_lot
+from app.models import Bearing, Blob, IdempotencyKey, Lot, Recording
+from app.recordings import parsers
+from app.recordings.store import BlobStore, Upload
+
+RAW_CONTENT_TYPES = tuple(parsers.CONTENT_TYPES)
+MAX_SPEED_RPM = 100_000.0
+BATCH = 25
+"""Zip entries written per transaction (short transactions leave room for rig uploads)."""
+
+
+def finite_json(value: Any) -> Any:
+    """JSON-safe copy: NaN and infinities become None (JSON has neither)."""
+    if isinstance(value, dict):
+        return {str(k): finite_json(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite_json(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+@dataclass(frozen=True)
+class Analysis:
+    """What ingest learns from a recording's bytes."""
+
+    features: dict[str, Any]
+    n_samples: int
+    sample_rate_hz: float
+    source_format: str
+
+    @property
+    def rms_m_s2(self) -> float:
+        """The rms [m/s^2] (mean removed), the screening's input."""
+        return float(self.features["rms_m_s2"])
+
+
+def features_of(samples_m_s2: np.ndarray, sample_rate_hz: float) -> dict[str, Any]:
+    """The ingest features (``engine.signals.recording_features``), JSON-safe."""
+    from engine.signals import recording_features
+
+    return finite_json(recording_features(samples_m_s2, sample_rate_hz))
+
+
+def check_content_type(content_type: str | None, filename: str | None) -> None:
+    """415 for a raw body whose Content-Type no parser reads (multipart uses the file name)."""
+    ct = (content_type or "").split(";")[0].strip().lower()
+    if filename is None and ct not in parsers.CONTENT_TYPES:
+        raise UnsupportedMediaType(
+            f"Content-Type {ct or '(none)'!r} is not a recording format; send the raw body with "
+            f"one of {', '.join(RAW_CONTENT_TYPES)}, or multipart/form-data with the file in "
+            "the part named 'file'"
+        )
+
+
+def analyse(
+    path: Path,
+    *,
+    filename: str | None,
+    content_type: str | None,
+    sample_rate_hz: float | None,
+    units: str,
+    variable: str | None = None,
+) -> Analysis:
+    """Parse a received file and compute its features (422/415 with the parser's message)."""
+    data = path.read_bytes()
+    if not data:
+        raise Invalid(
+            "file: the body is empty (0 bytes); send the recording's bytes as the body, or "
+            "as the multipart part named 'file'"
+        )
+    ct = (content_type or "").split(";")[0].strip().lower()
+    if filename and ct in ("", "application/octet-stream", "text/plain"):
+        ct = ""  # browsers label unknown files octet-stream: let the extension decide
+    try:
+        parsed = parsers.parse_recording(
+            data,
+            filename=filename,
+            content_type=ct or None,
+            sample_rate_hz=sample_rate_hz,
+            units=units,
+            variable=variable,
+        )
+    except parsers.RecordingError as exc:
+        if exc.field == "content_type":
+            raise UnsupportedMediaType(f"content_type: {exc.message}") from None
+        raise Invalid(f"{exc.field or 'file'}: {exc.message}") from None
+    return Analysis(
+        features=features_of(parsed.samples_m_s2, parsed.sample_rate_hz),
+        n_samples=int(parsed.samples_m_s2.size),
+        sample_rate_hz=float(parsed.sample_rate_hz),
+        source_format=parsed.source_format,
+    )
+
+
+def check_speed(speed_rpm: float, field: str = "speed_rpm") -> float:
+    """The speed set point must be in (0, 100000] rpm."""
+    if not (math.isfinite(speed_rpm) and 0 < speed_rpm <= MAX_SPEED_RPM):
+        raise Invalid(f"{field}: {speed_rpm:g} rpm is outside (0, {MAX_SPEED_RPM:g}] rpm; give the shaft speed in rpm")
+    return speed_rpm
+
+
+def recording_json(rec: Recording, *, lot_code: str, serial: str) -> dict[str, Any]:
+    """The API view of a recording."""
+    return {
+        "id": rec.id,
+        "lot": lot_code,
+        "serial": serial,
+        "speed_rpm": rec.speed_rpm,
+        "measured_speed_rpm": rec.measured_speed_rpm,
+        "repeat": rec.repeat,
+        "sample_rate_hz": rec.sample_rate_hz,
+        "units": rec.units,
+        "axis": rec.axis,
+        "rig": rec.rig,
+        "operator": rec.operator,
+        "measured_at": rec.measured_at.isoformat() if rec.measured_at else None,
+        "sha256": rec.sha256,
+        "filename": rec.filename,
+        "source_format": rec.source_format,
+        "n_samples": rec.n_samples,
+        "rms_m_s2": rec.rms_m_s2,
+        "features": rec.features_json,
+        "created_at": rec.created_at.isoformat(),
+        "created_by": rec.created_by,
+    }
+
+
+def _ensure_blob(session: Session, store: BlobStore, sha256: str, size: int) -> None:
+    if session.get(Blob, sha256) is None:
+        session.add(Blob(sha256=sha256, size_bytes=size, path=store.relative_path(sha256)))
+        session.flush()  # before the row that refers to it (foreign keys are checked at once)
+
+
+def _next_repeat(session: Session, bearing_id: int, speed_rpm: float) -> int:
+    rows = session.scalars(
+        select(Recording.repeat).where(Recording.bearing_id == bearing_id, Recording.speed_rpm == speed_rpm)
+    )
+    return max((r or 0 for r in rows), default=0) + 1
+
+
+def replay_idempotent(
+    session: Session, actor: str, key: str | None, method: str, path: str
+) -> tuple[int, dict[str, Any]] | None:
+    """The stored answer to an earlier request with this ``Idempotency-Key``, if any."""
+    if not key:
+        return None
+    row = session.get(IdempotencyKey, (actor, key))
+    if row is None:
+        return None
+    if (row.method, row.path) != (method, path):
+        raise Conflict(
+            f"Idempotency-Key {key!r} was already used for {row.method} {row.path}; "
+            "use a new key for each distinct request"
+        )
+    return row.status_code, row.response_json
+
+
+def remember_idempotent(
+    session: Session, actor: str, key: str | None, method: str, path: str, status: int, body: dict[str, Any]
+) -> None:
+    """Keep the answer so that a retry with the same key gets it again."""
+    if key:
+        session.add(
+            IdempotencyKey(actor=actor, key=key, method=method, path=path, status_code=status, response_json=body)
+        )
+
+
+@dataclass(frozen=True)
+class RecordingMeta:
+    """What the client says about a recording (query parameters or manifest columns)."""
+
+    speed_rpm: float
+    units: str = "m/s^2"
+    repeat: int | None = None
+    measured_speed_rpm: float | None = None
+    axis: str | None = None
+    rig: str | None = None
+    operator: str | None = None
+    measured_at: Any = None
+    filename: str | None = None
+
+
+def store_recording(
+    session: Session,
+    store: BlobStore,
+    upload: Upload,
+    analysis: Analysis,
+    *,
+    lot_code: str,
+    serial: str,
+    meta: RecordingMeta,
+    actor: str,
+    idempotency_key: str | None = None,
+    request_path: str = "",
+) -> tuple[int, dict[str, Any]]:
+    """Store one analysed upload: (201, recording), or (200, the existing one) for the same
+    bytes at the same bearing and speed, or the replay of an ``Idempotency-Key``.
+
+    The raw file is moved into the store before the row is written; if the
+    transaction then fails, :func:`discard_new_blob` removes it again.
+    """
+    replay = replay_idempotent(session, actor, idempotency_key, "POST", request_path)
+    if replay is not None:
+        upload.discard()
+        return replay
+    bearing = get_bearing(session, lot_code, serial)
+    existing = session.scalar(
+        select(Recording).where(
+            Recording.bearing_id == bearing.id,
+            Recording.speed_rpm == meta.speed_rpm,
+            Recording.sha256 == upload.sha256,
+        )
+    )
+    if existing is not None:
+        upload.discard()
+        body = recording_json(existing, lot_code=lot_code, serial=serial) | {"duplicate": True}
+        remember_idempotent(session, actor, idempotency_key, "POST", request_path, 200, body)
+        return 200, body
+    store.put_file(upload.path, upload.sha256)
+    _ensure_blob(session, store, upload.sha256, upload.size)
+    rec = Recording(
+        bearing_id=bearing.id,
+        speed_rpm=meta.speed_rpm,
+        measured_speed_rpm=meta.measured_speed_rpm,
+        repeat=meta.repeat or _next_repeat(session, bearing.id, meta.speed_rpm),
+        sample_rate_hz=analysis.sample_rate_hz,
+        units=meta.units,
+        axis=meta.axis,
+        rig=meta.rig,
+        operator=meta.operator,
+        measured_at=meta.measured_at,
+        sha256=upload.sha256,
+        filename=meta.filename or upload.filename,
+        source_format=analysis.source_format,
+        n_samples=analysis.n_samples,
+        rms_m_s2=analysis.rms_m_s2,
+        features_json=analysis.features,
+        created_by=actor,
+    )
+    session.add(rec)
+    session.flush()
+    audit.record(
+        session, actor, "recording.create", f"lot:{lot_code}/bearing:{serial}/recording:{rec.id}",
+        sha256=upload.sha256, speed_rpm=meta.speed_rpm,
+    )
+    body = recording_json(rec, lot_code=lot_code, serial=serial) | {"duplicate": False}
+    remember_idempotent(session, actor, idempotency_key, "POST", request_path, 201, body)
+    return 201, body
+
+
+def discard_new_blob(session_factory: Any, store: BlobStore, sha256: str) -> None:
+    """After a rolled-back ingest: remove the raw file unless a committed row refers to it."""
+    from app.db import session_scope
+
+    with session_scope(session_factory, read_only=True) as session:
+        referenced = session.get(Blob, sha256) is not None
+    if not referenced:
+        store.remove_new(sha256)
+
+
+def list_recordings(session: Session, lot_code: str, serial: str) -> list[dict[str, Any]]:
+    """Every recording of a bearing, by speed then repeat."""
+    bearing = get_bearing(session, lot_code, serial)
+    rows = session.scalars(
+        select(Recording).where(Recording.bearing_id == bearing.id).order_by(Recording.speed_rpm, Recording.repeat)
+    )
+    return [recording_json(r, lot_code=lot_code, serial=serial) for r in rows]
+
+
+# --- lot zips ------------------------------------------------------------------------
+
+
+def check_lot_zip(path: Path) -> dict[str, Any]:
+    """Refuse a zip that cannot be ingested as a whole, before any job or row exists.
+
+    Not a zip, no manifest, a manifest line naming a missing file, an entry
+    whose path leaves the lot (``..``): 422 listing every problem (file,
+    manifest line, column). Unknown columns are only warnings. Problems inside
+    a recording's bytes are found by the job, which ingests the others.
+    """
+    try:
+        zf = zipfile.ZipFile(path)
+    except (zipfile.BadZipFile, OSError) as exc:
+        raise Invalid(
+            f"file: the body is not a zip file ({exc}); zip the folder holding manifest.csv "
+            "and the recordings, and send the .zip as application/zip"
+        ) from None
+    with zf:
+        try:
+            rows, errors = parsers.read_lot_manifest(zf)
+        except parsers.LotZipError as exc:
+            where = ", ".join(
+                p for p in (exc.file, f"line {exc.row}" if exc.row else None,
+                            f"column {exc.column}" if exc.column else None) if p
+            )
+            raise Invalid(f"{where or 'zip'}: {exc.message}") from None
+    warnings = [e for e in errors if e.message.startswith("Unknown column")]
+    fatal = [e for e in errors if e not in warnings]
+    if fatal:
+        shown = "; ".join(str(e) for e in fatal[:20])
+        more = f" (and {len(fatal) - 20} more)" if len(fatal) > 20 else ""
+        raise Invalid(
+            f"the lot zip has {len(fatal)} problem(s), nothing was stored: {shown}{more}. "
+            "Fix manifest.csv or the zip and upload it again"
+        )
+    if not rows:
+        raise Invalid("manifest.csv: it lists no recordings; add one line per recording")
+    return {"recordings": len(rows), "warnings": [str(w) for w in warnings]}
+
+
+def _get_or_create_bearing(
+    session: Session, lot: Lot, serial: str, role: str, grease: float | None, actor: str
+) -> tuple[Bearing, bool]:
+    bearing = session.scalar(select(Bearing).where(Bearing.lot_id == lot.id, Bearing.serial == serial))
+    if bearing is not None:
+        return bearing, False
+    bearing = Bearing(lot_id=lot.id, serial=serial, role=role, grease_fraction=grease, created_by=actor)
+    session.add(bearing)
+    session.flush()
+    audit.record(session, actor, "bearing.create", f"lot:{lot.code}/bearing:{serial}", role=role, source="zip")
+    return bearing, True
+
+
+def ingest_zip_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
+    """Job ``ingest_zip``: every recording of a stored lot zip, in short transactions.
+
+    Idempotent (a re-run after a crash skips what is stored already): rows are
+    deduplicated by bearing, speed and sha256. Returns counts and the list of
+    recordings refused, each with its file, manifest line, column and reason.
+    """
+    from app.db import session_scope
+
+    store = BlobStore(ctx.data_dir)
+    zip_path = store.path(payload["zip_sha256"])
+    lot_code = payload["lot"]
+    with zipfile.ZipFile(zip_path) as zf:
+        total = max(1, len(parsers.read_lot_manifest(zf)[0]))
+    created = duplicates = bearings_created = 0
+    errors: list[dict[str, Any]] = []
+    batch: list[tuple[Any, Analysis, str, bool]] = []
+
+    def flush() -> None:
+        nonlocal created, duplicates, bearings_created
+        if not batch:
+            return
+        with session_scope(ctx.factory) as session:
+            lot = get_lot(session, lot_code)
+            for entry, analysis, sha, _new in batch:
+                bearing, made = _get_or_create_bearing(
+                    session, lot, entry.serial, entry.role, entry.grease_fraction, ctx.actor
+                )
+                bearings_created += made
+                if bearing.role != entry.role:
+                    errors.append({
+                        "file": entry.file, "row": entry.row, "column": "role",
+                        "message": f"bearing {entry.serial} is a {bearing.role} bearing in this lot, "
+                        f"the manifest says {entry.role}; the recording was stored, the role kept",
+                    })
+                dup = session.scalar(
+                    select(Recording.id).where(
+                        Recording.bearing_id == bearing.id,
+                        Recording.speed_rpm == entry.speed_rpm,
+                        Recording.sha256 == sha,
+                    )
+                )
+                if dup is not None:
+                    duplicates += 1
+                    continue
+                _ensure_blob(session, store, sha, len(entry.data))
+                session.add(Recording(
+                    bearing_id=bearing.id,
+                    speed_rpm=entry.speed_rpm,
+                    repeat=entry.repeat,
+                    sample_rate_hz=analysis.sample_rate_hz,
+                    units=entry.units,
+                    sha256=sha,
+                    filename=entry.file,
+                    source_format=analysis.source_format,
+                    n_samples=analysis.n_samples,
+                    rms_m_s2=analysis.rms_m_s2,
+                    features_json=analysis.features,
+                    created_by=ctx.actor,
+                ))
+                created += 1
+            audit.record(session, ctx.actor, "recording.create_batch", f"lot:{lot_code}",
+                         job_id=ctx.job_id, count=len(batch))
+        batch.clear()
+
+    done = 0
+    for item in parsers.iter_lot_zip(zip_path):
+        if isinstance(item, parsers.LotError):
+            if not item.message.startswith("Unknown column"):  # a warning, not a refusal
+                errors.append({"file": item.file, "row": item.row, "column": item.column, "message": item.message})
+                done += 1
+            continue
+        analysis = Analysis(
+            features=features_of(item.samples_m_s2, item.sample_rate_hz),
+            n_samples=int(item.samples_m_s2.size),
+            sample_rate_hz=float(item.sample_rate_hz),
+            source_format=item.source_format,
+        )
+        sha, new = store.put_bytes(item.data)
+        batch.append((item, analysis, sha, new))
+        done += 1
+        if len(batch) >= BATCH:
+            flush()
+        ctx.progress(min(done / total, 0.99))
+    flush()
+    return {
+        "lot": lot_code,
+        "recordings_created": created,
+        "duplicates": duplicates,
+        "bearings_created": bearings_created,
+        "refused": len(errors),
+        "errors": errors,
+    }

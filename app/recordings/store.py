@@ -1,0 +1,280 @@
+"""Raw files by sha256 under the data directory, and the streaming upload receiver.
+
+Layout: ``<data dir>/raw/ab/cd/<sha256>`` (read-only once written) and
+``<data dir>/tmp/`` for bodies being received. A file is written to a temp
+file, fsync'd, then renamed into place (atomic on POSIX), and the directory
+fsync'd: a crash leaves either no file or the whole file, never part of one.
+Bytes are never altered after that; the same bytes are stored once.
+
+The receiver reads ``request.stream()`` chunk by chunk, hashing and writing to
+a temp file as it goes, and stops with 413 at the size limit: a body is
+never held in memory whole, and Starlette's form parser (which sets no limit
+on a file part) is not used for uploads. It reads a raw body or
+``multipart/form-data`` with one file part named ``file``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+import secrets
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from fastapi import Request
+from python_multipart.multipart import MultipartParser, parse_options_header
+
+from app.errors import Invalid, TooLarge
+
+CHUNK_FSYNC = True
+MAX_FORM_FIELD = 64 * 1024
+
+
+@dataclass
+class Upload:
+    """A body received to a temp file: its path, size, sha256, and what the client said it is."""
+
+    path: Path
+    size: int
+    sha256: str
+    filename: str | None = None
+    content_type: str | None = None
+    fields: dict[str, str] = field(default_factory=dict)
+
+    def discard(self) -> None:
+        """Remove the temp file (after an error, or once its bytes are stored)."""
+        with contextlib.suppress(FileNotFoundError):
+            self.path.unlink()
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+class BlobStore:
+    """Content-addressed raw files: ``put`` once, read forever."""
+
+    def __init__(self, data_dir: Path) -> None:
+        self.root = Path(data_dir)
+        self.raw = self.root / "raw"
+        self.tmp = self.root / "tmp"
+        self.raw.mkdir(parents=True, exist_ok=True)
+        self.tmp.mkdir(parents=True, exist_ok=True)
+
+    def relative_path(self, sha256: str) -> str:
+        """Where a blob lives, relative to the data dir (stored in the ``blobs`` row)."""
+        return f"raw/{sha256[:2]}/{sha256[2:4]}/{sha256}"
+
+    def path(self, sha256: str) -> Path:
+        """The absolute path of a blob."""
+        return self.root / self.relative_path(sha256)
+
+    def temp_path(self, suffix: str = "") -> Path:
+        """A fresh temp file name on the same file system as the blobs (rename is atomic)."""
+        return self.tmp / f"{int(time.time())}-{secrets.token_hex(8)}{suffix}"
+
+    def exists(self, sha256: str) -> bool:
+        """Whether the bytes are on disk already."""
+        return self.path(sha256).exists()
+
+    def put_file(self, temp: Path, sha256: str) -> bool:
+        """Move a fsync'd temp file into place; True if it was new, False if already stored
+        (then the temp file is removed and the stored one left untouched)."""
+        final = self.path(sha256)
+        if final.exists():
+            temp.unlink(missing_ok=True)
+            return False
+        final.parent.mkdir(parents=True, exist_ok=True)
+        os.chmod(temp, 0o444)
+        os.replace(temp, final)
+        _fsync_dir(final.parent)
+        return True
+
+    def put_bytes(self, data: bytes) -> tuple[str, bool]:
+        """Store bytes (temp file, fsync, rename); returns (sha256, newly stored)."""
+        sha = hashlib.sha256(data).hexdigest()
+        if self.exists(sha):
+            return sha, False
+        temp = self.temp_path()
+        with open(temp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        return sha, self.put_file(temp, sha)
+
+    def read(self, sha256: str) -> bytes:
+        """The stored bytes."""
+        return self.path(sha256).read_bytes()
+
+    def remove_new(self, sha256: str) -> None:
+        """Undo a :meth:`put_file` whose database row was rolled back (no row: no file)."""
+        path = self.path(sha256)
+        with contextlib.suppress(FileNotFoundError):
+            os.chmod(path, 0o644)
+            path.unlink()
+
+    def clear_temp(self, older_than_s: float = 0.0) -> int:
+        """Remove temp files (at start-up: bodies cut off by a crash); returns how many."""
+        now = time.time()
+        removed = 0
+        for path in self.tmp.iterdir():
+            if now - path.stat().st_mtime >= older_than_s:
+                path.unlink(missing_ok=True)
+                removed += 1
+        return removed
+
+
+def _limit_error(limit: int, received: int | None = None) -> TooLarge:
+    got = f"the body is {received / 1e6:.1f} MB, " if received else "the body is "
+    return TooLarge(
+        f"{got}over the upload limit of {limit / 1e6:g} MB (BEARING_SCREEN_MAX_UPLOAD_MB); "
+        "send a smaller file (split a lot into several zips) or ask the administrator "
+        "to raise the limit"
+    )
+
+
+class _MultipartSink:
+    """python-multipart callbacks that write the ``file`` part to a temp file."""
+
+    def __init__(self, out, hasher) -> None:  # type: ignore[no-untyped-def]
+        self.out = out
+        self.hasher = hasher
+        self.size = 0
+        self.filename: str | None = None
+        self.content_type: str | None = None
+        self.fields: dict[str, str] = {}
+        self._files = 0
+        self._header_name = b""
+        self._header_value = b""
+        self._headers: dict[bytes, bytes] = {}
+        self._name: str | None = None
+        self._is_file = False
+        self._buffer = bytearray()
+
+    def on_part_begin(self) -> None:
+        self._headers, self._name, self._is_file, self._buffer = {}, None, False, bytearray()
+
+    def on_header_field(self, data: bytes, start: int, end: int) -> None:
+        self._header_name += data[start:end]
+
+    def on_header_value(self, data: bytes, start: int, end: int) -> None:
+        self._header_value += data[start:end]
+
+    def on_header_end(self) -> None:
+        self._headers[self._header_name.lower()] = self._header_value
+        self._header_name, self._header_value = b"", b""
+
+    def on_headers_finished(self) -> None:
+        _, options = parse_options_header(self._headers.get(b"content-disposition", b""))
+        name = options.get(b"name")
+        self._name = name.decode("utf-8", "replace") if name else None
+        if b"filename" in options:
+            if self._name != "file":
+                raise Invalid(
+                    f"multipart: the file part is named {self._name!r}; name it 'file' "
+                    "(e.g. curl -F file=@recording.csv)"
+                )
+            self._files += 1
+            if self._files > 1:
+                raise Invalid("multipart: send one file per request, in the part named 'file'")
+            self._is_file = True
+            self.filename = options[b"filename"].decode("utf-8", "replace") or None
+            ctype = self._headers.get(b"content-type")
+            self.content_type = ctype.decode("latin-1").strip() if ctype else None
+
+    def on_part_data(self, data: bytes, start: int, end: int) -> None:
+        chunk = data[start:end]
+        if self._is_file:
+            self.out.write(chunk)
+            self.hasher.update(chunk)
+            self.size += len(chunk)
+        else:
+            self._buffer.extend(chunk)
+            if len(self._buffer) > MAX_FORM_FIELD:
+                raise Invalid(f"multipart: field {self._name!r} is over {MAX_FORM_FIELD} bytes")
+
+    def on_part_end(self) -> None:
+        if not self._is_file and self._name:
+            self.fields[self._name] = self._buffer.decode("utf-8", "replace")
+
+    def callbacks(self) -> dict[str, object]:
+        return {
+            "on_part_begin": self.on_part_begin,
+            "on_header_field": self.on_header_field,
+            "on_header_value": self.on_header_value,
+            "on_header_end": self.on_header_end,
+            "on_headers_finished": self.on_headers_finished,
+            "on_part_data": self.on_part_data,
+            "on_part_end": self.on_part_end,
+        }
+
+
+async def receive_upload(request: Request, store: BlobStore, limit: int) -> Upload:
+    """Stream the request body to a fsync'd temp file, stopping with 413 past ``limit`` bytes.
+
+    Raises
+    ------
+    TooLarge
+        The declared or received body is over ``limit``.
+    Invalid
+        Malformed multipart, no ``file`` part.
+    """
+    declared = request.headers.get("content-length")
+    if declared is not None and declared.isdigit() and int(declared) > limit:
+        raise _limit_error(limit, int(declared))
+    content_type = request.headers.get("content-type")
+    multipart = (content_type or "").lower().startswith("multipart/form-data")
+    temp = store.temp_path(".part")
+    hasher = hashlib.sha256()
+    received = 0
+    sink: _MultipartSink | None = None
+    try:
+        with open(temp, "wb") as out:
+            parser = None
+            if multipart:
+                _, params = parse_options_header(content_type)
+                boundary = params.get(b"boundary")
+                if not boundary:
+                    raise Invalid("multipart: the Content-Type has no boundary; let the client set it")
+                sink = _MultipartSink(out, hasher)
+                parser = MultipartParser(boundary, sink.callbacks())  # type: ignore[arg-type]
+            async for chunk in request.stream():
+                received += len(chunk)
+                if received > limit:
+                    raise _limit_error(limit)
+                if parser is not None:
+                    try:
+                        parser.write(chunk)
+                    except Invalid:
+                        raise
+                    except Exception as exc:
+                        raise Invalid(f"multipart: the body is not valid multipart data ({exc})") from None
+                else:
+                    out.write(chunk)
+                    hasher.update(chunk)
+            if parser is not None:
+                try:
+                    parser.finalize()
+                except Exception as exc:
+                    raise Invalid(f"multipart: the body ends early ({exc}); send it again") from None
+            out.flush()
+            if CHUNK_FSYNC:
+                os.fsync(out.fileno())
+    except BaseException:
+        temp.unlink(missing_ok=True)
+        raise
+    if sink is not None:
+        if sink._files == 0:
+            temp.unlink(missing_ok=True)
+            raise Invalid(
+                "multipart: no file part named 'file'; send the recording as -F file=@NAME, "
+                "or as the raw body with its Content-Type"
+            )
+        return Upload(temp, sink.size, hasher.hexdigest(), sink.filename, sink.content_type, sink.fields)
+    return Upload(temp, received, hasher.hexdigest(), None, content_type)
