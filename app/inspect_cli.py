@@ -1,0 +1,303 @@
+"""`bearing-screen inspect FILE`: one recording's features and its envelope spectrum's lines.
+
+Prints the ingest features (rms, peak, crest factor, kurtosis, ISO velocity
+bands), then the envelope spectrum (kurtosis-selected band unless ``--band``
+is given): the kinematic fault lines scored as the shared data README does,
+and the strongest peaks named by the characteristic frequency they match.
+The file is read by :mod:`app.recordings.parsers`, exactly as the service
+reads an upload.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from app.recordings.parsers import RecordingError, parse_recording
+from engine import signals
+from engine.design import (
+    BearingDesign,
+    ParameterError,
+    characteristic_frequencies,
+    design_from_json,
+)
+
+__all__ = ["add_parser", "inspect_command", "inspect_recording", "main_for_test"]
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register the ``inspect`` subcommand (``func=inspect_command``) on ``sub``."""
+    p = sub.add_parser(
+        "inspect",
+        help="features and envelope-spectrum lines of one recording",
+        description="Read one recording (csv, wav, npy, f32, tdms, mat), print its rms, "
+        "crest factor, kurtosis and ISO velocity band values, and the strongest lines of "
+        "its envelope spectrum named by the bearing frequency they match (FTF, BPFO, BPFI, "
+        "BSF, 2xBSF, shaft harmonics).",
+    )
+    p.add_argument("file", type=Path, metavar="FILE", help="the recording")
+    p.add_argument(
+        "--variable",
+        help=".mat variable or TDMS channel (default: the first; for CWRU files the *_DE_time one)",
+    )
+    p.add_argument(
+        "--sample-rate-hz",
+        type=float,
+        dest="sample_rate_hz",
+        help="sample rate [Hz], for files that do not store it",
+    )
+    p.add_argument(
+        "--speed-rpm",
+        type=float,
+        dest="speed_rpm",
+        help="shaft speed [rpm] (default: the file's X###RPM variable, if any)",
+    )
+    p.add_argument(
+        "--units",
+        default="m/s^2",
+        choices=["m/s^2", "g"],
+        help="units of the samples (default m/s^2)",
+    )
+    p.add_argument(
+        "--design", type=Path, help="design JSON as for `simulate` (default: the Table 1 design)"
+    )
+    p.add_argument("--band", help="envelope band LO:HI [Hz] (default: kurtosis-selected)")
+    p.add_argument("--peaks", type=int, default=10, help="how many envelope peaks (default 10)")
+    p.add_argument("--json", type=Path, dest="json_out", help="write the result JSON here")
+    p.set_defaults(func=inspect_command)
+    return p
+
+
+class _UsageError(Exception):
+    """A problem with the command's input; printed as 'error: ...', exit code 2."""
+
+
+def _parse_band(text: str | None) -> tuple[float, float] | None:
+    if text is None:
+        return None
+    try:
+        lo, hi = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise _UsageError(f"--band {text!r}: expected LO:HI in Hz, e.g. 2000:5000") from None
+    return lo, hi
+
+
+def _load_design(path: Path | None) -> BearingDesign:
+    if path is None:
+        return BearingDesign()
+    try:
+        return design_from_json(json.loads(path.read_text()))
+    except FileNotFoundError:
+        raise _UsageError(f"--design: file {path} not found") from None
+    except json.JSONDecodeError as exc:
+        raise _UsageError(f"--design: {path} is not valid JSON ({exc})") from None
+    except ParameterError as exc:
+        raise _UsageError(f"--design {path}: {exc}") from None
+
+
+def _finite_or_none(v: Any) -> Any:
+    """JSON has no NaN: not-available values are null."""
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, dict):
+        return {k: _finite_or_none(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_finite_or_none(x) for x in v]
+    return v
+
+
+def inspect_recording(
+    data: bytes,
+    *,
+    filename: str | None = None,
+    sample_rate_hz: float | None = None,
+    speed_rpm: float | None = None,
+    units: str = "m/s^2",
+    variable: str | None = None,
+    design: BearingDesign | None = None,
+    band_hz: tuple[float, float] | None = None,
+    n_peaks: int = 10,
+) -> dict[str, Any]:
+    """Features and envelope lines of one recording, as the ``--json`` output.
+
+    Parameters
+    ----------
+    data : bytes
+        The recording file's bytes.
+    filename : str, optional
+        For the format (extension).
+    sample_rate_hz : float, optional
+        [Hz], for formats that do not store it.
+    speed_rpm : float, optional
+        Shaft speed [rpm]; default the file's own (CWRU ``X###RPM``).
+    units : str
+        ``m/s^2`` or ``g``.
+    variable : str, optional
+        .mat variable / TDMS channel.
+    design : BearingDesign, optional
+        Default: the Table 1 design.
+    band_hz : (float, float), optional
+        Envelope band [Hz]; default kurtosis-selected.
+    n_peaks : int
+        Envelope peaks to report.
+
+    Returns
+    -------
+    dict
+        ``rms_m_s2``, ``band_velocity_rms_mm_s``, ``crest_factor``, ``kurtosis``,
+        ``envelope_band_hz``, ``envelope_peaks`` (strongest first) and, besides,
+        ``peak_m_s2``, ``sample_rate_hz``, ``speed_rpm``, ``n_samples``,
+        ``channel``, ``characteristic_frequencies_hz``, ``fault_lines``,
+        ``fault_line`` (the README's verdict).
+
+    Raises
+    ------
+    RecordingError
+        The file cannot be read.
+    ValueError
+        No shaft speed, or a band that does not fit the sample rate.
+    """
+    design = BearingDesign() if design is None else design
+    rec = parse_recording(
+        data, filename=filename, sample_rate_hz=sample_rate_hz, units=units, variable=variable
+    )
+    speed = speed_rpm if speed_rpm is not None else rec.speed_rpm
+    if speed is None or not speed > 0:
+        raise ValueError(
+            "the shaft speed is needed to name the envelope lines: give --speed-rpm "
+            "(the file stores no X###RPM variable)"
+            if speed is None
+            else f"the shaft speed must be > 0 rpm, got {speed}"
+        )
+    fs = rec.sample_rate_hz
+    features = signals.recording_features(rec.samples_m_s2, fs)
+    freq, amp, band = signals.envelope_spectrum(rec.samples_m_s2, fs, band_hz)
+    lines = signals.characteristic_amplitudes(freq, amp, design, speed, harmonics=3)
+    verdict = signals.fault_line_verdict(lines)
+    peaks = signals.envelope_peaks(freq, amp, design, speed, n=n_peaks)
+    cf = {k: float(v) for k, v in characteristic_frequencies(design, speed).items()}
+    out = {
+        "rms_m_s2": features["rms_m_s2"],
+        "band_velocity_rms_mm_s": features["band_velocity_rms_mm_s"],
+        "crest_factor": features["crest_factor"],
+        "kurtosis": features["kurtosis"],
+        "envelope_band_hz": [band[0], band[1]],
+        "envelope_peaks": [
+            {
+                "frequency_hz": p["frequency_hz"],
+                "amplitude": p["amplitude"],
+                "match": p["match"],
+                "prominence_db": p["prominence_db"],
+            }
+            for p in peaks
+        ],
+        "peak_m_s2": features["peak_m_s2"],
+        "sample_rate_hz": fs,
+        "speed_rpm": float(speed),
+        "n_samples": int(rec.samples_m_s2.size),
+        "source_format": rec.source_format,
+        "channel": rec.channel,
+        "characteristic_frequencies_hz": {**cf, "2xbsf": 2 * cf["bsf"], "shaft": speed / 60.0},
+        "fault_lines": {
+            k: {x: v[x] for x in ("target_hz", "frequency_hz", "amplitude", "prominence_db")}
+            for k, v in lines.items()
+        },
+        "fault_line": verdict,
+    }
+    return _finite_or_none(out)
+
+
+def _fmt(v: float | None, spec: str) -> str:
+    return "n/a" if v is None else format(v, spec)
+
+
+def _print_report(path: Path, r: dict[str, Any]) -> None:
+    n, fs = r["n_samples"], r["sample_rate_hz"]
+    channel = f", {r['channel']}" if r["channel"] else ""
+    print(
+        f"{path}: {r['source_format']}{channel}, {n} samples at {fs:g} Hz ({n / fs:.2f} s), "
+        f"shaft {r['speed_rpm']:g} rpm ({r['speed_rpm'] / 60:.2f} Hz)"
+    )
+    v = r["band_velocity_rms_mm_s"]
+    print(
+        f"  rms {r['rms_m_s2']:.4g} m/s^2, peak {r['peak_m_s2']:.4g} m/s^2, crest factor "
+        f"{_fmt(r['crest_factor'], '.2f')}, kurtosis (excess) {_fmt(r['kurtosis'], '.2f')}"
+    )
+    print(
+        f"  velocity rms [mm/s]: low 50-300 Hz {_fmt(v['low'], '.4g')}, medium 300-1800 Hz "
+        f"{_fmt(v['medium'], '.4g')}, high 1800-10000 Hz {_fmt(v['high'], '.4g')}"
+    )
+    lo, hi = r["envelope_band_hz"]
+    print(f"  envelope band {lo:g}-{hi:g} Hz")
+    print("  fault lines (largest line within 3 %; dB over the median in [0.75 f, 1.25 f]):")
+    for name in signals.FAULT_LINES:
+        ln = r["fault_lines"][name]
+        print(
+            f"    {name:6s} {ln['target_hz']:8.2f} Hz: found {_fmt(ln['frequency_hz'], '8.2f')} Hz"
+            f"  {_fmt(ln['prominence_db'], '5.1f')} dB"
+        )
+    verdict = r["fault_line"]
+    if verdict["line"]:
+        print(
+            f"  most prominent fault line: {verdict['line'].upper()} "
+            f"({verdict['prominence_db']:.1f} dB over its floor)"
+        )
+    else:
+        print(
+            f"  no fault line stands 10 dB over its floor (most prominent: "
+            f"{verdict['most_prominent']}, {_fmt(verdict['prominence_db'], '.1f')} dB)"
+        )
+    print("  strongest envelope peaks:")
+    for p in r["envelope_peaks"]:
+        print(
+            f"    {p['frequency_hz']:8.2f} Hz  {p['amplitude']:.3e} m/s^2  "
+            f"{_fmt(p['prominence_db'], '5.1f')} dB  {p['match'] or '-'}"
+        )
+
+
+def inspect_command(args: argparse.Namespace) -> int:
+    """Run ``inspect``: print the report, write ``--json``; exit code 0, or 2 on bad input."""
+    try:
+        path: Path = args.file
+        try:
+            data = path.read_bytes()
+        except OSError as exc:
+            raise _UsageError(f"cannot read {path}: {exc.strerror or exc}") from None
+        result = inspect_recording(
+            data,
+            filename=path.name,
+            sample_rate_hz=args.sample_rate_hz,
+            speed_rpm=args.speed_rpm,
+            units=args.units,
+            variable=args.variable,
+            design=_load_design(args.design),
+            band_hz=_parse_band(args.band),
+            n_peaks=args.peaks,
+        )
+    except RecordingError as exc:
+        hint = {
+            "sample_rate_hz": " (on the command line: --sample-rate-hz N)",
+            "variable": " (on the command line: --variable NAME)",
+        }.get(exc.field or "", "")
+        print(f"error: {args.file}: {exc}{hint}", file=sys.stderr)
+        return 2
+    except (_UsageError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    _print_report(args.file, result)
+    if args.json_out is not None:
+        args.json_out.write_text(json.dumps(result, indent=2) + "\n")
+        print(f"wrote {args.json_out}")
+    return 0
+
+
+def main_for_test(argv: list[str]) -> int:
+    """Parse ``argv`` (without the leading 'inspect') and run; for tests without app.cli."""
+    parser = argparse.ArgumentParser(prog="bearing-screen")
+    add_parser(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(["inspect", *argv])
+    return int(args.func(args))

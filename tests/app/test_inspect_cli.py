@@ -1,0 +1,99 @@
+"""`bearing-screen inspect`: features and named envelope lines of one recording."""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.inspect_cli import main_for_test
+from engine.design import BearingDesign, characteristic_frequencies
+
+CWRU_DIR = Path(__file__).parents[2].parent / "shared" / "data" / "cwru"
+CWRU_DESIGN_JSON = {
+    "ball_count": 9,
+    "ball_diameter_mm": 7.94004,
+    "pitch_diameter_mm": 39.0398,
+    "contact_angle_deg": 0,
+}
+
+
+def test_inspect_names_bpfo_in_the_real_outer_race_recording(tmp_path, capsys):
+    mat = CWRU_DIR / "130_OR007at6_0hp_12k_DE.mat"
+    if not mat.exists():
+        reason = f"CWRU recording {mat} is absent (shared/data is not beside the repo)"
+        print(reason)
+        pytest.skip(reason)
+    design = tmp_path / "cwru.json"
+    design.write_text(json.dumps(CWRU_DESIGN_JSON))
+    out = tmp_path / "out.json"
+    argv = [str(mat), "--sample-rate-hz", "12000", "--design", str(design), "--json", str(out)]
+    assert main_for_test(argv) == 0
+    result = json.loads(out.read_text())
+    assert result["envelope_peaks"][0]["match"] == "bpfo"
+    assert result["envelope_peaks"][0]["frequency_hz"] == pytest.approx(107.6, abs=0.3)
+    amplitudes = [p["amplitude"] for p in result["envelope_peaks"]]
+    assert amplitudes == sorted(amplitudes, reverse=True)
+    assert result["speed_rpm"] == 1796.0  # from the file's X130RPM
+    assert round(result["rms_m_s2"], 4) == 0.6691
+    assert result["band_velocity_rms_mm_s"]["high"] is None  # 10 kHz > Nyquist of 12 kHz
+    assert result["band_velocity_rms_mm_s"]["low"] > 0
+    assert result["envelope_band_hz"] == [1000.0, 5000.0]  # the README's kurtogram band
+    printed = capsys.readouterr().out
+    assert "most prominent fault line: BPFO" in printed
+
+
+def _defect_recording(design: BearingDesign, speed_rpm: float, fs: float) -> np.ndarray:
+    """A resonance at 8 kHz rung at BPFI, with noise and a strong 1 x shaft tone."""
+    rng = np.random.default_rng(11)
+    f_bpfi = float(characteristic_frequencies(design, speed_rpm)["bpfi"])
+    n = int(fs * 3.0)
+    x = np.zeros(n)
+    x[(np.arange(0, 3.0, 1 / f_bpfi) * fs).astype(int)] = 5.0
+    tt = np.arange(int(0.003 * fs)) / fs
+    ring = np.exp(-1500.0 * tt) * np.sin(2 * np.pi * 8000.0 * tt)
+    t = np.arange(n) / fs
+    return (
+        np.convolve(x, ring)[:n] + rng.normal(size=n) + 5 * np.sin(2 * np.pi * speed_rpm / 60 * t)
+    )
+
+
+def test_inspect_simulated_inner_race_defect_with_the_default_design(tmp_path):
+    fs, speed = 51_200.0, 3815.0
+    path = tmp_path / "rec.npy"
+    buf = io.BytesIO()
+    np.save(buf, _defect_recording(BearingDesign(), speed, fs))
+    path.write_bytes(buf.getvalue())
+    out = tmp_path / "out.json"
+    argv = [str(path), "--sample-rate-hz", str(fs), "--speed-rpm", str(speed), "--json", str(out)]
+    assert main_for_test(argv) == 0
+    result = json.loads(out.read_text())
+    assert result["envelope_peaks"][0]["match"] == "bpfi"
+    lo, hi = result["envelope_band_hz"]
+    assert lo <= 8000.0 <= hi
+    assert all(v is not None for v in result["band_velocity_rms_mm_s"].values())
+
+
+def test_inspect_without_speed_or_rate_says_what_to_give(tmp_path, capsys):
+    path = tmp_path / "rec.npy"
+    buf = io.BytesIO()
+    np.save(buf, np.random.default_rng(0).normal(size=4096))
+    path.write_bytes(buf.getvalue())
+    assert main_for_test([str(path)]) == 2
+    assert "--sample-rate-hz" in capsys.readouterr().err
+    assert main_for_test([str(path), "--sample-rate-hz", "10000"]) == 2
+    assert "--speed-rpm" in capsys.readouterr().err
+    assert main_for_test([str(tmp_path / "missing.wav"), "--speed-rpm", "3000"]) == 2
+    assert "cannot read" in capsys.readouterr().err
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"ball_count": 2}')
+    assert (
+        main_for_test(
+            [str(path), "--sample-rate-hz", "1e4", "--speed-rpm", "1", "--design", str(bad)]
+        )
+        == 2
+    )
+    assert "ball_count" in capsys.readouterr().err
