@@ -22,10 +22,12 @@ Method
    parabola through the grid minimum of |r| and its neighbours) and the speed is
    flagged ``bracketed = False``.
 4. Refinement: ``refine_steps`` further small batches (one scenario per bracketed
-   group and speed, plus one per speed at each group's s*) evaluate the current
-   estimates; the bracket is narrowed to the side that keeps the sign change and
-   the root re-interpolated (regula falsi). The reported factor is the last
-   evaluated point, its residual the one simulated there.
+   group and speed) evaluate the current estimates; the bracket is narrowed to
+   the side that keeps the sign change and the root re-interpolated (regula falsi).
+   The reported factor is the last evaluated point, its residual the one simulated
+   there. The overall factor is refined in the same batches: J at s* and s* +- h
+   (h half the grid step) gives a parabola whose vertex s** is evaluated once more
+   for the reported overall residual.
 
 Pure numerics; no I/O. The targets are plain mappings so that any caller (the
 screening, the service, a notebook) can build them.
@@ -76,9 +78,9 @@ class GroupCalibration:
     bracketed : ndarray of bool, (S,)
         A sign change of the residual was found (False: closest approach only).
     overall_factor : float
-        s* fitting all speeds at once (least squares in ln rms).
+        s** fitting all speeds at once (least squares in ln rms, refined).
     overall_residual : float
-        rms over speeds of ln(rms_sim(s*) / rms_meas).
+        rms over speeds of ln(rms_sim(s**) / rms_meas).
     ratio_to_nominal : ndarray or None, (S,)
         factor / the nominal group's factor at the same speed (NaN where the
         nominal group lacks the speed); None without a nominal group.
@@ -266,7 +268,7 @@ def calibrate(
     index = {v: i for i, v in enumerate(speeds)}
 
     # Progress: the grid is most of the work; each refinement batch a small share.
-    grid_share = grid.size / (grid.size + refine_steps * max(len(tgt), 1))
+    grid_share = grid.size / (grid.size + len(tgt) * (4 + max(refine_steps, 1)))
 
     def _sub(lo: float, hi: float) -> Callable[[float], None] | None:
         if progress is None:
@@ -307,38 +309,57 @@ def calibrate(
             "sim": np.full(rows.size, np.nan),
         }
 
-    # 4. Refinement batches (always at least one evaluation, so the residual is simulated).
-    overall_rms: dict[str, np.ndarray] = {}
-    n_eval = max(refine_steps, 1)
-    for step in range(n_eval):
+    # 4. Refinement batches. Per speed: evaluate the estimate, narrow the bracket,
+    # re-interpolate (regula falsi) for up to max(refine_steps, 1) evaluations. Overall:
+    # batch 0 evaluates s* and s* +- h (h = half the local grid step), a parabola through
+    # the three J values gives s**, batch 1 evaluates s** for its residual.
+    n_fit = max(refine_steps, 1)
+    n_batches = max(n_fit, 2)
+    triple: dict[str, np.ndarray] = {}
+    for g in state:
+        j = int(np.clip(np.searchsorted(grid, overall[g]), 1, grid.size - 1))
+        h = 0.5 * (grid[j] - grid[j - 1])
+        triple[g] = np.array([max(overall[g] - h, 0.5 * overall[g]), overall[g], overall[g] + h])
+    overall_eval: dict[str, np.ndarray] = {
+        g: np.full((3, st["s"].size), np.nan) for g, st in state.items()
+    }
+    overall_final: dict[str, np.ndarray] = {}
+    for step in range(n_batches):
         speed_list, factor_list, slots = [], [], []
         for g, st in state.items():
-            todo = np.arange(st["s"].size) if step == 0 else np.flatnonzero(st["bracketed"])
-            for i in todo:
-                speed_list.append(speeds[st["rows"][i]])
-                factor_list.append(st["s"][i])
-                slots.append((g, int(i)))
-            if step == 0:
-                for i in range(st["s"].size):
+            if step < n_fit:
+                todo = np.arange(st["s"].size) if step == 0 else np.flatnonzero(st["bracketed"])
+                for i in todo:
                     speed_list.append(speeds[st["rows"][i]])
-                    factor_list.append(overall[g])
-                    slots.append((g, -1 - i))
+                    factor_list.append(st["s"][i])
+                    slots.append((g, "speed", int(i)))
+            for i in range(st["s"].size):
+                for t, s_t in enumerate(
+                    triple[g] if step == 0 else [overall[g]] if step == 1 else []
+                ):
+                    speed_list.append(speeds[st["rows"][i]])
+                    factor_list.append(s_t)
+                    slots.append((g, f"overall{t}" if step == 0 else "final", int(i)))
         if not slots:
             break
-        lo_f = grid_share + (1 - grid_share) * step / n_eval
-        hi_f = grid_share + (1 - grid_share) * (step + 1) / n_eval
         res = simulate(
             design,
             params,
             np.array(speed_list),
             np.array(factor_list),
-            progress=_sub(lo_f, hi_f),
+            progress=_sub(
+                grid_share + (1 - grid_share) * step / n_batches,
+                grid_share + (1 - grid_share) * (step + 1) / n_batches,
+            ),
             executor=executor,
         )
-        for (g, i), value in zip(slots, res.rms, strict=True):
+        for (g, kind, i), value in zip(slots, res.rms, strict=True):
             st = state[g]
-            if i < 0:
-                overall_rms.setdefault(g, np.full(st["s"].size, np.nan))[-1 - i] = value
+            if kind.startswith("overall"):
+                overall_eval[g][int(kind[-1]), i] = value
+                continue
+            if kind == "final":
+                overall_final.setdefault(g, np.full(st["s"].size, np.nan))[i] = value
                 continue
             st["sim"][i] = value
             if not st["bracketed"][i]:
@@ -349,16 +370,22 @@ def calibrate(
                 st["hi"][i], st["r_hi"][i] = s0, r0
             else:
                 st["lo"][i], st["r_lo"][i] = s0, r0
-            if step < n_eval - 1:  # regula falsi for the next evaluation
+            if step < n_fit - 1:  # regula falsi for the next evaluation
                 lo, hi, rl, rh = st["lo"][i], st["hi"][i], st["r_lo"][i], st["r_hi"][i]
                 st["s"][i] = lo - rl * (hi - lo) / (rh - rl) if rh != rl else 0.5 * (lo + hi)
+        if step == 0:  # s** from the parabola through J(s* - h), J(s*), J(s* + h)
+            for g, st in state.items():
+                r3 = np.log(np.maximum(overall_eval[g], 1e-300)) - np.log(st["meas"])[None, :]
+                cost = np.mean(r3**2, axis=1)
+                s_new, _, _ = refine_peak(triple[g], -cost)
+                overall[g] = float(np.clip(s_new, triple[g][0], triple[g][-1]))
 
     # Assemble, with ratios to the nominal group.
     groups: dict[str, GroupCalibration] = {}
     nominal = nominal_group if nominal_group in tgt else None
     for g, st in state.items():
         sim = st["sim"]
-        ov_r = np.log(overall_rms[g] / st["meas"])
+        ov_r = np.log(overall_final[g] / st["meas"])
         groups[g] = GroupCalibration(
             group=g,
             speeds_rpm=speeds[st["rows"]],
