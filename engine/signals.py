@@ -85,7 +85,9 @@ def bandpass(
     nyquist = 0.5 * sample_rate_hz
     if not 0.0 < lo < hi < nyquist:
         raise ValueError(f"band {lo}-{hi} Hz must satisfy 0 < lo < hi < Nyquist ({nyquist} Hz)")
-    sos = _signal.butter(BANDPASS_ORDER, [lo, hi], btype="bandpass", fs=sample_rate_hz, output="sos")
+    sos = _signal.butter(
+        BANDPASS_ORDER, [lo, hi], btype="bandpass", fs=sample_rate_hz, output="sos"
+    )
     return _signal.sosfiltfilt(sos, x, axis=axis)
 
 
@@ -224,8 +226,9 @@ def band_velocity_rms(
     sample_rate_hz : float
         Sample rate [Hz].
     bands_hz : dict, optional
-        name -> (lo, hi) [Hz]; default :data:`ISO_VELOCITY_BANDS_HZ`
-        (``low`` 50-300, ``medium`` 300-1800, ``high`` 1800-10000 Hz).
+        name -> (lo, hi) [Hz], each band half-open [lo, hi); default
+        :data:`ISO_VELOCITY_BANDS_HZ` (``low`` 50-300, ``medium`` 300-1800,
+        ``high`` 1800-10000 Hz).
 
     Returns
     -------
@@ -248,8 +251,9 @@ def band_velocity_rms(
         if hi > nyquist:
             out[name] = None  # not measurable: do not pretend it is zero
             continue
+        # half-open [lo, hi): a line exactly on a shared edge counts in one band only
         i0 = int(np.searchsorted(freq, lo, side="left"))
-        i1 = int(np.searchsorted(freq, hi, side="right"))
+        i1 = int(np.searchsorted(freq, hi, side="left"))
         f = freq[i0:i1]
         p = power[i0:i1] / (2.0 * np.pi * f) ** 2  # |V|^2 = |A|^2 / (2 pi f)^2
         # One-sided Parseval: mean square = (2 / N^2) sum |X_k|^2 over 0 < k < N/2;
@@ -438,8 +442,12 @@ def pick_line(
     i0 = int(np.searchsorted(freq, target * (1.0 - tolerance), side="left"))
     i1 = int(np.searchsorted(freq, target * (1.0 + tolerance), side="right"))
     if i1 <= i0 or target <= 0:
-        return {"target_hz": target, "frequency_hz": math.nan, "amplitude": math.nan,
-                "prominence_db": math.nan}
+        return {
+            "target_hz": target,
+            "frequency_hz": math.nan,
+            "amplitude": math.nan,
+            "prominence_db": math.nan,
+        }
     k = i0 + int(np.argmax(amp[i0:i1]))
     a = float(amp[k])
     return {
@@ -653,12 +661,14 @@ def envelope_peaks(
             if score <= 1.0 and score < best_score:
                 best, best_score = name, score
         a = float(amp[k])
-        out.append({
-            "frequency_hz": f,
-            "amplitude": a,
-            "prominence_db": _prominence_db(a, _local_floor(freq, amp, f)),
-            "match": best,
-        })
+        out.append(
+            {
+                "frequency_hz": f,
+                "amplitude": a,
+                "prominence_db": _prominence_db(a, _local_floor(freq, amp, f)),
+                "match": best,
+            }
+        )
     return out
 
 

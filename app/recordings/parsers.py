@@ -925,12 +925,16 @@ class LotError:
         Manifest column at fault.
     message : str
         What is wrong and what to do.
+    warning : bool
+        True for a problem that refuses nothing (an unknown manifest column,
+        which is ignored); False when a recording or line was left out.
     """
 
     file: str | None
     row: int | None
     column: str | None
     message: str
+    warning: bool = False
 
     def __str__(self) -> str:
         where = ", ".join(
@@ -1287,6 +1291,7 @@ def read_lot_manifest(zf: zipfile.ZipFile) -> tuple[list[ManifestRow], list[LotE
                     header_row,
                     col or None,
                     f"Unknown column {col!r}; it is ignored. Known columns: {','.join(known)}.",
+                    warning=True,
                 )
             )
     index = {c: header.index(c) for c in known if c in header}

@@ -431,6 +431,7 @@ def test_lot_zip_duplicate_and_unknown_column(samples):
     assert dup.row == 3 and "already on manifest line 2" in dup.message
     unknown = next(e for e in errors if e.column == "colour")
     assert unknown.row == 1 and "Unknown column 'colour'" in unknown.message
+    assert unknown.warning and not dup.warning
 
 
 def test_lot_zip_refuses_entries_escaping_the_lot(samples):
