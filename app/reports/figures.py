@@ -111,8 +111,11 @@ def figure_div(fig: go.Figure, div_id: str, *, height_px: int = 420) -> str:
     )
 
 
-def group_colour(index: int) -> str:
-    """The colour of the index-th group."""
+def group_colour(index: int, group: str | None = None,
+                 colours: Mapping[str, str] | None = None) -> str:
+    """The colour of a group: from ``colours`` when it names the group, else the index-th."""
+    if colours and group in colours:
+        return colours[group]
     return GROUP_COLOURS[index % len(GROUP_COLOURS)]
 
 
@@ -161,14 +164,29 @@ def sweep_figure(sweep: dict[str, Any], title: str = "Simulated rms against shaf
 # --- a lot ---------------------------------------------------------------------
 
 
-def _speed_label(speed_rpm: float) -> str:
-    return f"{float(speed_rpm):.0f}"
+def _criterion_marks(criterion: Mapping[str, Any] | None) -> dict[str, str]:
+    """speed label -> "s_ref" / "s_fault" for the criterion's two speeds."""
+    marks: dict[str, str] = {}
+    for key, name in (("reference_speed_rpm", "s_ref"), ("fault_speed_rpm", "s_fault")):
+        value = _finite((criterion or {}).get(key))
+        if value is not None:
+            marks[f"{value:.0f}"] = name
+    return marks
+
+
+def _speed_label(speed_rpm: float, marks: Mapping[str, str] | None = None) -> str:
+    """A speed as a category label, with its criterion role when it has one ("3800 · s_ref")."""
+    label = f"{float(speed_rpm):.0f}"
+    if marks and label in marks:
+        return f"{label} · {marks[label]}"
+    return label
 
 
 def rms_box_figure(
     box_stats: Sequence[Mapping[str, Any]],
     criterion: Mapping[str, Any] | None = None,
     *,
+    colours: Mapping[str, str] | None = None,
     title: str = "rms per speed and group",
 ) -> go.Figure:
     """Box plots of rms per speed, one box per group at each speed (the paper's Fig. 4).
@@ -182,19 +200,22 @@ def rms_box_figure(
         Groups keep the order of their first appearance.
     criterion : dict, optional
         ``reference_speed_rpm`` and ``fault_speed_rpm``: their speeds are
-        marked on the axis.
+        labelled on the axis ("3800 · s_ref").
+    colours : dict, optional
+        group -> colour.
     """
     groups: dict[str, list[Mapping[str, Any]]] = {}
     for entry in box_stats:
         groups.setdefault(str(entry["group"]), []).append(entry)
     speeds = sorted({float(e["speed_rpm"]) for e in box_stats})
+    marks = _criterion_marks(criterion)
     fig = go.Figure()
     for i, (group, entries) in enumerate(groups.items()):
         entries = sorted(entries, key=lambda e: float(e["speed_rpm"]))
-        colour = group_colour(i)
+        colour = group_colour(i, group, colours)
         fig.add_trace(go.Box(
             name=group,
-            x=[_speed_label(e["speed_rpm"]) for e in entries],
+            x=[_speed_label(e["speed_rpm"], marks) for e in entries],
             q1=[e["q1"] for e in entries],
             median=[e["median"] for e in entries],
             q3=[e["q3"] for e in entries],
@@ -210,9 +231,7 @@ def rms_box_figure(
     _layout(fig, title, "shaft speed set point [rpm]", "rms acceleration [m/s²]",
             boxmode="group", boxgap=0.25, boxgroupgap=0.1)
     fig.update_xaxes(type="category", categoryorder="array",
-                     categoryarray=[_speed_label(s) for s in speeds])
-    if criterion:
-        _mark_criterion_categories(fig, criterion, speeds)
+                     categoryarray=[_speed_label(s, marks) for s in speeds])
     return fig
 
 
@@ -221,23 +240,12 @@ def _tint(hex_colour: str, alpha: float = 0.25) -> str:
     return f"rgba({r},{g},{b},{alpha})"
 
 
-def _mark_criterion_categories(
-    fig: go.Figure, criterion: Mapping[str, Any], speeds: Sequence[float]
-) -> None:
-    """Label s_ref and s_fault on a categorical speed axis."""
-    labels = [_speed_label(s) for s in speeds]
-    for key, name in (("reference_speed_rpm", "s_ref"), ("fault_speed_rpm", "s_fault")):
-        value = _finite(criterion.get(key))
-        if value is None or _speed_label(value) not in labels:
-            continue
-        fig.add_annotation(x=_speed_label(value), y=1.0, yref="paper", yanchor="bottom",
-                           text=name, showarrow=False, font={"size": 11, "color": "#4a5263"})
-
-
 def speed_shift_figure(
     medians: Mapping[str, Mapping[str, Any]],
     criterion: Mapping[str, Any] | None = None,
     *,
+    colours: Mapping[str, str] | None = None,
+    label_peaks: Sequence[str] | None = None,
     title: str = "Median rms against speed: the speed shift",
 ) -> go.Figure:
     """Median rms against speed per group, each group's peak marked, s_ref and s_fault drawn.
@@ -250,10 +258,15 @@ def speed_shift_figure(
     criterion : dict, optional
         ``reference_speed_rpm``, ``fault_speed_rpm`` (the set points used) and
         optionally ``reference_peak_rpm`` / ``fault_peak_rpm`` (refined peaks).
+    colours : dict, optional
+        group -> colour.
+    label_peaks : sequence of str, optional
+        The groups whose peak speed is written next to its star (default all);
+        the others show it on hover only, so that close peaks do not overlap.
     """
     fig = go.Figure()
     for i, (group, series) in enumerate(medians.items()):
-        colour = group_colour(i)
+        colour = group_colour(i, group, colours)
         fig.add_trace(go.Scatter(
             x=series["speeds_rpm"], y=series["median_rms_m_s2"], mode="lines+markers",
             name=group, line={"color": colour, "width": 2}, marker={"size": 6},
@@ -261,8 +274,10 @@ def speed_shift_figure(
         peak = _finite(series.get("peak_speed_rpm"))
         peak_rms = _finite(series.get("peak_rms_m_s2"))
         if peak is not None and peak_rms is not None:
+            labelled = label_peaks is None or group in label_peaks
             fig.add_trace(go.Scatter(
-                x=[peak], y=[peak_rms], mode="markers+text", name=f"peak of {group}",
+                x=[peak], y=[peak_rms], mode="markers+text" if labelled else "markers",
+                name=f"peak of {group}",
                 marker={"color": colour, "size": 13, "symbol": "star",
                         "line": {"color": "#ffffff", "width": 1}},
                 text=[f"{peak:.0f} rpm"], textposition="top center",
