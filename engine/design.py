@@ -190,7 +190,11 @@ def validate_design(design: BearingDesign) -> BearingDesign:
             design.pitch_diameter > design.ball_diameter,
             "must be larger than ball_diameter_mm",
         ),
-        ("contact_angle_deg", 0 <= design.contact_angle < math.pi / 2, "must be in [0, 90) degrees"),
+        (
+            "contact_angle_deg",
+            0 <= design.contact_angle < math.pi / 2,
+            "must be in [0, 90) degrees",
+        ),
         ("bearing_mass_g", design.bearing_mass > 0, "must be > 0"),
         ("rotor_mass_g", design.rotor_mass >= 0, "must be >= 0"),
         ("youngs_modulus_gpa", design.youngs_modulus > 0, "must be > 0"),

@@ -10,7 +10,7 @@ E_kj = exp(i phi_kj). Then the contact deformation (eq. 7)
 
 and its rate, with the rotation term of d(phi)/dt = omega_c,
 
-    ddelta_kj = Re(conj(dz_rel + i omega_c z_rel) E_kj),
+    ddelta_kj = Re(conj(dz_rel - i omega_c z_rel) E_kj)   (dE/dt = i omega_c E),
 
 and the bearing's contact force is f_kx + i f_ky = sum_j f_kj E_kj. A batch of
 B scenarios (speeds x stiffness factors x damping factors) is one array of
@@ -55,6 +55,8 @@ __all__ = [
     "in_phase_mode_frequency_hz",
     "housing_from_modal",
     "simulate",
+    "integrate",
+    "decimate",
     "params_from_json",
     "params_to_json",
 ]
@@ -257,7 +259,7 @@ def accelerations(
         rel = positions[:2] - positions[2]  # u_k + i v_k = z_k - z_h
         rel_rate = velocities[:2] - velocities[2]
     # Both Re(conj(.) E) products in one operation: [deformation, its rate] (eq. 7).
-    pair = np.stack((rel, rel_rate + 1j * model.cage_speed * rel)).conj()
+    pair = np.stack((rel, rel_rate - 1j * model.cage_speed * rel)).conj()
     products = (pair[:, :, None, :] * ball).real  # (2, 2, n_b, B)
     deformation = products[0]
     if model.clearance:
@@ -393,6 +395,25 @@ def _advance(part: _Part, n_steps: int, record_from: int) -> tuple[_Part, np.nda
         k1 *= h6
         state += k1
     return replace(part, state=state, step=first + n_steps), record
+
+
+def integrate(model: BatchModel, state: np.ndarray, dt: float, n_steps: int) -> np.ndarray:
+    """Advance a batch by ``n_steps`` classical RK4 steps of size ``dt`` from t = 0.
+
+    Parameters
+    ----------
+    model : BatchModel
+    state : ndarray, complex, (2, n_body, B)
+        Positions and velocities at t = 0.
+
+    Returns
+    -------
+    ndarray, complex, (2, n_body, B)
+        The state at t = n_steps dt.
+    """
+    part = _Part(model, np.asarray(state, dtype=complex), 0, dt, 0)
+    advanced, _ = _advance(part, n_steps, record_from=n_steps)
+    return advanced.state
 
 
 @dataclass(frozen=True)

@@ -61,8 +61,12 @@ def race_contacts(design: BearingDesign) -> tuple[RaceContact, RaceContact]:
     d = design.ball_diameter
     g = design.gamma
     ball = 2.0 / d  # rho_I1 = rho_II1 = 2 / D_b
-    inner = RaceContact(ball, ball, (2.0 / d) * g / (1.0 - g), -1.0 / (design.groove_conformity_inner * d))
-    outer = RaceContact(ball, ball, -(2.0 / d) * g / (1.0 + g), -1.0 / (design.groove_conformity_outer * d))
+    inner = RaceContact(
+        ball, ball, (2.0 / d) * g / (1.0 - g), -1.0 / (design.groove_conformity_inner * d)
+    )
+    outer = RaceContact(
+        ball, ball, -(2.0 / d) * g / (1.0 + g), -1.0 / (design.groove_conformity_outer * d)
+    )
     return inner, outer
 
 
