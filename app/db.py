@@ -26,13 +26,13 @@ BUSY_TIMEOUT_MS = 30_000
 """How long a writer waits for SQLite's lock before giving up [ms]."""
 
 
-def _install_sqlite_hooks(engine: Engine) -> None:
+def _install_sqlite_hooks(engine: Engine, busy_timeout_ms: int) -> None:
     @event.listens_for(engine, "connect")
     def _on_connect(dbapi_connection: Any, _record: Any) -> None:
         # Hand BEGIN/COMMIT to SQLAlchemy (also makes DDL transactional).
         dbapi_connection.isolation_level = None
         cursor = dbapi_connection.cursor()
-        cursor.execute(f"PRAGMA busy_timeout = {BUSY_TIMEOUT_MS}")
+        cursor.execute(f"PRAGMA busy_timeout = {int(busy_timeout_ms)}")
         cursor.execute("PRAGMA journal_mode = WAL")
         # NORMAL is durable against a crash of the process (kill -9); only a power
         # cut can lose the last commits. docs/RELIABILITY.md says so.
@@ -46,13 +46,13 @@ def _install_sqlite_hooks(engine: Engine) -> None:
         conn.exec_driver_sql(f"BEGIN {mode}")
 
 
-def make_engine(url: str, **kwargs: Any) -> Engine:
+def make_engine(url: str, *, busy_timeout_ms: int = BUSY_TIMEOUT_MS, **kwargs: Any) -> Engine:
     """An engine for ``url``; SQLite gets WAL, busy_timeout, foreign keys, BEGIN IMMEDIATE."""
     if url.startswith("sqlite"):
         connect_args = kwargs.pop("connect_args", {})
-        connect_args.setdefault("timeout", BUSY_TIMEOUT_MS / 1000)
+        connect_args.setdefault("timeout", busy_timeout_ms / 1000)
         engine = create_engine(url, connect_args=connect_args, **kwargs)
-        _install_sqlite_hooks(engine)
+        _install_sqlite_hooks(engine, busy_timeout_ms)
         return engine
     return create_engine(url, pool_pre_ping=True, **kwargs)
 

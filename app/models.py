@@ -204,6 +204,7 @@ class Screening(Base):
     criterion_json: Mapped[dict[str, Any]]
     summary_json: Mapped[dict[str, Any]]
     result_json: Mapped[dict[str, Any]]
+    result_csv: Mapped[str] = mapped_column(Text, default="")
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
     created_by: Mapped[str] = mapped_column(String(200))
 

@@ -115,11 +115,10 @@ def screen(code: str, request: Request, session: SessionDep, principal: QAWriter
 )
 def results(code: str, request: Request, session: SessionDep, principal: Reader) -> Response:
     """The latest screening's verdicts: JSON (``criterion``, ``bearings``, ``summary``) or CSV."""
-    data = service.results(session, code)
     if "text/csv" in request.headers.get("accept", ""):
         return PlainTextResponse(
-            service.results_csv(data),
+            service.results_csv(session, code),
             media_type="text/csv",
             headers={"Content-Disposition": f'attachment; filename="{code}-results.csv"'},
         )
-    return JSONResponse(data)
+    return JSONResponse(service.results(session, code))

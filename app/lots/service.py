@@ -7,8 +7,6 @@ ingest, so the service's verdicts are those of the offline
 
 from __future__ import annotations
 
-import csv
-import io
 import re
 from typing import Any
 
@@ -313,18 +311,22 @@ def criterion_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
 def _criterion_details(criterion: Any) -> dict[str, Any]:
     from app.recordings.service import finite_json
 
-    data = criterion.to_json() if hasattr(criterion, "to_json") else dict(vars(criterion))
-    return finite_json(data)
+    return finite_json(criterion.to_json())
 
 
 def _lot_criterion(lot: Lot) -> Any:
+    """The lot's criterion as an ``engine.screening.Criterion`` (peaks and details kept)."""
     from engine.screening import Criterion
 
+    stored = lot.criterion_json or {}
     return Criterion(
         reference_speed_rpm=lot.reference_speed_rpm,
         fault_speed_rpm=lot.fault_speed_rpm,
         threshold=lot.threshold,
         source=lot.criterion_source or "manual",
+        reference_peak_rpm=stored.get("reference_peak_rpm"),
+        fault_peak_rpm=stored.get("fault_peak_rpm"),
+        details=stored.get("details") or {},
     )
 
 
@@ -341,13 +343,17 @@ def screen_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
         criterion = _lot_criterion(lot)
         serials = {b.serial: (b.id, b.role) for b in lot.bearings}
     ctx.progress(0.2)
-    result = finite_json(screening.screen(measurements, criterion).to_json())
+    if not measurements:
+        raise ValueError(f"lot {code!r} has no recordings yet; post recordings or a lot zip first")
+    outcome = screening.screen(measurements, criterion)
+    result = finite_json(outcome.to_json())
     ctx.progress(0.8)
     with session_scope(ctx.factory) as session:
         lot = get_lot(session, code)
         row = Screening(
             lot_id=lot.id, job_id=ctx.job_id, criterion_json=result.get("criterion", {}),
-            summary_json=result.get("summary", {}), result_json=result, created_by=ctx.actor,
+            summary_json=result.get("summary", {}), result_json=result,
+            result_csv=outcome.to_csv(), created_by=ctx.actor,
         )
         session.add(row)
         session.flush()
@@ -364,29 +370,20 @@ def screen_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
     return {"lot": code, "summary": result.get("summary", {}), "results": f"/api/v1/lots/{code}/results"}
 
 
-def results(session: Session, code: str) -> dict[str, Any]:
-    """The latest screening: the JSON of ``bearing-screen screen --json`` (409 if never screened)."""
+def latest_screening(session: Session, code: str) -> Screening:
+    """The lot's latest screening (409 if never screened)."""
     lot = get_lot(session, code)
     screening = _latest_screening(session, lot)
     if screening is None:
         raise Conflict(f"lot {code!r} has not been screened yet; POST /api/v1/lots/{code}/screen first")
-    return screening.result_json
+    return screening
 
 
-def results_csv(data: dict[str, Any]) -> str:
-    """The results as CSV: one row per bearing, an rms column per speed."""
-    bearings = data.get("bearings", [])
-    speeds = sorted(
-        {s for b in bearings for s in (b.get("rms_by_speed_rpm") or {})}, key=lambda s: float(s)
-    )
-    out = io.StringIO()
-    writer = csv.writer(out, lineterminator="\n")
-    writer.writerow(["serial", "role", "ratio", "verdict", *[f"rms_m_s2_at_{s}_rpm" for s in speeds]])
-    for b in bearings:
-        rms = b.get("rms_by_speed_rpm") or {}
-        writer.writerow([
-            b.get("serial"), b.get("role"),
-            "" if b.get("ratio") is None else repr(float(b["ratio"])),
-            b.get("verdict"), *["" if rms.get(s) is None else repr(float(rms[s])) for s in speeds],
-        ])
-    return out.getvalue()
+def results(session: Session, code: str) -> dict[str, Any]:
+    """The latest screening: the JSON of ``bearing-screen screen --json``."""
+    return latest_screening(session, code).result_json
+
+
+def results_csv(session: Session, code: str) -> str:
+    """The latest screening as CSV (``ScreeningResult.to_csv``, as ``bearing-screen screen --csv``)."""
+    return latest_screening(session, code).result_csv

@@ -225,7 +225,10 @@ def _queue_zip_job(
 def get_recording(recording_id: int, session: SessionDep, principal: Reader) -> dict[str, Any]:
     """One recording's metadata and features."""
     row = session.execute(
-        select(Recording, Bearing.serial, Lot.code).join(Bearing).join(Lot).where(Recording.id == recording_id)
+        select(Recording, Bearing.serial, Lot.code)
+        .join(Bearing, Recording.bearing_id == Bearing.id)
+        .join(Lot, Bearing.lot_id == Lot.id)
+        .where(Recording.id == recording_id)
     ).first()
     if row is None:
         raise NotFound(f"recording {recording_id} does not exist")

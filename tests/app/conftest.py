@@ -1,0 +1,174 @@
+"""Fixtures of the service tests: a real SQLite file in tmp_path, the real app, real HTTP.
+
+``service`` starts the app with its lifespan (migrations, worker pool,
+dispatcher) under Starlette's TestClient (httpx over ASGI); ``live_server``
+runs ``bearing-screen serve`` as a uvicorn subprocess on a free loopback port.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import httpx
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import func, select
+
+from app.auth.service import CLI, create_token, create_user
+from app.db import session_scope
+from app.main import create_app
+from app.models import Blob, Bearing, Job, Recording
+from app.settings import Settings
+
+ROOT = Path(__file__).resolve().parents[2]
+ROLES = ("viewer", "rig", "qa", "admin")
+
+
+@dataclass
+class Service:
+    """A running app with a bearer header per role."""
+
+    app: object
+    client: TestClient
+    settings: Settings
+    headers: dict[str, dict[str, str]]
+
+    @property
+    def factory(self):  # noqa: ANN201
+        return self.app.state.sessionmaker  # type: ignore[attr-defined]
+
+    def snapshot(self) -> dict[str, int]:
+        """Counts of rows and files that a refused request must leave unchanged."""
+        data = self.settings.resolved_data_dir
+        with session_scope(self.factory, read_only=True) as s:
+            counts = {
+                name: s.scalar(select(func.count()).select_from(model))
+                for name, model in (("recordings", Recording), ("blobs", Blob), ("jobs", Job), ("bearings", Bearing))
+            }
+        counts["raw_files"] = sum(1 for p in (data / "raw").rglob("*") if p.is_file())
+        counts["tmp_files"] = sum(1 for p in (data / "tmp").iterdir())
+        return counts
+
+    def wait_job(self, job: dict, timeout: float = 90.0) -> dict:
+        """Poll GET /jobs/{id} until done or failed."""
+        deadline = time.monotonic() + timeout
+        while True:
+            r = self.client.get(f"/api/v1/jobs/{job['id']}", headers=self.headers["viewer"])
+            assert r.status_code == 200, r.text
+            body = r.json()
+            if body["status"] in ("done", "failed"):
+                return body
+            assert time.monotonic() < deadline, f"job still {body['status']}: {body}"
+            time.sleep(0.1)
+
+
+def make_settings(data_dir: Path, **overrides) -> Settings:  # noqa: ANN003
+    """Settings for a test: its own data dir and SQLite file, one worker, a 5 MB limit."""
+    values = {"data_dir": data_dir, "workers": 1, "max_upload_mb": 5, "secret_key": "test-secret-key"}
+    values.update(overrides)
+    return Settings(**values)
+
+
+def tokens_for(factory) -> dict[str, dict[str, str]]:  # noqa: ANN001
+    """One bearer header per role."""
+    out = {}
+    with session_scope(factory) as s:
+        for role in ROLES:
+            _, token = create_token(s, role=role, name=f"test-{role}", actor=CLI.actor)
+            out[role] = {"Authorization": f"Bearer {token}"}
+        create_user(s, name="alice", role="qa", password="correct horse", actor=CLI.actor)
+    return out
+
+
+@contextlib.contextmanager
+def running_service(data_dir: Path, **overrides) -> Iterator[Service]:  # noqa: ANN003
+    """The app with its lifespan (pool, dispatcher) under TestClient."""
+    settings = make_settings(data_dir, **overrides)
+    app = create_app(settings)
+    with TestClient(app) as client:
+        yield Service(app, client, settings, tokens_for(app.state.sessionmaker))
+
+
+@pytest.fixture(scope="module")
+def service(tmp_path_factory) -> Iterator[Service]:  # noqa: ANN001
+    """One service per test module (a worker pool costs a second to start)."""
+    with running_service(tmp_path_factory.mktemp("svc") / "data") as svc:
+        yield svc
+
+
+def free_port() -> int:
+    """A free TCP port on the loopback interface."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@dataclass
+class LiveServer:
+    """``bearing-screen serve`` in a subprocess."""
+
+    url: str
+    data_dir: Path
+    process: subprocess.Popen
+    log_path: Path
+
+    def log(self) -> str:
+        return self.log_path.read_text(errors="replace")
+
+    def kill9(self) -> None:
+        """SIGKILL the whole process group: the server and its workers, no clean-up."""
+        os.killpg(self.process.pid, signal.SIGKILL)
+        self.process.wait(timeout=10)
+
+
+def start_server(data_dir: Path, port: int | None = None, env: dict[str, str] | None = None) -> LiveServer:
+    """Start ``python -m app.service_cli serve`` and wait for /healthz."""
+    port = port or free_port()
+    data_dir.mkdir(parents=True, exist_ok=True)
+    log_path = data_dir.parent / f"server-{port}-{time.time_ns()}.log"
+    full_env = {**os.environ, "BEARING_SCREEN_DATA_DIR": str(data_dir), "BEARING_SCREEN_WORKERS": "1",
+                "BEARING_SCREEN_SECRET_KEY": "live-secret", **(env or {})}
+    with open(log_path, "wb") as log:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "app.service_cli", "serve", "--port", str(port), "--log-level", "warning"],
+            cwd=ROOT, env=full_env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+        )
+    server = LiveServer(f"http://127.0.0.1:{port}", data_dir, proc, log_path)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"server exited: {server.log()}")
+        with contextlib.suppress(httpx.HTTPError):
+            if httpx.get(server.url + "/healthz", timeout=1).status_code == 200:
+                return server
+        time.sleep(0.1)
+    server.kill9()
+    raise RuntimeError(f"server did not answer /healthz: {server.log()}")
+
+
+def stop_server(server: LiveServer) -> None:
+    """SIGTERM, then SIGKILL if it lingers."""
+    if server.process.poll() is None:
+        os.killpg(server.process.pid, signal.SIGTERM)
+        try:
+            server.process.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            server.kill9()
+
+
+def cli(data_dir: Path, *args: str, stdin: str | None = None) -> subprocess.CompletedProcess:
+    """Run the service commands as a user would (``python -m app.service_cli``)."""
+    env = {**os.environ, "BEARING_SCREEN_DATA_DIR": str(data_dir)}
+    return subprocess.run(
+        [sys.executable, "-m", "app.service_cli", *args], cwd=ROOT, env=env,
+        input=stdin, capture_output=True, text=True, timeout=60,
+    )

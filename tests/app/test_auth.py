@@ -1,0 +1,109 @@
+"""Tokens (CLI, hash only), users, /login with a session cookie, CSRF, logout, revocation."""
+
+from __future__ import annotations
+
+import re
+import sqlite3
+
+import pytest
+
+from app.auth.service import hash_password, verify_password
+from tests.app.conftest import cli, running_service
+
+
+def test_token_create_prints_token_once_and_stores_only_hash(tmp_path) -> None:  # noqa: ANN001
+    data = tmp_path / "data"
+    out = cli(data, "token", "create", "--role", "rig", "--name", "rig-07")
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.strip().splitlines()
+    token = lines[-1]
+    assert re.fullmatch(r"bst_[A-Za-z0-9_-]{40,}", token)
+    assert sum(token in line for line in lines) == 1  # printed once, alone on its line
+    db = (data / "bearing-screen.sqlite3").read_bytes()
+    assert token.encode() not in db
+    con = sqlite3.connect(data / "bearing-screen.sqlite3")
+    (name, role, token_hash), = con.execute("SELECT name, role, token_hash FROM tokens").fetchall()
+    assert (name, role) == ("rig-07", "rig") and len(token_hash) == 64 and token not in token_hash
+    bad = cli(data, "token", "create", "--role", "boss", "--name", "x")
+    assert bad.returncode != 0 and "invalid choice" in bad.stderr
+
+    with running_service(data) as svc:
+        r = svc.client.get("/api/v1/lots", headers={"Authorization": f"Bearer {token}"})
+        assert r.status_code == 200
+        r = svc.client.get("/api/v1/lots", headers={"Authorization": f"Bearer {token}x"})
+        assert r.status_code == 401 and "unknown or revoked" in r.json()["detail"]
+
+
+def test_user_create_from_stdin_and_password_hash(tmp_path) -> None:  # noqa: ANN001
+    data = tmp_path / "data"
+    out = cli(data, "user", "create", "--name", "bob", "--role", "qa", "--password-stdin", stdin="s3cret-pass\n")
+    assert out.returncode == 0, out.stderr
+    con = sqlite3.connect(data / "bearing-screen.sqlite3")
+    (stored,) = con.execute("SELECT password_hash FROM users WHERE name='bob'").fetchone()
+    assert stored.startswith("scrypt$") and "s3cret-pass" not in stored
+    assert verify_password("s3cret-pass", stored) and not verify_password("wrong", stored)
+    assert hash_password("same") != hash_password("same")  # salted
+    dup = cli(data, "user", "create", "--name", "bob", "--role", "qa", "--password-stdin", stdin="another-pass\n")
+    assert dup.returncode == 2 and "already exists" in dup.stderr
+    short = cli(data, "user", "create", "--name", "eve", "--role", "qa", "--password-stdin", stdin="short\n")
+    assert short.returncode == 2 and "at least 8" in short.stderr
+
+
+def test_login_cookie_csrf_logout(tmp_path) -> None:  # noqa: ANN001
+    with running_service(tmp_path / "data") as svc:
+        c = svc.client
+        page = c.get("/login")
+        assert page.status_code == 200
+        assert 'name="username"' in page.text and 'name="password"' in page.text
+        bad = c.post("/login", data={"username": "alice", "password": "nope"}, follow_redirects=False)
+        assert bad.status_code == 401 and "Wrong user name or password" in bad.text
+        assert "bearing_screen_session" not in c.cookies
+        ok = c.post("/login", data={"username": "alice", "password": "correct horse", "next": "/lots"},
+                    follow_redirects=False)
+        assert ok.status_code == 303 and ok.headers["location"] == "/lots"
+        assert "httponly" in ok.headers["set-cookie"].lower()
+        me = c.get("/api/v1/auth/me").json()
+        assert me["name"] == "alice" and me["role"] == "qa" and me["csrf_token"]
+        # A cookie-authenticated write without the CSRF token is refused ...
+        r = c.post("/api/v1/lots", json={"code": "CSRF-1"})
+        assert r.status_code == 403 and "X-CSRF-Token" in r.json()["detail"]
+        r = c.post("/api/v1/lots", json={"code": "CSRF-1"}, headers={"X-CSRF-Token": "wrong"})
+        assert r.status_code == 403
+        # ... and accepted with it.
+        r = c.post("/api/v1/lots", json={"code": "CSRF-1"}, headers={"X-CSRF-Token": me["csrf_token"]})
+        assert r.status_code == 201 and r.json()["created_by"] == "user:alice"
+        # An open redirect is not followed: next must be a local path.
+        ok2 = c.post("/login", data={"username": "alice", "password": "correct horse", "next": "//evil.example"},
+                     follow_redirects=False)
+        assert ok2.headers["location"] == "/lots"
+        me = c.get("/api/v1/auth/me").json()
+        # Logout is a form post carrying csrf_token; afterwards the cookie is worthless.
+        cookie = c.cookies.get("bearing_screen_session")
+        out = c.post("/logout", data={"csrf_token": me["csrf_token"]}, follow_redirects=False)
+        assert out.status_code == 303
+        c.cookies.set("bearing_screen_session", cookie)
+        assert c.get("/api/v1/lots").status_code == 401
+        c.cookies.clear()
+        # A forged cookie is refused.
+        c.cookies.set("bearing_screen_session", "forged.value.sig")
+        assert c.get("/api/v1/lots").status_code == 401
+        c.cookies.clear()
+
+
+def test_token_routes_and_revocation(service) -> None:  # noqa: ANN001
+    c, h = service.client, service.headers
+    r = c.post("/api/v1/tokens", json={"name": "rig-99", "role": "rig"}, headers=h["admin"])
+    assert r.status_code == 201
+    token, token_id = r.json()["token"], r.json()["id"]
+    rig = {"Authorization": f"Bearer {token}"}
+    assert c.get("/api/v1/lots", headers=rig).status_code == 200
+    listed = c.get("/api/v1/tokens", headers=h["admin"]).json()
+    assert all("token" not in t and "token_hash" not in t for t in listed)
+    assert c.delete(f"/api/v1/tokens/{token_id}", headers=h["admin"]).status_code == 204
+    assert c.get("/api/v1/lots", headers=rig).status_code == 401
+
+
+@pytest.mark.parametrize("header", ["Basic abc", "Bearer", "Bearer    "])
+def test_malformed_authorization(service, header: str) -> None:  # noqa: ANN001
+    r = service.client.get("/api/v1/lots", headers={"Authorization": header})
+    assert r.status_code == 401 and "Bearer" in r.json()["detail"]

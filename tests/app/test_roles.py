@@ -1,0 +1,136 @@
+"""Every route x every role: 401 without a token, 403 with the wrong role, through otherwise."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from fastapi.routing import APIRoute
+
+READ = ("viewer", "rig", "qa", "admin")
+RIG = ("rig", "qa", "admin")
+QA = ("qa", "admin")
+ADMIN = ("admin",)
+F32 = {"Content-Type": "application/octet-stream"}
+_counter = itertools.count()
+
+
+def _zip() -> bytes:
+    import io
+    import zipfile
+
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        zf.writestr("manifest.csv", "serial,speed_rpm,file,sample_rate_hz\nZ1,3815,a.f32,10000\n")
+        zf.writestr("a.f32", np.random.default_rng(1).normal(size=512).astype("<f4").tobytes())
+    return buf.getvalue()
+
+
+def _samples(seed: int) -> bytes:
+    return np.random.default_rng(seed).normal(size=1024).astype("<f4").tobytes()
+
+
+def _tap() -> bytes:
+    t = np.arange(8192) / 20_000.0
+    x = np.exp(-2 * np.pi * 546 * 0.02 * t) * np.sin(2 * np.pi * 546 * t)
+    return x.astype("<f4").tobytes()
+
+
+# (method, route path template, concrete path, kwargs factory, roles allowed)
+ROUTES = [
+    ("GET", "/api/v1/auth/me", "/api/v1/auth/me", lambda: {}, READ),
+    ("POST", "/api/v1/tokens", "/api/v1/tokens", lambda: {"json": {"name": "t", "role": "viewer"}}, ADMIN),
+    ("GET", "/api/v1/tokens", "/api/v1/tokens", lambda: {}, ADMIN),
+    ("DELETE", "/api/v1/tokens/{token_id}", "/api/v1/tokens/999999", lambda: {}, ADMIN),
+    ("POST", "/api/v1/users", "/api/v1/users",
+     lambda: {"json": {"name": f"u{next(_counter)}", "role": "viewer", "password": "longenough"}}, ADMIN),
+    ("GET", "/api/v1/users", "/api/v1/users", lambda: {}, ADMIN),
+    ("POST", "/api/v1/lots", "/api/v1/lots", lambda: {"json": {"code": f"NEW-{next(_counter)}"}}, QA),
+    ("GET", "/api/v1/lots", "/api/v1/lots", lambda: {}, READ),
+    ("GET", "/api/v1/lots/{code}", "/api/v1/lots/M1", lambda: {}, READ),
+    ("POST", "/api/v1/lots/{code}/bearings", "/api/v1/lots/M1/bearings",
+     lambda: {"json": {"serial": f"S{next(_counter)}"}}, RIG),
+    ("GET", "/api/v1/lots/{code}/bearings/{serial}", "/api/v1/lots/M1/bearings/B1", lambda: {}, READ),
+    ("PUT", "/api/v1/lots/{code}/criterion", "/api/v1/lots/M1/criterion",
+     lambda: {"json": {"reference_speed_rpm": 3815, "fault_speed_rpm": 3960}}, QA),
+    ("POST", "/api/v1/lots/{code}/screen", "/api/v1/lots/M1/screen", lambda: {}, QA),
+    ("GET", "/api/v1/lots/{code}/results", "/api/v1/lots/M1/results", lambda: {}, READ),
+    ("POST", "/api/v1/lots/{code}/bearings/{serial}/recordings",
+     "/api/v1/lots/M1/bearings/B1/recordings?speed_rpm=3815&sample_rate_hz=10000",
+     lambda: {"content": _samples(next(_counter) + 100), "headers": F32}, RIG),
+    ("POST", "/api/v1/lots/{code}/uploads", "/api/v1/lots/M1/uploads",
+     lambda: {"content": _zip(), "headers": {"Content-Type": "application/zip"}}, RIG),
+    ("GET", "/api/v1/recordings/{recording_id}", "/api/v1/recordings/1", lambda: {}, READ),
+    ("GET", "/api/v1/recordings/{recording_id}/raw", "/api/v1/recordings/1/raw", lambda: {}, READ),
+    ("POST", "/api/v1/designs", "/api/v1/designs", lambda: {"json": {"name": "d"}}, QA),
+    ("GET", "/api/v1/designs/{design_id}", "/api/v1/designs/1", lambda: {}, READ),
+    ("POST", "/api/v1/designs/{design_id}/simulate", "/api/v1/designs/1/simulate",
+     lambda: {"json": {"speeds": [3800.0], "factors": [1.0]}}, QA),
+    ("POST", "/api/v1/designs/{design_id}/impact", "/api/v1/designs/1/impact?sample_rate_hz=20000&mass_g=10",
+     lambda: {"content": _tap(), "headers": F32}, QA),
+    ("GET", "/api/v1/jobs/{job_id}", "/api/v1/jobs/1", lambda: {}, READ),
+]
+OWN_MODULES = ("app.auth", "app.lots", "app.recordings", "app.designs", "app.jobs")
+
+
+@pytest.fixture(scope="module")
+def prepared(service):  # noqa: ANN001, ANN201
+    """A lot M1 with a bearing B1, a recording, a design and a job to address."""
+    c, qa = service.client, service.headers["qa"]
+    assert c.post("/api/v1/designs", json={"name": "d"}, headers=qa).status_code == 201
+    assert c.post("/api/v1/lots", json={"code": "M1"}, headers=qa).status_code == 201
+    assert c.post("/api/v1/lots/M1/bearings", json={"serial": "B1"}, headers=qa).status_code == 201
+    r = c.post("/api/v1/lots/M1/bearings/B1/recordings?speed_rpm=3815&sample_rate_hz=10000",
+               content=_samples(0), headers=qa | F32)
+    assert r.status_code == 201 and r.json()["id"] == 1
+    return service
+
+
+def test_matrix_covers_every_route(service) -> None:  # noqa: ANN001
+    """A new route cannot be added without deciding who may call it."""
+    declared = {(m, p) for m, p, *_ in ROUTES}
+    for route in service.app.routes:
+        if isinstance(route, APIRoute) and route.endpoint.__module__.startswith(OWN_MODULES):
+            if route.path.startswith("/api/v1"):
+                for method in route.methods - {"HEAD"}:
+                    assert (method, route.path) in declared, f"{method} {route.path} is not in the matrix"
+
+
+@pytest.mark.parametrize("method,template,path,kwargs,allowed", ROUTES, ids=[f"{r[0]} {r[1]}" for r in ROUTES])
+def test_route_role_matrix(prepared, method, template, path, kwargs, allowed) -> None:  # noqa: ANN001
+    c = prepared.client
+    r = c.request(method, path, **kwargs())
+    assert r.status_code == 401, f"no token: {r.status_code} {r.text}"
+    assert "detail" in r.json()
+    for role in ("viewer", "rig", "qa", "admin"):
+        args = kwargs()
+        headers = {**args.pop("headers", {}), **prepared.headers[role]}
+        before = prepared.snapshot()
+        r = c.request(method, path, headers=headers, **args)
+        if role in allowed:
+            assert r.status_code not in (401, 403), f"{role}: {r.status_code} {r.text}"
+            assert r.status_code < 500, r.text
+        else:
+            assert r.status_code == 403, f"{role}: {r.status_code} {r.text}"
+            assert role in r.json()["detail"]
+            assert prepared.snapshot() == before  # refused: nothing written
+
+
+def test_healthz_needs_no_token(service) -> None:  # noqa: ANN001
+    r = service.client.get("/healthz")
+    assert r.status_code == 200 and r.json() == {"status": "ok"}
+
+
+def test_every_write_is_audited(prepared) -> None:  # noqa: ANN001
+    from sqlalchemy import select
+
+    from app.db import session_scope
+    from app.models import AuditEntry
+
+    with session_scope(prepared.factory, read_only=True) as s:
+        rows = s.execute(select(AuditEntry.actor, AuditEntry.action, AuditEntry.target)).all()
+    actions = {a for _, a, _ in rows}
+    assert {"lot.create", "bearing.create", "recording.create", "design.create", "token.create",
+            "user.create"} <= actions
+    assert ("token:test-qa", "lot.create", "lot:M1") in rows
