@@ -220,6 +220,13 @@ def _describe_nonfinite(value: float) -> str:
 
 def _check_samples(x: np.ndarray, what: str) -> np.ndarray:
     """1-D float64, at least MIN_SAMPLES, all finite (naming the first bad sample)."""
+    x = np.asarray(x)
+    # sum(x^2) (a BLAS dot, 3x faster than np.sum) is finite only when every sample is
+    # (NaN and inf propagate), and it allocates nothing; taken on the samples as stored
+    # (float32: half the bytes). The exact, slower search runs only when it is not finite
+    # (which may also be an overflow of huge but finite samples).
+    flat = x.reshape(-1)
+    all_finite = x.dtype.kind in "iu" or math.isfinite(float(np.dot(flat, flat)))
     x = np.ascontiguousarray(x, dtype=np.float64).reshape(-1)
     if not x.flags.writeable:  # a view into the upload's bytes: hand out an array of our own
         x = x.copy()
@@ -233,10 +240,7 @@ def _check_samples(x: np.ndarray, what: str) -> np.ndarray:
             f"The {what} holds only {x.size} samples; at least {MIN_SAMPLES} are needed to "
             f"compute rms and spectra. Check that the whole recording was exported."
         )
-    # A sum is finite exactly when every sample is (NaN and inf propagate), and it
-    # allocates nothing: the exact, slower search runs only when the sum is not finite
-    # (which may also be an overflow of huge but finite samples).
-    finite = np.isfinite(x) if not math.isfinite(float(np.sum(x))) else None
+    finite = None if all_finite else np.isfinite(x)
     if finite is not None and not finite.all():
         i = int(np.argmin(finite))
         raise RecordingError(
