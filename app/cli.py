@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from app import service_cli, simulate_cli
+from app import screen_cli, service_cli, simulate_cli
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -22,6 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
     # Each module registers its own subcommand(s) and sets `func`.
     simulate_cli.add_parser(sub)
     service_cli.add_parser(sub)
+    screen_cli.add_parser(sub)
     return parser
 
 

@@ -609,6 +609,8 @@ class Roc:
     best_threshold : float
         Maximum Youden's J = TPR - FPR (ties: the one nearest the default threshold).
     best_j : float
+    best_false_positive_rate, best_true_positive_rate : float
+        The curve's point at the best threshold.
     default_threshold : float
     default_tpr, default_fpr : float
         TPR and FPR at the default threshold.
@@ -621,6 +623,8 @@ class Roc:
     auc: float
     best_threshold: float
     best_j: float
+    best_false_positive_rate: float
+    best_true_positive_rate: float
     default_threshold: float
     default_tpr: float
     default_fpr: float
@@ -673,6 +677,8 @@ def roc_curve(
         auc=auc,
         best_threshold=float(t[best]),
         best_j=float(j[best]),
+        best_false_positive_rate=float(fpr[best]),
+        best_true_positive_rate=float(tpr[best]),
         default_threshold=float(default_threshold),
         default_tpr=float(np.mean(pos < default_threshold)),
         default_fpr=float(np.mean(neg < default_threshold)),
