@@ -1,0 +1,239 @@
+"""`bearing-screen screen LOT.zip` on simulated lots (app/screen_cli.py)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from app.screen_cli import main_for_test
+from tests.lotgen import ALL_FORMATS, FAST_PARAMS, NOMINAL, simulate_lot
+
+ROOT = Path(__file__).resolve().parents[2]
+FAST_PARAMS_JSON = {
+    "fs_sim_hz": FAST_PARAMS.fs_sim,
+    "settle_s": FAST_PARAMS.settle,
+    "record_s": FAST_PARAMS.record,
+}
+
+
+@pytest.fixture(scope="session")
+def lot(tmp_path_factory):
+    """4 + 4 references and 16 bearings to screen, 6 speeds x 2 repeats, in every file format."""
+    return simulate_lot(tmp_path_factory.mktemp("lot") / "lot.zip", 4, 4, 10, 6, repeats=2, seed=3)
+
+
+@pytest.fixture(scope="session")
+def lot_without_references(tmp_path_factory):
+    return simulate_lot(
+        tmp_path_factory.mktemp("lot") / "norefs.zip", 0, 0, 12, 6, repeats=2, seed=4
+    )
+
+
+def run(argv: list[str], capsys) -> tuple[int, str, str]:
+    code = main_for_test([*argv, "--quiet"])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def check_verdicts(js: dict, truth: dict[str, str]) -> None:
+    verdicts = {b["serial"]: b["verdict"] for b in js["bearings"]}
+    assert set(verdicts) == set(truth)
+    wrong = {s: v for s, v in verdicts.items() if v != ("pass" if truth[s] == NOMINAL else "fail")}
+    assert not wrong, wrong
+
+
+def test_every_format_is_read_and_verdicts_match_the_truth(lot, tmp_path, capsys) -> None:
+    assert set(lot.formats) == set(ALL_FORMATS) and min(lot.formats.values()) > 0
+    out_json = tmp_path / "r.json"
+    code, out, _ = run([str(lot.path), "--json", str(out_json)], capsys)
+    assert code == 0
+    js = json.loads(out_json.read_text())
+    assert set(js) == {"criterion", "bearings", "summary"}
+    check_verdicts(js, lot.truth)
+    assert js["criterion"]["source"] == "references"  # no option: the lot has both kinds
+    assert (js["criterion"]["reference_speed_rpm"], js["criterion"]["fault_speed_rpm"]) == (
+        3815,
+        3960,
+    )
+    assert js["summary"]["problems"] == []
+    # Every recording was used: 6 speeds x 2 repeats per bearing.
+    assert all(sum(b["repeats_by_speed_rpm"].values()) == 12 for b in js["bearings"])
+    assert f"recordings used: {lot.n_recordings} of {lot.n_recordings}" in out
+    for serial in lot.truth:
+        assert serial in out
+    assert "from the lot's reference bearings" in out and "pass rate" in out
+
+
+def test_criterion_references_with_csv_and_report(lot, tmp_path, capsys) -> None:
+    csv_out, report = tmp_path / "r.csv", tmp_path / "r.html"
+    code, _, _ = run(
+        [
+            str(lot.path),
+            "--criterion",
+            "references",
+            "--csv",
+            str(csv_out),
+            "--report",
+            str(report),
+        ],
+        capsys,
+    )
+    assert code == 0
+    rows = list(csv.DictReader(io.StringIO(csv_out.read_text())))
+    assert {r["serial"]: r["verdict"] for r in rows} == {
+        s: "pass" if t == NOMINAL else "fail" for s, t in lot.truth.items()
+    }
+    assert "rms_m_s2_at_3815_rpm" in rows[0]
+    html = report.read_text()
+    assert "Plotly" in html and "<script src=" not in html  # plotly.js inlined: opens offline
+    assert "RN001" in html and "s_ref 3815 rpm" in html
+
+
+def test_manual_speeds_and_threshold(lot, tmp_path, capsys) -> None:
+    out_json = tmp_path / "m.json"
+    code, _, _ = run(
+        [
+            str(lot.path),
+            "--reference-speed",
+            "3815",
+            "--fault-speed",
+            "3960",
+            "--json",
+            str(out_json),
+        ],
+        capsys,
+    )
+    assert code == 0
+    js = json.loads(out_json.read_text())
+    assert js["criterion"]["source"] == "manual"
+    check_verdicts(js, lot.truth)
+    # Nominal bearings have R of about 4-5: a threshold of 10 fails every bearing.
+    code, _, _ = run(
+        [str(lot.path), "--reference-speed", "3815", "--fault-speed", "3960", "--threshold", "10",
+         "--json", str(out_json)],
+        capsys,
+    )  # fmt: skip
+    assert {b["verdict"] for b in json.loads(out_json.read_text())["bearings"]} == {"fail"}
+
+
+def test_criterion_from_the_model_without_references(
+    lot_without_references, tmp_path, capsys
+) -> None:
+    design, params, out_json = (
+        tmp_path / "design.json",
+        tmp_path / "params.json",
+        tmp_path / "o.json",
+    )
+    design.write_text("{}")  # Table 1
+    params.write_text(json.dumps(FAST_PARAMS_JSON))
+    code, out, err = run(
+        [str(lot_without_references.path), "--criterion", "model", "--design", str(design),
+         "--params", str(params), "--workers", "1", "--json", str(out_json)],
+        capsys,
+    )  # fmt: skip
+    assert code == 0, err
+    js = json.loads(out_json.read_text())
+    assert js["criterion"]["source"] == "model"
+    assert js["criterion"]["details"]["calibrated_on"].startswith("all bearings")
+    assert (js["criterion"]["reference_speed_rpm"], js["criterion"]["fault_speed_rpm"]) == (
+        3815,
+        3960,
+    )
+    check_verdicts(js, lot_without_references.truth)
+    assert "from the model" in out and "calibrated on all bearings" in out
+
+
+def test_no_criterion_and_no_references_says_what_is_missing(
+    lot_without_references, capsys
+) -> None:
+    code, _, err = run([str(lot_without_references.path)], capsys)
+    assert code == 2
+    assert "nominal reference bearings" in err and "under-lubricated reference bearings" in err
+    assert "--reference-speed" in err and "--criterion model" in err
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--reference-speed", "3815"], "both --reference-speed and --fault-speed"),
+        (["--criterion", "model"], "needs --design"),
+        (["--reference-speed", "3815", "--fault-speed", "3815"], "must differ"),
+        (["--reference-speed", "1", "--fault-speed", "2", "--criterion", "references"], "not both"),
+        (["--threshold", "0"], "--threshold must be > 0"),
+    ],
+)
+def test_usage_refusals(lot, capsys, argv, message) -> None:
+    code, _, err = run([str(lot.path), *argv], capsys)
+    assert code == 2 and message in err, err
+
+
+def test_unreadable_lot_files(tmp_path, capsys) -> None:
+    code, _, err = run([str(tmp_path / "missing.zip")], capsys)
+    assert code == 2 and "no such file" in err
+    junk = tmp_path / "junk.zip"
+    junk.write_bytes(b"not a zip at all")
+    code, _, err = run([str(junk)], capsys)
+    assert code == 2 and "zip" in err
+
+
+def _damaged_copy(lot, path: Path) -> tuple[Path, dict[str, int]]:
+    """The lot plus broken lines: a missing file, a corrupt WAV, text in a CSV, a bad speed;
+    and bearing U0001 loses its recordings at 3960 rpm (incomplete). Returns line numbers."""
+    with zipfile.ZipFile(lot.path) as src:
+        manifest = src.read("manifest.csv").decode().splitlines()
+        members = {n: src.read(n) for n in src.namelist() if n != "manifest.csv"}
+    header, rows = manifest[0], manifest[1:]
+    rows = [r for r in rows if not (r.startswith("U0001,3960,"))]
+    rn4_file = next(r for r in rows if r.startswith("RN004,")).split(",")[2]
+    extra = {
+        "missing": "RN001,3815,recordings/nowhere.csv,10000,m/s^2,3,reference,1",
+        "corrupt": "RN002,3815,recordings/broken.wav,10000,m/s^2,3,reference,1",
+        "text": "RN003,3815,recordings/text.csv,10000,m/s^2,3,reference,1",
+        "speed": f"RN004,fast,{rn4_file},10000,m/s^2,4,reference,1",
+    }
+    lines = {k: len(rows) + 2 + i for i, k in enumerate(extra)}  # header is line 1
+    members["recordings/broken.wav"] = b"RIFF\x00\x00\x00\x00WAVEjunk"
+    members["recordings/text.csv"] = b"acceleration\n0.1\nhello\n0.3\n" + b"0.2\n" * 100
+    with zipfile.ZipFile(path, "w") as dst:
+        dst.writestr("manifest.csv", "\n".join([header, *rows, *extra.values()]) + "\n")
+        for name, data in members.items():
+            dst.writestr(name, data)
+    return path, lines
+
+
+def test_bad_recordings_are_listed_and_the_rest_goes_on(lot, tmp_path, capsys) -> None:
+    damaged, lines = _damaged_copy(lot, tmp_path / "damaged.zip")
+    out_json = tmp_path / "d.json"
+    code, out, _ = run([str(damaged), "--json", str(out_json)], capsys)
+    assert code == 0
+    js = json.loads(out_json.read_text())
+    problems = js["summary"]["problems"]
+    by_line = {p["row"]: p for p in problems}
+    assert len(by_line) == len(problems) == 4
+    for key in ("missing", "corrupt", "text", "speed"):
+        assert lines[key] in by_line, (key, problems)
+        assert str(lines[key]) in out  # listed for people too, with the manifest line
+    assert by_line[lines["missing"]]["file"] == "recordings/nowhere.csv"
+    assert by_line[lines["speed"]]["column"] == "speed_rpm"
+    assert "problem(s) in the lot" in out
+    verdicts = {b["serial"]: b for b in js["bearings"]}
+    assert verdicts["U0001"]["verdict"] == "incomplete" and "3960" in verdicts["U0001"]["note"]
+    rest = {s: t for s, t in lot.truth.items() if s != "U0001"}
+    check_verdicts({"bearings": [b for b in js["bearings"] if b["serial"] != "U0001"]}, rest)
+    assert js["summary"]["counts"]["incomplete"] == 1
+
+
+def test_the_console_command_is_registered(lot, tmp_path) -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "app.cli", "screen", str(lot.path), "--quiet"],
+        capture_output=True, text=True, cwd=ROOT, timeout=120,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert "pass rate" in proc.stdout
