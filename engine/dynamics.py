@@ -353,6 +353,62 @@ class _Part:
     output_body: int
 
 
+class _Kernel:
+    """The right-hand side of :func:`accelerations`, rearranged for speed (same equations).
+
+    State S of shape (2 n_body, B): positions then velocities. The linear part
+    (shaft coupling, housing spring and damper, loads) is one small matrix
+    product; the contacts use conj(E) so that no conjugate of the (2, n_b, B)
+    arrays is needed: Re(conj(a) E) = Re(a conj(E)) and sum f E = conj(sum f conj(E)).
+    tests/engine/test_dynamics.py checks it against :func:`accelerations`.
+    """
+
+    def __init__(self, model: BatchModel) -> None:
+        n = model.n_body
+        self.n = n
+        self.model = model
+        relative = np.zeros((4, 2 * n))  # [u1, u2, du1, du2] from [z..., v...]
+        for k in range(2):
+            relative[k, k] = relative[2 + k, n + k] = 1.0
+            if model.housing is not None:
+                relative[k, 2] = relative[2 + k, n + 2] = -1.0
+        self.relative = relative.astype(complex)
+        m_b, ks, qs = model.moving_mass, model.shaft_stiffness, model.shaft_damping
+        linear = np.zeros((n, 2 * n + 2))  # acts on [z..., v..., f_1, f_2]
+        linear[0, [0, 1, n, n + 1]] = [-ks / m_b, ks / m_b, -qs / m_b, qs / m_b]  # eq. 3, 5
+        linear[1, [0, 1, n, n + 1]] = [ks / m_b, -ks / m_b, qs / m_b, -qs / m_b]  # eq. 4, 6
+        linear[0, 2 * n], linear[1, 2 * n + 1] = -1.0 / m_b, -1.0 / m_b
+        if model.housing is not None:
+            h = model.housing  # m_h zh'' + c_h zh' + k_h zh = f_1 + f_2
+            linear[2, [2, n + 2, 2 * n, 2 * n + 1]] = [
+                -h.stiffness / h.mass,
+                -h.damping / h.mass,
+                1.0 / h.mass,
+                1.0 / h.mass,
+            ]
+        self.linear = linear.astype(complex)
+        self.load = np.zeros((n, 1), dtype=complex)
+        self.load[:2] = 1j * model.load / m_b  # l in +y on each bearing
+        self.rotation_term = (-1j * model.cage_speed)[None, :]  # d(delta)/dt's -i omega_c
+        self.ball_bar = model.ball_phasors.conj()
+
+    def __call__(self, state: np.ndarray, rotation_bar: np.ndarray) -> np.ndarray:
+        """dS/dt for state S (2 n_body, B) at the cage turn exp(-i omega_c t) = ``rotation_bar``."""
+        model, n = self.model, self.n
+        ball_bar = self.ball_bar * rotation_bar  # conj(E_kj), (2, n_b, B)
+        pair = (self.relative @ state).reshape(2, 2, -1)  # [u, du]
+        pair[1] += self.rotation_term * pair[0]  # du - i omega_c u (eq. 7's rate)
+        products = (pair[:, :, None, :] * ball_bar).real  # [delta, ddelta], (2, 2, n_b, B)
+        deformation = products[0] - model.clearance if model.clearance else products[0]
+        deformation = np.maximum(deformation, 0.0)
+        force = deformation * np.sqrt(deformation)  # delta^1.5
+        force *= model.k_b + model.chi * products[1]  # Hunt-Crossley (eq. 9)
+        np.maximum(force, 0.0, out=force)
+        contact = (force * ball_bar).sum(axis=1).conj()  # f_kx + i f_ky
+        acc = self.linear @ np.concatenate((state, contact)) + self.load
+        return np.concatenate((state[n:], acc))
+
+
 def _advance(part: _Part, n_steps: int, record_from: int) -> tuple[_Part, np.ndarray]:
     """Advance a sub-batch by ``n_steps`` classical RK4 steps (MODEL.md section 4).
 
@@ -365,36 +421,35 @@ def _advance(part: _Part, n_steps: int, record_from: int) -> tuple[_Part, np.nda
         The advanced part and the recorded samples, shape (B, n_recorded).
     """
     model, dt = part.model, part.dt
-    state = part.state.copy()
+    kernel = _Kernel(model)
+    n = model.n_body
+    state = part.state.reshape(2 * n, -1).copy()
     first = part.step
-    # exp(i omega_c t) at every stage time t0 + k dt/2 of this segment, in one operation.
+    # exp(-i omega_c t) at every stage time t0 + k dt/2 of this segment, in one operation.
     half_steps = np.arange(2 * n_steps + 1)
     t_half = (first + 0.5 * half_steps)[:, None] * dt
-    rotation = np.exp(1j * model.cage_speed[None, :] * t_half)
+    rotation_bar = np.exp(-1j * model.cage_speed[None, :] * t_half)
     n_rec = max(0, first + n_steps - max(first, record_from))
     record = np.empty((model.size, n_rec))
     r = 0
     h2, h6 = 0.5 * dt, dt / 6.0
-
-    def rhs(s: np.ndarray, rot: np.ndarray) -> np.ndarray:
-        return np.stack((s[1], accelerations(model, s[0], s[1], rot)))
-
+    out_row = n + part.output_body
     for i in range(n_steps):
-        rot0, rot_half, rot1 = rotation[2 * i], rotation[2 * i + 1], rotation[2 * i + 2]
-        k1 = rhs(state, rot0)
+        rot0, rot_half, rot1 = rotation_bar[2 * i], rotation_bar[2 * i + 1], rotation_bar[2 * i + 2]
+        k1 = kernel(state, rot0)
         if first + i >= record_from:
-            record[:, r] = k1[1, part.output_body].imag
+            record[:, r] = k1[out_row].imag
             r += 1
-        k2 = rhs(state + h2 * k1, rot_half)
-        k3 = rhs(state + h2 * k2, rot_half)
-        k4 = rhs(state + dt * k3, rot1)
+        k2 = kernel(state + h2 * k1, rot_half)
+        k3 = kernel(state + h2 * k2, rot_half)
+        k4 = kernel(state + dt * k3, rot1)
         k2 += k3
         k2 *= 2.0
         k1 += k2
         k1 += k4
         k1 *= h6
         state += k1
-    return replace(part, state=state, step=first + n_steps), record
+    return replace(part, state=state.reshape(2, n, -1), step=first + n_steps), record
 
 
 def integrate(model: BatchModel, state: np.ndarray, dt: float, n_steps: int) -> np.ndarray:

@@ -220,3 +220,23 @@ def test_stiffer_contacts_raise_the_in_phase_mode():
         in_phase_mode_frequency_hz(stiff, DEFAULT_PARAMS)
         > in_phase_mode_frequency_hz(DESIGN, DEFAULT_PARAMS) * 1.02
     )
+
+
+@pytest.mark.parametrize("housing", [DEFAULT_HOUSING, None])
+def test_fast_kernel_equals_the_reference_equations(housing):
+    from engine.dynamics import _Kernel
+
+    params = replace(DEFAULT_PARAMS, housing=housing)
+    design = replace(DESIGN, radial_clearance=2e-8)
+    model = build_batch(design, params, [2500.0, 3815.0, 4700.0], [1.0, 1.5, 0.7], [1.0, 2.0, 0.5])
+    rng = np.random.default_rng(7)
+    n = model.n_body
+    z = (rng.normal(size=(n, 3)) + 1j * rng.normal(size=(n, 3))) * 3e-7 + 6e-7j
+    v = (rng.normal(size=(n, 3)) + 1j * rng.normal(size=(n, 3))) * 1e-4
+    rot = np.exp(1j * np.array([0.3, 1.7, -2.0]))
+    reference = accelerations(model, z, v, rot)
+    fast = _Kernel(model)(np.concatenate((z, v)), rot.conj())
+    np.testing.assert_allclose(fast[:n], v)
+    np.testing.assert_allclose(
+        fast[n:], reference, rtol=1e-10, atol=1e-12 * np.abs(reference).max()
+    )
