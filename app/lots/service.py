@@ -330,6 +330,20 @@ def _lot_criterion(lot: Lot) -> Any:
     )
 
 
+def ingest_problems(session: Session, lot: Lot) -> list[dict[str, Any]]:
+    """Recordings refused by the lot's zip ingests (file, row, column, message), once each."""
+    seen: dict[tuple, dict[str, Any]] = {}
+    jobs = session.scalars(
+        select(Job).where(Job.lot_id == lot.id, Job.kind == "ingest_zip", Job.status == "done").order_by(Job.id)
+    )
+    for job in jobs:
+        for e in (job.result_json or {}).get("errors", []):
+            key = (e.get("file"), e.get("row"), e.get("column"), e.get("message"))
+            seen.setdefault(key, {"file": e.get("file"), "row": e.get("row"),
+                                  "column": e.get("column"), "message": e.get("message")})
+    return list(seen.values())
+
+
 def screen_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
     """Job ``screen``: verdicts for every bearing; stored as the lot's latest screening."""
     from app.db import session_scope
@@ -342,11 +356,14 @@ def screen_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
         measurements = lot_measurements(session, lot)
         criterion = _lot_criterion(lot)
         serials = {b.serial: (b.id, b.role) for b in lot.bearings}
+        problems = ingest_problems(session, lot)
     ctx.progress(0.2)
     if not measurements:
         raise ValueError(f"lot {code!r} has no recordings yet; post recordings or a lot zip first")
     outcome = screening.screen(measurements, criterion)
     result = finite_json(outcome.to_json())
+    # As `bearing-screen screen --json`: the recordings that could not be used.
+    result["summary"] = {**result["summary"], "problems": problems}
     ctx.progress(0.8)
     with session_scope(ctx.factory) as session:
         lot = get_lot(session, code)

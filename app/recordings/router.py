@@ -162,7 +162,8 @@ def _store_and_commit(
     try:
         result = service.store_recording(
             session, store, upload, analysis, lot_code=code, serial=serial, meta=meta,
-            actor=actor, idempotency_key=key, request_path=request.url.path,
+            actor=actor, idempotency_key=key,
+            request_path=f"{request.url.path}?{request.url.query}",
         )
         session.commit()
     except BaseException:

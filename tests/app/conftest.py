@@ -26,7 +26,7 @@ from sqlalchemy import func, select
 from app.auth.service import CLI, create_token, create_user
 from app.db import session_scope
 from app.main import create_app
-from app.models import Blob, Bearing, Job, Recording
+from app.models import Bearing, Blob, Job, Recording, User
 from app.settings import Settings
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -85,7 +85,8 @@ def tokens_for(factory) -> dict[str, dict[str, str]]:  # noqa: ANN001
         for role in ROLES:
             _, token = create_token(s, role=role, name=f"test-{role}", actor=CLI.actor)
             out[role] = {"Authorization": f"Bearer {token}"}
-        create_user(s, name="alice", role="qa", password="correct horse", actor=CLI.actor)
+        if s.scalar(select(User.id).where(User.name == "alice")) is None:
+            create_user(s, name="alice", role="qa", password="correct horse", actor=CLI.actor)
     return out
 
 

@@ -1,0 +1,134 @@
+"""Jobs: zip ingest in the worker pool, progress, worker crashes, and recovery at start-up."""
+
+from __future__ import annotations
+
+import io
+import zipfile
+
+import numpy as np
+import pytest
+from sqlalchemy import select
+
+from app.db import session_scope
+from app.jobs import service as jobs
+from app.models import Job
+from tests.app.conftest import running_service
+
+FS = 10_000.0
+
+
+def _lot_zip(n_bearings: int = 3, speeds=(3815.0, 3960.0), bad: bool = False) -> bytes:  # noqa: ANN001
+    rng = np.random.default_rng(0)
+    rows = ["serial,speed_rpm,file,sample_rate_hz,role,grease_fraction"]
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        for b in range(n_bearings):
+            for s in speeds:
+                name = f"rec/Z{b}_{s:g}.f32"
+                x = rng.normal(scale=1 + b, size=2048).astype("<f4")
+                if bad and b == 0 and s == speeds[0]:
+                    x[5] = np.nan
+                zf.writestr(name, x.tobytes())
+                role = "reference,1.0" if b == 0 else "unknown,"
+                rows.append(f"Z{b},{s:g},{name},{FS:g},{role}")
+        zf.writestr("manifest.csv", "\n".join(rows) + "\n")
+    return buf.getvalue()
+
+
+def test_zip_upload_job_creates_bearings_and_is_idempotent(service) -> None:  # noqa: ANN001
+    c, qa, rig = service.client, service.headers["qa"], service.headers["rig"]
+    assert c.post("/api/v1/lots", json={"code": "Z1"}, headers=qa).status_code == 201
+    body = _lot_zip(bad=True)
+    r = c.post("/api/v1/lots/Z1/uploads", content=body, headers=rig | {"Content-Type": "application/zip"})
+    assert r.status_code == 202, r.text
+    job = r.json()
+    assert job["kind"] == "ingest_zip" and job["status"] in ("queued", "running")
+    done = service.wait_job(job)
+    assert done["status"] == "done", done
+    assert done["progress"] == 1.0
+    result = done["result"]
+    assert result["bearings_created"] == 3 and result["recordings_created"] == 5
+    (err,) = result["errors"]  # the NaN recording is refused, the others are stored
+    assert err["file"] == "rec/Z0_3815.f32" and err["row"] == 2 and "NaN" in err["message"]
+    ref = c.get("/api/v1/lots/Z1/bearings/Z0", headers=rig).json()
+    assert ref["role"] == "reference" and ref["grease_fraction"] == 1.0 and len(ref["recordings"]) == 1
+    assert c.get("/api/v1/lots/Z1", headers=rig).json()["recordings"] == 5
+    # The same zip again (multipart this time): nothing new.
+    before = service.snapshot()
+    r = c.post("/api/v1/lots/Z1/uploads", files={"file": ("lot.zip", body, "application/zip")}, headers=rig)
+    again = service.wait_job(r.json())
+    assert again["result"]["recordings_created"] == 0 and again["result"]["duplicates"] == 5
+    after = service.snapshot()
+    assert after["recordings"] == before["recordings"] and after["raw_files"] == before["raw_files"]
+
+
+def test_job_rows_only_after_commit(service) -> None:  # noqa: ANN001
+    """A job created in a transaction that rolls back never exists, so never runs."""
+    with pytest.raises(RuntimeError), session_scope(service.factory) as s:
+        job = jobs.create_job(s, "screen", {"lot": "nope"}, actor="test")
+        job_id = job.id
+        raise RuntimeError("the request failed after creating the job")
+    with session_scope(service.factory, read_only=True) as s:
+        assert s.get(Job, job_id) is None
+
+
+def test_unknown_job_is_404(service) -> None:  # noqa: ANN001
+    r = service.client.get("/api/v1/jobs/987654", headers=service.headers["viewer"])
+    assert r.status_code == 404 and "987654" in r.json()["detail"]
+
+
+@pytest.fixture
+def diagnostic(monkeypatch):  # noqa: ANN001, ANN201
+    # Spawned workers inherit the environment: it enables the diagnostic task kinds.
+    monkeypatch.setenv("BEARING_SCREEN_DIAGNOSTIC_TASKS", "1")
+
+
+def _queue(svc, kind: str, payload: dict) -> dict:  # noqa: ANN001
+    with session_scope(svc.factory) as s:
+        job_id = jobs.create_job(s, kind, payload, actor="test").id
+    svc.app.state.dispatcher.wake()
+    return {"id": job_id}
+
+
+def test_worker_crash_recreates_pool_and_retries(tmp_path, diagnostic) -> None:  # noqa: ANN001
+    with running_service(tmp_path / "data") as svc:
+        once = _queue(svc, "diagnostic.crash", {"only_first_attempt": True})
+        done = svc.wait_job(once)
+        assert done["status"] == "done" and done["attempts"] == 2 and done["result"] == {"survived": True}
+        always = _queue(svc, "diagnostic.crash", {})
+        failed = svc.wait_job(always)
+        assert failed["status"] == "failed" and failed["attempts"] == 3
+        assert "worker process" in failed["error"] and "gave up after 3 attempts" in failed["error"]
+        # The recreated pool still works.
+        ok = svc.wait_job(_queue(svc, "diagnostic.sleep", {"seconds": 0.2, "steps": 2}))
+        assert ok["status"] == "done"
+
+
+def test_job_left_running_is_requeued_at_startup(tmp_path, diagnostic) -> None:  # noqa: ANN001
+    data = tmp_path / "data"
+    with running_service(data, ) as svc:
+        svc.app.state.dispatcher.stop()  # nobody runs jobs now: simulate a crash mid-job
+        with session_scope(svc.factory) as s:
+            job_id = jobs.create_job(s, "diagnostic.sleep", {"seconds": 0.2, "steps": 2}, actor="test").id
+        with session_scope(svc.factory) as s:
+            assert jobs.claim(s, job_id) == 1  # claimed by a dispatcher that then "died"
+    with running_service(data) as svc:  # start-up recovery
+        done = svc.wait_job({"id": job_id})
+        assert done["status"] == "done" and done["attempts"] == 2
+        assert "re-queued" in (done["error"] or "") or done["error"] is None
+        with session_scope(svc.factory, read_only=True) as s:
+            assert s.scalar(select(Job.status).where(Job.id == job_id)) == "done"
+
+
+def test_failed_task_reports_its_error(service) -> None:  # noqa: ANN001
+    c, qa = service.client, service.headers["qa"]
+    assert c.post("/api/v1/lots", json={"code": "EMPTY"}, headers=qa).status_code == 201
+    r = c.put("/api/v1/lots/EMPTY/criterion", json={"reference_speed_rpm": 3815, "fault_speed_rpm": 3960},
+              headers=qa)
+    assert r.status_code == 200
+    r = c.post("/api/v1/lots/EMPTY/screen", headers=qa)
+    assert r.status_code == 202
+    failed = service.wait_job(r.json())
+    assert failed["status"] == "failed" and "no recordings" in failed["error"]
+    r = c.get("/api/v1/lots/EMPTY/results", headers=qa)
+    assert r.status_code == 409 and "not been screened" in r.json()["detail"]

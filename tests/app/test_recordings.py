@@ -1,0 +1,272 @@
+"""Ingest over HTTP: every format, stored once by sha256, idempotent, and every bad input
+answered with a 4xx that names the problem and leaves no row and no file behind."""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import zipfile
+
+import numpy as np
+import pytest
+import scipy.io
+from nptdms import ChannelObject, TdmsWriter
+from scipy.io import wavfile
+
+from app.recordings.parsers import G_M_S2
+from engine.signals import recording_features
+
+FS = 10_000.0
+REC = "/api/v1/lots/R1/bearings/B1/recordings"
+
+
+def _signal(seed: int = 0, n: int = 4096) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / FS
+    return (0.3 * np.sin(2 * np.pi * 700 * t) + 0.05 * rng.normal(size=n)).astype(np.float32)
+
+
+def _npy(x: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.save(buf, x)
+    return buf.getvalue()
+
+
+def _wav(x: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    wavfile.write(buf, int(FS), x)
+    return buf.getvalue()
+
+
+def _mat(x: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    scipy.io.savemat(buf, {"acc": x.reshape(-1, 1), "fs": FS})
+    return buf.getvalue()
+
+
+def _tdms(x: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    with TdmsWriter(buf) as w:
+        w.write_segment([ChannelObject("g", "acc", x.astype(np.float64),
+                                       properties={"wf_increment": 1.0 / FS})])
+    return buf.getvalue()
+
+
+def _csv(x: np.ndarray) -> bytes:
+    return ("acceleration\n" + "\n".join(f"{v!r}" for v in x.tolist()) + "\n").encode()
+
+
+FORMATS = {
+    "csv": ("text/csv", _csv, True),
+    "wav": ("audio/wav", _wav, False),
+    "npy": ("application/x-npy", _npy, True),
+    "f32": ("application/octet-stream", lambda x: x.astype("<f4").tobytes(), True),
+    "tdms": ("application/x-tdms", _tdms, False),
+    "mat": ("application/x-matlab-data", _mat, False),
+}
+
+
+@pytest.fixture(scope="module")
+def lot(service):  # noqa: ANN001, ANN201
+    c, qa = service.client, service.headers["qa"]
+    assert c.post("/api/v1/lots", json={"code": "R1"}, headers=qa).status_code == 201
+    assert c.post("/api/v1/lots/R1/bearings", json={"serial": "B1"}, headers=qa).status_code == 201
+    return service
+
+
+@pytest.mark.parametrize("fmt", list(FORMATS))
+def test_every_format_raw_and_multipart(lot, fmt: str) -> None:  # noqa: ANN001
+    ctype, encode, needs_rate = FORMATS[fmt]
+    x = _signal(seed=hash(fmt) % 1000)
+    body = encode(x)
+    rate = f"&sample_rate_hz={FS:g}" if needs_rate else ""
+    rig = lot.headers["rig"]
+    r = lot.client.post(f"{REC}?speed_rpm=3815{rate}", content=body, headers=rig | {"Content-Type": ctype})
+    assert r.status_code == 201, r.text
+    got = r.json()
+    assert got["sha256"] == hashlib.sha256(body).hexdigest()
+    assert got["source_format"] == fmt and got["n_samples"] == x.size and got["sample_rate_hz"] == FS
+    expected = recording_features(x.astype(float), FS)["rms_m_s2"]
+    assert got["rms_m_s2"] == pytest.approx(expected, rel=1e-5)
+    # The raw bytes are kept exactly as sent, read-only.
+    raw = lot.client.get(f"/api/v1/recordings/{got['id']}/raw", headers=rig)
+    assert raw.content == body
+    path = lot.settings.resolved_data_dir / "raw" / got["sha256"][:2] / got["sha256"][2:4] / got["sha256"]
+    assert path.read_bytes() == body and not (path.stat().st_mode & 0o222)
+    # The same bytes as a multipart file at another speed: a new recording, the same blob.
+    r2 = lot.client.post(f"{REC}?speed_rpm=3960{rate}", files={"file": (f"rec.{fmt}", body)}, headers=rig)
+    assert r2.status_code == 201, r2.text
+    assert r2.json()["sha256"] == got["sha256"] and r2.json()["filename"] == f"rec.{fmt}"
+
+
+def test_units_g(lot) -> None:  # noqa: ANN001
+    x = _signal(seed=5)
+    r = lot.client.post(f"{REC}?speed_rpm=4100&sample_rate_hz={FS:g}&units=g",
+                        content=x.astype("<f4").tobytes(),
+                        headers=lot.headers["rig"] | {"Content-Type": "application/octet-stream"})
+    assert r.status_code == 201
+    expected = recording_features(x.astype(float) * G_M_S2, FS)["rms_m_s2"]
+    assert r.json()["rms_m_s2"] == pytest.approx(expected, rel=1e-5)
+
+
+def test_same_bytes_same_bearing_and_speed_stored_once(lot) -> None:  # noqa: ANN001
+    body = _signal(seed=11).astype("<f4").tobytes()
+    url = f"{REC}?speed_rpm=3650&sample_rate_hz={FS:g}"
+    h = lot.headers["rig"] | {"Content-Type": "application/octet-stream"}
+    first = lot.client.post(url, content=body, headers=h)
+    assert first.status_code == 201
+    before = lot.snapshot()
+    again = lot.client.post(url, content=body, headers=h)
+    assert again.status_code == 200 and again.json()["id"] == first.json()["id"]
+    assert again.json()["duplicate"] is True
+    assert lot.snapshot() == before
+
+
+def test_idempotency_key_replays_the_first_answer(lot) -> None:  # noqa: ANN001
+    url = f"{REC}?speed_rpm=3480&sample_rate_hz={FS:g}"
+    h = lot.headers["rig"] | {"Content-Type": "application/octet-stream", "Idempotency-Key": "rig7-0001"}
+    first = lot.client.post(url, content=_signal(seed=21).astype("<f4").tobytes(), headers=h)
+    assert first.status_code == 201
+    before = lot.snapshot()
+    # A retry (even with a body that differs, e.g. re-read from the sensor) gets the same answer.
+    retry = lot.client.post(url, content=_signal(seed=22).astype("<f4").tobytes(), headers=h)
+    assert retry.status_code == 201 and retry.json() == first.json()
+    assert lot.snapshot() == before
+    # The key used on another request is a conflict, named.
+    other = lot.client.post(f"{REC}?speed_rpm=3481&sample_rate_hz={FS:g}",
+                            content=_signal(seed=23).astype("<f4").tobytes(), headers=h)
+    assert other.status_code == 409 and "Idempotency-Key" in other.json()["detail"]
+    assert lot.snapshot() == before
+
+
+def _zip(files: dict[str, bytes]) -> bytes:
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        for name, data in files.items():
+            zf.writestr(name, data)
+    return buf.getvalue()
+
+
+F32 = {"Content-Type": "application/octet-stream"}
+GOOD = _signal(seed=3).astype("<f4").tobytes()
+WAV_OK = _wav(_signal(seed=4))
+
+
+def _nan_csv() -> bytes:
+    x = _signal(seed=6).astype(float)
+    x[100] = np.nan
+    return _csv(x)
+
+
+def _inf_f32() -> bytes:
+    x = _signal(seed=7)
+    x[10] = np.inf
+    return x.astype("<f4").tobytes()
+
+
+BAD = [
+    # name, url, kwargs, status, words the detail must contain
+    ("empty file", f"{REC}?speed_rpm=3815&sample_rate_hz=10000", {"content": b"", "headers": F32}, 422, ["empty"]),
+    ("NaN sample", f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
+     {"content": _nan_csv(), "headers": {"Content-Type": "text/csv"}}, 422, ["NaN"]),
+    ("inf sample", f"{REC}?speed_rpm=3815&sample_rate_hz=10000", {"content": _inf_f32(), "headers": F32}, 422, ["inf"]),
+    ("non-numeric CSV", f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
+     {"content": b"acc\n0.1\n0.2\nabc\n0.3\n", "headers": {"Content-Type": "text/csv"}}, 422, ["abc", "number"]),
+    ("wrong column count", f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
+     {"content": b"time,acc\n" + b"".join(f"{i / 1e4},0.1\n".encode() for i in range(100)) + b"0.5,0.1,0.3\n",
+      "headers": {"Content-Type": "text/csv"}}, 422, ["line 102", "3 columns"]),
+    ("unknown content type", f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
+     {"content": GOOD, "headers": {"Content-Type": "image/png"}}, 415, ["image/png", "text/csv"]),
+    ("WAV truncated header", f"{REC}?speed_rpm=3815",
+     {"content": WAV_OK[:30], "headers": {"Content-Type": "audio/wav"}}, 422, ["WAV"]),
+    ("sample rate missing", f"{REC}?speed_rpm=3815", {"content": GOOD, "headers": F32}, 422, ["sample_rate_hz"]),
+    ("sample rate zero", f"{REC}?speed_rpm=3815&sample_rate_hz=0", {"content": GOOD, "headers": F32}, 422,
+     ["sample_rate_hz", "greater than 0"]),
+    ("sample rate negative", f"{REC}?speed_rpm=3815&sample_rate_hz=-5", {"content": GOOD, "headers": F32}, 422,
+     ["sample_rate_hz"]),
+    ("speed too high", f"{REC}?speed_rpm=100001&sample_rate_hz=10000", {"content": GOOD, "headers": F32}, 422,
+     ["speed_rpm", "100000"]),
+    ("speed zero", f"{REC}?speed_rpm=0&sample_rate_hz=10000", {"content": GOOD, "headers": F32}, 422, ["speed_rpm"]),
+    ("speed missing", f"{REC}?sample_rate_hz=10000", {"content": GOOD, "headers": F32}, 422,
+     ["speed_rpm", "required"]),
+    ("unknown lot", "/api/v1/lots/NOPE/bearings/B1/recordings?speed_rpm=3815&sample_rate_hz=10000",
+     {"content": GOOD, "headers": F32}, 404, ["NOPE", "POST /api/v1/lots"]),
+    ("unknown bearing", "/api/v1/lots/R1/bearings/NOPE/recordings?speed_rpm=3815&sample_rate_hz=10000",
+     {"content": GOOD, "headers": F32}, 404, ["NOPE", "bearings"]),
+    ("multipart without file part", f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
+     {"data": {"x": "1"}, "files": {"other": ("a.f32", GOOD)}}, 422, ["file"]),
+    ("zip without manifest", "/api/v1/lots/R1/uploads",
+     {"content": _zip({"a.f32": GOOD}), "headers": {"Content-Type": "application/zip"}}, 422, ["manifest.csv"]),
+    ("manifest naming a missing file", "/api/v1/lots/R1/uploads",
+     {"content": _zip({"manifest.csv": b"serial,speed_rpm,file,sample_rate_hz\nB1,3815,a.f32,10000\n"
+                       b"B1,3960,missing.f32,10000\n", "a.f32": GOOD}),
+      "headers": {"Content-Type": "application/zip"}}, 422, ["missing.f32", "line 3"]),
+    ("zip entry with ..", "/api/v1/lots/R1/uploads",
+     {"content": _zip({"manifest.csv": b"serial,speed_rpm,file,sample_rate_hz\nB1,3815,a.f32,10000\n",
+                       "a.f32": GOOD, "../evil.f32": GOOD}),
+      "headers": {"Content-Type": "application/zip"}}, 422, ["../evil.f32", "outside"]),
+    ("manifest path with ..", "/api/v1/lots/R1/uploads",
+     {"content": _zip({"manifest.csv": b"serial,speed_rpm,file,sample_rate_hz\nB1,3815,../a.f32,10000\n",
+                       "a.f32": GOOD}),
+      "headers": {"Content-Type": "application/zip"}}, 422, ["../a.f32"]),
+    ("not a zip", "/api/v1/lots/R1/uploads",
+     {"content": b"PK not really", "headers": {"Content-Type": "application/zip"}}, 422, ["zip"]),
+    ("zip to unknown lot", "/api/v1/lots/NOPE/uploads",
+     {"content": _zip({"a.f32": GOOD}), "headers": {"Content-Type": "application/zip"}}, 404, ["NOPE"]),
+    ("body over the limit (declared)", f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
+     {"content": b"\0" * 5_000_004, "headers": F32}, 413, ["5 MB", "BEARING_SCREEN_MAX_UPLOAD_MB"]),
+]
+
+
+@pytest.mark.parametrize("name,url,kwargs,status,words", BAD, ids=[b[0] for b in BAD])
+def test_bad_input_is_explained_and_leaves_nothing(lot, name, url, kwargs, status, words) -> None:  # noqa: ANN001
+    before = lot.snapshot()
+    kwargs = dict(kwargs)
+    headers = {**kwargs.pop("headers", {}), **lot.headers["rig"]}
+    r = lot.client.post(url, headers=headers, **kwargs)
+    assert r.status_code == status, r.text
+    detail = r.json()["detail"]
+    assert isinstance(detail, str)
+    for word in words:
+        assert word.lower() in detail.lower(), f"{word!r} not in {detail!r}"
+    assert lot.snapshot() == before
+
+
+def test_body_over_limit_streamed_without_length(lot) -> None:  # noqa: ANN001
+    """A chunked body (no Content-Length) is cut off at the limit while streaming."""
+    before = lot.snapshot()
+
+    def chunks():  # noqa: ANN202
+        for _ in range(60):
+            yield b"\0" * 100_000
+
+    r = lot.client.post(f"{REC}?speed_rpm=3815&sample_rate_hz=10000", content=chunks(),
+                        headers=lot.headers["rig"] | F32)
+    assert r.status_code == 413 and "limit" in r.json()["detail"]
+    assert lot.snapshot() == before
+
+
+def test_duplicate_serial_and_lot_code(lot) -> None:  # noqa: ANN001
+    c, qa = lot.client, lot.headers["qa"]
+    before = lot.snapshot()
+    r = c.post("/api/v1/lots/R1/bearings", json={"serial": "B1"}, headers=qa)
+    assert r.status_code == 409 and "B1" in r.json()["detail"] and "unique" in r.json()["detail"]
+    r = c.post("/api/v1/lots", json={"code": "R1"}, headers=qa)
+    assert r.status_code == 409 and "R1" in r.json()["detail"]
+    assert lot.snapshot() == before
+
+
+def test_body_validation_names_the_field(lot) -> None:  # noqa: ANN001
+    c, qa = lot.client, lot.headers["qa"]
+    r = c.post("/api/v1/lots", json={"notes": "x"}, headers=qa)
+    assert r.status_code == 422 and r.json()["detail"].startswith("code (body): is required")
+    r = c.post("/api/v1/lots/R1/bearings", json={"serial": "X", "role": "boss"}, headers=qa)
+    assert r.status_code == 422 and "role (body)" in r.json()["detail"] and "'boss'" in r.json()["detail"]
+    r = c.post("/api/v1/lots/R1/bearings", json={"serial": "X", "role": "reference"}, headers=qa)
+    assert r.status_code == 422 and "grease_fraction" in r.json()["detail"]
+    r = c.post("/api/v1/lots", json={"code": "a/b"}, headers=qa)
+    assert r.status_code == 422 and "code" in r.json()["detail"]
+    r = c.put("/api/v1/lots/R1/criterion", json={"reference_speed_rpm": 3815}, headers=qa)
+    assert r.status_code == 422 and "fault_speed_rpm" in r.json()["detail"]
+    r = c.post("/api/v1/lots", content=b"{not json", headers=qa | {"Content-Type": "application/json"})
+    assert r.status_code == 422 and "json" in r.json()["detail"].lower()
