@@ -220,14 +220,22 @@ def group_box_stats(measurements: Iterable[Measurement]) -> dict[str, dict[float
     Returns
     -------
     dict
-        ``{group: {speed_rpm: BoxStats}}``, speeds ascending.
+        ``{group: {speed_rpm: BoxStats}}``, speeds ascending; groups nominal first, then
+        decreasing grease fraction, ``unknown`` last.
     """
     pools: dict[str, dict[float, list[float]]] = {}
     for m in measurements:
         pools.setdefault(group_of(m), {}).setdefault(_speed(m.speed_rpm), []).append(m.rms_m_s2)
     return {
-        g: {v: box_stats(vals) for v, vals in sorted(by.items())} for g, by in sorted(pools.items())
+        g: {v: box_stats(vals) for v, vals in sorted(by.items())}
+        for g, by in sorted(pools.items(), key=_group_order)
     }
+
+
+def _group_order(item: tuple[str, object]) -> tuple[int, float]:
+    """Nominal first, then decreasing grease fraction, ``unknown`` last."""
+    g = item[0]
+    return (1, 0.0) if g == UNKNOWN_GROUP else (0, -float(g))
 
 
 def group_medians(
