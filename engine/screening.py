@@ -31,6 +31,7 @@ Pure numerics on plain data; no I/O.
 from __future__ import annotations
 
 import math
+import statistics
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass, field
@@ -755,10 +756,13 @@ def _relative_se_of_median(values: Sequence[float]) -> float | None:
     """sqrt(pi/2) s / (sqrt(n) median), or None with fewer than 2 values (module docstring)."""
     if len(values) < 2:
         return None
-    med = float(np.median(values))
+    med = statistics.median(values)  # pure Python: far faster than numpy on a few repeats
     if med <= 0:
         return None
-    return _SQRT_HALF_PI * float(np.std(values, ddof=1)) / (math.sqrt(len(values)) * med)
+    n = len(values)
+    mean = sum(values) / n
+    sd = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1))  # sample standard deviation
+    return _SQRT_HALF_PI * sd / (math.sqrt(n) * med)
 
 
 def _bearing_tables(
@@ -789,7 +793,7 @@ def _verdict(
     k: float,
 ) -> BearingResult:
     """R, u_R and the verdict of one bearing (module docstring)."""
-    medians = {v: float(np.median(vals)) for v, vals in sorted(table.items())}
+    medians = {v: float(statistics.median(vals)) for v, vals in sorted(table.items())}
     counts = {v: len(vals) for v, vals in sorted(table.items())}
     s_ref, s_fault = _speed(crit.reference_speed_rpm), _speed(crit.fault_speed_rpm)
     missing = [speed_key(v) for v in (s_ref, s_fault) if v not in table]
