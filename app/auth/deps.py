@@ -15,11 +15,12 @@ from collections.abc import Callable, Coroutine
 from typing import Annotated, Any
 
 from fastapi import Depends, HTTPException, Request
+from fastapi.concurrency import run_in_threadpool
 from itsdangerous import BadSignature, URLSafeTimedSerializer
 
 from app.auth import service
 from app.auth.service import Principal
-from app.db import SessionDep
+from app.db import session_scope
 
 SESSION_COOKIE = "bearing_screen_session"
 CSRF_HEADER = "X-CSRF-Token"
@@ -53,14 +54,27 @@ async def _check_csrf(request: Request, principal: Principal) -> None:
         )
 
 
-async def get_current_user(request: Request, session: SessionDep) -> Principal:
-    """The caller (401 when there are no valid credentials; 403 on a CSRF failure)."""
+def _lookup(request: Request, token: str | None, session_id: str | None) -> Principal | None:
+    # Its own short read-only transaction: the request's session (which for a
+    # POST begins IMMEDIATE) must not hold SQLite's write lock while a body streams.
+    with session_scope(request.app.state.sessionmaker, read_only=True) as session:
+        if token is not None:
+            return service.token_principal(session, token)
+        return service.session_principal(session, session_id) if session_id else None
+
+
+async def get_current_user(request: Request) -> Principal:
+    """The caller (401 when there are no valid credentials; 403 on a CSRF failure).
+
+    The lookup runs in a worker thread, never on the event loop (a database
+    wait there would stall every request).
+    """
     authorization = request.headers.get("authorization")
     if authorization:
         scheme, _, token = authorization.partition(" ")
         if scheme.lower() != "bearer" or not token.strip():
             raise _unauthorized("Authorization header: expected 'Bearer <token>'")
-        principal = service.token_principal(session, token.strip())
+        principal = await run_in_threadpool(_lookup, request, token.strip(), None)
         if principal is None:
             raise _unauthorized(
                 "the bearer token is unknown or revoked; create one with "
@@ -75,7 +89,7 @@ async def get_current_user(request: Request, session: SessionDep) -> Principal:
             session_id = cookie_signer(request).loads(cookie, max_age=settings.session_hours * 3600)
         except BadSignature:
             session_id = None
-        principal = service.session_principal(session, session_id) if session_id else None
+        principal = await run_in_threadpool(_lookup, request, None, session_id) if session_id else None
         if principal is None:
             raise _unauthorized("the session has expired or was ended; log in again at /login")
         if request.method not in SAFE_METHODS:

@@ -1,0 +1,136 @@
+"""Designs over REST: the simulate JSON in, a sweep job, an impact test, and the model criterion."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from app import screen_cli
+from engine.design import design_from_json
+from engine.dynamics import in_phase_mode_frequency_hz, params_from_json, params_to_json
+from tests.lotgen import FAST_PARAMS, NOMINAL, simulate_lot
+
+FAST = params_to_json(FAST_PARAMS)
+
+
+def test_design_create_read_and_errors(service) -> None:  # noqa: ANN001
+    c, qa, viewer = service.client, service.headers["qa"], service.headers["viewer"]
+    r = c.post("/api/v1/designs", json={"name": "608", "design": {"ball_count": 7}, "params": FAST}, headers=qa)
+    assert r.status_code == 201, r.text
+    d = r.json()
+    assert d["design"]["ball_count"] == 7 and d["params"]["fs_sim_hz"] == 25000.0
+    assert d["contact_stiffness_n_per_m1_5"] > 1e9 and set(d["characteristic_multiples"]) >= {"bpfo", "bpfi"}
+    assert c.get(f"/api/v1/designs/{d['id']}", headers=viewer).json()["design"] == d["design"]
+    before = service.snapshot()
+    r = c.post("/api/v1/designs", json={"design": {"ball_count": 2}}, headers=qa)
+    assert r.status_code == 422 and r.json()["detail"].startswith("design.ball_count:")
+    r = c.post("/api/v1/designs", json={"design": {"balls": 7}}, headers=qa)
+    assert r.status_code == 422 and "design.balls" in r.json()["detail"] and "known keys" in r.json()["detail"]
+    r = c.post("/api/v1/designs", json={"params": {"fs_sim_hz": -1}}, headers=qa)
+    assert r.status_code == 422 and "params.fs_sim_hz" in r.json()["detail"]
+    r = c.post(f"/api/v1/designs/{d['id']}/simulate", json={"speeds": "4000:3000:10"}, headers=qa)
+    assert r.status_code == 422 and "speeds" in r.json()["detail"]
+    assert service.snapshot() == before
+    assert c.get("/api/v1/designs/9999", headers=viewer).status_code == 404
+
+
+def _assert_close(got, expected, path: str = "") -> None:  # noqa: ANN001
+    """Same keys and values; floats to 1e-9 (summation order may differ between processes)."""
+    if isinstance(expected, dict):
+        assert set(got) == set(expected), path
+        for k in expected:
+            _assert_close(got[k], expected[k], f"{path}.{k}")
+    elif isinstance(expected, list):
+        assert len(got) == len(expected), path
+        for i, (g, e) in enumerate(zip(got, expected, strict=True)):
+            _assert_close(g, e, f"{path}[{i}]")
+    elif isinstance(expected, float):
+        assert got == pytest.approx(expected, rel=1e-9), path
+    else:
+        assert got == expected, path
+
+
+def test_simulate_job_matches_engine_json(service) -> None:  # noqa: ANN001
+    c, qa = service.client, service.headers["qa"]
+    params = {**FAST, "settle_s": 0.05, "record_s": 0.05}
+    design_id = c.post("/api/v1/designs", json={"params": params}, headers=qa).json()["id"]
+    r = c.post(f"/api/v1/designs/{design_id}/simulate", json={"speeds": "3700:3900:100", "factors": [1.0, 1.5]},
+               headers=qa)
+    assert r.status_code == 202 and r.json()["kind"] == "simulate"
+    done = service.wait_job(r.json(), timeout=120)
+    assert done["status"] == "done", done
+    from engine.sweep import sweep, sweep_to_json
+
+    design = design_from_json({})
+    p = params_from_json(params, design)
+    expected = sweep_to_json(sweep(design, p, np.array([3700.0, 3800.0, 3900.0]), np.array([1.0, 1.5])), design, p)
+    _assert_close(done["result"], json.loads(json.dumps(expected)))
+    listed = c.get(f"/api/v1/designs/{design_id}", headers=qa).json()["simulations"]
+    assert listed[-1]["job_id"] == done["id"] and listed[-1]["status"] == "done"
+
+
+def test_impact_test_identifies_the_fixture(service) -> None:  # noqa: ANN001
+    c, qa = service.client, service.headers["qa"]
+    design_id = c.post("/api/v1/designs", json={}, headers=qa).json()["id"]
+    design = design_from_json({})
+    f_n = in_phase_mode_frequency_hz(design, params_from_json({}, design))
+    fs, zeta = 20_000.0, 0.02
+    t = np.arange(int(0.5 * fs)) / fs
+    wd = 2 * np.pi * f_n * np.sqrt(1 - zeta**2)
+    x = np.exp(-zeta * 2 * np.pi * f_n * t) * np.sin(wd * t)
+    x += 1e-4 * np.random.default_rng(0).normal(size=t.size)
+    r = c.post(f"/api/v1/designs/{design_id}/impact?sample_rate_hz={fs:g}&mass_g=10",
+               content=x.astype("<f4").tobytes(), headers=qa | {"Content-Type": "application/octet-stream"})
+    assert r.status_code == 201, r.text
+    got = r.json()
+    assert got["natural_frequency_hz"] == pytest.approx(f_n, rel=0.005)
+    assert got["damping_ratio"] == pytest.approx(zeta, rel=0.1)
+    assert got["stiffness_n_per_m"] == pytest.approx(3.9613e6, rel=0.03)
+    tests = c.get(f"/api/v1/designs/{design_id}", headers=qa).json()["impact_tests"]
+    assert tests[-1]["id"] == got["id"]
+    before = service.snapshot()
+    r = c.post(f"/api/v1/designs/{design_id}/impact?mass_g=10", content=x.astype("<f4").tobytes(),
+               headers=qa | {"Content-Type": "application/octet-stream"})
+    assert r.status_code == 422 and "sample_rate_hz" in r.json()["detail"]
+    assert service.snapshot() == before
+
+
+@pytest.fixture(scope="module")
+def lot_without_references(tmp_path_factory):  # noqa: ANN001, ANN201
+    return simulate_lot(tmp_path_factory.mktemp("lot") / "norefs.zip", 0, 0, 12, 6, repeats=2, seed=4)
+
+
+def test_criterion_from_the_model_equals_offline(service, lot_without_references, tmp_path) -> None:  # noqa: ANN001
+    c, qa = service.client, service.headers["qa"]
+    lot = lot_without_references
+    r = c.post("/api/v1/lots", json={"code": "NOREF"}, headers=qa)
+    r = c.put("/api/v1/lots/NOREF/criterion", json={"source": "model"}, headers=qa)
+    assert r.status_code == 422 and "design" in r.json()["detail"]
+    design_id = c.post("/api/v1/designs", json={"params": FAST}, headers=qa).json()["id"]
+    assert c.post("/api/v1/lots", json={"code": "MODEL-1", "design_id": design_id}, headers=qa).status_code == 201
+    ingest = service.wait_job(c.post("/api/v1/lots/MODEL-1/uploads", content=lot.path.read_bytes(),
+                                     headers=qa | {"Content-Type": "application/zip"}).json(), timeout=120)
+    assert ingest["status"] == "done"
+    r = c.put("/api/v1/lots/MODEL-1/criterion", json={"source": "model"}, headers=qa)
+    assert r.status_code == 202
+    crit = service.wait_job(r.json(), timeout=180)
+    assert crit["status"] == "done", crit
+    assert service.wait_job(c.post("/api/v1/lots/MODEL-1/screen", headers=qa).json())["status"] == "done"
+    got = c.get("/api/v1/lots/MODEL-1/results", headers=qa).json()
+    assert got["criterion"]["source"] == "model"
+    assert (got["criterion"]["reference_speed_rpm"], got["criterion"]["fault_speed_rpm"]) == (3815, 3960)
+    verdicts = {b["serial"]: b["verdict"] for b in got["bearings"]}
+    assert verdicts == {s: "pass" if t == NOMINAL else "fail" for s, t in lot.truth.items()}
+    design_file, params_file, out = tmp_path / "d.json", tmp_path / "p.json", tmp_path / "o.json"
+    design_file.write_text("{}")
+    params_file.write_text(json.dumps(FAST))
+    assert screen_cli.main_for_test([str(lot.path), "--criterion", "model", "--design", str(design_file),
+                                     "--params", str(params_file), "--workers", "1", "--json", str(out),
+                                     "--quiet"]) == 0
+    offline = json.loads(out.read_text())
+    assert {b["serial"]: b["verdict"] for b in offline["bearings"]} == verdicts
+    for b in got["bearings"]:
+        o = next(x for x in offline["bearings"] if x["serial"] == b["serial"])
+        assert b["ratio"] == pytest.approx(o["ratio"], rel=1e-6)
