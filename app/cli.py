@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from app import inspect_cli, screen_cli, service_cli, simulate_cli
+from app import demo_cli, inspect_cli, screen_cli, service_cli, simulate_cli
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -24,6 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
     service_cli.add_parser(sub)
     screen_cli.add_parser(sub)
     inspect_cli.add_parser(sub)
+    demo_cli.add_parser(sub)
     return parser
 
 

@@ -116,6 +116,7 @@ def simulate_lot(
     n_under_refs: int = 6,
     n_unknown: int = 24,
     under_share_unknown: float = 0.3,
+    n_borderline: int = 0,
     repeats: int = 2,
     under_factor: float = 1.5,
     under_grease_fraction: float = 0.5,
@@ -142,6 +143,9 @@ def simulate_lot(
         Reference bearings of grease fraction 1.0 and ``under_grease_fraction``.
     n_unknown, under_share_unknown
         Bearings to screen, and the share of them that is under-lubricated.
+    n_borderline
+        Further bearings to screen with half the grease loss (stiffness factor
+        midway between 1 and ``under_factor``): the hard cases, R near 1.
     repeats
         Recordings per bearing and speed.
     missing
@@ -152,10 +156,13 @@ def simulate_lot(
     rng = np.random.default_rng(seed)
     plan = _bearing_plan(rng, n_nominal_refs, n_under_refs, n_unknown,
                          under_share_unknown, under_grease_fraction)
+    bases = [under_factor if under else 1.0 for _, _, _, under in plan]
+    for i in range(n_borderline):
+        plan.append((f"X{i + 1:03d}", "unknown", None, True))
+        bases.append(0.5 * (1.0 + under_factor))
     speeds = np.asarray(sorted(float(s) for s in speeds_rpm))
     bearings: list[SimulatedBearing] = []
-    for serial, role, grease, under in plan:
-        base = under_factor if under else 1.0
+    for (serial, role, grease, under), base in zip(plan, bases, strict=True):
         bearings.append(SimulatedBearing(
             serial=serial, role=role, grease_fraction=grease, under_lubricated=under,
             stiffness_factor=float(base * (1.0 + stiffness_scatter * rng.standard_normal())),

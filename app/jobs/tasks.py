@@ -26,6 +26,7 @@ TASKS: dict[str, str] = {
     "screen": "app.lots.service:screen_task",
     "criterion": "app.lots.service:criterion_task",
     "simulate": "app.designs.service:simulate_task",
+    "calibrate": "app.reports.calibration:calibrate_task",
 }
 """Job kind -> ``module:function`` (imported in the worker on first use)."""
 

@@ -153,9 +153,10 @@ def sweep_figure(sweep: dict[str, Any], title: str = "Simulated rms against shaf
                                  marker={"color": colour, "size": 12, "symbol": "star"},
                                  text=[f"{peak:.0f} rpm"], textposition="top center",
                                  showlegend=False))
-    for label, rpm in PAPER_PEAKS_RPM.items():
+    for (label, rpm), side in zip(PAPER_PEAKS_RPM.items(), ("top left", "top right"), strict=False):
         fig.add_vline(x=rpm, line={"dash": "dot", "color": "#777"},
-                      annotation_text=f"{label}: {rpm:.0f}", annotation_position="top left")
+                      annotation_text=f"{label}: {rpm:.0f}", annotation_position=side,
+                      annotation_font={"size": 10, "color": "#5b6375"})
     _layout(fig, title, "shaft speed [rpm]", "rms acceleration [m/s²]")
     fig.update_layout(margin={"t": 60})
     return fig

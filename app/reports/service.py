@@ -449,17 +449,23 @@ def build_lot_report_html(
 
 def lot_report_data(session: Any, code: str) -> tuple[dict[str, Any], LotReportData]:
     """The latest screening of a stored lot and its facts (404 / 409 as ``lots.service``)."""
-    from sqlalchemy import func, select
-
     from app.lots import service as lots
-    from app.models import AuditEntry, Bearing, Design, Recording, Screening
 
     lot = lots.get_lot(session, code)
     result = lots.results(session, code)
+    return result, lot_facts(session, lot)
+
+
+def lot_facts(session: Any, lot: Any) -> LotReportData:
+    """A stored lot's provenance: design, who set the criterion and screened, who measured what."""
+    from sqlalchemy import func, select
+
+    from app.models import AuditEntry, Bearing, Design, Recording, Screening
+
     design = session.get(Design, lot.design_id) if lot.design_id is not None else None
     set_entry = session.scalar(
         select(AuditEntry).where(AuditEntry.action == "criterion.set",
-                                 AuditEntry.target == f"lot:{code}")
+                                 AuditEntry.target == f"lot:{lot.code}")
         .order_by(AuditEntry.id.desc()).limit(1))
     screening = session.scalar(select(Screening).where(Screening.lot_id == lot.id)
                                .order_by(Screening.id.desc()).limit(1))
@@ -477,7 +483,7 @@ def lot_report_data(session: Any, code: str) -> tuple[dict[str, Any], LotReportD
          "first": _iso(first), "last": _iso(last)}
         for who, rig, operator, n, nb, first, last in rows
     ]
-    return result, LotReportData(
+    return LotReportData(
         code=lot.code,
         design=design.name if design is not None else None,
         notes=lot.notes or "",

@@ -1,0 +1,169 @@
+"""The dashboard: server-rendered pages at DESIGN.md's paths, and plotly.js from the plotly package.
+
+Thin: who is asking (a browser session; else a redirect to /login), what to
+show (``app.pages.service``), and a Jinja2 template (autoescaped). Pages only
+read; their buttons and forms call the REST API with the session's CSRF
+token (``X-CSRF-Token``), so every write has one path, one check, one audit.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+from urllib.parse import quote
+
+from fastapi import APIRouter, Depends, HTTPException, Query, Request
+from fastapi.responses import (
+    FileResponse,
+    HTMLResponse,
+    PlainTextResponse,
+    RedirectResponse,
+    Response,
+)
+from fastapi.templating import Jinja2Templates
+
+from app.auth.deps import get_current_user
+from app.auth.service import Principal
+from app.db import SessionDep
+from app.errors import ServiceError
+from app.pages import service
+from app.reports import service as reports
+
+router = APIRouter(include_in_schema=False)
+templates = Jinja2Templates(directory=str(Path(__file__).parent / "templates"))
+templates.env.filters["num"] = reports.format_number
+templates.env.filters["when"] = reports.format_time
+templates.env.globals["verdict_order"] = reports.VERDICT_ORDER
+
+ROLE_WRITES = {"qa": True, "admin": True, "rig": False, "viewer": False}
+
+
+async def optional_user(request: Request) -> Principal | None:
+    """The logged-in user, or None when the request carries no valid credentials."""
+    try:
+        return await get_current_user(request)
+    except HTTPException as exc:
+        if exc.status_code == 401:
+            return None
+        raise
+
+
+PageUser = Annotated[Principal | None, Depends(optional_user)]
+
+
+def _login_redirect(request: Request) -> RedirectResponse:
+    target = request.url.path + (f"?{request.url.query}" if request.url.query else "")
+    return RedirectResponse(f"/login?next={quote(target, safe='')}", status_code=303)
+
+
+def _render(request: Request, user: Principal, name: str, context: dict[str, Any],
+            status_code: int = 200) -> HTMLResponse:
+    context = {**context, "user": user, "can_write": ROLE_WRITES.get(user.role, False),
+               "can_upload": user.role in ("qa", "admin", "rig"),
+               "csrf_token": user.csrf_token or ""}
+    return templates.TemplateResponse(request, name, context, status_code=status_code)
+
+
+def _error(request: Request, user: Principal, exc: ServiceError) -> HTMLResponse:
+    return _render(request, user, "error.html", {"title": "Not available", "message": exc.detail},
+                   status_code=exc.status_code)
+
+
+@router.get("/", response_class=HTMLResponse)
+def home() -> RedirectResponse:
+    """The dashboard starts at the lots."""
+    return RedirectResponse("/lots", status_code=303)
+
+
+@router.get("/lots", response_class=HTMLResponse)
+def lots_page(request: Request, session: SessionDep, user: PageUser,
+              q: Annotated[str | None, Query(max_length=100)] = None) -> Response:
+    """Every lot, newest first; ``q`` filters by code, design or notes."""
+    if user is None:
+        return _login_redirect(request)
+    return _render(request, user, "lots.html", {
+        "lots": service.lots_overview(session, q), "q": q or "",
+        "designs": service.designs_overview(session)})
+
+
+@router.get("/lots/{code}", response_class=HTMLResponse)
+def lot_page(code: str, request: Request, session: SessionDep, user: PageUser) -> Response:
+    """A lot: criterion and provenance, the figures, the per-bearing table, actions."""
+    if user is None:
+        return _login_redirect(request)
+    try:
+        view = service.lot_page(session, code)
+    except ServiceError as exc:
+        return _error(request, user, exc)
+    return _render(request, user, "lot.html", view)
+
+
+@router.get("/lots/{code}/results.csv")
+def lot_csv(code: str, request: Request, session: SessionDep, user: PageUser) -> Response:
+    """The results CSV, as a plain link can fetch it."""
+    if user is None:
+        return _login_redirect(request)
+    try:
+        result, _facts = reports.lot_report_data(session, code)
+    except ServiceError as exc:
+        return _error(request, user, exc)
+    return PlainTextResponse(reports.build_results_csv(result), media_type="text/csv", headers={
+        "Content-Disposition": f'attachment; filename="{reports.report_filename(code, "csv")}"'})
+
+
+@router.get("/lots/{code}/jobs/{job_id}/recordings")
+def job_recordings(code: str, job_id: int, request: Request, session: SessionDep,
+                   user: PageUser) -> Response:
+    """JSON for the upload page: the recordings an ingest job stored."""
+    if user is None:
+        raise HTTPException(status_code=401, detail="log in at /login")
+    return _json(service.job_recordings(session, code, job_id))
+
+
+def _json(data: Any) -> Response:
+    from fastapi.responses import JSONResponse
+
+    return JSONResponse(data)
+
+
+@router.get("/lots/{code}/bearings/{serial}", response_class=HTMLResponse)
+def bearing_page(code: str, serial: str, request: Request, session: SessionDep, user: PageUser,
+                 recording: Annotated[int | None, Query(ge=1)] = None) -> Response:
+    """A bearing: its recordings, rms against speed, spectra of the chosen recording."""
+    if user is None:
+        return _login_redirect(request)
+    try:
+        view = service.bearing_page(session, request.app.state.settings.resolved_data_dir,
+                                    code, serial, recording)
+    except ServiceError as exc:
+        return _error(request, user, exc)
+    return _render(request, user, "bearing.html", view)
+
+
+@router.get("/upload", response_class=HTMLResponse)
+def upload_page(request: Request, session: SessionDep, user: PageUser,
+                lot: Annotated[str | None, Query(max_length=100)] = None) -> Response:
+    """Drop a lot zip or recordings; follow the upload and the ingest job."""
+    if user is None:
+        return _login_redirect(request)
+    return _render(request, user, "upload.html", service.upload_page(session, lot))
+
+
+@router.get("/designs/{design_id}", response_class=HTMLResponse)
+def design_page(design_id: int, request: Request, session: SessionDep, user: PageUser,
+                speed: Annotated[float | None, Query(gt=0, le=100_000)] = None) -> Response:
+    """A design: geometry, k_b, frequencies, simulated sweep, impact test, calibration."""
+    if user is None:
+        return _login_redirect(request)
+    try:
+        view = service.design_page(session, design_id, speed)
+    except ServiceError as exc:
+        return _error(request, user, exc)
+    return _render(request, user, "design.html", view)
+
+
+@router.get("/vendor/plotly.min.js")
+def plotly_js() -> FileResponse:
+    """plotly.js as shipped inside the plotly package (no CDN: factory networks are offline)."""
+    return FileResponse(reports.plotly_js_path(), media_type="text/javascript",
+                        headers={"Cache-Control": "public, max-age=86400"})

@@ -1,0 +1,63 @@
+"""``/api/v1`` routes of the reports: the lot report (HTML), the results CSV beside it, and
+the calibration job behind the design page's Figs. 8-9. Thin: the builders are in
+``app.reports.service`` and ``app.reports.calibration``."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Request
+from fastapi.responses import HTMLResponse, PlainTextResponse
+from pydantic import BaseModel, Field
+from sqlalchemy.orm import Session
+
+from app.auth.deps import QAWriter, Reader
+from app.db import SessionDep
+from app.jobs.schemas import JobOut
+from app.reports import calibration
+from app.reports import service as reports
+
+router = APIRouter(prefix="/api/v1", tags=["reports"])
+
+ERRORS = {404: {"description": "no such lot or design"},
+          409: {"description": "the lot has not been screened yet"}}
+
+
+@router.get("/lots/{code}/report", response_class=HTMLResponse, responses=ERRORS)
+def lot_report(code: str, session: SessionDep, principal: Reader) -> HTMLResponse:
+    """The lot report: one self-contained HTML file (plotly.js inlined) that opens offline
+    and prints on A4."""
+    html = reports.lot_report_html(session, code)
+    return HTMLResponse(html, headers={
+        "Content-Disposition": f'attachment; filename="{reports.report_filename(code)}"'})
+
+
+@router.get("/lots/{code}/report.csv", response_class=PlainTextResponse, responses=ERRORS)
+def lot_report_csv(code: str, session: SessionDep, principal: Reader) -> PlainTextResponse:
+    """The results beside the report: one row per bearing (R, u_R, verdict, rms per speed)."""
+    result, _facts = reports.lot_report_data(session, code)
+    return PlainTextResponse(reports.build_results_csv(result), media_type="text/csv", headers={
+        "Content-Disposition": f'attachment; filename="{reports.report_filename(code, "csv")}"'})
+
+
+class CalibrationIn(BaseModel):
+    """Which lot's measurements to calibrate the design on."""
+
+    lot: str = Field(description="code of a lot measured at 3 or more speeds")
+
+
+def _start(session: Session, design_id: int, lot: str, actor: str) -> JobOut:
+    job = calibration.start_calibration_job(session, design_id, lot, actor=actor)
+    session.commit()  # the dispatcher only sees committed jobs
+    return JobOut.of(job)
+
+
+@router.post("/designs/{design_id}/calibrate", status_code=202, response_model=JobOut,
+             responses=ERRORS)
+def calibrate(design_id: int, body: CalibrationIn, request: Request, session: SessionDep,
+              principal: QAWriter) -> JobOut:
+    """Calibrate the design's contact stiffness per speed and reference group on a lot
+    (a job; the paper's Figs. 8-9 on the design page)."""
+    out = _start(session, design_id, body.lot, principal.actor)
+    dispatcher = getattr(request.app.state, "dispatcher", None)
+    if dispatcher is not None:
+        dispatcher.wake()
+    return out
