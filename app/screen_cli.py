@@ -387,6 +387,12 @@ def print_result(result: ScreeningResult, problems: list[LotError], n_rows: int,
             f"{d['model_nominal_peak_rpm']:.0f} / {d['model_fault_peak_rpm']:.0f} rpm",
             file=file,
         )
+        if any(d["model_peak_at_edge"]):
+            print(
+                "  warning: a model peak is at the edge of the measured speed range; "
+                "the true peak may lie outside it (measure a wider range)",
+                file=file,
+            )
     if result.roc is not None:
         roc = result.roc
         print(

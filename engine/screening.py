@@ -317,7 +317,7 @@ class Criterion:
         where = {
             "manual": "given by hand",
             "references": "from the lot's reference bearings",
-            "model": "from the model (three-step method)",
+            "model": "from the model: calibrate, x under-lubrication factor, sweep",
         }[self.source]
         return (
             f"s_ref {speed_key(self.reference_speed_rpm)} rpm, s_fault {speed_key(self.fault_speed_rpm)} rpm, "
