@@ -237,3 +237,18 @@ def test_the_console_command_is_registered(lot, tmp_path) -> None:
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     assert "pass rate" in proc.stdout
+
+
+def test_every_format_and_unit_gives_the_rms_of_the_samples_written(lot) -> None:
+    """The zip path (6 formats, some files in g) gives the in-memory rms of the same lot."""
+    from app.screen_cli import read_lot
+    from tests.lotgen import lot_measurements
+
+    reading = read_lot(lot.path)
+    assert not reading.problems and len(reading.measurements) == lot.n_recordings
+    direct, truth = lot_measurements(4, 4, 10, 6, lot.speeds_rpm, lot.repeats, seed=3)
+    assert truth == lot.truth
+    expected = {(m.serial, m.speed_rpm, m.repeat): m.rms_m_s2 for m in direct}
+    for m in reading.measurements:
+        # float32 samples, CSV with 7 significant digits, g -> m/s^2 and back
+        assert m.rms_m_s2 == pytest.approx(expected[(m.serial, m.speed_rpm, m.repeat)], rel=1e-5)
