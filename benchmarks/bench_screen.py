@@ -48,6 +48,7 @@ from tests.lotgen import ALL_FORMATS, NOMINAL, encode_recording, simulate_lot  #
 
 DOC = ROOT / "docs" / "PERFORMANCE.md"
 MARK_BEGIN, MARK_END = "<!-- bench_screen -->", "<!-- /bench_screen -->"
+LOAD_AT_START = os.getloadavg()
 SPEEDS_12 = (
     3300.0,
     3480.0,
@@ -178,7 +179,9 @@ def section(features, parsers, lot, quick: bool) -> str:
         "Reproduce: `.venv/bin/python benchmarks/bench_screen.py` (writes this section; "
         "`--quick` for a 100-bearing smoke run that writes nothing).",
         f"Machine: {os.cpu_count()} cores ({cpu}), Python {platform.python_version()}, "
-        f"numpy {np.__version__}; one process; other jobs shared the machine. Wall times.",
+        f"numpy {np.__version__}; one process; wall times; load average "
+        f"{LOAD_AT_START[0]:.1f} at the start of the run, {os.getloadavg()[0]:.1f} at the end "
+        "(other jobs share the machine).",
         "",
         "### Features of one 10 s, 51.2 kHz recording (512 000 samples)",
         "",
