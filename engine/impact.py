@@ -24,11 +24,12 @@ Pure functions on arrays; the sample rate is always a parameter; SI units.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from engine.design import BearingDesign
+from engine.dynamics import ModelParams, housing_from_modal, in_phase_mode_frequency_hz
 from engine.signals import bandpass
 
 __all__ = [
@@ -436,7 +437,7 @@ def rigid_housing_stiffness(
 
 
 def housing_from_impact(
-    design: BearingDesign, params: object, modal: ModalEstimate, mass: float
+    design: BearingDesign, params: ModelParams, modal: ModalEstimate, mass: float
 ) -> ImpactResult:
     """k_h and c_h of the fixture from its modal estimate and mass (MODEL.md section 5).
 
@@ -454,10 +455,6 @@ def housing_from_impact(
     -------
     ImpactResult
     """
-    from dataclasses import replace
-
-    from engine.dynamics import housing_from_modal, in_phase_mode_frequency_hz
-
     if not mass > 0:
         raise ValueError(f"the fixture mass must be > 0 kg, got {mass}")
     housing = housing_from_modal(
@@ -480,7 +477,7 @@ def analyse_impact(
     samples: np.ndarray,
     sample_rate_hz: float,
     design: BearingDesign,
-    params: object,
+    params: ModelParams,
     mass: float,
     band_hz: tuple[float, float] | None = None,
 ) -> ImpactResult:

@@ -38,7 +38,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from engine.calibrate import calibrate
 from engine.design import BearingDesign
+from engine.dynamics import ModelParams
+from engine.sweep import refine_peak, sweep
 
 __all__ = [
     "CRITERION_SOURCES",
@@ -349,8 +352,6 @@ def manual_criterion(
 
 def _peak(medians: dict[float, float]) -> tuple[float, float, bool]:
     """(measured speed of the maximum, refined peak speed, refined peak at the grid edge)."""
-    from engine.sweep import refine_peak
-
     speeds = np.array(list(medians))
     values = np.array(list(medians.values()))
     measured = float(speeds[int(np.argmax(values))])
@@ -429,7 +430,7 @@ def criterion_from_references(
 def criterion_from_model(
     measurements: Iterable[Measurement],
     design: BearingDesign,
-    params: object,
+    params: ModelParams,
     *,
     threshold: float = 1.0,
     under_lubrication_factor: float = UNDER_LUBRICATION_FACTOR,
@@ -478,9 +479,6 @@ def criterion_from_model(
     CriterionError
         No measurements, fewer than 3 speeds, or the model's fault speed is nearest the reference speed.
     """
-    from engine.calibrate import calibrate
-    from engine.sweep import sweep
-
     ms = list(measurements)
     if not ms:
         raise CriterionError("a criterion from the model needs measured bearings to calibrate on")
