@@ -1,0 +1,200 @@
+"""The dashboard in real headless Chromium: login, lots, lot figures and table, bearing,
+uploads with progress and errors, and the report opened offline."""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from pathlib import Path
+
+import pytest
+
+from tests.browser.conftest import LiveServer
+
+pytestmark = pytest.mark.browser
+
+LOT_FIGURES = ("#fig-box", "#fig-shift", "#fig-feature")
+
+
+def _figure_traces(page, selector: str) -> int:  # type: ignore[no-untyped-def]
+    return page.evaluate(
+        "(sel) => { const d = document.querySelector(sel); return d && d.data ? d.data.length : 0; }",
+        selector)
+
+
+def test_login_required_and_lots_page_lists_the_lot(page, live_server: LiveServer, artifacts: Path) -> None:  # type: ignore[no-untyped-def]
+    # Logged out, a page sends the browser to the login form.
+    fresh = page.context.browser.new_page()
+    fresh.goto(f"{live_server.url}/lots/{live_server.lot_code}")
+    assert "/login" in fresh.url
+    fresh.close()
+
+    page.goto(f"{live_server.url}/lots")
+    row = page.locator("#lots-table tbody tr", has_text=live_server.lot_code)
+    assert row.count() == 1
+    assert re.search(r"\d+\.\d %", row.inner_text())  # a pass rate
+    page.fill("input[data-filter-table=lots-table]", "no-such-lot")
+    assert page.locator("#lots-table tbody tr:visible").count() == 0
+    page.fill("input[data-filter-table=lots-table]", "")
+    page.screenshot(path=str(artifacts / "lots.png"), full_page=True)
+
+
+def test_lot_page_draws_three_figures_and_a_sortable_table(page, live_server: LiveServer, artifacts: Path) -> None:  # type: ignore[no-untyped-def]
+    page.goto(f"{live_server.url}/lots/{live_server.lot_code}")
+    for sel in LOT_FIGURES:
+        page.wait_for_function(
+            "(sel) => { const d = document.querySelector(sel); return d && d.data && d.data.length > 0; }",
+            arg=sel)
+        assert _figure_traces(page, sel) > 0
+        assert page.locator(f"{sel} .main-svg").count() > 0  # drawn, not only data
+    rows = page.locator("#bearings-table tbody tr")
+    assert rows.count() == live_server.n_bearings
+    serials = [s.strip() for s in page.locator("#bearings-table tbody tr td:first-child").all_inner_texts()]
+    assert sorted(serials) == sorted(live_server.serials)
+
+    # Sort by R: ascending, blanks (incomplete) last; then descending.
+    header = page.locator("#bearings-table thead th:nth-child(3)")
+    assert header.inner_text().strip() == "R"
+    header.first.click()
+    values = page.locator("#bearings-table tbody tr td:nth-child(3)").evaluate_all(
+        "cells => cells.map(c => c.dataset.value)")
+    numbers = [float(v) for v in values if v]
+    assert numbers == sorted(numbers) and len(numbers) >= live_server.n_bearings - 1
+    header.first.click()
+    values = page.locator("#bearings-table tbody tr td:nth-child(3)").evaluate_all(
+        "cells => cells.map(c => c.dataset.value)")
+    numbers = [float(v) for v in values if v]
+    assert numbers == sorted(numbers, reverse=True)
+    page.screenshot(path=str(artifacts / "lot.png"), full_page=True)
+
+
+def test_bearing_page_shows_recordings_and_spectra(page, live_server: LiveServer, artifacts: Path) -> None:  # type: ignore[no-untyped-def]
+    page.goto(f"{live_server.url}/lots/{live_server.lot_code}")
+    page.locator("#bearings-table tbody tr td:first-child a").first.click()
+    page.wait_for_url(re.compile(r"/bearings/"))
+    assert page.locator("#recordings-table tbody tr").count() >= 4
+    for sel in ("#fig-rms", "#fig-spectrum", "#fig-envelope"):
+        page.wait_for_function(
+            "(sel) => { const d = document.querySelector(sel); return d && d.data && d.data.length > 0; }",
+            arg=sel)
+    # The characteristic frequencies are drawn as traces of the spectra.
+    names = page.evaluate("() => document.querySelector('#fig-envelope').data.map(t => t.name || '')")
+    for line in ("FTF", "BPFO", "BPFI", "BSF"):
+        assert any(n.startswith(line) for n in names), names
+    # Choosing another recording shows its spectra.
+    page.locator("#recordings-table tbody tr td:first-child a").last.click()
+    page.wait_for_url(re.compile(r"recording=\d+"))
+    assert page.locator("#recordings-table tr.selected").count() == 1
+    page.screenshot(path=str(artifacts / "bearing.png"), full_page=True)
+
+
+@pytest.fixture(scope="module")
+def upload_zip(live_server: LiveServer, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[str]]:
+    """A small lot zip with two new bearings (simulated by the model)."""
+    from app import lotsim
+    from engine.design import design_from_json
+    from engine.dynamics import params_from_json
+
+    design = design_from_json(None)
+    lot = lotsim.simulate_lot(design, params_from_json(None, design), speeds_rpm=(3800.0, 4000.0),
+                              n_nominal_refs=0, n_under_refs=0, n_unknown=2, under_share_unknown=0.5,
+                              repeats=1, seed=99)
+    renamed = {b.serial: f"UP-{b.serial}" for b in lot.bearings}
+    lot = dataclasses.replace(
+        lot,
+        bearings=[dataclasses.replace(b, serial=renamed[b.serial]) for b in lot.bearings],
+        recordings=[dataclasses.replace(r, serial=renamed[r.serial]) for r in lot.recordings])
+    path = tmp_path_factory.mktemp("upload") / "new-bearings.zip"
+    lotsim.write_lot_zip(lot, path, fmt="csv")
+    return path, sorted(renamed.values())
+
+
+def test_upload_zip_shows_progress_and_lists_new_recordings(page, live_server: LiveServer, upload_zip, artifacts: Path) -> None:  # type: ignore[no-untyped-def]
+    path, serials = upload_zip
+    page.goto(f"{live_server.url}/upload?lot={live_server.lot_code}")
+    page.set_input_files("#file-input", str(path))
+    assert page.locator("#file-list li", has_text=path.name).count() == 1
+    page.click("#upload-btn")
+    table = page.locator("#new-recordings-table tbody tr")
+    table.first.wait_for(timeout=60_000)
+    assert table.count() == 4  # 2 bearings x 2 speeds
+    listed = sorted(set(page.locator("#new-recordings-table tbody tr td:first-child").all_inner_texts()))
+    assert listed == serials
+    assert page.eval_on_selector("#transfer-bar", "e => e.value") == 1
+    assert page.eval_on_selector("#ingest-bar", "e => e.value") == 1
+    assert page.locator("#ingest").get_attribute("data-status") == "done"
+    assert "4 recordings stored" in page.inner_text("#upload-summary")
+    page.screenshot(path=str(artifacts / "upload.png"), full_page=True)
+    # The new bearing's page lists its recordings.
+    page.locator("#new-recordings-table tbody tr td:first-child a").first.click()
+    page.wait_for_url(re.compile(r"/bearings/UP-"))
+    page.locator("#recordings-table tbody tr").first.wait_for()
+    assert page.locator("#recordings-table tbody tr").count() == 2
+
+
+def test_bad_file_shows_its_error_next_to_it(page, live_server: LiveServer, tmp_path: Path, artifacts: Path) -> None:  # type: ignore[no-untyped-def]
+    good = tmp_path / "UP-X_3800rpm.csv"
+    good.write_text("\n".join(f"{0.01 * ((i * 7919) % 13 - 6):.4f}" for i in range(4096)) + "\n")
+    bad = tmp_path / "UP-X_4000rpm.csv"
+    bad.write_text("time,acceleration\n0.0,hello\n0.001,world\n")
+    page.goto(f"{live_server.url}/upload?lot={live_server.lot_code}")
+    page.set_input_files("#file-input", [str(good), str(bad)])
+    page.fill("#serial", "UP-X")
+    page.fill("#rate", "25600")
+    page.click("#upload-btn")
+    bad_item = page.locator("#file-list li", has_text=bad.name)
+    bad_item.locator(".file-error").wait_for(timeout=30_000)
+    page.wait_for_function("() => document.querySelector('#upload-summary').textContent.length > 0")
+    message = bad_item.locator(".file-error").inner_text()
+    assert message.strip(), "the bad file has no error next to it"
+    assert re.search(r"line|number|numeric|column", message, re.I), message
+    good_item = page.locator("#file-list li", has_text=good.name)
+    assert good_item.locator(".file-error").inner_text().strip() == ""
+    assert "stored" in good_item.locator(".file-state").inner_text()
+    assert "1 of 2 recordings stored" in page.inner_text("#upload-summary")
+    page.screenshot(path=str(artifacts / "upload-error.png"), full_page=True)
+
+
+def test_report_downloads_and_renders_offline(page, browser, live_server: LiveServer, tmp_path: Path, artifacts: Path) -> None:  # type: ignore[no-untyped-def]
+    page.goto(f"{live_server.url}/lots/{live_server.lot_code}")
+    with page.expect_download() as info:
+        page.click("#report-link")
+    report = tmp_path / "report.html"
+    info.value.save_as(str(report))
+    assert report.stat().st_size > 1_000_000  # plotly.js is inside
+
+    context = browser.new_context()
+    requests: list[str] = []
+    context.route(re.compile(r"^https?://"), lambda route: (requests.append(route.request.url), route.abort()))
+    context.set_offline(True)
+    offline = context.new_page()
+    offline.goto(report.as_uri())
+    for name in ("box", "shift", "feature"):
+        sel = f"#report-{name}"
+        offline.wait_for_function(
+            "(sel) => { const d = document.querySelector(sel); return d && d.data && d.data.length > 0; }",
+            arg=sel, timeout=20_000)
+        assert offline.locator(f"{sel} .main-svg").count() > 0
+    assert offline.locator(".bearings-table tbody tr").count() == live_server.n_bearings
+    assert requests == [], f"the report fetched from the network: {requests}"
+    offline.screenshot(path=str(artifacts / "report.png"), full_page=True)
+    offline.pdf(path=str(artifacts / "report.pdf"), format="A4", print_background=True)
+    context.close()
+
+    with page.expect_download() as info:
+        page.click("#csv-link")
+    csv_path = tmp_path / "results.csv"
+    info.value.save_as(str(csv_path))
+    lines = csv_path.read_text().splitlines()
+    assert lines[0].startswith("serial,role,") and len(lines) == 1 + live_server.n_bearings
+
+
+def test_screen_again_follows_the_job(page, live_server: LiveServer) -> None:  # type: ignore[no-untyped-def]
+    page.goto(f"{live_server.url}/lots/{live_server.lot_code}")
+    before = page.inner_text(".crumbs")
+    with page.expect_navigation(timeout=60_000):
+        page.click("#screen-btn")
+    assert before in page.inner_text(".crumbs")
+    assert "Last screened" in page.inner_text(".facts")
+    # The upload tests added bearings: after screening again the table holds them too.
+    assert page.locator("#bearings-table tbody tr").count() >= live_server.n_bearings
