@@ -78,7 +78,8 @@ class LotReading:
     measurements : list of Measurement
         One per recording that could be used.
     problems : list of LotError
-        Every manifest line or recording that could not be used (file, row, column, message).
+        Every manifest line or recording that could not be used (file, row, column, message),
+        problems of the whole lot first, then by manifest line.
     n_rows : int
         Valid manifest lines (recordings attempted).
     """
@@ -178,6 +179,7 @@ def read_lot(
             problems.append(problem)
         if progress is not None:
             progress(1)
+    problems.sort(key=lambda p: (p.row is not None, p.row or 0))  # lot-wide first, then by line
     return LotReading(measurements, problems, n_rows)
 
 
