@@ -32,7 +32,6 @@ import zipfile
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from html import escape
 from pathlib import Path
 from typing import Any
 
@@ -458,9 +457,8 @@ def write_report(
 ) -> Path:
     """A self-contained HTML report of a screening (plotly.js inlined once; opens offline).
 
-    Until the shared report builder (app/reports) takes over, this draws the
-    figures of :mod:`app.reports.figures` (box plots, speed shift, R per bearing,
-    ROC) and tables of the summary, the criterion, the bearings and the problems.
+    The shared lot report of :func:`app.reports.service.build_lot_report_html`
+    (summary, criterion, the lot figures, the bearings) plus the problems.
 
     Parameters
     ----------
@@ -474,62 +472,13 @@ def write_report(
     -------
     Path
     """
-    from plotly.offline import get_plotlyjs
+    from app.reports.service import LotReportData, build_lot_report_html
 
-    from app.reports import figures
-
-    js = result_json(result, problems or [])
-    s, crit = js["summary"], js["criterion"]
-    figs = [
-        figures.rms_box_figure(_box_entries(s), crit),
-        figures.speed_shift_figure(_median_series(s), crit),
-        figures.fault_feature_figure(js["bearings"], result.criterion.threshold),
-    ]
-    if s.get("roc"):
-        roc = dict(s["roc"])
-        figs.append(figures.roc_figure(roc))
-    divs = "\n".join(figures.figure_div(f, f"fig{i}") for i, f in enumerate(figs))
-    c = s["counts"]
-    rate = "-" if s["pass_rate"] is None else f"{100 * s['pass_rate']:.1f}%"
-    rows = "\n".join(
-        f"<tr><td>{escape(b['serial'])}</td><td>{escape(b['role'])}</td>"
-        f"<td>{'' if b['grease_fraction'] is None else b['grease_fraction']}</td>"
-        f"<td>{_fmt(b['ratio'])}</td><td>{_fmt(b['ratio_uncertainty'])}</td>"
-        f"<td class='{b['verdict']}'>{b['verdict']}</td><td>{escape(b['note'] or '')}</td></tr>"
-        for b in js["bearings"]
-    )
-    probs = "\n".join(
-        f"<tr><td>{escape(str(p['file']))}</td><td>{'' if p['row'] is None else p['row']}</td>"
-        f"<td>{escape(str(p['column'] or ''))}</td><td>{escape(p['message'])}</td></tr>"
-        for p in s["problems"]
-    )
-    html = f"""<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8"><title>Lot screening report</title>
-<script>{get_plotlyjs()}</script>
-<style>
-body {{ font-family: system-ui, sans-serif; margin: 2em; color: #1d2330; }}
-table {{ border-collapse: collapse; margin: 1em 0; }}
-td, th {{ border: 1px solid #ccd; padding: 2px 8px; text-align: left; }}
-.pass {{ color: #2e7d32; }} .fail {{ color: #c62828; font-weight: bold; }}
-.marginal {{ color: #ef6c00; }} .incomplete {{ color: #6b7280; }}
-@media print {{ .js-plotly-plot {{ break-inside: avoid; }} }}
-</style></head><body>
-<h1>Lot screening report</h1>
-<p><b>Criterion:</b> {escape(result.criterion.describe())}</p>
-<p><b>Bearings:</b> {s["n_bearings"]} &mdash; {c["pass"]} pass, {c["fail"]} fail, {c["marginal"]} marginal,
-{c["incomplete"]} incomplete. <b>Pass rate:</b> {rate} ({escape(s["pass_rate_basis"])}).</p>
-<p><b>Marginal:</b> {escape(s["marginal_rule"])}.</p>
-{divs}
-<h2>Bearings</h2>
-<table><tr><th>serial</th><th>role</th><th>grease</th><th>R</th><th>u_R</th><th>verdict</th><th>note</th></tr>
-{rows}</table>
-<h2>Problems ({len(s["problems"])})</h2>
-<table><tr><th>file</th><th>manifest line</th><th>column</th><th>what is wrong</th></tr>
-{probs}</table>
-</body></html>
-"""
     path = Path(path)
-    path.write_text(html, encoding="utf-8")
+    js = result_json(result, problems or [])
+    data = LotReportData(code=path.stem.removesuffix("-report").removesuffix(".report"),
+                         source_note="screened offline with bearing-screen screen")
+    path.write_text(build_lot_report_html(js, data), encoding="utf-8")
     return path
 
 

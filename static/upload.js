@@ -90,7 +90,7 @@
     });
   }
 
-  const detail = (data, status) => (data && data.detail ? (typeof data.detail === "string" ? data.detail : JSON.stringify(data.detail)) : `the server answered ${status}`);
+  const detail = (data, status) => (data && data.detail ? (typeof data.detail === "string" ? data.detail : JSON.stringify(data.detail)) : `the server answered ${status}`).replace(/^file: /, "");
 
   function listRecordings(lot, recs) {
     if (!recs.length) { fresh.innerHTML = ""; return; }
