@@ -112,7 +112,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True, start_
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        from app.jobs.pool import Dispatcher, ExecutorHolder
+        from app.jobs.pool import Dispatcher, ExecutorHolder, IngestPool
 
         if migrate:
             from app.migrate import upgrade
@@ -125,8 +125,11 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True, start_
             requeued = jobs_service.recover(session, max_attempts=settings.job_attempts)
         if requeued:
             log.warning("re-queued jobs left running by a previous run: %s", requeued)
-        holder = dispatcher = None
+        holder = dispatcher = ingest = None
         if start_workers:
+            ingest = IngestPool(settings.ingest_workers)
+            ingest.warm_up()
+            app.state.ingest_pool = ingest
             holder = ExecutorHolder(settings)
             dispatcher = Dispatcher(app.state.sessionmaker, settings, holder)
             app.state.executor = holder
@@ -139,7 +142,9 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True, start_
                 dispatcher.stop()
             if holder is not None:
                 holder.shutdown()
-            app.state.dispatcher = None
+            if ingest is not None:
+                ingest.shutdown()
+            app.state.dispatcher = app.state.ingest_pool = None
             app.state.engine.dispose()
 
     app = FastAPI(
@@ -158,6 +163,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True, start_
     app.state.sessionmaker = make_sessionmaker(engine)
     app.state.blob_store = BlobStore(settings.resolved_data_dir)
     app.state.dispatcher = None
+    app.state.ingest_pool = None
     _install_handlers(app)
 
     @app.get("/healthz", tags=["health"])

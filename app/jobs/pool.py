@@ -20,12 +20,16 @@ left ``running`` with nothing running it.
 
 from __future__ import annotations
 
+import asyncio
+import functools
 import logging
 import multiprocessing
 import threading
+from collections.abc import Callable
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
+from typing import Any, TypeVar
 
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -35,6 +39,7 @@ from app.jobs.tasks import run_job
 from app.settings import Settings
 
 log = logging.getLogger(__name__)
+T = TypeVar("T")
 
 
 def make_executor(settings: Settings) -> Executor:
@@ -180,3 +185,53 @@ class Dispatcher:
                 job = service.get_job(session, job_id)
                 if job.status == "running":
                     service.finish(session, job_id, error=f"{type(exc).__name__}: {exc}")
+
+
+def _warm_up() -> None:
+    """Import what ingest needs, so the first upload does not pay for it."""
+    import app.recordings.parsers  # noqa: F401
+    import engine.signals  # noqa: F401
+
+
+class IngestPool:
+    """A small spawn process pool for the per-request work of an upload (parse, features).
+
+    Separate from the job executor so a long simulation never delays a rig's
+    upload, and local even with a Dask cluster (an upload answers at once).
+    A broken pool (a worker killed) is recreated and the call retried once.
+    """
+
+    def __init__(self, workers: int) -> None:
+        self._workers = max(1, workers)
+        self._lock = threading.Lock()
+        self._pool = self._make()
+
+    def _make(self) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(
+            max_workers=self._workers, mp_context=multiprocessing.get_context("spawn")
+        )
+
+    def warm_up(self) -> None:
+        """Start the workers now (in the background)."""
+        for _ in range(self._workers):
+            self._pool.submit(_warm_up)
+
+    async def run(self, fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
+        """``fn(*args, **kwargs)`` in a worker process (fn and arguments picklable)."""
+        call = functools.partial(fn, *args, **kwargs)
+        for attempt in (1, 2):
+            pool = self._pool
+            try:
+                return await asyncio.wrap_future(pool.submit(call))
+            except BrokenProcessPool:
+                with self._lock:
+                    if self._pool is pool:
+                        self._pool = self._make()
+                        pool.shutdown(wait=False, cancel_futures=True)
+                if attempt == 2:
+                    raise
+        raise AssertionError("unreachable")
+
+    def shutdown(self) -> None:
+        """Stop the workers."""
+        self._pool.shutdown(wait=False, cancel_futures=True)

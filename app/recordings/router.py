@@ -8,6 +8,7 @@ slow client never holds the database's write lock.
 from __future__ import annotations
 
 import datetime as dt
+from pathlib import Path
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Header, Query, Request
@@ -126,24 +127,41 @@ async def post_recording(
     store = _store(request)
     await run_in_threadpool(_check_target, request, code, serial)
     upload = await receive_upload(request, store, settings.max_upload_bytes)
+    placed = referenced = False
     try:
         service.check_content_type(upload.content_type, upload.filename)
-        analysis = await run_in_threadpool(
-            service.analyse, upload.path, filename=upload.filename, content_type=upload.content_type,
+        analysis = await analyse_in_pool(
+            request, upload.path, filename=upload.filename, content_type=upload.content_type,
             sample_rate_hz=sample_rate_hz, units=units, variable=variable,
         )
         meta = service.RecordingMeta(
             speed_rpm=speed_rpm, units=units, repeat=repeat, measured_speed_rpm=measured_speed_rpm,
             axis=axis, rig=rig, operator=operator, measured_at=measured_at, filename=upload.filename,
         )
+        # The directory fsync of a new raw file happens here, outside the write lock.
+        placed = await run_in_threadpool(store.link_file, upload.path, upload.sha256)
         status, body = await run_in_threadpool(
             _store_and_commit, request, session, upload, analysis, code, serial, meta,
             principal.actor, idempotency_key,
         )
-    except BaseException:
+        referenced = body.get("sha256") == upload.sha256
+    finally:
         upload.discard()
-        raise
+        if placed and not referenced:
+            # Refused, or an idempotent replay of other bytes: no row, no file.
+            await run_in_threadpool(
+                service.discard_new_blob, request.app.state.sessionmaker, store, upload.sha256
+            )
     return JSONResponse(body, status_code=status)
+
+
+async def analyse_in_pool(request: Request, path: Path, **kwargs: Any) -> service.Analysis:
+    """Parse and measure in the ingest process pool (other cores, and the event loop's
+    GIL stays free); in a thread when the app runs without its lifespan."""
+    pool = getattr(request.app.state, "ingest_pool", None)
+    if pool is None:
+        return await run_in_threadpool(service.analyse, path, **kwargs)
+    return await pool.run(service.analyse, path, **kwargs)
 
 
 def _store_and_commit(
@@ -158,18 +176,15 @@ def _store_and_commit(
     key: str | None,
 ) -> tuple[int, dict[str, Any]]:
     """Write the rows and commit here, so a 201 is only sent for a committed row."""
-    store = _store(request)
     try:
         result = service.store_recording(
-            session, store, upload, analysis, lot_code=code, serial=serial, meta=meta,
+            session, _store(request), upload, analysis, lot_code=code, serial=serial, meta=meta,
             actor=actor, idempotency_key=key,
             request_path=f"{request.url.path}?{request.url.query}",
         )
         session.commit()
     except BaseException:
         session.rollback()
-        # No row, no file: a raw file placed by this request goes again.
-        service.discard_new_blob(request.app.state.sessionmaker, store, upload.sha256)
         raise
     return result
 

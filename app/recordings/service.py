@@ -221,8 +221,10 @@ def store_recording(
     """Store one analysed upload: (201, recording), or (200, the existing one) for the same
     bytes at the same bearing and speed, or the replay of an ``Idempotency-Key``.
 
-    The raw file is moved into the store before the row is written; if the
-    transaction then fails, :func:`discard_new_blob` removes it again.
+    The raw file was linked into the store before (outside the write lock,
+    :meth:`BlobStore.link_file`); here, under the lock, it is checked to be
+    still there. If no row ends up referring to it, :func:`discard_new_blob`
+    removes it again.
     """
     replay = replay_idempotent(session, actor, idempotency_key, "POST", request_path)
     if replay is not None:
@@ -241,7 +243,7 @@ def store_recording(
         body = recording_json(existing, lot_code=lot_code, serial=serial) | {"duplicate": True}
         remember_idempotent(session, actor, idempotency_key, "POST", request_path, 200, body)
         return 200, body
-    store.put_file(upload.path, upload.sha256)
+    store.ensure_placed(upload.path, upload.sha256)
     _ensure_blob(session, store, upload.sha256, upload.size)
     rec = Recording(
         bearing_id=bearing.id,
@@ -274,13 +276,17 @@ def store_recording(
 
 
 def discard_new_blob(session_factory: Any, store: BlobStore, sha256: str) -> None:
-    """After a rolled-back ingest: remove the raw file unless a committed row refers to it."""
+    """Remove a raw file that no row refers to (a refused or replayed upload placed it).
+
+    Under the write lock (an IMMEDIATE transaction), so a concurrent upload of
+    the same bytes either committed its row first (the file stays) or finds the
+    file gone in its own transaction and places it again.
+    """
     from app.db import session_scope
 
-    with session_scope(session_factory, read_only=True) as session:
-        referenced = session.get(Blob, sha256) is not None
-    if not referenced:
-        store.remove_new(sha256)
+    with session_scope(session_factory) as session:
+        if session.get(Blob, sha256) is None:
+            store.remove_new(sha256)
 
 
 def list_recordings(session: Session, lot_code: str, serial: str) -> list[dict[str, Any]]:
@@ -391,6 +397,8 @@ def ingest_zip_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
                 if dup is not None:
                     duplicates += 1
                     continue
+                if not store.exists(sha):  # removed by a concurrent clean-up: place it again
+                    store.put_bytes(entry.data)
                 _ensure_blob(session, store, sha, len(entry.data))
                 session.add(Recording(
                     bearing_id=bearing.id,

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from fastapi import Request
+from fastapi.concurrency import run_in_threadpool
 from python_multipart.multipart import MultipartParser, parse_options_header
 
 from app.errors import Invalid, TooLarge
@@ -95,6 +96,30 @@ class BlobStore:
         os.replace(temp, final)
         _fsync_dir(final.parent)
         return True
+
+    def link_file(self, temp: Path, sha256: str) -> bool:
+        """Place a fsync'd temp file by a hard link, keeping the temp file; True if new.
+
+        Used before the write transaction, so the directory fsync happens
+        outside SQLite's write lock; :meth:`ensure_placed` re-checks under it.
+        """
+        final = self.path(sha256)
+        if final.exists():
+            return False
+        final.parent.mkdir(parents=True, exist_ok=True)
+        os.chmod(temp, 0o444)
+        try:
+            os.link(temp, final)
+        except FileExistsError:
+            return False  # a concurrent upload of the same bytes placed it first
+        _fsync_dir(final.parent)
+        return True
+
+    def ensure_placed(self, temp: Path, sha256: str) -> None:
+        """Under the write lock: the file is still there (a concurrent clean-up of an
+        unreferenced blob may have removed it), else place it again from ``temp``."""
+        if not self.exists(sha256):
+            self.link_file(temp, sha256)
 
     def put_bytes(self, data: bytes) -> tuple[str, bool]:
         """Store bytes (temp file, fsync, rename); returns (sha256, newly stored)."""
@@ -265,7 +290,8 @@ async def receive_upload(request: Request, store: BlobStore, limit: int) -> Uplo
                     raise Invalid(f"multipart: the body ends early ({exc}); send it again") from None
             out.flush()
             if CHUNK_FSYNC:
-                os.fsync(out.fileno())
+                # fsync waits for the disk: in a worker thread, not on the event loop.
+                await run_in_threadpool(os.fsync, out.fileno())
     except BaseException:
         temp.unlink(missing_ok=True)
         raise

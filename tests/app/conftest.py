@@ -73,7 +73,8 @@ class Service:
 
 def make_settings(data_dir: Path, **overrides) -> Settings:  # noqa: ANN003
     """Settings for a test: its own data dir and SQLite file, one worker, a 5 MB limit."""
-    values = {"data_dir": data_dir, "workers": 1, "max_upload_mb": 5, "secret_key": "test-secret-key"}
+    values = {"data_dir": data_dir, "workers": 1, "ingest_workers": 1, "max_upload_mb": 5,
+              "secret_key": "test-secret-key"}
     values.update(overrides)
     return Settings(**values)
 
@@ -136,7 +137,7 @@ def start_server(data_dir: Path, port: int | None = None, env: dict[str, str] | 
     port = port or free_port()
     data_dir.mkdir(parents=True, exist_ok=True)
     log_path = data_dir.parent / f"server-{port}-{time.time_ns()}.log"
-    full_env = {**os.environ, "BEARING_SCREEN_DATA_DIR": str(data_dir), "BEARING_SCREEN_WORKERS": "1",
+    full_env = {**os.environ, "BEARING_SCREEN_DATA_DIR": str(data_dir), "BEARING_SCREEN_WORKERS": "1", "BEARING_SCREEN_INGEST_WORKERS": "1",
                 "BEARING_SCREEN_SECRET_KEY": "live-secret", **(env or {})}
     with open(log_path, "wb") as log:
         proc = subprocess.Popen(

@@ -65,7 +65,7 @@ def test_sixteen_concurrent_rigs_store_every_upload_exactly_once(tmp_path) -> No
         assert not errors, errors
         codes = [code for *_, code, _ in results]
         assert codes.count(201) == CLIENTS * PER_CLIENT and codes.count(200) == CLIENTS, codes
-        for _i, _speed, sha, code, body in results:
+        for _i, _speed, sha, _code, body in results:
             assert body["sha256"] == sha
         # Every accepted upload is in the database exactly once, with its bytes on disk.
         con = sqlite3.connect(data / "bearing-screen.sqlite3")

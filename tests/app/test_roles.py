@@ -91,10 +91,10 @@ def test_matrix_covers_every_route(service) -> None:  # noqa: ANN001
     """A new route cannot be added without deciding who may call it."""
     declared = {(m, p) for m, p, *_ in ROUTES}
     for route in service.app.routes:
-        if isinstance(route, APIRoute) and route.endpoint.__module__.startswith(OWN_MODULES):
-            if route.path.startswith("/api/v1"):
-                for method in route.methods - {"HEAD"}:
-                    assert (method, route.path) in declared, f"{method} {route.path} is not in the matrix"
+        own = isinstance(route, APIRoute) and route.endpoint.__module__.startswith(OWN_MODULES)
+        if own and route.path.startswith("/api/v1"):
+            for method in route.methods - {"HEAD"}:
+                assert (method, route.path) in declared, f"{method} {route.path} is not in the matrix"
 
 
 @pytest.mark.parametrize("method,template,path,kwargs,allowed", ROUTES, ids=[f"{r[0]} {r[1]}" for r in ROUTES])
