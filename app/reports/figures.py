@@ -74,10 +74,17 @@ _AXIS = {"gridcolor": "#e6e8ec", "zerolinecolor": "#d0d4da", "linecolor": "#c6cb
          "ticks": "outside", "tickcolor": "#c6cbd4", "automargin": True}
 
 
+def _figure() -> go.Figure:
+    """An empty figure that skips plotly.py's per-element validation (6x faster on a
+    1000-bearing lot; the figures here are built from known-good keys, and the browser
+    tests check that plotly.js draws them)."""
+    return go.Figure(_validate=False)
+
+
 def _layout(fig: go.Figure, title: str, x_title: str, y_title: str, **extra: Any) -> go.Figure:
     """The calm house style shared by every figure (no heavy template in the JSON)."""
     fig.update_layout(
-        template="none",
+        template=pio.templates["none"],
         title={"text": title, "x": 0.0, "xanchor": "left", "font": {"size": 15}},
         font={"family": _FONT, "size": 12, "color": "#1d2330"},
         paper_bgcolor="#ffffff",
@@ -140,16 +147,16 @@ def sweep_figure(sweep: dict[str, Any], title: str = "Simulated rms against shaf
     sweep : dict
         The JSON form of a sweep (``engine.sweep.sweep_to_json``).
     """
-    fig = go.Figure()
+    fig = _figure()
     speeds = sweep["speeds_rpm"]
     for i, (factor, rms, peak, peak_rms) in enumerate(
         zip(sweep["factors"], sweep["rms_m_s2"], sweep["peak_speed_rpm"], sweep["peak_rms_m_s2"], strict=True)
     ):
         colour = FACTOR_COLOURS[i % len(FACTOR_COLOURS)]
         label = f"k_b x {factor:g}"
-        fig.add_trace(go.Scatter(x=speeds, y=rms, mode="lines+markers", name=label,
+        fig.add_trace(go.Scatter(_validate=False, x=speeds, y=rms, mode="lines+markers", name=label,
                                  line={"color": colour}, marker={"size": 4}))
-        fig.add_trace(go.Scatter(x=[peak], y=[peak_rms], mode="markers+text", name=f"peak {label}",
+        fig.add_trace(go.Scatter(_validate=False, x=[peak], y=[peak_rms], mode="markers+text", name=f"peak {label}",
                                  marker={"color": colour, "size": 12, "symbol": "star"},
                                  text=[f"{peak:.0f} rpm"], textposition="top center",
                                  showlegend=False))
@@ -210,11 +217,11 @@ def rms_box_figure(
         groups.setdefault(str(entry["group"]), []).append(entry)
     speeds = sorted({float(e["speed_rpm"]) for e in box_stats})
     marks = _criterion_marks(criterion)
-    fig = go.Figure()
+    fig = _figure()
     for i, (group, entries) in enumerate(groups.items()):
         entries = sorted(entries, key=lambda e: float(e["speed_rpm"]))
         colour = group_colour(i, group, colours)
-        fig.add_trace(go.Box(
+        fig.add_trace(go.Box(_validate=False,
             name=group,
             x=[_speed_label(e["speed_rpm"], marks) for e in entries],
             q1=[e["q1"] for e in entries],
@@ -265,10 +272,10 @@ def speed_shift_figure(
         The groups whose peak speed is written next to its star (default all);
         the others show it on hover only, so that close peaks do not overlap.
     """
-    fig = go.Figure()
+    fig = _figure()
     for i, (group, series) in enumerate(medians.items()):
         colour = group_colour(i, group, colours)
-        fig.add_trace(go.Scatter(
+        fig.add_trace(go.Scatter(_validate=False,
             x=series["speeds_rpm"], y=series["median_rms_m_s2"], mode="lines+markers",
             name=group, line={"color": colour, "width": 2}, marker={"size": 6},
         ))
@@ -276,7 +283,7 @@ def speed_shift_figure(
         peak_rms = _finite(series.get("peak_rms_m_s2"))
         if peak is not None and peak_rms is not None:
             labelled = label_peaks is None or group in label_peaks
-            fig.add_trace(go.Scatter(
+            fig.add_trace(go.Scatter(_validate=False,
                 x=[peak], y=[peak_rms], mode="markers+text" if labelled else "markers",
                 name=f"peak of {group}",
                 marker={"color": colour, "size": 13, "symbol": "star",
@@ -317,7 +324,7 @@ def fault_feature_figure(
     threshold : float
         The pass threshold on R.
     """
-    fig = go.Figure()
+    fig = _figure()
     indexed = [(i + 1, b) for i, b in enumerate(bearings)]
     for verdict, colour in VERDICT_COLOURS.items():
         points = [(i, b) for i, b in indexed
@@ -325,7 +332,7 @@ def fault_feature_figure(
         if not points:
             continue
         symbols = ["diamond" if b.get("role") == "reference" else "circle" for _, b in points]
-        fig.add_trace(go.Scatter(
+        fig.add_trace(go.Scatter(_validate=False,
             x=[i for i, _ in points],
             y=[float(b["ratio"]) for _, b in points],
             mode="markers",
@@ -363,11 +370,11 @@ def roc_figure(roc: Mapping[str, Any], *, title: str = "ROC of R on the referenc
     fpr = list(roc.get("false_positive_rate", roc.get("fpr", [])))
     tpr = list(roc.get("true_positive_rate", roc.get("tpr", [])))
     thresholds = roc.get("thresholds")
-    fig = go.Figure()
-    fig.add_trace(go.Scatter(x=[0, 1], y=[0, 1], mode="lines", name="chance",
+    fig = _figure()
+    fig.add_trace(go.Scatter(_validate=False, x=[0, 1], y=[0, 1], mode="lines", name="chance",
                              line={"dash": "dot", "color": "#b0b5bd"}, hoverinfo="skip"))
     auc = _finite(roc.get("auc"))
-    fig.add_trace(go.Scatter(
+    fig.add_trace(go.Scatter(_validate=False,
         x=fpr, y=tpr, mode="lines+markers", name="R" + (f" (AUC {auc:.3f})" if auc is not None else ""),
         line={"color": "#1f5fbf", "shape": "hv"}, marker={"size": 5},
         text=[f"threshold {t:.3f}" for t in thresholds] if thresholds else None,
@@ -375,7 +382,7 @@ def roc_figure(roc: Mapping[str, Any], *, title: str = "ROC of R on the referenc
     best = _finite(roc.get("best_threshold"))
     bx, by = _finite(roc.get("best_false_positive_rate")), _finite(roc.get("best_true_positive_rate"))
     if best is not None and bx is not None and by is not None:
-        fig.add_trace(go.Scatter(x=[bx], y=[by], mode="markers+text", name="best (Youden's J)",
+        fig.add_trace(go.Scatter(_validate=False, x=[bx], y=[by], mode="markers+text", name="best (Youden's J)",
                                  marker={"color": "#c62828", "size": 12, "symbol": "star"},
                                  text=[f"R > {best:.3f}"], textposition="bottom right"))
     _layout(fig, title, "false positive rate (nominal called under-lubricated)",
@@ -407,14 +414,14 @@ def bearing_rms_figure(
     for r in recordings:
         by_speed.setdefault(float(r["speed_rpm"]), []).append(float(r["rms_m_s2"]))
     speeds = sorted(by_speed)
-    fig = go.Figure()
-    fig.add_trace(go.Scatter(
+    fig = _figure()
+    fig.add_trace(go.Scatter(_validate=False,
         x=[float(r["speed_rpm"]) for r in recordings], y=[float(r["rms_m_s2"]) for r in recordings],
         mode="markers", name="each recording", marker={"color": "#8a8f98", "size": 7, "opacity": 0.8},
         text=[f"repeat {r.get('repeat')}" if r.get("repeat") is not None else "" for r in recordings],
         hovertemplate="%{x:.0f} rpm: %{y:.4g} m/s² %{text}<extra></extra>",
     ))
-    fig.add_trace(go.Scatter(
+    fig.add_trace(go.Scatter(_validate=False,
         x=speeds, y=[float(np.median(by_speed[s])) for s in speeds], mode="lines+markers",
         name="median of repeats", line={"color": "#1f5fbf", "width": 2}, marker={"size": 6},
     ))
@@ -478,8 +485,8 @@ def spectrum_figure(
         name -> frequency [Hz], e.g. ``{"ftf", "bpfo", "bpfi", "bsf", "shaft"}``;
         each is drawn at 1x and up to ``harmonics`` x.
     """
-    fig = go.Figure()
-    fig.add_trace(go.Scatter(x=list(freq_hz), y=list(amplitude), mode="lines", name="spectrum",
+    fig = _figure()
+    fig.add_trace(go.Scatter(_validate=False, x=list(freq_hz), y=list(amplitude), mode="lines", name="spectrum",
                              line={"color": "#1d2330", "width": 1}, showlegend=False,
                              hovertemplate="%{x:.1f} Hz: %{y:.3g}<extra></extra>"))
     top = max((float(v) for v in amplitude), default=1.0)
@@ -498,7 +505,7 @@ def spectrum_figure(
             ys += [0.0, top * 1.05, None]
         if not xs:
             continue
-        fig.add_trace(go.Scatter(
+        fig.add_trace(go.Scatter(_validate=False,
             x=xs, y=ys, mode="lines", name=f"{name.upper()} {f0v:.1f} Hz",
             line={"color": colour, "dash": "dash", "width": 1.2}, hoverinfo="name",
         ))
@@ -532,10 +539,10 @@ def calibration_factor_figure(
         "residual"?: [...]}`` (a list of ``{"group", "factor", ...}`` works too;
         a group may carry its own ``speeds_rpm``).
     """
-    fig = go.Figure()
+    fig = _figure()
     for i, (group, data) in enumerate(_calibration_groups(calibration)):
         speeds = data.get("speeds_rpm", calibration.get("speeds_rpm"))
-        fig.add_trace(go.Scatter(x=speeds, y=data["factor"], mode="lines+markers", name=group,
+        fig.add_trace(go.Scatter(_validate=False, x=speeds, y=data["factor"], mode="lines+markers", name=group,
                                  line={"color": group_colour(i)}, marker={"size": 7}))
     _layout(fig, title, "shaft speed [rpm]", "stiffness factor k_b / k_b,Hertz")
     return fig
@@ -553,7 +560,7 @@ def calibration_ratio_figure(
     else divides by the group named ``nominal_group`` (or the first group).
     """
     groups = _calibration_groups(calibration)
-    fig = go.Figure()
+    fig = _figure()
     if not groups:
         return _layout(fig, title, "shaft speed [rpm]", "factor / nominal factor")
     names = [g for g, _ in groups]
@@ -567,7 +574,7 @@ def calibration_ratio_figure(
         if ratio is None:
             ratio = [(_finite(a) or math.nan) / (_finite(b) or math.nan)
                      for a, b in zip(data["factor"], base["factor"], strict=False)]
-        fig.add_trace(go.Scatter(x=speeds, y=ratio, mode="lines+markers", name=f"{group} / {nominal}",
+        fig.add_trace(go.Scatter(_validate=False, x=speeds, y=ratio, mode="lines+markers", name=f"{group} / {nominal}",
                                  line={"color": group_colour(i)}, marker={"size": 7}))
     fig.add_hline(y=1.5, line={"dash": "dot", "color": "#8a8f98"},
                   annotation_text="1.5 (the model's under-lubrication factor)")

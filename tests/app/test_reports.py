@@ -1,0 +1,136 @@
+"""Lot report, results CSV, calibration route and the dashboard pages over HTTP (no browser)."""
+
+from __future__ import annotations
+
+import csv
+import io
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from app.reports import service as reports
+
+PASSWORD = "report-test-pw"
+
+
+def _result(serials_by_verdict: dict[str, int], speeds=(3700.0, 3800.0, 3900.0)) -> dict:
+    rng = np.random.default_rng(3)
+    bearings = []
+    for verdict, n in serials_by_verdict.items():
+        for i in range(n):
+            rms = {f"{s:.0f}": float(rng.uniform(1e-3, 1e-2)) for s in speeds}
+            bearings.append({"serial": f"{verdict[:1].upper()}{i}", "role": "unknown",
+                             "grease_fraction": None, "ratio": 1.2 if verdict == "pass" else 0.8,
+                             "ratio_uncertainty": 0.05, "verdict": verdict, "rms_by_speed_rpm": rms,
+                             "repeats_by_speed_rpm": {k: 2 for k in rms}, "note": None})
+    bearings.append({"serial": "REF1", "role": "reference", "grease_fraction": 1.0, "ratio": 3.0,
+                     "ratio_uncertainty": 0.1, "verdict": "pass",
+                     "rms_by_speed_rpm": {f"{s:.0f}": 1e-3 for s in speeds},
+                     "repeats_by_speed_rpm": {f"{s:.0f}": 3 for s in speeds}, "note": None})
+    counts = {v: sum(1 for b in bearings if b["verdict"] == v) for v in reports.VERDICT_ORDER}
+    return {"criterion": {"reference_speed_rpm": 3800.0, "fault_speed_rpm": 3900.0, "threshold": 1.0,
+                          "source": "manual", "description": "s_ref 3800 rpm, s_fault 3900 rpm"},
+            "bearings": bearings,
+            "summary": {"n_bearings": len(bearings), "counts": counts, "pass_rate": 0.5}}
+
+
+def test_box_statistics_are_the_bearings_percentiles() -> None:
+    result = _result({"pass": 9, "fail": 4})
+    boxes = {(b["group"], b["speed_rpm"]): b for b in reports.lot_box_stats(result)}
+    values = [b["rms_by_speed_rpm"]["3800"] for b in result["bearings"] if b["verdict"] == "pass"
+              and b["role"] == "unknown"]
+    box = boxes[("to screen: pass", 3800.0)]
+    q1, med, q3 = np.percentile(values, [25, 50, 75])
+    assert (box["q1"], box["median"], box["q3"], box["n"]) == pytest.approx((q1, med, q3, 9))
+    assert min(values) <= box["lowerfence"] <= q1 and q3 <= box["upperfence"] <= max(values)
+    # references first (by grease), then bearings to screen by verdict
+    assert reports.group_labels(result) == ["reference, grease 1 (nominal)", "to screen: pass",
+                                            "to screen: fail"]
+
+
+def test_report_is_self_contained_and_escapes_text() -> None:
+    result = _result({"pass": 3, "fail": 2})
+    result["bearings"][0]["serial"] = "<script>alert(1)</script>"
+    data = reports.LotReportData(code="L<1>", notes="<b>bold</b>")
+    html = reports.build_lot_report_html(result, data)
+    assert "<script src=" not in html and "Plotly.newPlot" in html
+    assert "<script>alert(1)</script>" not in html and "&lt;script&gt;alert(1)" in html
+    assert "&lt;b&gt;bold&lt;/b&gt;" in html
+    for name in ("box", "shift", "feature"):
+        assert f'id="report-{name}"' in html
+    assert "@media print" in html and "size: A4" in html
+    rows = list(csv.DictReader(io.StringIO(reports.build_results_csv(result))))
+    assert len(rows) == len(result["bearings"])
+    assert rows[0]["verdict"] == "pass" and rows[0]["rms_m_s2_at_3800_rpm"]
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory: pytest.TempPathFactory):  # noqa: ANN201
+    from app.auth.service import create_token
+    from app.db import make_engine, make_sessionmaker, session_scope
+    from app.demo_cli import prepare_data_dir, set_up_demo
+    from app.main import create_app
+    from app.settings import Settings
+
+    data_dir = prepare_data_dir(tmp_path_factory.mktemp("reports") / "data")
+    setup = set_up_demo(data_dir, n_unknown=3, n_references=2, repeats=2,
+                        speeds_rpm=(3700.0, 3800.0, 3900.0, 4000.0, 4100.0), workers=1,
+                        queue_background_jobs=False, password=PASSWORD, verbose=False)
+    settings = Settings(data_dir=data_dir, database_url="", workers=1, secret_key="k")
+    factory = make_sessionmaker(make_engine(settings.resolved_database_url))
+    tokens = {}
+    with session_scope(factory) as session:
+        for role in ("viewer", "rig", "qa"):
+            tokens[role] = create_token(session, role=role, name=f"t-{role}", actor="cli:test")[1]
+    app = create_app(settings, migrate=False, start_workers=False)
+    with TestClient(app) as client:
+        yield client, setup, {r: {"Authorization": f"Bearer {t}"} for r, t in tokens.items()}
+
+
+def test_report_route_roles_and_content(demo) -> None:  # noqa: ANN001
+    client, setup, headers = demo
+    url = f"/api/v1/lots/{setup.lot_code}/report"
+    assert client.get(url).status_code == 401
+    r = client.get(url, headers=headers["viewer"])
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
+    assert "attachment" in r.headers["content-disposition"]
+    assert setup.lot_code in r.text and "REF-N01" in r.text and "<script src=" not in r.text
+    assert client.get("/api/v1/lots/NOPE/report", headers=headers["viewer"]).status_code == 404
+    r = client.get(f"/api/v1/lots/{setup.lot_code}/report.csv", headers=headers["viewer"])
+    rows = list(csv.DictReader(io.StringIO(r.text)))
+    assert {row["serial"] for row in rows} >= {"REF-N01", "REF-U01", "B0001"}
+
+
+def test_calibrate_route_needs_qa_and_a_known_lot(demo) -> None:  # noqa: ANN001
+    client, setup, headers = demo
+    url = f"/api/v1/designs/{setup.design_id}/calibrate"
+    for role in ("viewer", "rig"):
+        assert client.post(url, json={"lot": setup.lot_code}, headers=headers[role]).status_code == 403
+    assert client.post(url, json={"lot": "NOPE"}, headers=headers["qa"]).status_code == 404
+    r = client.post(url, json={"lot": setup.lot_code}, headers=headers["qa"])
+    assert r.status_code == 202 and r.json()["kind"] == "calibrate"
+
+
+def test_pages_redirect_to_login_then_render(demo) -> None:  # noqa: ANN001
+    client, setup, _headers = demo
+    client.cookies.clear()
+    r = client.get(f"/lots/{setup.lot_code}", follow_redirects=False)
+    assert r.status_code == 303 and r.headers["location"].startswith("/login?next=")
+    r = client.post("/login", data={"username": setup.username, "password": PASSWORD},
+                    follow_redirects=False)
+    assert r.status_code == 303
+    page = client.get(f"/lots/{setup.lot_code}")
+    assert page.status_code == 200
+    for div in ("fig-box", "fig-shift", "fig-feature"):
+        assert f'id="{div}"' in page.text
+    assert page.text.count('href="/lots/DEMO-2026-01/bearings/') == setup.summary["n_bearings"]
+    assert client.get("/lots/NOPE").status_code == 404
+    bearing = client.get(f"/lots/{setup.lot_code}/bearings/REF-N01")
+    assert bearing.status_code == 200 and 'id="fig-envelope"' in bearing.text
+    assert client.get(f"/designs/{setup.design_id}").status_code == 200
+    assert client.get("/upload").status_code == 200
+    js = client.get("/vendor/plotly.min.js")
+    assert js.status_code == 200 and len(js.content) > 1_000_000
+    assert Path(reports.plotly_js_path()).read_bytes()[:100] == js.content[:100]
