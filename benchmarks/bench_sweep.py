@@ -70,6 +70,7 @@ MARK_BEGIN, MARK_END = "<!-- bench_sweep -->", "<!-- /bench_sweep -->"
 IVP_RTOL = 1e-5
 IVP_ATOL_POSITION = 1e-13  # [m]
 IVP_ATOL_VELOCITY = IVP_ATOL_POSITION * 2 * math.pi * 3e3  # [m/s]
+LINE_RUNS = 15  # line profile: best of this many short runs per line
 
 
 def log(msg: str) -> None:
@@ -165,13 +166,50 @@ def check_rhs(model: BatchModel, eq: np.ndarray, picks: list[int]) -> float:
     return worst
 
 
-def run_ivp(model: BatchModel, b: int, n_settle: int, n_rec: int, dt: float) -> tuple[float, int]:
+def engine_rhs(model: BatchModel, b: int):
+    """f(t, y) for solve_ivp that wraps engine.dynamics.accelerations at B = 1 (for (a'))."""
+    one = model.take(slice(b, b + 1))
+    n = one.n_body
+    wc = float(one.cage_speed[0])
+
+    def rhs(t, y):
+        z = (y[0 : 2 * n : 2] + 1j * y[1 : 2 * n : 2])[:, None]
+        v = (y[6 : 6 + 2 * n : 2] + 1j * y[7 : 6 + 2 * n : 2])[:, None]
+        acc = dynamics.accelerations(one, z, v, np.array([np.exp(1j * wc * t)]))[:, 0]
+        out = np.zeros(12)
+        out[: 2 * n : 2], out[1 : 2 * n : 2] = v[:, 0].real, v[:, 0].imag
+        out[6 : 6 + 2 * n : 2], out[7 : 6 + 2 * n : 2] = acc.real, acc.imag
+        return out
+
+    return rhs
+
+
+def rhs_call_cost(rhs, y: np.ndarray, n: int = 5000) -> float:
+    """CPU seconds per call of a solve_ivp right-hand side (best of 3)."""
+    best = math.inf
+    for _ in range(3):
+        t0 = time.process_time()
+        for i in range(n):
+            rhs(1e-6 * i, y)
+        best = min(best, (time.process_time() - t0) / n)
+    return best
+
+
+def run_ivp(
+    model: BatchModel,
+    b: int,
+    n_settle: int,
+    n_rec: int,
+    dt: float,
+    atol_scale: float = 1.0,
+    use_engine: bool = False,
+) -> tuple[float, int]:
     """One scenario through solve_ivp (RK45) from its own static equilibrium; (rms, nfev)."""
     single = model.take(slice(b, b + 1))
     z0 = static_equilibrium(single)[:, 0]  # the same start as ours, per scenario
-    rhs = scalar_rhs(model, b)
+    rhs = engine_rhs(model, b) if use_engine else scalar_rhs(model, b)
     t_rec = (n_settle + np.arange(n_rec)) * dt
-    atol = np.r_[np.full(6, IVP_ATOL_POSITION), np.full(6, IVP_ATOL_VELOCITY)]
+    atol = atol_scale * np.r_[np.full(6, IVP_ATOL_POSITION), np.full(6, IVP_ATOL_VELOCITY)]
     sol = solve_ivp(
         rhs, (0.0, t_rec[-1]), real_state(z0), method="RK45", t_eval=t_rec, rtol=IVP_RTOL, atol=atol
     )
@@ -402,10 +440,11 @@ def line_profile(model: BatchModel, eq: np.ndarray, dt: float, size: int, n_step
     output_body = sub.n_body - 1
     part = ns["_Part"](sub, state, 0, dt, output_body)
     ns["_advance"](part, 20, 0)  # warm
-    # Best of 5 runs per line: preemption by other jobs only ever adds time.
+    # Best of many short runs per line: preemption by other jobs only ever adds time,
+    # and a short run is often not preempted at a given line.
     best_lines = [math.inf] * len(keys)
     instrumented = math.inf
-    for _ in range(5):
+    for _ in range(LINE_RUNS):
         acc[:] = [0.0] * len(keys)
         t0 = time.perf_counter()
         advanced, _ = ns["_advance"](part, n_steps, 0)
@@ -413,7 +452,7 @@ def line_profile(model: BatchModel, eq: np.ndarray, dt: float, size: int, n_step
         best_lines = [min(b, a) for b, a in zip(best_lines, acc, strict=True)]
     plain_part = dynamics._Part(sub, state, 0, dt, output_body)
     plain_t = math.inf
-    for _ in range(5):
+    for _ in range(LINE_RUNS):
         t0 = time.perf_counter()
         plain, _ = dynamics._advance(plain_part, n_steps, 0)
         plain_t = min(plain_t, (time.perf_counter() - t0) / n_steps)
@@ -567,6 +606,20 @@ def main(argv: list[str] | None = None) -> int:
             )
     finally:
         pool.shutdown()
+    # (a') the same solver with the engine's own accelerations (B = 1) as its rhs, and the
+    # chosen tolerance against one 10x looser, on the first (lowest-speed) subset scenario.
+    alt = {}
+    for label, kwargs in (("engine_rhs", {"use_engine": True}), ("loose", {"atol_scale": 10.0})):
+        b = picks[0]
+        c0 = time.process_time()
+        rms_b, nfev_b = run_ivp(model, b, n_settle, n_rec, dt, **kwargs)
+        alt[label] = (rms_b, nfev_b, time.process_time() - c0)
+    log(f"solve_ivp variants on scenario {picks[0]}: {alt}")
+    y_probe = real_state(eq[:, picks[0]])
+    call_cost = {
+        name: rhs_call_cost(fn(model, picks[0]), y_probe)
+        for name, fn in (("scalar", scalar_rhs), ("engine", engine_rhs))
+    }
 
     ours_rms = res_single.rms.ravel()  # factor-major, as the batch
     split_same = bool(np.array_equal(ours_rms, res_split.rms.ravel()))
@@ -586,7 +639,7 @@ def main(argv: list[str] | None = None) -> int:
     profiles = {}
     for size in [1, n_scen] if not quick else [n_scen]:
         try:
-            profiles[size] = line_profile(model, eq, dt, size, 100 if size > 1 else 300)
+            profiles[size] = line_profile(model, eq, dt, size, 20 if size > 1 else 60)
         except Exception as exc:  # the engine changed shape: say so, do not fail the benchmark
             profiles[size] = exc
 
@@ -699,6 +752,26 @@ def main(argv: list[str] | None = None) -> int:
         verdict = "" if ok is None else f": wall {goal[ok(w)]}, CPU {goal[ok(c)]}"
         L.append(f"| {name} | {w:.2f}x | {c:.2f}x | {target}{verdict} |")
     L.append("")
+    b0 = picks[0]
+    scalar_cpu = min(ivp_cpu[b0])
+    mean_nfev = statistics.mean(ivp_nfev.values())
+    L.append(
+        f"About (a): its rhs is plain Python floats and `math` ({call_cost['scalar'] * 1e6:.1f} "
+        f"us per call; wrapping `engine.dynamics.accelerations` at B = 1 costs "
+        f"{call_cost['engine'] * 1e6:.1f} us per call), so of its "
+        f"{ivp_total_cpu / n_scen:.2f} s CPU per scenario about "
+        f"{mean_nfev * call_cost['scalar']:.2f} s is the rhs and the rest scipy's RK45 "
+        f"machinery. With the engine's accelerations as rhs, solve_ivp took "
+        f"{alt['engine_rhs'][2]:.2f} s CPU on {model.speed_rpm[b0]:.0f} rpm x "
+        f"{model.k_b[b0] / model.k_b[0]:g} (vs {scalar_cpu:.2f} s with the scalar rhs), which "
+        f"would make the ratio ours one process vs (a) "
+        f"{ivp_total_cpu / best['single_cpu'] * alt['engine_rhs'][2] / scalar_cpu:.0f}x on "
+        f"CPU; the table uses the faster, fairer scalar rhs. The tolerance is about the "
+        f"loosest that holds 1 %: 10x looser atol on that scenario gives an rms off by "
+        f"{100 * (alt['loose'][0] / ours_rms[b0] - 1):+.2f} % with {alt['loose'][1]} rhs calls "
+        f"(vs {ivp_nfev[b0]}); RK45's step is bounded by stability near that count anyway "
+        f"(the contact modes), so looser tolerances cannot make (a) much faster.\n"
+    )
     L.append("### Agreement (same physics)\n")
     L.append(
         f"- `engine.dynamics.accelerations` vs the scalar MODEL.md right-hand side used by (a), "
@@ -776,7 +849,8 @@ def main(argv: list[str] | None = None) -> int:
         L.append(
             f"Line-level timing at B = {size}: {inst * 1e6:.0f} us per step instrumented, "
             f"{plain * 1e6:.0f} us plain (every statement of engine/dynamics.py's functions "
-            "timed, ~0.1 us of timer each, best of 5 runs per line; the instrumented run "
+            f"timed, ~0.1 us of timer each, best of {LINE_RUNS} runs of "
+            f"{60 if size == 1 else 20} steps per line; the instrumented run "
             "reproduces the engine's state bit for bit).\n"
         )
         L.append(
