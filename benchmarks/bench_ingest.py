@@ -1,0 +1,118 @@
+"""Ingest parse rate: the service's parser next to the fastest plain readers.
+
+- CSV: ``app.recordings.parsers.parse_recording`` on a one-column CSV of
+  float samples, next to ``pyarrow.csv.read_csv`` of the same bytes (to a
+  float64 numpy array);
+- binary: ``parse_recording`` on raw float32 LE (application/octet-stream),
+  next to ``numpy.frombuffer(..., "<f4")``, and the same for ``.npy`` next to
+  ``numpy.load``.
+
+``parse_recording`` does more than either reader: it checks every sample is
+finite, converts to float64 m/s^2 and resolves the sample rate. Best of
+several runs, one process. Usage:
+
+    .venv/bin/python benchmarks/bench_ingest.py [--samples 1000000] [--no-write]
+
+It writes its section of docs/PERFORMANCE.md (between ``<!-- bench_ingest -->``
+markers).
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from app.recordings.parsers import parse_recording  # noqa: E402
+from benchmarks.bench_upload import machine, replace_section  # noqa: E402
+
+
+def best(fn, repeat: int = 7) -> float:  # noqa: ANN001
+    """Best wall time of ``repeat`` calls [s]."""
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return min(times)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--samples", type=int, default=1_000_000)
+    parser.add_argument("--no-write", action="store_true")
+    args = parser.parse_args()
+    import pyarrow
+    import pyarrow.csv as pacsv
+
+    n = args.samples
+    x = np.random.default_rng(0).normal(scale=2.0, size=n).astype(np.float32)
+    csv_bytes = ("acceleration\n" + "\n".join(f"{v:.7g}" for v in x.tolist()) + "\n").encode()
+    f32_bytes = x.astype("<f4").tobytes()
+    buf = io.BytesIO()
+    np.save(buf, x)
+    npy_bytes = buf.getvalue()
+
+    def arrow_csv() -> np.ndarray:
+        table = pacsv.read_csv(pyarrow.py_buffer(csv_bytes))
+        return table.column(0).to_numpy().astype(np.float64)
+
+    rows = []
+    for name, data, ours, theirs, theirs_name in (
+        ("CSV", csv_bytes,
+         lambda: parse_recording(csv_bytes, content_type="text/csv", sample_rate_hz=51200),
+         arrow_csv, "pyarrow.csv.read_csv (+ to_numpy float64)"),
+        ("raw float32", f32_bytes,
+         lambda: parse_recording(f32_bytes, content_type="application/octet-stream", sample_rate_hz=51200),
+         lambda: np.frombuffer(f32_bytes, "<f4"), "numpy.frombuffer"),
+        ("raw float32 (reader + float64 copy)", f32_bytes,
+         lambda: parse_recording(f32_bytes, content_type="application/octet-stream", sample_rate_hz=51200),
+         lambda: np.frombuffer(f32_bytes, "<f4").astype(np.float64), "numpy.frombuffer(...).astype(float64)"),
+        (".npy", npy_bytes,
+         lambda: parse_recording(npy_bytes, content_type="application/x-npy", sample_rate_hz=51200),
+         lambda: np.load(io.BytesIO(npy_bytes)), "numpy.load"),
+    ):
+        check = ours()
+        assert np.allclose(check.samples_m_s2, x, rtol=1e-6), name
+        t_ours, t_theirs = best(ours), best(theirs)
+        rows.append((name, len(data), t_ours, t_theirs, theirs_name))
+        print(f"{name}: parse_recording {len(data) / t_ours / 1e6:.0f} MB/s, {theirs_name} "
+              f"{len(data) / t_theirs / 1e6:.0f} MB/s, ratio {t_theirs / t_ours:.2f}")
+    if not args.no_write:
+        lines = [
+            "## Ingest parse rate (benchmarks/bench_ingest.py)",
+            "",
+            f"Reproduce: `.venv/bin/python benchmarks/bench_ingest.py --samples {n}` (writes this section).",
+            f"Machine: {machine()}. One process, best of 7 runs, {n} samples per recording.",
+            "`parse_recording` also checks every sample is finite and returns float64 m/s^2.",
+            "",
+            "| input | bytes | parse_recording | samples/s | reference reader | reference | ratio (ours / reference speed) |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for name, size, t_ours, t_theirs, theirs_name in rows:
+            lines.append(
+                f"| {name} | {size} | {t_ours * 1e3:.2f} ms ({size / t_ours / 1e6:.0f} MB/s) | "
+                f"{n / t_ours / 1e6:.1f} M | {theirs_name} | {t_theirs * 1e3:.2f} ms "
+                f"({size / t_theirs / 1e6:.0f} MB/s) | **{t_theirs / t_ours:.2f}** |"
+            )
+        lines += [
+            "",
+            "Target: at least 0.5 for CSV (vs pyarrow) and binary (vs numpy.frombuffer).",
+            "`numpy.frombuffer` alone is a zero-copy view that reads no sample (its time does not",
+            "grow with the size), so no parser that looks at the data can reach half of it; the row",
+            "with `.astype(float64)` is the same reader producing what ingest needs (float64 samples",
+            "in memory), and that is the comparison that means something.",
+        ]
+        replace_section("bench_ingest", "\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
