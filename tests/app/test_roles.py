@@ -6,7 +6,6 @@ import itertools
 
 import numpy as np
 import pytest
-from fastapi.routing import APIRoute
 
 READ = ("viewer", "rig", "qa", "admin")
 RIG = ("rig", "qa", "admin")
@@ -70,8 +69,13 @@ ROUTES = [
     ("POST", "/api/v1/designs/{design_id}/impact", "/api/v1/designs/1/impact?sample_rate_hz=20000&mass_g=10",
      lambda: {"content": _tap(), "headers": F32}, QA),
     ("GET", "/api/v1/jobs/{job_id}", "/api/v1/jobs/1", lambda: {}, READ),
+    # The reports' routes (app/reports/router.py).
+    ("GET", "/api/v1/lots/{code}/report", "/api/v1/lots/M1/report", lambda: {}, READ),
+    ("GET", "/api/v1/lots/{code}/report.csv", "/api/v1/lots/M1/report.csv", lambda: {}, READ),
+    ("POST", "/api/v1/designs/{design_id}/calibrate", "/api/v1/designs/1/calibrate",
+     lambda: {"json": {"lot": "M1"}}, QA),
 ]
-OWN_MODULES = ("app.auth", "app.lots", "app.recordings", "app.designs", "app.jobs")
+PUBLIC = {("GET", "/healthz")}
 
 
 @pytest.fixture(scope="module")
@@ -88,13 +92,17 @@ def prepared(service):  # noqa: ANN001, ANN201
 
 
 def test_matrix_covers_every_route(service) -> None:  # noqa: ANN001
-    """A new route cannot be added without deciding who may call it."""
+    """A new API route cannot be added without deciding who may call it (the OpenAPI
+    schema lists every route of every router, whoever wrote it)."""
     declared = {(m, p) for m, p, *_ in ROUTES}
-    for route in service.app.routes:
-        own = isinstance(route, APIRoute) and route.endpoint.__module__.startswith(OWN_MODULES)
-        if own and route.path.startswith("/api/v1"):
-            for method in route.methods - {"HEAD"}:
-                assert (method, route.path) in declared, f"{method} {route.path} is not in the matrix"
+    documented = {
+        (method.upper(), path)
+        for path, ops in service.app.openapi()["paths"].items()
+        for method in ops
+    }
+    assert len(documented) > 20
+    assert not documented - PUBLIC - declared, f"not in the matrix: {sorted(documented - PUBLIC - declared)}"
+    assert not declared - documented, f"in the matrix but not served: {sorted(declared - documented)}"
 
 
 @pytest.mark.parametrize("method,template,path,kwargs,allowed", ROUTES, ids=[f"{r[0]} {r[1]}" for r in ROUTES])
