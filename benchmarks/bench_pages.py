@@ -130,6 +130,7 @@ def run(n_bearings: int, repeats: int) -> dict[str, object]:
 
     from app.main import create_app
 
+    load = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         settings, user, password = build_lot(Path(tmp), n_bearings, 3)
@@ -145,7 +146,7 @@ def run(n_bearings: int, repeats: int) -> dict[str, object]:
             lots = time_get(client, "/lots", repeats)
             csv = time_get(client, f"/api/v1/lots/{CODE}/report.csv", repeats)
     return {"n": n_bearings, "recordings": n_bearings * len(SPEEDS) * 3, "page": page,
-            "report": report, "lots": lots, "csv": csv, "repeats": repeats}
+            "report": report, "lots": lots, "csv": csv, "repeats": repeats, "load": load}
 
 
 def section(res: dict[str, object]) -> str:
@@ -165,7 +166,8 @@ def section(res: dict[str, object]) -> str:
         "recordings) in SQLite, screened; server time of each GET over in-process ASGI, "
         f"best and median of {res['repeats']} after a warm-up. "
         f"{dt.date.today().isoformat()}, {platform.processor() or platform.machine()}, "
-        f"{os.cpu_count()} cores, Python {platform.python_version()}.",
+        f"{os.cpu_count()} cores, Python {platform.python_version()}, load average "
+        f"{res['load']:.1f} at the start (other jobs share the machine).",
         "",
         "| GET | best [ms] | median [ms] | size [MB] | under 1 s |",
         "| --- | ---: | ---: | ---: | --- |",

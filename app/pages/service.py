@@ -32,9 +32,7 @@ LOT_JOB_KINDS = ("ingest_zip", "criterion", "screen")
 
 def _div(fig: Any, div_id: str, height_px: int = 420, *, keep_title: bool = False) -> Markup:
     """A figure for a page card: the card's heading names it, so the plot's own title goes."""
-    if not keep_title:
-        fig.update_layout(title=None, margin={"t": 30})
-    return Markup(figures.figure_div(fig, div_id, height_px=height_px))
+    return Markup(figures.figure_div(fig, div_id, height_px=height_px, title=keep_title))
 
 
 def _num(value: Any) -> float | None:
@@ -111,7 +109,7 @@ def lot_facts(session: Session, lot: Lot) -> reports.LotReportData:
 def lot_page(session: Session, code: str) -> dict[str, Any]:
     """Everything the lot page shows (404 for an unknown lot)."""
     lot = lots.get_lot(session, code)
-    info = lots.lot_json(session, lot)
+    info = _lot_info(session, lot)
     facts = lot_facts(session, lot)
     criterion = lots.criterion_json(lot)
     screening = lots._latest_screening(session, lot)
@@ -147,6 +145,16 @@ def lot_page(session: Session, code: str) -> dict[str, Any]:
         view["result_criterion"] = result.get("criterion") or {}
         view["stale"] = _stale(session, lot, screening)
     return view
+
+
+def _lot_info(session: Session, lot: Lot) -> dict[str, Any]:
+    """The lot's own fields and counts (without loading its screenings' JSON)."""
+    n_bearings = session.scalar(select(func.count(Bearing.id)).where(Bearing.lot_id == lot.id)) or 0
+    n_recordings = session.scalar(
+        select(func.count(Recording.id)).join(Bearing).where(Bearing.lot_id == lot.id)) or 0
+    return {"code": lot.code, "design_id": lot.design_id, "notes": lot.notes or "",
+            "status": lot.status, "bearings": n_bearings, "recordings": n_recordings,
+            "created_at": lot.created_at.isoformat(), "created_by": lot.created_by}
 
 
 def lot_speeds(session: Session, lot: Lot) -> list[float]:

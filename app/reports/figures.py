@@ -74,17 +74,91 @@ _AXIS = {"gridcolor": "#e6e8ec", "zerolinecolor": "#d0d4da", "linecolor": "#c6cb
          "ticks": "outside", "tickcolor": "#c6cbd4", "automargin": True}
 
 
-def _figure() -> go.Figure:
-    """An empty figure that skips plotly.py's per-element validation (6x faster on a
-    1000-bearing lot; the figures here are built from known-good keys, and the browser
-    tests check that plotly.js draws them)."""
-    return go.Figure(_validate=False)
+def _merge(into: dict[str, Any], new: Mapping[str, Any]) -> None:
+    for key, value in new.items():
+        if isinstance(value, Mapping) and isinstance(into.get(key), dict):
+            _merge(into[key], value)
+        else:
+            into[key] = dict(value) if isinstance(value, Mapping) else value
 
 
-def _layout(fig: go.Figure, title: str, x_title: str, y_title: str, **extra: Any) -> go.Figure:
+class _Fig:
+    """A figure assembled as plain dicts, wrapped into a ``go.Figure`` once at the end.
+
+    plotly.py's incremental API (``add_trace``, ``update_layout``, ``add_vline``) walks
+    its property tree at every call; on a 1000-bearing lot that cost most of a second.
+    Built as dicts and wrapped once without validation (``_validate=False``), the same
+    figure takes a few milliseconds. The keys are plotly.js's; the browser tests check
+    that plotly.js draws them.
+    """
+
+    def __init__(self) -> None:
+        self.data: list[dict[str, Any]] = []
+        self.layout: dict[str, Any] = {"shapes": [], "annotations": []}
+
+    def add_trace(self, trace: dict[str, Any]) -> None:
+        self.data.append({k: v for k, v in trace.items() if v is not None})
+
+    def update_layout(self, layout: Mapping[str, Any] | None = None, **kwargs: Any) -> None:
+        _merge(self.layout, {**(layout or {}), **kwargs})
+
+    def update_xaxes(self, **kwargs: Any) -> None:
+        _merge(self.layout, {"xaxis": kwargs})
+
+    def update_yaxes(self, **kwargs: Any) -> None:
+        _merge(self.layout, {"yaxis": kwargs})
+
+    def _line(self, axis: str, value: float, line: Mapping[str, Any], text: str | None,
+              position: str, font: Mapping[str, Any] | None) -> None:
+        other = "y" if axis == "x" else "x"
+        self.layout["shapes"].append({
+            "type": "line", "xref": "x" if axis == "x" else "paper",
+            "yref": "y" if axis == "y" else "paper",
+            f"{axis}0": value, f"{axis}1": value, f"{other}0": 0, f"{other}1": 1,
+            "line": dict(line)})
+        if text:
+            vertical, side = (position.split() + ["right"])[:2]
+            annotation: dict[str, Any] = {"text": text, "showarrow": False, "font": dict(font or {})}
+            if axis == "x":
+                annotation.update(x=value, xref="x", y=1.0 if vertical == "top" else 0.0,
+                                  yref="paper", yanchor="bottom" if vertical == "top" else "top",
+                                  xanchor="right" if side == "left" else "left")
+            else:
+                annotation.update(y=value, yref="y", x=1.0 if side == "right" else 0.0,
+                                  xref="paper", xanchor="right" if side == "right" else "left",
+                                  yanchor="bottom" if vertical == "top" else "top")
+            self.layout["annotations"].append(annotation)
+
+    def add_vline(self, x: float, line: Mapping[str, Any], annotation_text: str | None = None,
+                  annotation_position: str = "top right",
+                  annotation_font: Mapping[str, Any] | None = None) -> None:
+        self._line("x", x, line, annotation_text, annotation_position, annotation_font)
+
+    def add_hline(self, y: float, line: Mapping[str, Any], annotation_text: str | None = None,
+                  annotation_position: str = "top right",
+                  annotation_font: Mapping[str, Any] | None = None) -> None:
+        self._line("y", y, line, annotation_text, annotation_position, annotation_font)
+
+    def build(self) -> go.Figure:
+        return go.Figure({"data": self.data, "layout": self.layout}, _validate=False)
+
+
+def _figure() -> _Fig:
+    return _Fig()
+
+
+def _scatter(**kwargs: Any) -> dict[str, Any]:
+    return {"type": "scatter", **kwargs}
+
+
+def _box(**kwargs: Any) -> dict[str, Any]:
+    return {"type": "box", **kwargs}
+
+
+def _layout(fig: _Fig, title: str, x_title: str, y_title: str, **extra: Any) -> _Fig:
     """The calm house style shared by every figure (no heavy template in the JSON)."""
     fig.update_layout(
-        template=pio.templates["none"],
+        template=pio.templates["none"].to_plotly_json(),
         title={"text": title, "x": 0.0, "xanchor": "left", "font": {"size": 15}},
         font={"family": _FONT, "size": 12, "color": "#1d2330"},
         paper_bgcolor="#ffffff",
@@ -99,15 +173,22 @@ def _layout(fig: go.Figure, title: str, x_title: str, y_title: str, **extra: Any
     return fig
 
 
-def figure_div(fig: go.Figure, div_id: str, *, height_px: int = 420) -> str:
+def figure_div(fig: go.Figure, div_id: str, *, height_px: int = 420, title: bool = True) -> str:
     """HTML of one figure: a div and the script that draws it with the page's plotly.js.
 
     plotly.js itself is not included (the page loads it once, or the report
     inlines it once). The JSON is escaped by plotly (``<`` as ``\\u003c``),
-    so serial numbers or notes can never close the script.
+    so serial numbers or notes can never close the script. ``title=False``
+    drops the figure's own title (a page card's heading names it).
     """
+    data = fig.to_dict()
+    if not title:
+        layout = data.setdefault("layout", {})
+        layout.pop("title", None)
+        layout.setdefault("margin", {})["t"] = 30
     return pio.to_html(
-        fig,
+        data,
+        validate=False,
         full_html=False,
         include_plotlyjs=False,
         div_id=div_id,
@@ -154,9 +235,9 @@ def sweep_figure(sweep: dict[str, Any], title: str = "Simulated rms against shaf
     ):
         colour = FACTOR_COLOURS[i % len(FACTOR_COLOURS)]
         label = f"k_b x {factor:g}"
-        fig.add_trace(go.Scatter(_validate=False, x=speeds, y=rms, mode="lines+markers", name=label,
+        fig.add_trace(_scatter( x=speeds, y=rms, mode="lines+markers", name=label,
                                  line={"color": colour}, marker={"size": 4}))
-        fig.add_trace(go.Scatter(_validate=False, x=[peak], y=[peak_rms], mode="markers+text", name=f"peak {label}",
+        fig.add_trace(_scatter( x=[peak], y=[peak_rms], mode="markers+text", name=f"peak {label}",
                                  marker={"color": colour, "size": 12, "symbol": "star"},
                                  text=[f"{peak:.0f} rpm"], textposition="top center",
                                  showlegend=False))
@@ -166,7 +247,7 @@ def sweep_figure(sweep: dict[str, Any], title: str = "Simulated rms against shaf
                       annotation_font={"size": 10, "color": "#5b6375"})
     _layout(fig, title, "shaft speed [rpm]", "rms acceleration [m/s²]")
     fig.update_layout(margin={"t": 60})
-    return fig
+    return fig.build()
 
 
 # --- a lot ---------------------------------------------------------------------
@@ -221,7 +302,7 @@ def rms_box_figure(
     for i, (group, entries) in enumerate(groups.items()):
         entries = sorted(entries, key=lambda e: float(e["speed_rpm"]))
         colour = group_colour(i, group, colours)
-        fig.add_trace(go.Box(_validate=False,
+        fig.add_trace(_box(
             name=group,
             x=[_speed_label(e["speed_rpm"], marks) for e in entries],
             q1=[e["q1"] for e in entries],
@@ -240,7 +321,7 @@ def rms_box_figure(
             boxmode="group", boxgap=0.25, boxgroupgap=0.1)
     fig.update_xaxes(type="category", categoryorder="array",
                      categoryarray=[_speed_label(s, marks) for s in speeds])
-    return fig
+    return fig.build()
 
 
 def _tint(hex_colour: str, alpha: float = 0.25) -> str:
@@ -275,7 +356,7 @@ def speed_shift_figure(
     fig = _figure()
     for i, (group, series) in enumerate(medians.items()):
         colour = group_colour(i, group, colours)
-        fig.add_trace(go.Scatter(_validate=False,
+        fig.add_trace(_scatter(
             x=series["speeds_rpm"], y=series["median_rms_m_s2"], mode="lines+markers",
             name=group, line={"color": colour, "width": 2}, marker={"size": 6},
         ))
@@ -283,7 +364,7 @@ def speed_shift_figure(
         peak_rms = _finite(series.get("peak_rms_m_s2"))
         if peak is not None and peak_rms is not None:
             labelled = label_peaks is None or group in label_peaks
-            fig.add_trace(go.Scatter(_validate=False,
+            fig.add_trace(_scatter(
                 x=[peak], y=[peak_rms], mode="markers+text" if labelled else "markers",
                 name=f"peak of {group}",
                 marker={"color": colour, "size": 13, "symbol": "star",
@@ -304,7 +385,7 @@ def speed_shift_figure(
                           annotation_position="top left" if name == "s_ref" else "top right",
                           annotation_font={"color": colour, "size": 11})
     fig.update_layout(margin={"t": 70})
-    return fig
+    return fig.build()
 
 
 def fault_feature_figure(
@@ -327,25 +408,28 @@ def fault_feature_figure(
     fig = _figure()
     indexed = [(i + 1, b) for i, b in enumerate(bearings)]
     for verdict, colour in VERDICT_COLOURS.items():
-        points = [(i, b) for i, b in indexed
-                  if b.get("verdict") == verdict and _finite(b.get("ratio")) is not None]
-        if not points:
-            continue
-        symbols = ["diamond" if b.get("role") == "reference" else "circle" for _, b in points]
-        fig.add_trace(go.Scatter(_validate=False,
-            x=[i for i, _ in points],
-            y=[float(b["ratio"]) for _, b in points],
-            mode="markers",
-            name=f"{verdict} ({len(points)})",
-            marker={"color": colour, "size": 8 if len(points) < 300 else 5, "symbol": symbols,
-                    "line": {"color": "#ffffff", "width": 0.5}},
-            text=[_bearing_hover(b) for _, b in points],
-            hovertemplate="%{text}<br>R = %{y:.3f}<extra></extra>",
-        ))
+        for reference in (False, True):
+            points = [(i, b) for i, b in indexed
+                      if b.get("verdict") == verdict and _finite(b.get("ratio")) is not None
+                      and (b.get("role") == "reference") == reference]
+            if not points:
+                continue
+            fig.add_trace(_scatter(
+                x=[i for i, _ in points],
+                y=[float(b["ratio"]) for _, b in points],
+                mode="markers",
+                name=f"{verdict}{', reference' if reference else ''} ({len(points)})",
+                legendgroup=verdict,
+                marker={"color": colour, "size": 8 if len(points) < 300 else 5,
+                        "symbol": "diamond" if reference else "circle",
+                        "line": {"color": "#ffffff", "width": 0.5}},
+                text=[_bearing_hover(b) for _, b in points],
+                hovertemplate="%{text}<br>R = %{y:.3f}<extra></extra>",
+            ))
     fig.add_hline(y=threshold, line={"dash": "dash", "color": "#1d2330", "width": 1.2},
                   annotation_text=f"threshold {threshold:g}", annotation_position="top right")
     _layout(fig, title, "bearing (in lot order; ◆ reference, ● to screen)", "R")
-    return fig
+    return fig.build()
 
 
 def _bearing_hover(b: Mapping[str, Any]) -> str:
@@ -371,10 +455,10 @@ def roc_figure(roc: Mapping[str, Any], *, title: str = "ROC of R on the referenc
     tpr = list(roc.get("true_positive_rate", roc.get("tpr", [])))
     thresholds = roc.get("thresholds")
     fig = _figure()
-    fig.add_trace(go.Scatter(_validate=False, x=[0, 1], y=[0, 1], mode="lines", name="chance",
+    fig.add_trace(_scatter( x=[0, 1], y=[0, 1], mode="lines", name="chance",
                              line={"dash": "dot", "color": "#b0b5bd"}, hoverinfo="skip"))
     auc = _finite(roc.get("auc"))
-    fig.add_trace(go.Scatter(_validate=False,
+    fig.add_trace(_scatter(
         x=fpr, y=tpr, mode="lines+markers", name="R" + (f" (AUC {auc:.3f})" if auc is not None else ""),
         line={"color": "#1f5fbf", "shape": "hv"}, marker={"size": 5},
         text=[f"threshold {t:.3f}" for t in thresholds] if thresholds else None,
@@ -382,14 +466,14 @@ def roc_figure(roc: Mapping[str, Any], *, title: str = "ROC of R on the referenc
     best = _finite(roc.get("best_threshold"))
     bx, by = _finite(roc.get("best_false_positive_rate")), _finite(roc.get("best_true_positive_rate"))
     if best is not None and bx is not None and by is not None:
-        fig.add_trace(go.Scatter(_validate=False, x=[bx], y=[by], mode="markers+text", name="best (Youden's J)",
+        fig.add_trace(_scatter( x=[bx], y=[by], mode="markers+text", name="best (Youden's J)",
                                  marker={"color": "#c62828", "size": 12, "symbol": "star"},
                                  text=[f"R > {best:.3f}"], textposition="bottom right"))
     _layout(fig, title, "false positive rate (nominal called under-lubricated)",
             "true positive rate (under-lubricated caught)")
     fig.update_xaxes(range=[-0.02, 1.02])
     fig.update_yaxes(range=[-0.02, 1.05])
-    return fig
+    return fig.build()
 
 
 # --- a bearing ----------------------------------------------------------------
@@ -415,13 +499,13 @@ def bearing_rms_figure(
         by_speed.setdefault(float(r["speed_rpm"]), []).append(float(r["rms_m_s2"]))
     speeds = sorted(by_speed)
     fig = _figure()
-    fig.add_trace(go.Scatter(_validate=False,
+    fig.add_trace(_scatter(
         x=[float(r["speed_rpm"]) for r in recordings], y=[float(r["rms_m_s2"]) for r in recordings],
         mode="markers", name="each recording", marker={"color": "#8a8f98", "size": 7, "opacity": 0.8},
         text=[f"repeat {r.get('repeat')}" if r.get("repeat") is not None else "" for r in recordings],
         hovertemplate="%{x:.0f} rpm: %{y:.4g} m/s² %{text}<extra></extra>",
     ))
-    fig.add_trace(go.Scatter(_validate=False,
+    fig.add_trace(_scatter(
         x=speeds, y=[float(np.median(by_speed[s])) for s in speeds], mode="lines+markers",
         name="median of repeats", line={"color": "#1f5fbf", "width": 2}, marker={"size": 6},
     ))
@@ -433,7 +517,7 @@ def bearing_rms_figure(
             if value is not None:
                 fig.add_vline(x=value, line={"dash": "dash", "color": colour, "width": 1.2},
                               annotation_text=name, annotation_font={"color": colour})
-    return fig
+    return fig.build()
 
 
 def reduce_for_display(
@@ -486,7 +570,7 @@ def spectrum_figure(
         each is drawn at 1x and up to ``harmonics`` x.
     """
     fig = _figure()
-    fig.add_trace(go.Scatter(_validate=False, x=list(freq_hz), y=list(amplitude), mode="lines", name="spectrum",
+    fig.add_trace(_scatter( x=list(freq_hz), y=list(amplitude), mode="lines", name="spectrum",
                              line={"color": "#1d2330", "width": 1}, showlegend=False,
                              hovertemplate="%{x:.1f} Hz: %{y:.3g}<extra></extra>"))
     top = max((float(v) for v in amplitude), default=1.0)
@@ -505,7 +589,7 @@ def spectrum_figure(
             ys += [0.0, top * 1.05, None]
         if not xs:
             continue
-        fig.add_trace(go.Scatter(_validate=False,
+        fig.add_trace(_scatter(
             x=xs, y=ys, mode="lines", name=f"{name.upper()} {f0v:.1f} Hz",
             line={"color": colour, "dash": "dash", "width": 1.2}, hoverinfo="name",
         ))
@@ -514,7 +598,7 @@ def spectrum_figure(
         fig.update_xaxes(range=[0, x_max_hz])
     if log_y:
         fig.update_yaxes(type="log")
-    return fig
+    return fig.build()
 
 
 # --- calibration ----------------------------------------------------------------
@@ -542,10 +626,10 @@ def calibration_factor_figure(
     fig = _figure()
     for i, (group, data) in enumerate(_calibration_groups(calibration)):
         speeds = data.get("speeds_rpm", calibration.get("speeds_rpm"))
-        fig.add_trace(go.Scatter(_validate=False, x=speeds, y=data["factor"], mode="lines+markers", name=group,
+        fig.add_trace(_scatter( x=speeds, y=data["factor"], mode="lines+markers", name=group,
                                  line={"color": group_colour(i)}, marker={"size": 7}))
     _layout(fig, title, "shaft speed [rpm]", "stiffness factor k_b / k_b,Hertz")
-    return fig
+    return fig.build()
 
 
 def calibration_ratio_figure(
@@ -562,7 +646,7 @@ def calibration_ratio_figure(
     groups = _calibration_groups(calibration)
     fig = _figure()
     if not groups:
-        return _layout(fig, title, "shaft speed [rpm]", "factor / nominal factor")
+        return _layout(fig, title, "shaft speed [rpm]", "factor / nominal factor").build()
     names = [g for g, _ in groups]
     nominal = nominal_group if nominal_group in names else str(calibration.get("nominal_group", names[0]))
     base = dict(groups).get(nominal, groups[0][1])
@@ -574,9 +658,9 @@ def calibration_ratio_figure(
         if ratio is None:
             ratio = [(_finite(a) or math.nan) / (_finite(b) or math.nan)
                      for a, b in zip(data["factor"], base["factor"], strict=False)]
-        fig.add_trace(go.Scatter(_validate=False, x=speeds, y=ratio, mode="lines+markers", name=f"{group} / {nominal}",
+        fig.add_trace(_scatter( x=speeds, y=ratio, mode="lines+markers", name=f"{group} / {nominal}",
                                  line={"color": group_colour(i)}, marker={"size": 7}))
     fig.add_hline(y=1.5, line={"dash": "dot", "color": "#8a8f98"},
                   annotation_text="1.5 (the model's under-lubrication factor)")
     _layout(fig, title, "shaft speed [rpm]", "factor / nominal factor")
-    return fig
+    return fig.build()

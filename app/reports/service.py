@@ -180,12 +180,13 @@ def _pools(result: Mapping[str, Any]) -> dict[str, dict[float, list[float]]]:
             for g in sorted(pools, key=_group_sort_key)}
 
 
-def lot_box_stats(result: Mapping[str, Any]) -> list[dict[str, Any]]:
+def lot_box_stats(result: Mapping[str, Any],
+                  pools: dict[str, dict[float, list[float]]] | None = None) -> list[dict[str, Any]]:
     """Box statistics per group and speed (the entries :func:`figures.rms_box_figure` draws)."""
     from engine.screening import box_stats
 
     out: list[dict[str, Any]] = []
-    for group, by_speed in _pools(result).items():
+    for group, by_speed in (pools if pools is not None else _pools(result)).items():
         for speed, values in by_speed.items():
             s = box_stats(values)
             out.append({"group": group, "speed_rpm": speed, "n": s.n, "q1": s.q1,
@@ -194,14 +195,16 @@ def lot_box_stats(result: Mapping[str, Any]) -> list[dict[str, Any]]:
     return out
 
 
-def lot_group_medians(result: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+def lot_group_medians(result: Mapping[str, Any],
+                      pools: dict[str, dict[float, list[float]]] | None = None
+                      ) -> dict[str, dict[str, Any]]:
     """Median rms per speed of each group, and its peak refined by a parabola (MODEL.md s. 6)."""
     import numpy as np
 
     from engine.sweep import refine_peak
 
     out: dict[str, dict[str, Any]] = {}
-    for group, by_speed in _pools(result).items():
+    for group, by_speed in (pools if pools is not None else _pools(result)).items():
         speeds = list(by_speed)
         medians = [float(np.median(by_speed[s])) for s in speeds]
         series: dict[str, Any] = {"speeds_rpm": speeds, "median_rms_m_s2": medians}
@@ -216,10 +219,11 @@ def lot_figures(result: Mapping[str, Any]) -> dict[str, go.Figure]:
     """The lot's figures: ``box`` (Fig. 4), ``shift``, ``feature`` (Fig. 5), and ``roc`` if any."""
     criterion = result.get("criterion") or {}
     threshold = _num(criterion.get("threshold")) or 1.0
-    medians = lot_group_medians(result)
+    pools = _pools(result)
+    medians = lot_group_medians(result, pools)
     colours = group_colours(list(medians))
     out = {
-        "box": figures.rms_box_figure(lot_box_stats(result), criterion, colours=colours),
+        "box": figures.rms_box_figure(lot_box_stats(result, pools), criterion, colours=colours),
         "shift": figures.speed_shift_figure(
             medians, criterion, colours=colours,
             label_peaks=[g for g in medians if g.startswith("reference")] or None),
@@ -467,8 +471,9 @@ def lot_facts(session: Any, lot: Any) -> LotReportData:
         select(AuditEntry).where(AuditEntry.action == "criterion.set",
                                  AuditEntry.target == f"lot:{lot.code}")
         .order_by(AuditEntry.id.desc()).limit(1))
-    screening = session.scalar(select(Screening).where(Screening.lot_id == lot.id)
-                               .order_by(Screening.id.desc()).limit(1))
+    screening = session.execute(
+        select(Screening.created_by, Screening.created_at).where(Screening.lot_id == lot.id)
+        .order_by(Screening.id.desc()).limit(1)).first()
     when = func.coalesce(Recording.measured_at, Recording.created_at)
     rows = session.execute(
         select(Recording.created_by, Recording.rig, Recording.operator,
