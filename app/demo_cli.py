@@ -178,10 +178,16 @@ def set_up_demo(
     workers = workers or max(1, min(os.cpu_count() or 1, 8))
     last = [0.0]
 
+    tty = sys.stdout.isatty()
+
     def progress(fraction: float) -> None:
         if verbose and (fraction - last[0] >= 0.1 or fraction >= 1.0):
             last[0] = fraction
-            print(f"\r[demo]   {100 * fraction:5.1f} %", end="" if fraction < 1.0 else "\n", flush=True)
+            if tty:
+                print(f"\r[demo]   {100 * fraction:5.1f} %", end="" if fraction < 1.0 else "\n",
+                      flush=True)
+            else:
+                print(f"[demo]   {100 * fraction:5.1f} %", flush=True)
 
     kwargs: dict[str, Any] = dict(
         speeds_rpm=speeds_rpm, n_nominal_refs=n_references, n_under_refs=n_references,
