@@ -508,13 +508,13 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="smoke run: few speeds, short records")
     ap.add_argument("--repeats", type=int, default=None, help="interleaved rounds (default 3)")
-    ap.add_argument("--ivp-subset", type=int, default=None, help="scenarios for solve_ivp (6)")
+    ap.add_argument("--ivp-subset", type=int, default=None, help="scenarios for solve_ivp (4)")
     ap.add_argument("--write", action=argparse.BooleanOptionalAction, default=None,
                     help="write docs/PERFORMANCE.md's section (default: yes unless --quick)")  # fmt: skip
     args = ap.parse_args(argv)
     quick = args.quick
     repeats = args.repeats or (1 if quick else 3)
-    n_ivp = args.ivp_subset or (2 if quick else 6)
+    n_ivp = args.ivp_subset or (2 if quick else 4)
     write = (not quick) if args.write is None else args.write
     command = (
         ".venv/bin/python benchmarks/bench_sweep.py"
@@ -558,7 +558,11 @@ def main(argv: list[str] | None = None) -> int:
     n_workers = os.cpu_count() or 1
     t0 = time.perf_counter()
     pool = ProcessPoolExecutor(max_workers=n_workers, mp_context=get_context("spawn"))
-    pids = sorted(set(pool.map(_warm, range(2 * n_workers))))
+    pids: set[int] = set()
+    for _ in range(20):  # until every worker has started (they start on demand)
+        pids |= set(pool.map(_warm, range(2 * n_workers)))
+        if len(pids) >= n_workers:
+            break
     pool_start = time.perf_counter() - t0
     log(f"spawn pool of {n_workers} ({len(pids)} processes) ready in {pool_start:.2f} s")
 
@@ -580,6 +584,7 @@ def main(argv: list[str] | None = None) -> int:
             res_single = sweep(design, params, speeds, factors)
             m["single"].append(time.perf_counter() - t0)
             m["single_cpu"].append(time.process_time() - c0)
+            pids = sorted(set(pids) | set(getattr(pool, "_processes", None) or ()))
             w0 = [proc_cpu(pid) for pid in pids]
             c0, t0 = time.process_time(), time.perf_counter()
             res_split = sweep(design, params, speeds, factors, executor=pool)
