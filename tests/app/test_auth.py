@@ -45,8 +45,16 @@ def test_user_create_from_stdin_and_password_hash(tmp_path) -> None:  # noqa: AN
     assert hash_password("same") != hash_password("same")  # salted
     dup = cli(data, "user", "create", "--name", "bob", "--role", "qa", "--password-stdin", stdin="another-pass\n")
     assert dup.returncode == 2 and "already exists" in dup.stderr
-    short = cli(data, "user", "create", "--name", "eve", "--role", "qa", "--password-stdin", stdin="short\n")
-    assert short.returncode == 2 and "at least 8" in short.stderr
+    # The same checks behind the CLI, without another interpreter start-up.
+    from app.auth.service import create_user
+    from app.db import make_engine, make_sessionmaker, session_scope
+    from app.errors import Invalid
+
+    factory = make_sessionmaker(make_engine(f"sqlite:///{data / 'bearing-screen.sqlite3'}"))
+    with pytest.raises(Invalid, match="at least 8"), session_scope(factory) as s:
+        create_user(s, name="eve", role="qa", password="short", actor="test")
+    with pytest.raises(Invalid, match="role"), session_scope(factory) as s:
+        create_user(s, name="eve", role="boss", password="long enough", actor="test")
 
 
 def test_login_cookie_csrf_logout(tmp_path) -> None:  # noqa: ANN001

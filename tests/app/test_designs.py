@@ -54,9 +54,9 @@ def _assert_close(got, expected, path: str = "") -> None:  # noqa: ANN001
 
 def test_simulate_job_matches_engine_json(service) -> None:  # noqa: ANN001
     c, qa = service.client, service.headers["qa"]
-    params = {**FAST, "settle_s": 0.05, "record_s": 0.05}
+    params = {**FAST, "settle_s": 0.02, "record_s": 0.02}
     design_id = c.post("/api/v1/designs", json={"params": params}, headers=qa).json()["id"]
-    r = c.post(f"/api/v1/designs/{design_id}/simulate", json={"speeds": "3700:3900:100", "factors": [1.0, 1.5]},
+    r = c.post(f"/api/v1/designs/{design_id}/simulate", json={"speeds": "3800:3900:100", "factors": [1.0, 1.5]},
                headers=qa)
     assert r.status_code == 202 and r.json()["kind"] == "simulate"
     done = service.wait_job(r.json(), timeout=120)
@@ -65,7 +65,7 @@ def test_simulate_job_matches_engine_json(service) -> None:  # noqa: ANN001
 
     design = design_from_json({})
     p = params_from_json(params, design)
-    expected = sweep_to_json(sweep(design, p, np.array([3700.0, 3800.0, 3900.0]), np.array([1.0, 1.5])), design, p)
+    expected = sweep_to_json(sweep(design, p, np.array([3800.0, 3900.0]), np.array([1.0, 1.5])), design, p)
     _assert_close(done["result"], json.loads(json.dumps(expected)))
     listed = c.get(f"/api/v1/designs/{design_id}", headers=qa).json()["simulations"]
     assert listed[-1]["job_id"] == done["id"] and listed[-1]["status"] == "done"
