@@ -167,3 +167,9 @@ def plotly_js() -> FileResponse:
     """plotly.js as shipped inside the plotly package (no CDN: factory networks are offline)."""
     return FileResponse(reports.plotly_js_path(), media_type="text/javascript",
                         headers={"Cache-Control": "public, max-age=86400"})
+
+
+@router.get("/favicon.ico")
+def favicon() -> Response:
+    """No icon (browsers ask for one on every page, the login page included)."""
+    return Response(status_code=204)
