@@ -36,6 +36,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 MARKER = ".bearing-screen-demo"
 DEMO_USER = "demo"
 DEMO_LOT = "DEMO-2026-01"
@@ -231,6 +233,9 @@ def set_up_demo(
     screened = _run_job_here(factory, settings, screen_id).get("summary", {})
     say(f"[demo] criterion {criterion.get('description', '')}")
 
+    _demo_impact_test(factory, store, design_id, design, params, seed, user_actor)
+    say("[demo] impact test of the fixture analysed")
+
     if queue_background_jobs:
         from app.reports.calibration import start_calibration_job
 
@@ -242,6 +247,44 @@ def set_up_demo(
     return DemoSetup(data_dir=data_dir, database_url=url, username=DEMO_USER, password=password,
                      lot_code=DEMO_LOT, design_id=design_id, summary=screened,
                      seconds=time.monotonic() - t0)
+
+
+def tap_recording(natural_frequency_hz: float, damping_ratio: float, *, sample_rate_hz: float = 51_200.0,
+                  seconds: float = 0.5, noise: float = 0.002, seed: int = 0) -> np.ndarray:
+    """A simulated impact test: a short pre-trigger, then a free decay of one mode, plus noise."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(seconds * sample_rate_hz)) / sample_rate_hz
+    wn = 2 * np.pi * natural_frequency_hz
+    wd = wn * np.sqrt(1 - damping_ratio**2)
+    start = int(0.02 * sample_rate_hz)
+    x = np.zeros_like(t)
+    tau = t[start:] - t[start]
+    x[start:] = np.exp(-damping_ratio * wn * tau) * np.sin(wd * tau)
+    return (x + noise * rng.standard_normal(t.size)).astype(np.float64)
+
+
+def _demo_impact_test(factory: Any, store: Any, design_id: int, design: Any, params: Any,
+                      seed: int, actor: str) -> None:
+    """Analyse a simulated tap on the fixture (the design page's impact-test result)."""
+    import io
+
+    from app.db import session_scope
+    from app.designs import service as designs
+    from app.models import Blob
+    from engine.dynamics import in_phase_mode_frequency_hz
+
+    rate = 51_200.0
+    samples = tap_recording(in_phase_mode_frequency_hz(design, params), 0.02,
+                            sample_rate_hz=rate, seed=seed)
+    buf = io.BytesIO()
+    np.save(buf, samples)
+    sha, _new = store.put_bytes(buf.getvalue())
+    with session_scope(factory) as session:
+        if session.get(Blob, sha) is None:
+            session.add(Blob(sha256=sha, size_bytes=len(buf.getvalue()), path=store.relative_path(sha)))
+            session.flush()
+        designs.analyse_impact(session, design_id, samples_m_s2=samples, sample_rate_hz=rate,
+                               sha256=sha, mass_g=None, band_hz=None, actor=actor)
 
 
 def demo_command(args: argparse.Namespace) -> int:

@@ -235,9 +235,9 @@ def sweep_figure(sweep: dict[str, Any], title: str = "Simulated rms against shaf
     ):
         colour = FACTOR_COLOURS[i % len(FACTOR_COLOURS)]
         label = f"k_b x {factor:g}"
-        fig.add_trace(_scatter( x=speeds, y=rms, mode="lines+markers", name=label,
+        fig.add_trace(_scatter(x=speeds, y=rms, mode="lines+markers", name=label,
                                  line={"color": colour}, marker={"size": 4}))
-        fig.add_trace(_scatter( x=[peak], y=[peak_rms], mode="markers+text", name=f"peak {label}",
+        fig.add_trace(_scatter(x=[peak], y=[peak_rms], mode="markers+text", name=f"peak {label}",
                                  marker={"color": colour, "size": 12, "symbol": "star"},
                                  text=[f"{peak:.0f} rpm"], textposition="top center",
                                  showlegend=False))
@@ -455,7 +455,7 @@ def roc_figure(roc: Mapping[str, Any], *, title: str = "ROC of R on the referenc
     tpr = list(roc.get("true_positive_rate", roc.get("tpr", [])))
     thresholds = roc.get("thresholds")
     fig = _figure()
-    fig.add_trace(_scatter( x=[0, 1], y=[0, 1], mode="lines", name="chance",
+    fig.add_trace(_scatter(x=[0, 1], y=[0, 1], mode="lines", name="chance",
                              line={"dash": "dot", "color": "#b0b5bd"}, hoverinfo="skip"))
     auc = _finite(roc.get("auc"))
     fig.add_trace(_scatter(
@@ -466,7 +466,7 @@ def roc_figure(roc: Mapping[str, Any], *, title: str = "ROC of R on the referenc
     best = _finite(roc.get("best_threshold"))
     bx, by = _finite(roc.get("best_false_positive_rate")), _finite(roc.get("best_true_positive_rate"))
     if best is not None and bx is not None and by is not None:
-        fig.add_trace(_scatter( x=[bx], y=[by], mode="markers+text", name="best (Youden's J)",
+        fig.add_trace(_scatter(x=[bx], y=[by], mode="markers+text", name="best (Youden's J)",
                                  marker={"color": "#c62828", "size": 12, "symbol": "star"},
                                  text=[f"R > {best:.3f}"], textposition="bottom right"))
     _layout(fig, title, "false positive rate (nominal called under-lubricated)",
@@ -570,7 +570,7 @@ def spectrum_figure(
         each is drawn at 1x and up to ``harmonics`` x.
     """
     fig = _figure()
-    fig.add_trace(_scatter( x=list(freq_hz), y=list(amplitude), mode="lines", name="spectrum",
+    fig.add_trace(_scatter(x=list(freq_hz), y=list(amplitude), mode="lines", name="spectrum",
                              line={"color": "#1d2330", "width": 1}, showlegend=False,
                              hovertemplate="%{x:.1f} Hz: %{y:.3g}<extra></extra>"))
     top = max((float(v) for v in amplitude), default=1.0)
@@ -611,6 +611,11 @@ def _calibration_groups(calibration: Mapping[str, Any]) -> list[tuple[str, Mappi
     return [(str(g.get("group", g.get("name", i))), g) for i, g in enumerate(groups)]
 
 
+def _group_name(group: str) -> str:
+    """A calibration group for people: a grease fraction ("0.5") reads "grease 0.5"."""
+    return f"grease {group}" if _finite(group) is not None else group
+
+
 def calibration_factor_figure(
     calibration: Mapping[str, Any], *, title: str = "Calibrated stiffness factor per speed"
 ) -> go.Figure:
@@ -626,7 +631,7 @@ def calibration_factor_figure(
     fig = _figure()
     for i, (group, data) in enumerate(_calibration_groups(calibration)):
         speeds = data.get("speeds_rpm", calibration.get("speeds_rpm"))
-        fig.add_trace(_scatter( x=speeds, y=data["factor"], mode="lines+markers", name=group,
+        fig.add_trace(_scatter(x=speeds, y=data["factor"], mode="lines+markers", name=_group_name(group),
                                  line={"color": group_colour(i)}, marker={"size": 7}))
     _layout(fig, title, "shaft speed [rpm]", "stiffness factor k_b / k_b,Hertz")
     return fig.build()
@@ -658,7 +663,7 @@ def calibration_ratio_figure(
         if ratio is None:
             ratio = [(_finite(a) or math.nan) / (_finite(b) or math.nan)
                      for a, b in zip(data["factor"], base["factor"], strict=False)]
-        fig.add_trace(_scatter( x=speeds, y=ratio, mode="lines+markers", name=f"{group} / {nominal}",
+        fig.add_trace(_scatter(x=speeds, y=ratio, mode="lines+markers", name=f"{_group_name(group)} / {_group_name(nominal)}",
                                  line={"color": group_colour(i)}, marker={"size": 7}))
     fig.add_hline(y=1.5, line={"dash": "dot", "color": "#8a8f98"},
                   annotation_text="1.5 (the model's under-lubrication factor)")

@@ -129,7 +129,8 @@ def test_pages_redirect_to_login_then_render(demo) -> None:  # noqa: ANN001
     assert client.get("/lots/NOPE").status_code == 404
     bearing = client.get(f"/lots/{setup.lot_code}/bearings/REF-N01")
     assert bearing.status_code == 200 and 'id="fig-envelope"' in bearing.text
-    assert client.get(f"/designs/{setup.design_id}").status_code == 200
+    design = client.get(f"/designs/{setup.design_id}")
+    assert design.status_code == 200 and "Natural frequency" in design.text  # the demo's tap test
     assert client.get("/upload").status_code == 200
     js = client.get("/vendor/plotly.min.js")
     assert js.status_code == 200 and len(js.content) > 1_000_000
