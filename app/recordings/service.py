@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import zipfile
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -419,6 +420,13 @@ def ingest_zip_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
                          job_id=ctx.job_id, count=len(batch))
         batch.clear()
 
+    # fsync waits for the disk; several at once let the file system commit them together.
+    writers = ThreadPoolExecutor(max_workers=8, thread_name_prefix="blob-writer")
+
+    def place_and_flush() -> None:
+        list(writers.map(lambda entry: store.put_bytes(entry[0].data), batch))
+        flush()
+
     done = 0
     for item in parsers.iter_lot_zip(zip_path):
         if isinstance(item, parsers.LotError):
@@ -432,13 +440,13 @@ def ingest_zip_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
             sample_rate_hz=float(item.sample_rate_hz),
             source_format=item.source_format,
         )
-        sha, new = store.put_bytes(item.data)
-        batch.append((item, analysis, sha, new))
+        batch.append((item, analysis, item.sha256, False))
         done += 1
         if len(batch) >= BATCH:
-            flush()
+            place_and_flush()
         ctx.progress(min(done / total, 0.99))
-    flush()
+    place_and_flush()
+    writers.shutdown()
     return {
         "lot": lot_code,
         "recordings_created": created,
