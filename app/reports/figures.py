@@ -165,7 +165,7 @@ def _layout(fig: _Fig, title: str, x_title: str, y_title: str, **extra: Any) -> 
         plot_bgcolor="#ffffff",
         xaxis={"title": {"text": x_title}, **_AXIS},
         yaxis={"title": {"text": y_title}, **_AXIS},
-        legend={"orientation": "h", "y": -0.22, "x": 0.0},
+        legend={"orientation": "h", "y": -0.3, "yanchor": "top", "x": 0.0},
         margin={"t": 50, "r": 20, "b": 40, "l": 60},
         hoverlabel={"font": {"family": _FONT}},
         **extra,
@@ -469,8 +469,8 @@ def roc_figure(roc: Mapping[str, Any], *, title: str = "ROC of R on the referenc
         fig.add_trace(_scatter(x=[bx], y=[by], mode="markers+text", name="best (Youden's J)",
                                  marker={"color": "#c62828", "size": 12, "symbol": "star"},
                                  text=[f"R > {best:.3f}"], textposition="bottom right"))
-    _layout(fig, title, "false positive rate (nominal called under-lubricated)",
-            "true positive rate (under-lubricated caught)")
+    _layout(fig, title, "false positive rate (nominal bearings failed)",
+            "true positive rate")
     fig.update_xaxes(range=[-0.02, 1.02])
     fig.update_yaxes(range=[-0.02, 1.05])
     return fig.build()
