@@ -311,7 +311,8 @@ def _fit_decay(
             "a longer or cleaner tap recording is needed"
         )
     t = pos / sample_rate_hz
-    sigma = float(-np.polyfit(t, np.log(heights), 1)[0])  # ln x = c - sigma t
+    # ln x = c - sigma t, weighted by 1/std(ln x) ~ x / noise (weighted least squares)
+    sigma = float(-np.polyfit(t, np.log(heights), 1, w=heights)[0])
     period = float(np.mean(np.diff(t)))
     delta = sigma * period  # log decrement per cycle
     zeta = delta / math.sqrt(4.0 * math.pi**2 + delta**2)  # Inman sec. 1.6

@@ -88,3 +88,13 @@ def test_zero_fixture_mass_is_refused() -> None:
 
     with pytest.raises(ValueError, match="mass"):
         analyse_impact(tap(546.3, 0.02), FS, BearingDesign(), DEFAULT_PARAMS, 0.0)
+
+
+@pytest.mark.parametrize("f_n", [120.0, 546.3, 1234.0])
+def test_noisier_taps_still_within_limits(f_n: float) -> None:
+    """3% noise (of the tap's peak): the weighted log-decrement fit keeps zeta within 10%."""
+    for zeta in (0.01, 0.05):
+        for seed in range(3):
+            m = identify_modal(tap(f_n, zeta, noise=0.03, seed=100 + seed), FS)
+            assert m.natural_frequency_hz == pytest.approx(f_n, rel=0.005)
+            assert m.damping_ratio == pytest.approx(zeta, rel=0.10)
