@@ -337,7 +337,8 @@ def damping_log_decrement(
     ``noise_factor`` times the band-passed noise rms (estimated from the last 10%
     of the record and the pre-trigger part, the smaller) and above ``min_fraction``
     of the first kept peak. ln(peak) against peak time is fitted by a straight line
-    of slope -sigma; delta = sigma T_d with T_d the mean peak spacing, and
+    of slope -sigma, by least squares weighted by the peak height (std(ln x) ~ noise / x);
+    delta = sigma T_d with T_d the mean peak spacing, and
     zeta = delta / sqrt(4 pi^2 + delta^2) (Inman, "Engineering Vibration", sec. 1.6).
 
     Parameters
