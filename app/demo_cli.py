@@ -7,8 +7,9 @@ What it does, in order (DESIGN.md "CLI"; under a minute once packages are instal
 2. a demo user (role qa) with a random password, a design (MODEL.md Table 1)
    and a lot;
 3. the lot simulated by the engine in ONE batch (``app.lotsim``: nominal and
-   under-lubricated references, bearings to screen, a few borderline ones, per-bearing
-   scatter, repeats, noise), written as a lot zip;
+   under-lubricated references, bearings to screen, two borderline ones; stiffness
+   scatter in a few levels per group, damping per level, gain per bearing and
+   repeat, measurement noise), written as a lot zip;
 4. the zip ingested, the criterion derived from the references, and the lot
    screened, each as the job the REST API would queue, run here by the same
    worker code (``app.jobs.tasks.run_job``);
@@ -43,6 +44,9 @@ DEMO_USER = "demo"
 DEMO_LOT = "DEMO-2026-01"
 DEMO_DESIGN = "608 fan bearing (MODEL.md Table 1)"
 DEMO_SPEEDS_RPM = (3600.0, 3700.0, 3800.0, 3900.0, 4000.0, 4100.0, 4200.0)
+SCATTER_LEVELS = 6
+"""Stiffness levels per grease group (``app.lotsim.simulate_lot(levels=...)``): the batch stays
+small whatever the lot size, while bearings still peak at different speeds."""
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -175,8 +179,10 @@ def set_up_demo(
 
     design = design_from_json(design_json)
     params = params_from_json(params_json, design)
-    n_scenarios = (2 * n_references + n_unknown + 2) * len(speeds_rpm)
-    say(f"[demo] simulating {n_scenarios} bearing x speed scenarios in one batch ...")
+    n_bearings = 2 * n_references + n_unknown + 2
+    n_scenarios = 3 * SCATTER_LEVELS * len(speeds_rpm)
+    say(f"[demo] simulating {n_bearings} bearings at {len(speeds_rpm)} speeds: one batch of at most "
+        f"{n_scenarios} scenarios ({SCATTER_LEVELS} stiffness levels per grease group) ...")
     workers = workers or max(1, min(os.cpu_count() or 1, 8))
     last = [0.0]
 
@@ -193,7 +199,7 @@ def set_up_demo(
 
     kwargs: dict[str, Any] = dict(
         speeds_rpm=speeds_rpm, n_nominal_refs=n_references, n_under_refs=n_references,
-        n_unknown=n_unknown, n_borderline=2, repeats=repeats, seed=seed,
+        n_unknown=n_unknown, n_borderline=2, repeats=repeats, seed=seed, levels=SCATTER_LEVELS,
         missing=[("B0003", 4000.0)] if n_unknown >= 3 else [], progress=progress)
     if workers > 1:
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:

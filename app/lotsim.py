@@ -1,7 +1,8 @@
 """Simulated lots: bearings of known grease measured at several speeds, by the model.
 
-One batched :func:`engine.dynamics.simulate` call computes every (bearing,
-speed) scenario of a lot; repeats differ by measurement noise and a small
+One batched :func:`engine.dynamics.simulate` call computes every distinct
+(stiffness, damping, speed) scenario of a lot (``levels`` quantises the
+per-bearing scatter, as ``tests/lotgen.py`` does, so a big lot stays a small batch); repeats differ by measurement noise and a small
 re-mounting gain, as repeated runs on a rig do. The lot is written as a zip
 in the lot format (``manifest.csv`` + recordings, read by
 ``app.recordings.parsers``), so the demo, the tests and the benchmarks feed
@@ -122,6 +123,7 @@ def simulate_lot(
     under_grease_fraction: float = 0.5,
     stiffness_scatter: float = 0.02,
     damping_scatter: float = 0.05,
+    levels: int | None = None,
     gain_scatter: float = 0.10,
     repeat_scatter: float = 0.03,
     noise_rms_m_s2: float = 3e-4,
@@ -148,6 +150,12 @@ def simulate_lot(
         midway between 1 and ``under_factor``): the hard cases, R near 1.
     repeats
         Recordings per bearing and speed.
+    levels
+        None: every bearing its own stiffness and damping (a batch of bearings x
+        speeds). An integer: each group's scatter is quantised to that many
+        levels (normal scores evenly spread over +-2 sigma, each with its own
+        damping), so the batch is groups x levels x speeds however many bearings
+        there are; gain and noise stay per bearing and recording.
     missing
         (serial, speed_rpm) pairs left unmeasured (to make incomplete bearings).
     seed
@@ -162,24 +170,39 @@ def simulate_lot(
         bases.append(0.5 * (1.0 + under_factor))
     speeds = np.asarray(sorted(float(s) for s in speeds_rpm))
     bearings: list[SimulatedBearing] = []
+    level_scores = np.linspace(-2.0, 2.0, levels) if levels and levels > 1 else np.zeros(1)
+    level_damping: dict[tuple[float, int], float] = {}
     for (serial, role, grease, under), base in zip(plan, bases, strict=True):
+        if levels:
+            k = int(rng.integers(level_scores.size))
+            z = float(level_scores[k])
+            if (base, k) not in level_damping:
+                level_damping[(base, k)] = float(max(0.2, 1.0 + damping_scatter * rng.standard_normal()))
+            damping_factor = level_damping[(base, k)]
+        else:
+            z = float(rng.standard_normal())
+            damping_factor = float(max(0.2, 1.0 + damping_scatter * rng.standard_normal()))
         bearings.append(SimulatedBearing(
             serial=serial, role=role, grease_fraction=grease, under_lubricated=under,
-            stiffness_factor=float(base * (1.0 + stiffness_scatter * rng.standard_normal())),
-            damping_factor=float(max(0.2, 1.0 + damping_scatter * rng.standard_normal())),
+            stiffness_factor=float(base * (1.0 + stiffness_scatter * z)),
+            damping_factor=damping_factor,
             gain=float(np.exp(gain_scatter * rng.standard_normal())),
         ))
-    n_b, n_s = len(bearings), speeds.size
-    stiffness = np.repeat([b.stiffness_factor for b in bearings], n_s)
-    damping = np.repeat([b.damping_factor for b in bearings], n_s)
-    speed_grid = np.tile(speeds, n_b)
+    # One scenario per distinct (stiffness, damping) and speed: with levels, far fewer than bearings.
+    pairs = list(dict.fromkeys((b.stiffness_factor, b.damping_factor) for b in bearings))
+    slot = {pair: i for i, pair in enumerate(pairs)}
+    n_s = speeds.size
+    stiffness = np.repeat([p[0] for p in pairs], n_s)
+    damping = np.repeat([p[1] for p in pairs], n_s)
+    speed_grid = np.tile(speeds, len(pairs))
     sim = simulate(design, params, speed_grid, stiffness, damping, keep_record=True,
                    output_rate_hz=output_rate_hz, progress=progress, executor=executor)
     assert sim.record is not None
     rate = float(output_rate_hz) if output_rate_hz else float(params.fs_sim)
     skip = {(s, float(v)) for s, v in missing}
     recordings: list[SimulatedRecording] = []
-    for i, b in enumerate(bearings):
+    for b in bearings:
+        i = slot[(b.stiffness_factor, b.damping_factor)]
         for j, speed in enumerate(speeds):
             if (b.serial, float(speed)) in skip:
                 continue
