@@ -414,44 +414,6 @@ def print_result(result: ScreeningResult, problems: list[LotError], n_rows: int,
     print(f"recordings used: {n_used} of {n_rows} valid manifest lines", file=file)
 
 
-def _box_entries(summary: dict[str, Any]) -> list[dict[str, Any]]:
-    """The summary's box statistics in the form of ``figures.rms_box_figure``."""
-    out = []
-    for group, by in summary.get("groups", {}).items():
-        label = "to screen" if group == "unknown" else f"grease {group}"
-        for key, st in by.items():
-            out.append(
-                {
-                    "group": label,
-                    "speed_rpm": float(key),
-                    "n": st["n"],
-                    "q1": st["q1"],
-                    "median": st["median"],
-                    "q3": st["q3"],
-                    "lowerfence": st["whisker_low"],
-                    "upperfence": st["whisker_high"],
-                }
-            )
-    return out
-
-
-def _median_series(summary: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    """Median rms per group against speed, for ``figures.speed_shift_figure``."""
-    from engine.sweep import refine_peak
-
-    out = {}
-    for group, by in summary.get("groups", {}).items():
-        speeds = sorted(by, key=float)
-        x = [float(v) for v in speeds]
-        y = [by[v]["median"] for v in speeds]
-        series: dict[str, Any] = {"speeds_rpm": x, "median_rms_m_s2": y}
-        if len(x) >= 3:
-            peak, peak_rms, _ = refine_peak(x, y)
-            series.update(peak_speed_rpm=peak, peak_rms_m_s2=peak_rms)
-        out["to screen" if group == "unknown" else f"grease {group}"] = series
-    return out
-
-
 def write_report(
     result: ScreeningResult, path: Path, problems: list[LotError] | None = None
 ) -> Path:
@@ -476,8 +438,10 @@ def write_report(
 
     path = Path(path)
     js = result_json(result, problems or [])
-    data = LotReportData(code=path.stem.removesuffix("-report").removesuffix(".report"),
-                         source_note="screened offline with bearing-screen screen")
+    data = LotReportData(
+        code=path.stem.removesuffix("-report").removesuffix(".report"),
+        source_note="screened offline with bearing-screen screen",
+    )
     path.write_text(build_lot_report_html(js, data), encoding="utf-8")
     return path
 
