@@ -198,3 +198,36 @@ def test_screen_again_follows_the_job(page, live_server: LiveServer) -> None:  #
     assert "Last screened" in page.inner_text(".facts")
     # The upload tests added bearings: after screening again the table holds them too.
     assert page.locator("#bearings-table tbody tr").count() >= live_server.n_bearings
+
+
+def test_new_lot_form_and_empty_lot_page(page, live_server: LiveServer) -> None:  # type: ignore[no-untyped-def]
+    page.goto(f"{live_server.url}/lots")
+    page.fill("#new-lot input[name=code]", "EMPTY-1")
+    page.fill("#new-lot input[name=notes]", "made by the browser test")
+    with page.expect_navigation():
+        page.click("#new-lot button[type=submit]")
+    assert page.url.endswith("/lots/EMPTY-1")
+    assert "No criterion yet" in page.inner_text("main")
+    assert page.locator("#screen-btn").is_disabled()
+    # A second lot with the same code: the API's message is shown by the form.
+    page.goto(f"{live_server.url}/lots")
+    page.fill("#new-lot input[name=code]", "EMPTY-1")
+    page.click("#new-lot button[type=submit]")
+    error = page.locator("#new-lot .form-error")
+    error.wait_for()
+    page.wait_for_function("() => document.querySelector('#new-lot .form-error').textContent.length > 0")
+    assert "already exists" in error.inner_text()
+
+
+def test_design_page_runs_a_simulation(page, live_server: LiveServer, artifacts: Path) -> None:  # type: ignore[no-untyped-def]
+    page.goto(f"{live_server.url}/lots/{live_server.lot_code}")
+    page.locator("a[href^='/designs/']").first.click()
+    page.wait_for_url(re.compile(r"/designs/\d+"))
+    assert "Natural frequency" in page.inner_text("main")  # the demo's impact test
+    page.fill("input[name=speeds]", "3700:3900:100")
+    with page.expect_navigation(timeout=90_000):
+        page.click("form[data-api-form$='/simulate'] button[type=submit]")
+    page.wait_for_function(
+        "() => { const d = document.querySelector('#fig-sweep'); return d && d.data && d.data.length >= 2; }")
+    assert "k_b × 1.5 at" in page.inner_text("#sweep-figure + .caption")
+    page.screenshot(path=str(artifacts / "design.png"), full_page=True)
