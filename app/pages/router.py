@@ -16,6 +16,7 @@ from fastapi import APIRouter, Depends, HTTPException, Query, Request
 from fastapi.responses import (
     FileResponse,
     HTMLResponse,
+    JSONResponse,
     PlainTextResponse,
     RedirectResponse,
     Response,
@@ -117,13 +118,7 @@ def job_recordings(code: str, job_id: int, request: Request, session: SessionDep
     """JSON for the upload page: the recordings an ingest job stored."""
     if user is None:
         raise HTTPException(status_code=401, detail="log in at /login")
-    return _json(service.job_recordings(session, code, job_id))
-
-
-def _json(data: Any) -> Response:
-    from fastapi.responses import JSONResponse
-
-    return JSONResponse(data)
+    return JSONResponse(service.job_recordings(session, code, job_id))
 
 
 @router.get("/lots/{code}/bearings/{serial}", response_class=HTMLResponse)

@@ -112,7 +112,8 @@ def lot_page(session: Session, code: str) -> dict[str, Any]:
     info = _lot_info(session, lot)
     facts = lot_facts(session, lot)
     criterion = lots.criterion_json(lot)
-    screening = lots._latest_screening(session, lot)
+    screening = session.scalar(select(Screening).where(Screening.lot_id == lot.id)
+                               .order_by(Screening.id.desc()).limit(1))
     result = screening.result_json if screening is not None else None
     view: dict[str, Any] = {
         "lot": info,
