@@ -57,14 +57,17 @@ def calibration_targets(measurements: list[Any]) -> dict[str, dict[float, float]
 def calibrate_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
     """Job ``calibrate``: ``{"lot", "calibration": CalibrationResult.to_json()}``."""
     from app.db import session_scope
-    from app.designs.service import _engine_objects, get_design
+    from app.designs.service import get_design
     from app.lots.service import get_lot, lot_measurements
     from app.recordings.service import finite_json
     from engine.calibrate import calibrate
+    from engine.design import design_from_json
+    from engine.dynamics import params_from_json
 
     with session_scope(ctx.factory, read_only=True) as session:
         row = get_design(session, int(payload["design_id"]))
-        design, params = _engine_objects(row.design_json, row.params_json)
+        design = design_from_json(row.design_json)  # stored normalised by create_design
+        params = params_from_json(row.params_json, design)
         measurements = lot_measurements(session, get_lot(session, payload["lot"]))
     targets = calibration_targets(measurements)
     nominal = "1" if "1" in targets else None
