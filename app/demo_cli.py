@@ -52,17 +52,29 @@ small whatever the lot size, while bearings still peak at different speeds."""
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register `demo`."""
     p = sub.add_parser(
-        "demo", help="a screened demo lot simulated by the model, served with a printed login",
+        "demo",
+        help="a screened demo lot simulated by the model, served with a printed login",
         description="Create a fresh database, simulate and screen a demo lot, print the login "
-        "and serve the dashboard.")
-    p.add_argument("--data-dir", type=Path, default=None,
-                   help="where the database and recordings go (default: a new temp directory); "
-                   "an earlier demo's directory is wiped first")
+        "and serve the dashboard.",
+    )
+    p.add_argument(
+        "--data-dir",
+        type=Path,
+        default=None,
+        help="where the database and recordings go (default: a new temp directory); "
+        "an earlier demo's directory is wiped first",
+    )
     p.add_argument("--host", default="127.0.0.1", help="interface to serve on (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=8000, help="port to serve on (default 8000)")
-    p.add_argument("--no-serve", action="store_true", help="set everything up, print the login, exit")
-    p.add_argument("--bearings", type=int, default=24,
-                   help="bearings to screen in the demo lot (default 24; plus 12 references)")
+    p.add_argument(
+        "--no-serve", action="store_true", help="set everything up, print the login, exit"
+    )
+    p.add_argument(
+        "--bearings",
+        type=int,
+        default=24,
+        help="bearings to screen in the demo lot (default 24; plus 12 references)",
+    )
     p.add_argument("--seed", type=int, default=2026, help="random seed of the simulated lot")
     p.set_defaults(func=demo_command)
 
@@ -80,7 +92,8 @@ def prepare_data_dir(path: Path | None) -> Path:
         if not (path / MARKER).exists():
             raise DemoError(
                 f"{path} is not empty and was not made by `bearing-screen demo`; "
-                "give an empty or new directory with --data-dir")
+                "give an empty or new directory with --data-dir"
+            )
         shutil.rmtree(path)
     path.mkdir(parents=True, exist_ok=True)
     (path / MARKER).write_text("made by `bearing-screen demo`; deleted by the next demo run\n")
@@ -112,7 +125,9 @@ def _run_job_here(factory: Any, settings: Any, job_id: int) -> dict[str, Any]:
         attempt = jobs.claim(session, job_id)
     if attempt is None:
         raise DemoError(f"job {job_id} was taken by someone else")
-    status = run_job(job_id, settings.resolved_database_url, str(settings.resolved_data_dir), attempt)
+    status = run_job(
+        job_id, settings.resolved_database_url, str(settings.resolved_data_dir), attempt
+    )
     with session_scope(factory, read_only=True) as session:
         job = session.get(Job, job_id)
         assert job is not None
@@ -169,20 +184,29 @@ def set_up_demo(
     with session_scope(factory) as session:
         user = auth.create_user(session, name=DEMO_USER, role="qa", password=password, actor=actor)
         user_actor = f"user:{user.name}"
-        row = designs.create_design(session, name=DEMO_DESIGN, design=None, params=None, actor=actor)
+        row = designs.create_design(
+            session, name=DEMO_DESIGN, design=None, params=None, actor=actor
+        )
         design_id = row.id
         design_json, params_json = row.design_json, row.params_json
-        lots.create_lot(session, code=DEMO_LOT, design_id=design_id, actor=user_actor,
-                        notes="Simulated by the model: 6 nominal and 6 under-lubricated (grease 0.5) "
-                        "references, bearings to screen with 30 % under-lubricated, two borderline.")
+        lots.create_lot(
+            session,
+            code=DEMO_LOT,
+            design_id=design_id,
+            actor=user_actor,
+            notes="Simulated by the model: 6 nominal and 6 under-lubricated (grease 0.5) "
+            "references, bearings to screen with 30 % under-lubricated, two borderline.",
+        )
     say(f"[demo] database {url}")
 
     design = design_from_json(design_json)
     params = params_from_json(params_json, design)
     n_bearings = 2 * n_references + n_unknown + 2
     n_scenarios = 3 * SCATTER_LEVELS * len(speeds_rpm)
-    say(f"[demo] simulating {n_bearings} bearings at {len(speeds_rpm)} speeds: one batch of at most "
-        f"{n_scenarios} scenarios ({SCATTER_LEVELS} stiffness levels per grease group) ...")
+    say(
+        f"[demo] simulating {n_bearings} bearings at {len(speeds_rpm)} speeds: one batch of at most "
+        f"{n_scenarios} scenarios ({SCATTER_LEVELS} stiffness levels per grease group) ..."
+    )
     workers = workers or max(1, min(os.cpu_count() or 1, 8))
     last = [0.0]
 
@@ -192,22 +216,35 @@ def set_up_demo(
         if verbose and (fraction - last[0] >= 0.1 or fraction >= 1.0):
             last[0] = fraction
             if tty:
-                print(f"\r[demo]   {100 * fraction:5.1f} %", end="" if fraction < 1.0 else "\n",
-                      flush=True)
+                print(
+                    f"\r[demo]   {100 * fraction:5.1f} %",
+                    end="" if fraction < 1.0 else "\n",
+                    flush=True,
+                )
             else:
                 print(f"[demo]   {100 * fraction:5.1f} %", flush=True)
 
     kwargs: dict[str, Any] = dict(
-        speeds_rpm=speeds_rpm, n_nominal_refs=n_references, n_under_refs=n_references,
-        n_unknown=n_unknown, n_borderline=2, repeats=repeats, seed=seed, levels=SCATTER_LEVELS,
-        missing=[("B0003", 4000.0)] if n_unknown >= 3 else [], progress=progress)
+        speeds_rpm=speeds_rpm,
+        n_nominal_refs=n_references,
+        n_under_refs=n_references,
+        n_unknown=n_unknown,
+        n_borderline=2,
+        repeats=repeats,
+        seed=seed,
+        levels=SCATTER_LEVELS,
+        missing=[("B0003", 4000.0)] if n_unknown >= 3 else [],
+        progress=progress,
+    )
     if workers > 1:
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
             lot = lotsim.simulate_lot(design, params, executor=pool, **kwargs)
     else:
         lot = lotsim.simulate_lot(design, params, **kwargs)
-    say(f"[demo] {len(lot.recordings)} recordings of {len(lot.bearings)} bearings simulated "
-        f"({time.monotonic() - t0:.1f} s)")
+    say(
+        f"[demo] {len(lot.recordings)} recordings of {len(lot.bearings)} bearings simulated "
+        f"({time.monotonic() - t0:.1f} s)"
+    )
 
     # The lot zip goes the way of POST /lots/{code}/uploads: checked, kept as a blob, a job.
     zip_bytes = lotsim.lot_zip_bytes(lot, fmt="f32")
@@ -221,18 +258,30 @@ def set_up_demo(
         lot_row = lots.get_lot(session, DEMO_LOT)
         if session.get(Blob, sha) is None:
             session.add(Blob(sha256=sha, size_bytes=len(zip_bytes), path=store.relative_path(sha)))
-        ingest = create_job(session, "ingest_zip", {
-            "lot": DEMO_LOT, "zip_sha256": sha, "recordings": summary["recordings"],
-            "warnings": summary["warnings"], "filename": zip_path.name},
-            actor=user_actor, lot_id=lot_row.id)
+        ingest = create_job(
+            session,
+            "ingest_zip",
+            {
+                "lot": DEMO_LOT,
+                "zip_sha256": sha,
+                "recordings": summary["recordings"],
+                "warnings": summary["warnings"],
+                "filename": zip_path.name,
+            },
+            actor=user_actor,
+            lot_id=lot_row.id,
+        )
         ingest_id = ingest.id
     ingested = _run_job_here(factory, settings, ingest_id)
-    say(f"[demo] ingested {ingested.get('recordings_created')} recordings "
-        f"({time.monotonic() - t0:.1f} s)")
+    say(
+        f"[demo] ingested {ingested.get('recordings_created')} recordings "
+        f"({time.monotonic() - t0:.1f} s)"
+    )
 
     with session_scope(factory) as session:
-        crit_id = lots.start_criterion_job(session, DEMO_LOT, source="references", threshold=None,
-                                           actor=user_actor).id
+        crit_id = lots.start_criterion_job(
+            session, DEMO_LOT, source="references", threshold=None, actor=user_actor
+        ).id
     criterion = _run_job_here(factory, settings, crit_id).get("criterion", {})
     with session_scope(factory) as session:
         screen_id = lots.start_screen_job(session, DEMO_LOT, actor=user_actor).id
@@ -246,17 +295,32 @@ def set_up_demo(
         from app.reports.calibration import start_calibration_job
 
         with session_scope(factory) as session:
-            designs.start_simulation(session, design_id, speeds="3456:4224:24", factors=[1.0, 1.5],
-                                     actor=user_actor)
+            designs.start_simulation(
+                session, design_id, speeds="3456:4224:24", factors=[1.0, 1.5], actor=user_actor
+            )
             start_calibration_job(session, design_id, DEMO_LOT, actor=user_actor)
     engine.dispose()
-    return DemoSetup(data_dir=data_dir, database_url=url, username=DEMO_USER, password=password,
-                     lot_code=DEMO_LOT, design_id=design_id, summary=screened,
-                     seconds=time.monotonic() - t0)
+    return DemoSetup(
+        data_dir=data_dir,
+        database_url=url,
+        username=DEMO_USER,
+        password=password,
+        lot_code=DEMO_LOT,
+        design_id=design_id,
+        summary=screened,
+        seconds=time.monotonic() - t0,
+    )
 
 
-def tap_recording(natural_frequency_hz: float, damping_ratio: float, *, sample_rate_hz: float = 51_200.0,
-                  seconds: float = 0.5, noise: float = 0.002, seed: int = 0) -> np.ndarray:
+def tap_recording(
+    natural_frequency_hz: float,
+    damping_ratio: float,
+    *,
+    sample_rate_hz: float = 51_200.0,
+    seconds: float = 0.5,
+    noise: float = 0.002,
+    seed: int = 0,
+) -> np.ndarray:
     """A simulated impact test: a short pre-trigger, then a free decay of one mode, plus noise."""
     rng = np.random.default_rng(seed)
     t = np.arange(int(seconds * sample_rate_hz)) / sample_rate_hz
@@ -269,8 +333,9 @@ def tap_recording(natural_frequency_hz: float, damping_ratio: float, *, sample_r
     return (x + noise * rng.standard_normal(t.size)).astype(np.float64)
 
 
-def _demo_impact_test(factory: Any, store: Any, design_id: int, design: Any, params: Any,
-                      seed: int, actor: str) -> None:
+def _demo_impact_test(
+    factory: Any, store: Any, design_id: int, design: Any, params: Any, seed: int, actor: str
+) -> None:
     """Analyse a simulated tap on the fixture (the design page's impact-test result)."""
     import io
 
@@ -280,17 +345,28 @@ def _demo_impact_test(factory: Any, store: Any, design_id: int, design: Any, par
     from engine.dynamics import in_phase_mode_frequency_hz
 
     rate = 51_200.0
-    samples = tap_recording(in_phase_mode_frequency_hz(design, params), 0.02,
-                            sample_rate_hz=rate, seed=seed)
+    samples = tap_recording(
+        in_phase_mode_frequency_hz(design, params), 0.02, sample_rate_hz=rate, seed=seed
+    )
     buf = io.BytesIO()
     np.save(buf, samples)
     sha, _new = store.put_bytes(buf.getvalue())
     with session_scope(factory) as session:
         if session.get(Blob, sha) is None:
-            session.add(Blob(sha256=sha, size_bytes=len(buf.getvalue()), path=store.relative_path(sha)))
+            session.add(
+                Blob(sha256=sha, size_bytes=len(buf.getvalue()), path=store.relative_path(sha))
+            )
             session.flush()
-        designs.analyse_impact(session, design_id, samples_m_s2=samples, sample_rate_hz=rate,
-                               sha256=sha, mass_g=None, band_hz=None, actor=actor)
+        designs.analyse_impact(
+            session,
+            design_id,
+            samples_m_s2=samples,
+            sample_rate_hz=rate,
+            sha256=sha,
+            mass_g=None,
+            band_hz=None,
+            actor=actor,
+        )
 
 
 def demo_command(args: argparse.Namespace) -> int:
@@ -313,8 +389,10 @@ def demo_command(args: argparse.Namespace) -> int:
     print(f"  password  {setup.password}")
     print()
     if args.no_serve:
-        print("  (--no-serve: not serving; `bearing-screen serve` with "
-              f"BEARING_SCREEN_DATA_DIR={setup.data_dir} serves it)")
+        print(
+            "  (--no-serve: not serving; `bearing-screen serve` with "
+            f"BEARING_SCREEN_DATA_DIR={setup.data_dir} serves it)"
+        )
         return 0
     import uvicorn
 
@@ -322,5 +400,7 @@ def demo_command(args: argparse.Namespace) -> int:
     from app.settings import Settings
 
     settings = Settings(data_dir=setup.data_dir, database_url="")
-    uvicorn.run(create_app(settings, migrate=False), host=args.host, port=args.port, log_level="warning")
+    uvicorn.run(
+        create_app(settings, migrate=False), host=args.host, port=args.port, log_level="warning"
+    )
     return 0

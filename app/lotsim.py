@@ -162,8 +162,9 @@ def simulate_lot(
         Everything random derives from it.
     """
     rng = np.random.default_rng(seed)
-    plan = _bearing_plan(rng, n_nominal_refs, n_under_refs, n_unknown,
-                         under_share_unknown, under_grease_fraction)
+    plan = _bearing_plan(
+        rng, n_nominal_refs, n_under_refs, n_unknown, under_share_unknown, under_grease_fraction
+    )
     bases = [under_factor if under else 1.0 for _, _, _, under in plan]
     for i in range(n_borderline):
         plan.append((f"X{i + 1:03d}", "unknown", None, True))
@@ -177,17 +178,24 @@ def simulate_lot(
             k = int(rng.integers(level_scores.size))
             z = float(level_scores[k])
             if (base, k) not in level_damping:
-                level_damping[(base, k)] = float(max(0.2, 1.0 + damping_scatter * rng.standard_normal()))
+                level_damping[(base, k)] = float(
+                    max(0.2, 1.0 + damping_scatter * rng.standard_normal())
+                )
             damping_factor = level_damping[(base, k)]
         else:
             z = float(rng.standard_normal())
             damping_factor = float(max(0.2, 1.0 + damping_scatter * rng.standard_normal()))
-        bearings.append(SimulatedBearing(
-            serial=serial, role=role, grease_fraction=grease, under_lubricated=under,
-            stiffness_factor=float(base * (1.0 + stiffness_scatter * z)),
-            damping_factor=damping_factor,
-            gain=float(np.exp(gain_scatter * rng.standard_normal())),
-        ))
+        bearings.append(
+            SimulatedBearing(
+                serial=serial,
+                role=role,
+                grease_fraction=grease,
+                under_lubricated=under,
+                stiffness_factor=float(base * (1.0 + stiffness_scatter * z)),
+                damping_factor=damping_factor,
+                gain=float(np.exp(gain_scatter * rng.standard_normal())),
+            )
+        )
     # One scenario per distinct (stiffness, damping) and speed: with levels, far fewer than bearings.
     pairs = list(dict.fromkeys((b.stiffness_factor, b.damping_factor) for b in bearings))
     slot = {pair: i for i, pair in enumerate(pairs)}
@@ -195,8 +203,17 @@ def simulate_lot(
     stiffness = np.repeat([p[0] for p in pairs], n_s)
     damping = np.repeat([p[1] for p in pairs], n_s)
     speed_grid = np.tile(speeds, len(pairs))
-    sim = simulate(design, params, speed_grid, stiffness, damping, keep_record=True,
-                   output_rate_hz=output_rate_hz, progress=progress, executor=executor)
+    sim = simulate(
+        design,
+        params,
+        speed_grid,
+        stiffness,
+        damping,
+        keep_record=True,
+        output_rate_hz=output_rate_hz,
+        progress=progress,
+        executor=executor,
+    )
     assert sim.record is not None
     rate = float(output_rate_hz) if output_rate_hz else float(params.fs_sim)
     skip = {(s, float(v)) for s, v in missing}
@@ -210,12 +227,18 @@ def simulate_lot(
             for r in range(repeats):
                 gain = b.gain * float(np.exp(repeat_scatter * rng.standard_normal()))
                 noisy = gain * clean + noise_rms_m_s2 * rng.standard_normal(clean.size)
-                recordings.append(SimulatedRecording(
-                    serial=b.serial, speed_rpm=float(speed), repeat=r + 1,
-                    sample_rate_hz=rate, samples_m_s2=noisy.astype(np.float32),
-                ))
-    return SimulatedLot(bearings=bearings, recordings=recordings,
-                        speeds_rpm=speeds.tolist(), sample_rate_hz=rate)
+                recordings.append(
+                    SimulatedRecording(
+                        serial=b.serial,
+                        speed_rpm=float(speed),
+                        repeat=r + 1,
+                        sample_rate_hz=rate,
+                        samples_m_s2=noisy.astype(np.float32),
+                    )
+                )
+    return SimulatedLot(
+        bearings=bearings, recordings=recordings, speeds_rpm=speeds.tolist(), sample_rate_hz=rate
+    )
 
 
 def _encode(rec: SimulatedRecording, fmt: str) -> bytes:
@@ -249,8 +272,18 @@ def lot_zip_bytes(
     roles = {b.serial: b for b in lot.bearings}
     manifest = io.StringIO()
     writer = csv.writer(manifest, lineterminator="\n")
-    writer.writerow(["serial", "speed_rpm", "file", "sample_rate_hz", "units", "repeat",
-                     "role", "grease_fraction"])
+    writer.writerow(
+        [
+            "serial",
+            "speed_rpm",
+            "file",
+            "sample_rate_hz",
+            "units",
+            "repeat",
+            "role",
+            "grease_fraction",
+        ]
+    )
     buf = io.BytesIO()
     method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
     with zipfile.ZipFile(buf, "w", compression=method) as zf:
@@ -260,9 +293,18 @@ def lot_zip_bytes(
             b = roles[rec.serial]
             name = f"recordings/{rec.serial}_{rec.speed_rpm:.0f}rpm_r{rec.repeat}.{fmt}"
             zf.writestr(name, _encode(rec, fmt))
-            writer.writerow([rec.serial, f"{rec.speed_rpm:g}", name, f"{rec.sample_rate_hz:g}",
-                             "m/s^2", rec.repeat, b.role,
-                             "" if b.grease_fraction is None else f"{b.grease_fraction:g}"])
+            writer.writerow(
+                [
+                    rec.serial,
+                    f"{rec.speed_rpm:g}",
+                    name,
+                    f"{rec.sample_rate_hz:g}",
+                    "m/s^2",
+                    rec.repeat,
+                    b.role,
+                    "" if b.grease_fraction is None else f"{b.grease_fraction:g}",
+                ]
+            )
         zf.writestr("manifest.csv", manifest.getvalue())
     return buf.getvalue()
 

@@ -49,7 +49,9 @@ def log(msg: str) -> None:
     print(f"[bench_pages] {msg}", file=sys.stderr, flush=True)
 
 
-def build_lot(data_dir: Path, n_bearings: int, repeats: int, seed: int = 1) -> tuple[object, str, str]:
+def build_lot(
+    data_dir: Path, n_bearings: int, repeats: int, seed: int = 1
+) -> tuple[object, str, str]:
     """A migrated database with one screened lot; returns (settings, username, password)."""
     from sqlalchemy import insert
 
@@ -68,17 +70,35 @@ def build_lot(data_dir: Path, n_bearings: int, repeats: int, seed: int = 1) -> t
     rng = np.random.default_rng(seed)
     n_ref = max(2, n_bearings // 50)  # 2 % nominal and 2 % under-lubricated references
     with session_scope(factory) as session:
-        auth.create_user(session, name="bench", role="qa", password="bench-password", actor="cli:bench")
-        lot = lots.create_lot(session, code=CODE, design_id=None, notes="benchmark lot", actor="cli:bench")
+        auth.create_user(
+            session, name="bench", role="qa", password="bench-password", actor="cli:bench"
+        )
+        lot = lots.create_lot(
+            session, code=CODE, design_id=None, notes="benchmark lot", actor="cli:bench"
+        )
         roles = (["reference"] * (2 * n_ref)) + ["unknown"] * (n_bearings - 2 * n_ref)
         grease = [1.0] * n_ref + [0.5] * n_ref + [None] * (n_bearings - 2 * n_ref)
         now = utcnow()
-        session.execute(insert(Bearing), [
-            {"lot_id": lot.id, "serial": f"S{i:05d}", "role": roles[i], "grease_fraction": grease[i],
-             "created_at": now, "created_by": "cli:bench"} for i in range(n_bearings)])
-        ids = [b.id for b in session.query(Bearing).filter(Bearing.lot_id == lot.id).order_by(Bearing.id)]
+        session.execute(
+            insert(Bearing),
+            [
+                {
+                    "lot_id": lot.id,
+                    "serial": f"S{i:05d}",
+                    "role": roles[i],
+                    "grease_fraction": grease[i],
+                    "created_at": now,
+                    "created_by": "cli:bench",
+                }
+                for i in range(n_bearings)
+            ],
+        )
+        ids = [
+            b.id
+            for b in session.query(Bearing).filter(Bearing.lot_id == lot.id).order_by(Bearing.id)
+        ]
         under = np.array([g is not None and g < 1 for g in grease])
-        under |= (np.array([g is None for g in grease]) & (rng.random(n_bearings) < 0.2))
+        under |= np.array([g is None for g in grease]) & (rng.random(n_bearings) < 0.2)
         peak = np.where(under, 4000.0, 3800.0) + rng.normal(0, 15, n_bearings)
         gain = np.exp(0.1 * rng.standard_normal(n_bearings))
         blobs, recs = [], []
@@ -90,20 +110,43 @@ def build_lot(data_dir: Path, n_bearings: int, repeats: int, seed: int = 1) -> t
                     k += 1
                     sha = f"{k:064x}"
                     rms = float(base[j] * np.exp(0.05 * rng.standard_normal()))
-                    blobs.append({"sha256": sha, "size_bytes": 4 * 25600, "path": f"raw/{sha}",
-                                  "created_at": now})
-                    recs.append({"bearing_id": bearing_id, "speed_rpm": float(speed), "repeat": r + 1,
-                                 "sample_rate_hz": 25600.0, "units": "m/s^2", "sha256": sha,
-                                 "filename": f"S{i:05d}_{speed:.0f}_{r + 1}.f32", "source_format": "f32",
-                                 "n_samples": 25600, "rms_m_s2": rms, "rig": "rig-07",
-                                 "features_json": {"rms_m_s2": rms, "crest_factor": 3.1, "kurtosis": 0.1,
-                                                   "band_velocity_rms_mm_s": {"low": 0.1, "medium": 0.2,
-                                                                              "high": 0.05}},
-                                 "created_at": now, "created_by": "token:rig-07"})
+                    blobs.append(
+                        {
+                            "sha256": sha,
+                            "size_bytes": 4 * 25600,
+                            "path": f"raw/{sha}",
+                            "created_at": now,
+                        }
+                    )
+                    recs.append(
+                        {
+                            "bearing_id": bearing_id,
+                            "speed_rpm": float(speed),
+                            "repeat": r + 1,
+                            "sample_rate_hz": 25600.0,
+                            "units": "m/s^2",
+                            "sha256": sha,
+                            "filename": f"S{i:05d}_{speed:.0f}_{r + 1}.f32",
+                            "source_format": "f32",
+                            "n_samples": 25600,
+                            "rms_m_s2": rms,
+                            "rig": "rig-07",
+                            "features_json": {
+                                "rms_m_s2": rms,
+                                "crest_factor": 3.1,
+                                "kurtosis": 0.1,
+                                "band_velocity_rms_mm_s": {"low": 0.1, "medium": 0.2, "high": 0.05},
+                            },
+                            "created_at": now,
+                            "created_by": "token:rig-07",
+                        }
+                    )
         session.execute(insert(Blob), blobs)
         session.execute(insert(Recording), recs)
     with session_scope(factory) as session:
-        crit = lots.start_criterion_job(session, CODE, source="references", threshold=None, actor="cli:bench").id
+        crit = lots.start_criterion_job(
+            session, CODE, source="references", threshold=None, actor="cli:bench"
+        ).id
     _run_job_here(factory, settings, crit)
     with session_scope(factory) as session:
         screen = lots.start_screen_job(session, CODE, actor="cli:bench").id
@@ -134,19 +177,30 @@ def run(n_bearings: int, repeats: int) -> dict[str, object]:
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         settings, user, password = build_lot(Path(tmp), n_bearings, 3)
-        log(f"lot of {n_bearings} bearings x {len(SPEEDS)} speeds x 3 repeats stored and screened "
-            f"in {time.perf_counter() - t0:.1f} s")
+        log(
+            f"lot of {n_bearings} bearings x {len(SPEEDS)} speeds x 3 repeats stored and screened "
+            f"in {time.perf_counter() - t0:.1f} s"
+        )
         app = create_app(settings, migrate=False, start_workers=False)
         with TestClient(app) as client:
-            r = client.post("/login", data={"username": user, "password": password},
-                            follow_redirects=False)
+            r = client.post(
+                "/login", data={"username": user, "password": password}, follow_redirects=False
+            )
             assert r.status_code == 303, r.text
             page = time_get(client, f"/lots/{CODE}", repeats)
             report = time_get(client, f"/api/v1/lots/{CODE}/report", repeats)
             lots = time_get(client, "/lots", repeats)
             csv = time_get(client, f"/api/v1/lots/{CODE}/report.csv", repeats)
-    return {"n": n_bearings, "recordings": n_bearings * len(SPEEDS) * 3, "page": page,
-            "report": report, "lots": lots, "csv": csv, "repeats": repeats, "load": load}
+    return {
+        "n": n_bearings,
+        "recordings": n_bearings * len(SPEEDS) * 3,
+        "page": page,
+        "report": report,
+        "lots": lots,
+        "csv": csv,
+        "repeats": repeats,
+        "load": load,
+    }
 
 
 def section(res: dict[str, object]) -> str:
@@ -155,32 +209,34 @@ def section(res: dict[str, object]) -> str:
         verdict = "yes" if med < 1.0 else "**no**"
         return f"| {name} | {1000 * best:.0f} | {1000 * med:.0f} | {size / 1e6:.2f} | {verdict} |"
 
-    return "\n".join([
-        "## Dashboard: lot page and lot report (`benchmarks/bench_pages.py`)",
-        "",
-        "```",
-        ".venv/bin/python benchmarks/bench_pages.py",
-        "```",
-        "",
-        f"A lot of {res['n']} bearings x {len(SPEEDS)} speeds x 3 repeats ({res['recordings']} "
-        "recordings) in SQLite, screened; server time of each GET over in-process ASGI, "
-        f"best and median of {res['repeats']} after a warm-up. "
-        f"{dt.date.today().isoformat()}, {platform.processor() or platform.machine()}, "
-        f"{os.cpu_count()} cores, Python {platform.python_version()}, load average "
-        f"{res['load']:.1f} at the start (other jobs share the machine).",
-        "",
-        "| GET | best [ms] | median [ms] | size [MB] | under 1 s |",
-        "| --- | ---: | ---: | ---: | --- |",
-        row(f"`/lots/{CODE}` (page: 3 figures, {res['n']}-row table)", "page"),
-        row(f"`/api/v1/lots/{CODE}/report` (self-contained HTML, plotly.js inlined)", "report"),
-        row("`/lots` (the lots table)", "lots"),
-        row(f"`/api/v1/lots/{CODE}/report.csv`", "csv"),
-        "",
-        "The figures aggregate: box statistics and medians per group and speed (a few dozen "
-        "boxes, whatever the lot size) and one point per bearing for R; the report's size is "
-        "mostly plotly.js (4.8 MB), inlined so that it opens offline.",
-        "",
-    ])
+    return "\n".join(
+        [
+            "## Dashboard: lot page and lot report (`benchmarks/bench_pages.py`)",
+            "",
+            "```",
+            ".venv/bin/python benchmarks/bench_pages.py",
+            "```",
+            "",
+            f"A lot of {res['n']} bearings x {len(SPEEDS)} speeds x 3 repeats ({res['recordings']} "
+            "recordings) in SQLite, screened; server time of each GET over in-process ASGI, "
+            f"best and median of {res['repeats']} after a warm-up. "
+            f"{dt.date.today().isoformat()}, {platform.processor() or platform.machine()}, "
+            f"{os.cpu_count()} cores, Python {platform.python_version()}, load average "
+            f"{res['load']:.1f} at the start (other jobs share the machine).",
+            "",
+            "| GET | best [ms] | median [ms] | size [MB] | under 1 s |",
+            "| --- | ---: | ---: | ---: | --- |",
+            row(f"`/lots/{CODE}` (page: 3 figures, {res['n']}-row table)", "page"),
+            row(f"`/api/v1/lots/{CODE}/report` (self-contained HTML, plotly.js inlined)", "report"),
+            row("`/lots` (the lots table)", "lots"),
+            row(f"`/api/v1/lots/{CODE}/report.csv`", "csv"),
+            "",
+            "The figures aggregate: box statistics and medians per group and speed (a few dozen "
+            "boxes, whatever the lot size) and one point per bearing for R; the report's size is "
+            "mostly plotly.js (4.8 MB), inlined so that it opens offline.",
+            "",
+        ]
+    )
 
 
 def write_section(text: str) -> None:
@@ -202,8 +258,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="100 bearings; print only")
     ap.add_argument("--bearings", type=int, default=None, help="lot size (default 1000, quick 100)")
     ap.add_argument("--repeats", type=int, default=5, help="timed requests per page")
-    ap.add_argument("--write", action=argparse.BooleanOptionalAction, default=None,
-                    help="write docs/PERFORMANCE.md's section (default: yes unless --quick)")
+    ap.add_argument(
+        "--write",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="write docs/PERFORMANCE.md's section (default: yes unless --quick)",
+    )
     args = ap.parse_args(argv)
     n = args.bearings or (100 if args.quick else 1000)
     res = run(n, args.repeats)

@@ -57,17 +57,27 @@ def _login_redirect(request: Request) -> RedirectResponse:
     return RedirectResponse(f"/login?next={quote(target, safe='')}", status_code=303)
 
 
-def _render(request: Request, user: Principal, name: str, context: dict[str, Any],
-            status_code: int = 200) -> HTMLResponse:
-    context = {**context, "user": user, "can_write": ROLE_WRITES.get(user.role, False),
-               "can_upload": user.role in ("qa", "admin", "rig"),
-               "csrf_token": user.csrf_token or ""}
+def _render(
+    request: Request, user: Principal, name: str, context: dict[str, Any], status_code: int = 200
+) -> HTMLResponse:
+    context = {
+        **context,
+        "user": user,
+        "can_write": ROLE_WRITES.get(user.role, False),
+        "can_upload": user.role in ("qa", "admin", "rig"),
+        "csrf_token": user.csrf_token or "",
+    }
     return templates.TemplateResponse(request, name, context, status_code=status_code)
 
 
 def _error(request: Request, user: Principal, exc: ServiceError) -> HTMLResponse:
-    return _render(request, user, "error.html", {"title": "Not available", "message": exc.detail},
-                   status_code=exc.status_code)
+    return _render(
+        request,
+        user,
+        "error.html",
+        {"title": "Not available", "message": exc.detail},
+        status_code=exc.status_code,
+    )
 
 
 @router.get("/", response_class=HTMLResponse)
@@ -77,14 +87,25 @@ def home() -> RedirectResponse:
 
 
 @router.get("/lots", response_class=HTMLResponse)
-def lots_page(request: Request, session: SessionDep, user: PageUser,
-              q: Annotated[str | None, Query(max_length=100)] = None) -> Response:
+def lots_page(
+    request: Request,
+    session: SessionDep,
+    user: PageUser,
+    q: Annotated[str | None, Query(max_length=100)] = None,
+) -> Response:
     """Every lot, newest first; ``q`` filters by code, design or notes."""
     if user is None:
         return _login_redirect(request)
-    return _render(request, user, "lots.html", {
-        "lots": service.lots_overview(session, q), "q": q or "",
-        "designs": service.designs_overview(session)})
+    return _render(
+        request,
+        user,
+        "lots.html",
+        {
+            "lots": service.lots_overview(session, q),
+            "q": q or "",
+            "designs": service.designs_overview(session),
+        },
+    )
 
 
 @router.get("/lots/{code}", response_class=HTMLResponse)
@@ -108,13 +129,19 @@ def lot_csv(code: str, request: Request, session: SessionDep, user: PageUser) ->
         result, _facts = reports.lot_report_data(session, code)
     except ServiceError as exc:
         return _error(request, user, exc)
-    return PlainTextResponse(reports.build_results_csv(result), media_type="text/csv", headers={
-        "Content-Disposition": f'attachment; filename="{reports.report_filename(code, "csv")}"'})
+    return PlainTextResponse(
+        reports.build_results_csv(result),
+        media_type="text/csv",
+        headers={
+            "Content-Disposition": f'attachment; filename="{reports.report_filename(code, "csv")}"'
+        },
+    )
 
 
 @router.get("/lots/{code}/jobs/{job_id}/recordings")
-def job_recordings(code: str, job_id: int, request: Request, session: SessionDep,
-                   user: PageUser) -> Response:
+def job_recordings(
+    code: str, job_id: int, request: Request, session: SessionDep, user: PageUser
+) -> Response:
     """JSON for the upload page: the recordings an ingest job stored."""
     if user is None:
         raise HTTPException(status_code=401, detail="log in at /login")
@@ -122,22 +149,33 @@ def job_recordings(code: str, job_id: int, request: Request, session: SessionDep
 
 
 @router.get("/lots/{code}/bearings/{serial}", response_class=HTMLResponse)
-def bearing_page(code: str, serial: str, request: Request, session: SessionDep, user: PageUser,
-                 recording: Annotated[int | None, Query(ge=1)] = None) -> Response:
+def bearing_page(
+    code: str,
+    serial: str,
+    request: Request,
+    session: SessionDep,
+    user: PageUser,
+    recording: Annotated[int | None, Query(ge=1)] = None,
+) -> Response:
     """A bearing: its recordings, rms against speed, spectra of the chosen recording."""
     if user is None:
         return _login_redirect(request)
     try:
-        view = service.bearing_page(session, request.app.state.settings.resolved_data_dir,
-                                    code, serial, recording)
+        view = service.bearing_page(
+            session, request.app.state.settings.resolved_data_dir, code, serial, recording
+        )
     except ServiceError as exc:
         return _error(request, user, exc)
     return _render(request, user, "bearing.html", view)
 
 
 @router.get("/upload", response_class=HTMLResponse)
-def upload_page(request: Request, session: SessionDep, user: PageUser,
-                lot: Annotated[str | None, Query(max_length=100)] = None) -> Response:
+def upload_page(
+    request: Request,
+    session: SessionDep,
+    user: PageUser,
+    lot: Annotated[str | None, Query(max_length=100)] = None,
+) -> Response:
     """Drop a lot zip or recordings; follow the upload and the ingest job."""
     if user is None:
         return _login_redirect(request)
@@ -145,8 +183,13 @@ def upload_page(request: Request, session: SessionDep, user: PageUser,
 
 
 @router.get("/designs/{design_id}", response_class=HTMLResponse)
-def design_page(design_id: int, request: Request, session: SessionDep, user: PageUser,
-                speed: Annotated[float | None, Query(gt=0, le=100_000)] = None) -> Response:
+def design_page(
+    design_id: int,
+    request: Request,
+    session: SessionDep,
+    user: PageUser,
+    speed: Annotated[float | None, Query(gt=0, le=100_000)] = None,
+) -> Response:
     """A design: geometry, k_b, frequencies, simulated sweep, impact test, calibration."""
     if user is None:
         return _login_redirect(request)
@@ -160,8 +203,11 @@ def design_page(design_id: int, request: Request, session: SessionDep, user: Pag
 @router.get("/vendor/plotly.min.js")
 def plotly_js() -> FileResponse:
     """plotly.js as shipped inside the plotly package (no CDN: factory networks are offline)."""
-    return FileResponse(reports.plotly_js_path(), media_type="text/javascript",
-                        headers={"Cache-Control": "public, max-age=86400"})
+    return FileResponse(
+        reports.plotly_js_path(),
+        media_type="text/javascript",
+        headers={"Cache-Control": "public, max-age=86400"},
+    )
 
 
 @router.get("/favicon.ico")

@@ -46,9 +46,16 @@ def _num(value: Any) -> float | None:
 def _job_view(job: Job | None) -> dict[str, Any] | None:
     if job is None:
         return None
-    return {"id": job.id, "kind": job.kind, "status": job.status, "progress": job.progress,
-            "error": job.error, "url": f"/api/v1/jobs/{job.id}",
-            "created_at": job.created_at.isoformat(), "created_by": job.created_by}
+    return {
+        "id": job.id,
+        "kind": job.kind,
+        "status": job.status,
+        "progress": job.progress,
+        "error": job.error,
+        "url": f"/api/v1/jobs/{job.id}",
+        "created_at": job.created_at.isoformat(),
+        "created_by": job.created_by,
+    }
 
 
 # --- /lots ---------------------------------------------------------------------------
@@ -57,45 +64,67 @@ def _job_view(job: Job | None) -> dict[str, Any] | None:
 def lots_overview(session: Session, query: str | None = None) -> list[dict[str, Any]]:
     """The lots table: newest first, filtered by ``query`` (code, design, notes; any case)."""
     designs = {d.id: d.name for d in session.scalars(select(Design))}
-    n_bearings = dict(session.execute(
-        select(Bearing.lot_id, func.count(Bearing.id)).group_by(Bearing.lot_id)).all())
-    last_recording = dict(session.execute(
-        select(Bearing.lot_id, func.max(Recording.created_at))
-        .join(Recording, Recording.bearing_id == Bearing.id).group_by(Bearing.lot_id)).all())
+    n_bearings = dict(
+        session.execute(
+            select(Bearing.lot_id, func.count(Bearing.id)).group_by(Bearing.lot_id)
+        ).all()
+    )
+    last_recording = dict(
+        session.execute(
+            select(Bearing.lot_id, func.max(Recording.created_at))
+            .join(Recording, Recording.bearing_id == Bearing.id)
+            .group_by(Bearing.lot_id)
+        ).all()
+    )
     latest_ids = (select(func.max(Screening.id)).group_by(Screening.lot_id)).scalar_subquery()
-    screenings = {s.lot_id: s for s in session.scalars(
-        select(Screening).where(Screening.id.in_(latest_ids)))}
+    screenings = {
+        s.lot_id: s for s in session.scalars(select(Screening).where(Screening.id.in_(latest_ids)))
+    }
     needle = (query or "").strip().lower()
     rows = []
     for lot in session.scalars(select(Lot).order_by(Lot.created_at.desc(), Lot.id.desc())):
         design = designs.get(lot.design_id) if lot.design_id is not None else None
-        if needle and needle not in " ".join(
-                [lot.code, design or "", lot.notes or "", lot.status]).lower():
+        if (
+            needle
+            and needle
+            not in " ".join([lot.code, design or "", lot.notes or "", lot.status]).lower()
+        ):
             continue
         screening = screenings.get(lot.id)
         summary = screening.summary_json if screening else {}
         counts = summary.get("counts") or {}
-        times = [t for t in (lot.updated_at, last_recording.get(lot.id),
-                             screening.created_at if screening else None) if t is not None]
+        times = [
+            t
+            for t in (
+                lot.updated_at,
+                last_recording.get(lot.id),
+                screening.created_at if screening else None,
+            )
+            if t is not None
+        ]
         last = max(reports._iso(t) or "" for t in times) if times else None
-        rows.append({
-            "code": lot.code,
-            "design": design,
-            "design_id": lot.design_id,
-            "status": lot.status,
-            "bearings": int(n_bearings.get(lot.id, 0)),
-            "counts": {v: int(counts.get(v, 0) or 0) for v in reports.VERDICT_ORDER},
-            "screened": screening is not None,
-            "pass_rate": _num(summary.get("pass_rate")),
-            "last_activity": last,
-            "notes": lot.notes or "",
-        })
+        rows.append(
+            {
+                "code": lot.code,
+                "design": design,
+                "design_id": lot.design_id,
+                "status": lot.status,
+                "bearings": int(n_bearings.get(lot.id, 0)),
+                "counts": {v: int(counts.get(v, 0) or 0) for v in reports.VERDICT_ORDER},
+                "screened": screening is not None,
+                "pass_rate": _num(summary.get("pass_rate")),
+                "last_activity": last,
+                "notes": lot.notes or "",
+            }
+        )
     return rows
 
 
 def designs_overview(session: Session) -> list[dict[str, Any]]:
     """Every design, for the lot forms and the navigation."""
-    return [{"id": d.id, "name": d.name} for d in session.scalars(select(Design).order_by(Design.id))]
+    return [
+        {"id": d.id, "name": d.name} for d in session.scalars(select(Design).order_by(Design.id))
+    ]
 
 
 # --- /lots/{code} -------------------------------------------------------------------
@@ -112,8 +141,9 @@ def lot_page(session: Session, code: str) -> dict[str, Any]:
     info = _lot_info(session, lot)
     facts = lot_facts(session, lot)
     criterion = lots.criterion_json(lot)
-    screening = session.scalar(select(Screening).where(Screening.lot_id == lot.id)
-                               .order_by(Screening.id.desc()).limit(1))
+    screening = session.scalar(
+        select(Screening).where(Screening.lot_id == lot.id).order_by(Screening.id.desc()).limit(1)
+    )
     result = screening.result_json if screening is not None else None
     view: dict[str, Any] = {
         "lot": info,
@@ -128,14 +158,26 @@ def lot_page(session: Session, code: str) -> dict[str, Any]:
         "verdict_words": reports.VERDICT_WORDS,
         "speeds": lot_speeds(session, lot),
         "roles": lot_roles(session, lot),
-        "active_job": _job_view(session.scalar(
-            select(Job).where(Job.lot_id == lot.id, Job.status.in_(ACTIVE_JOB_STATUSES),
-                              Job.kind.in_(LOT_JOB_KINDS))
-            .order_by(Job.id.desc()).limit(1))),
+        "active_job": _job_view(
+            session.scalar(
+                select(Job)
+                .where(
+                    Job.lot_id == lot.id,
+                    Job.status.in_(ACTIVE_JOB_STATUSES),
+                    Job.kind.in_(LOT_JOB_KINDS),
+                )
+                .order_by(Job.id.desc())
+                .limit(1)
+            )
+        ),
         "failed_job": None,
     }
-    last_job = session.scalar(select(Job).where(Job.lot_id == lot.id, Job.kind.in_(LOT_JOB_KINDS))
-                              .order_by(Job.id.desc()).limit(1))
+    last_job = session.scalar(
+        select(Job)
+        .where(Job.lot_id == lot.id, Job.kind.in_(LOT_JOB_KINDS))
+        .order_by(Job.id.desc())
+        .limit(1)
+    )
     if last_job is not None and last_job.status == "failed":
         view["failed_job"] = _job_view(last_job)
     if result is not None:
@@ -151,25 +193,44 @@ def lot_page(session: Session, code: str) -> dict[str, Any]:
 def _lot_info(session: Session, lot: Lot) -> dict[str, Any]:
     """The lot's own fields and counts (without loading its screenings' JSON)."""
     n_bearings = session.scalar(select(func.count(Bearing.id)).where(Bearing.lot_id == lot.id)) or 0
-    n_recordings = session.scalar(
-        select(func.count(Recording.id)).join(Bearing).where(Bearing.lot_id == lot.id)) or 0
-    return {"code": lot.code, "design_id": lot.design_id, "notes": lot.notes or "",
-            "status": lot.status, "bearings": n_bearings, "recordings": n_recordings,
-            "created_at": lot.created_at.isoformat(), "created_by": lot.created_by}
+    n_recordings = (
+        session.scalar(
+            select(func.count(Recording.id)).join(Bearing).where(Bearing.lot_id == lot.id)
+        )
+        or 0
+    )
+    return {
+        "code": lot.code,
+        "design_id": lot.design_id,
+        "notes": lot.notes or "",
+        "status": lot.status,
+        "bearings": n_bearings,
+        "recordings": n_recordings,
+        "created_at": lot.created_at.isoformat(),
+        "created_by": lot.created_by,
+    }
 
 
 def lot_speeds(session: Session, lot: Lot) -> list[float]:
     """The speed set points the lot was measured at, ascending."""
-    return [float(s) for s in session.scalars(
-        select(Recording.speed_rpm).join(Bearing).where(Bearing.lot_id == lot.id)
-        .distinct().order_by(Recording.speed_rpm))]
+    return [
+        float(s)
+        for s in session.scalars(
+            select(Recording.speed_rpm)
+            .join(Bearing)
+            .where(Bearing.lot_id == lot.id)
+            .distinct()
+            .order_by(Recording.speed_rpm)
+        )
+    ]
 
 
 def lot_roles(session: Session, lot: Lot) -> dict[str, int]:
     """Bearings per kind: nominal references, under-lubricated references, to screen."""
     out = {"nominal": 0, "under": 0, "unknown": 0}
     for role, grease in session.execute(
-            select(Bearing.role, Bearing.grease_fraction).where(Bearing.lot_id == lot.id)):
+        select(Bearing.role, Bearing.grease_fraction).where(Bearing.lot_id == lot.id)
+    ):
         if role == "reference" and grease is not None:
             out["nominal" if grease >= 1.0 else "under"] += 1
         else:
@@ -181,8 +242,9 @@ def _stale(session: Session, lot: Lot, screening: Screening | None) -> bool:
     """True when recordings arrived after the latest screening."""
     if screening is None:
         return False
-    newest = session.scalar(select(func.max(Recording.created_at)).join(Bearing)
-                            .where(Bearing.lot_id == lot.id))
+    newest = session.scalar(
+        select(func.max(Recording.created_at)).join(Bearing).where(Bearing.lot_id == lot.id)
+    )
     return newest is not None and newest > screening.created_at
 
 
@@ -216,7 +278,8 @@ def bearing_page(
         "result": info.get("result"),
         "recordings": recordings,
         "rms_figure": _div(figures.bearing_rms_figure(recordings, criterion), "fig-rms", 360)
-        if recordings else None,
+        if recordings
+        else None,
         "selected": None,
         "spectra": None,
     }
@@ -228,8 +291,9 @@ def bearing_page(
     return view
 
 
-def _choose_recording(recordings: list[dict[str, Any]], criterion: dict[str, Any] | None,
-                      recording_id: int | None) -> dict[str, Any]:
+def _choose_recording(
+    recordings: list[dict[str, Any]], criterion: dict[str, Any] | None, recording_id: int | None
+) -> dict[str, Any]:
     if recording_id is not None:
         for r in recordings:
             if r["id"] == recording_id:
@@ -242,7 +306,9 @@ def _choose_recording(recordings: list[dict[str, Any]], criterion: dict[str, Any
     return recordings[0]
 
 
-def recording_spectra(session: Session, data_dir: Path, lot: Lot, rec: dict[str, Any]) -> dict[str, Any]:
+def recording_spectra(
+    session: Session, data_dir: Path, lot: Lot, rec: dict[str, Any]
+) -> dict[str, Any]:
     """Spectrum and envelope spectrum of one stored recording, FTF/BPFO/BPFI/BSF marked."""
     from app.recordings import parsers
     from app.recordings.store import BlobStore
@@ -252,8 +318,11 @@ def recording_spectra(session: Session, data_dir: Path, lot: Lot, rec: dict[str,
     try:
         data = BlobStore(data_dir).read(rec["sha256"])
         parsed = parsers.parse_recording(
-            data, filename=rec.get("filename"), sample_rate_hz=rec["sample_rate_hz"],
-            units=rec.get("units") or "m/s^2")
+            data,
+            filename=rec.get("filename"),
+            sample_rate_hz=rec["sample_rate_hz"],
+            units=rec.get("units") or "m/s^2",
+        )
     except (OSError, ValueError) as exc:
         return {"error": f"the raw file of this recording cannot be read: {exc}"}
     design, design_name = _design_for(session, lot)
@@ -265,20 +334,35 @@ def recording_spectra(session: Session, data_dir: Path, lot: Lot, rec: dict[str,
     f, a = amplitude_spectrum(x, fs)
     f_disp, a_disp = figures.reduce_for_display(f, a)
     spectrum = figures.spectrum_figure(
-        f_disp, a_disp, {**lines, "shaft": shaft}, harmonics=1,
+        f_disp,
+        a_disp,
+        {**lines, "shaft": shaft},
+        harmonics=1,
         title=f"Spectrum at {rec['speed_rpm']:.0f} rpm (repeat {rec.get('repeat') or 1})",
-        log_y=True)
+        log_y=True,
+    )
     try:
         ef, ea, band = envelope_spectrum(x, fs)
     except ValueError as exc:
-        return {"spectrum": _div(spectrum, "fig-spectrum", 360, keep_title=True), "envelope": None,
-                "envelope_error": str(exc), "lines": lines, "shaft_hz": shaft,
-                "design_name": design_name, "speed_rpm": speed}
+        return {
+            "spectrum": _div(spectrum, "fig-spectrum", 360, keep_title=True),
+            "envelope": None,
+            "envelope_error": str(exc),
+            "lines": lines,
+            "shaft_hz": shaft,
+            "design_name": design_name,
+            "speed_rpm": speed,
+        }
     x_max = 4.0 * max(lines.values())
     ef_disp, ea_disp = figures.reduce_for_display(ef, ea, f_max_hz=x_max)
     envelope = figures.spectrum_figure(
-        ef_disp, ea_disp, {**lines, "shaft": shaft}, harmonics=2,
-        title=f"Envelope spectrum (band {band[0]:.0f}-{band[1]:.0f} Hz)", x_max_hz=x_max)
+        ef_disp,
+        ea_disp,
+        {**lines, "shaft": shaft},
+        harmonics=2,
+        title=f"Envelope spectrum (band {band[0]:.0f}-{band[1]:.0f} Hz)",
+        x_max_hz=x_max,
+    )
     return {
         "spectrum": _div(spectrum, "fig-spectrum", 360, keep_title=True),
         "envelope": _div(envelope, "fig-envelope", 360, keep_title=True),
@@ -296,8 +380,11 @@ def recording_spectra(session: Session, data_dir: Path, lot: Lot, rec: dict[str,
 def upload_page(session: Session, lot_code: str | None) -> dict[str, Any]:
     """The lots to upload into (newest first) and the designs for a new lot."""
     codes = list(session.scalars(select(Lot.code).order_by(Lot.created_at.desc(), Lot.id.desc())))
-    return {"lots": codes, "selected": lot_code if lot_code in codes else (codes[0] if codes else None),
-            "designs": designs_overview(session)}
+    return {
+        "lots": codes,
+        "selected": lot_code if lot_code in codes else (codes[0] if codes else None),
+        "designs": designs_overview(session),
+    }
 
 
 def job_recordings(session: Session, code: str, job_id: int) -> list[dict[str, Any]]:
@@ -309,15 +396,30 @@ def job_recordings(session: Session, code: str, job_id: int) -> list[dict[str, A
     if job is None or job.lot_id != lot.id:
         raise NotFound(f"job {job_id} is not a job of lot {code!r}")
     start = job.started_at or job.created_at
-    query = (select(Recording, Bearing.serial).join(Bearing)
-             .where(Bearing.lot_id == lot.id, Recording.created_at >= start,
-                    Recording.created_by == job.created_by))
+    query = (
+        select(Recording, Bearing.serial)
+        .join(Bearing)
+        .where(
+            Bearing.lot_id == lot.id,
+            Recording.created_at >= start,
+            Recording.created_by == job.created_by,
+        )
+    )
     if job.finished_at is not None:
         query = query.where(Recording.created_at <= job.finished_at)
     rows = session.execute(query.order_by(Bearing.serial, Recording.speed_rpm, Recording.repeat))
-    return [{"id": r.id, "serial": serial, "speed_rpm": r.speed_rpm, "repeat": r.repeat,
-             "rms_m_s2": r.rms_m_s2, "filename": r.filename,
-             "url": f"/lots/{code}/bearings/{serial}?recording={r.id}"} for r, serial in rows]
+    return [
+        {
+            "id": r.id,
+            "serial": serial,
+            "speed_rpm": r.speed_rpm,
+            "repeat": r.repeat,
+            "rms_m_s2": r.rms_m_s2,
+            "filename": r.filename,
+            "url": f"/lots/{code}/bearings/{serial}?recording={r.id}",
+        }
+        for r, serial in rows
+    ]
 
 
 # --- /designs/{id} ------------------------------------------------------------------------
@@ -333,21 +435,37 @@ def design_page(session: Session, design_id: int, speed_rpm: float | None = None
     design = design_from_json(row.design_json)
     speed = speed_rpm if speed_rpm and speed_rpm > 0 else DEFAULT_LINE_SPEED_RPM
     freqs = {k: float(v) for k, v in characteristic_frequencies(design, speed).items()}
-    sim_jobs = list(session.scalars(select(Job).where(Job.design_id == design_id, Job.kind == "simulate")
-                                    .order_by(Job.id.desc())))
+    sim_jobs = list(
+        session.scalars(
+            select(Job)
+            .where(Job.design_id == design_id, Job.kind == "simulate")
+            .order_by(Job.id.desc())
+        )
+    )
     done = next((j for j in sim_jobs if j.status == "done" and j.result_json), None)
     active = next((j for j in sim_jobs if j.status in ACTIVE_JOB_STATUSES), None)
     failed = sim_jobs[0] if sim_jobs and sim_jobs[0].status == "failed" else None
     sweep = done.result_json if done is not None else None
-    cal_jobs = list(session.scalars(select(Job).where(Job.design_id == design_id, Job.kind == "calibrate")
-                                    .order_by(Job.id.desc())))
+    cal_jobs = list(
+        session.scalars(
+            select(Job)
+            .where(Job.design_id == design_id, Job.kind == "calibrate")
+            .order_by(Job.id.desc())
+        )
+    )
     cal_done = next((j for j in cal_jobs if j.status == "done" and j.result_json), None)
     cal_active = next((j for j in cal_jobs if j.status in ACTIVE_JOB_STATUSES), None)
     calibration = (cal_done.result_json or {}).get("calibration") if cal_done else None
-    impacts = list(session.scalars(select(ImpactTest).where(ImpactTest.design_id == design_id)
-                                   .order_by(ImpactTest.id.desc())))
-    lot_codes = list(session.scalars(select(Lot.code).where(Lot.design_id == design_id)
-                                     .order_by(Lot.id.desc())))
+    impacts = list(
+        session.scalars(
+            select(ImpactTest)
+            .where(ImpactTest.design_id == design_id)
+            .order_by(ImpactTest.id.desc())
+        )
+    )
+    lot_codes = list(
+        session.scalars(select(Lot.code).where(Lot.design_id == design_id).order_by(Lot.id.desc()))
+    )
     view: dict[str, Any] = {
         "design": info,
         "geometry": _geometry_rows(row.design_json),
@@ -359,8 +477,15 @@ def design_page(session: Session, design_id: int, speed_rpm: float | None = None
         "sweep_peaks": _sweep_peaks(sweep) if sweep else [],
         "sim_job": _job_view(active),
         "sim_failed": _job_view(failed),
-        "impacts": [{"id": i.id, "created_at": i.created_at.isoformat(), "created_by": i.created_by,
-                     **(i.result_json or {})} for i in impacts],
+        "impacts": [
+            {
+                "id": i.id,
+                "created_at": i.created_at.isoformat(),
+                "created_by": i.created_by,
+                **(i.result_json or {}),
+            }
+            for i in impacts
+        ],
         "calibration": calibration,
         "calibration_lot": (cal_done.result_json or {}).get("lot") if cal_done else None,
         "calibration_figures": None,
@@ -405,7 +530,13 @@ def _geometry_rows(design_json: dict[str, Any]) -> list[tuple[str, str]]:
 
 
 def _sweep_peaks(sweep: dict[str, Any]) -> list[dict[str, Any]]:
-    return [{"factor": f, "peak_speed_rpm": p, "peak_rms_m_s2": r, "at_edge": e}
-            for f, p, r, e in zip(sweep.get("factors", []), sweep.get("peak_speed_rpm", []),
-                                  sweep.get("peak_rms_m_s2", []), sweep.get("peak_at_edge", []),
-                                  strict=False)]
+    return [
+        {"factor": f, "peak_speed_rpm": p, "peak_rms_m_s2": r, "at_edge": e}
+        for f, p, r, e in zip(
+            sweep.get("factors", []),
+            sweep.get("peak_speed_rpm", []),
+            sweep.get("peak_rms_m_s2", []),
+            sweep.get("peak_at_edge", []),
+            strict=False,
+        )
+    ]

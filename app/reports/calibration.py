@@ -30,28 +30,42 @@ def start_calibration_job(session: Session, design_id: int, lot_code: str, *, ac
 
     get_design(session, design_id)
     lot = get_lot(session, lot_code)
-    n_speeds = session.scalar(
-        select(func.count(func.distinct(Recording.speed_rpm))).join(Bearing)
-        .where(Bearing.lot_id == lot.id)) or 0
+    n_speeds = (
+        session.scalar(
+            select(func.count(func.distinct(Recording.speed_rpm)))
+            .join(Bearing)
+            .where(Bearing.lot_id == lot.id)
+        )
+        or 0
+    )
     if n_speeds < 3:
         raise Invalid(
             f"lot: lot {lot_code!r} was measured at {n_speeds} speed(s); a calibration needs at "
             "least 3 speeds around the peak"
         )
-    return create_job(session, KIND, {"design_id": design_id, "lot": lot_code},
-                      actor=actor, lot_id=lot.id, design_id=design_id)
+    return create_job(
+        session,
+        KIND,
+        {"design_id": design_id, "lot": lot_code},
+        actor=actor,
+        lot_id=lot.id,
+        design_id=design_id,
+    )
 
 
 def calibration_targets(measurements: list[Any]) -> dict[str, dict[float, float]]:
     """``{group: {speed_rpm: median rms}}`` of the reference groups (or of all bearings)."""
     from engine.screening import group_medians, group_of
 
-    groups = sorted({group_of(m) for m in measurements if m.role == "reference"},
-                    key=lambda g: -float(g))
+    groups = sorted(
+        {group_of(m) for m in measurements if m.role == "reference"}, key=lambda g: -float(g)
+    )
     if not groups:
         return {"all bearings": group_medians(measurements)}
-    return {g: group_medians(measurements, lambda m, g=g: m.role == "reference" and group_of(m) == g)
-            for g in groups}
+    return {
+        g: group_medians(measurements, lambda m, g=g: m.role == "reference" and group_of(m) == g)
+        for g in groups
+    }
 
 
 def calibrate_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:

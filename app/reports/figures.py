@@ -70,8 +70,14 @@ MAX_DISPLAY_POINTS = 4000
 """A spectrum is reduced to at most this many points before it is drawn."""
 
 _FONT = "system-ui, -apple-system, 'Segoe UI', Roboto, sans-serif"
-_AXIS = {"gridcolor": "#e6e8ec", "zerolinecolor": "#d0d4da", "linecolor": "#c6cbd4",
-         "ticks": "outside", "tickcolor": "#c6cbd4", "automargin": True}
+_AXIS = {
+    "gridcolor": "#e6e8ec",
+    "zerolinecolor": "#d0d4da",
+    "linecolor": "#c6cbd4",
+    "ticks": "outside",
+    "tickcolor": "#c6cbd4",
+    "automargin": True,
+}
 
 
 def _merge(into: dict[str, Any], new: Mapping[str, Any]) -> None:
@@ -108,35 +114,73 @@ class _Fig:
     def update_yaxes(self, **kwargs: Any) -> None:
         _merge(self.layout, {"yaxis": kwargs})
 
-    def _line(self, axis: str, value: float, line: Mapping[str, Any], text: str | None,
-              position: str, font: Mapping[str, Any] | None) -> None:
+    def _line(
+        self,
+        axis: str,
+        value: float,
+        line: Mapping[str, Any],
+        text: str | None,
+        position: str,
+        font: Mapping[str, Any] | None,
+    ) -> None:
         other = "y" if axis == "x" else "x"
-        self.layout["shapes"].append({
-            "type": "line", "xref": "x" if axis == "x" else "paper",
-            "yref": "y" if axis == "y" else "paper",
-            f"{axis}0": value, f"{axis}1": value, f"{other}0": 0, f"{other}1": 1,
-            "line": dict(line)})
+        self.layout["shapes"].append(
+            {
+                "type": "line",
+                "xref": "x" if axis == "x" else "paper",
+                "yref": "y" if axis == "y" else "paper",
+                f"{axis}0": value,
+                f"{axis}1": value,
+                f"{other}0": 0,
+                f"{other}1": 1,
+                "line": dict(line),
+            }
+        )
         if text:
             vertical, side = (position.split() + ["right"])[:2]
-            annotation: dict[str, Any] = {"text": text, "showarrow": False, "font": dict(font or {})}
+            annotation: dict[str, Any] = {
+                "text": text,
+                "showarrow": False,
+                "font": dict(font or {}),
+            }
             if axis == "x":
-                annotation.update(x=value, xref="x", y=1.0 if vertical == "top" else 0.0,
-                                  yref="paper", yanchor="bottom" if vertical == "top" else "top",
-                                  xanchor="right" if side == "left" else "left")
+                annotation.update(
+                    x=value,
+                    xref="x",
+                    y=1.0 if vertical == "top" else 0.0,
+                    yref="paper",
+                    yanchor="bottom" if vertical == "top" else "top",
+                    xanchor="right" if side == "left" else "left",
+                )
             else:
-                annotation.update(y=value, yref="y", x=1.0 if side == "right" else 0.0,
-                                  xref="paper", xanchor="right" if side == "right" else "left",
-                                  yanchor="bottom" if vertical == "top" else "top")
+                annotation.update(
+                    y=value,
+                    yref="y",
+                    x=1.0 if side == "right" else 0.0,
+                    xref="paper",
+                    xanchor="right" if side == "right" else "left",
+                    yanchor="bottom" if vertical == "top" else "top",
+                )
             self.layout["annotations"].append(annotation)
 
-    def add_vline(self, x: float, line: Mapping[str, Any], annotation_text: str | None = None,
-                  annotation_position: str = "top right",
-                  annotation_font: Mapping[str, Any] | None = None) -> None:
+    def add_vline(
+        self,
+        x: float,
+        line: Mapping[str, Any],
+        annotation_text: str | None = None,
+        annotation_position: str = "top right",
+        annotation_font: Mapping[str, Any] | None = None,
+    ) -> None:
         self._line("x", x, line, annotation_text, annotation_position, annotation_font)
 
-    def add_hline(self, y: float, line: Mapping[str, Any], annotation_text: str | None = None,
-                  annotation_position: str = "top right",
-                  annotation_font: Mapping[str, Any] | None = None) -> None:
+    def add_hline(
+        self,
+        y: float,
+        line: Mapping[str, Any],
+        annotation_text: str | None = None,
+        annotation_position: str = "top right",
+        annotation_font: Mapping[str, Any] | None = None,
+    ) -> None:
         self._line("y", y, line, annotation_text, annotation_position, annotation_font)
 
     def build(self) -> go.Figure:
@@ -194,13 +238,17 @@ def figure_div(fig: go.Figure, div_id: str, *, height_px: int = 420, title: bool
         div_id=div_id,
         default_height=f"{height_px}px",
         default_width="100%",
-        config={"responsive": True, "displaylogo": False,
-                "modeBarButtonsToRemove": ["lasso2d", "select2d"]},
+        config={
+            "responsive": True,
+            "displaylogo": False,
+            "modeBarButtonsToRemove": ["lasso2d", "select2d"],
+        },
     )
 
 
-def group_colour(index: int, group: str | None = None,
-                 colours: Mapping[str, str] | None = None) -> str:
+def group_colour(
+    index: int, group: str | None = None, colours: Mapping[str, str] | None = None
+) -> str:
     """The colour of a group: from ``colours`` when it names the group, else the index-th."""
     if colours and group in colours:
         return colours[group]
@@ -220,7 +268,9 @@ def _finite(value: Any) -> float | None:
 # --- simulation --------------------------------------------------------------
 
 
-def sweep_figure(sweep: dict[str, Any], title: str = "Simulated rms against shaft speed") -> go.Figure:
+def sweep_figure(
+    sweep: dict[str, Any], title: str = "Simulated rms against shaft speed"
+) -> go.Figure:
     """rms against speed per stiffness factor, peaks marked, the paper's peaks for reference.
 
     Parameters
@@ -231,20 +281,46 @@ def sweep_figure(sweep: dict[str, Any], title: str = "Simulated rms against shaf
     fig = _figure()
     speeds = sweep["speeds_rpm"]
     for i, (factor, rms, peak, peak_rms) in enumerate(
-        zip(sweep["factors"], sweep["rms_m_s2"], sweep["peak_speed_rpm"], sweep["peak_rms_m_s2"], strict=True)
+        zip(
+            sweep["factors"],
+            sweep["rms_m_s2"],
+            sweep["peak_speed_rpm"],
+            sweep["peak_rms_m_s2"],
+            strict=True,
+        )
     ):
         colour = FACTOR_COLOURS[i % len(FACTOR_COLOURS)]
         label = f"k_b x {factor:g}"
-        fig.add_trace(_scatter(x=speeds, y=rms, mode="lines+markers", name=label,
-                                 line={"color": colour}, marker={"size": 4}))
-        fig.add_trace(_scatter(x=[peak], y=[peak_rms], mode="markers+text", name=f"peak {label}",
-                                 marker={"color": colour, "size": 12, "symbol": "star"},
-                                 text=[f"{peak:.0f} rpm"], textposition="top center",
-                                 showlegend=False))
+        fig.add_trace(
+            _scatter(
+                x=speeds,
+                y=rms,
+                mode="lines+markers",
+                name=label,
+                line={"color": colour},
+                marker={"size": 4},
+            )
+        )
+        fig.add_trace(
+            _scatter(
+                x=[peak],
+                y=[peak_rms],
+                mode="markers+text",
+                name=f"peak {label}",
+                marker={"color": colour, "size": 12, "symbol": "star"},
+                text=[f"{peak:.0f} rpm"],
+                textposition="top center",
+                showlegend=False,
+            )
+        )
     for (label, rpm), side in zip(PAPER_PEAKS_RPM.items(), ("top left", "top right"), strict=False):
-        fig.add_vline(x=rpm, line={"dash": "dot", "color": "#777"},
-                      annotation_text=f"{label}: {rpm:.0f}", annotation_position=side,
-                      annotation_font={"size": 10, "color": "#5b6375"})
+        fig.add_vline(
+            x=rpm,
+            line={"dash": "dot", "color": "#777"},
+            annotation_text=f"{label}: {rpm:.0f}",
+            annotation_position=side,
+            annotation_font={"size": 10, "color": "#5b6375"},
+        )
     _layout(fig, title, "shaft speed [rpm]", "rms acceleration [m/s²]")
     fig.update_layout(margin={"t": 60})
     return fig.build()
@@ -302,30 +378,42 @@ def rms_box_figure(
     for i, (group, entries) in enumerate(groups.items()):
         entries = sorted(entries, key=lambda e: float(e["speed_rpm"]))
         colour = group_colour(i, group, colours)
-        fig.add_trace(_box(
-            name=group,
-            x=[_speed_label(e["speed_rpm"], marks) for e in entries],
-            q1=[e["q1"] for e in entries],
-            median=[e["median"] for e in entries],
-            q3=[e["q3"] for e in entries],
-            lowerfence=[e["lowerfence"] for e in entries],
-            upperfence=[e["upperfence"] for e in entries],
-            marker={"color": colour},
-            line={"color": colour, "width": 1.5},
-            fillcolor=_tint(colour),
-            text=[f"n = {e.get('n', '?')}" for e in entries],
-            hoverinfo="y+name+text",
-            offsetgroup=group,
-        ))
-    _layout(fig, title, "shaft speed set point [rpm]", "rms acceleration [m/s²]",
-            boxmode="group", boxgap=0.25, boxgroupgap=0.1)
-    fig.update_xaxes(type="category", categoryorder="array",
-                     categoryarray=[_speed_label(s, marks) for s in speeds])
+        fig.add_trace(
+            _box(
+                name=group,
+                x=[_speed_label(e["speed_rpm"], marks) for e in entries],
+                q1=[e["q1"] for e in entries],
+                median=[e["median"] for e in entries],
+                q3=[e["q3"] for e in entries],
+                lowerfence=[e["lowerfence"] for e in entries],
+                upperfence=[e["upperfence"] for e in entries],
+                marker={"color": colour},
+                line={"color": colour, "width": 1.5},
+                fillcolor=_tint(colour),
+                text=[f"n = {e.get('n', '?')}" for e in entries],
+                hoverinfo="y+name+text",
+                offsetgroup=group,
+            )
+        )
+    _layout(
+        fig,
+        title,
+        "shaft speed set point [rpm]",
+        "rms acceleration [m/s²]",
+        boxmode="group",
+        boxgap=0.25,
+        boxgroupgap=0.1,
+    )
+    fig.update_xaxes(
+        type="category",
+        categoryorder="array",
+        categoryarray=[_speed_label(s, marks) for s in speeds],
+    )
     return fig.build()
 
 
 def _tint(hex_colour: str, alpha: float = 0.25) -> str:
-    r, g, b = (int(hex_colour[i:i + 2], 16) for i in (1, 3, 5))
+    r, g, b = (int(hex_colour[i : i + 2], 16) for i in (1, 3, 5))
     return f"rgba({r},{g},{b},{alpha})"
 
 
@@ -356,34 +444,55 @@ def speed_shift_figure(
     fig = _figure()
     for i, (group, series) in enumerate(medians.items()):
         colour = group_colour(i, group, colours)
-        fig.add_trace(_scatter(
-            x=series["speeds_rpm"], y=series["median_rms_m_s2"], mode="lines+markers",
-            name=group, line={"color": colour, "width": 2}, marker={"size": 6},
-        ))
+        fig.add_trace(
+            _scatter(
+                x=series["speeds_rpm"],
+                y=series["median_rms_m_s2"],
+                mode="lines+markers",
+                name=group,
+                line={"color": colour, "width": 2},
+                marker={"size": 6},
+            )
+        )
         peak = _finite(series.get("peak_speed_rpm"))
         peak_rms = _finite(series.get("peak_rms_m_s2"))
         if peak is not None and peak_rms is not None:
             labelled = label_peaks is None or group in label_peaks
-            fig.add_trace(_scatter(
-                x=[peak], y=[peak_rms], mode="markers+text" if labelled else "markers",
-                name=f"peak of {group}",
-                marker={"color": colour, "size": 13, "symbol": "star",
-                        "line": {"color": "#ffffff", "width": 1}},
-                text=[f"{peak:.0f} rpm"], textposition="top center",
-                textfont={"color": colour}, showlegend=False,
-                hovertemplate=f"peak of {group}: %{{x:.0f}} rpm<extra></extra>",
-            ))
+            fig.add_trace(
+                _scatter(
+                    x=[peak],
+                    y=[peak_rms],
+                    mode="markers+text" if labelled else "markers",
+                    name=f"peak of {group}",
+                    marker={
+                        "color": colour,
+                        "size": 13,
+                        "symbol": "star",
+                        "line": {"color": "#ffffff", "width": 1},
+                    },
+                    text=[f"{peak:.0f} rpm"],
+                    textposition="top center",
+                    textfont={"color": colour},
+                    showlegend=False,
+                    hovertemplate=f"peak of {group}: %{{x:.0f}} rpm<extra></extra>",
+                )
+            )
     _layout(fig, title, "shaft speed [rpm]", "median rms acceleration [m/s²]")
     if criterion:
-        for key, name, colour in (("reference_speed_rpm", "s_ref", "#1f5fbf"),
-                                  ("fault_speed_rpm", "s_fault", "#c62828")):
+        for key, name, colour in (
+            ("reference_speed_rpm", "s_ref", "#1f5fbf"),
+            ("fault_speed_rpm", "s_fault", "#c62828"),
+        ):
             value = _finite(criterion.get(key))
             if value is None:
                 continue
-            fig.add_vline(x=value, line={"dash": "dash", "color": colour, "width": 1.5},
-                          annotation_text=f"{name} = {value:.0f} rpm",
-                          annotation_position="top left" if name == "s_ref" else "top right",
-                          annotation_font={"color": colour, "size": 11})
+            fig.add_vline(
+                x=value,
+                line={"dash": "dash", "color": colour, "width": 1.5},
+                annotation_text=f"{name} = {value:.0f} rpm",
+                annotation_position="top left" if name == "s_ref" else "top right",
+                annotation_font={"color": colour, "size": 11},
+            )
     fig.update_layout(margin={"t": 70})
     return fig.build()
 
@@ -409,25 +518,38 @@ def fault_feature_figure(
     indexed = [(i + 1, b) for i, b in enumerate(bearings)]
     for verdict, colour in VERDICT_COLOURS.items():
         for reference in (False, True):
-            points = [(i, b) for i, b in indexed
-                      if b.get("verdict") == verdict and _finite(b.get("ratio")) is not None
-                      and (b.get("role") == "reference") == reference]
+            points = [
+                (i, b)
+                for i, b in indexed
+                if b.get("verdict") == verdict
+                and _finite(b.get("ratio")) is not None
+                and (b.get("role") == "reference") == reference
+            ]
             if not points:
                 continue
-            fig.add_trace(_scatter(
-                x=[i for i, _ in points],
-                y=[float(b["ratio"]) for _, b in points],
-                mode="markers",
-                name=f"{verdict}{', reference' if reference else ''} ({len(points)})",
-                legendgroup=verdict,
-                marker={"color": colour, "size": 8 if len(points) < 300 else 5,
+            fig.add_trace(
+                _scatter(
+                    x=[i for i, _ in points],
+                    y=[float(b["ratio"]) for _, b in points],
+                    mode="markers",
+                    name=f"{verdict}{', reference' if reference else ''} ({len(points)})",
+                    legendgroup=verdict,
+                    marker={
+                        "color": colour,
+                        "size": 8 if len(points) < 300 else 5,
                         "symbol": "diamond" if reference else "circle",
-                        "line": {"color": "#ffffff", "width": 0.5}},
-                text=[_bearing_hover(b) for _, b in points],
-                hovertemplate="%{text}<br>R = %{y:.3f}<extra></extra>",
-            ))
-    fig.add_hline(y=threshold, line={"dash": "dash", "color": "#1d2330", "width": 1.2},
-                  annotation_text=f"threshold {threshold:g}", annotation_position="top right")
+                        "line": {"color": "#ffffff", "width": 0.5},
+                    },
+                    text=[_bearing_hover(b) for _, b in points],
+                    hovertemplate="%{text}<br>R = %{y:.3f}<extra></extra>",
+                )
+            )
+    fig.add_hline(
+        y=threshold,
+        line={"dash": "dash", "color": "#1d2330", "width": 1.2},
+        annotation_text=f"threshold {threshold:g}",
+        annotation_position="top right",
+    )
     _layout(fig, title, "bearing (in lot order; ◆ reference, ● to screen)", "R")
     return fig.build()
 
@@ -440,7 +562,9 @@ def _bearing_hover(b: Mapping[str, Any]) -> str:
     return text
 
 
-def roc_figure(roc: Mapping[str, Any], *, title: str = "ROC of R on the reference bearings") -> go.Figure:
+def roc_figure(
+    roc: Mapping[str, Any], *, title: str = "ROC of R on the reference bearings"
+) -> go.Figure:
     """The ROC curve of R separating nominal from under-lubricated references.
 
     Parameters
@@ -455,22 +579,46 @@ def roc_figure(roc: Mapping[str, Any], *, title: str = "ROC of R on the referenc
     tpr = list(roc.get("true_positive_rate", roc.get("tpr", [])))
     thresholds = roc.get("thresholds")
     fig = _figure()
-    fig.add_trace(_scatter(x=[0, 1], y=[0, 1], mode="lines", name="chance",
-                             line={"dash": "dot", "color": "#b0b5bd"}, hoverinfo="skip"))
+    fig.add_trace(
+        _scatter(
+            x=[0, 1],
+            y=[0, 1],
+            mode="lines",
+            name="chance",
+            line={"dash": "dot", "color": "#b0b5bd"},
+            hoverinfo="skip",
+        )
+    )
     auc = _finite(roc.get("auc"))
-    fig.add_trace(_scatter(
-        x=fpr, y=tpr, mode="lines+markers", name="R" + (f" (AUC {auc:.3f})" if auc is not None else ""),
-        line={"color": "#1f5fbf", "shape": "hv"}, marker={"size": 5},
-        text=[f"threshold {t:.3f}" for t in thresholds] if thresholds else None,
-    ))
+    fig.add_trace(
+        _scatter(
+            x=fpr,
+            y=tpr,
+            mode="lines+markers",
+            name="R" + (f" (AUC {auc:.3f})" if auc is not None else ""),
+            line={"color": "#1f5fbf", "shape": "hv"},
+            marker={"size": 5},
+            text=[f"threshold {t:.3f}" for t in thresholds] if thresholds else None,
+        )
+    )
     best = _finite(roc.get("best_threshold"))
-    bx, by = _finite(roc.get("best_false_positive_rate")), _finite(roc.get("best_true_positive_rate"))
+    bx, by = (
+        _finite(roc.get("best_false_positive_rate")),
+        _finite(roc.get("best_true_positive_rate")),
+    )
     if best is not None and bx is not None and by is not None:
-        fig.add_trace(_scatter(x=[bx], y=[by], mode="markers+text", name="best (Youden's J)",
-                                 marker={"color": "#c62828", "size": 12, "symbol": "star"},
-                                 text=[f"R > {best:.3f}"], textposition="bottom right"))
-    _layout(fig, title, "false positive rate (nominal bearings failed)",
-            "true positive rate")
+        fig.add_trace(
+            _scatter(
+                x=[bx],
+                y=[by],
+                mode="markers+text",
+                name="best (Youden's J)",
+                marker={"color": "#c62828", "size": 12, "symbol": "star"},
+                text=[f"R > {best:.3f}"],
+                textposition="bottom right",
+            )
+        )
+    _layout(fig, title, "false positive rate (nominal bearings failed)", "true positive rate")
     fig.update_xaxes(range=[-0.02, 1.02])
     fig.update_yaxes(range=[-0.02, 1.05])
     return fig.build()
@@ -499,24 +647,44 @@ def bearing_rms_figure(
         by_speed.setdefault(float(r["speed_rpm"]), []).append(float(r["rms_m_s2"]))
     speeds = sorted(by_speed)
     fig = _figure()
-    fig.add_trace(_scatter(
-        x=[float(r["speed_rpm"]) for r in recordings], y=[float(r["rms_m_s2"]) for r in recordings],
-        mode="markers", name="each recording", marker={"color": "#8a8f98", "size": 7, "opacity": 0.8},
-        text=[f"repeat {r.get('repeat')}" if r.get("repeat") is not None else "" for r in recordings],
-        hovertemplate="%{x:.0f} rpm: %{y:.4g} m/s² %{text}<extra></extra>",
-    ))
-    fig.add_trace(_scatter(
-        x=speeds, y=[float(np.median(by_speed[s])) for s in speeds], mode="lines+markers",
-        name="median of repeats", line={"color": "#1f5fbf", "width": 2}, marker={"size": 6},
-    ))
+    fig.add_trace(
+        _scatter(
+            x=[float(r["speed_rpm"]) for r in recordings],
+            y=[float(r["rms_m_s2"]) for r in recordings],
+            mode="markers",
+            name="each recording",
+            marker={"color": "#8a8f98", "size": 7, "opacity": 0.8},
+            text=[
+                f"repeat {r.get('repeat')}" if r.get("repeat") is not None else ""
+                for r in recordings
+            ],
+            hovertemplate="%{x:.0f} rpm: %{y:.4g} m/s² %{text}<extra></extra>",
+        )
+    )
+    fig.add_trace(
+        _scatter(
+            x=speeds,
+            y=[float(np.median(by_speed[s])) for s in speeds],
+            mode="lines+markers",
+            name="median of repeats",
+            line={"color": "#1f5fbf", "width": 2},
+            marker={"size": 6},
+        )
+    )
     _layout(fig, title, "shaft speed set point [rpm]", "rms acceleration [m/s²]")
     if criterion:
-        for key, name, colour in (("reference_speed_rpm", "s_ref", "#1f5fbf"),
-                                  ("fault_speed_rpm", "s_fault", "#c62828")):
+        for key, name, colour in (
+            ("reference_speed_rpm", "s_ref", "#1f5fbf"),
+            ("fault_speed_rpm", "s_fault", "#c62828"),
+        ):
             value = _finite(criterion.get(key))
             if value is not None:
-                fig.add_vline(x=value, line={"dash": "dash", "color": colour, "width": 1.2},
-                              annotation_text=name, annotation_font={"color": colour})
+                fig.add_vline(
+                    x=value,
+                    line={"dash": "dash", "color": colour, "width": 1.2},
+                    annotation_text=name,
+                    annotation_font={"color": colour},
+                )
     return fig.build()
 
 
@@ -570,9 +738,17 @@ def spectrum_figure(
         each is drawn at 1x and up to ``harmonics`` x.
     """
     fig = _figure()
-    fig.add_trace(_scatter(x=list(freq_hz), y=list(amplitude), mode="lines", name="spectrum",
-                             line={"color": "#1d2330", "width": 1}, showlegend=False,
-                             hovertemplate="%{x:.1f} Hz: %{y:.3g}<extra></extra>"))
+    fig.add_trace(
+        _scatter(
+            x=list(freq_hz),
+            y=list(amplitude),
+            mode="lines",
+            name="spectrum",
+            line={"color": "#1d2330", "width": 1},
+            showlegend=False,
+            hovertemplate="%{x:.1f} Hz: %{y:.3g}<extra></extra>",
+        )
+    )
     top = max((float(v) for v in amplitude), default=1.0)
     span = x_max_hz if x_max_hz is not None else (float(freq_hz[-1]) if len(freq_hz) else 1.0)
     for name, f0 in (lines_hz or {}).items():
@@ -589,10 +765,16 @@ def spectrum_figure(
             ys += [0.0, top * 1.05, None]
         if not xs:
             continue
-        fig.add_trace(_scatter(
-            x=xs, y=ys, mode="lines", name=f"{name.upper()} {f0v:.1f} Hz",
-            line={"color": colour, "dash": "dash", "width": 1.2}, hoverinfo="name",
-        ))
+        fig.add_trace(
+            _scatter(
+                x=xs,
+                y=ys,
+                mode="lines",
+                name=f"{name.upper()} {f0v:.1f} Hz",
+                line={"color": colour, "dash": "dash", "width": 1.2},
+                hoverinfo="name",
+            )
+        )
     _layout(fig, title, "frequency [Hz]", y_title)
     if x_max_hz is not None:
         fig.update_xaxes(range=[0, x_max_hz])
@@ -631,8 +813,16 @@ def calibration_factor_figure(
     fig = _figure()
     for i, (group, data) in enumerate(_calibration_groups(calibration)):
         speeds = data.get("speeds_rpm", calibration.get("speeds_rpm"))
-        fig.add_trace(_scatter(x=speeds, y=data["factor"], mode="lines+markers", name=_group_name(group),
-                                 line={"color": group_colour(i)}, marker={"size": 7}))
+        fig.add_trace(
+            _scatter(
+                x=speeds,
+                y=data["factor"],
+                mode="lines+markers",
+                name=_group_name(group),
+                line={"color": group_colour(i)},
+                marker={"size": 7},
+            )
+        )
     _layout(fig, title, "shaft speed [rpm]", "stiffness factor k_b / k_b,Hertz")
     return fig.build()
 
@@ -653,7 +843,9 @@ def calibration_ratio_figure(
     if not groups:
         return _layout(fig, title, "shaft speed [rpm]", "factor / nominal factor").build()
     names = [g for g, _ in groups]
-    nominal = nominal_group if nominal_group in names else str(calibration.get("nominal_group", names[0]))
+    nominal = (
+        nominal_group if nominal_group in names else str(calibration.get("nominal_group", names[0]))
+    )
     base = dict(groups).get(nominal, groups[0][1])
     for i, (group, data) in enumerate(groups):
         if group == nominal:
@@ -661,11 +853,24 @@ def calibration_ratio_figure(
         speeds = data.get("speeds_rpm", calibration.get("speeds_rpm"))
         ratio = data.get("ratio_to_nominal")
         if ratio is None:
-            ratio = [(_finite(a) or math.nan) / (_finite(b) or math.nan)
-                     for a, b in zip(data["factor"], base["factor"], strict=False)]
-        fig.add_trace(_scatter(x=speeds, y=ratio, mode="lines+markers", name=f"{_group_name(group)} / {_group_name(nominal)}",
-                                 line={"color": group_colour(i)}, marker={"size": 7}))
-    fig.add_hline(y=1.5, line={"dash": "dot", "color": "#8a8f98"},
-                  annotation_text="1.5 (the model's under-lubrication factor)")
+            ratio = [
+                (_finite(a) or math.nan) / (_finite(b) or math.nan)
+                for a, b in zip(data["factor"], base["factor"], strict=False)
+            ]
+        fig.add_trace(
+            _scatter(
+                x=speeds,
+                y=ratio,
+                mode="lines+markers",
+                name=f"{_group_name(group)} / {_group_name(nominal)}",
+                line={"color": group_colour(i)},
+                marker={"size": 7},
+            )
+        )
+    fig.add_hline(
+        y=1.5,
+        line={"dash": "dot", "color": "#8a8f98"},
+        annotation_text="1.5 (the model's under-lubrication factor)",
+    )
     _layout(fig, title, "shaft speed [rpm]", "factor / nominal factor")
     return fig.build()

@@ -17,8 +17,10 @@ from app.reports import service as reports
 
 router = APIRouter(prefix="/api/v1", tags=["reports"])
 
-ERRORS = {404: {"description": "no such lot or design"},
-          409: {"description": "the lot has not been screened yet"}}
+ERRORS = {
+    404: {"description": "no such lot or design"},
+    409: {"description": "the lot has not been screened yet"},
+}
 
 
 @router.get("/lots/{code}/report", response_class=HTMLResponse, responses=ERRORS)
@@ -26,16 +28,23 @@ def lot_report(code: str, session: SessionDep, principal: Reader) -> HTMLRespons
     """The lot report: one self-contained HTML file (plotly.js inlined) that opens offline
     and prints on A4."""
     html = reports.lot_report_html(session, code)
-    return HTMLResponse(html, headers={
-        "Content-Disposition": f'attachment; filename="{reports.report_filename(code)}"'})
+    return HTMLResponse(
+        html,
+        headers={"Content-Disposition": f'attachment; filename="{reports.report_filename(code)}"'},
+    )
 
 
 @router.get("/lots/{code}/report.csv", response_class=PlainTextResponse, responses=ERRORS)
 def lot_report_csv(code: str, session: SessionDep, principal: Reader) -> PlainTextResponse:
     """The results beside the report: one row per bearing (R, u_R, verdict, rms per speed)."""
     result, _facts = reports.lot_report_data(session, code)
-    return PlainTextResponse(reports.build_results_csv(result), media_type="text/csv", headers={
-        "Content-Disposition": f'attachment; filename="{reports.report_filename(code, "csv")}"'})
+    return PlainTextResponse(
+        reports.build_results_csv(result),
+        media_type="text/csv",
+        headers={
+            "Content-Disposition": f'attachment; filename="{reports.report_filename(code, "csv")}"'
+        },
+    )
 
 
 class CalibrationIn(BaseModel):
@@ -50,10 +59,12 @@ def _start(session: Session, design_id: int, lot: str, actor: str) -> JobOut:
     return JobOut.of(job)
 
 
-@router.post("/designs/{design_id}/calibrate", status_code=202, response_model=JobOut,
-             responses=ERRORS)
-def calibrate(design_id: int, body: CalibrationIn, request: Request, session: SessionDep,
-              principal: QAWriter) -> JobOut:
+@router.post(
+    "/designs/{design_id}/calibrate", status_code=202, response_model=JobOut, responses=ERRORS
+)
+def calibrate(
+    design_id: int, body: CalibrationIn, request: Request, session: SessionDep, principal: QAWriter
+) -> JobOut:
     """Calibrate the design's contact stiffness per speed and reference group on a lot
     (a job; the paper's Figs. 8-9 on the design page)."""
     out = _start(session, design_id, body.lot, principal.actor)

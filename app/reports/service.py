@@ -176,12 +176,14 @@ def _pools(result: Mapping[str, Any]) -> dict[str, dict[float, list[float]]]:
             value = _num(rms)
             if value is not None:
                 pools.setdefault(group, {}).setdefault(float(key), []).append(value)
-    return {g: {s: pools[g][s] for s in sorted(pools[g])}
-            for g in sorted(pools, key=_group_sort_key)}
+    return {
+        g: {s: pools[g][s] for s in sorted(pools[g])} for g in sorted(pools, key=_group_sort_key)
+    }
 
 
-def lot_box_stats(result: Mapping[str, Any],
-                  pools: dict[str, dict[float, list[float]]] | None = None) -> list[dict[str, Any]]:
+def lot_box_stats(
+    result: Mapping[str, Any], pools: dict[str, dict[float, list[float]]] | None = None
+) -> list[dict[str, Any]]:
     """Box statistics per group and speed (the entries :func:`figures.rms_box_figure` draws)."""
     from engine.screening import box_stats
 
@@ -189,15 +191,24 @@ def lot_box_stats(result: Mapping[str, Any],
     for group, by_speed in (pools if pools is not None else _pools(result)).items():
         for speed, values in by_speed.items():
             s = box_stats(values)
-            out.append({"group": group, "speed_rpm": speed, "n": s.n, "q1": s.q1,
-                        "median": s.median, "q3": s.q3,
-                        "lowerfence": s.whisker_low, "upperfence": s.whisker_high})
+            out.append(
+                {
+                    "group": group,
+                    "speed_rpm": speed,
+                    "n": s.n,
+                    "q1": s.q1,
+                    "median": s.median,
+                    "q3": s.q3,
+                    "lowerfence": s.whisker_low,
+                    "upperfence": s.whisker_high,
+                }
+            )
     return out
 
 
-def lot_group_medians(result: Mapping[str, Any],
-                      pools: dict[str, dict[float, list[float]]] | None = None
-                      ) -> dict[str, dict[str, Any]]:
+def lot_group_medians(
+    result: Mapping[str, Any], pools: dict[str, dict[float, list[float]]] | None = None
+) -> dict[str, dict[str, Any]]:
     """Median rms per speed of each group, and its peak refined by a parabola (MODEL.md s. 6)."""
     import numpy as np
 
@@ -225,8 +236,11 @@ def lot_figures(result: Mapping[str, Any]) -> dict[str, go.Figure]:
     out = {
         "box": figures.rms_box_figure(lot_box_stats(result, pools), criterion, colours=colours),
         "shift": figures.speed_shift_figure(
-            medians, criterion, colours=colours,
-            label_peaks=[g for g in medians if g.startswith("reference")] or None),
+            medians,
+            criterion,
+            colours=colours,
+            label_peaks=[g for g in medians if g.startswith("reference")] or None,
+        ),
         "feature": figures.fault_feature_figure(result.get("bearings", []), threshold),
     }
     roc = (result.get("summary") or {}).get("roc")
@@ -263,31 +277,45 @@ def bearing_rows(result: Mapping[str, Any]) -> list[dict[str, Any]]:
     for b in result.get("bearings", []):
         rms = b.get("rms_by_speed_rpm") or {}
         repeats = b.get("repeats_by_speed_rpm") or {}
-        rows.append({
-            "serial": b.get("serial"),
-            "role": b.get("role"),
-            "grease_fraction": _num(b.get("grease_fraction")),
-            "ratio": _num(b.get("ratio")),
-            "ratio_uncertainty": _num(b.get("ratio_uncertainty")),
-            "verdict": b.get("verdict") or "incomplete",
-            "rms_ref": _num(rms.get(ref_key)) if ref_key else None,
-            "rms_fault": _num(rms.get(fault_key)) if fault_key else None,
-            "recordings": int(sum(int(n) for n in repeats.values())) if repeats else len(rms),
-            "speeds": len(rms),
-            "note": b.get("note"),
-        })
+        rows.append(
+            {
+                "serial": b.get("serial"),
+                "role": b.get("role"),
+                "grease_fraction": _num(b.get("grease_fraction")),
+                "ratio": _num(b.get("ratio")),
+                "ratio_uncertainty": _num(b.get("ratio_uncertainty")),
+                "verdict": b.get("verdict") or "incomplete",
+                "rms_ref": _num(rms.get(ref_key)) if ref_key else None,
+                "rms_fault": _num(rms.get(fault_key)) if fault_key else None,
+                "recordings": int(sum(int(n) for n in repeats.values())) if repeats else len(rms),
+                "speeds": len(rms),
+                "note": b.get("note"),
+            }
+        )
     return rows
 
 
 def build_results_csv(result: Mapping[str, Any]) -> str:
     """The CSV beside the report: one row per bearing, then the rms at every speed."""
-    speeds = sorted({float(k) for b in result.get("bearings", [])
-                     for k in (b.get("rms_by_speed_rpm") or {})})
+    speeds = sorted(
+        {float(k) for b in result.get("bearings", []) for k in (b.get("rms_by_speed_rpm") or {})}
+    )
     keys = [speed_key(s) for s in speeds]
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
-    writer.writerow(["serial", "role", "grease_fraction", "ratio", "ratio_uncertainty", "verdict",
-                     "recordings", "note", *[f"rms_m_s2_at_{k}_rpm" for k in keys]])
+    writer.writerow(
+        [
+            "serial",
+            "role",
+            "grease_fraction",
+            "ratio",
+            "ratio_uncertainty",
+            "verdict",
+            "recordings",
+            "note",
+            *[f"rms_m_s2_at_{k}_rpm" for k in keys],
+        ]
+    )
 
     def cell(v: Any) -> str:
         n = _num(v) if not isinstance(v, str) else None
@@ -299,10 +327,19 @@ def build_results_csv(result: Mapping[str, Any]) -> str:
 
     for b, row in zip(result.get("bearings", []), bearing_rows(result), strict=True):
         rms = b.get("rms_by_speed_rpm") or {}
-        writer.writerow([cell(row["serial"]), cell(row["role"]), cell(row["grease_fraction"]),
-                         cell(row["ratio"]), cell(row["ratio_uncertainty"]), cell(row["verdict"]),
-                         row["recordings"], cell(row["note"]),
-                         *[cell(_num(rms.get(k))) for k in keys]])
+        writer.writerow(
+            [
+                cell(row["serial"]),
+                cell(row["role"]),
+                cell(row["grease_fraction"]),
+                cell(row["ratio"]),
+                cell(row["ratio_uncertainty"]),
+                cell(row["verdict"]),
+                row["recordings"],
+                cell(row["note"]),
+                *[cell(_num(rms.get(k))) for k in keys],
+            ]
+        )
     return out.getvalue()
 
 
@@ -343,8 +380,12 @@ class LotReportData:
 
 @lru_cache(maxsize=1)
 def _environment() -> Environment:
-    env = Environment(loader=FileSystemLoader(str(_TEMPLATES)),
-                      autoescape=select_autoescape(["html"]), trim_blocks=True, lstrip_blocks=True)
+    env = Environment(
+        loader=FileSystemLoader(str(_TEMPLATES)),
+        autoescape=select_autoescape(["html"]),
+        trim_blocks=True,
+        lstrip_blocks=True,
+    )
     env.filters["num"] = format_number
     env.filters["when"] = format_time
     return env
@@ -379,14 +420,19 @@ def criterion_facts(criterion: Mapping[str, Any]) -> list[tuple[str, str]]:
     facts: list[tuple[str, str]] = []
     source = criterion.get("source") or "manual"
     facts.append(("Where it came from", SOURCE_WORDS.get(source, str(source))))
-    for key, label in (("reference_peak_rpm", "Refined nominal peak"),
-                       ("fault_peak_rpm", "Refined under-lubricated peak")):
+    for key, label in (
+        ("reference_peak_rpm", "Refined nominal peak"),
+        ("fault_peak_rpm", "Refined under-lubricated peak"),
+    ):
         v = _num(criterion.get(key))
         if v is not None:
             facts.append((label, f"{v:.0f} rpm"))
     details = criterion.get("details") or {}
     if source == "references":
-        n_nom, n_under = details.get("nominal_references"), details.get("under_lubricated_references")
+        n_nom, n_under = (
+            details.get("nominal_references"),
+            details.get("under_lubricated_references"),
+        )
         if n_nom is not None and n_under is not None:
             facts.append(("Reference recordings", f"{n_nom} nominal, {n_under} under-lubricated"))
     if source == "model":
@@ -398,8 +444,10 @@ def criterion_facts(criterion: Mapping[str, Any]) -> list[tuple[str, str]]:
         u = _num(details.get("under_lubrication_factor"))
         if u is not None:
             facts.append(("Under-lubrication factor", f"{u:g} × k_b"))
-        for key, label in (("model_nominal_peak_rpm", "Model: nominal peak"),
-                           ("model_fault_peak_rpm", "Model: under-lubricated peak")):
+        for key, label in (
+            ("model_nominal_peak_rpm", "Model: nominal peak"),
+            ("model_fault_peak_rpm", "Model: under-lubricated peak"),
+        ):
             v = _num(details.get(key))
             if v is not None:
                 facts.append((label, f"{v:.0f} rpm"))
@@ -427,8 +475,10 @@ def build_lot_report_html(
     summary = result.get("summary") or {}
     criterion = result.get("criterion") or {}
     figs = lot_figures(result)
-    fig_html = {name: Markup(figures.figure_div(fig, f"report-{name}", height_px=380))
-                for name, fig in figs.items()}
+    fig_html = {
+        name: Markup(figures.figure_div(fig, f"report-{name}", height_px=380))
+        for name, fig in figs.items()
+    }
     counts = summary.get("counts") or {}
     template = _environment().get_template("report.html")
     return template.render(
@@ -468,24 +518,43 @@ def lot_facts(session: Any, lot: Any) -> LotReportData:
 
     design = session.get(Design, lot.design_id) if lot.design_id is not None else None
     set_entry = session.scalar(
-        select(AuditEntry).where(AuditEntry.action == "criterion.set",
-                                 AuditEntry.target == f"lot:{lot.code}")
-        .order_by(AuditEntry.id.desc()).limit(1))
+        select(AuditEntry)
+        .where(AuditEntry.action == "criterion.set", AuditEntry.target == f"lot:{lot.code}")
+        .order_by(AuditEntry.id.desc())
+        .limit(1)
+    )
     screening = session.execute(
-        select(Screening.created_by, Screening.created_at).where(Screening.lot_id == lot.id)
-        .order_by(Screening.id.desc()).limit(1)).first()
+        select(Screening.created_by, Screening.created_at)
+        .where(Screening.lot_id == lot.id)
+        .order_by(Screening.id.desc())
+        .limit(1)
+    ).first()
     when = func.coalesce(Recording.measured_at, Recording.created_at)
     rows = session.execute(
-        select(Recording.created_by, Recording.rig, Recording.operator,
-               func.count(Recording.id), func.count(func.distinct(Recording.bearing_id)),
-               func.min(when), func.max(when))
+        select(
+            Recording.created_by,
+            Recording.rig,
+            Recording.operator,
+            func.count(Recording.id),
+            func.count(func.distinct(Recording.bearing_id)),
+            func.min(when),
+            func.max(when),
+        )
         .join(Bearing, Recording.bearing_id == Bearing.id)
         .where(Bearing.lot_id == lot.id)
         .group_by(Recording.created_by, Recording.rig, Recording.operator)
-        .order_by(func.min(when)))
+        .order_by(func.min(when))
+    )
     measurements = [
-        {"who": who, "rig": rig, "operator": operator, "recordings": n, "bearings": nb,
-         "first": _iso(first), "last": _iso(last)}
+        {
+            "who": who,
+            "rig": rig,
+            "operator": operator,
+            "recordings": n,
+            "bearings": nb,
+            "first": _iso(first),
+            "last": _iso(last),
+        }
         for who, rig, operator, n, nb, first, last in rows
     ]
     return LotReportData(

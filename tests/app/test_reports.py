@@ -21,33 +21,64 @@ def _result(serials_by_verdict: dict[str, int], speeds=(3700.0, 3800.0, 3900.0))
     for verdict, n in serials_by_verdict.items():
         for i in range(n):
             rms = {f"{s:.0f}": float(rng.uniform(1e-3, 1e-2)) for s in speeds}
-            bearings.append({"serial": f"{verdict[:1].upper()}{i}", "role": "unknown",
-                             "grease_fraction": None, "ratio": 1.2 if verdict == "pass" else 0.8,
-                             "ratio_uncertainty": 0.05, "verdict": verdict, "rms_by_speed_rpm": rms,
-                             "repeats_by_speed_rpm": {k: 2 for k in rms}, "note": None})
-    bearings.append({"serial": "REF1", "role": "reference", "grease_fraction": 1.0, "ratio": 3.0,
-                     "ratio_uncertainty": 0.1, "verdict": "pass",
-                     "rms_by_speed_rpm": {f"{s:.0f}": 1e-3 for s in speeds},
-                     "repeats_by_speed_rpm": {f"{s:.0f}": 3 for s in speeds}, "note": None})
+            bearings.append(
+                {
+                    "serial": f"{verdict[:1].upper()}{i}",
+                    "role": "unknown",
+                    "grease_fraction": None,
+                    "ratio": 1.2 if verdict == "pass" else 0.8,
+                    "ratio_uncertainty": 0.05,
+                    "verdict": verdict,
+                    "rms_by_speed_rpm": rms,
+                    "repeats_by_speed_rpm": {k: 2 for k in rms},
+                    "note": None,
+                }
+            )
+    bearings.append(
+        {
+            "serial": "REF1",
+            "role": "reference",
+            "grease_fraction": 1.0,
+            "ratio": 3.0,
+            "ratio_uncertainty": 0.1,
+            "verdict": "pass",
+            "rms_by_speed_rpm": {f"{s:.0f}": 1e-3 for s in speeds},
+            "repeats_by_speed_rpm": {f"{s:.0f}": 3 for s in speeds},
+            "note": None,
+        }
+    )
     counts = {v: sum(1 for b in bearings if b["verdict"] == v) for v in reports.VERDICT_ORDER}
-    return {"criterion": {"reference_speed_rpm": 3800.0, "fault_speed_rpm": 3900.0, "threshold": 1.0,
-                          "source": "manual", "description": "s_ref 3800 rpm, s_fault 3900 rpm"},
-            "bearings": bearings,
-            "summary": {"n_bearings": len(bearings), "counts": counts, "pass_rate": 0.5}}
+    return {
+        "criterion": {
+            "reference_speed_rpm": 3800.0,
+            "fault_speed_rpm": 3900.0,
+            "threshold": 1.0,
+            "source": "manual",
+            "description": "s_ref 3800 rpm, s_fault 3900 rpm",
+        },
+        "bearings": bearings,
+        "summary": {"n_bearings": len(bearings), "counts": counts, "pass_rate": 0.5},
+    }
 
 
 def test_box_statistics_are_the_bearings_percentiles() -> None:
     result = _result({"pass": 9, "fail": 4})
     boxes = {(b["group"], b["speed_rpm"]): b for b in reports.lot_box_stats(result)}
-    values = [b["rms_by_speed_rpm"]["3800"] for b in result["bearings"] if b["verdict"] == "pass"
-              and b["role"] == "unknown"]
+    values = [
+        b["rms_by_speed_rpm"]["3800"]
+        for b in result["bearings"]
+        if b["verdict"] == "pass" and b["role"] == "unknown"
+    ]
     box = boxes[("to screen: pass", 3800.0)]
     q1, med, q3 = np.percentile(values, [25, 50, 75])
     assert (box["q1"], box["median"], box["q3"], box["n"]) == pytest.approx((q1, med, q3, 9))
     assert min(values) <= box["lowerfence"] <= q1 and q3 <= box["upperfence"] <= max(values)
     # references first (by grease), then bearings to screen by verdict
-    assert reports.group_labels(result) == ["reference, grease 1 (nominal)", "to screen: pass",
-                                            "to screen: fail"]
+    assert reports.group_labels(result) == [
+        "reference, grease 1 (nominal)",
+        "to screen: pass",
+        "to screen: fail",
+    ]
 
 
 def test_report_is_self_contained_and_escapes_text() -> None:
@@ -75,9 +106,17 @@ def demo(tmp_path_factory: pytest.TempPathFactory):  # noqa: ANN201
     from app.settings import Settings
 
     data_dir = prepare_data_dir(tmp_path_factory.mktemp("reports") / "data")
-    setup = set_up_demo(data_dir, n_unknown=3, n_references=2, repeats=2,
-                        speeds_rpm=(3700.0, 3800.0, 3900.0, 4000.0, 4100.0), workers=1,
-                        queue_background_jobs=False, password=PASSWORD, verbose=False)
+    setup = set_up_demo(
+        data_dir,
+        n_unknown=3,
+        n_references=2,
+        repeats=2,
+        speeds_rpm=(3700.0, 3800.0, 3900.0, 4000.0, 4100.0),
+        workers=1,
+        queue_background_jobs=False,
+        password=PASSWORD,
+        verbose=False,
+    )
     settings = Settings(data_dir=data_dir, database_url="", workers=1, secret_key="k")
     factory = make_sessionmaker(make_engine(settings.resolved_database_url))
     tokens = {}
@@ -107,7 +146,9 @@ def test_calibrate_route_needs_qa_and_a_known_lot(demo) -> None:  # noqa: ANN001
     client, setup, headers = demo
     url = f"/api/v1/designs/{setup.design_id}/calibrate"
     for role in ("viewer", "rig"):
-        assert client.post(url, json={"lot": setup.lot_code}, headers=headers[role]).status_code == 403
+        assert (
+            client.post(url, json={"lot": setup.lot_code}, headers=headers[role]).status_code == 403
+        )
     assert client.post(url, json={"lot": "NOPE"}, headers=headers["qa"]).status_code == 404
     r = client.post(url, json={"lot": setup.lot_code}, headers=headers["qa"])
     assert r.status_code == 202 and r.json()["kind"] == "calibrate"
@@ -118,8 +159,9 @@ def test_pages_redirect_to_login_then_render(demo) -> None:  # noqa: ANN001
     client.cookies.clear()
     r = client.get(f"/lots/{setup.lot_code}", follow_redirects=False)
     assert r.status_code == 303 and r.headers["location"].startswith("/login?next=")
-    r = client.post("/login", data={"username": setup.username, "password": PASSWORD},
-                    follow_redirects=False)
+    r = client.post(
+        "/login", data={"username": setup.username, "password": PASSWORD}, follow_redirects=False
+    )
     assert r.status_code == 303
     page = client.get(f"/lots/{setup.lot_code}")
     assert page.status_code == 200

@@ -41,8 +41,10 @@ def chromium_path() -> str | None:
 def chromium_executable() -> str:
     path = chromium_path()
     if path is None:
-        reason = ("Debian's chromium is not installed (apt-get install chromium); "
-                  "the browser tests need it")
+        reason = (
+            "Debian's chromium is not installed (apt-get install chromium); "
+            "the browser tests need it"
+        )
         if os.environ.get("CI", "").lower() == "true":
             pytest.fail(f"CI: {reason}")
         print(f"\nskipping browser tests: {reason}", file=sys.stderr)
@@ -76,21 +78,51 @@ class LiveServer:
 
 
 @pytest.fixture(scope="session")
-def live_server(tmp_path_factory: pytest.TempPathFactory, chromium_executable: str) -> Iterator[LiveServer]:
+def live_server(
+    tmp_path_factory: pytest.TempPathFactory, chromium_executable: str
+) -> Iterator[LiveServer]:
     from app.demo_cli import prepare_data_dir, set_up_demo
 
     data_dir = prepare_data_dir(tmp_path_factory.mktemp("browser") / "data")
-    setup = set_up_demo(data_dir, n_unknown=6, n_references=3, repeats=2,
-                        speeds_rpm=(3700.0, 3800.0, 3900.0, 4000.0, 4100.0), seed=7,
-                        workers=2, queue_background_jobs=False, password=PASSWORD, verbose=False)
+    setup = set_up_demo(
+        data_dir,
+        n_unknown=6,
+        n_references=3,
+        repeats=2,
+        speeds_rpm=(3700.0, 3800.0, 3900.0, 4000.0, 4100.0),
+        seed=7,
+        workers=2,
+        queue_background_jobs=False,
+        password=PASSWORD,
+        verbose=False,
+    )
     port = _free_port()
     log = data_dir / "server.log"
-    env = {**os.environ, "BEARING_SCREEN_DATA_DIR": str(data_dir), "BEARING_SCREEN_WORKERS": "1",
-           "BEARING_SCREEN_DATABASE_URL": ""}
+    env = {
+        **os.environ,
+        "BEARING_SCREEN_DATA_DIR": str(data_dir),
+        "BEARING_SCREEN_WORKERS": "1",
+        "BEARING_SCREEN_DATABASE_URL": "",
+    }
     with log.open("wb") as out:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port", str(port),
-             "--log-level", "warning"], cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT)
+            [
+                sys.executable,
+                "-m",
+                "app.cli",
+                "serve",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                str(port),
+                "--log-level",
+                "warning",
+            ],
+            cwd=ROOT,
+            env=env,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+        )
     url = f"http://127.0.0.1:{port}"
     try:
         deadline = time.monotonic() + 60
@@ -104,9 +136,16 @@ def live_server(tmp_path_factory: pytest.TempPathFactory, chromium_executable: s
                 raise RuntimeError(f"the server did not start:\n{log.read_text()}")
             time.sleep(0.2)
         serials = [b["serial"] for b in _results(url, setup)["bearings"]]
-        yield LiveServer(url=url, data_dir=data_dir, lot_code=setup.lot_code,
-                         n_bearings=len(serials), serials=serials,
-                         username=setup.username, password=PASSWORD, log=log)
+        yield LiveServer(
+            url=url,
+            data_dir=data_dir,
+            lot_code=setup.lot_code,
+            n_bearings=len(serials),
+            serials=serials,
+            username=setup.username,
+            password=PASSWORD,
+            log=log,
+        )
     finally:
         proc.terminate()
         try:

@@ -19,10 +19,13 @@ LOT_FIGURES = ("#fig-box", "#fig-shift", "#fig-feature")
 def _figure_traces(page, selector: str) -> int:  # type: ignore[no-untyped-def]
     return page.evaluate(
         "(sel) => { const d = document.querySelector(sel); return d && d.data ? d.data.length : 0; }",
-        selector)
+        selector,
+    )
 
 
-def test_login_required_and_lots_page_lists_the_lot(page, live_server: LiveServer, artifacts: Path) -> None:  # type: ignore[no-untyped-def]
+def test_login_required_and_lots_page_lists_the_lot(
+    page, live_server: LiveServer, artifacts: Path
+) -> None:  # type: ignore[no-untyped-def]
     # Logged out, a page sends the browser to the login form.
     fresh = page.context.browser.new_page()
     fresh.goto(f"{live_server.url}/lots/{live_server.lot_code}")
@@ -39,17 +42,22 @@ def test_login_required_and_lots_page_lists_the_lot(page, live_server: LiveServe
     page.screenshot(path=str(artifacts / "lots.png"), full_page=True)
 
 
-def test_lot_page_draws_three_figures_and_a_sortable_table(page, live_server: LiveServer, artifacts: Path) -> None:  # type: ignore[no-untyped-def]
+def test_lot_page_draws_three_figures_and_a_sortable_table(
+    page, live_server: LiveServer, artifacts: Path
+) -> None:  # type: ignore[no-untyped-def]
     page.goto(f"{live_server.url}/lots/{live_server.lot_code}")
     for sel in LOT_FIGURES:
         page.wait_for_function(
             "(sel) => { const d = document.querySelector(sel); return d && d.data && d.data.length > 0; }",
-            arg=sel)
+            arg=sel,
+        )
         assert _figure_traces(page, sel) > 0
         assert page.locator(f"{sel} .main-svg").count() > 0  # drawn, not only data
     rows = page.locator("#bearings-table tbody tr")
     assert rows.count() == live_server.n_bearings
-    serials = [s.strip() for s in page.locator("#bearings-table tbody tr td:first-child").all_inner_texts()]
+    serials = [
+        s.strip() for s in page.locator("#bearings-table tbody tr td:first-child").all_inner_texts()
+    ]
     assert sorted(serials) == sorted(live_server.serials)
 
     # Sort by R: ascending, blanks (incomplete) last; then descending.
@@ -57,18 +65,22 @@ def test_lot_page_draws_three_figures_and_a_sortable_table(page, live_server: Li
     assert header.inner_text().strip() == "R"
     header.first.click()
     values = page.locator("#bearings-table tbody tr td:nth-child(3)").evaluate_all(
-        "cells => cells.map(c => c.dataset.value)")
+        "cells => cells.map(c => c.dataset.value)"
+    )
     numbers = [float(v) for v in values if v]
     assert numbers == sorted(numbers) and len(numbers) >= live_server.n_bearings - 1
     header.first.click()
     values = page.locator("#bearings-table tbody tr td:nth-child(3)").evaluate_all(
-        "cells => cells.map(c => c.dataset.value)")
+        "cells => cells.map(c => c.dataset.value)"
+    )
     numbers = [float(v) for v in values if v]
     assert numbers == sorted(numbers, reverse=True)
     page.screenshot(path=str(artifacts / "lot.png"), full_page=True)
 
 
-def test_bearing_page_shows_recordings_and_spectra(page, live_server: LiveServer, artifacts: Path) -> None:  # type: ignore[no-untyped-def]
+def test_bearing_page_shows_recordings_and_spectra(
+    page, live_server: LiveServer, artifacts: Path
+) -> None:  # type: ignore[no-untyped-def]
     page.goto(f"{live_server.url}/lots/{live_server.lot_code}")
     page.locator("#bearings-table tbody tr td:first-child a").first.click()
     page.wait_for_url(re.compile(r"/bearings/"))
@@ -76,9 +88,12 @@ def test_bearing_page_shows_recordings_and_spectra(page, live_server: LiveServer
     for sel in ("#fig-rms", "#fig-spectrum", "#fig-envelope"):
         page.wait_for_function(
             "(sel) => { const d = document.querySelector(sel); return d && d.data && d.data.length > 0; }",
-            arg=sel)
+            arg=sel,
+        )
     # The characteristic frequencies are drawn as traces of the spectra.
-    names = page.evaluate("() => document.querySelector('#fig-envelope').data.map(t => t.name || '')")
+    names = page.evaluate(
+        "() => document.querySelector('#fig-envelope').data.map(t => t.name || '')"
+    )
     for line in ("FTF", "BPFO", "BPFI", "BSF"):
         assert any(n.startswith(line) for n in names), names
     # Choosing another recording shows its spectra.
@@ -89,27 +104,40 @@ def test_bearing_page_shows_recordings_and_spectra(page, live_server: LiveServer
 
 
 @pytest.fixture(scope="module")
-def upload_zip(live_server: LiveServer, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[str]]:
+def upload_zip(
+    live_server: LiveServer, tmp_path_factory: pytest.TempPathFactory
+) -> tuple[Path, list[str]]:
     """A small lot zip with two new bearings (simulated by the model)."""
     from app import lotsim
     from engine.design import design_from_json
     from engine.dynamics import params_from_json
 
     design = design_from_json(None)
-    lot = lotsim.simulate_lot(design, params_from_json(None, design), speeds_rpm=(3800.0, 4000.0),
-                              n_nominal_refs=0, n_under_refs=0, n_unknown=2, under_share_unknown=0.5,
-                              repeats=1, seed=99)
+    lot = lotsim.simulate_lot(
+        design,
+        params_from_json(None, design),
+        speeds_rpm=(3800.0, 4000.0),
+        n_nominal_refs=0,
+        n_under_refs=0,
+        n_unknown=2,
+        under_share_unknown=0.5,
+        repeats=1,
+        seed=99,
+    )
     renamed = {b.serial: f"UP-{b.serial}" for b in lot.bearings}
     lot = dataclasses.replace(
         lot,
         bearings=[dataclasses.replace(b, serial=renamed[b.serial]) for b in lot.bearings],
-        recordings=[dataclasses.replace(r, serial=renamed[r.serial]) for r in lot.recordings])
+        recordings=[dataclasses.replace(r, serial=renamed[r.serial]) for r in lot.recordings],
+    )
     path = tmp_path_factory.mktemp("upload") / "new-bearings.zip"
     lotsim.write_lot_zip(lot, path, fmt="csv")
     return path, sorted(renamed.values())
 
 
-def test_upload_zip_shows_progress_and_lists_new_recordings(page, live_server: LiveServer, upload_zip, artifacts: Path) -> None:  # type: ignore[no-untyped-def]
+def test_upload_zip_shows_progress_and_lists_new_recordings(
+    page, live_server: LiveServer, upload_zip, artifacts: Path
+) -> None:  # type: ignore[no-untyped-def]
     path, serials = upload_zip
     page.goto(f"{live_server.url}/upload?lot={live_server.lot_code}")
     page.set_input_files("#file-input", str(path))
@@ -118,7 +146,9 @@ def test_upload_zip_shows_progress_and_lists_new_recordings(page, live_server: L
     table = page.locator("#new-recordings-table tbody tr")
     table.first.wait_for(timeout=60_000)
     assert table.count() == 4  # 2 bearings x 2 speeds
-    listed = sorted(set(page.locator("#new-recordings-table tbody tr td:first-child").all_inner_texts()))
+    listed = sorted(
+        set(page.locator("#new-recordings-table tbody tr td:first-child").all_inner_texts())
+    )
     assert listed == serials
     assert page.eval_on_selector("#transfer-bar", "e => e.value") == 1
     assert page.eval_on_selector("#ingest-bar", "e => e.value") == 1
@@ -132,7 +162,9 @@ def test_upload_zip_shows_progress_and_lists_new_recordings(page, live_server: L
     assert page.locator("#recordings-table tbody tr").count() == 2
 
 
-def test_bad_file_shows_its_error_next_to_it(page, live_server: LiveServer, tmp_path: Path, artifacts: Path) -> None:  # type: ignore[no-untyped-def]
+def test_bad_file_shows_its_error_next_to_it(
+    page, live_server: LiveServer, tmp_path: Path, artifacts: Path
+) -> None:  # type: ignore[no-untyped-def]
     good = tmp_path / "UP-X_3800rpm.csv"
     good.write_text("\n".join(f"{0.01 * ((i * 7919) % 13 - 6):.4f}" for i in range(4096)) + "\n")
     bad = tmp_path / "UP-X_4000rpm.csv"
@@ -155,7 +187,9 @@ def test_bad_file_shows_its_error_next_to_it(page, live_server: LiveServer, tmp_
     page.screenshot(path=str(artifacts / "upload-error.png"), full_page=True)
 
 
-def test_report_downloads_and_renders_offline(page, browser, live_server: LiveServer, tmp_path: Path, artifacts: Path) -> None:  # type: ignore[no-untyped-def]
+def test_report_downloads_and_renders_offline(
+    page, browser, live_server: LiveServer, tmp_path: Path, artifacts: Path
+) -> None:  # type: ignore[no-untyped-def]
     page.goto(f"{live_server.url}/lots/{live_server.lot_code}")
     with page.expect_download() as info:
         page.click("#report-link")
@@ -165,7 +199,9 @@ def test_report_downloads_and_renders_offline(page, browser, live_server: LiveSe
 
     context = browser.new_context()
     requests: list[str] = []
-    context.route(re.compile(r"^https?://"), lambda route: (requests.append(route.request.url), route.abort()))
+    context.route(
+        re.compile(r"^https?://"), lambda route: (requests.append(route.request.url), route.abort())
+    )
     context.set_offline(True)
     offline = context.new_page()
     offline.goto(report.as_uri())
@@ -173,7 +209,9 @@ def test_report_downloads_and_renders_offline(page, browser, live_server: LiveSe
         sel = f"#report-{name}"
         offline.wait_for_function(
             "(sel) => { const d = document.querySelector(sel); return d && d.data && d.data.length > 0; }",
-            arg=sel, timeout=20_000)
+            arg=sel,
+            timeout=20_000,
+        )
         assert offline.locator(f"{sel} .main-svg").count() > 0
     assert offline.locator(".bearings-table tbody tr").count() == live_server.n_bearings
     assert requests == [], f"the report fetched from the network: {requests}"
@@ -215,7 +253,9 @@ def test_new_lot_form_and_empty_lot_page(page, live_server: LiveServer) -> None:
     page.click("#new-lot button[type=submit]")
     error = page.locator("#new-lot .form-error")
     error.wait_for()
-    page.wait_for_function("() => document.querySelector('#new-lot .form-error').textContent.length > 0")
+    page.wait_for_function(
+        "() => document.querySelector('#new-lot .form-error').textContent.length > 0"
+    )
     assert "already exists" in error.inner_text()
 
 
@@ -228,6 +268,7 @@ def test_design_page_runs_a_simulation(page, live_server: LiveServer, artifacts:
     with page.expect_navigation(timeout=90_000):
         page.click("form[data-api-form$='/simulate'] button[type=submit]")
     page.wait_for_function(
-        "() => { const d = document.querySelector('#fig-sweep'); return d && d.data && d.data.length >= 2; }")
+        "() => { const d = document.querySelector('#fig-sweep'); return d && d.data && d.data.length >= 2; }"
+    )
     assert "k_b × 1.5 at" in page.inner_text("#sweep-figure + .caption")
     page.screenshot(path=str(artifacts / "design.png"), full_page=True)
