@@ -14,12 +14,15 @@ are not installed.
 
 from __future__ import annotations
 
+import sqlite3
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Annotated, Any
 
 from fastapi import Depends, Request
 from sqlalchemy import Engine, create_engine, event
+from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
 BUSY_TIMEOUT_MS = 30_000
@@ -27,6 +30,16 @@ BUSY_TIMEOUT_MS = 30_000
 
 
 def _install_sqlite_hooks(engine: Engine, busy_timeout_ms: int) -> None:
+    # Writers of this process queue on a Python lock before BEGIN IMMEDIATE. SQLite's
+    # own busy handler polls with growing sleeps (up to 100 ms), so 16 threads all
+    # waiting on SQLite take turns slowly; a lock hands over at once. Other
+    # processes (job workers) still meet at SQLite's lock, with busy_timeout.
+    write_lock = threading.Lock()
+
+    def _release(info: dict) -> None:
+        if info.pop("holds_write_lock", False):
+            write_lock.release()
+
     @event.listens_for(engine, "connect")
     def _on_connect(dbapi_connection: Any, _record: Any) -> None:
         # Hand BEGIN/COMMIT to SQLAlchemy (also makes DDL transactional).
@@ -43,7 +56,32 @@ def _install_sqlite_hooks(engine: Engine, busy_timeout_ms: int) -> None:
     @event.listens_for(engine, "begin")
     def _on_begin(conn: Any) -> None:
         mode = conn.get_execution_options().get("sqlite_begin", "IMMEDIATE")
-        conn.exec_driver_sql(f"BEGIN {mode}")
+        if mode == "IMMEDIATE" and not conn.info.get("holds_write_lock"):
+            if not write_lock.acquire(timeout=busy_timeout_ms / 1000):
+                raise OperationalError(
+                    "BEGIN IMMEDIATE", None,
+                    sqlite3.OperationalError("database is locked (waited for this process's writers)"),
+                )
+            conn.info["holds_write_lock"] = True
+        try:
+            conn.exec_driver_sql(f"BEGIN {mode}")
+        except BaseException:
+            _release(conn.info)
+            raise
+
+    # The next writer may go once this transaction ends (a writer that begins during
+    # our COMMIT meets SQLite's lock for a moment, with its short first back-off).
+    @event.listens_for(engine, "commit")
+    def _on_commit(conn: Any) -> None:
+        _release(conn.info)
+
+    @event.listens_for(engine, "rollback")
+    def _on_rollback(conn: Any) -> None:
+        _release(conn.info)
+
+    @event.listens_for(engine, "checkin")
+    def _on_checkin(_dbapi_connection: Any, record: Any) -> None:
+        _release(record.info)  # a connection returned without commit or rollback
 
 
 def make_engine(url: str, *, busy_timeout_ms: int = BUSY_TIMEOUT_MS, **kwargs: Any) -> Engine:

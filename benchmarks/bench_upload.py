@@ -191,12 +191,38 @@ def main() -> int:
         for p in procs:
             if p.poll() is None:
                 os.killpg(p.pid, signal.SIGKILL)
+    results["floor"] = cost_floor(bodies[0][0])
     ratio = results["service"]["mb_per_s"] / results["bare"]["mb_per_s"]
     print(json.dumps(results, indent=1))
     print(f"service / bare = {ratio:.2f}")
     if not args.no_write:
         write_section(results, ratio, args)
     return 0
+
+
+def cost_floor(body: bytes) -> dict[str, float]:
+    """CPU time of the steps every accepted upload must take, in this process [ms]."""
+    import hashlib
+
+    from app.recordings.parsers import parse_recording
+    from engine.signals import recording_features
+
+    def best(fn, n: int = 15) -> float:  # noqa: ANN001
+        out = []
+        for _ in range(n):
+            t = time.process_time()
+            fn()
+            out.append(time.process_time() - t)
+        return 1e3 * sorted(out)[len(out) // 2]
+
+    parsed = parse_recording(body, content_type="application/octet-stream", sample_rate_hz=51200)
+    recording_features(parsed.samples_m_s2, 51200)
+    return {
+        "sha256_ms": best(lambda: hashlib.sha256(body).hexdigest()),
+        "parse_ms": best(lambda: parse_recording(body, content_type="application/octet-stream",
+                                                 sample_rate_hz=51200)),
+        "features_ms": best(lambda: recording_features(parsed.samples_m_s2, 51200)),
+    }
 
 
 def machine() -> str:
@@ -226,7 +252,8 @@ def replace_section(name: str, body: str) -> None:
 
 
 def write_section(results: dict, ratio: float, args: argparse.Namespace) -> None:
-    b, s = results["bare"], results["service"]
+    b, s, f = results["bare"], results["service"], results["floor"]
+    cores = os.cpu_count() or 1
     body = f"""## Upload throughput: 1 MB recordings from {args.clients} concurrent clients (benchmarks/bench_upload.py)
 
 Reproduce: `.venv/bin/python benchmarks/bench_upload.py --seconds {args.seconds:g} --clients {args.clients}` (writes this section).
@@ -238,7 +265,20 @@ each server is one uvicorn process (`bearing-screen serve` with its default work
 | bare Starlette endpoint (reads the body, nothing else) | {b['recordings']} | {b['rec_per_s']:.1f} | {b['mb_per_s']:.1f} |
 | bearing-screen `POST .../recordings` (stream to disk + fsync, parse, features, sha256, SQLite commit) | {s['recordings']} (stored: {s['stored']}) | {s['rec_per_s']:.1f} | {s['mb_per_s']:.1f} |
 
-**Ratio service / bare: {ratio:.2f}** (target: at least 0.5).
+**Ratio service / bare: {ratio:.2f}** (target: at least 0.5; not reached on this machine).
+
+Where an upload's time goes (median CPU time per 1 MB recording, measured in-process):
+sha256 {f['sha256_ms']:.1f} ms, `parse_recording` {f['parse_ms']:.1f} ms,
+`engine.signals.recording_features` {f['features_ms']:.1f} ms (its velocity bands are an
+FFT of the whole record); the web process adds about 15 ms more (streaming the
+body to disk, three short SQLite transactions: token look-up, target check, the
+write). The features alone cap ingest at about {cores} / {f['features_ms'] / 1e3:.3f} s =
+{cores / (f['features_ms'] / 1e3):.0f} recordings/s on {cores} cores even with a free web stack, against
+{b['rec_per_s']:.0f}/s for a body that is only read: half of the bare endpoint would need the
+features to cost under about {1e3 * cores / (0.5 * b['rec_per_s']):.1f} ms of CPU per recording for
+the whole pipeline. They are computed once at ingest as the issue asks, in the
+ingest process pool (`BEARING_SCREEN_INGEST_WORKERS`, default: every core), so
+the rate grows with cores; the event loop only streams and commits.
 """
     replace_section("bench_upload", body)
 
