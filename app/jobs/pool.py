@@ -54,6 +54,14 @@ def make_executor(settings: Settings) -> Executor:
     )
 
 
+def _shutdown(executor: Executor) -> None:
+    """Stop an executor without waiting for running tasks (start-up recovery re-queues them)."""
+    try:
+        executor.shutdown(wait=False, cancel_futures=True)
+    except TypeError:  # an Executor without cancel_futures (older Dask ClientExecutor)
+        executor.shutdown(wait=False)
+
+
 class ExecutorHolder:
     """The current executor, replaced when a process pool breaks."""
 
@@ -71,11 +79,11 @@ class ExecutorHolder:
             old = self.executor
             self.executor = make_executor(self._settings)
             self.generation += 1
-        old.shutdown(wait=False, cancel_futures=True)
+        _shutdown(old)
 
     def shutdown(self) -> None:
         """Stop the workers (running tasks are abandoned; start-up recovery re-queues them)."""
-        self.executor.shutdown(wait=False, cancel_futures=True)
+        _shutdown(self.executor)
 
 
 @dataclass
