@@ -22,6 +22,7 @@ import secrets
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, BinaryIO
 
 from fastapi import Request
 from fastapi.concurrency import run_in_threadpool
@@ -29,7 +30,8 @@ from python_multipart.multipart import MultipartParser, parse_options_header
 
 from app.errors import Invalid, TooLarge
 
-CHUNK_FSYNC = True
+FSYNC_UPLOADS = True
+"""fsync every received body before it is parsed (durability of a 201)."""
 MAX_FORM_FIELD = 64 * 1024
 
 
@@ -167,14 +169,14 @@ def _limit_error(limit: int, received: int | None = None) -> TooLarge:
 class _MultipartSink:
     """python-multipart callbacks that write the ``file`` part to a temp file."""
 
-    def __init__(self, out, hasher) -> None:  # type: ignore[no-untyped-def]
+    def __init__(self, out: BinaryIO, hasher: Any) -> None:
         self.out = out
         self.hasher = hasher
         self.size = 0
         self.filename: str | None = None
         self.content_type: str | None = None
         self.fields: dict[str, str] = {}
-        self._files = 0
+        self.files = 0
         self._header_name = b""
         self._header_value = b""
         self._headers: dict[bytes, bytes] = {}
@@ -205,8 +207,8 @@ class _MultipartSink:
                     f"multipart: the file part is named {self._name!r}; name it 'file' "
                     "(e.g. curl -F file=@recording.csv)"
                 )
-            self._files += 1
-            if self._files > 1:
+            self.files += 1
+            if self.files > 1:
                 raise Invalid("multipart: send one file per request, in the part named 'file'")
             self._is_file = True
             self.filename = options[b"filename"].decode("utf-8", "replace") or None
@@ -289,14 +291,14 @@ async def receive_upload(request: Request, store: BlobStore, limit: int) -> Uplo
                 except Exception as exc:
                     raise Invalid(f"multipart: the body ends early ({exc}); send it again") from None
             out.flush()
-            if CHUNK_FSYNC:
+            if FSYNC_UPLOADS:
                 # fsync waits for the disk: in a worker thread, not on the event loop.
                 await run_in_threadpool(os.fsync, out.fileno())
     except BaseException:
         temp.unlink(missing_ok=True)
         raise
     if sink is not None:
-        if sink._files == 0:
+        if sink.files == 0:
             temp.unlink(missing_ok=True)
             raise Invalid(
                 "multipart: no file part named 'file'; send the recording as -F file=@NAME, "
