@@ -115,11 +115,12 @@
       summary.textContent = `${r.recordings_created ?? 0} recordings stored, ${r.duplicates ?? 0} already there, ` +
         `${r.bearings_created ?? 0} new bearings, ${r.refused ?? 0} refused.`;
       (r.errors || []).forEach((e) => {
-        const where = [e.file, e.row ? `manifest line ${e.row}` : "", e.column ? `column ${e.column}` : ""].filter(Boolean).join(", ");
+        /* The file name heads the item; say where in the manifest, and the column unless it is "file". */
+        const where = [e.row ? `manifest line ${e.row}` : "", e.column && e.column !== "file" ? `column ${e.column}` : ""].filter(Boolean).join(", ");
         const li = document.createElement("li");
         li.className = "file has-error";
         li.dataset.name = e.file || "manifest.csv";
-        li.innerHTML = `<span class="file-name">${esc(e.file || "manifest.csv")}</span> <span class="file-state">refused</span><div class="file-error" role="alert">${esc(where)}: ${esc(e.message)}</div>`;
+        li.innerHTML = `<span class="file-name">${esc(e.file || "manifest.csv")}</span> <span class="file-state">refused</span><div class="file-error" role="alert">${where ? esc(where) + ": " : ""}${esc(e.message)}</div>`;
         list.appendChild(li);
       });
       try {

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -132,6 +133,16 @@ def upload_zip(
     )
     path = tmp_path_factory.mktemp("upload") / "new-bearings.zip"
     lotsim.write_lot_zip(lot, path, fmt="csv")
+    # One recording that cannot be read: the ingest job refuses it and stores the others.
+    with zipfile.ZipFile(path) as zf:
+        members = {name: zf.read(name) for name in zf.namelist()}
+    manifest = members["manifest.csv"].decode()
+    manifest += "UP-BAD,3800,recordings/UP-BAD_3800rpm.csv,25600,m/s^2,1,unknown,\n"
+    members["manifest.csv"] = manifest.encode()
+    members["recordings/UP-BAD_3800rpm.csv"] = b"acceleration\nhello\nworld\n"
+    with zipfile.ZipFile(path, "w") as zf:
+        for name, data in members.items():
+            zf.writestr(name, data)
     return path, sorted(renamed.values())
 
 
@@ -154,6 +165,10 @@ def test_upload_zip_shows_progress_and_lists_new_recordings(
     assert page.eval_on_selector("#ingest-bar", "e => e.value") == 1
     assert page.locator("#ingest").get_attribute("data-status") == "done"
     assert "4 recordings stored" in page.inner_text("#upload-summary")
+    assert "1 refused" in page.inner_text("#upload-summary")
+    refused = page.locator("#file-list li", has_text="UP-BAD_3800rpm.csv")
+    assert refused.count() == 1
+    assert re.search(r"number|numeric", refused.locator(".file-error").inner_text(), re.I)
     page.screenshot(path=str(artifacts / "upload.png"), full_page=True)
     # The new bearing's page lists its recordings.
     page.locator("#new-recordings-table tbody tr td:first-child a").first.click()
