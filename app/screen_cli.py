@@ -438,10 +438,8 @@ def write_report(
 
     path = Path(path)
     js = result_json(result, problems or [])
-    data = LotReportData(
-        code=path.stem.removesuffix("-report").removesuffix(".report"),
-        source_note="screened offline with bearing-screen screen",
-    )
+    # The lot's name is not known here: the report says "Lot screening report".
+    data = LotReportData(code="", source_note="screened offline with bearing-screen screen")
     path.write_text(build_lot_report_html(js, data), encoding="utf-8")
     return path
 
