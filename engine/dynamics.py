@@ -303,14 +303,17 @@ def static_equilibrium(model: BatchModel, tol: float = 1e-13) -> np.ndarray:
     """Positions at which every acceleration is zero at t = 0, velocities zero (MODEL.md s. 3).
 
     The residual is the full right-hand side at t = 0, the rotation term of
-    d(delta)/dt included. Each scenario is solved by ``scipy.optimize.root``
-    (hybrid Powell, analytic-free) started from the Stribeck estimate of the
-    deflection; scenarios are small (<= 6 unknowns) and independent, and this
-    runs once per simulation, not per step.
+    d(delta)/dt included. All scenarios are solved together by a damped Newton
+    iteration (forward-difference Jacobians of every scenario from one batched
+    residual call, ``numpy.linalg.solve`` on the stack of small systems),
+    started from the Stribeck estimate of the deflection; a scenario that does
+    not converge is handed to ``scipy.optimize.root`` (hybrid Powell).
 
     Parameters
     ----------
     model : BatchModel
+    tol : float
+        Convergence on the step, in units of the Stribeck deflection.
 
     Returns
     -------
@@ -318,25 +321,57 @@ def static_equilibrium(model: BatchModel, tol: float = 1e-13) -> np.ndarray:
         Equilibrium positions z [m].
     """
     n = 2 * model.n_body
+    size = model.size
     # Stribeck: Q_max ~ 5 l / n_b, deflection (Q_max / k_b)^(2/3) (Harris ch. 6).
     n_b = model.ball_phasors.shape[1]
     deflection = (5.0 * model.load / (n_b * model.k_b)) ** (2.0 / 3.0) + model.clearance
-    guess = np.zeros((model.size, n))
+    guess = np.zeros((size, n))
     housing_y = 0.0 if model.housing is None else 2.0 * model.load / model.housing.stiffness
     guess[:, 1] = deflection + housing_y
     guess[:, 3] = deflection + housing_y
     if model.housing is not None:
         guess[:, 5] = housing_y
-    scale = np.maximum(deflection, 1e-9)[:, None]  # solve in units of the deflection
-    solution = np.empty_like(guess)
-    for b in range(model.size):  # per scenario: once per simulation, not per step
+    scale = np.maximum(deflection, 1e-12)[:, None]  # solve in units of the deflection
+    acc_unit = max(model.load, 1e-12) / model.moving_mass  # residual in units of l / m_b
+
+    def residual(x: np.ndarray, batch: BatchModel) -> np.ndarray:
+        return _residual(batch, x) / acc_unit
+
+    x = guess / scale
+    probes_model = model.take(np.repeat(np.arange(size), n))
+    h = 1e-7
+    norm = np.linalg.norm
+    r = residual(x * scale, model)
+    converged = np.zeros(size, dtype=bool)
+    for _ in range(50):
+        probes = np.repeat(x[:, None, :], n, axis=1) + h * np.eye(n)[None]
+        rp = residual((probes * scale[:, None, :]).reshape(size * n, n), probes_model)
+        jac = (rp.reshape(size, n, n) - r[:, None, :]).transpose(0, 2, 1) / h
+        try:
+            dx = np.linalg.solve(jac, -r[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            break
+        step = np.ones(size)
+        for _halving in range(20):  # damping: accept the step once the residual shrinks
+            trial = x + step[:, None] * dx
+            r_trial = residual(trial * scale, model)
+            worse = norm(r_trial, axis=1) > norm(r, axis=1) * (1 - 1e-4 * step)
+            worse &= norm(r, axis=1) > 1e-14
+            if not worse.any():
+                break
+            step[worse] *= 0.5
+        x, r = trial, r_trial
+        converged = np.abs(step[:, None] * dx).max(axis=1) < tol
+        if converged.all():
+            break
+    for b in np.flatnonzero(~converged):  # rare: fall back to hybrid Powell
         single = model.take(slice(b, b + 1))
 
-        def f(x: np.ndarray, single: BatchModel = single, s: float = scale[b, 0]) -> np.ndarray:
-            return _residual(single, (x * s)[None, :])[0] * (single.moving_mass / single.load)
+        def f(y: np.ndarray, single: BatchModel = single, s: float = scale[b, 0]) -> np.ndarray:
+            return residual((y * s)[None, :], single)[0]
 
-        sol = optimize.root(f, guess[b] / scale[b, 0], method="hybr", tol=tol)
-        solution[b] = sol.x * scale[b, 0]
+        x[b] = optimize.root(f, guess[b] / scale[b, 0], method="hybr", tol=tol).x
+    solution = x * scale
     z = solution[:, 0::2] + 1j * solution[:, 1::2]
     return np.ascontiguousarray(z.T)
 
@@ -392,10 +427,13 @@ class _Kernel:
         self.rotation_term = (-1j * model.cage_speed)[None, :]  # d(delta)/dt's -i omega_c
         self.ball_bar = model.ball_phasors.conj()
 
-    def __call__(self, state: np.ndarray, rotation_bar: np.ndarray) -> np.ndarray:
-        """dS/dt for state S (2 n_body, B) at the cage turn exp(-i omega_c t) = ``rotation_bar``."""
+    def balls(self, rotation_bar: np.ndarray) -> np.ndarray:
+        """conj(E_kj), shape (2, n_b, B), at the cage turn exp(-i omega_c t) = ``rotation_bar``."""
+        return self.ball_bar * rotation_bar
+
+    def __call__(self, state: np.ndarray, ball_bar: np.ndarray) -> np.ndarray:
+        """dS/dt for state S (2 n_body, B) with the balls at conj(E) = ``ball_bar``."""
         model, n = self.model, self.n
-        ball_bar = self.ball_bar * rotation_bar  # conj(E_kj), (2, n_b, B)
         pair = (self.relative @ state).reshape(2, 2, -1)  # [u, du]
         pair[1] += self.rotation_term * pair[0]  # du - i omega_c u (eq. 7's rate)
         products = (pair[:, :, None, :] * ball_bar).real  # [delta, ddelta], (2, 2, n_b, B)
@@ -434,15 +472,18 @@ def _advance(part: _Part, n_steps: int, record_from: int) -> tuple[_Part, np.nda
     r = 0
     h2, h6 = 0.5 * dt, dt / 6.0
     out_row = n + part.output_body
+    balls_end = kernel.balls(rotation_bar[0])
     for i in range(n_steps):
-        rot0, rot_half, rot1 = rotation_bar[2 * i], rotation_bar[2 * i + 1], rotation_bar[2 * i + 2]
-        k1 = kernel(state, rot0)
+        # Stages 2 and 3 share t + dt/2; stage 4's t + dt is the next step's stage 1.
+        balls_start, balls_half = balls_end, kernel.balls(rotation_bar[2 * i + 1])
+        balls_end = kernel.balls(rotation_bar[2 * i + 2])
+        k1 = kernel(state, balls_start)
         if first + i >= record_from:
             record[:, r] = k1[out_row].imag
             r += 1
-        k2 = kernel(state + h2 * k1, rot_half)
-        k3 = kernel(state + h2 * k2, rot_half)
-        k4 = kernel(state + dt * k3, rot1)
+        k2 = kernel(state + h2 * k1, balls_half)
+        k3 = kernel(state + h2 * k2, balls_half)
+        k4 = kernel(state + dt * k3, balls_end)
         k2 += k3
         k2 *= 2.0
         k1 += k2

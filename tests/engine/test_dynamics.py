@@ -235,7 +235,8 @@ def test_fast_kernel_equals_the_reference_equations(housing):
     v = (rng.normal(size=(n, 3)) + 1j * rng.normal(size=(n, 3))) * 1e-4
     rot = np.exp(1j * np.array([0.3, 1.7, -2.0]))
     reference = accelerations(model, z, v, rot)
-    fast = _Kernel(model)(np.concatenate((z, v)), rot.conj())
+    kernel = _Kernel(model)
+    fast = kernel(np.concatenate((z, v)), kernel.balls(rot.conj()))
     np.testing.assert_allclose(fast[:n], v)
     np.testing.assert_allclose(
         fast[n:], reference, rtol=1e-10, atol=1e-12 * np.abs(reference).max()
