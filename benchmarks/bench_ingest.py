@@ -31,7 +31,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from app.recordings.parsers import parse_recording  # noqa: E402
-from benchmarks.bench_upload import machine, replace_section  # noqa: E402
+from benchmarks.bench_upload import machine  # noqa: E402
+from benchmarks.perfdoc import replace_section  # noqa: E402
 
 
 def best(fn, repeat: int = 7) -> float:  # noqa: ANN001

@@ -28,7 +28,6 @@ import argparse
 import datetime as dt
 import os
 import platform
-import re
 import statistics
 import sys
 import tempfile
@@ -39,6 +38,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from benchmarks.perfdoc import replace_section  # noqa: E402
+
 DOC = ROOT / "docs" / "PERFORMANCE.md"
 MARK_BEGIN, MARK_END = "<!-- bench_pages -->", "<!-- /bench_pages -->"
 SPEEDS = np.arange(3450.0, 4551.0, 100.0)  # 12 set points around both peaks
@@ -240,17 +242,8 @@ def section(res: dict[str, object]) -> str:
 
 
 def write_section(text: str) -> None:
-    """Replace the text between this benchmark's markers (appending them if missing)."""
-    block = f"{MARK_BEGIN}\n{text}{MARK_END}"
-    doc = DOC.read_text() if DOC.exists() else "# Performance\n"
-    if MARK_BEGIN in doc and MARK_END in doc:
-        pattern = re.compile(re.escape(MARK_BEGIN) + ".*?" + re.escape(MARK_END), re.S)
-        doc = pattern.sub(lambda _: block, doc, count=1)
-    else:
-        doc = doc.rstrip("\n") + "\n\n" + block + "\n"
-    with tempfile.NamedTemporaryFile("w", dir=DOC.parent, delete=False) as tmp:
-        tmp.write(doc)
-    os.replace(tmp.name, DOC)
+    """Replace this benchmark's section of docs/PERFORMANCE.md."""
+    replace_section("bench_pages", text)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -26,7 +26,6 @@ import argparse
 import json
 import os
 import platform
-import re
 import statistics
 import sys
 import tempfile
@@ -41,6 +40,7 @@ sys.path.insert(0, str(ROOT))
 
 from app.recordings.parsers import parse_recording  # noqa: E402
 from app.screen_cli import read_lot  # noqa: E402
+from benchmarks.perfdoc import replace_section  # noqa: E402
 from engine.dynamics import DEFAULT_PARAMS  # noqa: E402
 from engine.screening import criterion_from_references, screen  # noqa: E402
 from engine.signals import amplitude_spectrum, envelope_spectrum, recording_features, rms  # noqa: E402
@@ -224,18 +224,8 @@ def section(features, parsers, lot, quick: bool) -> str:
 
 
 def write_section(text: str) -> None:
-    """Replace the text between this benchmark's markers (creating the file if missing)."""
-    block = f"{MARK_BEGIN}\n{text}{MARK_END}"
-    doc = DOC.read_text() if DOC.exists() else "# Performance\n"
-    if MARK_BEGIN in doc and MARK_END in doc:
-        pattern = re.compile(re.escape(MARK_BEGIN) + ".*?" + re.escape(MARK_END), re.S)
-        doc = pattern.sub(lambda _: block, doc, count=1)
-    else:
-        doc = doc.rstrip("\n") + "\n\n" + block + "\n"
-    DOC.parent.mkdir(exist_ok=True)
-    with tempfile.NamedTemporaryFile("w", dir=DOC.parent, delete=False) as tmp:
-        tmp.write(doc)
-    os.replace(tmp.name, DOC)
+    """Replace this benchmark's section of docs/PERFORMANCE.md."""
+    replace_section("bench_screen", text)
 
 
 def main(argv: list[str] | None = None) -> int:

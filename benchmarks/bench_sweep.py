@@ -36,12 +36,10 @@ import inspect
 import math
 import os
 import platform
-import re
 import shutil
 import statistics
 import subprocess
 import sys
-import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
@@ -58,6 +56,9 @@ from engine.dynamics import DEFAULT_PARAMS, BatchModel, build_batch, static_equi
 from engine.sweep import parse_speeds, sweep
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+from benchmarks.perfdoc import replace_section  # noqa: E402
+
 C_SOURCE = Path(__file__).resolve().parent / "rk4_bearing.c"
 BUILD_DIR = Path(__file__).resolve().parent / "build"
 DOC = ROOT / "docs" / "PERFORMANCE.md"
@@ -906,18 +907,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def write_section(section: str) -> None:
-    """Replace the text between this benchmark's markers (creating the file if missing)."""
-    block = f"{MARK_BEGIN}\n{section}{MARK_END}"
-    text = DOC.read_text() if DOC.exists() else "# Performance\n"
-    if MARK_BEGIN in text and MARK_END in text:
-        pattern = re.compile(re.escape(MARK_BEGIN) + ".*?" + re.escape(MARK_END), re.S)
-        text = pattern.sub(lambda _: block, text, count=1)
-    else:
-        text = text.rstrip("\n") + "\n\n" + block + "\n"
-    DOC.parent.mkdir(exist_ok=True)
-    with tempfile.NamedTemporaryFile("w", dir=DOC.parent, delete=False) as tmp:
-        tmp.write(text)
-    os.replace(tmp.name, DOC)
+    """Replace this benchmark's section of docs/PERFORMANCE.md."""
+    replace_section("bench_sweep", section)
 
 
 if __name__ == "__main__":

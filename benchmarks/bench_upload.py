@@ -39,6 +39,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from benchmarks.perfdoc import replace_section  # noqa: E402
+
 SAMPLES = 262_144  # 1 MiB of float32 = 1.05 MB
 PERF = ROOT / "docs" / "PERFORMANCE.md"
 
@@ -236,19 +238,6 @@ def machine() -> str:
         pass
     return f"{os.cpu_count()} cores (nproc), {cpu}, {platform.system()} {platform.machine()}, Python {platform.python_version()}"
 
-
-def replace_section(name: str, body: str) -> None:
-    """Put ``body`` between ``<!-- name -->`` and ``<!-- /name -->`` in PERFORMANCE.md."""
-    start, end = f"<!-- {name} -->", f"<!-- /{name} -->"
-    text = PERF.read_text() if PERF.exists() else "# Performance\n"
-    block = f"{start}\n{body.rstrip()}\n{end}"
-    if start in text and end in text:
-        before, rest = text.split(start, 1)
-        _, after = rest.split(end, 1)
-        text = before + block + after
-    else:
-        text = text.rstrip() + "\n\n" + block + "\n"
-    PERF.write_text(text)
 
 
 def write_section(results: dict, ratio: float, args: argparse.Namespace) -> None:

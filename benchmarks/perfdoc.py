@@ -1,0 +1,34 @@
+"""docs/PERFORMANCE.md is written by the benchmarks, each into its own section.
+
+A section is the text between ``<!-- name -->`` and ``<!-- /name -->``; one
+benchmark replaces only its own, so they can run in any order.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+DOC = Path(__file__).resolve().parents[1] / "docs" / "PERFORMANCE.md"
+
+
+def replace_section(name: str, body: str, doc: Path = DOC) -> None:
+    """Put ``body`` between ``<!-- name -->`` and ``<!-- /name -->`` (appended when missing).
+
+    The file is replaced atomically (temp file + rename), so a benchmark that
+    dies mid-write leaves the old file.
+    """
+    start, end = f"<!-- {name} -->", f"<!-- /{name} -->"
+    text = doc.read_text() if doc.exists() else "# Performance\n"
+    block = f"{start}\n{body.rstrip()}\n{end}"
+    if start in text and end in text:
+        before, rest = text.split(start, 1)
+        _, after = rest.split(end, 1)
+        text = before + block + after
+    else:
+        text = text.rstrip() + "\n\n" + block + "\n"
+    doc.parent.mkdir(exist_ok=True)
+    with tempfile.NamedTemporaryFile("w", dir=doc.parent, delete=False) as tmp:
+        tmp.write(text)
+    os.replace(tmp.name, doc)
