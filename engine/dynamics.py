@@ -450,8 +450,9 @@ class _Kernel:
 def _advance(part: _Part, n_steps: int, record_from: int) -> tuple[_Part, np.ndarray]:
     """Advance a sub-batch by ``n_steps`` classical RK4 steps (MODEL.md section 4).
 
-    The measured acceleration (y of ``output_body``) is taken from the first
-    stage of each step whose index is >= ``record_from``.
+    The paper's ode4: stages at t, t + dt/2, t + dt. The measured acceleration
+    (y of ``output_body``) is taken from the first stage of each step whose
+    index is >= ``record_from``.
 
     Returns
     -------
@@ -473,23 +474,25 @@ def _advance(part: _Part, n_steps: int, record_from: int) -> tuple[_Part, np.nda
     h2, h6 = 0.5 * dt, dt / 6.0
     out_row = n + part.output_body
     balls_end = kernel.balls(rotation_bar[0])
-    for i in range(n_steps):
-        # Stages 2 and 3 share t + dt/2; stage 4's t + dt is the next step's stage 1.
-        balls_start, balls_half = balls_end, kernel.balls(rotation_bar[2 * i + 1])
-        balls_end = kernel.balls(rotation_bar[2 * i + 2])
-        k1 = kernel(state, balls_start)
-        if first + i >= record_from:
-            record[:, r] = k1[out_row].imag
-            r += 1
-        k2 = kernel(state + h2 * k1, balls_half)
-        k3 = kernel(state + h2 * k2, balls_half)
-        k4 = kernel(state + dt * k3, balls_end)
-        k2 += k3
-        k2 *= 2.0
-        k1 += k2
-        k1 += k4
-        k1 *= h6
-        state += k1
+    # A run that diverges (dt too coarse) overflows quietly; simulate() checks the record.
+    with np.errstate(over="ignore", invalid="ignore"):
+        for i in range(n_steps):
+            # Stages 2 and 3 share t + dt/2; stage 4's t + dt is the next step's stage 1.
+            balls_start, balls_half = balls_end, kernel.balls(rotation_bar[2 * i + 1])
+            balls_end = kernel.balls(rotation_bar[2 * i + 2])
+            k1 = kernel(state, balls_start)
+            if first + i >= record_from:
+                record[:, r] = k1[out_row].imag
+                r += 1
+            k2 = kernel(state + h2 * k1, balls_half)
+            k3 = kernel(state + h2 * k2, balls_half)
+            k4 = kernel(state + dt * k3, balls_end)
+            k2 += k3
+            k2 *= 2.0
+            k1 += k2
+            k1 += k4
+            k1 *= h6
+            state += k1
     return replace(part, state=state.reshape(2, n, -1), step=first + n_steps), record
 
 
@@ -629,6 +632,14 @@ def simulate(
         if progress is not None:
             progress(done / n_total)
     record = np.concatenate([np.concatenate(c, axis=1) for c in records], axis=0)
+    if not np.isfinite(record).all():
+        # Explicit RK4 is stable only for omega dt < 2.8; the contact modes sit at kHz.
+        fastest = float(linearised_modes(design, params)[0].max())
+        raise ParameterError(
+            "fs_sim_hz",
+            f"the integration diverged at {params.fs_sim:g} Hz; the fastest mode of this "
+            f"design is near {fastest:.0f} Hz, so use fs_sim_hz of at least {10 * fastest:.0f}",
+        )
 
     fs = params.fs_sim
     half = n_rec // 2
@@ -858,7 +869,7 @@ def params_from_json(data: dict[str, Any] | None, design: BearingDesign) -> Mode
             continue
         if key not in _PARAM_FIELDS:
             raise ParameterError(key, f"unknown key; known keys: {', '.join(PARAMS_JSON_KEYS)}")
-        attr, factor = _PARAM_FIELDS[key]
+        attr, _unit = _PARAM_FIELDS[key]
         values[attr] = _number(
             key, value, "float?" if key == "second_bearing_phase_rad" else "float"
         )

@@ -241,3 +241,9 @@ def test_fast_kernel_equals_the_reference_equations(housing):
     np.testing.assert_allclose(
         fast[n:], reference, rtol=1e-10, atol=1e-12 * np.abs(reference).max()
     )
+
+
+def test_a_step_too_coarse_for_the_contact_modes_is_refused_by_name():
+    coarse = replace(DEFAULT_PARAMS, fs_sim=4e3, settle=0.05, record=0.02)
+    with pytest.raises(ParameterError, match="fs_sim_hz: the integration diverged"):
+        simulate(DESIGN, coarse, 3815.0, 1.5)
