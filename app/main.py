@@ -40,26 +40,45 @@ def _location(loc: tuple | list) -> str:
     parts = [str(p) for p in loc]
     if parts and parts[0] in ("body", "query", "path", "header", "cookie"):
         where, rest = parts[0], parts[1:]
-        name = ".".join(rest) if rest else "(the whole body)"
-        return f"{name} ({where})"
+        if not rest:
+            return where  # the whole body (a model-level check, or no body at all)
+        return f"{'.'.join(rest)} ({where})"
     return ".".join(parts)
+
+
+def _one_problem(err: dict) -> str:
+    loc = list(err.get("loc", ()))
+    kind = err.get("type")
+    msg = err.get("msg", "invalid")
+    if kind == "json_invalid":
+        # loc is ("body", <character offset>): say so in words, with the parser's reason.
+        at = f" at character {loc[1]}" if len(loc) > 1 else ""
+        reason = (err.get("ctx") or {}).get("error")
+        because = f" ({reason})" if reason else ""
+        return (
+            f"body: not valid JSON{at}{because}; send a JSON object with "
+            "Content-Type: application/json (see /docs for the fields)"
+        )
+    where = _location(loc)
+    if kind == "missing":
+        if where == "body":
+            return "body: a JSON object is required (Content-Type: application/json); see /docs for the fields"
+        return f"{where}: is required"
+    if kind == "extra_forbidden":
+        return f"{where}: is not a known field; remove it (see /docs for the fields)"
+    if kind == "value_error":
+        # A model's own check: its message already says what to send; the input is the whole body.
+        return f"{where}: {msg.removeprefix('Value error, ')}"
+    if kind == "model_attributes_type" and where == "body":
+        return f"body: must be a JSON object (got {repr(err.get('input'))[:60]}); see /docs for the fields"
+    if "input" in err:
+        return f"{where}: {msg} (got {repr(err['input'])[:60]})"
+    return f"{where}: {msg}"
 
 
 def validation_detail(exc: RequestValidationError) -> str:
     """One readable sentence per problem, each naming the field and what it needs."""
-    messages = []
-    for err in exc.errors():
-        where = _location(err.get("loc", ()))
-        msg = err.get("msg", "invalid")
-        if err.get("type") == "missing":
-            msg = "is required"
-        elif err.get("type") == "extra_forbidden":
-            msg = "is not a known field; remove it (see /docs for the fields)"
-        elif "input" in err and err.get("type") != "json_invalid":
-            shown = repr(err["input"])
-            msg = f"{msg} (got {shown[:60]})"
-        messages.append(f"{where}: {msg}")
-    return "; ".join(messages) or "the request is not valid"
+    return "; ".join(_one_problem(err) for err in exc.errors()) or "the request is not valid"
 
 
 def _install_handlers(app: FastAPI) -> None:

@@ -17,7 +17,7 @@ from app.errors import Invalid
 from app.jobs.schemas import JobOut
 from app.models import Blob
 from app.recordings import parsers
-from app.recordings.router import BODY_DOC, ERRORS
+from app.recordings.router import BODY_DOC, ERRORS, Units
 from app.recordings.service import check_content_type, discard_new_blob
 from app.recordings.store import BlobStore, Upload, receive_upload
 
@@ -60,8 +60,8 @@ async def impact(
     request: Request,
     session: SessionDep,
     principal: QAWriter,
-    sample_rate_hz: Annotated[float | None, Query(gt=0, le=10_000_000)] = None,
-    units: Annotated[str, Query(pattern=r"^(m/s\^2|m/s2|g)$")] = "m/s^2",
+    sample_rate_hz: Annotated[float | None, Query(gt=0, le=10_000_000, allow_inf_nan=False)] = None,
+    units: Annotated[Units, Query(description="m/s^2 (or m/s2) or g")] = "m/s^2",
     mass_g: Annotated[float | None, Query(gt=0, description="fixture modal mass [g]")] = None,
     band_lo_hz: Annotated[float | None, Query(gt=0)] = None,
     band_hi_hz: Annotated[float | None, Query(gt=0)] = None,

@@ -4,13 +4,25 @@ from __future__ import annotations
 
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 
 class DesignCreate(BaseModel):
-    """``POST /designs``: the design and params JSON of ``bearing-screen simulate``."""
+    """``POST /designs``: the design and params JSON of ``bearing-screen simulate``.
+
+    Either ``{"name", "design": {...}, "params": {...}}`` (the files of ``simulate
+    --design`` and ``--params``), or the design file itself as the whole body (model
+    params keys may stand beside its keys).
+    """
 
     model_config = ConfigDict(extra="forbid")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _bare_design(cls, data: Any) -> Any:
+        from app.designs.service import wrap_bare_design
+
+        return wrap_bare_design(data)
     name: str = Field(default="design", max_length=200)
     design: dict[str, Any] | None = Field(
         default=None, description="as `simulate --design`; missing keys: Table 1 defaults"

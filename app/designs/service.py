@@ -32,6 +32,28 @@ def _engine_objects(design_json: dict[str, Any] | None, params_json: dict[str, A
     return design, params
 
 
+def wrap_bare_design(body: Any) -> Any:
+    """``POST /designs`` with the design JSON itself as the body (what ``simulate --design``
+    reads): ``{"name", "design", "params"}``, its params keys moved to ``params``.
+
+    A body with ``design`` or ``params``, or without any design or params key, is left as
+    sent (the schema then names what is wrong). Unknown keys of a bare design stay in
+    ``design``, so the engine refuses them by name with the list of known keys.
+    """
+    from engine.design import DESIGN_JSON_KEYS
+    from engine.dynamics import PARAMS_JSON_KEYS
+
+    if not isinstance(body, dict) or "design" in body or "params" in body:
+        return body
+    known = (set(DESIGN_JSON_KEYS) | set(PARAMS_JSON_KEYS)) - {"name"}
+    if not known & set(body):
+        return body
+    params = {k: v for k, v in body.items() if k in PARAMS_JSON_KEYS}
+    design = {k: v for k, v in body.items() if k not in PARAMS_JSON_KEYS}
+    name = body.get("name") if isinstance(body.get("name"), str) and body.get("name") else "design"
+    return {"name": name, "design": design, "params": params or None}
+
+
 def create_design(
     session: Session, *, name: str, design: dict[str, Any] | None, params: dict[str, Any] | None, actor: str
 ) -> Design:

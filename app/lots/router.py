@@ -24,6 +24,34 @@ ERRORS: dict[int | str, dict[str, Any]] = {
 }
 
 
+def _quality(accept: str, media_type: str) -> float:
+    """The q of ``media_type`` in an Accept header (exact type, ``type/*`` or ``*/*``)."""
+    best, rank = 0.0, -1
+    main = media_type.split("/")[0]
+    for item in accept.split(","):
+        kind, *params = (p.strip() for p in item.split(";"))
+        kind = kind.lower()
+        r = 2 if kind == media_type else 1 if kind == f"{main}/*" else 0 if kind == "*/*" else -1
+        if r <= rank:
+            continue
+        q = 1.0
+        for param in params:
+            name, _, value = param.partition("=")
+            if name.strip().lower() == "q":
+                try:
+                    q = float(value)
+                except ValueError:
+                    q = 0.0
+        best, rank = q, r
+    return best
+
+
+def wants_csv(accept: str) -> bool:
+    """CSV only when the client prefers text/csv to JSON (JSON wins ties and */*)."""
+    csv = _quality(accept, "text/csv")
+    return csv > 0 and csv > _quality(accept, "application/json")
+
+
 def _wake(request: Request) -> None:
     # The job's row is committed by the session dependency before the response
     # goes out; the dispatcher polls anyway, this only saves it the wait.
@@ -115,7 +143,7 @@ def screen(code: str, request: Request, session: SessionDep, principal: QAWriter
 )
 def results(code: str, request: Request, session: SessionDep, principal: Reader) -> Response:
     """The latest screening's verdicts: JSON (``criterion``, ``bearings``, ``summary``) or CSV."""
-    if "text/csv" in request.headers.get("accept", ""):
+    if wants_csv(request.headers.get("accept", "")):
         return PlainTextResponse(
             service.results_csv(session, code),
             media_type="text/csv",

@@ -211,11 +211,31 @@ def set_criterion(
     return lot
 
 
+def _check_references(session: Session, lot: Lot) -> None:
+    """422 at once (not a failed job) when the lot lacks either kind of reference bearing."""
+    rows = session.execute(
+        select(Bearing.grease_fraction).where(Bearing.lot_id == lot.id, Bearing.role == "reference")
+    ).scalars().all()
+    nominal = sum(1 for g in rows if g is not None and g >= 1.0)
+    under = sum(1 for g in rows if g is not None and g < 1.0)
+    if nominal and under:
+        return
+    raise Invalid(
+        f"source: 'references' needs nominal reference bearings (role reference, grease_fraction "
+        f"1.0) and under-lubricated ones (role reference, grease_fraction < 1, e.g. 0.5); lot "
+        f"{lot.code!r} has {nominal} nominal and {under} under-lubricated. Add them with POST "
+        f"/api/v1/lots/{lot.code}/bearings (or a lot zip), or give the criterion by hand: "
+        '{"reference_speed_rpm", "fault_speed_rpm"}'
+    )
+
+
 def start_criterion_job(session: Session, code: str, *, source: str, threshold: float | None, actor: str) -> Job:
     """Queue the derivation of the criterion from the lot's references or from the model."""
     from app.jobs.service import create_job
 
     lot = get_lot(session, code)
+    if source == "references":
+        _check_references(session, lot)
     if source == "model" and lot.design_id is None:
         raise Invalid(
             f"source: the model needs the lot's design; lot {code!r} has none. Create the lot "

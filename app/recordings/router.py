@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import datetime as dt
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Header, Query, Request
 from fastapi.concurrency import run_in_threadpool
@@ -29,6 +29,9 @@ from app.recordings.schemas import RecordingOut
 from app.recordings.store import BlobStore, Upload, receive_upload
 
 router = APIRouter(prefix="/api/v1", tags=["recordings"])
+
+Units = Literal["m/s^2", "m/s2", "m/s²", "g"]
+"""The units of the samples (the parsers' names); g is scaled by standard gravity."""
 
 BODY_DOC = {
     "requestBody": {
@@ -73,7 +76,7 @@ ERRORS: dict[int | str, dict[str, Any]] = {
     401: {"description": "no or bad credentials"},
     403: {"description": "the caller's role may not do this"},
     404: {"description": "unknown lot or bearing"},
-    409: {"description": "Idempotency-Key reused for another request"},
+    409: {"description": "Idempotency-Key reused for another request, or the repeat number is taken"},
     413: {"description": "body over BEARING_SCREEN_MAX_UPLOAD_MB"},
     415: {"description": "unsupported Content-Type"},
     422: {"description": "bad parameter or unreadable file; `detail` says which and why"},
@@ -107,13 +110,16 @@ async def post_recording(
     request: Request,
     session: SessionDep,
     principal: RigWriter,
-    speed_rpm: Annotated[float, Query(gt=0, le=100_000, description="speed set point [rpm]")],
+    speed_rpm: Annotated[
+        float, Query(gt=0, le=100_000, allow_inf_nan=False, description="speed set point [rpm]")
+    ],
     sample_rate_hz: Annotated[
-        float | None, Query(gt=0, le=10_000_000, description="[Hz]; needed when the file has none")
+        float | None,
+        Query(gt=0, le=10_000_000, allow_inf_nan=False, description="[Hz]; needed when the file has none"),
     ] = None,
-    units: Annotated[str, Query(pattern=r"^(m/s\^2|m/s2|g)$", description="m/s^2 or g")] = "m/s^2",
+    units: Annotated[Units, Query(description="m/s^2 (or m/s2) or g")] = "m/s^2",
     repeat: Annotated[int | None, Query(ge=1, description="1, 2 ...; default: the next one")] = None,
-    measured_speed_rpm: Annotated[float | None, Query(gt=0, le=100_000)] = None,
+    measured_speed_rpm: Annotated[float | None, Query(gt=0, le=100_000, allow_inf_nan=False)] = None,
     axis: Annotated[str | None, Query(max_length=20)] = None,
     rig: Annotated[str | None, Query(max_length=100)] = None,
     operator: Annotated[str | None, Query(max_length=100)] = None,

@@ -244,6 +244,21 @@ def store_recording(
         body = recording_json(existing, lot_code=lot_code, serial=serial) | {"duplicate": True}
         remember_idempotent(session, actor, idempotency_key, "POST", request_path, 200, body)
         return 200, body
+    if meta.repeat is not None:
+        taken = session.scalar(
+            select(Recording.id).where(
+                Recording.bearing_id == bearing.id,
+                Recording.speed_rpm == meta.speed_rpm,
+                Recording.repeat == meta.repeat,
+            )
+        )
+        if taken is not None:
+            # As the offline lot manifest: one recording per bearing, speed and repeat.
+            raise Conflict(
+                f"repeat: bearing {serial!r} already has repeat {meta.repeat} at {meta.speed_rpm:g} rpm "
+                f"(recording {taken}, other bytes); leave repeat out to store this one as repeat "
+                f"{_next_repeat(session, bearing.id, meta.speed_rpm)}, or give an unused repeat number"
+            )
     store.ensure_placed(upload.path, upload.sha256)
     _ensure_blob(session, store, upload.sha256, upload.size)
     rec = Recording(
@@ -329,7 +344,7 @@ def check_lot_zip(path: Path) -> dict[str, Any]:
     warnings = [e for e in errors if e.message.startswith("Unknown column")]
     fatal = [e for e in errors if e not in warnings]
     if fatal:
-        shown = "; ".join(str(e) for e in fatal[:20])
+        shown = "; ".join(str(e).rstrip(". ") for e in fatal[:20])  # each ends a sentence
         more = f" (and {len(fatal) - 20} more)" if len(fatal) > 20 else ""
         raise Invalid(
             f"the lot zip has {len(fatal)} problem(s), nothing was stored: {shown}{more}. "

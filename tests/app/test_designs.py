@@ -134,3 +134,22 @@ def test_criterion_from_the_model_equals_offline(service, lot_without_references
     for b in got["bearings"]:
         o = next(x for x in offline["bearings"] if x["serial"] == b["serial"])
         assert b["ratio"] == pytest.approx(o["ratio"], rel=1e-6)
+
+
+def test_design_json_file_as_the_whole_body(service) -> None:  # noqa: ANN001
+    """DESIGN.md: POST /designs takes "the design and params JSON of bearing-screen simulate";
+    a user posting the --design file itself (params keys beside it) gets the same design."""
+    c, qa = service.client, service.headers["qa"]
+    wrapped = c.post("/api/v1/designs", json={"name": "608", "design": {"ball_count": 7, "name": "608"},
+                                              "params": {"fs_sim_hz": 25000.0}}, headers=qa)
+    assert wrapped.status_code == 201, wrapped.text
+    bare = c.post("/api/v1/designs", json={"ball_count": 7, "name": "608", "fs_sim_hz": 25000.0}, headers=qa)
+    assert bare.status_code == 201, bare.text
+    assert bare.json()["name"] == "608"
+    assert bare.json()["design"] == wrapped.json()["design"] and bare.json()["params"] == wrapped.json()["params"]
+    before = service.snapshot()
+    r = c.post("/api/v1/designs", json={"ball_count": 7, "balls": 8}, headers=qa)
+    detail = r.json()["detail"]
+    assert r.status_code == 422 and detail.startswith("design.balls: unknown key") and "ball_count" in detail
+    assert "ball_count (body)" not in detail  # the design's own keys are not called unknown
+    assert service.snapshot() == before

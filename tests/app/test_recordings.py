@@ -270,3 +270,72 @@ def test_body_validation_names_the_field(lot) -> None:  # noqa: ANN001
     assert r.status_code == 422 and "fault_speed_rpm" in r.json()["detail"]
     r = c.post("/api/v1/lots", content=b"{not json", headers=qa | {"Content-Type": "application/json"})
     assert r.status_code == 422 and "json" in r.json()["detail"].lower()
+
+
+def test_explicit_repeat_taken_by_other_bytes_is_409(lot) -> None:  # noqa: ANN001
+    """As the offline manifest: one recording per bearing, speed and repeat; the same bytes
+    with the same repeat are still the idempotent 200."""
+    h = lot.headers["rig"] | F32
+    url = f"{REC}?speed_rpm=3725&sample_rate_hz={FS:g}&repeat=1"
+    first = lot.client.post(url, content=_signal(seed=31).astype("<f4").tobytes(), headers=h)
+    assert first.status_code == 201, first.text
+    before = lot.snapshot()
+    r = lot.client.post(url, content=_signal(seed=32).astype("<f4").tobytes(), headers=h)
+    assert r.status_code == 409, r.text
+    detail = r.json()["detail"]
+    assert detail.startswith("repeat:") and "repeat 1 at 3725 rpm" in detail and "repeat 2" in detail
+    assert lot.snapshot() == before  # no row, no file
+    again = lot.client.post(url, content=_signal(seed=31).astype("<f4").tobytes(), headers=h)
+    assert again.status_code == 200 and again.json()["id"] == first.json()["id"]
+    nxt = lot.client.post(url.replace("&repeat=1", ""), content=_signal(seed=32).astype("<f4").tobytes(), headers=h)
+    assert nxt.status_code == 201 and nxt.json()["repeat"] == 2
+
+
+@pytest.mark.parametrize(
+    ("query", "words"),
+    [
+        ("speed_rpm=3815&sample_rate_hz=10000&units=mm", ["units (query)", "'m/s^2'", "'g'", "'mm'"]),
+        ("speed_rpm=nan&sample_rate_hz=10000", ["speed_rpm (query)", "finite"]),
+        ("speed_rpm=inf&sample_rate_hz=10000", ["speed_rpm (query)", "finite"]),
+        ("speed_rpm=3815&sample_rate_hz=nan", ["sample_rate_hz (query)", "finite"]),
+    ],
+)
+def test_query_errors_say_what_is_allowed(lot, query: str, words: list[str]) -> None:  # noqa: ANN001
+    """No regular expression and no 'less than 100000' for NaN in what a rig operator reads."""
+    before = lot.snapshot()
+    r = lot.client.post(f"{REC}?{query}", content=_signal(seed=3).astype("<f4").tobytes(),
+                        headers=lot.headers["rig"] | F32)
+    assert r.status_code == 422, r.text
+    detail = r.json()["detail"]
+    for word in words:
+        assert word in detail, f"{word!r} not in {detail!r}"
+    assert "pattern" not in detail and "100000" not in detail
+    assert lot.snapshot() == before
+
+
+def test_whole_body_errors_read_as_sentences(lot) -> None:  # noqa: ANN001
+    c, qa = lot.client, lot.headers["qa"]
+    r = c.put("/api/v1/lots/R1/criterion", json={"reference_speed_rpm": 3815}, headers=qa)
+    detail = r.json()["detail"]
+    assert r.status_code == 422 and detail.startswith("body: give both reference_speed_rpm"), detail
+    assert "Value error" not in detail and "whole body" not in detail and "got {" not in detail
+    r = c.post("/api/v1/lots", content=b'{"code": ', headers=qa | {"Content-Type": "application/json"})
+    detail = r.json()["detail"]
+    assert r.status_code == 422 and detail.startswith("body: not valid JSON at character"), detail
+    assert "application/json" in detail
+    r = c.post("/api/v1/lots", headers=qa)
+    assert r.status_code == 422 and r.json()["detail"].startswith("body: a JSON object is required")
+    r = c.post("/api/v1/lots", json=["R9"], headers=qa)
+    assert r.status_code == 422 and r.json()["detail"].startswith("body: must be a JSON object")
+
+
+def test_zip_problems_are_one_sentence_each(lot) -> None:  # noqa: ANN001
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        zf.writestr("manifest.csv", "serial,speed_rpm,file,sample_rate_hz\nZ1,3815,missing.f32,10000\n")
+    before = lot.snapshot()
+    r = lot.client.post("/api/v1/lots/R1/uploads", content=buf.getvalue(),
+                        headers=lot.headers["rig"] | {"Content-Type": "application/zip"})
+    assert r.status_code == 422 and "missing.f32" in r.json()["detail"]
+    assert ".." not in r.json()["detail"] and ". Fix manifest.csv" in r.json()["detail"]
+    assert lot.snapshot() == before
