@@ -17,7 +17,14 @@ from app.db import SessionDep
 templates = Jinja2Templates(directory=str(Path(__file__).parent / "templates"))
 
 pages = APIRouter(tags=["auth"])
-api = APIRouter(prefix="/api/v1", tags=["auth"])
+api = APIRouter(
+    prefix="/api/v1",
+    tags=["auth"],
+    responses={
+        401: {"description": "no or bad credentials"},
+        403: {"description": "the caller's role may not do this, or a cookie request without its CSRF token"},
+    },
+)
 
 
 def _safe_next(next_url: str | None) -> str:

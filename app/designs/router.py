@@ -41,9 +41,11 @@ def get_design(design_id: int, session: SessionDep, principal: Reader) -> dict[s
 
 @router.post("/designs/{design_id}/simulate", status_code=202, response_model=JobOut, responses=ERRORS)
 def simulate(
-    design_id: int, body: SimulateIn, request: Request, session: SessionDep, principal: QAWriter
+    design_id: int, request: Request, session: SessionDep, principal: QAWriter, body: SimulateIn | None = None
 ) -> JobOut:
-    """A speed sweep of the model (a job; its result is ``bearing-screen simulate --json``)."""
+    """A speed sweep of the model (a job; its result is ``bearing-screen simulate --json``).
+    Without a body: 2160:4800:24 rpm, factors 1 and 1.5 (as ``simulate``)."""
+    body = body or SimulateIn()
     job = service.start_simulation(
         session, design_id, speeds=body.speeds, factors=body.factors, actor=principal.actor
     )

@@ -32,9 +32,14 @@ def _engine_objects(design_json: dict[str, Any] | None, params_json: dict[str, A
     return design, params
 
 
+SWEEP_OUTPUT_KEYS = frozenset({"speeds_rpm", "factors", "rms_m_s2", "peak_speed_rpm"})
+"""Keys that mark a body as the output of ``bearing-screen simulate --json``."""
+
+
 def wrap_bare_design(body: Any) -> Any:
     """``POST /designs`` with the design JSON itself as the body (what ``simulate --design``
-    reads): ``{"name", "design", "params"}``, its params keys moved to ``params``.
+    reads): ``{"name", "design", "params"}``, its params keys moved to ``params``. The
+    output of ``simulate --json`` gives its ``design`` and ``params`` (the rest is results).
 
     A body with ``design`` or ``params``, or without any design or params key, is left as
     sent (the schema then names what is wrong). Unknown keys of a bare design stay in
@@ -43,7 +48,14 @@ def wrap_bare_design(body: Any) -> Any:
     from engine.design import DESIGN_JSON_KEYS
     from engine.dynamics import PARAMS_JSON_KEYS
 
-    if not isinstance(body, dict) or "design" in body or "params" in body:
+    if not isinstance(body, dict):
+        return body
+    if set(body) >= SWEEP_OUTPUT_KEYS and "design" in body and "params" in body:
+        # The output of `simulate --json` holds the design and params that made it.
+        design = body["design"] if isinstance(body["design"], dict) else {}
+        name = body.get("name") or design.get("name") or "design"
+        return {"name": name, "design": body["design"], "params": body["params"]}
+    if "design" in body or "params" in body:
         return body
     known = (set(DESIGN_JSON_KEYS) | set(PARAMS_JSON_KEYS)) - {"name"}
     if not known & set(body):
@@ -126,7 +138,8 @@ def start_simulation(
     try:
         grid = parse_speeds(speeds) if isinstance(speeds, str) else [float(s) for s in speeds]
     except (ParameterError, ValueError) as exc:
-        raise Invalid(f"speeds: {exc}; give 'start:stop:step' in rpm, e.g. '2160:4800:24'") from None
+        reason = str(exc).removeprefix("speeds: ")
+        raise Invalid(f"speeds: {reason}; give 'start:stop:step' in rpm, e.g. '2160:4800:24'") from None
     if len(grid) == 0 or len(grid) > 2000:
         raise Invalid(f"speeds: {len(grid)} speeds; give 1 to 2000")
     if not factors or any(not 0 < f <= 10 for f in factors):

@@ -12,7 +12,14 @@ from app.jobs.schemas import JobOut
 router = APIRouter(prefix="/api/v1", tags=["jobs"])
 
 
-@router.get("/jobs/{job_id}", response_model=JobOut, responses={404: {"description": "no such job"}})
+ERRORS: dict[int | str, dict[str, str]] = {
+    401: {"description": "no or bad credentials"},
+    403: {"description": "the caller's role may not do this"},
+    404: {"description": "no such job"},
+}
+
+
+@router.get("/jobs/{job_id}", response_model=JobOut, responses=ERRORS)
 def get_job(job_id: int, session: SessionDep, principal: Reader) -> JobOut:
     """A job's status, progress (0-1), error and result."""
     return JobOut.of(service.get_job(session, job_id))

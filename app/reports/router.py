@@ -17,7 +17,9 @@ from app.reports import service as reports
 
 router = APIRouter(prefix="/api/v1", tags=["reports"])
 
-ERRORS = {
+ERRORS: dict[int | str, dict] = {
+    401: {"description": "no or bad credentials"},
+    403: {"description": "the caller's role may not do this"},
     404: {"description": "no such lot or design"},
     409: {"description": "the lot has not been screened yet"},
 }

@@ -153,3 +153,37 @@ def test_design_json_file_as_the_whole_body(service) -> None:  # noqa: ANN001
     assert r.status_code == 422 and detail.startswith("design.balls: unknown key") and "ball_count" in detail
     assert "ball_count (body)" not in detail  # the design's own keys are not called unknown
     assert service.snapshot() == before
+
+
+def test_sweep_output_as_body_and_simulate_without_body(tmp_path) -> None:  # noqa: ANN001
+    """The `simulate --json` output holds its design and params: POST /designs takes it. A
+    simulate without a body is the CLI's default sweep (no workers here: the job only queues)."""
+    from fastapi.testclient import TestClient
+    from sqlalchemy import select
+
+    from app.db import session_scope
+    from app.main import create_app
+    from app.models import Job
+    from engine.design import design_from_json, design_to_json
+    from engine.dynamics import params_from_json
+    from engine.sweep import sweep, sweep_to_json
+    from tests.app.conftest import make_settings, tokens_for
+
+    design = design_from_json({"ball_count": 7, "name": "seven"})
+    params = params_from_json({**FAST, "settle_s": 0.01, "record_s": 0.01}, design)
+    out = sweep_to_json(sweep(design, params, np.array([3800.0]), np.array([1.0])), design, params)
+    app = create_app(make_settings(tmp_path / "data"), start_workers=False)
+    with TestClient(app) as c:
+        qa = tokens_for(app.state.sessionmaker)["qa"]
+        r = c.post("/api/v1/designs", json=json.loads(json.dumps(out)), headers=qa)
+        assert r.status_code == 201, r.text
+        assert r.json()["design"] == design_to_json(design) and r.json()["params"] == out["params"]
+        assert r.json()["name"] == "seven"
+        design_id = r.json()["id"]
+        r = c.post(f"/api/v1/designs/{design_id}/simulate", headers=qa)
+        assert r.status_code == 202 and r.json()["kind"] == "simulate", r.text
+        with session_scope(app.state.sessionmaker, read_only=True) as s:
+            payload = s.scalar(select(Job.payload_json).where(Job.id == r.json()["id"]))
+        assert len(payload["speeds_rpm"]) == 111 and payload["factors"] == [1.0, 1.5]
+        r = c.post(f"/api/v1/designs/{design_id}/simulate", json={"speeds": "abc"}, headers=qa)
+        assert r.status_code == 422 and r.json()["detail"].startswith("speeds: expected")

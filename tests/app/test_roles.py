@@ -142,3 +142,15 @@ def test_every_write_is_audited(prepared) -> None:  # noqa: ANN001
     assert {"lot.create", "bearing.create", "recording.create", "design.create", "token.create",
             "user.create"} <= actions
     assert ("token:test-qa", "lot.create", "lot:M1") in rows
+
+
+def test_openapi_documents_401_and_403_on_every_guarded_route(service) -> None:  # noqa: ANN001
+    """/openapi.json describes every error a route can answer (issue 4): every route but
+    /healthz needs credentials and may refuse a role."""
+    missing = [
+        f"{method.upper()} {path}: {sorted({'401', '403'} - set(op.get('responses', {})))}"
+        for path, ops in service.app.openapi()["paths"].items()
+        for method, op in ops.items()
+        if (method.upper(), path) not in PUBLIC and not {"401", "403"} <= set(op.get("responses", {}))
+    ]
+    assert not missing, missing
