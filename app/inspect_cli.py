@@ -17,6 +17,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from app.recordings.parsers import RecordingError, parse_recording
 from engine import signals
 from engine.design import (
@@ -173,7 +175,15 @@ def inspect_recording(
             if speed is None
             else f"the shaft speed must be > 0 rpm, got {speed}"
         )
+    if n_peaks < 1:
+        raise ValueError(f"--peaks must be a whole number >= 1, got {n_peaks}")
     fs = rec.sample_rate_hz
+    x = rec.samples_m_s2
+    if float(np.ptp(x)) == 0.0:
+        raise ValueError(
+            f"every one of the {x.size} samples is {float(x[0]):g}: the recording holds no "
+            "vibration (a disconnected sensor or the wrong channel); nothing to analyse"
+        )
     features = signals.recording_features(rec.samples_m_s2, fs)
     freq, amp, band = signals.envelope_spectrum(rec.samples_m_s2, fs, band_hz)
     lines = signals.characteristic_amplitudes(freq, amp, design, speed, harmonics=3)

@@ -48,6 +48,7 @@ from engine.screening import (
     criterion_from_references,
     manual_criterion,
     screen,
+    speed_key,
 )
 from engine.signals import rms
 
@@ -167,13 +168,26 @@ def read_lot(
         n_rows, n_manifest_errors = 0, 0  # iter_lot_zip raises with the reason
     measurements: list[Measurement] = []
     problems: list[LotError] = []
+    first_line: dict[tuple[str, float, str], int] = {}  # (serial, speed, sha256) -> manifest line
     for item in iter_lot_zip(path):
         if isinstance(item, LotError):
             problems.append(item)  # the manifest's own problems come first
             if len(problems) > n_manifest_errors and progress is not None:
                 progress(1)
             continue
-        problem = _measure(item, band_hz, measurements)
+        line = first_line.setdefault((item.serial, item.speed_rpm, item.sha256), item.row)
+        if line != item.row:
+            # As the service: the same bytes for the same bearing and speed count once.
+            problem = LotError(
+                item.file,
+                item.row,
+                "file",
+                f"The recording has the same bytes as the one on manifest line {line} (bearing "
+                f"{item.serial} at {item.speed_rpm:g} rpm); one recording counts once, not as "
+                f"another repeat. Remove the duplicate line, or name the repeat's own recording.",
+            )
+        else:
+            problem = _measure(item, band_hz, measurements)
         if problem is not None:
             problems.append(problem)
         if progress is not None:
@@ -271,9 +285,23 @@ def choose_criterion(
     """The criterion the options ask for (module docstring); CriterionError when impossible."""
     if args.reference_speed is not None:
         try:
-            return manual_criterion(args.reference_speed, args.fault_speed, args.threshold)
+            crit = manual_criterion(args.reference_speed, args.fault_speed, args.threshold)
         except ValueError as exc:
             raise _UsageError(str(exc)) from None
+        measured = {speed_key(m.speed_rpm) for m in measurements}
+        for option, speed in (
+            ("--reference-speed", crit.reference_speed_rpm),
+            ("--fault-speed", crit.fault_speed_rpm),
+        ):
+            if speed_key(speed) not in measured:
+                listed = ", ".join(
+                    speed_key(v) for v in sorted({m.speed_rpm for m in measurements})
+                )
+                raise _UsageError(
+                    f"{option} {speed:g}: the lot has no usable recording at {speed:g} rpm, so "
+                    f"every bearing would be incomplete. Its measured speeds [rpm]: {listed}"
+                )
+        return crit
     mode = args.criterion
     if mode is None:
         n_nom, n_under = _reference_counts(measurements)
@@ -328,7 +356,13 @@ def _percent(x: float | None) -> str:
 
 
 def _problem_json(p: LotError) -> dict[str, Any]:
-    return {"file": p.file, "row": p.row, "column": p.column, "message": p.message}
+    return {
+        "file": p.file,
+        "row": p.row,
+        "column": p.column,
+        "message": p.message,
+        "warning": p.warning,
+    }
 
 
 def result_json(result: ScreeningResult, problems: list[LotError]) -> dict[str, Any]:
@@ -402,11 +436,15 @@ def print_result(result: ScreeningResult, problems: list[LotError], n_rows: int,
             f"at threshold {roc.default_threshold:g}: TPR {roc.default_tpr:.2f}, FPR {roc.default_fpr:.2f}",
             file=file,
         )
-    if problems:
-        print(
-            f"\n{len(problems)} problem(s) in the lot; these recordings were not used:", file=file
-        )
-        for p in problems:
+    refused = [p for p in problems if not p.warning]
+    warnings = [p for p in problems if p.warning]
+    if refused:
+        print(f"\n{len(refused)} problem(s) in the lot; these recordings were not used:", file=file)
+        for p in refused:
+            print(f"  {p}", file=file)
+    if warnings:
+        print(f"\n{len(warnings)} warning(s) (nothing was left out for these):", file=file)
+        for p in warnings:
             print(f"  {p}", file=file)
     n_used = sum(
         n for by in result.summary["groups"].values() for n in (st["n"] for st in by.values())
@@ -470,6 +508,11 @@ def screen_command(args: argparse.Namespace) -> int:
         if not reading.measurements:
             for p in reading.problems:
                 print(f"  {p}", file=sys.stderr)
+            if not reading.n_rows and not any(not p.warning for p in reading.problems):
+                raise _UsageError(
+                    f"{args.lot}: manifest.csv lists no recordings (it has only its header); add "
+                    "one line per recording: serial,speed_rpm,file"
+                )
             raise _UsageError(f"{args.lot}: no usable recording in the lot")
         criterion = choose_criterion(
             args, reading.measurements, design=design, params=params, quiet=args.quiet

@@ -806,7 +806,7 @@ def _verdict(
             ratio=None,
             ratio_uncertainty=None,
             verdict="incomplete",
-            note=f"not measured at {' and '.join(missing)} rpm",
+            note=f"no usable recording at {' and '.join(missing)} rpm",
             serial=serial,
             **base,
         )

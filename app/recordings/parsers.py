@@ -1263,9 +1263,13 @@ def read_lot_manifest(zf: zipfile.ZipFile) -> tuple[list[ManifestRow], list[LotE
         raw = raw[3:]
     try:
         text = raw.decode("utf-8")
-    except UnicodeDecodeError:
+    except UnicodeDecodeError as exc:
+        line_no = raw[: exc.start].count(b"\n") + 1
         raise LotZipError(
-            f"{MANIFEST_NAME} is not UTF-8 text; save it as CSV (UTF-8).", file=MANIFEST_NAME
+            f"{MANIFEST_NAME} is not UTF-8 text (line {line_no} has a byte that UTF-8 does not "
+            f"allow, e.g. an accented letter saved as Latin-1); save it as CSV (UTF-8).",
+            file=MANIFEST_NAME,
+            row=line_no,
         ) from None
     lines = list(csv.reader(io.StringIO(text)))
     header_index = next((i for i, r in enumerate(lines) if any(c.strip() for c in r)), None)
@@ -1278,6 +1282,17 @@ def read_lot_manifest(zf: zipfile.ZipFile) -> tuple[list[ManifestRow], list[LotE
     header = [c.strip().lower() for c in lines[header_index]]
     header_row = header_index + 1
     known = REQUIRED_COLUMNS + OPTIONAL_COLUMNS
+    if len(header) == 1:
+        sep = next((d for d in (";", "\t", "|") if d in header[0]), None)
+        if sep is not None and set(REQUIRED_COLUMNS) <= {c.strip() for c in header[0].split(sep)}:
+            shown = "a tab" if sep == "\t" else repr(sep)
+            raise LotZipError(
+                f"{MANIFEST_NAME} separates its columns with {shown}, not with commas (its "
+                f"header is {lines[header_index][0]!r}). Save it as comma-separated CSV, e.g. "
+                f"serial,speed_rpm,file.",
+                file=MANIFEST_NAME,
+                row=header_index + 1,
+            )
     for col in REQUIRED_COLUMNS:
         if col not in header:
             raise LotZipError(

@@ -97,3 +97,19 @@ def test_inspect_without_speed_or_rate_says_what_to_give(tmp_path, capsys):
         == 2
     )
     assert "ball_count" in capsys.readouterr().err
+
+
+def test_inspect_refuses_a_constant_recording_and_bad_peaks(tmp_path, capsys):
+    path = tmp_path / "flat.npy"
+    buf = io.BytesIO()
+    np.save(buf, np.zeros(5000))
+    path.write_bytes(buf.getvalue())
+    argv = [str(path), "--sample-rate-hz", "51200", "--speed-rpm", "3815"]
+    assert main_for_test(argv) == 2
+    err = capsys.readouterr().err
+    assert "no vibration" in err and "NaN" not in err
+    np.save(buf := io.BytesIO(), np.random.default_rng(1).normal(size=5000))
+    path.write_bytes(buf.getvalue())
+    assert main_for_test([*argv, "--peaks", "-1"]) == 2
+    assert "--peaks must be a whole number >= 1" in capsys.readouterr().err
+    assert main_for_test([*argv, "--peaks", "2"]) == 0

@@ -452,3 +452,33 @@ def test_lot_zip_that_cannot_be_read_at_all(samples):
     with pytest.raises(LotZipError, match="no column 'speed_rpm'") as e:
         iter_lot_zip(_zip({"manifest.csv": b"serial,speed,file\nA,3000,a.npy\n"}))
     assert e.value.row == 1 and e.value.column == "speed_rpm"
+
+
+def test_lot_manifest_reordered_columns_bom_crlf_and_spaces(samples):
+    manifest = (
+        "\ufeff file , sample_rate_hz , speed_rpm , serial , units \r\n"
+        f" a.npy , {FS} , 3815.0 , A , g \r\n"
+        f" a.npy , {FS} , 3960 , A ,  \r\n"
+    ).encode()
+    out = list(iter_lot_zip(_zip({"manifest.csv": manifest, "a.npy": _npy(samples)})))
+    assert all(isinstance(o, LotEntry) for o in out)
+    assert [(o.serial, o.speed_rpm, o.repeat, o.units) for o in out] == [
+        ("A", 3815.0, 1, "g"),
+        ("A", 3960.0, 1, "m/s^2"),
+    ]
+    np.testing.assert_allclose(out[0].samples_m_s2, G_M_S2 * out[1].samples_m_s2)
+
+
+def test_lot_manifest_not_utf8_names_the_line(samples):
+    manifest = "serial,speed_rpm,file\nA,3815,a.npy\nBär,3815,a.npy\n".encode("latin-1")
+    with pytest.raises(LotZipError, match="line 3") as e:
+        iter_lot_zip(_zip({"manifest.csv": manifest, "a.npy": _npy(samples)}))
+    assert e.value.row == 3 and "UTF-8" in e.value.message
+
+
+@pytest.mark.parametrize("sep, named", [(";", "';'"), ("\t", "a tab")])
+def test_lot_manifest_with_another_separator_says_so(samples, sep, named):
+    manifest = sep.join(["serial", " speed_rpm", "file"]) + "\n" + sep.join(["A", "3815", "a.npy"])
+    with pytest.raises(LotZipError, match=f"separates its columns with {named}") as e:
+        iter_lot_zip(_zip({"manifest.csv": manifest.encode(), "a.npy": _npy(samples)}))
+    assert e.value.row == 1 and "comma-separated" in e.value.message

@@ -252,3 +252,72 @@ def test_every_format_and_unit_gives_the_rms_of_the_samples_written(lot) -> None
     for m in reading.measurements:
         # float32 samples, CSV with 7 significant digits, g -> m/s^2 and back
         assert m.rms_m_s2 == pytest.approx(expected[(m.serial, m.speed_rpm, m.repeat)], rel=1e-5)
+
+
+# --- small hand-made lots (sines of chosen rms) ----------------------------------------------
+def _sine_csv(rms: float, fs: float = 10_000.0, n: int = 4000) -> bytes:
+    import numpy as np
+
+    t = np.arange(n) / fs
+    x = rms * np.sqrt(2) * np.sin(2 * np.pi * 125.0 * t)  # whole periods: rms exact
+    return ("\n".join(repr(float(v)) for v in x) + "\n").encode()
+
+
+def _small_lot(path: Path, manifest: str, files: dict[str, bytes]) -> Path:
+    with zipfile.ZipFile(path, "w") as zf:
+        zf.writestr("manifest.csv", manifest)
+        for name, data in files.items():
+            zf.writestr(name, data)
+    return path
+
+
+MANUAL = ["--reference-speed", "3815", "--fault-speed", "3960"]
+
+
+def test_the_same_recording_twice_counts_once(tmp_path, capsys) -> None:
+    # The service stores the same bytes for a bearing and speed once; offline must agree.
+    manifest = (
+        "serial,speed_rpm,file,sample_rate_hz\n"
+        "A,3815,a.csv,10000\nA,3815,a.csv,10000\nA,3815,b.csv,10000\nA,3960,c.csv,10000\n"
+    )
+    files = {"a.csv": _sine_csv(2.0), "b.csv": _sine_csv(2.0), "c.csv": _sine_csv(1.0)}
+    path = _small_lot(tmp_path / "dup.zip", manifest, files)
+    out_json = tmp_path / "r.json"
+    code, out, _ = run([str(path), *MANUAL, "--json", str(out_json)], capsys)
+    assert code == 0
+    js = json.loads(out_json.read_text())
+    (b,) = js["bearings"]
+    assert b["repeats_by_speed_rpm"] == {"3815": 1, "3960": 1}
+    problems = js["summary"]["problems"]
+    assert [(p["row"], p["column"]) for p in problems] == [(3, "file"), (4, "file")]
+    assert "same bytes as the one on manifest line 2" in problems[0]["message"]
+    assert "recordings used: 2 of 4" in out
+
+
+def test_a_manual_speed_the_lot_was_not_measured_at_is_refused(tmp_path, capsys) -> None:
+    manifest = "serial,speed_rpm,file,sample_rate_hz\nA,3815.0,a.csv,10000\nA,3960,b.csv,10000\n"
+    path = _small_lot(tmp_path / "l.zip", manifest, {"a.csv": _sine_csv(2), "b.csv": _sine_csv(1)})
+    code, _, err = run([str(path), "--reference-speed", "3800", "--fault-speed", "3960"], capsys)
+    assert code == 2
+    assert "--reference-speed 3800" in err and "measured speeds [rpm]: 3815, 3960" in err
+    code, out, _ = run([str(path), "--reference-speed", "3815.0", "--fault-speed", "3960"], capsys)
+    assert code == 0 and " pass" in out
+
+
+def test_unknown_column_is_a_warning_not_an_unused_recording(tmp_path, capsys) -> None:
+    manifest = (
+        "serial,speed_rpm,file,sample_rate_hz,notes\nA,3815,a.csv,10000,x\nA,3960,b.csv,10000,y\n"
+    )
+    path = _small_lot(tmp_path / "l.zip", manifest, {"a.csv": _sine_csv(2), "b.csv": _sine_csv(1)})
+    out_json = tmp_path / "r.json"
+    code, out, _ = run([str(path), *MANUAL, "--json", str(out_json)], capsys)
+    assert code == 0
+    assert "were not used" not in out and "1 warning(s)" in out and "'notes'" in out
+    (p,) = json.loads(out_json.read_text())["summary"]["problems"]
+    assert p["warning"] is True and p["column"] == "notes"
+
+
+def test_a_manifest_with_only_its_header_says_so(tmp_path, capsys) -> None:
+    path = _small_lot(tmp_path / "l.zip", "serial,speed_rpm,file\n", {})
+    code, _, err = run([str(path), *MANUAL], capsys)
+    assert code == 2 and "lists no recordings" in err

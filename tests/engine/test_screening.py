@@ -211,3 +211,11 @@ def test_criterion_from_model_without_references_calibrates_on_all(lot) -> None:
     c = criterion_from_model(unknown, BearingDesign(), FAST_PARAMS, factors=MODEL_GRID)
     assert c.details["calibrated_on"].startswith("all bearings")
     assert (c.reference_speed_rpm, c.fault_speed_rpm) == (3815.0, 3960.0)
+
+
+def test_incomplete_note_says_no_usable_recording() -> None:
+    # The CLI drops unreadable recordings before screening: the bearing may have been measured
+    # at that speed, so the note must not claim it was not.
+    ms = [Measurement("HALF", "unknown", None, 3815.0, 1, 1.0)]
+    (b,) = screen(ms, manual_criterion(3815, 3960)).bearings
+    assert b.verdict == "incomplete" and b.note == "no usable recording at 3960 rpm"
