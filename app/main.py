@@ -15,11 +15,13 @@ from contextlib import asynccontextmanager
 from pathlib import Path
 
 from fastapi import FastAPI, Request
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy import text
 from sqlalchemy.exc import IntegrityError, OperationalError
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from app.auth import router as auth_router
 from app.db import make_engine, make_sessionmaker, session_scope
@@ -70,6 +72,12 @@ def _one_problem(err: dict) -> str:
         # A model's own check: its message already says what to send; the input is the whole body.
         return f"{where}: {msg.removeprefix('Value error, ')}"
     if kind == "model_attributes_type" and where == "body":
+        if isinstance(err.get("input"), bytes | str):
+            # JSON sent without its Content-Type (curl -d sends application/x-www-form-urlencoded).
+            return (
+                "body: not read as JSON because the Content-Type is not application/json; "
+                "send the header Content-Type: application/json (curl -H 'Content-Type: application/json')"
+            )
         return f"body: must be a JSON object (got {repr(err.get('input'))[:60]}); see /docs for the fields"
     if "input" in err:
         return f"{where}: {msg} (got {repr(err['input'])[:60]})"
@@ -85,6 +93,20 @@ def _install_handlers(app: FastAPI) -> None:
     @app.exception_handler(ServiceError)
     async def _service_error(_request: Request, exc: ServiceError) -> JSONResponse:
         return JSONResponse({"detail": exc.detail}, status_code=exc.status_code)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http_error(request: Request, exc: StarletteHTTPException) -> Response:
+        # The router's own 404/405 say only "Not Found": name the route and where the list is.
+        path = request.url.path
+        if exc.status_code == 404 and exc.detail == "Not Found":
+            detail = f"no route {request.method} {path}; every route is listed at /docs (and /openapi.json)"
+            return JSONResponse({"detail": detail}, status_code=404)
+        if exc.status_code == 405 and exc.detail == "Method Not Allowed":
+            allow = (exc.headers or {}).get("Allow")
+            use = f"use {allow}" if allow else "see /docs for its methods"
+            detail = f"{request.method} is not a method of {path}; {use} (every route is listed at /docs)"
+            return JSONResponse({"detail": detail}, status_code=405, headers=exc.headers)
+        return await http_exception_handler(request, exc)
 
     @app.exception_handler(RequestValidationError)
     async def _validation_error(_request: Request, exc: RequestValidationError) -> JSONResponse:

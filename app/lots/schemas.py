@@ -13,7 +13,7 @@ class LotCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
     code: str = Field(min_length=1, max_length=100, examples=["LOT-2026-001"])
     design_id: int | None = Field(default=None, description="a design from POST /designs")
-    notes: str = Field(default="", max_length=10_000)
+    notes: str | None = Field(default="", max_length=10_000)
 
 
 class Criterion(BaseModel):

@@ -51,7 +51,7 @@ def get_bearing(session: Session, code: str, serial: str) -> Bearing:
 
 
 def create_lot(
-    session: Session, *, code: str, design_id: int | None, notes: str, actor: str
+    session: Session, *, code: str, design_id: int | None, notes: str | None, actor: str
 ) -> Lot:
     """A new lot (409 if the code is taken, 404 for an unknown design)."""
     _check_code(code, "code")

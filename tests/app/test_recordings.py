@@ -327,6 +327,13 @@ def test_whole_body_errors_read_as_sentences(lot) -> None:  # noqa: ANN001
     assert r.status_code == 422 and r.json()["detail"].startswith("body: a JSON object is required")
     r = c.post("/api/v1/lots", json=["R9"], headers=qa)
     assert r.status_code == 422 and r.json()["detail"].startswith("body: must be a JSON object")
+    # curl -d without -H 'Content-Type: application/json': say which header is missing.
+    r = c.post("/api/v1/lots", content=b'{"code": "R9"}',
+               headers=qa | {"Content-Type": "application/x-www-form-urlencoded"})
+    assert r.status_code == 422 and "Content-Type: application/json" in r.json()["detail"], r.text
+    # An optional field may be sent as null.
+    r = c.post("/api/v1/lots", json={"code": "R9", "notes": None}, headers=qa)
+    assert r.status_code == 201 and r.json()["notes"] == "", r.text
 
 
 def test_zip_problems_are_one_sentence_each(lot) -> None:  # noqa: ANN001

@@ -154,3 +154,16 @@ def test_openapi_documents_401_and_403_on_every_guarded_route(service) -> None: 
         if (method.upper(), path) not in PUBLIC and not {"401", "403"} <= set(op.get("responses", {}))
     ]
     assert not missing, missing
+
+
+def test_unknown_route_and_wrong_method_say_where_to_look(service) -> None:  # noqa: ANN001
+    c, qa = service.client, service.headers["qa"]
+    r = c.get("/api/v1/lot", headers=qa)
+    assert r.status_code == 404 and "GET /api/v1/lot" in r.json()["detail"] and "/docs" in r.json()["detail"]
+    r = c.get("/api/v1/lots/M1/screen", headers=qa)
+    assert r.status_code == 405 and r.headers["allow"] == "POST"
+    assert "use POST" in r.json()["detail"] and "/api/v1/lots/M1/screen" in r.json()["detail"]
+    # The guards' own HTTP errors keep their words and headers.
+    r = c.get("/api/v1/lots")
+    assert r.status_code == 401 and r.headers["www-authenticate"] == "Bearer"
+    assert r.json()["detail"].startswith("not authenticated")
