@@ -273,6 +273,10 @@ def inspect_command(args: argparse.Namespace) -> int:
     """Run ``inspect``: print the report, write ``--json``; exit code 0, or 2 on bad input."""
     try:
         path: Path = args.file
+        if args.json_out is not None and not args.json_out.parent.is_dir():
+            raise _UsageError(
+                f"--json {args.json_out}: the folder {args.json_out.parent} does not exist"
+            )
         try:
             data = path.read_bytes()
         except OSError as exc:

@@ -259,6 +259,13 @@ def _check_args(args: argparse.Namespace) -> None:
         raise _UsageError(f"--threshold must be > 0, got {args.threshold}")
     if args.workers < 1:
         raise _UsageError(f"--workers must be >= 1, got {args.workers}")
+    for option, out in (
+        ("--json", args.json_out),
+        ("--csv", args.csv_out),
+        ("--report", args.report),
+    ):
+        if out is not None and not out.parent.is_dir():  # say so before the work, not after
+            raise _UsageError(f"{option} {out}: the folder {out.parent} does not exist")
 
 
 def _reference_counts(measurements: list[Measurement]) -> tuple[int, int]:

@@ -412,7 +412,10 @@ def _csv_fast_pyarrow(body: bytes, delimiter: str | None, n_cols: int) -> np.nda
     try:
         table = pacsv.read_csv(
             io.BytesIO(body),
-            read_options=pacsv.ReadOptions(column_names=names),
+            # Arrow's worker threads can outlive the interpreter and abort it at exit
+            # ("terminate called without an active exception", exit 134; apache/arrow#34314):
+            # the offline CLI exited 134 after a good screening in ~7% of runs. One thread.
+            read_options=pacsv.ReadOptions(column_names=names, use_threads=False),
             parse_options=pacsv.ParseOptions(delimiter=delimiter or ","),
             convert_options=pacsv.ConvertOptions(
                 column_types={n: pa.float64() for n in names},

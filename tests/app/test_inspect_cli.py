@@ -113,3 +113,13 @@ def test_inspect_refuses_a_constant_recording_and_bad_peaks(tmp_path, capsys):
     assert main_for_test([*argv, "--peaks", "-1"]) == 2
     assert "--peaks must be a whole number >= 1" in capsys.readouterr().err
     assert main_for_test([*argv, "--peaks", "2"]) == 0
+
+
+def test_inspect_json_in_a_missing_folder_is_refused(tmp_path, capsys):
+    path = tmp_path / "rec.npy"
+    np.save(buf := io.BytesIO(), np.random.default_rng(2).normal(size=5000))
+    path.write_bytes(buf.getvalue())
+    out = tmp_path / "no" / "out.json"
+    argv = [str(path), "--sample-rate-hz", "51200", "--speed-rpm", "3815", "--json", str(out)]
+    assert main_for_test(argv) == 2
+    assert "does not exist" in capsys.readouterr().err

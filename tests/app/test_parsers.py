@@ -482,3 +482,20 @@ def test_lot_manifest_with_another_separator_says_so(samples, sep, named):
     with pytest.raises(LotZipError, match=f"separates its columns with {named}") as e:
         iter_lot_zip(_zip({"manifest.csv": manifest.encode(), "a.npy": _npy(samples)}))
     assert e.value.row == 1 and "comma-separated" in e.value.message
+
+
+def test_csv_fast_path_reads_without_arrow_worker_threads(samples, monkeypatch):
+    # Arrow's CSV worker threads could abort the interpreter at exit (exit code 134 after a good
+    # `bearing-screen screen`, ~7% of runs; apache/arrow#34314): the fast path uses one thread.
+    pacsv = pytest.importorskip("pyarrow.csv")
+    seen = []
+    real = pacsv.read_csv
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs["read_options"].use_threads)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(pacsv, "read_csv", spy)
+    rec = parse_recording(_csv(samples, header=None), filename="a.csv", sample_rate_hz=FS)
+    np.testing.assert_allclose(rec.samples_m_s2, samples)
+    assert seen == [False]

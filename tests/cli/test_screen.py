@@ -321,3 +321,13 @@ def test_a_manifest_with_only_its_header_says_so(tmp_path, capsys) -> None:
     path = _small_lot(tmp_path / "l.zip", "serial,speed_rpm,file\n", {})
     code, _, err = run([str(path), *MANUAL], capsys)
     assert code == 2 and "lists no recordings" in err
+
+
+def test_an_output_in_a_missing_folder_is_refused_before_the_work(tmp_path, capsys) -> None:
+    manifest = "serial,speed_rpm,file,sample_rate_hz\nA,3815,a.csv,10000\nA,3960,b.csv,10000\n"
+    path = _small_lot(tmp_path / "l.zip", manifest, {"a.csv": _sine_csv(2), "b.csv": _sine_csv(1)})
+    for option in ("--json", "--csv", "--report"):
+        missing = tmp_path / "no" / "such" / "out"
+        code, out, err = run([str(path), *MANUAL, option, str(missing)], capsys)
+        assert code == 2 and out == ""
+        assert f"{option} {missing}: the folder {missing.parent} does not exist" in err
