@@ -31,7 +31,7 @@ import sys
 import zipfile
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -169,12 +169,31 @@ def read_lot(
     measurements: list[Measurement] = []
     problems: list[LotError] = []
     first_line: dict[tuple[str, float, str], int] = {}  # (serial, speed, sha256) -> manifest line
+    roles: dict[str, tuple[str, float | None, int]] = {}  # serial -> (role, grease, first line)
     for item in iter_lot_zip(path):
         if isinstance(item, LotError):
             problems.append(item)  # the manifest's own problems come first
             if len(problems) > n_manifest_errors and progress is not None:
                 progress(1)
             continue
+        grease = item.grease_fraction if item.role == "reference" else None  # else ignored
+        role_line = roles.setdefault(item.serial, (item.role, grease, item.row))
+        if role_line[:2] != (item.role, grease):
+            # As the service: the bearing keeps the role of its first line; say which line differs.
+            role, grease_first, first = role_line
+            problems.append(
+                LotError(
+                    item.file,
+                    item.row,
+                    "role" if role != item.role else "grease_fraction",
+                    f"Bearing {item.serial} is role {role} (grease_fraction {grease_first}) on manifest "
+                    f"line {first}, but this line says role {item.role} (grease_fraction "
+                    f"{grease}); one bearing has one role. The recording was used "
+                    f"with the first line's role; correct the manifest.",
+                    warning=True,
+                )
+            )
+            item = replace(item, role=role, grease_fraction=grease_first)
         line = first_line.setdefault((item.serial, item.speed_rpm, item.sha256), item.row)
         if line != item.row:
             # As the service: the same bytes for the same bearing and speed count once.

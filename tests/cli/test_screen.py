@@ -331,3 +331,28 @@ def test_an_output_in_a_missing_folder_is_refused_before_the_work(tmp_path, caps
         code, out, err = run([str(path), *MANUAL, option, str(missing)], capsys)
         assert code == 2 and out == ""
         assert f"{option} {missing}: the folder {missing.parent} does not exist" in err
+
+
+def test_a_bearing_with_two_roles_is_named_by_line_and_the_rest_goes_on(tmp_path, capsys) -> None:
+    manifest = (
+        "serial,speed_rpm,file,sample_rate_hz,role,grease_fraction\n"
+        "A,3815,a.csv,10000,reference,1.0\nA,3960,b.csv,10000,unknown,\n"
+        "B,3815,a.csv,10000,unknown,1.0\nB,3960,b.csv,10000,,\n"  # grease ignored: no conflict
+        "C,3815,a.csv,10000,reference,1.0\nC,3960,b.csv,10000,reference,0.5\n"
+    )
+    path = _small_lot(tmp_path / "l.zip", manifest, {"a.csv": _sine_csv(2), "b.csv": _sine_csv(1)})
+    out_json = tmp_path / "r.json"
+    code, _, _ = run([str(path), *MANUAL, "--json", str(out_json)], capsys)
+    assert code == 0  # was: exit 2 for the whole lot, naming no manifest line
+    js = json.loads(out_json.read_text())
+    assert {b["serial"]: (b["role"], b["verdict"]) for b in js["bearings"]} == {
+        "A": ("reference", "pass"),
+        "B": ("unknown", "pass"),
+        "C": ("reference", "pass"),
+    }
+    problems = js["summary"]["problems"]
+    assert [(p["row"], p["column"], p["warning"]) for p in problems] == [
+        (3, "role", True),
+        (7, "grease_fraction", True),
+    ]
+    assert "on manifest line 2" in problems[0]["message"]
