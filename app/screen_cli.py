@@ -501,7 +501,8 @@ def write_report(
     from app.reports.service import LotReportData, build_lot_report_html
 
     path = Path(path)
-    js = result_json(result, problems or [])
+    # The report lists its problems under "Recordings not used": warnings left nothing out.
+    js = result_json(result, [p for p in problems or [] if not p.warning])
     # The lot's name is not known here: the report says "Lot screening report".
     data = LotReportData(code="", source_note="screened offline with bearing-screen screen")
     path.write_text(build_lot_report_html(js, data), encoding="utf-8")

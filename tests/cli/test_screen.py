@@ -356,3 +356,18 @@ def test_a_bearing_with_two_roles_is_named_by_line_and_the_rest_goes_on(tmp_path
         (7, "grease_fraction", True),
     ]
     assert "on manifest line 2" in problems[0]["message"]
+
+
+def test_report_lists_only_unused_recordings_under_not_used(tmp_path, capsys) -> None:
+    manifest = (
+        "serial,speed_rpm,file,sample_rate_hz,notes\n"
+        "A,3815,a.csv,10000,x\nA,3960,b.csv,10000,y\nA,3960,missing.csv,10000,z\n"
+    )
+    path = _small_lot(tmp_path / "l.zip", manifest, {"a.csv": _sine_csv(2), "b.csv": _sine_csv(1)})
+    report = tmp_path / "r.html"
+    code, _, _ = run([str(path), *MANUAL, "--report", str(report)], capsys)
+    assert code == 0
+    html = report.read_text()
+    assert "Recordings not used (1)" in html and "missing.csv" in html
+    assert "Unknown column" not in html  # a warning: nothing was left out
+    assert "<script src=" not in html  # opens offline: plotly.js inlined
