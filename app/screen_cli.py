@@ -440,6 +440,14 @@ def print_result(result: ScreeningResult, problems: list[LotError], n_rows: int,
             f"{crit.fault_peak_rpm:.0f} rpm (fault)",
             file=file,
         )
+    if crit.source == "references" and (
+        crit.details.get("reference_peak_at_edge") or crit.details.get("fault_peak_at_edge")
+    ):
+        print(
+            "  warning: a reference group's highest median rms is at the edge of its measured "
+            "speeds, so its true peak may lie outside them (measure speeds on both sides)",
+            file=file,
+        )
     if crit.source == "model":
         d = crit.details
         print(

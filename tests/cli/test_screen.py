@@ -371,3 +371,14 @@ def test_report_lists_only_unused_recordings_under_not_used(tmp_path, capsys) ->
     assert "Recordings not used (1)" in html and "missing.csv" in html
     assert "Unknown column" not in html  # a warning: nothing was left out
     assert "<script src=" not in html  # opens offline: plotly.js inlined
+
+
+def test_reference_peak_at_the_edge_of_the_speeds_is_warned(tmp_path, capsys) -> None:
+    manifest = (
+        "serial,speed_rpm,file,sample_rate_hz,role,grease_fraction\n"
+        "N,3815,a.csv,10000,reference,1\nN,3960,b.csv,10000,reference,1\n"
+        "L,3815,b.csv,10000,reference,0.5\nL,3960,a.csv,10000,reference,0.5\n"
+    )
+    path = _small_lot(tmp_path / "l.zip", manifest, {"a.csv": _sine_csv(2), "b.csv": _sine_csv(1)})
+    code, out, _ = run([str(path)], capsys)
+    assert code == 0 and "at the edge of its measured speeds" in out
