@@ -211,6 +211,17 @@ def set_criterion(
     return lot
 
 
+def _check_has_recordings(session: Session, lot: Lot, what: str) -> None:
+    """409 at once (not a failed job) for a lot with nothing measured yet."""
+    found = session.scalar(select(Recording.id).join(Bearing).where(Bearing.lot_id == lot.id).limit(1))
+    if found is None:
+        raise Conflict(
+            f"lot {lot.code!r} has no recordings yet, so {what} has nothing to work on; post "
+            f"recordings (POST /api/v1/lots/{lot.code}/bearings/{{serial}}/recordings) or a lot zip "
+            f"(POST /api/v1/lots/{lot.code}/uploads) first"
+        )
+
+
 def _check_references(session: Session, lot: Lot) -> None:
     """422 at once (not a failed job) when the lot lacks either kind of reference bearing."""
     rows = session.execute(
@@ -234,13 +245,14 @@ def start_criterion_job(session: Session, code: str, *, source: str, threshold: 
     from app.jobs.service import create_job
 
     lot = get_lot(session, code)
-    if source == "references":
-        _check_references(session, lot)
     if source == "model" and lot.design_id is None:
         raise Invalid(
             f"source: the model needs the lot's design; lot {code!r} has none. Create the lot "
             "with a design_id (POST /api/v1/designs first)"
         )
+    _check_has_recordings(session, lot, f"a criterion from the {source}")
+    if source == "references":
+        _check_references(session, lot)
     return create_job(
         session, "criterion", {"lot": code, "source": source, "threshold": threshold},
         actor=actor, lot_id=lot.id,

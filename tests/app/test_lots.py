@@ -52,6 +52,16 @@ def test_criterion_from_references_without_references_is_422_not_a_failed_job(se
     assert c.post("/api/v1/lots/NOREF/bearings", json={"serial": "N1", "role": "reference",
                                                      "grease_fraction": 1.0}, headers=qa).status_code == 201
     before = service.snapshot()
+    r = c.put("/api/v1/lots/NOREF/criterion", json={"source": "model"}, headers=qa)
+    assert r.status_code == 422 and "design_id" in r.json()["detail"]
+    r = c.put("/api/v1/lots/NOREF/criterion", json={"source": "references"}, headers=qa)
+    assert r.status_code == 409 and "no recordings yet" in r.json()["detail"], r.text
+    assert "/api/v1/lots/NOREF/uploads" in r.json()["detail"]
+    samples = np.random.default_rng(4).normal(size=4096).astype("<f4").tobytes()
+    r = c.post("/api/v1/lots/NOREF/bearings/N1/recordings?speed_rpm=3800&sample_rate_hz=10000",
+               content=samples, headers=qa | {"Content-Type": "application/octet-stream"})
+    assert r.status_code == 201, r.text
+    before = service.snapshot()
     r = c.put("/api/v1/lots/NOREF/criterion", json={"source": "references"}, headers=qa)
     assert r.status_code == 422, r.text
     detail = r.json()["detail"]
