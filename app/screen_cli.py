@@ -549,9 +549,15 @@ def screen_command(args: argparse.Namespace) -> int:
                     "one line per recording: serial,speed_rpm,file"
                 )
             raise _UsageError(f"{args.lot}: no usable recording in the lot")
-        criterion = choose_criterion(
-            args, reading.measurements, design=design, params=params, quiet=args.quiet
-        )
+        try:
+            criterion = choose_criterion(
+                args, reading.measurements, design=design, params=params, quiet=args.quiet
+            )
+        except (CriterionError, _UsageError):
+            for p in reading.problems:  # what was left out may be why there is no criterion
+                if not p.warning:
+                    print(f"  {p}", file=sys.stderr)
+            raise
         result = screen(reading.measurements, criterion)
     except LotZipError as exc:
         print(f"error: {args.lot}: {exc}", file=sys.stderr)

@@ -1107,7 +1107,7 @@ class _RowReader:
         self.base, self.members = base, members
         self.errors: list[LotError] = []
         self.file = self.cell("file")
-        if len(cells) > n_header:
+        if any(c.strip() for c in cells[n_header:]):  # empty trailing fields (Excel) are harmless
             self.bad(
                 "file",
                 f"This line has {len(cells)} fields but the header has {n_header}; "
@@ -1306,7 +1306,7 @@ def read_lot_manifest(zf: zipfile.ZipFile) -> tuple[list[ManifestRow], list[LotE
                 column=col,
             )
     for col in header:
-        if col not in known:
+        if col and col not in known:  # an unnamed column (a trailing comma) is no news
             errors.append(
                 LotError(
                     MANIFEST_NAME,
@@ -1316,6 +1316,22 @@ def read_lot_manifest(zf: zipfile.ZipFile) -> tuple[list[ManifestRow], list[LotE
                     warning=True,
                 )
             )
+    unnamed = [j for j, c in enumerate(header) if not c]
+    used = [
+        j for j in unnamed if any(j < len(r) and r[j].strip() for r in lines[header_index + 1 :])
+    ]
+    if used:  # an unnamed column left empty (a trailing comma) is no news; one with values is
+        errors.append(
+            LotError(
+                MANIFEST_NAME,
+                header_row,
+                None,
+                f"Unknown column: column {used[0] + 1} has values but no name in the header; they "
+                f"are ignored. "
+                f"Name it (known columns: {','.join(known)}) or remove it.",
+                warning=True,
+            )
+        )
     index = {c: header.index(c) for c in known if c in header}
     rows: list[ManifestRow] = []
     seen: dict[tuple[str, float, int], int] = {}

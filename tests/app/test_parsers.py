@@ -499,3 +499,26 @@ def test_csv_fast_path_reads_without_arrow_worker_threads(samples, monkeypatch):
     rec = parse_recording(_csv(samples, header=None), filename="a.csv", sample_rate_hz=FS)
     np.testing.assert_allclose(rec.samples_m_s2, samples)
     assert seen == [False]
+
+
+def test_lot_manifest_trailing_commas_are_harmless(samples):
+    # Spreadsheet exports end lines with empty fields, under an empty header cell or none.
+    manifest = (
+        f"serial,speed_rpm,file,sample_rate_hz,,\nA,3815,a.npy,{FS},,\nA,3960,a.npy,{FS},\n"
+        f"A,4100,a.npy,{FS},,,\nA,4300,a.npy,{FS},,x\n"
+    ).encode()
+    rows, errors = read_lot_manifest(
+        zipfile.ZipFile(_zip({"manifest.csv": manifest, "a.npy": _npy(samples)}))
+    )
+    assert [r.speed_rpm for r in rows] == [3815.0, 3960.0, 4100.0, 4300.0]
+    # no "Unknown column ''" per empty header cell; one warning for the unnamed one with a value
+    (unnamed,) = errors
+    assert (
+        unnamed.warning and unnamed.row == 1 and "column 6 has values but no name" in str(unnamed)
+    )
+    manifest = f"serial,speed_rpm,file,sample_rate_hz\nA,3815,a.npy,{FS},,x\n".encode()
+    rows, errors = read_lot_manifest(
+        zipfile.ZipFile(_zip({"manifest.csv": manifest, "a.npy": _npy(samples)}))
+    )
+    (stray,) = errors
+    assert not rows and stray.row == 2 and "stray comma" in stray.message

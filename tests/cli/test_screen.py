@@ -382,3 +382,12 @@ def test_reference_peak_at_the_edge_of_the_speeds_is_warned(tmp_path, capsys) ->
     path = _small_lot(tmp_path / "l.zip", manifest, {"a.csv": _sine_csv(2), "b.csv": _sine_csv(1)})
     code, out, _ = run([str(path)], capsys)
     assert code == 0 and "at the edge of its measured speeds" in out
+
+
+def test_no_criterion_error_also_lists_what_was_left_out(tmp_path, capsys) -> None:
+    manifest = "serial,speed_rpm,file,sample_rate_hz\nA,3815,a.csv,10000,x\nA,3960,b.csv,10000\n"
+    path = _small_lot(tmp_path / "l.zip", manifest, {"a.csv": _sine_csv(2), "b.csv": _sine_csv(1)})
+    code, _, err = run([str(path), *MANUAL], capsys)
+    assert code == 2
+    assert "manifest line 2" in err and "stray comma" in err  # why 3815 rpm has no recording
+    assert "no usable recording at 3815 rpm" in err
