@@ -184,6 +184,11 @@ def inspect_recording(
             f"every one of the {x.size} samples is {float(x[0]):g}: the recording holds no "
             "vibration (a disconnected sensor or the wrong channel); nothing to analyse"
         )
+    if band_hz is not None and not 0 < band_hz[0] < band_hz[1] < fs / 2:
+        raise ValueError(
+            f"--band {band_hz[0]:g}:{band_hz[1]:g}: the envelope band needs 0 < LO < HI < "
+            f"{fs / 2:g} Hz (half the sample rate of {fs:g} Hz)"
+        )
     features = signals.recording_features(rec.samples_m_s2, fs)
     freq, amp, band = signals.envelope_spectrum(rec.samples_m_s2, fs, band_hz)
     lines = signals.characteristic_amplitudes(freq, amp, design, speed, harmonics=3)

@@ -123,3 +123,15 @@ def test_inspect_json_in_a_missing_folder_is_refused(tmp_path, capsys):
     argv = [str(path), "--sample-rate-hz", "51200", "--speed-rpm", "3815", "--json", str(out)]
     assert main_for_test(argv) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_inspect_band_beyond_nyquist_names_the_option(tmp_path, capsys):
+    path = tmp_path / "rec.npy"
+    np.save(buf := io.BytesIO(), np.random.default_rng(3).normal(size=5000))
+    path.write_bytes(buf.getvalue())
+    argv = [str(path), "--sample-rate-hz", "12000", "--speed-rpm", "1800"]
+    for band in ("5000:7000", "3000:2000"):
+        assert main_for_test([*argv, "--band", band]) == 2
+        err = capsys.readouterr().err
+        assert f"--band {band}" in err and "6000 Hz (half the sample rate" in err
+    assert main_for_test([*argv, "--band", "2000:5000", "--peaks", "3"]) == 0
