@@ -8,7 +8,6 @@ starts the worker pool and the job dispatcher.
 
 from __future__ import annotations
 
-import importlib.util
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -17,7 +16,7 @@ from pathlib import Path
 from fastapi import FastAPI, Request
 from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse, Response
+from fastapi.responses import HTMLResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy import text
 from sqlalchemy.exc import IntegrityError, OperationalError
@@ -30,8 +29,10 @@ from app.errors import ServiceError
 from app.jobs import service as jobs_service
 from app.jobs.router import router as jobs_router
 from app.lots.router import router as lots_router
+from app.pages.router import router as pages_router
 from app.recordings.router import router as recordings_router
 from app.recordings.store import BlobStore
+from app.reports.router import router as reports_router
 from app.settings import Settings, get_settings
 
 log = logging.getLogger("bearing_screen")
@@ -134,19 +135,6 @@ def _install_handlers(app: FastAPI) -> None:
         )
 
 
-def _optional_router(app: FastAPI, module: str) -> None:
-    """Routers of parts built separately (pages, reports) are included once they exist."""
-    try:
-        if importlib.util.find_spec(module) is None:
-            return
-    except ModuleNotFoundError:  # the parent package is not there yet
-        return
-    mod = importlib.import_module(module)
-    router = getattr(mod, "router", None)
-    if router is not None:
-        app.include_router(router)
-
-
 def create_app(settings: Settings | None = None, *, migrate: bool = True, start_workers: bool = True) -> FastAPI:
     """The application for ``settings`` (default: from the environment)."""
     settings = settings or get_settings()
@@ -197,6 +185,8 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True, start_
             "(`bearing-screen token create --role rig --name NAME`)."
         ),
         lifespan=lifespan,
+        docs_url=None,  # served by _install_offline_docs: no CDN on a factory network
+        redoc_url=None,
     )
     engine = make_engine(settings.resolved_database_url)
     app.state.settings = settings
@@ -221,9 +211,28 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True, start_
     app.include_router(recordings_router)
     app.include_router(designs_router)
     app.include_router(jobs_router)
-    for module in ("app.reports.router", "app.pages.router"):
-        _optional_router(app, module)
+    app.include_router(reports_router)
+    app.include_router(pages_router)
     static = ROOT / "static"
     if static.is_dir():
         app.mount("/static", StaticFiles(directory=static), name="static")
+    _install_offline_docs(app)
     return app
+
+
+def _install_offline_docs(app: FastAPI) -> None:
+    """/docs with Swagger UI's files from the swagger-ui-bundle package, not a CDN."""
+    from fastapi.openapi.docs import get_swagger_ui_html
+    from swagger_ui_bundle import swagger_ui_path
+
+    app.mount("/vendor/swagger-ui", StaticFiles(directory=swagger_ui_path), name="swagger-ui")
+
+    @app.get("/docs", include_in_schema=False)
+    def swagger_ui() -> HTMLResponse:
+        return get_swagger_ui_html(
+            openapi_url=app.openapi_url or "/openapi.json",
+            title=f"{app.title}: REST API",
+            swagger_js_url="/vendor/swagger-ui/swagger-ui-bundle.js",
+            swagger_css_url="/vendor/swagger-ui/swagger-ui.css",
+            swagger_favicon_url="/vendor/swagger-ui/favicon-32x32.png",
+        )

@@ -1,0 +1,14 @@
+"""The API docs work on a network without internet: Swagger UI is served by the app."""
+
+
+def test_docs_page_loads_swagger_ui_from_the_app_not_a_cdn(service):
+    page = service.client.get("/docs")
+    assert page.status_code == 200
+    html = page.text
+    assert "http://" not in html and "https://" not in html  # nothing fetched from outside
+    for asset in ("/vendor/swagger-ui/swagger-ui-bundle.js", "/vendor/swagger-ui/swagger-ui.css"):
+        assert asset in html
+        got = service.client.get(asset)
+        assert got.status_code == 200 and len(got.content) > 10_000
+    spec = service.client.get("/openapi.json")
+    assert spec.status_code == 200 and "/api/v1/lots" in spec.json()["paths"]
