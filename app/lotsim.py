@@ -44,9 +44,24 @@ __all__ = [
     "simulate_lot",
     "write_lot_zip",
     "lot_zip_bytes",
+    "encode_recording",
+    "FORMATS",
+    "MANIFEST_COLUMNS",
 ]
 
-FORMATS = ("f32", "npy", "csv", "wav")
+FORMATS = ("csv", "wav", "npy", "f32", "tdms", "mat")
+"""Every recording format of the lot zip (issue 3), as :func:`encode_recording` writes them."""
+MANIFEST_COLUMNS = (
+    "serial",
+    "speed_rpm",
+    "file",
+    "sample_rate_hz",
+    "units",
+    "repeat",
+    "role",
+    "grease_fraction",
+)
+"""The manifest.csv header of a simulated lot."""
 
 
 @dataclass(frozen=True)
@@ -241,8 +256,21 @@ def simulate_lot(
     )
 
 
-def _encode(rec: SimulatedRecording, fmt: str) -> bytes:
-    x = np.asarray(rec.samples_m_s2, dtype=np.float32)
+def encode_recording(
+    samples: np.ndarray, rate_hz: float, fmt: str, *, with_time: bool = False
+) -> bytes:
+    """The bytes of one recording in a lot file format (values in the caller's unit).
+
+    Parameters
+    ----------
+    samples : ndarray
+    rate_hz : float
+    fmt : str
+        ``csv`` (one value column with a header, or ``time_s`` + value when
+        ``with_time``), ``wav`` (float32), ``npy``, ``f32`` (raw LE), ``tdms``
+        (``wf_increment`` set), ``mat`` (an Nx1 variable and a scalar ``fs``).
+    """
+    x = np.asarray(samples, dtype=np.float32)
     if fmt == "f32":
         return x.astype("<f4").tobytes()
     if fmt == "npy":
@@ -250,14 +278,37 @@ def _encode(rec: SimulatedRecording, fmt: str) -> bytes:
         np.save(buf, x)
         return buf.getvalue()
     if fmt == "csv":
-        return ("\n".join(f"{v:.7g}" for v in x) + "\n").encode()
+        if with_time:
+            t = np.arange(x.size) / rate_hz
+            body = "\n".join(f"{a:.9g},{v:.7g}" for a, v in zip(t, x, strict=True))
+            return ("time_s,acceleration\n" + body + "\n").encode()
+        return ("acceleration\n" + "\n".join(f"{v:.7g}" for v in x) + "\n").encode()
     if fmt == "wav":
         from scipy.io import wavfile
 
         buf = io.BytesIO()
-        wavfile.write(buf, int(round(rec.sample_rate_hz)), x)
+        wavfile.write(buf, int(round(rate_hz)), x)
         return buf.getvalue()
-    raise ValueError(f"format {fmt!r}: expected one of {', '.join(FORMATS)}")
+    if fmt == "tdms":
+        from nptdms import ChannelObject, TdmsWriter
+
+        buf = io.BytesIO()
+        with TdmsWriter(buf) as writer:
+            writer.write_segment(
+                [
+                    ChannelObject(
+                        "vibration", "acceleration", x, properties={"wf_increment": 1.0 / rate_hz}
+                    )
+                ]
+            )
+        return buf.getvalue()
+    if fmt == "mat":
+        from scipy.io import savemat
+
+        buf = io.BytesIO()
+        savemat(buf, {"acceleration": x.astype(float)[:, None], "fs": float(rate_hz)})
+        return buf.getvalue()
+    raise ValueError(f"unknown format {fmt!r}; expected one of {', '.join(FORMATS)}")
 
 
 def lot_zip_bytes(
@@ -272,18 +323,7 @@ def lot_zip_bytes(
     roles = {b.serial: b for b in lot.bearings}
     manifest = io.StringIO()
     writer = csv.writer(manifest, lineterminator="\n")
-    writer.writerow(
-        [
-            "serial",
-            "speed_rpm",
-            "file",
-            "sample_rate_hz",
-            "units",
-            "repeat",
-            "role",
-            "grease_fraction",
-        ]
-    )
+    writer.writerow(MANIFEST_COLUMNS)
     buf = io.BytesIO()
     method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
     with zipfile.ZipFile(buf, "w", compression=method) as zf:
@@ -292,7 +332,7 @@ def lot_zip_bytes(
                 continue
             b = roles[rec.serial]
             name = f"recordings/{rec.serial}_{rec.speed_rpm:.0f}rpm_r{rec.repeat}.{fmt}"
-            zf.writestr(name, _encode(rec, fmt))
+            zf.writestr(name, encode_recording(rec.samples_m_s2, rec.sample_rate_hz, fmt))
             writer.writerow(
                 [
                     rec.serial,

@@ -34,6 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from app.lotsim import FORMATS as ALL_FORMATS
+from app.lotsim import MANIFEST_COLUMNS, encode_recording
 from engine.design import BearingDesign
 from engine.dynamics import DEFAULT_PARAMS, ModelParams, simulate
 from engine.screening import Measurement
@@ -46,6 +48,7 @@ __all__ = [
     "NOMINAL",
     "UNDER",
     "LotBearing",
+    "encode_recording",
     "SimulatedLot",
     "lot_measurements",
     "plan_lot",
@@ -55,7 +58,6 @@ __all__ = [
 
 NOMINAL = "nominal"
 UNDER = "under-lubricated"
-ALL_FORMATS = ("csv", "wav", "npy", "f32", "tdms", "mat")
 G = 9.80665  # standard gravity [m/s^2], for recordings written in g
 LOT_SPEEDS_RPM = (3480.0, 3650.0, 3815.0, 3960.0, 4100.0, 4300.0)
 """Speeds around the default model's peaks (3815 rpm nominal, 3960 rpm at 1.5 k_b)."""
@@ -273,62 +275,6 @@ def lot_measurements(
     return out, {b.serial: b.truth for b in bearings}
 
 
-# --- File formats ------------------------------------------------------------------------
-def encode_recording(
-    samples: np.ndarray, rate_hz: float, fmt: str, *, with_time: bool = False
-) -> bytes:
-    """The bytes of one recording in a lot file format (values in the caller's unit).
-
-    Parameters
-    ----------
-    samples : ndarray
-    rate_hz : float
-    fmt : str
-        ``csv`` (one value column with a header, or ``time_s`` + value when
-        ``with_time``), ``wav`` (float32), ``npy``, ``f32`` (raw LE), ``tdms``
-        (``wf_increment`` set), ``mat`` (an Nx1 variable and a scalar ``fs``).
-    """
-    x = np.asarray(samples, dtype=np.float32)
-    if fmt == "f32":
-        return x.astype("<f4").tobytes()
-    if fmt == "npy":
-        buf = io.BytesIO()
-        np.save(buf, x)
-        return buf.getvalue()
-    if fmt == "csv":
-        if with_time:
-            t = np.arange(x.size) / rate_hz
-            body = "\n".join(f"{a:.9g},{v:.7g}" for a, v in zip(t, x, strict=True))
-            return ("time_s,acceleration\n" + body + "\n").encode()
-        return ("acceleration\n" + "\n".join(f"{v:.7g}" for v in x) + "\n").encode()
-    if fmt == "wav":
-        from scipy.io import wavfile
-
-        buf = io.BytesIO()
-        wavfile.write(buf, int(round(rate_hz)), x)
-        return buf.getvalue()
-    if fmt == "tdms":
-        from nptdms import ChannelObject, TdmsWriter
-
-        buf = io.BytesIO()
-        with TdmsWriter(buf) as writer:
-            writer.write_segment(
-                [
-                    ChannelObject(
-                        "vibration", "acceleration", x, properties={"wf_increment": 1.0 / rate_hz}
-                    )
-                ]
-            )
-        return buf.getvalue()
-    if fmt == "mat":
-        from scipy.io import savemat
-
-        buf = io.BytesIO()
-        savemat(buf, {"acceleration": x.astype(float)[:, None], "fs": float(rate_hz)})
-        return buf.getvalue()
-    raise ValueError(f"unknown format {fmt!r}; expected one of {', '.join(ALL_FORMATS)}")
-
-
 def simulate_lot(
     path: str | Path,
     n_nominal_ref: int,
@@ -395,18 +341,7 @@ def simulate_lot(
     rng = np.random.default_rng(seed + 1)
     manifest = io.StringIO()
     writer = csv.writer(manifest, lineterminator="\n")
-    writer.writerow(
-        [
-            "serial",
-            "speed_rpm",
-            "file",
-            "sample_rate_hz",
-            "units",
-            "repeat",
-            "role",
-            "grease_fraction",
-        ]
-    )
+    writer.writerow(MANIFEST_COLUMNS)
     counts = dict.fromkeys(formats, 0)
     method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
     k = 0
