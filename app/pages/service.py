@@ -425,6 +425,22 @@ def job_recordings(session: Session, code: str, job_id: int) -> list[dict[str, A
 # --- /designs/{id} ------------------------------------------------------------------------
 
 
+def _latest_jobs(
+    session: Session, design_id: int, kind: str
+) -> tuple[Job | None, Job | None, Job | None]:
+    """A design's newest finished job of ``kind`` with a result, its newest active one, and the
+    newest one if it failed."""
+    jobs = list(
+        session.scalars(
+            select(Job).where(Job.design_id == design_id, Job.kind == kind).order_by(Job.id.desc())
+        )
+    )
+    done = next((j for j in jobs if j.status == "done" and j.result_json), None)
+    active = next((j for j in jobs if j.status in ACTIVE_JOB_STATUSES), None)
+    failed = jobs[0] if jobs and jobs[0].status == "failed" else None
+    return done, active, failed
+
+
 def design_page(session: Session, design_id: int, speed_rpm: float | None = None) -> dict[str, Any]:
     """The design page: geometry, k_b, characteristic frequencies, simulation, impact, calibration."""
     from app.designs import service as designs
@@ -435,26 +451,9 @@ def design_page(session: Session, design_id: int, speed_rpm: float | None = None
     design = design_from_json(row.design_json)
     speed = speed_rpm if speed_rpm and speed_rpm > 0 else DEFAULT_LINE_SPEED_RPM
     freqs = {k: float(v) for k, v in characteristic_frequencies(design, speed).items()}
-    sim_jobs = list(
-        session.scalars(
-            select(Job)
-            .where(Job.design_id == design_id, Job.kind == "simulate")
-            .order_by(Job.id.desc())
-        )
-    )
-    done = next((j for j in sim_jobs if j.status == "done" and j.result_json), None)
-    active = next((j for j in sim_jobs if j.status in ACTIVE_JOB_STATUSES), None)
-    failed = sim_jobs[0] if sim_jobs and sim_jobs[0].status == "failed" else None
+    done, active, failed = _latest_jobs(session, design_id, "simulate")
     sweep = done.result_json if done is not None else None
-    cal_jobs = list(
-        session.scalars(
-            select(Job)
-            .where(Job.design_id == design_id, Job.kind == "calibrate")
-            .order_by(Job.id.desc())
-        )
-    )
-    cal_done = next((j for j in cal_jobs if j.status == "done" and j.result_json), None)
-    cal_active = next((j for j in cal_jobs if j.status in ACTIVE_JOB_STATUSES), None)
+    cal_done, cal_active, _ = _latest_jobs(session, design_id, "calibrate")
     calibration = (cal_done.result_json or {}).get("calibration") if cal_done else None
     impacts = list(
         session.scalars(
