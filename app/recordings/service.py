@@ -341,7 +341,7 @@ def check_lot_zip(path: Path) -> dict[str, Any]:
                             f"column {exc.column}" if exc.column else None) if p
             )
             raise Invalid(f"{where or 'zip'}: {exc.message}") from None
-    warnings = [e for e in errors if e.message.startswith("Unknown column")]
+    warnings = [e for e in errors if e.warning]
     fatal = [e for e in errors if e not in warnings]
     if fatal:
         shown = "; ".join(str(e).rstrip(". ") for e in fatal[:20])  # each ends a sentence
@@ -445,7 +445,7 @@ def ingest_zip_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
     done = 0
     for item in parsers.iter_lot_zip(zip_path):
         if isinstance(item, parsers.LotError):
-            if not item.message.startswith("Unknown column"):  # a warning, not a refusal
+            if not item.warning:  # a warning (an ignored column) refuses nothing
                 errors.append({"file": item.file, "row": item.row, "column": item.column, "message": item.message})
                 done += 1
             continue

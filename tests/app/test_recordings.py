@@ -346,3 +346,28 @@ def test_zip_problems_are_one_sentence_each(lot) -> None:  # noqa: ANN001
     assert r.status_code == 422 and "missing.f32" in r.json()["detail"]
     assert ".." not in r.json()["detail"] and ". Fix manifest.csv" in r.json()["detail"]
     assert lot.snapshot() == before
+
+
+def test_zip_warnings_are_told_by_their_flag_not_their_wording(tmp_path, monkeypatch) -> None:  # noqa: ANN001
+    from app.recordings import parsers, service
+
+    path = tmp_path / "lot.zip"
+    path.write_bytes(_zip({"manifest.csv": "serial,speed_rpm,file,sample_rate_hz\nZ1,3815,a.f32,10000\n",
+                           "a.f32": GOOD}))
+    real = parsers.read_lot_manifest
+
+    def with_extra(zf, *a, **k):  # noqa: ANN001, ANN002, ANN003, ANN202
+        rows, errors = real(zf, *a, **k)
+        return rows, [*errors, parsers.LotError("manifest.csv", 1, None, "A note; nothing is left out.", warning=True)]
+
+    monkeypatch.setattr(parsers, "read_lot_manifest", with_extra)
+    summary = service.check_lot_zip(path)
+    assert summary["recordings"] == 1 and summary["warnings"] == ["manifest.csv, manifest line 1: A note; nothing is left out."]
+
+    def with_fatal(zf, *a, **k):  # noqa: ANN001, ANN002, ANN003, ANN202
+        rows, errors = real(zf, *a, **k)
+        return rows, [*errors, parsers.LotError("manifest.csv", 2, "x", "Unknown column wording, but a refusal.")]
+
+    monkeypatch.setattr(parsers, "read_lot_manifest", with_fatal)
+    with pytest.raises(Exception, match="1 problem"):
+        service.check_lot_zip(path)
