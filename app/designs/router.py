@@ -10,7 +10,7 @@ from fastapi.responses import JSONResponse
 from sqlalchemy.orm import Session
 
 from app.auth.deps import QAWriter, Reader
-from app.db import SessionDep
+from app.db import SessionDep, session_scope
 from app.designs import service
 from app.designs.schemas import DesignCreate, DesignOut, SimulateIn
 from app.errors import Invalid
@@ -68,15 +68,19 @@ async def impact(
     band_lo_hz: Annotated[float | None, Query(gt=0)] = None,
     band_hi_hz: Annotated[float | None, Query(gt=0)] = None,
 ) -> JSONResponse:
-    """An impact-test (hammer tap) recording of the fixture: f_n, zeta, k_h, c_h."""
+    """An impact-test (hammer tap) recording of the fixture: f_n, zeta, k_h, c_h.
+
+    The design and the query are checked before the body is read: an unknown design
+    is a 404 at once, whatever (and however large) the body."""
     settings = request.app.state.settings
     store: BlobStore = request.app.state.blob_store
+    await run_in_threadpool(_check_design, request, design_id)
+    if (band_lo_hz is None) != (band_hi_hz is None):
+        raise Invalid("band_lo_hz, band_hi_hz: give both ends of the band, or neither")
+    band = (band_lo_hz, band_hi_hz) if band_lo_hz is not None else None
     upload = await receive_upload(request, store, settings.max_upload_bytes)
     try:
         check_content_type(upload.content_type, upload.filename)
-        if (band_lo_hz is None) != (band_hi_hz is None):
-            raise Invalid("band_lo_hz, band_hi_hz: give both ends of the band, or neither")
-        band = (band_lo_hz, band_hi_hz) if band_lo_hz is not None else None
         body = await run_in_threadpool(
             _impact, session, store, upload, design_id, sample_rate_hz, units, mass_g, band,
             principal.actor, request.app.state.sessionmaker,
@@ -85,6 +89,13 @@ async def impact(
         upload.discard()
         raise
     return JSONResponse(body, status_code=201)
+
+
+def _check_design(request: Request, design_id: int) -> None:
+    # Its own short read-only transaction, as the recordings' target check: the
+    # request's session must not hold SQLite's write lock while the body streams.
+    with session_scope(request.app.state.sessionmaker, read_only=True) as session:
+        service.get_design(session, design_id)
 
 
 def _impact(

@@ -97,6 +97,25 @@ def test_impact_test_identifies_the_fixture(service) -> None:  # noqa: ANN001
     assert service.snapshot() == before
 
 
+def test_impact_on_unknown_design_is_404_before_the_body(service) -> None:  # noqa: ANN001
+    """The design is checked first: an unknown design is 404 whatever the body, even one
+    that is unreadable or over the upload limit (which would be 422 or 413 if it were read)."""
+    c, qa = service.client, service.headers["qa"]
+    before = service.snapshot()
+    r = c.post("/api/v1/designs/98765/impact?sample_rate_hz=20000&mass_g=10", content=b"not a recording",
+               headers=qa | {"Content-Type": "text/plain"})
+    assert r.status_code == 404, r.text
+    assert "design 98765 does not exist" in r.json()["detail"] and "POST /api/v1/designs" in r.json()["detail"]
+    too_big = (b"\0" * (1 << 20) for _ in range(6))  # 6 MB, chunked: over the test's 5 MB limit
+    r = c.post("/api/v1/designs/98765/impact?sample_rate_hz=20000", content=too_big,
+               headers=qa | {"Content-Type": "application/octet-stream"})
+    assert r.status_code == 404, r.text
+    r = c.post("/api/v1/designs/98765/impact?band_lo_hz=100", content=b"x",
+               headers=qa | {"Content-Type": "application/octet-stream"})
+    assert r.status_code == 404  # the design first, then the query
+    assert service.snapshot() == before
+
+
 @pytest.fixture(scope="module")
 def lot_without_references(tmp_path_factory):  # noqa: ANN001, ANN201
     return simulate_lot(tmp_path_factory.mktemp("lot") / "norefs.zip", 0, 0, 12, 6, repeats=2, seed=4)
