@@ -11,7 +11,7 @@ from app.auth.deps import QAWriter, Reader, RigWriter
 from app.db import SessionDep
 from app.jobs.schemas import JobOut
 from app.lots import service
-from app.lots.schemas import BearingCreate, BearingOut, CriterionIn, LotCreate, LotOut
+from app.lots.schemas import BearingCreate, BearingOut, CriterionIn, LotCreate, LotOut, LotUpdate
 
 router = APIRouter(prefix="/api/v1", tags=["lots"])
 
@@ -79,6 +79,22 @@ def list_lots(session: SessionDep, principal: Reader) -> list[dict[str, Any]]:
 def get_lot(code: str, session: SessionDep, principal: Reader) -> dict[str, Any]:
     """One lot: criterion, counts, latest summary."""
     return service.lot_json(session, service.get_lot(session, code))
+
+
+@router.patch("/lots/{code}", response_model=LotOut, responses=ERRORS)
+def update_lot(code: str, body: LotUpdate, session: SessionDep, principal: QAWriter) -> dict[str, Any]:
+    """Change the lot's design and/or notes (the fields sent; the others are kept).
+
+    ``{"design_id": N}`` gives a lot made without a design the one ``{"source": "model"}``
+    needs (``null`` removes it). While a criterion from the model is in force the design
+    cannot change (409: it was derived with the old design) unless ``"clear_criterion":
+    true`` clears it, to be derived again; a criterion by hand or from the references stays.
+    """
+    changes = body.model_dump(include=body.model_fields_set & {"design_id", "notes"})
+    lot = service.update_lot(
+        session, code, changes, clear_criterion=body.clear_criterion, actor=principal.actor
+    )
+    return service.lot_json(session, lot)
 
 
 @router.post("/lots/{code}/bearings", status_code=201, response_model=BearingOut, responses=ERRORS)

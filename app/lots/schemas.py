@@ -16,6 +16,35 @@ class LotCreate(BaseModel):
     notes: str | None = Field(default="", max_length=10_000)
 
 
+class LotUpdate(BaseModel):
+    """``PATCH /lots/{code}``: the fields sent are changed, the others kept.
+
+    The code (it is in every URL), the status and the criterion (``PUT
+    /lots/{code}/criterion``) are not edited here.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+    design_id: int | None = Field(
+        default=None,
+        description="a design from POST /designs; null removes the lot's design. Refused (409) "
+        "while a criterion from the model is in force or being derived, unless clear_criterion",
+    )
+    notes: str | None = Field(default=None, max_length=10_000, description="replaces the notes")
+    clear_criterion: bool = Field(
+        default=False,
+        description="with a new design_id: also clear the criterion from the model (derived from "
+        "the old design); derive it again with PUT /lots/{code}/criterion {\"source\": \"model\"}",
+    )
+
+    @model_validator(mode="after")
+    def _something(self) -> LotUpdate:
+        if not self.model_fields_set & {"design_id", "notes"}:
+            raise ValueError("nothing to change: give design_id and/or notes")
+        if self.clear_criterion and "design_id" not in self.model_fields_set:
+            raise ValueError("clear_criterion: goes with a new design_id; give design_id too")
+        return self
+
+
 class Criterion(BaseModel):
     """The criterion in force (``bearing-screen screen --json``'s ``criterion``)."""
 

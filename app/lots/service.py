@@ -66,6 +66,62 @@ def create_lot(
     return lot
 
 
+def update_lot(
+    session: Session, code: str, changes: dict[str, Any], *, clear_criterion: bool, actor: str
+) -> Lot:
+    """Change a lot's design and/or notes (``PATCH /lots/{code}``; only the keys in ``changes``).
+
+    A criterion from the model was derived with the lot's design (its calibration and
+    sweep, and the measurement band of its params), so the design cannot change under
+    it: 409, unless ``clear_criterion`` (the criterion is then cleared, to be derived
+    again). A criterion by hand or from the references does not depend on the design
+    and stays. 409 too while a criterion or screen job of the lot is queued or running
+    (it would finish with the old design, or find its criterion gone). Past screenings stay as they were.
+    """
+    lot = get_lot(session, code)
+    audit_detail: dict[str, Any] = {}
+    if "design_id" in changes and changes["design_id"] != lot.design_id:
+        design_id = changes["design_id"]
+        if design_id is not None and session.get(Design, design_id) is None:
+            raise NotFound(
+                f"design_id: design {design_id} does not exist; create it with POST /api/v1/designs "
+                "(GET /api/v1/designs/{id} shows one)"
+            )
+        busy = session.execute(
+            select(Job.id, Job.kind).where(
+                Job.lot_id == lot.id,
+                Job.kind.in_(("criterion", "screen")),
+                Job.status.in_(("queued", "running")),
+            ).limit(1)
+        ).first()
+        if busy is not None:
+            raise Conflict(
+                f"design_id: a {busy.kind} job of lot {code!r} is queued or running (GET "
+                f"/api/v1/jobs/{busy.id}); change the design once it is done or failed"
+            )
+        if lot.criterion_source == "model":
+            if not clear_criterion:
+                raise Conflict(
+                    f"design_id: lot {code!r} has a criterion from the model of design "
+                    f"{lot.design_id}; with another design it must be derived again. Send "
+                    '"clear_criterion": true with the design_id to clear it, then PUT '
+                    f'/api/v1/lots/{code}/criterion {{"source": "model"}}'
+                )
+            lot.reference_speed_rpm = lot.fault_speed_rpm = None
+            lot.criterion_source = None
+            lot.criterion_json = None
+            audit_detail["criterion_cleared"] = True
+        audit_detail["design_id"] = [lot.design_id, design_id]
+        lot.design_id = design_id
+    if "notes" in changes and (changes["notes"] or "") != lot.notes:
+        lot.notes = changes["notes"] or ""
+        audit_detail["notes"] = True
+    if audit_detail:
+        session.flush()
+        audit.record(session, actor, "lot.update", f"lot:{code}", **audit_detail)
+    return lot
+
+
 def criterion_json(lot: Lot) -> dict[str, Any] | None:
     """The criterion in force, as in ``bearing-screen screen --json``, or None."""
     if lot.reference_speed_rpm is None or lot.fault_speed_rpm is None:
@@ -247,8 +303,8 @@ def start_criterion_job(session: Session, code: str, *, source: str, threshold: 
     lot = get_lot(session, code)
     if source == "model" and lot.design_id is None:
         raise Invalid(
-            f"source: the model needs the lot's design; lot {code!r} has none. Create the lot "
-            "with a design_id (POST /api/v1/designs first)"
+            f"source: the model needs the lot's design; lot {code!r} has none. Give it one with "
+            f'PATCH /api/v1/lots/{code} {{"design_id": ...}} (a design from POST /api/v1/designs)'
         )
     _check_has_recordings(session, lot, f"a criterion from the {source}")
     if source == "references":

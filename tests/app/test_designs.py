@@ -128,10 +128,15 @@ def test_criterion_from_the_model_equals_offline(service, lot_without_references
     r = c.put("/api/v1/lots/NOREF/criterion", json={"source": "model"}, headers=qa)
     assert r.status_code == 422 and "design" in r.json()["detail"]
     design_id = c.post("/api/v1/designs", json={"params": FAST}, headers=qa).json()["id"]
-    assert c.post("/api/v1/lots", json={"code": "MODEL-1", "design_id": design_id}, headers=qa).status_code == 201
+    # A lot made without a design, its recordings in, then given its design (issue 4).
+    assert c.post("/api/v1/lots", json={"code": "MODEL-1"}, headers=qa).status_code == 201
     ingest = service.wait_job(c.post("/api/v1/lots/MODEL-1/uploads", content=lot.path.read_bytes(),
                                      headers=qa | {"Content-Type": "application/zip"}).json(), timeout=120)
     assert ingest["status"] == "done"
+    r = c.put("/api/v1/lots/MODEL-1/criterion", json={"source": "model"}, headers=qa)
+    assert r.status_code == 422 and "PATCH /api/v1/lots/MODEL-1" in r.json()["detail"]
+    r = c.patch("/api/v1/lots/MODEL-1", json={"design_id": design_id}, headers=qa)
+    assert r.status_code == 200 and r.json()["design_id"] == design_id
     r = c.put("/api/v1/lots/MODEL-1/criterion", json={"source": "model"}, headers=qa)
     assert r.status_code == 202
     crit = service.wait_job(r.json(), timeout=180)
@@ -153,6 +158,10 @@ def test_criterion_from_the_model_equals_offline(service, lot_without_references
     for b in got["bearings"]:
         o = next(x for x in offline["bearings"] if x["serial"] == b["serial"])
         assert b["ratio"] == pytest.approx(o["ratio"], rel=1e-6)
+    # The criterion was derived with this design: another one is refused until it is cleared.
+    other = c.post("/api/v1/designs", json={"params": FAST}, headers=qa).json()["id"]
+    r = c.patch("/api/v1/lots/MODEL-1", json={"design_id": other}, headers=qa)
+    assert r.status_code == 409 and "clear_criterion" in r.json()["detail"]
 
 
 def test_design_json_file_as_the_whole_body(service) -> None:  # noqa: ANN001

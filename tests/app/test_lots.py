@@ -68,3 +68,122 @@ def test_criterion_from_references_without_references_is_422_not_a_failed_job(se
     assert detail.startswith("source:") and "1 nominal and 0 under-lubricated" in detail
     assert "/api/v1/lots/NOREF/bearings" in detail and "--" not in detail  # API words, no CLI flags
     assert service.snapshot() == before  # no job queued
+
+
+def _audit(service, action: str) -> list[tuple[str, str, dict]]:  # noqa: ANN001
+    from sqlalchemy import select
+
+    from app.db import session_scope
+    from app.models import AuditEntry
+
+    with session_scope(service.factory, read_only=True) as s:
+        rows = s.execute(
+            select(AuditEntry.actor, AuditEntry.target, AuditEntry.detail_json)
+            .where(AuditEntry.action == action)
+            .order_by(AuditEntry.id)
+        ).all()
+    return [tuple(r) for r in rows]
+
+
+def test_patch_lot_sets_design_and_notes(service) -> None:  # noqa: ANN001
+    c, qa, rig = service.client, service.headers["qa"], service.headers["rig"]
+    design_id = c.post("/api/v1/designs", json={"name": "d"}, headers=qa).json()["id"]
+    assert c.post("/api/v1/lots", json={"code": "PATCH-1"}, headers=qa).status_code == 201
+    r = c.patch("/api/v1/lots/PATCH-1", json={"design_id": design_id}, headers=qa)
+    assert r.status_code == 200, r.text
+    assert r.json()["design_id"] == design_id and r.json()["notes"] == ""
+    assert c.get("/api/v1/lots/PATCH-1", headers=rig).json()["design_id"] == design_id
+    r = c.patch("/api/v1/lots/PATCH-1", json={"notes": "grease batch 7"}, headers=qa)
+    assert r.status_code == 200 and r.json()["notes"] == "grease batch 7"
+    assert r.json()["design_id"] == design_id  # not sent: kept
+    assert _audit(service, "lot.update")[-2:] == [
+        ("token:test-qa", "lot:PATCH-1", {"design_id": [None, design_id]}),
+        ("token:test-qa", "lot:PATCH-1", {"notes": True}),
+    ]
+    # The same value again changes nothing and writes no audit row.
+    n = len(_audit(service, "lot.update"))
+    assert c.patch("/api/v1/lots/PATCH-1", json={"design_id": design_id}, headers=qa).status_code == 200
+    assert len(_audit(service, "lot.update")) == n
+    # null removes the design.
+    r = c.patch("/api/v1/lots/PATCH-1", json={"design_id": None}, headers=qa)
+    assert r.status_code == 200 and r.json()["design_id"] is None
+
+
+def test_patch_lot_refusals_say_how_to_fix(service) -> None:  # noqa: ANN001
+    c, qa, rig = service.client, service.headers["qa"], service.headers["rig"]
+    assert c.post("/api/v1/lots", json={"code": "PATCH-2"}, headers=qa).status_code == 201
+    r = c.patch("/api/v1/lots/NO-SUCH-LOT", json={"notes": "x"}, headers=qa)
+    assert r.status_code == 404 and "POST /api/v1/lots" in r.json()["detail"]
+    r = c.patch("/api/v1/lots/PATCH-2", json={"design_id": 424242}, headers=qa)
+    assert r.status_code == 404
+    assert "design 424242 does not exist" in r.json()["detail"] and "POST /api/v1/designs" in r.json()["detail"]
+    r = c.patch("/api/v1/lots/PATCH-2", json={}, headers=qa)
+    assert r.status_code == 422 and "nothing to change" in r.json()["detail"]
+    r = c.patch("/api/v1/lots/PATCH-2", json={"code": "RENAMED"}, headers=qa)
+    assert r.status_code == 422 and "code (body): is not a known field" in r.json()["detail"]
+    r = c.patch("/api/v1/lots/PATCH-2", json={"clear_criterion": True}, headers=qa)
+    assert r.status_code == 422 and "design_id" in r.json()["detail"]
+    r = c.patch("/api/v1/lots/PATCH-2", json={"notes": "x"}, headers=rig)
+    assert r.status_code == 403
+    assert c.get("/api/v1/lots/PATCH-2", headers=qa).json()["notes"] == ""
+    # The criterion from the model without a design names the PATCH that fixes it.
+    r = c.put("/api/v1/lots/PATCH-2/criterion", json={"source": "model"}, headers=qa)
+    assert r.status_code == 422 and "PATCH /api/v1/lots/PATCH-2" in r.json()["detail"]
+
+
+def test_patch_design_under_a_model_criterion_is_409_unless_cleared(service) -> None:  # noqa: ANN001
+    from app.db import session_scope
+    from app.lots import service as lots
+
+    c, qa = service.client, service.headers["qa"]
+    d1 = c.post("/api/v1/designs", json={"name": "d1"}, headers=qa).json()["id"]
+    d2 = c.post("/api/v1/designs", json={"name": "d2"}, headers=qa).json()["id"]
+    assert c.post("/api/v1/lots", json={"code": "PATCH-3", "design_id": d1}, headers=qa).status_code == 201
+    # A criterion by hand does not depend on the design: it stays.
+    r = c.put("/api/v1/lots/PATCH-3/criterion", json={"reference_speed_rpm": 3800, "fault_speed_rpm": 4000},
+              headers=qa)
+    assert r.status_code == 200
+    r = c.patch("/api/v1/lots/PATCH-3", json={"design_id": d2}, headers=qa)
+    assert r.status_code == 200 and r.json()["criterion"]["source"] == "manual"
+    # As the criterion job leaves it: derived from the model of design d2.
+    with session_scope(service.factory) as s:
+        lots.set_criterion(s, "PATCH-3", reference_speed_rpm=3800, fault_speed_rpm=4000, threshold=1.0,
+                           source="model", details={"details": {}}, actor="test")
+    r = c.patch("/api/v1/lots/PATCH-3", json={"design_id": d1, "notes": "kept?"}, headers=qa)
+    assert r.status_code == 409, r.text
+    detail = r.json()["detail"]
+    assert "criterion from the model" in detail and '"clear_criterion": true' in detail
+    assert '{"source": "model"}' in detail
+    lot = c.get("/api/v1/lots/PATCH-3", headers=qa).json()
+    assert lot["design_id"] == d2 and lot["criterion"]["source"] == "model" and lot["notes"] == ""
+    # Notes alone may change under any criterion.
+    assert c.patch("/api/v1/lots/PATCH-3", json={"notes": "n"}, headers=qa).status_code == 200
+    r = c.patch("/api/v1/lots/PATCH-3", json={"design_id": d1, "clear_criterion": True}, headers=qa)
+    assert r.status_code == 200, r.text
+    assert r.json()["design_id"] == d1 and r.json()["criterion"] is None
+    assert _audit(service, "lot.update")[-1][2] == {"criterion_cleared": True, "design_id": [d2, d1]}
+    r = c.post("/api/v1/lots/PATCH-3/screen", headers=qa)
+    assert r.status_code == 409 and "no criterion yet" in r.json()["detail"]
+
+
+def test_patch_design_while_a_criterion_job_is_queued_is_409(service) -> None:  # noqa: ANN001
+    from app.db import session_scope
+    from app.jobs.service import create_job
+    from app.models import Job
+
+    c, qa = service.client, service.headers["qa"]
+    d1 = c.post("/api/v1/designs", json={"name": "d1"}, headers=qa).json()["id"]
+    assert c.post("/api/v1/lots", json={"code": "PATCH-4"}, headers=qa).status_code == 201
+    lot_id = None
+    with session_scope(service.factory) as s:
+        from app.lots.service import get_lot
+
+        lot_id = get_lot(s, "PATCH-4").id
+        job = create_job(s, "criterion", {"lot": "PATCH-4", "source": "model"}, actor="test", lot_id=lot_id)
+        job.status = "running"  # as the dispatcher leaves it while it works (never picked up here)
+        job_id = job.id
+    r = c.patch("/api/v1/lots/PATCH-4", json={"design_id": d1}, headers=qa)
+    assert r.status_code == 409 and f"/api/v1/jobs/{job_id}" in r.json()["detail"]
+    with session_scope(service.factory) as s:
+        s.get(Job, job_id).status = "failed"
+    assert c.patch("/api/v1/lots/PATCH-4", json={"design_id": d1}, headers=qa).status_code == 200

@@ -48,6 +48,7 @@ ROUTES = [
     ("POST", "/api/v1/lots", "/api/v1/lots", lambda: {"json": {"code": f"NEW-{next(_counter)}"}}, QA),
     ("GET", "/api/v1/lots", "/api/v1/lots", lambda: {}, READ),
     ("GET", "/api/v1/lots/{code}", "/api/v1/lots/M1", lambda: {}, READ),
+    ("PATCH", "/api/v1/lots/{code}", "/api/v1/lots/M1", lambda: {"json": {"notes": f"n{next(_counter)}"}}, QA),
     ("POST", "/api/v1/lots/{code}/bearings", "/api/v1/lots/M1/bearings",
      lambda: {"json": {"serial": f"S{next(_counter)}"}}, RIG),
     ("GET", "/api/v1/lots/{code}/bearings/{serial}", "/api/v1/lots/M1/bearings/B1", lambda: {}, READ),
