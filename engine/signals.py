@@ -237,32 +237,59 @@ def band_velocity_rms(
         above the Nyquist frequency (not measurable at this sample rate).
     """
     a = _as_record(samples_m_s2)
+    return _band_velocity_rms_centred(a - a.mean(), sample_rate_hz, bands_hz)
+
+
+def _bin_at_or_above(f_hz: float, step_hz: float, size: int) -> int:
+    """The first k in [0, size] with k * step_hz >= f_hz: ``searchsorted(freq, f, "left")``
+    on freq = arange(size) * step_hz, found without building freq (same float products)."""
+    k = min(max(math.ceil(f_hz / step_hz), 0), size)
+    while k > 0 and (k - 1) * step_hz >= f_hz:
+        k -= 1
+    while k < size and k * step_hz < f_hz:
+        k += 1
+    return k
+
+
+def _band_velocity_rms_centred(
+    centred: np.ndarray,
+    sample_rate_hz: float,
+    bands_hz: dict[str, tuple[float, float]] | None = None,
+) -> dict[str, float | None]:
+    """:func:`band_velocity_rms` of a record whose mean is removed already (float64, 1-D).
+
+    Only the bins inside a band are squared and weighted (the default bands
+    end at 10 kHz, 39 % of the bins at 51.2 kHz); ``centred`` is not changed.
+    """
     fs = float(sample_rate_hz)
     if not fs > 0:
         raise ValueError(f"sample rate must be > 0 Hz, got {sample_rate_hz}")
     bands = ISO_VELOCITY_BANDS_HZ if bands_hz is None else bands_hz
-    n = a.size
-    spectrum = _fft.rfft(a - a.mean(), workers=-1)
-    freq = np.arange(spectrum.size) * (fs / n)  # = rfftfreq(n, 1/fs)
-    power = spectrum.real**2 + spectrum.imag**2
+    n = centred.size
     nyquist = 0.5 * fs
+    size = n // 2 + 1  # bins of the one-sided spectrum
+    step = fs / n  # freq[k] = k * step, as rfftfreq(n, 1/fs)
+    spectrum = None
     out: dict[str, float | None] = {}
     for name, (lo, hi) in bands.items():
         if hi > nyquist:
             out[name] = None  # not measurable: do not pretend it is zero
             continue
+        if spectrum is None:
+            spectrum = _fft.rfft(centred)
         # half-open [lo, hi): a line exactly on a shared edge counts in one band only
-        i0 = int(np.searchsorted(freq, lo, side="left"))
-        i1 = int(np.searchsorted(freq, hi, side="left"))
-        f = freq[i0:i1]
-        p = power[i0:i1] / (2.0 * np.pi * f) ** 2  # |V|^2 = |A|^2 / (2 pi f)^2
-        # One-sided Parseval: mean square = (2 / N^2) sum |X_k|^2 over 0 < k < N/2;
-        # the Nyquist bin (even N) is not mirrored, so it counts once.
-        weight = np.full(f.size, 2.0)
-        if n % 2 == 0 and i1 == spectrum.size:
-            weight[-1] = 1.0
-        mean_square = float(np.sum(weight * p)) / (n * n)
-        out[name] = 1e3 * math.sqrt(mean_square)  # m/s -> mm/s
+        i0 = _bin_at_or_above(lo, step, size)
+        i1 = _bin_at_or_above(hi, step, size)
+        band = spectrum[i0:i1]
+        power = band.real * band.real + band.imag * band.imag
+        omega = np.arange(i0, i1) * step * (2.0 * np.pi)
+        # |V|^2 = |A|^2 / (2 pi f)^2; one-sided Parseval: mean square =
+        # (2 / N^2) sum |X_k|^2 over 0 < k < N/2; the Nyquist bin (even N) is
+        # not mirrored, so it counts once.
+        total = 2.0 * float(np.dot(power, 1.0 / (omega * omega)))
+        if n % 2 == 0 and i1 == size and i1 > i0:
+            total -= float(power[-1] / (omega[-1] * omega[-1]))
+        out[name] = 1e3 * math.sqrt(total / (n * n))  # m/s -> mm/s
     return out
 
 
@@ -693,16 +720,20 @@ def recording_features(samples_m_s2: np.ndarray, sample_rate_hz: float) -> dict[
         "high"} [mm/s], None where a band is above Nyquist). Plain floats.
     """
     a = _as_record(samples_m_s2)
+    n = a.size
+    # Ingest is hot: one centred copy serves every feature and the FFT, the moments
+    # are BLAS dot products (no temporaries), the peak is max/min of the copy.
     c = a - a.mean()
-    c2 = c * c
-    m2 = float(np.mean(c2))
+    m2 = float(np.dot(c, c)) / n
     r = math.sqrt(m2)
-    pk = float(np.max(np.abs(c)))
-    # One pass over the centred record for all moment features (ingest is hot).
+    pk = max(float(c.max()), -float(c.min()))  # = max |c|
+    c2 = c * c
+    m4 = float(np.dot(c2, c2)) / n
+    del c2
     return {
         "rms_m_s2": r,
         "peak_m_s2": pk,
         "crest_factor": pk / r if r > 0 else math.nan,
-        "kurtosis": float(np.mean(c2 * c2)) / (m2 * m2) - 3.0 if m2 > 0 else math.nan,
-        "band_velocity_rms_mm_s": band_velocity_rms(a, sample_rate_hz),
+        "kurtosis": m4 / (m2 * m2) - 3.0 if m2 > 0 else math.nan,
+        "band_velocity_rms_mm_s": _band_velocity_rms_centred(c, sample_rate_hz),
     }

@@ -293,3 +293,66 @@ def test_cwru_envelope_peaks_name_the_fault(name, band, cwru_spectra):
     else:  # 223, ball fault: README's strongest lines are 130.3 Hz (unassigned), 159.8 ~ BPFI
         assert peaks[0]["match"] == {"fixed": None, "kurt": "bpfi"}[band]
         assert not any(p["match"] == "2xbsf" for p in peaks[:3])
+
+
+def _band_velocity_rms_reference(x, fs, bands):
+    """The plain form of the bands (full spectrum, freq by rfftfreq, searchsorted edges)."""
+    n = x.size
+    spectrum = np.fft.rfft(x - x.mean())
+    freq = np.fft.rfftfreq(n, 1.0 / fs)
+    power = np.abs(spectrum) ** 2
+    out = {}
+    for name, (lo, hi) in bands.items():
+        if hi > fs / 2:
+            out[name] = None
+            continue
+        i0, i1 = np.searchsorted(freq, [lo, hi], side="left")
+        weight = np.full(i1 - i0, 2.0)
+        if n % 2 == 0 and i1 == freq.size:
+            weight[-1] = 1.0  # the Nyquist bin has no mirror
+        p = power[i0:i1] / (2 * np.pi * freq[i0:i1]) ** 2
+        out[name] = 1e3 * math.sqrt(float(np.sum(weight * p)) / n**2)
+    return out
+
+
+@pytest.mark.parametrize(
+    ("fs", "n"), [(51_200.0, 262_144), (51_200.0, 262_143), (12_000.0, 50_000), (20_480.0, 4097)]
+)
+def test_ingest_features_equal_the_plain_definitions(fs, n):
+    # recording_features takes shortcuts (one centred copy, dot-product moments, only the
+    # bins inside a band squared, bin edges found without a frequency array): the values
+    # must be those of the plain definitions to float rounding.
+    rng = np.random.default_rng(n)
+    t = np.arange(n) / fs
+    x = 9.81 + 3.0 * np.sin(2 * np.pi * 1000.0 * t) + rng.normal(size=n).astype(np.float32)
+    f = signals.recording_features(x, fs)
+    assert f["rms_m_s2"] == pytest.approx(float(signals.rms(x)), rel=1e-12)
+    assert f["peak_m_s2"] == pytest.approx(signals.peak(x), rel=1e-12)
+    assert f["kurtosis"] == pytest.approx(signals.kurtosis(x), rel=1e-9)
+    bands = {
+        **signals.ISO_VELOCITY_BANDS_HZ,
+        "to_nyquist": (5000.0, fs / 2),
+        "edge": (300.0, 300.0),
+    }
+    for got, want in [
+        (
+            f["band_velocity_rms_mm_s"],
+            _band_velocity_rms_reference(x, fs, signals.ISO_VELOCITY_BANDS_HZ),
+        ),
+        (signals.band_velocity_rms(x, fs, bands), _band_velocity_rms_reference(x, fs, bands)),
+    ]:
+        assert set(got) == set(want)
+        for name, value in want.items():
+            if value is None:
+                assert got[name] is None
+            else:
+                assert got[name] == pytest.approx(value, rel=1e-9, abs=1e-300), name
+
+
+def test_band_edges_are_half_open_on_exact_bins():
+    fs, n = 51_200.0, 262_144  # resolution 0.1953125 Hz: 300 Hz and 1800 Hz are bins
+    t = np.arange(n) / fs
+    x = np.sin(2 * np.pi * 300.0 * t)  # exactly on the low/medium edge
+    v = signals.band_velocity_rms(x, fs)
+    assert v["medium"] == pytest.approx(1e3 / (2 * np.pi * 300.0) / math.sqrt(2), rel=1e-6)
+    assert v["low"] < 1e-6 * v["medium"]
