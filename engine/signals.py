@@ -286,7 +286,7 @@ def _band_velocity_rms_centred(
         # |V|^2 = |A|^2 / (2 pi f)^2; one-sided Parseval: mean square =
         # (2 / N^2) sum |X_k|^2 over 0 < k < N/2; the Nyquist bin (even N) is
         # not mirrored, so it counts once.
-        total = 2.0 * float(np.dot(power, 1.0 / (omega * omega)))
+        total = 2.0 * float(np.einsum("i,i->", power, 1.0 / (omega * omega)))
         if n % 2 == 0 and i1 == size and i1 > i0:
             total -= float(power[-1] / (omega[-1] * omega[-1]))
         out[name] = 1e3 * math.sqrt(total / (n * n))  # m/s -> mm/s
@@ -722,13 +722,15 @@ def recording_features(samples_m_s2: np.ndarray, sample_rate_hz: float) -> dict[
     a = _as_record(samples_m_s2)
     n = a.size
     # Ingest is hot: one centred copy serves every feature and the FFT, the moments
-    # are BLAS dot products (no temporaries), the peak is max/min of the copy.
+    # are sums of products (einsum: no temporaries, and no BLAS call: a threaded
+    # OpenBLAS ddot of 2^18 samples takes 5-10 ms instead of 0.1 ms when the
+    # other cores are busy, as they are under upload load), the peak is max/min.
     c = a - a.mean()
-    m2 = float(np.dot(c, c)) / n
+    m2 = float(np.einsum("i,i->", c, c)) / n
     r = math.sqrt(m2)
     pk = max(float(c.max()), -float(c.min()))  # = max |c|
     c2 = c * c
-    m4 = float(np.dot(c2, c2)) / n
+    m4 = float(np.einsum("i,i->", c2, c2)) / n
     del c2
     return {
         "rms_m_s2": r,

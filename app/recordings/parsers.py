@@ -221,12 +221,14 @@ def _describe_nonfinite(value: float) -> str:
 def _check_samples(x: np.ndarray, what: str) -> np.ndarray:
     """1-D float64, at least MIN_SAMPLES, all finite (naming the first bad sample)."""
     x = np.asarray(x)
-    # sum(x^2) (a BLAS dot, 3x faster than np.sum) is finite only when every sample is
-    # (NaN and inf propagate), and it allocates nothing; taken on the samples as stored
-    # (float32: half the bytes). The exact, slower search runs only when it is not finite
-    # (which may also be an overflow of huge but finite samples).
+    # sum(x^2) is finite only when every sample is (NaN and inf propagate); einsum
+    # allocates nothing, is 3x faster than np.sum(x * x) and, unlike np.dot, calls no
+    # threaded BLAS (whose ddot/sdot of a long record takes 5-10 ms instead of 0.1 ms
+    # when the other cores are busy). Taken on the samples as stored (float32: half the
+    # bytes). The exact, slower search runs only when it is not finite (which may also
+    # be an overflow of huge but finite samples).
     flat = x.reshape(-1)
-    all_finite = x.dtype.kind in "iu" or math.isfinite(float(np.dot(flat, flat)))
+    all_finite = x.dtype.kind in "iu" or math.isfinite(float(np.einsum("i,i->", flat, flat)))
     x = np.ascontiguousarray(x, dtype=np.float64).reshape(-1)
     if not x.flags.writeable:  # a view into the upload's bytes: hand out an array of our own
         x = x.copy()
