@@ -1,13 +1,26 @@
-"""``/login``, ``/logout`` (browser) and ``/api/v1`` routes for tokens, users and the caller."""
+"""``/login``, ``/logout`` (browser) and ``/api/v1`` routes for tokens, users and the caller.
+
+CSRF: the session cookie is ``SameSite=Lax`` and ``HttpOnly``; every unsafe request
+that authenticates by it carries the session's CSRF token (``app.auth.deps``). The
+login form has no session yet, so it is guarded by a double-submit token: ``GET
+/login`` sets a signed ``HttpOnly``, ``SameSite=Strict`` cookie (path ``/login``)
+holding a random token and puts the same token in the form's hidden ``csrf_token``;
+``POST /login`` without both, or with two that differ, is a 403 that says so (a page
+of another site can neither read the token nor set the cookie, so it cannot log a
+victim's browser into the attacker's account). REST with a bearer token is unaffected.
+"""
 
 from __future__ import annotations
 
+import hmac
+import secrets
 from pathlib import Path
 from typing import Annotated
 
 from fastapi import APIRouter, Form, Request, Response, status
 from fastapi.responses import HTMLResponse, RedirectResponse
 from fastapi.templating import Jinja2Templates
+from itsdangerous import BadSignature, URLSafeTimedSerializer
 
 from app.auth import service
 from app.auth.deps import SESSION_COOKIE, AdminOnly, CurrentUser, cookie_signer
@@ -27,6 +40,55 @@ api = APIRouter(
 )
 
 
+LOGIN_CSRF_COOKIE = "bearing_screen_login_csrf"
+LOGIN_CSRF_MAX_AGE_S = 12 * 3600
+"""How long a login form stays good; an older one is refused with a fresh form to retry."""
+LOGIN_CSRF_REFUSED = (
+    "The login form's security token (csrf_token) was missing, expired or did not match its "
+    "cookie, so the login was refused (this protects against another site logging you in). "
+    "This page has a fresh form: log in again. Scripts should use a bearer token instead."
+)
+
+
+def _login_signer(request: Request) -> URLSafeTimedSerializer:
+    return URLSafeTimedSerializer(request.app.state.settings.resolved_secret_key, salt="login-csrf")
+
+
+def _login_token(request: Request) -> str | None:
+    """The token of the request's login-form cookie, if it is there, signed by us and recent."""
+    cookie = request.cookies.get(LOGIN_CSRF_COOKIE)
+    if not cookie:
+        return None
+    try:
+        token = _login_signer(request).loads(cookie, max_age=LOGIN_CSRF_MAX_AGE_S)
+    except BadSignature:
+        return None
+    return token if isinstance(token, str) and token else None
+
+
+def _login_form(
+    request: Request, *, next_url: str | None, error: str | None, username: str, status_code: int = 200
+) -> Response:
+    """The login page with a CSRF token in the form and the same token in its cookie."""
+    token = _login_token(request) or secrets.token_urlsafe(32)
+    response = templates.TemplateResponse(
+        request,
+        "login.html",
+        {"next": _safe_next(next_url), "error": error, "username": username, "csrf_token": token},
+        status_code=status_code,
+    )
+    response.set_cookie(
+        LOGIN_CSRF_COOKIE,
+        _login_signer(request).dumps(token),
+        max_age=LOGIN_CSRF_MAX_AGE_S,
+        path="/login",
+        httponly=True,
+        samesite="strict",
+        secure=request.url.scheme == "https",
+    )
+    return response
+
+
 def _safe_next(next_url: str | None) -> str:
     # Only same-site paths: an open redirect would let a link phish the login.
     if next_url and next_url.startswith("/") and not next_url.startswith("//"):
@@ -35,11 +97,9 @@ def _safe_next(next_url: str | None) -> str:
 
 
 @pages.get("/login", response_class=HTMLResponse, include_in_schema=False)
-def login_page(request: Request, next: str | None = None) -> HTMLResponse:
-    """The login form."""
-    return templates.TemplateResponse(
-        request, "login.html", {"next": _safe_next(next), "error": None, "username": ""}
-    )
+def login_page(request: Request, next: str | None = None) -> Response:
+    """The login form (and its CSRF cookie)."""
+    return _login_form(request, next_url=next, error=None, username="")
 
 
 @pages.post("/login", include_in_schema=False)
@@ -49,14 +109,20 @@ def login(
     username: Annotated[str, Form()],
     password: Annotated[str, Form()],
     next: Annotated[str | None, Form()] = None,
+    csrf_token: Annotated[str | None, Form()] = None,
 ) -> Response:
-    """Check the password; on success set the signed session cookie and go to ``next``."""
+    """Check the form's CSRF token (403 without it), then the password; on success set
+    the signed session cookie and go to ``next``."""
+    expected = _login_token(request)
+    if not csrf_token or not expected or not hmac.compare_digest(csrf_token, expected):
+        return _login_form(
+            request, next_url=next, error=LOGIN_CSRF_REFUSED, username=username,
+            status_code=status.HTTP_403_FORBIDDEN,
+        )
     user = service.authenticate(session, username, password)
     if user is None:
-        return templates.TemplateResponse(
-            request,
-            "login.html",
-            {"next": _safe_next(next), "error": "Wrong user name or password.", "username": username},
+        return _login_form(
+            request, next_url=next, error="Wrong user name or password.", username=username,
             status_code=status.HTTP_401_UNAUTHORIZED,
         )
     settings = request.app.state.settings
@@ -70,6 +136,7 @@ def login(
         samesite="lax",
         secure=request.url.scheme == "https",
     )
+    response.delete_cookie(LOGIN_CSRF_COOKIE, path="/login")  # the form is used up
     return response
 
 

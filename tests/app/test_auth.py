@@ -57,17 +57,70 @@ def test_user_create_from_stdin_and_password_hash(tmp_path) -> None:  # noqa: AN
         create_user(s, name="eve", role="boss", password="long enough", actor="test")
 
 
+def login_token(html: str) -> str:
+    """The csrf_token of a login page's form."""
+    found = re.search(r'name="csrf_token" value="([^"]+)"', html)
+    assert found, "the login form has no csrf_token"
+    return found.group(1)
+
+
+def test_login_form_needs_its_csrf_token(tmp_path) -> None:  # noqa: ANN001
+    """Login CSRF: a login form posted without the token of its own GET /login (as a page
+    of another site would post it) is refused with a 403 that says why; with it, it works."""
+    with running_service(tmp_path / "data") as svc:
+        c = svc.client
+        creds = {"username": "alice", "password": "correct horse", "next": "/lots"}
+        r = c.post("/login", data=creds, follow_redirects=False)  # no form token, no cookie
+        assert r.status_code == 403 and "csrf_token" in r.text and "was missing" in r.text
+        assert "bearing_screen_session" not in c.cookies
+        page = c.get("/login")
+        cookie = page.headers["set-cookie"].lower()
+        assert "bearing_screen_login_csrf=" in cookie and "httponly" in cookie
+        assert "samesite=strict" in cookie and "path=/login" in cookie
+        token = login_token(page.text)
+        # The cookie alone is not enough (a cross-site form cannot know the token) ...
+        r = c.post("/login", data=creds, follow_redirects=False)
+        assert r.status_code == 403 and "bearing_screen_session" not in c.cookies
+        # ... nor a token without its cookie, nor a token that is not the cookie's.
+        r = c.post("/login", data=creds | {"csrf_token": "guessed"}, follow_redirects=False)
+        assert r.status_code == 403
+        jar = dict(c.cookies)
+        c.cookies.clear()
+        r = c.post("/login", data=creds | {"csrf_token": token}, follow_redirects=False)
+        assert r.status_code == 403 and "bearing_screen_session" not in c.cookies
+        c.cookies.clear()
+        c.cookies.set("bearing_screen_login_csrf", "forged.cookie.value")
+        assert c.post("/login", data=creds | {"csrf_token": token}, follow_redirects=False).status_code == 403
+        c.cookies.clear()
+        for name, value in jar.items():
+            c.cookies.set(name, value)
+        ok = c.post("/login", data=creds | {"csrf_token": token}, follow_redirects=False)
+        assert ok.status_code == 303 and ok.headers["location"] == "/lots"
+        assert "bearing_screen_session" in c.cookies
+        session_cookie = next(v for v in ok.headers.get_list("set-cookie") if v.startswith("bearing_screen_session="))
+        assert "samesite=lax" in session_cookie.lower() and "httponly" in session_cookie.lower()
+        # The token is used up with the login: the cookie is deleted.
+        deleted = next(v for v in ok.headers.get_list("set-cookie") if v.startswith("bearing_screen_login_csrf="))
+        assert "max-age=0" in deleted.lower() and "path=/login" in deleted.lower()
+        # A bearer-token REST request needs no CSRF token at all.
+        c.cookies.clear()
+        assert c.post("/api/v1/lots", json={"code": "BEARER-1"}, headers=svc.headers["qa"]).status_code == 201
+
+
 def test_login_cookie_csrf_logout(tmp_path) -> None:  # noqa: ANN001
     with running_service(tmp_path / "data") as svc:
         c = svc.client
         page = c.get("/login")
         assert page.status_code == 200
         assert 'name="username"' in page.text and 'name="password"' in page.text
-        bad = c.post("/login", data={"username": "alice", "password": "nope"}, follow_redirects=False)
+        token = login_token(page.text)
+        bad = c.post("/login", data={"username": "alice", "password": "nope", "csrf_token": token},
+                     follow_redirects=False)
         assert bad.status_code == 401 and "Wrong user name or password" in bad.text
         assert "bearing_screen_session" not in c.cookies
-        ok = c.post("/login", data={"username": "alice", "password": "correct horse", "next": "/lots"},
-                    follow_redirects=False)
+        assert login_token(bad.text) == token  # the same form token again
+        ok = c.post("/login", data={"username": "alice", "password": "correct horse", "next": "/lots",
+                                    "csrf_token": token}, follow_redirects=False)
         assert ok.status_code == 303 and ok.headers["location"] == "/lots"
         assert "httponly" in ok.headers["set-cookie"].lower()
         me = c.get("/api/v1/auth/me").json()
@@ -81,8 +134,9 @@ def test_login_cookie_csrf_logout(tmp_path) -> None:  # noqa: ANN001
         r = c.post("/api/v1/lots", json={"code": "CSRF-1"}, headers={"X-CSRF-Token": me["csrf_token"]})
         assert r.status_code == 201 and r.json()["created_by"] == "user:alice"
         # An open redirect is not followed: next must be a local path.
-        ok2 = c.post("/login", data={"username": "alice", "password": "correct horse", "next": "//evil.example"},
-                     follow_redirects=False)
+        token = login_token(c.get("/login").text)
+        ok2 = c.post("/login", data={"username": "alice", "password": "correct horse", "next": "//evil.example",
+                                     "csrf_token": token}, follow_redirects=False)
         assert ok2.headers["location"] == "/lots"
         me = c.get("/api/v1/auth/me").json()
         # Logout is a form post carrying csrf_token; afterwards the cookie is worthless.

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import io
+import re
 from pathlib import Path
 
 import numpy as np
@@ -159,8 +160,12 @@ def test_pages_redirect_to_login_then_render(demo) -> None:  # noqa: ANN001
     client.cookies.clear()
     r = client.get(f"/lots/{setup.lot_code}", follow_redirects=False)
     assert r.status_code == 303 and r.headers["location"].startswith("/login?next=")
+    form = client.get(r.headers["location"]).text
+    token = re.search(r'name="csrf_token" value="([^"]+)"', form).group(1)  # type: ignore[union-attr]
     r = client.post(
-        "/login", data={"username": setup.username, "password": PASSWORD}, follow_redirects=False
+        "/login",
+        data={"username": setup.username, "password": PASSWORD, "csrf_token": token},
+        follow_redirects=False,
     )
     assert r.status_code == 303
     page = client.get(f"/lots/{setup.lot_code}")

@@ -12,6 +12,7 @@ with the reason in pytest's summary.
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import socket
 import subprocess
@@ -156,7 +157,12 @@ def live_server(
 
 def _results(url: str, setup: object) -> dict:
     with httpx.Client(base_url=url, timeout=10) as client:
-        r = client.post("/login", data={"username": setup.username, "password": PASSWORD})  # type: ignore[attr-defined]
+        form = client.get("/login").text  # the form's CSRF token and its cookie
+        token = re.search(r'name="csrf_token" value="([^"]+)"', form).group(1)  # type: ignore[union-attr]
+        r = client.post(
+            "/login",
+            data={"username": setup.username, "password": PASSWORD, "csrf_token": token},  # type: ignore[attr-defined]
+        )
         assert r.status_code in (200, 303), r.text
         r = client.get(f"/api/v1/lots/{setup.lot_code}/results")  # type: ignore[attr-defined]
         r.raise_for_status()
