@@ -17,6 +17,13 @@ B scenarios (speeds x stiffness factors x damping factors) is one array of
 shape (2, n_body, B): positions and velocities of the bodies (bearing 1,
 bearing 2 and, when present, the housing); one RK4 step advances all of them
 with array operations.
+
+Two implementations of the RK4 loop (``kernel``): "numpy" is :class:`_Kernel`
+below, the reference, in numpy only as DESIGN.md asks of ``engine/``;
+"compiled" is :mod:`engine.rk4_compiled`, the same equations compiled with
+numba, several times faster (docs/PERFORMANCE.md, sweep section). numba is the one exception to DESIGN.md's numpy/scipy rule, confined to
+that module; "auto" (the default) takes the compiled kernel when numba can be
+imported and the numpy one otherwise.
 """
 
 from __future__ import annotations
@@ -59,6 +66,8 @@ __all__ = [
     "decimate",
     "params_from_json",
     "params_to_json",
+    "KERNELS",
+    "compiled_kernel_available",
 ]
 
 # --- Numerical defaults, in one place, each with its reason ------------------
@@ -75,6 +84,8 @@ STATIONARITY_TOLERANCE = 0.05
 """A scenario whose record halves differ in rms by more than this is flagged (MODEL.md s. 4)."""
 SEGMENT_STEPS = 2500
 """Steps per work unit: sets how often progress is reported and parts are exchanged."""
+KERNELS = ("auto", "numpy", "compiled")
+"""Implementations of the RK4 loop: see the module docstring."""
 
 
 @dataclass(frozen=True)
@@ -447,18 +458,67 @@ class _Kernel:
         return np.concatenate((state[n:], acc))
 
 
-def _advance(part: _Part, n_steps: int, record_from: int) -> tuple[_Part, np.ndarray]:
+def _compiled_module() -> Any:
+    """:mod:`engine.rk4_compiled`, or None when numba cannot be imported.
+
+    Imported on first use, not with this module: importing numba takes ~0.3 s.
+    """
+    try:
+        from engine import rk4_compiled
+    except ImportError:
+        return None
+    return rk4_compiled
+
+
+def compiled_kernel_available() -> bool:
+    """Whether the compiled RK4 kernel (numba) can run here."""
+    return _compiled_module() is not None
+
+
+def _resolve_kernel(kernel: str) -> str:
+    """The kernel that runs for ``kernel`` in :data:`KERNELS`: "numpy" or "compiled".
+
+    Raises
+    ------
+    ParameterError
+        An unknown name, or "compiled" when numba cannot be imported.
+    """
+    if kernel not in KERNELS:
+        raise ParameterError("kernel", f"expected one of {', '.join(KERNELS)}, got {kernel!r}")
+    if kernel == "numpy":
+        return kernel
+    if compiled_kernel_available():
+        return "compiled"
+    if kernel == "compiled":
+        raise ParameterError(
+            "kernel",
+            "the compiled kernel needs numba, which cannot be imported here "
+            "(pip install 'numba>=0.60'); kernel='numpy' runs without it",
+        )
+    return "numpy"
+
+
+def _advance(
+    part: _Part, n_steps: int, record_from: int, kernel: str = "auto"
+) -> tuple[_Part, np.ndarray]:
     """Advance a sub-batch by ``n_steps`` classical RK4 steps (MODEL.md section 4).
 
     The paper's ode4: stages at t, t + dt/2, t + dt. The measured acceleration
     (y of ``output_body``) is taken from the first stage of each step whose
-    index is >= ``record_from``.
+    index is >= ``record_from``. ``kernel`` (:data:`KERNELS`) picks the
+    implementation: :func:`engine.rk4_compiled.advance`, or the numpy
+    :class:`_Kernel` loop below (the reference).
 
     Returns
     -------
     (part, record)
         The advanced part and the recorded samples, shape (B, n_recorded).
     """
+    if _resolve_kernel(kernel) == "compiled":
+        state, record = _compiled_module().advance(
+            part.model, part.state, part.step, n_steps, record_from, part.dt, part.output_body
+        )
+        return replace(part, state=state, step=part.step + n_steps), record
     model, dt = part.model, part.dt
     kernel = _Kernel(model)
     n = model.n_body
@@ -496,7 +556,9 @@ def _advance(part: _Part, n_steps: int, record_from: int) -> tuple[_Part, np.nda
     return replace(part, state=state.reshape(2, n, -1), step=first + n_steps), record
 
 
-def integrate(model: BatchModel, state: np.ndarray, dt: float, n_steps: int) -> np.ndarray:
+def integrate(
+    model: BatchModel, state: np.ndarray, dt: float, n_steps: int, kernel: str = "auto"
+) -> np.ndarray:
     """Advance a batch by ``n_steps`` classical RK4 steps of size ``dt`` from t = 0.
 
     Parameters
@@ -504,6 +566,8 @@ def integrate(model: BatchModel, state: np.ndarray, dt: float, n_steps: int) -> 
     model : BatchModel
     state : ndarray, complex, (2, n_body, B)
         Positions and velocities at t = 0.
+    kernel : {"auto", "numpy", "compiled"}
+        As :func:`simulate`.
 
     Returns
     -------
@@ -511,7 +575,7 @@ def integrate(model: BatchModel, state: np.ndarray, dt: float, n_steps: int) -> 
         The state at t = n_steps dt.
     """
     part = _Part(model, np.asarray(state, dtype=complex), 0, dt, 0)
-    advanced, _ = _advance(part, n_steps, record_from=n_steps)
+    advanced, _ = _advance(part, n_steps, record_from=n_steps, kernel=kernel)
     return advanced.state
 
 
@@ -569,6 +633,7 @@ def simulate(
     progress: Callable[[float], None] | None = None,
     executor: Executor | None = None,
     n_parts: int | None = None,
+    kernel: str = "auto",
 ) -> SimulationResult:
     """Simulate a batch of scenarios from static equilibrium and take the rms.
 
@@ -595,11 +660,16 @@ def simulate(
     n_parts : int, optional
         How many parts to split the batch into (default: the CPU count with an
         executor, else 1).
+    kernel : {"auto", "numpy", "compiled"}
+        The RK4 implementation (module docstring): "compiled" needs numba,
+        "auto" uses it when it can be imported. Both give the same results to
+        rounding (~1e-12 relative).
 
     Returns
     -------
     SimulationResult
     """
+    kernel = _resolve_kernel(kernel)  # here, so that every part runs the same one
     model = build_batch(design, params, speed_rpm, stiffness_factor, damping_factor)
     dt = 1.0 / params.fs_sim
     n_settle = int(round(params.settle * params.fs_sim))
@@ -616,14 +686,18 @@ def simulate(
         _Part(model.take(s), np.ascontiguousarray(state[:, :, s]), 0, dt, output_body)
         for s in _split(model.size, n_parts)
     ]
+    if kernel == "compiled" and executor is not None:
+        # Compile (or load from the disk cache) here first, so that the workers find
+        # the cache written and only load it, instead of each compiling at once.
+        _compiled_module().warm_up()
     records: list[list[np.ndarray]] = [[] for _ in parts]
     done = 0
     while done < n_total:
         n = min(SEGMENT_STEPS, n_total - done)
         if executor is None:
-            results = [_advance(p, n, n_settle) for p in parts]
+            results = [_advance(p, n, n_settle, kernel) for p in parts]
         else:
-            futures = [executor.submit(_advance, p, n, n_settle) for p in parts]
+            futures = [executor.submit(_advance, p, n, n_settle, kernel) for p in parts]
             results = [f.result() for f in futures]
         parts = [p for p, _ in results]
         for chunks, (_, rec) in zip(records, results, strict=True):

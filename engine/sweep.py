@@ -98,6 +98,7 @@ def sweep(
     factors: np.ndarray = (1.0, 1.5),
     progress: Callable[[float], None] | None = None,
     executor: Executor | None = None,
+    kernel: str = "auto",
 ) -> SweepResult:
     """rms against speed for each stiffness factor, all in one batch.
 
@@ -109,8 +110,9 @@ def sweep(
         Ascending shaft speeds [rpm].
     factors : array_like, (F,)
         k_b multipliers (1.5: under-lubricated, Stachowiak & Batchelor).
-    progress, executor
-        As :func:`engine.dynamics.simulate`.
+    progress, executor, kernel
+        As :func:`engine.dynamics.simulate` ("auto": the compiled RK4 when numba
+        is installed, else numpy).
 
     Returns
     -------
@@ -121,7 +123,13 @@ def sweep(
     if speeds.size == 0 or facs.size == 0:
         raise ParameterError("speeds", "need at least one speed and one factor")
     result = simulate(
-        design, params, speeds[None, :], facs[:, None], progress=progress, executor=executor
+        design,
+        params,
+        speeds[None, :],
+        facs[:, None],
+        progress=progress,
+        executor=executor,
+        kernel=kernel,
     )
     shape = (facs.size, speeds.size)
     rms = result.rms.reshape(shape)

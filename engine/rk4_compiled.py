@@ -1,0 +1,260 @@
+"""The RK4 of engine.dynamics compiled with numba: the same equations, in real arithmetic.
+
+DESIGN.md keeps ``engine/`` to numpy and scipy. numba is the one exception,
+confined to this module: numpy cannot advance a batch fast enough (about 110
+array operations per RK4 step, ~170 us of fixed per-call overhead whatever the
+batch size; docs/PERFORMANCE.md, sweep section). ``engine.dynamics._Kernel``
+and ``engine.dynamics.accelerations`` stay the reference implementation and the
+fallback when numba is not installed; tests/engine/test_compiled_kernel.py
+checks that the two agree to 1e-10.
+
+The kernel is compiled on first use and cached on disk (``cache=True``, in
+``engine/__pycache__`` next to this file, or NUMBA_CACHE_DIR): the first call in
+a fresh clone compiles (tens of seconds), every later process loads the cache.
+No ``fastmath``: the floating-point operations are the ones written, so the
+results match the numpy path to rounding.
+
+State layout, per scenario b, a row of 12 reals:
+``(x1, y1, x2, y2, xh, yh, x1', y1', x2', y2', xh', yh')``; the housing entries
+stay 0 when there is no housing (outer races fixed, MODEL.md section 3).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numba
+import numpy as np
+
+if TYPE_CHECKING:
+    from engine.dynamics import BatchModel
+
+__all__ = ["advance", "warm_up"]
+
+N_STATE = 12
+
+# How it is compiled, measured on the default sweep (ns per scenario-step, C = ~400):
+# - the two helpers are inlined into the loop (inline="always"); as separate functions
+#   the 12-vectors round-trip through memory: 950 ns instead of 530;
+# - error_model="numpy": a division by zero gives inf instead of raising, as in numpy
+#   (m_b, m_h > 0 are checked where designs and params are read); the loop loses its
+#   checks: 530 -> 310 ns.
+# Neither changes the arithmetic. Compiling takes ~6 s, once (cache=True).
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _contact(bc, bs, cr, sr, u, v, du, dv, c_r, wc, k_b, chi):
+    """Contact force (f_x, f_y) = sum_j f_j E_j of one bearing (MODEL.md s. 3, eqs. 7-9).
+
+    ``bc``, ``bs``: cos and sin of the balls' angles at t = 0 (eq. 8 without
+    omega_c t); ``cr``, ``sr``: cos and sin of omega_c t; (u, v), (du, dv): the
+    relative displacement of the bearing and its rate.
+    """
+    fx = 0.0
+    fy = 0.0
+    for j in range(bc.shape[0]):
+        # E_j = exp(i phi_j(t)) = exp(i phi_j(0)) exp(i omega_c t)  (eq. 8)
+        c = bc[j] * cr - bs[j] * sr
+        s = bc[j] * sr + bs[j] * cr
+        delta = u * c + v * s - c_r  # eq. 7 with clearance
+        if delta > 0.0:  # only the load zone carries load
+            rate = du * c + dv * s + wc * (v * c - u * s)  # d(delta)/dt, d(phi)/dt = omega_c
+            f = delta * math.sqrt(delta) * (k_b + chi * rate)  # Hunt-Crossley (eq. 9)
+            if f > 0.0:  # never tensile
+                fx += f * c
+                fy += f * s
+    return fx, fy
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _rhs(y, dy, cr, sr, bc, bs, wc, k_b, chi, const, housing):
+    """dy/dt of one scenario's 12-vector ``y`` into ``dy`` (MODEL.md s. 3, eqs. 3-6, 9).
+
+    ``const`` = (m_b, k_s, q_s, l, c_r, m_h, k_h, c_h), shared by the batch.
+    """
+    m_b, k_s, q_s, load, c_r, m_h, k_h, c_h = const
+    if housing:
+        xh, yh, vxh, vyh = y[4], y[5], y[10], y[11]
+    else:  # outer races fixed
+        xh = yh = vxh = vyh = 0.0
+    f1x, f1y = _contact(
+        bc[0], bs[0], cr, sr, y[0] - xh, y[1] - yh, y[6] - vxh, y[7] - vyh, c_r, wc, k_b, chi
+    )
+    f2x, f2y = _contact(
+        bc[1], bs[1], cr, sr, y[2] - xh, y[3] - yh, y[8] - vxh, y[9] - vyh, c_r, wc, k_b, chi
+    )
+    # Shaft coupling k_s (z1 - z2) + q_s (z1' - z2') (eqs. 3-6).
+    cx = k_s * (y[0] - y[2]) + q_s * (y[6] - y[8])
+    cy = k_s * (y[1] - y[3]) + q_s * (y[7] - y[9])
+    for i in range(6):
+        dy[i] = y[6 + i]
+    inv_m = 1.0 / m_b
+    dy[6] = (-cx - f1x) * inv_m  # eq. 3
+    dy[7] = (load - cy - f1y) * inv_m  # eq. 5: l in +y
+    dy[8] = (cx - f2x) * inv_m  # eq. 4
+    dy[9] = (load + cy - f2y) * inv_m  # eq. 6
+    if housing:  # m_h zh'' + c_h zh' + k_h zh = f_1 + f_2 (MODEL.md s. 3)
+        dy[10] = (f1x + f2x - c_h * y[10] - k_h * y[4]) / m_h
+        dy[11] = (f1y + f2y - c_h * y[11] - k_h * y[5]) / m_h
+    else:
+        dy[10] = 0.0
+        dy[11] = 0.0
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _advance(
+    state, record, first, n_steps, record_from, out_index, dt, cage_speed, k_b, chi,
+    bc, bs, const, housing,
+):  # fmt: skip
+    """Advance ``state`` in place by ``n_steps`` classical RK4 steps (MODEL.md section 4).
+
+    Parameters
+    ----------
+    state : ndarray, (B, 12)
+        One row per scenario, the layout of the module docstring; advanced in place.
+    record : ndarray, (B, n_recorded)
+        Filled with ``dy[out_index]`` from stage 1 of every step >= ``record_from``.
+    first, n_steps, record_from, out_index : int
+        Index of the first step (t = first dt), steps to take, first step
+        recorded, and the recorded entry of dy/dt (7: y1'', 11: yh'').
+    dt : float
+    cage_speed, k_b, chi : ndarray, (B,)
+        omega_c [rad/s], k_b [N/m^1.5], chi [N s/m^2.5] per scenario.
+    bc, bs : ndarray, (2, n_b)
+        cos and sin of the ball angles at t = 0 (eq. 8).
+    const : tuple of 8 floats
+        (m_b, k_s, q_s, l, c_r, m_h, k_h, c_h).
+    housing : bool
+        Whether the housing moves (else rows 4, 5, 10, 11 stay 0).
+    """
+    n_scen = state.shape[0]
+    k1 = np.empty(N_STATE)
+    k2 = np.empty(N_STATE)
+    k3 = np.empty(N_STATE)
+    k4 = np.empty(N_STATE)
+    s = np.empty(N_STATE)
+    # exp(i omega_c t) at the current step's start, per scenario.
+    c0 = np.empty(n_scen)
+    s0 = np.empty(n_scen)
+    for b in range(n_scen):
+        c0[b] = math.cos(cage_speed[b] * (first * dt))
+        s0[b] = math.sin(cage_speed[b] * (first * dt))
+    h2 = 0.5 * dt
+    h6 = dt / 6.0
+    r = 0
+    for i in range(n_steps):  # one step advances every scenario (MODEL.md s. 4)
+        step = first + i
+        t_half = (step + 0.5) * dt  # stages 2 and 3
+        t_end = (step + 1.0) * dt  # stage 4, and the next step's stage 1
+        for b in range(n_scen):
+            wc = cage_speed[b]
+            ch, sh = math.cos(wc * t_half), math.sin(wc * t_half)
+            ce, se = math.cos(wc * t_end), math.sin(wc * t_end)
+            y = state[b]
+            kb, cb = k_b[b], chi[b]
+            _rhs(y, k1, c0[b], s0[b], bc, bs, wc, kb, cb, const, housing)
+            if step >= record_from:  # the measured acceleration from stage 1 (MODEL.md s. 4)
+                record[b, r] = k1[out_index]
+            for j in range(N_STATE):
+                s[j] = y[j] + h2 * k1[j]
+            _rhs(s, k2, ch, sh, bc, bs, wc, kb, cb, const, housing)
+            for j in range(N_STATE):
+                s[j] = y[j] + h2 * k2[j]
+            _rhs(s, k3, ch, sh, bc, bs, wc, kb, cb, const, housing)
+            for j in range(N_STATE):
+                s[j] = y[j] + dt * k3[j]
+            _rhs(s, k4, ce, se, bc, bs, wc, kb, cb, const, housing)
+            for j in range(N_STATE):  # the classical RK4 combination
+                y[j] += h6 * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j])
+            c0[b], s0[b] = ce, se
+        if step >= record_from:
+            r += 1
+
+
+def advance(
+    model: BatchModel,
+    state: np.ndarray,
+    first: int,
+    n_steps: int,
+    record_from: int,
+    dt: float,
+    output_body: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Advance a sub-batch by ``n_steps`` classical RK4 steps, as ``engine.dynamics._advance``.
+
+    Stages at t, t + dt/2, t + dt with t = (first + i) dt (MODEL.md section 4);
+    the y acceleration of ``output_body`` is recorded from the first stage of
+    every step whose index is >= ``record_from``.
+
+    Parameters
+    ----------
+    model : engine.dynamics.BatchModel
+    state : ndarray, complex, (2, n_body, B)
+        Positions and velocities z, dz/dt at step ``first``.
+    first, n_steps, record_from : int
+        Index of the first step, steps to take, first step recorded.
+    dt : float
+        Step [s].
+    output_body : int
+        0, 1: bearing 1, 2; 2: the housing.
+
+    Returns
+    -------
+    (state, record)
+        The advanced state (complex, (2, n_body, B)) and the recorded samples,
+        shape (B, n_recorded) [m/s^2].
+    """
+    n_body, size = state.shape[1], state.shape[2]
+    real = np.zeros((size, N_STATE))
+    for half in range(2):  # positions, velocities
+        real[:, 6 * half : 6 * half + 2 * n_body : 2] = state[half].real.T
+        real[:, 6 * half + 1 : 6 * half + 2 * n_body : 2] = state[half].imag.T
+    n_rec = max(0, first + n_steps - max(first, record_from))
+    record = np.empty((size, n_rec))
+    h = model.housing
+    _advance(
+        real,
+        record,
+        int(first),
+        int(n_steps),
+        int(record_from),
+        6 + 2 * int(output_body) + 1,
+        float(dt),
+        np.ascontiguousarray(model.cage_speed, dtype=float),
+        np.ascontiguousarray(model.k_b, dtype=float),
+        np.ascontiguousarray(model.chi, dtype=float),
+        np.ascontiguousarray(model.ball_phasors[:, :, 0].real),
+        np.ascontiguousarray(model.ball_phasors[:, :, 0].imag),
+        (
+            float(model.moving_mass),
+            float(model.shaft_stiffness),
+            float(model.shaft_damping),
+            float(model.load),
+            float(model.clearance),
+            float(h.mass) if h is not None else 1.0,
+            float(h.stiffness) if h is not None else 0.0,
+            float(h.damping) if h is not None else 0.0,
+        ),
+        h is not None,
+    )
+    out = np.empty((2, n_body, size), dtype=complex)
+    for half in range(2):
+        out[half].real = real[:, 6 * half : 6 * half + 2 * n_body : 2].T
+        out[half].imag = real[:, 6 * half + 1 : 6 * half + 2 * n_body : 2].T
+    return out, record
+
+
+def warm_up() -> None:
+    """Compile the kernel, or load it from the disk cache, with a one-step call.
+
+    Call before handing work to a pool of processes, so that the parent writes
+    the cache once and the workers only load it.
+    """
+    real = np.zeros((1, N_STATE))
+    one = np.ones(1)
+    ball = np.ones((2, 1))
+    _advance(
+        real, np.empty((1, 1)), 0, 1, 0, 11, 1e-6, one, one, one, ball, ball,
+        (1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0), True,
+    )  # fmt: skip

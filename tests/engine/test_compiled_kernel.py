@@ -1,0 +1,157 @@
+"""The compiled RK4 (engine/rk4_compiled.py, numba) against the numpy reference (MODEL.md s. 3-4).
+
+numba is a required dependency, so these run in CI; where it cannot be imported
+the compiled tests are skipped with the reason shown (pytest -ra), and the
+fallback tests still run.
+"""
+
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from engine import dynamics
+from engine.design import BearingDesign, ParameterError
+from engine.dynamics import (
+    DEFAULT_HOUSING,
+    DEFAULT_PARAMS,
+    _advance,
+    _Part,
+    build_batch,
+    compiled_kernel_available,
+    integrate,
+    simulate,
+    static_equilibrium,
+)
+from engine.sweep import sweep
+
+DESIGN = BearingDesign()
+SHORT = replace(DEFAULT_PARAMS, settle=0.02, record=0.01)
+needs_numba = pytest.mark.skipif(
+    not compiled_kernel_available(),
+    reason="numba cannot be imported: the compiled RK4 kernel is not tested (pip install numba)",
+)
+
+
+def _batch(housing, clearance):
+    """Several speeds, stiffness factors and damping factors (chi = 0 included) in one batch."""
+    params = replace(DEFAULT_PARAMS, housing=housing)
+    design = replace(DESIGN, radial_clearance=clearance)
+    speeds = [2160.0, 3000.0, 3815.0, 3961.0, 4800.0, 3815.0]
+    factors = [1.0, 1.5, 1.0, 1.5, 0.8, 1.2]
+    damping = [1.0, 1.0, 0.0, 2.0, 0.5, 0.0]  # 0: chi = 0, no contact damping
+    model = build_batch(design, params, speeds, factors, damping)
+    z0 = static_equilibrium(model)
+    state = np.stack((z0, np.zeros_like(z0)))
+    state[1, :2] += 1e-4 * np.exp(1j * np.arange(model.size))  # a kick, so velocities matter
+    return model, state
+
+
+def _assert_close(actual, reference, rtol=1e-10):
+    """Elementwise rtol, with an absolute floor of rtol times the largest magnitude."""
+    np.testing.assert_allclose(actual, reference, rtol=rtol, atol=rtol * np.abs(reference).max())
+
+
+@needs_numba
+@pytest.mark.parametrize("housing", [DEFAULT_HOUSING, None], ids=["housing", "no-housing"])
+@pytest.mark.parametrize("clearance", [0.0, 2e-8], ids=["c_r=0", "c_r>0"])
+def test_compiled_advance_equals_the_numpy_reference(housing, clearance):
+    model, state = _batch(housing, clearance)
+    assert (model.chi == 0).any() and (model.chi > 0).any()
+    output_body = 0 if housing is None else 2
+    part = _Part(model, state, 0, 1 / DEFAULT_PARAMS.fs_sim, output_body)
+    ref, ref_record = _advance(part, 1500, 1000, kernel="numpy")
+    fast, fast_record = _advance(part, 1500, 1000, kernel="compiled")
+    assert fast.step == ref.step == 1500
+    assert fast_record.shape == ref_record.shape == (model.size, 500)
+    _assert_close(fast_record, ref_record)
+    for k in range(2):  # positions, velocities
+        for body in range(model.n_body):
+            _assert_close(fast.state[k, body], ref.state[k, body])
+
+
+@needs_numba
+def test_compiled_segments_continue_exactly():
+    # simulate() advances in segments; the phase of the cage is recomputed at each start.
+    model, state = _batch(DEFAULT_HOUSING, 2e-8)
+    part = _Part(model, state, 0, 2e-5, 2)
+    whole, whole_record = _advance(part, 600, 100, kernel="compiled")
+    first, rec_a = _advance(part, 250, 100, kernel="compiled")
+    second, rec_b = _advance(first, 350, 100, kernel="compiled")
+    np.testing.assert_array_equal(second.state, whole.state)
+    np.testing.assert_array_equal(np.concatenate((rec_a, rec_b), axis=1), whole_record)
+
+
+@needs_numba
+@pytest.mark.parametrize("housing", [DEFAULT_HOUSING, None], ids=["housing", "no-housing"])
+def test_simulate_with_either_kernel_gives_the_same_response(housing):
+    params = replace(SHORT, housing=housing)
+    speeds, factors = np.array([2400.0, 3815.0, 4600.0]), np.array([1.0, 1.5, 0.8])
+    ref = simulate(DESIGN, params, speeds, factors, keep_record=True, kernel="numpy")
+    fast = simulate(DESIGN, params, speeds, factors, keep_record=True, kernel="compiled")
+    _assert_close(fast.record, ref.record)
+    np.testing.assert_allclose(fast.rms, ref.rms, rtol=1e-10)
+    np.testing.assert_allclose(fast.rms_halves, ref.rms_halves, rtol=1e-10)
+    end_ref = integrate(*_batch(housing, 0.0), 2e-5, 300, kernel="numpy")
+    end_fast = integrate(*_batch(housing, 0.0), 2e-5, 300, kernel="compiled")
+    _assert_close(end_fast[0], end_ref[0])
+
+
+@needs_numba
+def test_compiled_batch_equals_scenarios_run_one_by_one():
+    # From the same start, a scenario's arithmetic does not depend on the rest of the batch.
+    model, state = _batch(DEFAULT_HOUSING, 2e-8)
+    part = _Part(model, state, 0, 2e-5, 2)
+    batch, batch_record = _advance(part, 400, 200, kernel="compiled")
+    for b in range(model.size):
+        one = _Part(model.take(slice(b, b + 1)), state[:, :, b : b + 1].copy(), 0, 2e-5, 2)
+        alone, alone_record = _advance(one, 400, 200, kernel="compiled")
+        np.testing.assert_array_equal(alone.state[..., 0], batch.state[..., b])
+        np.testing.assert_array_equal(alone_record[0], batch_record[b])
+    # Through simulate(), each start is its own static equilibrium (a batched Newton
+    # solve), equal to ~1e-13: the tolerances of test_dynamics' numpy version of this test.
+    speeds, factors = np.array([2400.0, 3815.0, 4600.0]), np.array([1.0, 1.5, 0.8])
+    whole = simulate(DESIGN, SHORT, speeds, factors, keep_record=True, kernel="compiled")
+    for i in range(3):
+        one = simulate(DESIGN, SHORT, speeds[i], factors[i], keep_record=True, kernel="compiled")
+        np.testing.assert_allclose(whole.rms[i], one.rms[0], rtol=1e-9)
+        np.testing.assert_allclose(whole.record[i], one.record[0], rtol=1e-9, atol=1e-12)
+
+
+@needs_numba
+def test_compiled_batch_split_over_spawned_processes_is_the_same():
+    # The parts travel to the workers pickled; each worker loads the kernel from the cache.
+    speeds = np.linspace(2160, 4800, 7)
+    whole = simulate(DESIGN, SHORT, speeds, [[1.0], [1.5]], kernel="compiled")
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        split = simulate(DESIGN, SHORT, speeds, [[1.0], [1.5]], executor=pool, kernel="compiled")
+    np.testing.assert_array_equal(split.rms, whole.rms)
+    np.testing.assert_array_equal(split.rms_halves, whole.rms_halves)
+
+
+@needs_numba
+@pytest.mark.slow
+def test_both_kernels_find_the_papers_peak_speeds():
+    # The default settings on the default 24 rpm grid, around the peaks only (the full
+    # default sweep is tests/engine/test_sweep.py's, with kernel="auto").
+    speeds = np.arange(3600.0, 4200.0 + 1, 24.0)
+    results = {k: sweep(DESIGN, DEFAULT_PARAMS, speeds, kernel=k) for k in ("numpy", "compiled")}
+    for result in results.values():
+        nominal, greaseless = result.peak_speed_rpm
+        assert nominal == pytest.approx(3815, abs=5)
+        assert greaseless == pytest.approx(3961, abs=5)
+        assert not result.peak_at_edge.any()
+    np.testing.assert_allclose(results["compiled"].rms, results["numpy"].rms, rtol=1e-9)
+
+
+def test_kernel_names_are_checked(monkeypatch):
+    with pytest.raises(ParameterError, match="kernel: expected one of auto, numpy, compiled"):
+        simulate(DESIGN, SHORT, 3815.0, kernel="fortran")
+    # Without numba: "auto" falls back to numpy, "compiled" says what is missing.
+    monkeypatch.setattr(dynamics, "_compiled_module", lambda: None)
+    assert dynamics._resolve_kernel("auto") == "numpy"
+    with pytest.raises(ParameterError, match="the compiled kernel needs numba"):
+        simulate(DESIGN, SHORT, 3815.0, kernel="compiled")
+    assert np.isfinite(simulate(DESIGN, SHORT, 3815.0).rms).all()
