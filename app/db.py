@@ -16,12 +16,13 @@ from __future__ import annotations
 
 import sqlite3
 import threading
+import weakref
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Annotated, Any
 
 from fastapi import Depends, Request
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import Connection, Engine, create_engine, event
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -100,9 +101,28 @@ def make_sessionmaker(engine: Engine) -> sessionmaker[Session]:
     return sessionmaker(bind=engine, expire_on_commit=False)
 
 
+_READ_ONLY: weakref.WeakKeyDictionary[Engine, Engine] = weakref.WeakKeyDictionary()
+
+
 def read_only_bind(engine: Engine) -> Engine:
-    """The same engine, beginning DEFERRED (reads only; never waits for the write lock)."""
-    return engine.execution_options(sqlite_begin="DEFERRED")
+    """The same engine, beginning DEFERRED (reads only; never waits for the write lock).
+
+    Made once per engine (``execution_options`` builds a new option engine each call,
+    and every request's reads go through here).
+    """
+    bound = _READ_ONLY.get(engine)
+    if bound is None:
+        bound = _READ_ONLY[engine] = engine.execution_options(sqlite_begin="DEFERRED")
+    return bound
+
+
+@contextmanager
+def read_connection(factory: sessionmaker[Session]) -> Iterator[Connection]:
+    """A Core connection in a DEFERRED (read) transaction, for the cheap look-ups every
+    request makes (token, upload target): no Session, no ORM objects. Rolled back at the
+    end (it wrote nothing)."""
+    with read_only_bind(factory.kw["bind"]).connect() as conn:
+        yield conn
 
 
 @contextmanager

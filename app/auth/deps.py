@@ -20,7 +20,7 @@ from itsdangerous import BadSignature, URLSafeTimedSerializer
 
 from app.auth import service
 from app.auth.service import Principal
-from app.db import session_scope
+from app.db import read_connection, session_scope
 
 SESSION_COOKIE = "bearing_screen_session"
 CSRF_HEADER = "X-CSRF-Token"
@@ -57,9 +57,12 @@ async def _check_csrf(request: Request, principal: Principal) -> None:
 def _lookup(request: Request, token: str | None, session_id: str | None) -> Principal | None:
     # Its own short read-only transaction: the request's session (which for a
     # POST begins IMMEDIATE) must not hold SQLite's write lock while a body streams.
-    with session_scope(request.app.state.sessionmaker, read_only=True) as session:
-        if token is not None:
-            return service.token_principal(session, token)
+    # A bearer token (every rig upload) is one Core query on a plain connection.
+    factory = request.app.state.sessionmaker
+    if token is not None:
+        with read_connection(factory) as conn:
+            return service.token_principal(conn, token)
+    with session_scope(factory, read_only=True) as session:
         return service.session_principal(session, session_id) if session_id else None
 
 

@@ -15,7 +15,7 @@ import secrets
 from dataclasses import dataclass
 from typing import Literal
 
-from sqlalchemy import select
+from sqlalchemy import Connection, bindparam, select
 from sqlalchemy.orm import Session
 
 from app import audit
@@ -98,9 +98,19 @@ def list_tokens(session: Session) -> list[ApiToken]:
     return list(session.scalars(select(ApiToken).order_by(ApiToken.id.desc())))
 
 
-def token_principal(session: Session, token: str) -> Principal | None:
-    """The principal of a bearer token, or None when unknown or revoked."""
-    row = session.scalar(select(ApiToken).where(ApiToken.token_hash == hash_token(token)))
+_TOKEN_LOOKUP = select(ApiToken.id, ApiToken.name, ApiToken.role, ApiToken.revoked_at).where(
+    ApiToken.token_hash == bindparam("token_hash")
+)
+"""Built once: building a select() costs more CPU than SQLite takes to run it."""
+
+
+def token_principal(session: Session | Connection, token: str) -> Principal | None:
+    """The principal of a bearer token, or None when unknown or revoked.
+
+    Every request with a bearer token asks this, so it is one indexed Core query of
+    four columns (a Session or a plain Connection will do), no ORM object.
+    """
+    row = session.execute(_TOKEN_LOOKUP, {"token_hash": hash_token(token)}).first()
     if row is None or row.revoked_at is not None:
         return None
     return Principal(kind="token", id=row.id, name=row.name, role=row.role, via="bearer")

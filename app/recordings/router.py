@@ -14,11 +14,11 @@ from typing import Annotated, Any, Literal
 from fastapi import APIRouter, Header, Query, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, JSONResponse
-from sqlalchemy import select
+from sqlalchemy import bindparam, select
 from sqlalchemy.orm import Session
 
 from app.auth.deps import Reader, RigWriter
-from app.db import SessionDep, session_scope
+from app.db import SessionDep, read_connection, session_scope
 from app.errors import Invalid, NotFound
 from app.jobs.schemas import JobOut
 from app.jobs.service import create_job
@@ -87,14 +87,25 @@ def _store(request: Request) -> BlobStore:
     return request.app.state.blob_store
 
 
+_LOT_ID = select(Lot.id).where(Lot.code == bindparam("code"))
+
+
 def _check_target(request: Request, code: str, serial: str | None) -> None:
     # A read-only look before the body is read: a wrong URL fails fast (404)
-    # without streaming megabytes; the write transaction checks again.
-    with session_scope(request.app.state.sessionmaker, read_only=True) as session:
+    # without streaming megabytes; the write transaction checks again. One Core
+    # query on a plain connection; the ORM look-up only to word a 404.
+    factory = request.app.state.sessionmaker
+    with read_connection(factory) as conn:
         if serial is None:
-            get_lot(session, code)
+            found = conn.scalar(_LOT_ID, {"code": code})
         else:
-            get_bearing(session, code, serial)
+            found = service.bearing_id_of(conn, code, serial)
+    if found is None:
+        with session_scope(factory, read_only=True) as session:
+            if serial is None:
+                get_lot(session, code)
+            else:
+                get_bearing(session, code, serial)
 
 
 @router.post(
@@ -108,7 +119,6 @@ async def post_recording(
     code: str,
     serial: str,
     request: Request,
-    session: SessionDep,
     principal: RigWriter,
     speed_rpm: Annotated[
         float, Query(gt=0, le=100_000, allow_inf_nan=False, description="speed set point [rpm]")
@@ -147,7 +157,7 @@ async def post_recording(
         # The directory fsync of a new raw file happens here, outside the write lock.
         placed = await run_in_threadpool(store.link_file, upload.path, upload.sha256)
         status, body = await run_in_threadpool(
-            _store_and_commit, request, session, upload, analysis, code, serial, meta,
+            _store_and_commit, request, upload, analysis, code, serial, meta,
             principal.actor, idempotency_key,
         )
         referenced = body.get("sha256") == upload.sha256
@@ -172,7 +182,6 @@ async def analyse_in_pool(request: Request, path: Path, **kwargs: Any) -> servic
 
 def _store_and_commit(
     request: Request,
-    session: Session,
     upload: Upload,
     analysis: service.Analysis,
     code: str,
@@ -181,18 +190,20 @@ def _store_and_commit(
     actor: str,
     key: str | None,
 ) -> tuple[int, dict[str, Any]]:
-    """Write the rows and commit here, so a 201 is only sent for a committed row."""
+    """Write the rows and commit here, so a 201 is only sent for a committed row.
+
+    The session is made here, in the worker thread, for this one transaction (not the
+    request-scoped ``SessionDep``, whose set-up and commit are two more thread hops).
+    """
+    session = request.app.state.sessionmaker()
     try:
-        result = service.store_recording(
+        return service.store_recording_retrying(
             session, _store(request), upload, analysis, lot_code=code, serial=serial, meta=meta,
             actor=actor, idempotency_key=key,
             request_path=f"{request.url.path}?{request.url.query}",
         )
-        session.commit()
-    except BaseException:
-        session.rollback()
-        raise
-    return result
+    finally:
+        session.close()
 
 
 @router.post(

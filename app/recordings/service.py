@@ -16,13 +16,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from sqlalchemy import select
+from sqlalchemy import Connection, bindparam, func, insert, select
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from app import audit
 from app.errors import Conflict, Invalid, UnsupportedMediaType
 from app.lots.service import get_bearing, get_lot
-from app.models import Bearing, Blob, IdempotencyKey, Lot, Recording
+from app.models import AuditEntry, Bearing, Blob, IdempotencyKey, Lot, Recording, utcnow
 from app.recordings import parsers
 from app.recordings.store import BlobStore, Upload
 
@@ -157,11 +158,10 @@ def _ensure_blob(session: Session, store: BlobStore, sha256: str, size: int) -> 
         session.flush()  # before the row that refers to it (foreign keys are checked at once)
 
 
-def _next_repeat(session: Session, bearing_id: int, speed_rpm: float) -> int:
-    rows = session.scalars(
-        select(Recording.repeat).where(Recording.bearing_id == bearing_id, Recording.speed_rpm == speed_rpm)
-    )
-    return max((r or 0 for r in rows), default=0) + 1
+def _next_repeat(db: Session | Connection, bearing_id: int, speed_rpm: float) -> int:
+    # MAX over the unique key's index (bearing_id, speed_rpm, ...); no repeat yet: 1.
+    top = db.scalar(_MAX_REPEAT, {"bearing_id": bearing_id, "speed_rpm": speed_rpm})
+    return (top or 0) + 1
 
 
 def replay_idempotent(
@@ -206,6 +206,53 @@ class RecordingMeta:
     filename: str | None = None
 
 
+# The statements of every upload, built once: building a select() costs 0.3-0.5 ms of
+# CPU, more than SQLite takes to run it (about 0.06 ms for these indexed look-ups).
+_AT_SPEED = (
+    Recording.bearing_id == bindparam("bearing_id"),
+    Recording.speed_rpm == bindparam("speed_rpm"),
+)
+_BEARING_ID = (
+    select(Bearing.id)
+    .join(Lot, Bearing.lot_id == Lot.id)
+    .where(Lot.code == bindparam("code"), Bearing.serial == bindparam("serial"))
+)
+_SAME_RECORDING = select(Recording.id).where(*_AT_SPEED, Recording.sha256 == bindparam("sha256"))
+_REPEAT_TAKEN = select(Recording.id).where(*_AT_SPEED, Recording.repeat == bindparam("repeat"))
+_MAX_REPEAT = select(func.max(Recording.repeat)).where(*_AT_SPEED)
+_BLOB_STORED = select(Blob.sha256).where(Blob.sha256 == bindparam("sha256"))
+_INSERT_BLOB = insert(Blob)
+_INSERT_RECORDING = insert(Recording)
+_INSERT_AUDIT = insert(AuditEntry)
+
+
+def bearing_id_of(db: Session | Connection, lot_code: str, serial: str) -> int | None:
+    """The id of a lot's bearing, or None: one indexed Core query (every upload asks)."""
+    return db.scalar(_BEARING_ID, {"code": lot_code, "serial": serial})
+
+
+def _same_recording_id(db: Session | Connection, bearing_id: int, speed_rpm: float, sha256: str) -> int | None:
+    """The recording with these bytes at this bearing and speed (the unique key), if any."""
+    return db.scalar(_SAME_RECORDING, {"bearing_id": bearing_id, "speed_rpm": speed_rpm, "sha256": sha256})
+
+
+def _answer_existing(
+    session: Session,
+    recording_id: int,
+    *,
+    lot_code: str,
+    serial: str,
+    actor: str,
+    idempotency_key: str | None,
+    request_path: str,
+) -> tuple[int, dict[str, Any]]:
+    existing = session.get(Recording, recording_id)
+    assert existing is not None
+    body = recording_json(existing, lot_code=lot_code, serial=serial) | {"duplicate": True}
+    remember_idempotent(session, actor, idempotency_key, "POST", request_path, 200, body)
+    return 200, body
+
+
 def store_recording(
     session: Session,
     store: BlobStore,
@@ -226,69 +273,133 @@ def store_recording(
     :meth:`BlobStore.link_file`); here, under the lock, it is checked to be
     still there. If no row ends up referring to it, :func:`discard_new_blob`
     removes it again.
+
+    "The same bytes at the same bearing and speed" is the table's unique key
+    (``uq_recordings_bearing_speed_sha``). It is looked up first; a concurrent
+    transaction that inserts the same key between that look-up and this insert
+    (possible on a server database; SQLite's single writer rules it out) makes
+    the insert raise ``IntegrityError``: the caller rolls back and calls again,
+    and the second call finds the committed row and answers 200
+    (:func:`store_recording_retrying`).
+
+    The hot path is Core statements (a handful of indexed look-ups and three
+    inserts), no ORM unit of work: ingest is the busiest write of the service.
     """
     replay = replay_idempotent(session, actor, idempotency_key, "POST", request_path)
     if replay is not None:
         upload.discard()
         return replay
-    bearing = get_bearing(session, lot_code, serial)
-    existing = session.scalar(
-        select(Recording).where(
-            Recording.bearing_id == bearing.id,
-            Recording.speed_rpm == meta.speed_rpm,
-            Recording.sha256 == upload.sha256,
-        )
-    )
-    if existing is not None:
+    conn = session.connection()  # BEGIN IMMEDIATE: the write lock, from here to the commit
+    bearing_id = bearing_id_of(conn, lot_code, serial)
+    if bearing_id is None:
+        get_bearing(session, lot_code, serial)  # the 404 naming what is missing
+        raise AssertionError("unreachable")  # pragma: no cover
+    same = _same_recording_id(conn, bearing_id, meta.speed_rpm, upload.sha256)
+    if same is not None:
         upload.discard()
-        body = recording_json(existing, lot_code=lot_code, serial=serial) | {"duplicate": True}
-        remember_idempotent(session, actor, idempotency_key, "POST", request_path, 200, body)
-        return 200, body
+        return _answer_existing(
+            session, same, lot_code=lot_code, serial=serial, actor=actor,
+            idempotency_key=idempotency_key, request_path=request_path,
+        )
     if meta.repeat is not None:
-        taken = session.scalar(
-            select(Recording.id).where(
-                Recording.bearing_id == bearing.id,
-                Recording.speed_rpm == meta.speed_rpm,
-                Recording.repeat == meta.repeat,
-            )
+        taken = conn.scalar(
+            _REPEAT_TAKEN,
+            {"bearing_id": bearing_id, "speed_rpm": meta.speed_rpm, "repeat": meta.repeat},
         )
         if taken is not None:
             # As the offline lot manifest: one recording per bearing, speed and repeat.
             raise Conflict(
                 f"repeat: bearing {serial!r} already has repeat {meta.repeat} at {meta.speed_rpm:g} rpm "
                 f"(recording {taken}, other bytes); leave repeat out to store this one as repeat "
-                f"{_next_repeat(session, bearing.id, meta.speed_rpm)}, or give an unused repeat number"
+                f"{_next_repeat(session, bearing_id, meta.speed_rpm)}, or give an unused repeat number"
             )
     store.ensure_placed(upload.path, upload.sha256)
-    _ensure_blob(session, store, upload.sha256, upload.size)
-    rec = Recording(
-        bearing_id=bearing.id,
-        speed_rpm=meta.speed_rpm,
-        measured_speed_rpm=meta.measured_speed_rpm,
-        repeat=meta.repeat or _next_repeat(session, bearing.id, meta.speed_rpm),
-        sample_rate_hz=analysis.sample_rate_hz,
-        units=meta.units,
-        axis=meta.axis,
-        rig=meta.rig,
-        operator=meta.operator,
-        measured_at=meta.measured_at,
-        sha256=upload.sha256,
-        filename=meta.filename or upload.filename,
-        source_format=analysis.source_format,
-        n_samples=analysis.n_samples,
-        rms_m_s2=analysis.rms_m_s2,
-        features_json=analysis.features,
-        created_by=actor,
+    if conn.scalar(_BLOB_STORED, {"sha256": upload.sha256}) is None:
+        conn.execute(
+            _INSERT_BLOB,
+            {"sha256": upload.sha256, "size_bytes": upload.size, "path": store.relative_path(upload.sha256)},
+        )
+    row = {
+        "bearing_id": bearing_id,
+        "speed_rpm": meta.speed_rpm,
+        "measured_speed_rpm": meta.measured_speed_rpm,
+        "repeat": meta.repeat or _next_repeat(conn, bearing_id, meta.speed_rpm),
+        "sample_rate_hz": analysis.sample_rate_hz,
+        "units": meta.units,
+        "axis": meta.axis,
+        "rig": meta.rig,
+        "operator": meta.operator,
+        "measured_at": meta.measured_at,
+        "sha256": upload.sha256,
+        "filename": meta.filename or upload.filename,
+        "source_format": analysis.source_format,
+        "n_samples": analysis.n_samples,
+        "rms_m_s2": analysis.rms_m_s2,
+        "features_json": analysis.features,
+        "created_at": utcnow(),
+        "created_by": actor,
+    }
+    rec_id = conn.execute(_INSERT_RECORDING, row).inserted_primary_key[0]
+    conn.execute(
+        _INSERT_AUDIT,
+        {
+            "at": row["created_at"],
+            "actor": actor,
+            "action": "recording.create",
+            "target": f"lot:{lot_code}/bearing:{serial}/recording:{rec_id}",
+            "detail_json": {"sha256": upload.sha256, "speed_rpm": meta.speed_rpm},
+        },
     )
-    session.add(rec)
-    session.flush()
-    audit.record(
-        session, actor, "recording.create", f"lot:{lot_code}/bearing:{serial}/recording:{rec.id}",
-        sha256=upload.sha256, speed_rpm=meta.speed_rpm,
-    )
-    body = recording_json(rec, lot_code=lot_code, serial=serial) | {"duplicate": False}
+    body = _recording_body(rec_id, row, lot_code=lot_code, serial=serial) | {"duplicate": False}
     remember_idempotent(session, actor, idempotency_key, "POST", request_path, 201, body)
     return 201, body
+
+
+def _recording_body(rec_id: int, row: dict[str, Any], *, lot_code: str, serial: str) -> dict[str, Any]:
+    """:func:`recording_json` of a row just inserted (its values, not an ORM object)."""
+    measured_at = row["measured_at"]
+    return {
+        "id": rec_id,
+        "lot": lot_code,
+        "serial": serial,
+        "speed_rpm": row["speed_rpm"],
+        "measured_speed_rpm": row["measured_speed_rpm"],
+        "repeat": row["repeat"],
+        "sample_rate_hz": row["sample_rate_hz"],
+        "units": row["units"],
+        "axis": row["axis"],
+        "rig": row["rig"],
+        "operator": row["operator"],
+        "measured_at": measured_at.isoformat() if measured_at else None,
+        "sha256": row["sha256"],
+        "filename": row["filename"],
+        "source_format": row["source_format"],
+        "n_samples": row["n_samples"],
+        "rms_m_s2": row["rms_m_s2"],
+        "features": row["features_json"],
+        "created_at": row["created_at"].isoformat(),
+        "created_by": row["created_by"],
+    }
+
+
+def store_recording_retrying(session: Session, *args: Any, **kwargs: Any) -> tuple[int, dict[str, Any]]:
+    """:func:`store_recording` and commit; once more in a new transaction after an
+    ``IntegrityError`` (a concurrent request committed the same unique key, recording,
+    blob or Idempotency-Key, first): the retry answers as for a repeat (200, existing id,
+    or the stored Idempotency-Key answer). A 201 is only returned for a committed row."""
+    for attempt in (1, 2):
+        try:
+            result = store_recording(session, *args, **kwargs)
+            session.commit()
+            return result
+        except IntegrityError:
+            session.rollback()
+            if attempt == 2:
+                raise
+        except BaseException:
+            session.rollback()
+            raise
+    raise AssertionError("unreachable")  # pragma: no cover
 
 
 def discard_new_blob(session_factory: Any, store: BlobStore, sha256: str) -> None:
