@@ -2,7 +2,9 @@
 
 Reads a lot zip (``manifest.csv`` + recordings, :func:`app.recordings.parsers.iter_lot_zip`)
 one recording at a time with a progress bar, takes each recording's rms with
-:func:`engine.signals.rms` (the function the service uses at ingest), derives or
+:func:`engine.screening.measurement_rms` (as the service does: plain, the rms stored at
+ingest; with ``--criterion model`` in the model's measurement band ``band_hz`` when its
+params set one, as the service then takes it from the stored raw files), derives or
 takes the criterion, screens every bearing (:func:`engine.screening.screen`),
 prints a table and a summary, and writes ``--json`` / ``--csv`` / ``--report``.
 
@@ -47,10 +49,10 @@ from engine.screening import (
     criterion_from_model,
     criterion_from_references,
     manual_criterion,
+    measurement_rms,
     screen,
     speed_key,
 )
-from engine.signals import rms
 
 __all__ = [
     "LotReading",
@@ -219,17 +221,13 @@ def _measure(
     entry: LotEntry, band_hz: tuple[float, float] | None, out: list[Measurement]
 ) -> LotError | None:
     """Append the entry's Measurement to ``out``, or return why it cannot be used."""
+    band = band_hz
+    if band is not None and band[1] >= 0.5 * entry.sample_rate_hz:
+        column = "sample_rate_hz"  # measurement_rms says why: the rate is below the band's
+    else:
+        column = None
     try:
-        band = band_hz
-        if band is not None and band[1] >= 0.5 * entry.sample_rate_hz:
-            return LotError(
-                entry.file,
-                entry.row,
-                "sample_rate_hz",
-                f"the measurement band {band[0]:g}-{band[1]:g} Hz needs a sample rate above "
-                f"{2 * band[1]:g} Hz, the recording has {entry.sample_rate_hz:g} Hz",
-            )
-        value = float(rms(entry.samples_m_s2, entry.sample_rate_hz, band))
+        value = measurement_rms(entry.samples_m_s2, entry.sample_rate_hz, band)
         out.append(
             Measurement(
                 serial=entry.serial,
@@ -238,10 +236,11 @@ def _measure(
                 speed_rpm=float(entry.speed_rpm),
                 repeat=int(entry.repeat),
                 rms_m_s2=value,
+                band_hz=band,
             )
         )
     except ValueError as exc:
-        return LotError(entry.file, entry.row, None, str(exc))
+        return LotError(entry.file, entry.row, column, str(exc))
     return None
 
 

@@ -25,6 +25,17 @@ sqrt(n); Kendall & Stuart), and u_R = R sqrt(u_ref^2 + u_fault^2) (first-order
 propagation for a ratio, GUM eq. 12). A speed with a single repeat has no
 scatter, so such a bearing is never marginal.
 
+The measurement band: the model's rms is band-passed when its params set
+``band_hz`` (MODEL.md section 4), "the same filter the measurement pipeline
+applies, so that simulated and measured rms compare like with like". So the
+measured rms of a lot screened with a criterion from the model are taken in that
+band too (:func:`measurement_rms`), whoever computes them (``bearing-screen screen``
+from the zip, the service from the stored raw files); a criterion by hand or from
+the references compares measured rms with measured rms and takes them plain
+(mean removed, whole bandwidth). Each :class:`Measurement` and :class:`Criterion`
+carries its ``band_hz``; :func:`criterion_from_model` and :func:`screen` refuse
+measurements taken in another band than the criterion's.
+
 Pure numerics on plain data; no I/O.
 """
 
@@ -58,12 +69,14 @@ __all__ = [
     "Roc",
     "ScreeningResult",
     "box_stats",
+    "check_band",
     "criterion_from_model",
     "criterion_from_references",
     "group_box_stats",
     "group_medians",
     "group_of",
     "manual_criterion",
+    "measurement_rms",
     "roc_curve",
     "screen",
     "speed_key",
@@ -113,7 +126,9 @@ class Measurement:
     repeat : int
         Repeat number at that speed (any distinct integers).
     rms_m_s2 : float
-        rms of the recording [m/s^2] (:func:`engine.signals.rms`).
+        rms of the recording [m/s^2] (:func:`measurement_rms`).
+    band_hz : (float, float) or None
+        The band the rms was taken in [Hz] (None: plain, the whole bandwidth).
     """
 
     serial: str
@@ -122,8 +137,10 @@ class Measurement:
     speed_rpm: float
     repeat: int
     rms_m_s2: float
+    band_hz: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "band_hz", _band(self.band_hz))
         if not self.serial:
             raise ValueError("a measurement needs a serial")
         if self.role not in ("reference", "unknown"):
@@ -140,6 +157,63 @@ class Measurement:
             raise ValueError(f"{self.serial}: speed_rpm must be > 0, got {self.speed_rpm!r}")
         if not (math.isfinite(self.rms_m_s2) and self.rms_m_s2 >= 0):
             raise ValueError(f"{self.serial}: rms must be finite and >= 0, got {self.rms_m_s2!r}")
+
+
+def _band(band_hz: object) -> tuple[float, float] | None:
+    """A band as a (lo, hi) tuple of floats, or None."""
+    if band_hz is None:
+        return None
+    lo, hi = band_hz  # type: ignore[misc]
+    return (float(lo), float(hi))
+
+
+def _band_text(band_hz: tuple[float, float] | None) -> str:
+    return "plain (no band)" if band_hz is None else f"in {band_hz[0]:g}-{band_hz[1]:g} Hz"
+
+
+def measurement_rms(
+    samples_m_s2: np.ndarray, sample_rate_hz: float, band_hz: tuple[float, float] | None = None
+) -> float:
+    """The rms of a measured recording as the screening takes it [m/s^2].
+
+    Mean removed; with ``band_hz`` band-passed first (:func:`engine.signals.rms`, the
+    filter the model applies to its own rms). The one function behind the measured rms
+    of ``bearing-screen screen`` and of the service, so both screen the same numbers.
+
+    Raises
+    ------
+    ValueError
+        The band's upper edge is not below the recording's Nyquist frequency (the
+        message names the band and the rate), or the recording is unusable.
+    """
+    from engine.signals import rms
+
+    band = _band(band_hz)
+    check_band(sample_rate_hz, band)
+    return float(rms(samples_m_s2, sample_rate_hz, band))
+
+
+def check_band(sample_rate_hz: float, band_hz: tuple[float, float] | None) -> None:
+    """ValueError (naming the band and the rate) when a recording at ``sample_rate_hz``
+    cannot be measured in ``band_hz``: its upper edge must be below Nyquist."""
+    band = _band(band_hz)
+    if band is not None and band[1] >= 0.5 * float(sample_rate_hz):
+        raise ValueError(
+            f"the measurement band {band[0]:g}-{band[1]:g} Hz needs a sample rate above "
+            f"{2 * band[1]:g} Hz, the recording has {float(sample_rate_hz):g} Hz"
+        )
+
+
+def _measured_band(ms: Sequence[Measurement]) -> tuple[float, float] | None:
+    """The one band all measurements were taken in (ValueError when they differ)."""
+    bands = {m.band_hz for m in ms}
+    if len(bands) > 1:
+        raise ValueError(
+            "the measurements were taken in different bands ("
+            + ", ".join(sorted(_band_text(b) for b in bands))
+            + "); take every rms of a lot the same way"
+        )
+    return next(iter(bands), None)
 
 
 def group_of(m: Measurement) -> str:
@@ -284,6 +358,9 @@ class Criterion:
         The refined peak speeds behind s_ref and s_fault [rpm] (for charts).
     details : dict
         JSON-safe facts of the derivation (groups, medians, calibration ...).
+    band_hz : (float, float) or None
+        The band the measured rms are taken in to screen with it [Hz]: the model's
+        measurement band for a criterion from the model, else None (plain rms).
     """
 
     reference_speed_rpm: float
@@ -293,8 +370,10 @@ class Criterion:
     reference_peak_rpm: float | None = None
     fault_peak_rpm: float | None = None
     details: dict = field(default_factory=dict, compare=False, hash=False)
+    band_hz: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "band_hz", _band(self.band_hz))
         for name in ("reference_speed_rpm", "fault_speed_rpm", "threshold"):
             v = getattr(self, name)
             try:
@@ -322,9 +401,10 @@ class Criterion:
             "references": "from the lot's reference bearings",
             "model": "from the model: calibrate, x under-lubrication factor, sweep",
         }[self.source]
+        band = "" if self.band_hz is None else f", rms {_band_text(self.band_hz)}"
         return (
             f"s_ref {speed_key(self.reference_speed_rpm)} rpm, s_fault {speed_key(self.fault_speed_rpm)} rpm, "
-            f"threshold {self.threshold:g} ({where})"
+            f"threshold {self.threshold:g} ({where}){band}"
         )
 
     def to_json(self) -> dict[str, object]:
@@ -339,6 +419,7 @@ class Criterion:
                 "fault_peak_rpm": self.fault_peak_rpm,
                 "description": self.describe(),
                 "details": self.details,
+                "band_hz": None if self.band_hz is None else list(self.band_hz),
             }
         )
 
@@ -423,7 +504,8 @@ def criterion_from_references(
         "fault_peak_at_edge": edge_fault,
     }
     return Criterion(
-        s_ref, s_fault, float(threshold), "references", p_ref, p_fault, _json_safe(details)
+        s_ref, s_fault, float(threshold), "references", p_ref, p_fault, _json_safe(details),
+        band_hz=_measured_band(ms),
     )
 
 
@@ -482,6 +564,14 @@ def criterion_from_model(
     ms = list(measurements)
     if not ms:
         raise CriterionError("a criterion from the model needs measured bearings to calibrate on")
+    band = _band(params.band)
+    off = {m.band_hz for m in ms} - {band}
+    if off:
+        raise CriterionError(
+            f"the model's rms is {_band_text(band)} (params band_hz), but measured rms "
+            f"{', '.join(sorted(_band_text(b) for b in off))} were given: take the measured rms "
+            "in the model's band (engine.screening.measurement_rms) so they compare like with like"
+        )
     if _counts(ms, _is_nominal):
         select, calibrated_on = _is_nominal, "nominal reference bearings"
     else:
@@ -548,7 +638,9 @@ def criterion_from_model(
     }
     if progress is not None:
         progress(1.0)
-    return Criterion(s_ref, s_fault, float(threshold), "model", p_ref, p_fault, _json_safe(details))
+    return Criterion(
+        s_ref, s_fault, float(threshold), "model", p_ref, p_fault, _json_safe(details), band_hz=band
+    )
 
 
 # --- Verdicts --------------------------------------------------------------------------------
@@ -868,6 +960,13 @@ def screen(
     ms = list(measurements)
     if not ms:
         raise ValueError("nothing to screen: no measurements")
+    off = {m.band_hz for m in ms} - {criterion.band_hz}
+    if off:
+        raise ValueError(
+            f"the criterion takes the measured rms {_band_text(criterion.band_hz)}, but rms "
+            f"{', '.join(sorted(_band_text(b) for b in off))} were given; take them as the "
+            "criterion says (engine.screening.measurement_rms with its band_hz)"
+        )
     results: list[BearingResult] = []
     for serial, (role, gf, table) in _bearing_tables(ms).items():
         results.append(_verdict(serial, role, gf, table, criterion, k))

@@ -53,6 +53,11 @@ class Criterion(BaseModel):
     fault_speed_rpm: float
     threshold: float
     source: str | None
+    band_hz: list[float] | None = Field(
+        default=None,
+        description="the band [lo, hi] Hz the measured rms are taken in to screen: the model's "
+        "measurement band (params band_hz) for a criterion from the model, else null (plain rms)",
+    )
 
 
 class LotOut(BaseModel):

@@ -1,8 +1,10 @@
 """Lots, bearings, the criterion, screening and results: plain functions (routers, jobs, CLI).
 
 The screening itself is ``engine.screening`` on the rms values stored at
-ingest, so the service's verdicts are those of the offline
-``bearing-screen screen`` on the same files.
+ingest (or, for a criterion from a model whose params set a measurement band,
+on the rms in that band taken again from the stored raw files by the same
+``engine.screening.measurement_rms``), so the service's verdicts are those of
+the offline ``bearing-screen screen`` on the same files.
 """
 
 from __future__ import annotations
@@ -127,6 +129,7 @@ def criterion_json(lot: Lot) -> dict[str, Any] | None:
     if lot.reference_speed_rpm is None or lot.fault_speed_rpm is None:
         return None
     out = dict(lot.criterion_json or {})
+    out.setdefault("band_hz", None)  # by hand, from references, or stored before bands: plain rms
     out.update(
         reference_speed_rpm=lot.reference_speed_rpm,
         fault_speed_rpm=lot.fault_speed_rpm,
@@ -331,30 +334,101 @@ def start_screen_job(session: Session, code: str, *, actor: str) -> Job:
 # --- screening (in a worker) -----------------------------------------------------------
 
 
-def lot_measurements(session: Session, lot: Lot) -> list[Any]:
-    """The lot's stored rms values as ``engine.screening.Measurement`` objects."""
+RAW_CONTENT_TYPES = {
+    "csv": "text/csv",
+    "wav": "audio/wav",
+    "npy": "application/x-npy",
+    "f32": "application/octet-stream",
+    "tdms": "application/x-tdms",
+    "mat": "application/x-matlab-data",
+}
+"""A stored recording's source format -> the content type that parses its raw file again."""
+
+
+def lot_measurements(
+    session: Session,
+    lot: Lot,
+    *,
+    band_hz: tuple[float, float] | None = None,
+    data_dir: Any = None,
+    problems: list[dict[str, Any]] | None = None,
+) -> list[Any]:
+    """The lot's measured rms as ``engine.screening.Measurement`` objects.
+
+    Without ``band_hz``: the plain rms stored at ingest (``engine.screening.measurement_rms``
+    of the samples, as ``bearing-screen screen`` takes them). With it (the measurement band
+    of a criterion from the model): each stored raw file in ``data_dir`` is parsed again and
+    its rms taken in the band by the same function the offline screen uses, so service and
+    offline screen the same numbers. A recording that cannot be used so (its sample rate is
+    below the band's, its raw file unreadable) is left out and described in ``problems``
+    (file, row, column, message), as the offline screen lists it.
+    """
     from engine.screening import Measurement
 
     rows = session.execute(
         select(
             Bearing.serial, Bearing.role, Bearing.grease_fraction,
             Recording.speed_rpm, Recording.repeat, Recording.rms_m_s2,
+            Recording.sha256, Recording.filename, Recording.source_format,
+            Recording.sample_rate_hz, Recording.units, Recording.id,
         )
         .join(Recording, Recording.bearing_id == Bearing.id, isouter=True)
         .where(Bearing.lot_id == lot.id)
         .order_by(Bearing.id, Recording.speed_rpm, Recording.repeat)
-    )
+    ).all()
+    store = None
+    if band_hz is not None:
+        from app.recordings.store import BlobStore
+
+        if data_dir is None:
+            raise ValueError("lot_measurements: a band needs the data dir of the raw files")
+        store = BlobStore(data_dir)
     out = []
-    for serial, role, grease, speed, repeat, rms in rows:
+    for serial, role, grease, speed, repeat, rms, sha256, filename, fmt, rate, units, rec_id in rows:
         if speed is None:
             continue  # a bearing without recordings: listed as incomplete by the results
+        if store is not None:
+            try:
+                rms = _band_rms(store, sha256, filename, fmt, rate, units, band_hz)
+            except ValueError as exc:
+                if problems is not None:
+                    problems.append({
+                        "file": filename or f"recording {rec_id}",
+                        "row": None,
+                        "column": "sample_rate_hz" if "sample rate above" in str(exc) else None,
+                        "message": f"bearing {serial} at {speed:g} rpm (recording {rec_id}): {exc}",
+                    })
+                continue
         out.append(
             Measurement(
                 serial=serial, role=role, grease_fraction=grease,
-                speed_rpm=speed, repeat=repeat or 1, rms_m_s2=rms,
+                speed_rpm=speed, repeat=repeat or 1, rms_m_s2=rms, band_hz=band_hz,
             )
         )
     return out
+
+
+def _band_rms(
+    store: Any, sha256: str, filename: str | None, fmt: str, rate: float, units: str,
+    band_hz: tuple[float, float],
+) -> float:
+    """A stored recording's rms in the band, from its raw file (ValueError saying why not)."""
+    from app.recordings import parsers
+    from engine.screening import check_band, measurement_rms
+
+    check_band(rate, band_hz)  # before reading the file
+    try:
+        data = store.read(sha256)
+    except OSError as exc:
+        raise ValueError(f"its raw file {sha256[:12]}... cannot be read ({exc})") from None
+    try:
+        parsed = parsers.parse_recording(
+            data, filename=filename, content_type=RAW_CONTENT_TYPES.get(fmt),
+            sample_rate_hz=rate, units=units or "m/s^2",
+        )
+    except parsers.RecordingError as exc:
+        raise ValueError(f"its raw file cannot be parsed again ({exc.message})") from None
+    return measurement_rms(parsed.samples_m_s2, parsed.sample_rate_hz, band_hz)
 
 
 def _design_and_params(session: Session, lot: Lot) -> tuple[Any, Any]:
@@ -372,12 +446,21 @@ def criterion_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
     from engine import screening
 
     code, source = payload["lot"], payload["source"]
+    problems: list[dict[str, Any]] = []
     with session_scope(ctx.factory, read_only=True) as session:
         lot = get_lot(session, code)
-        measurements = lot_measurements(session, lot)
         threshold = payload.get("threshold") or lot.threshold or 1.0
+        band = None
         if source == "model":
             design, params = _design_and_params(session, lot)
+            band = params.band  # the model's rms is taken in it: the measured rms too
+        measurements = lot_measurements(
+            session, lot, band_hz=band, data_dir=ctx.data_dir, problems=problems
+        )
+    if problems and not measurements:
+        raise ValueError(
+            f"no recording of lot {code!r} can be measured in the model's band: {problems[0]['message']}"
+        )
     if source == "references":
         criterion = screening.criterion_from_references(measurements, threshold=threshold)
     else:
@@ -415,6 +498,7 @@ def _lot_criterion(lot: Lot) -> Any:
         reference_peak_rpm=stored.get("reference_peak_rpm"),
         fault_peak_rpm=stored.get("fault_peak_rpm"),
         details=stored.get("details") or {},
+        band_hz=stored.get("band_hz"),  # None for one stored before bands were kept: plain rms
     )
 
 
@@ -439,13 +523,22 @@ def screen_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
     from engine import screening
 
     code = payload["lot"]
+    band_problems: list[dict[str, Any]] = []
     with session_scope(ctx.factory, read_only=True) as session:
         lot = get_lot(session, code)
-        measurements = lot_measurements(session, lot)
         criterion = _lot_criterion(lot)
+        # Measured as the criterion says: plain, or in the model's band (as offline).
+        measurements = lot_measurements(
+            session, lot, band_hz=criterion.band_hz, data_dir=ctx.data_dir, problems=band_problems
+        )
         serials = {b.serial: (b.id, b.role) for b in lot.bearings}
-        problems = ingest_problems(session, lot)
+        problems = ingest_problems(session, lot) + band_problems
     ctx.progress(0.2)
+    if not measurements and band_problems:
+        raise ValueError(
+            f"no recording of lot {code!r} can be measured in the criterion's band: "
+            f"{band_problems[0]['message']}"
+        )
     if not measurements:
         raise ValueError(f"lot {code!r} has no recordings yet; post recordings or a lot zip first")
     outcome = screening.screen(measurements, criterion)

@@ -82,7 +82,10 @@ def calibrate_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
         row = get_design(session, int(payload["design_id"]))
         design = design_from_json(row.design_json)  # stored normalised by create_design
         params = params_from_json(row.params_json, design)
-        measurements = lot_measurements(session, get_lot(session, payload["lot"]))
+        # The model's rms is taken in its measurement band: the measured rms are too.
+        measurements = lot_measurements(
+            session, get_lot(session, payload["lot"]), band_hz=params.band, data_dir=ctx.data_dir
+        )
     targets = calibration_targets(measurements)
     nominal = "1" if "1" in targets else None
     result = calibrate(design, params, targets, nominal_group=nominal, progress=ctx.progress)
