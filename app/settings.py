@@ -3,7 +3,8 @@
 ``BEARING_SCREEN_DATA_DIR``      raw recordings, temp files and the default SQLite file
 ``BEARING_SCREEN_DATABASE_URL``  default ``sqlite:///<data dir>/bearing-screen.sqlite3``
 ``BEARING_SCREEN_WORKERS``       processes of the local job worker pool (default: cores - 1)
-``BEARING_SCREEN_INGEST_WORKERS`` processes that parse uploads and compute features (default: cores)
+``BEARING_SCREEN_INGEST_WORKERS`` processes that parse uploads and compute features (default: cores;
+                                 0: in the web process's threads)
 ``BEARING_SCREEN_MAX_UPLOAD_MB`` largest request body accepted (413 past it)
 ``BEARING_SCREEN_SECRET_KEY``    signs session cookies; empty: a random key kept in the data dir
 ``BEARING_SCREEN_EXECUTOR``      empty: a local process pool; ``tcp://host:8786``: a Dask scheduler
@@ -34,8 +35,9 @@ class Settings(BaseSettings):
     database_url: str = Field(default="", description="SQLAlchemy URL; empty: SQLite in data_dir")
     workers: int = Field(default_factory=_default_workers, ge=1, description="job worker processes")
     ingest_workers: int = Field(
-        default_factory=lambda: os.cpu_count() or 1, ge=1,
-        description="processes that parse uploads and compute their features",
+        default_factory=lambda: os.cpu_count() or 1, ge=0,
+        description="processes that parse uploads and compute their features "
+        "(0: in the web process's worker threads)",
     )
     max_upload_mb: float = Field(default=256.0, gt=0, description="largest request body [MB]")
     secret_key: str = Field(default="", description="session-cookie signing key")

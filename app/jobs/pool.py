@@ -210,9 +210,11 @@ class IngestPool:
     """
 
     def __init__(self, workers: int) -> None:
-        self._workers = max(1, workers)
+        # 0: no processes, the work runs in the web process's worker threads (numpy and
+        # pocketfft release the GIL for the heavy part; no 1 MB read in another process).
+        self._workers = max(0, workers)
         self._lock = threading.Lock()
-        self._pool = self._make()
+        self._pool = self._make() if self._workers else None
 
     def _make(self) -> ProcessPoolExecutor:
         return ProcessPoolExecutor(
@@ -221,12 +223,19 @@ class IngestPool:
 
     def warm_up(self) -> None:
         """Start the workers now (in the background)."""
+        if self._pool is None:
+            _warm_up()
+            return
         for _ in range(self._workers):
             self._pool.submit(_warm_up)
 
     async def run(self, fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
         """``fn(*args, **kwargs)`` in a worker process (fn and arguments picklable)."""
         call = functools.partial(fn, *args, **kwargs)
+        if self._pool is None:
+            from starlette.concurrency import run_in_threadpool
+
+            return await run_in_threadpool(call)
         for attempt in (1, 2):
             pool = self._pool
             try:
@@ -242,4 +251,5 @@ class IngestPool:
 
     def shutdown(self) -> None:
         """Stop the workers."""
-        self._pool.shutdown(wait=False, cancel_futures=True)
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)

@@ -143,7 +143,8 @@ async def post_recording(
     store = _store(request)
     await run_in_threadpool(_check_target, request, code, serial)
     upload = await receive_upload(request, store, settings.max_upload_bytes)
-    placed = referenced = False
+    placed: dict[str, bool] = {}  # set in the worker thread once the raw file is linked
+    referenced = False
     try:
         service.check_content_type(upload.content_type, upload.filename)
         analysis = await analyse_in_pool(
@@ -154,16 +155,14 @@ async def post_recording(
             speed_rpm=speed_rpm, units=units, repeat=repeat, measured_speed_rpm=measured_speed_rpm,
             axis=axis, rig=rig, operator=operator, measured_at=measured_at, filename=upload.filename,
         )
-        # The directory fsync of a new raw file happens here, outside the write lock.
-        placed = await run_in_threadpool(store.link_file, upload.path, upload.sha256)
         status, body = await run_in_threadpool(
             _store_and_commit, request, upload, analysis, code, serial, meta,
-            principal.actor, idempotency_key,
+            principal.actor, idempotency_key, placed,
         )
         referenced = body.get("sha256") == upload.sha256
     finally:
         upload.discard()
-        if placed and not referenced:
+        if placed.get("new") and not referenced:
             # Refused, or an idempotent replay of other bytes: no row, no file.
             await run_in_threadpool(
                 service.discard_new_blob, request.app.state.sessionmaker, store, upload.sha256
@@ -189,12 +188,18 @@ def _store_and_commit(
     meta: service.RecordingMeta,
     actor: str,
     key: str | None,
+    placed: dict[str, bool],
 ) -> tuple[int, dict[str, Any]]:
-    """Write the rows and commit here, so a 201 is only sent for a committed row.
+    """Place the raw file, write the rows and commit, in one worker thread; a 201 is only
+    sent for a committed row.
 
-    The session is made here, in the worker thread, for this one transaction (not the
-    request-scoped ``SessionDep``, whose set-up and commit are two more thread hops).
+    The raw file is hard-linked into the store first, with its directory fsync, before
+    the write transaction: outside the write lock (``placed["new"]`` tells the caller
+    to remove it again if no row ends up referring to it). The session is made here for
+    this one transaction (not the request-scoped ``SessionDep``, whose set-up and
+    commit would be two more thread hops).
     """
+    placed["new"] = _store(request).link_file(upload.path, upload.sha256)
     session = request.app.state.sessionmaker()
     try:
         return service.store_recording_retrying(

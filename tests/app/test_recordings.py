@@ -398,3 +398,24 @@ def test_a_concurrent_identical_upload_meets_the_unique_key_and_gets_200(lot, mo
     assert again.status_code == 200, again.text
     assert again.json()["id"] == first.json()["id"] and again.json()["duplicate"] is True
     assert lot.snapshot() == before
+
+
+def test_ingest_workers_0_analyses_in_threads(tmp_path, monkeypatch) -> None:  # noqa: ANN001
+    import asyncio
+
+    from app.jobs.pool import IngestPool
+    from app.recordings import service
+    from app.settings import Settings
+
+    monkeypatch.setenv("BEARING_SCREEN_INGEST_WORKERS", "0")
+    assert Settings().ingest_workers == 0
+    path = tmp_path / "a.f32"
+    path.write_bytes(GOOD)
+    kwargs = {"filename": None, "content_type": "application/octet-stream", "sample_rate_hz": FS, "units": "m/s^2"}
+    pool = IngestPool(0)
+    try:
+        pool.warm_up()
+        got = asyncio.run(pool.run(service.analyse, path, **kwargs))
+    finally:
+        pool.shutdown()
+    assert got == service.analyse(path, **kwargs)
