@@ -33,6 +33,7 @@ from __future__ import annotations
 import argparse
 import ast
 import inspect
+import json
 import math
 import os
 import platform
@@ -40,17 +41,19 @@ import shutil
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from multiprocessing import get_context
 from pathlib import Path
 
+import numba
 import numpy as np
 import scipy
 from scipy.integrate import solve_ivp
 
-from engine import dynamics
+from engine import dynamics, rk4_compiled
 from engine.design import BearingDesign
 from engine.dynamics import DEFAULT_PARAMS, BatchModel, build_batch, static_equilibrium
 from engine.sweep import parse_speeds, sweep
@@ -72,6 +75,8 @@ IVP_RTOL = 1e-5
 IVP_ATOL_POSITION = 1e-13  # [m]
 IVP_ATOL_VELOCITY = IVP_ATOL_POSITION * 2 * math.pi * 3e3  # [m/s]
 LINE_RUNS = 15  # line profile: best of this many short runs per line
+KERNELS = ("compiled", "numpy")  # engine.dynamics kernels measured, the default first
+KERNEL_LABEL = {"compiled": "compiled kernel", "numpy": "numpy kernel"}
 
 
 def log(msg: str) -> None:
@@ -271,12 +276,11 @@ def run_c(exe: Path, stdin: str) -> tuple[np.ndarray, float, float, float]:
 
 
 # --- profile of ours -----------------------------------------------------------------
-def integrate_steps(model: BatchModel, state: np.ndarray, dt: float, n: int) -> np.ndarray:
-    """The engine's RK4 over n steps (engine.dynamics.integrate, or _advance directly)."""
-    if hasattr(dynamics, "integrate"):
-        return dynamics.integrate(model, state, dt, n)
-    part = dynamics._Part(model, state, 0, dt, model.n_body - 1)
-    return dynamics._advance(part, n, n)[0].state
+def integrate_steps(
+    model: BatchModel, state: np.ndarray, dt: float, n: int, kernel: str
+) -> np.ndarray:
+    """The engine's RK4 over n steps with the given kernel (engine.dynamics.integrate)."""
+    return dynamics.integrate(model, state, dt, n, kernel=kernel)
 
 
 def batch_of(model: BatchModel, eq: np.ndarray, size: int) -> tuple[BatchModel, np.ndarray]:
@@ -286,16 +290,19 @@ def batch_of(model: BatchModel, eq: np.ndarray, size: int) -> tuple[BatchModel, 
     return sub, np.stack((z, np.zeros_like(z)))
 
 
-def time_per_step(model, eq, sizes, dt, repeats) -> dict[int, float]:
+def time_per_step(model, eq, sizes, dt, repeats, kernel) -> dict[int, float]:
     out = {}
     for size in sizes:
         sub, state = batch_of(model, eq, size)
-        n = int(max(100, min(2000, 150_000 // size)))
-        integrate_steps(sub, state, dt, 20)  # warm
+        if kernel == "numpy":
+            n = int(max(100, min(2000, 150_000 // size)))
+        else:  # ~0.2 s per run, with at least one whole segment's worth of steps
+            n = int(max(dynamics.SEGMENT_STEPS, min(100_000, 500_000 // size)))
+        integrate_steps(sub, state, dt, 20, kernel)  # warm
         best = math.inf
         for _ in range(repeats):
             t0 = time.process_time()  # CPU time: the other jobs on the machine do not count
-            integrate_steps(sub, state, dt, n)
+            integrate_steps(sub, state, dt, n, kernel)
             best = min(best, (time.process_time() - t0) / n)
         out[size] = best
     return out
@@ -414,7 +421,7 @@ class _Ticks:
 
 
 def line_profile(model: BatchModel, eq: np.ndarray, dt: float, size: int, n_steps: int):
-    """Per-line time per RK4 step of the engine's RK4 (``_advance`` and all it calls).
+    """Per-line time per RK4 step of the engine's numpy RK4 (``_advance`` and all it calls).
 
     The whole of engine/dynamics.py is re-compiled from its source with a timer
     around every statement inside a function, so this follows the engine as it
@@ -440,7 +447,7 @@ def line_profile(model: BatchModel, eq: np.ndarray, dt: float, size: int, n_step
     sub, state = batch_of(model, eq, size)
     output_body = sub.n_body - 1
     part = ns["_Part"](sub, state, 0, dt, output_body)
-    ns["_advance"](part, 20, 0)  # warm
+    ns["_advance"](part, 20, 0, "numpy")  # warm
     # Best of many short runs per line: preemption by other jobs only ever adds time,
     # and a short run is often not preempted at a given line.
     best_lines = [math.inf] * len(keys)
@@ -448,21 +455,21 @@ def line_profile(model: BatchModel, eq: np.ndarray, dt: float, size: int, n_step
     for _ in range(LINE_RUNS):
         acc[:] = [0.0] * len(keys)
         t0 = time.perf_counter()
-        advanced, _ = ns["_advance"](part, n_steps, 0)
+        advanced, _ = ns["_advance"](part, n_steps, 0, "numpy")
         instrumented = min(instrumented, (time.perf_counter() - t0) / n_steps)
         best_lines = [min(b, a) for b, a in zip(best_lines, acc, strict=True)]
     plain_part = dynamics._Part(sub, state, 0, dt, output_body)
     plain_t = math.inf
     for _ in range(LINE_RUNS):
         t0 = time.perf_counter()
-        plain, _ = dynamics._advance(plain_part, n_steps, 0)
+        plain, _ = dynamics._advance(plain_part, n_steps, 0, "numpy")
         plain_t = min(plain_t, (time.perf_counter() - t0) / n_steps)
     if not np.array_equal(advanced.state, plain.state):
         raise RuntimeError("instrumented engine code does not reproduce the engine")
     times = best_lines
     ticks = _Ticks(len(keys))
     ns["_bench_acc"] = ticks
-    ns["_advance"](part, 10, 0)
+    ns["_advance"](part, 10, 0, "numpy")
     rows = []
     for k, (fname, lineno) in enumerate(keys):
         if ticks.n[k] == 0:
@@ -470,6 +477,32 @@ def line_profile(model: BatchModel, eq: np.ndarray, dt: float, size: int, n_step
         text = src_lines[lineno - 1].strip()
         rows.append((fname, lineno, text, times[k] / n_steps, ticks.n[k] / 10, inst.ops[k]))
     return rows, instrumented, plain_t
+
+
+def advance_share(design, params, speeds, factors) -> tuple[float, float, int]:
+    """(CPU s of one compiled sweep in this process, CPU s inside dynamics._advance, calls).
+
+    ``_advance`` is wrapped with a timer for this one sweep (simulate() looks the name up
+    in engine.dynamics at each call) and restored afterwards.
+    """
+    plain = dynamics._advance
+    spent = [0.0, 0]
+
+    def timed(*args, **kwargs):
+        c0 = time.process_time()
+        try:
+            return plain(*args, **kwargs)
+        finally:
+            spent[0] += time.process_time() - c0
+            spent[1] += 1
+
+    c0 = time.process_time()
+    dynamics._advance = timed
+    try:
+        sweep(design, params, speeds, factors, kernel="compiled")
+    finally:
+        dynamics._advance = plain
+    return time.process_time() - c0, spent[0], spent[1]
 
 
 # --- machine ---------------------------------------------------------------------------
@@ -492,6 +525,7 @@ def machine() -> dict[str, str]:
         "python": platform.python_version(),
         "numpy": np.__version__,
         "scipy": scipy.__version__,
+        "numba": numba.__version__,
         "OPENBLAS_CORETYPE": os.environ.get("OPENBLAS_CORETYPE", "not set"),
         "os": platform.platform(),
     }
@@ -499,9 +533,45 @@ def machine() -> dict[str, str]:
 
 def _warm(_: int) -> int:
     import engine.dynamics  # noqa: F401  (imports numpy, scipy and the engine in the worker)
+    from engine import rk4_compiled
 
+    rk4_compiled.warm_up()  # loads the compiled kernel from the disk cache
     time.sleep(0.2)
     return os.getpid()
+
+
+_FIRST_USE = """
+import json, time
+import numpy
+t0, c0 = time.perf_counter(), time.process_time()
+from engine import rk4_compiled
+t1, c1 = time.perf_counter(), time.process_time()
+rk4_compiled.warm_up()
+t2, c2 = time.perf_counter(), time.process_time()
+print(json.dumps({"import": [t1 - t0, c1 - c0], "first_call": [t2 - t1, c2 - c1]}))
+"""
+
+
+def first_use_costs() -> dict[str, dict[str, list[float]]]:
+    """Wall and CPU s of importing engine.rk4_compiled (numba) and of its first call, in
+    fresh processes: "compile" with an empty cache, "cached" with that cache written,
+    "in_tree" with the default cache (engine/__pycache__, as an editable install has it)."""
+
+    def fresh(env: dict[str, str]) -> dict[str, list[float]]:
+        out = subprocess.run(
+            [sys.executable, "-c", _FIRST_USE], env=env, cwd=ROOT, capture_output=True,
+            text=True, check=True,
+        ).stdout  # fmt: skip
+        return json.loads(out.strip().splitlines()[-1])
+
+    costs = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)  # numba's first choice of cache place
+        costs["compile"] = fresh(env)
+        costs["cached"] = fresh(env)
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    costs["in_tree"] = fresh(env)
+    return costs
 
 
 # --- the run -----------------------------------------------------------------------------
@@ -556,6 +626,10 @@ def main(argv: list[str] | None = None) -> int:
     stdin = c_input(model, eq, n_settle, n_rec, dt)
     log(f"built {exe}")
 
+    log("first use of the compiled kernel in fresh processes (compile, then cache loads)")
+    first_use = first_use_costs()
+    log(f"first use: {first_use}")
+
     n_workers = os.cpu_count() or 1
     t0 = time.perf_counter()
     pool = ProcessPoolExecutor(max_workers=n_workers, mp_context=get_context("spawn"))
@@ -566,34 +640,39 @@ def main(argv: list[str] | None = None) -> int:
             break
     pool_start = time.perf_counter() - t0
     log(f"spawn pool of {n_workers} ({len(pids)} processes) ready in {pool_start:.2f} s")
+    rk4_compiled.warm_up()  # here too: the cache load is timed above, not in the rounds
 
     # wall and CPU seconds per round; CPU time is what an idle machine would take as wall
     # (for the split: the parent's CPU, serial, plus the busiest worker's).
-    m = {k: [] for k in ("single", "single_cpu", "split", "split_cpu", "c", "c_cpu", "c_proc")}
+    runs = [(k, mode) for k in KERNELS for mode in ("single", "split")]
+    m: dict[str, list[float]] = {f"{k}_{mode}{x}": [] for k, mode in runs for x in ("", "_cpu")}
+    m.update(c=[], c_cpu=[], c_proc=[], **{f"{k}_parent_cpu": [] for k in KERNELS})
     ivp_wall: dict[int, list[float]] = {b: [] for b in picks}
     ivp_cpu: dict[int, list[float]] = {b: [] for b in picks}
     ivp_rms: dict[int, float] = {}
     ivp_nfev: dict[int, int] = {}
-    worker_cpu: list[list[float]] = []
+    worker_cpu: dict[str, list[list[float]]] = {k: [] for k in KERNELS}
     loads = []
-    res_single = res_split = None
+    res: dict[tuple[str, str], object] = {}
     rms_c = None
     try:
         for r in range(repeats):
             loads.append(os.getloadavg()[0])
-            c0, t0 = time.process_time(), time.perf_counter()
-            res_single = sweep(design, params, speeds, factors)
-            m["single"].append(time.perf_counter() - t0)
-            m["single_cpu"].append(time.process_time() - c0)
-            pids = sorted(set(pids) | set(getattr(pool, "_processes", None) or ()))
-            w0 = [proc_cpu(pid) for pid in pids]
-            c0, t0 = time.process_time(), time.perf_counter()
-            res_split = sweep(design, params, speeds, factors, executor=pool)
-            m["split"].append(time.perf_counter() - t0)
-            parent = time.process_time() - c0
-            workers = [proc_cpu(pid) - w for pid, w in zip(pids, w0, strict=True)]
-            worker_cpu.append(workers)
-            m["split_cpu"].append(parent + max(workers))
+            for k in KERNELS:
+                c0, t0 = time.process_time(), time.perf_counter()
+                res[k, "single"] = sweep(design, params, speeds, factors, kernel=k)
+                m[f"{k}_single"].append(time.perf_counter() - t0)
+                m[f"{k}_single_cpu"].append(time.process_time() - c0)
+                pids = sorted(set(pids) | set(getattr(pool, "_processes", None) or ()))
+                w0 = [proc_cpu(pid) for pid in pids]
+                c0, t0 = time.process_time(), time.perf_counter()
+                res[k, "split"] = sweep(design, params, speeds, factors, executor=pool, kernel=k)
+                m[f"{k}_split"].append(time.perf_counter() - t0)
+                parent = time.process_time() - c0
+                workers = [proc_cpu(pid) - w for pid, w in zip(pids, w0, strict=True)]
+                worker_cpu[k].append(workers)
+                m[f"{k}_parent_cpu"].append(parent)
+                m[f"{k}_split_cpu"].append(parent + max(workers))
             rms_c, sec, cpu, wall = run_c(exe, stdin)
             m["c"].append(sec)
             m["c_cpu"].append(cpu)
@@ -604,10 +683,15 @@ def main(argv: list[str] | None = None) -> int:
                 ivp_wall[b].append(time.perf_counter() - t0)
                 ivp_cpu[b].append(time.process_time() - c0)
             log(
-                f"round {r + 1}/{repeats}: single {m['single'][-1]:.2f} s "
-                f"(cpu {m['single_cpu'][-1]:.2f}), split {m['split'][-1]:.2f} s (cpu parent "
-                f"{parent:.2f} + workers {', '.join(f'{w:.2f}' for w in workers)}), C "
-                f"{m['c'][-1]:.2f} s (cpu {m['c_cpu'][-1]:.2f}), solve_ivp subset "
+                f"round {r + 1}/{repeats}: "
+                + "; ".join(
+                    f"{k} single {m[f'{k}_single'][-1]:.2f} s (cpu "
+                    f"{m[f'{k}_single_cpu'][-1]:.2f}), split {m[f'{k}_split'][-1]:.2f} s "
+                    f"(cpu parent {m[f'{k}_parent_cpu'][-1]:.2f} + workers "
+                    f"{', '.join(f'{w:.2f}' for w in worker_cpu[k][-1])})"
+                    for k in KERNELS
+                )
+                + f"; C {m['c'][-1]:.2f} s (cpu {m['c_cpu'][-1]:.2f}), solve_ivp subset "
                 f"{sum(v[-1] for v in ivp_wall.values()):.2f} s"
             )
     finally:
@@ -627,21 +711,32 @@ def main(argv: list[str] | None = None) -> int:
         for name, fn in (("scalar", scalar_rhs), ("engine", engine_rhs))
     }
 
-    ours_rms = res_single.rms.ravel()  # factor-major, as the batch
-    split_same = bool(np.array_equal(ours_rms, res_split.rms.ravel()))
+    breakdown = advance_share(design, params, speeds, factors)
+    log(f"compiled sweep: cpu, of it in _advance, calls: {breakdown}")
+
+    ours_rms = res["compiled", "single"].rms.ravel()  # factor-major, as the batch
+    numpy_rms = res["numpy", "single"].rms.ravel()
+    split_same = {
+        k: bool(np.array_equal(res[k, "single"].rms.ravel(), res[k, "split"].rms.ravel()))
+        for k in KERNELS
+    }
+    kernel_diff = float(np.max(np.abs(ours_rms / numpy_rms - 1.0)))
     c_diff = np.abs(rms_c / ours_rms - 1.0)
+    c_diff_numpy = np.abs(rms_c / numpy_rms - 1.0)
     ivp_diff = {b: ivp_rms[b] / ours_rms[b] - 1.0 for b in picks}
 
     # --- profile ---
     log("profile: time per step against batch size")
     sizes = [1, 16, 64, n_scen // n_workers, n_scen, 1000] if not quick else [1, 16, n_scen]
     sizes = sorted(set(sizes))
-    per_step = time_per_step(model, eq, sizes, dt, 3)
+    per_step = {k: time_per_step(model, eq, sizes, dt, 3, k) for k in KERNELS}
     bs = np.array(sizes, float)
-    ts = np.array([per_step[s] for s in sizes])
-    fit_b, fit_a = np.polyfit(bs, ts, 1)  # t = a + b B
+    fit = {}  # kernel -> (a, b) of t = a + b B
+    for k in KERNELS:
+        slope, intercept = np.polyfit(bs, np.array([per_step[k][s] for s in sizes]), 1)
+        fit[k] = (intercept, slope)
     small_op, small_float_op, per_elem = numpy_call_costs()
-    log("profile: line-level timing")
+    log("profile: line-level timing of the numpy kernel")
     profiles = {}
     for size in [1, n_scen] if not quick else [n_scen]:
         try:
@@ -678,17 +773,28 @@ def main(argv: list[str] | None = None) -> int:
     if quick:
         L.append("**QUICK SMOKE RUN** (12 speeds, 0.02 s settle and record): not the benchmark.\n")
     L.append(
-        f"Run {started} on {engine_state}; {repeats} interleaved round(s) of [ours one "
-        f"process, ours split, C, solve_ivp subset]; best of the rounds (median in brackets). "
-        f"Other jobs shared the 2 cores (load average {load_before[0]:.2f} at the start, "
-        f"{', '.join(f(x) for x in loads)} at each round), so wall times are inflated and "
-        "noisy; each table gives the CPU time too, which is what an idle machine would take "
-        f"as wall time. Whole benchmark {wall:.0f} s wall.\n"
+        "Two implementations of the engine's RK4 are measured. The **compiled kernel** "
+        '(`engine/rk4_compiled.py`, numba, the product\'s default: `kernel="auto"` takes it '
+        "whenever numba can be imported) and the **numpy kernel** (`engine.dynamics._Kernel`, "
+        'kept as the reference and the fallback; `kernel="numpy"`). DESIGN.md says `engine/` '
+        "is numpy/scipy only; numba is the one exception, confined to "
+        "`engine/rk4_compiled.py`, because numpy cannot reach the issue's targets (the fixed "
+        "cost of ~110 small array operations per step, see *What limits ours*). Both give the "
+        "same rms to rounding (below), and tests/engine/test_compiled_kernel.py holds them to "
+        "1e-10.\n"
+    )
+    L.append(
+        f"Run {started} on {engine_state}; {repeats} interleaved round(s) of [compiled one "
+        f"process, compiled split, numpy one process, numpy split, C, solve_ivp subset]; best "
+        f"of the rounds (median in brackets). Other jobs shared the 2 cores (load average "
+        f"{load_before[0]:.2f} at the start, {', '.join(f(x) for x in loads)} at each round), "
+        "so wall times are inflated and noisy; each table gives the CPU time too, which is "
+        f"what an idle machine would take as wall time. Whole benchmark {wall:.0f} s wall.\n"
     )
     L.append(
         f"Machine: {mach['nproc']} cores (nproc), {mach['cpu']}; {mach['os']}; Python "
-        f"{mach['python']}, numpy {mach['numpy']}, scipy {mach['scipy']}; OPENBLAS_CORETYPE "
-        f"{mach['OPENBLAS_CORETYPE']}; C: {gcc_cmd}.\n"
+        f"{mach['python']}, numpy {mach['numpy']}, scipy {mach['scipy']}, numba "
+        f"{mach['numba']}; OPENBLAS_CORETYPE {mach['OPENBLAS_CORETYPE']}; C: {gcc_cmd}.\n"
     )
     L.append(
         f"Workload: {speeds.size} speeds ({speeds[0]:.0f}-{speeds[-1]:.0f} rpm, "
@@ -702,19 +808,25 @@ def main(argv: list[str] | None = None) -> int:
         "| solver | wall [s] | scenario-steps/s (wall) | CPU [s] | scenario-steps/s (CPU) | notes |"
     )
     L.append("|---|---|---|---|---|---|")
-    L.append(
-        f"| ours, one process: `sweep(...)` | {f(best['single'])} ({f(med['single'])}) | "
-        f"{g(rate['single'])} | {f(best['single_cpu'])} | {g(rate['single_cpu'])} | includes "
-        f"the static equilibrium ({f(eq_seconds)} s) and the rms |"
-    )
-    L.append(
-        f"| ours, split: `sweep(..., executor=<spawn pool of {n_workers}>)` | "
-        f"{f(best['split'])} ({f(med['split'])}) | {g(rate['split'])} "
-        f"({g(rate['split'] / n_workers)} per core) | {f(best['split_cpu'])} | "
-        f"{g(rate['split_cpu'])} ({g(rate['split_cpu'] / n_workers)} per core) | pool started "
-        f"beforehand ({f(pool_start)} s, not included); CPU = parent + busiest worker "
-        f"(workers per round: {'; '.join(', '.join(f(w) for w in ws) for ws in worker_cpu)} s) |"
-    )
+    for k in KERNELS:
+        label = KERNEL_LABEL[k]
+        kw = f', kernel="{k}"'
+        L.append(
+            f"| ours, {label}, one process: `sweep(...{kw})` | {f(best[f'{k}_single'])} "
+            f"({f(med[f'{k}_single'])}) | {g(rate[f'{k}_single'])} | "
+            f"{f(best[f'{k}_single_cpu'])} | {g(rate[f'{k}_single_cpu'])} | includes the "
+            f"static equilibrium ({f(eq_seconds)} s) and the rms |"
+        )
+        L.append(
+            f"| ours, {label}, split: `sweep(..., executor=<spawn pool of {n_workers}>{kw})` | "
+            f"{f(best[f'{k}_split'])} ({f(med[f'{k}_split'])}) | {g(rate[f'{k}_split'])} "
+            f"({g(rate[f'{k}_split'] / n_workers)} per core) | {f(best[f'{k}_split_cpu'])} | "
+            f"{g(rate[f'{k}_split_cpu'])} ({g(rate[f'{k}_split_cpu'] / n_workers)} per core) | "
+            f"pool started and warmed beforehand ({f(pool_start)} s, not included); CPU = "
+            f"parent + busiest worker (parent "
+            f"{', '.join(f(x) for x in m[f'{k}_parent_cpu'])} s; workers per round: "
+            f"{'; '.join(', '.join(f(w) for w in ws) for ws in worker_cpu[k])} s) |"
+        )
     L.append(
         f"| (a) solve_ivp RK45, one scenario at a time | {ivp_total:.0f} (scaled) | "
         f"{g(rate['ivp'])} | {ivp_total_cpu:.0f} (scaled) | {g(rate['ivp_cpu'])} | "
@@ -729,54 +841,92 @@ def main(argv: list[str] | None = None) -> int:
         f"(subprocess wall with I/O {f(best['c_proc'])} s) |"
     )
     L.append("")
+    raw = "; ".join(f"{k} {mode} " + ", ".join(f(x) for x in m[f"{k}_{mode}"]) for k, mode in runs)
     L.append(
-        "Raw rounds, wall [s]: ours one process "
-        + ", ".join(f(x) for x in m["single"])
-        + "; split "
-        + ", ".join(f(x) for x in m["split"])
-        + "; C "
+        f"Raw rounds, wall [s]: {raw}; C "
         + ", ".join(f(x) for x in m["c"])
         + "; solve_ivp subset "
         + ", ".join(f(sum(v[r] for v in ivp_wall.values())) for r in range(repeats))
         + ".\n"
     )
-    L.append("| ratio | wall | CPU | goal |")
-    L.append("|---|---|---|---|")
-    ratios = [
-        ("ours one process vs (a): time of (a) / ours", ivp_total / best["single"],
-         ivp_total_cpu / best["single_cpu"], ">= 50x", lambda x: x >= 50),
-        ("ours split vs (a)", ivp_total / best["split"], ivp_total_cpu / best["split_cpu"],
-         ">= 50x", lambda x: x >= 50),
-        ("(b) / ours per core (split), scenario-steps/s", rate["c"] / (rate["split"] / n_workers),
-         rate["c_cpu"] / (rate["split_cpu"] / n_workers), "<= 2x", lambda x: x <= 2),
-        ("(b) / ours one process, scenario-steps/s", rate["c"] / rate["single"],
-         rate["c_cpu"] / rate["single_cpu"], "(reference)", None),
-        (f"ours split over all {n_workers} cores / (b) one core", rate["split"] / rate["c"],
-         rate["split_cpu"] / rate["c_cpu"], ">= 1x", lambda x: x >= 1),
-    ]  # fmt: skip
-    for name, w, c, target, ok in ratios:
-        verdict = "" if ok is None else f": wall {goal[ok(w)]}, CPU {goal[ok(c)]}"
-        L.append(f"| {name} | {w:.2f}x | {c:.2f}x | {target}{verdict} |")
+    L.append(
+        "Ratios. The goals are evaluated for the compiled kernel (the default); the numpy "
+        "kernel's rows are for reference.\n"
+    )
+    L.append("| kernel | ratio | wall | CPU | goal |")
+    L.append("|---|---|---|---|---|")
+    for k in KERNELS:
+        sg, sp = f"{k}_single", f"{k}_split"
+        ratios = [
+            ("one process vs (a): time of (a) / ours", ivp_total / best[sg],
+             ivp_total_cpu / best[sg + "_cpu"], ">= 50x", lambda x: x >= 50),
+            ("split vs (a)", ivp_total / best[sp], ivp_total_cpu / best[sp + "_cpu"],
+             ">= 50x", lambda x: x >= 50),
+            ("(b) / ours per core (split), scenario-steps/s", rate["c"] / (rate[sp] / n_workers),
+             rate["c_cpu"] / (rate[sp + "_cpu"] / n_workers), "<= 2x", lambda x: x <= 2),
+            ("(b) / ours one process, scenario-steps/s", rate["c"] / rate[sg],
+             rate["c_cpu"] / rate[sg + "_cpu"], "(reference)", None),
+            (f"split over all {n_workers} cores / (b) one core", rate[sp] / rate["c"],
+             rate[sp + "_cpu"] / rate["c_cpu"], ">= 1x", lambda x: x >= 1),
+        ]  # fmt: skip
+        for name, w, c, target, ok in ratios:
+            if ok is None:
+                verdict = ""
+            elif k == "compiled":
+                verdict = f": wall {goal[ok(w)]}, CPU {goal[ok(c)]}"
+            else:
+                verdict = " (reference: " + ("met" if ok(c) else "not met") + " on CPU)"
+            L.append(f"| {KERNEL_LABEL[k]} | {name} | {w:.2f}x | {c:.2f}x | {target}{verdict} |")
     L.append("")
-    b0 = picks[0]
-    scalar_cpu = min(ivp_cpu[b0])
-    mean_nfev = statistics.mean(ivp_nfev.values())
+    L.append(
+        f"numpy kernel / compiled kernel, one process: {best['numpy_single'] / best['compiled_single']:.1f}x "
+        f"wall, {best['numpy_single_cpu'] / best['compiled_single_cpu']:.1f}x CPU; split: "
+        f"{best['numpy_split'] / best['compiled_split']:.1f}x wall, "
+        f"{best['numpy_split_cpu'] / best['compiled_split_cpu']:.1f}x CPU.\n"
+    )
+    fu = first_use
+    L.append("### First use of the compiled kernel\n")
+    L.append(
+        "numba compiles the kernel on its first call and caches it on disk (`cache=True`; "
+        "`engine/__pycache__/rk4_compiled.*.nbi, *.nbc`, ignored by git, or NUMBA_CACHE_DIR). "
+        "Measured in fresh processes (`import engine.rk4_compiled` then its one-step "
+        "`warm_up()`), wall (CPU) s:\n"
+    )
+    L.append("| case | import (numba included) | first call | total |")
+    L.append("|---|---|---|---|")
+    for key, name in (
+        ("compile", "empty cache: the first run in a fresh clone compiles"),
+        ("cached", "the cache that run wrote"),
+        ("in_tree", "the default in-tree cache (editable install), written earlier"),
+    ):
+        c = fu[key]
+        L.append(
+            f"| {name} | {f(c['import'][0])} ({f(c['import'][1])}) | {f(c['first_call'][0])} "
+            f"({f(c['first_call'][1])}) | {f(c['import'][0] + c['first_call'][0])} |"
+        )
+    L.append("")
+    L.append(
+        "`simulate(..., executor=...)` with the compiled kernel calls `warm_up()` in the parent "
+        "before it submits work, so the cache is written once and each spawned worker only "
+        "loads it (once per worker process); the benchmark's pool is warmed the same way "
+        f"before timing ({f(pool_start)} s for {n_workers} spawned workers, imports included). "
+        "Editing engine/rk4_compiled.py invalidates the cache (numba keys it by the source "
+        "file's time stamp), and the next run compiles again.\n"
+    )
     L.append(
         f"About (a): its rhs is plain Python floats and `math` ({call_cost['scalar'] * 1e6:.1f} "
         f"us per call; wrapping `engine.dynamics.accelerations` at B = 1 costs "
         f"{call_cost['engine'] * 1e6:.1f} us per call), so of its "
         f"{ivp_total_cpu / n_scen:.2f} s CPU per scenario about "
-        f"{mean_nfev * call_cost['scalar']:.2f} s is the rhs and the rest scipy's RK45 "
-        f"machinery. With the engine's accelerations as rhs, solve_ivp took "
-        f"{alt['engine_rhs'][2]:.2f} s CPU on {model.speed_rpm[b0]:.0f} rpm x "
-        f"{model.k_b[b0] / model.k_b[0]:g} (vs {scalar_cpu:.2f} s with the scalar rhs), which "
-        f"would make the ratio ours one process vs (a) "
-        f"{ivp_total_cpu / best['single_cpu'] * alt['engine_rhs'][2] / scalar_cpu:.0f}x on "
-        f"CPU; the table uses the faster, fairer scalar rhs. The tolerance is about the "
+        f"{statistics.mean(ivp_nfev.values()) * call_cost['scalar']:.2f} s is the rhs and the "
+        f"rest scipy's RK45 machinery. With the engine's accelerations as rhs, solve_ivp took "
+        f"{alt['engine_rhs'][2]:.2f} s CPU on {model.speed_rpm[picks[0]]:.0f} rpm x "
+        f"{model.k_b[picks[0]] / model.k_b[0]:g} (vs {min(ivp_cpu[picks[0]]):.2f} s with the "
+        f"scalar rhs); the table uses the faster, fairer scalar rhs. The tolerance is about the "
         f"loosest that holds 1 %: 10x looser atol on that scenario gives an rms off by "
-        f"{100 * (alt['loose'][0] / ours_rms[b0] - 1):+.2f} % with {alt['loose'][1]} rhs calls "
-        f"(vs {ivp_nfev[b0]}); RK45's step is bounded by stability near that count anyway "
-        f"(the contact modes), so looser tolerances cannot make (a) much faster.\n"
+        f"{100 * (alt['loose'][0] / ours_rms[picks[0]] - 1):+.2f} % with {alt['loose'][1]} rhs "
+        f"calls (vs {ivp_nfev[picks[0]]}); RK45's step is bounded by stability near that count "
+        f"anyway (the contact modes), so looser tolerances cannot make (a) much faster.\n"
     )
     L.append("### Agreement (same physics)\n")
     L.append(
@@ -784,11 +934,21 @@ def main(argv: list[str] | None = None) -> int:
         f"at 25 random states near equilibrium: max relative difference {rhs_diff:.1e}."
     )
     L.append(
-        f"- (b) C vs ours, all {n_scen} scenarios (same RK4, dt, start): max |rms ratio - 1| = "
-        f"{c_diff.max():.1e} (goal < 1e-3: {goal[c_diff.max() < 1e-3]})."
+        f"- compiled vs numpy kernel, all {n_scen} scenarios: max |rms ratio - 1| = "
+        f"{kernel_diff:.1e}."
     )
     L.append(
-        f"- ours split vs ours one process: rms {'bit-identical' if split_same else 'DIFFERENT'}."
+        f"- (b) C vs ours, all {n_scen} scenarios (same RK4, dt, start): max |rms ratio - 1| = "
+        f"{c_diff.max():.1e} for the compiled kernel, {c_diff_numpy.max():.1e} for the numpy "
+        f"kernel (goal < 1e-3: {goal[max(c_diff.max(), c_diff_numpy.max()) < 1e-3]})."
+    )
+    L.append(
+        "- split vs one process: rms "
+        + ", ".join(
+            f"{'bit-identical' if split_same[k] else 'DIFFERENT'} ({KERNEL_LABEL[k]})"
+            for k in KERNELS
+        )
+        + "."
     )
     ivp_rows = ", ".join(
         f"{model.speed_rpm[b]:.0f} rpm x {model.k_b[b] / model.k_b[0]:g}: {100 * ivp_diff[b]:+.3f} %"
@@ -801,37 +961,83 @@ def main(argv: list[str] | None = None) -> int:
         "solve_ivp its tolerance."
     )
     L.append(
-        f"- peak speeds of ours: {', '.join(f'{p:.0f} rpm' for p in res_single.peak_speed_rpm)} "
-        f"for factors {', '.join(f'{x:g}' for x in factors)}."
+        "- peak speeds of ours: "
+        + "; ".join(
+            ", ".join(f"{p:.0f} rpm" for p in res[k, "single"].peak_speed_rpm)
+            + f" ({KERNEL_LABEL[k]})"
+            for k in KERNELS
+        )
+        + f" for factors {', '.join(f'{x:g}' for x in factors)}."
     )
     L.append("")
     L.append("### What limits ours\n")
     L.append(
         "CPU time per RK4 step (4 right-hand sides + stage combination) of the engine's RK4 "
-        "(`engine.dynamics.integrate`) on B scenarios, best of 3:\n"
+        "(`engine.dynamics.integrate(..., kernel=...)`) on B scenarios, best of 3:\n"
     )
-    L.append("| B | CPU per step [us] | per scenario-step [ns] | scenario-steps/s (one core) |")
-    L.append("|---|---|---|---|")
+    L.append(
+        "| B | compiled: CPU per step [us] | compiled: per scenario-step [ns] | compiled: "
+        "scenario-steps/s | numpy: CPU per step [us] | numpy: per scenario-step [ns] | "
+        "numpy: scenario-steps/s |"
+    )
+    L.append("|---|---|---|---|---|---|---|")
     for s in sizes:
-        L.append(
-            f"| {s} | {per_step[s] * 1e6:.1f} | {per_step[s] / s * 1e9:.0f} | {s / per_step[s]:.3g} |"
-        )
+        cells = []
+        for k in KERNELS:
+            t = per_step[k][s]
+            cells += [f"{t * 1e6:.1f}", f"{t / s * 1e9:.0f}", f"{s / t:.3g}"]
+        L.append(f"| {s} | " + " | ".join(cells) + " |")
     L.append("")
     c_ns = 1e9 / rate["c_cpu"]
+    ca, cb = fit["compiled"]
+    sweep_cpu, advance_cpu, advance_calls = breakdown
+    advance_ns = advance_cpu / scenario_steps * 1e9
+    half_b = n_scen // n_workers
+    busiest = min(max(w) for w in worker_cpu["compiled"])
+    worker_ns = busiest / (half_b * n_steps) * 1e9
     L.append(
-        f"A straight-line fit t(B) = a + b B gives a = {fit_a * 1e6:.0f} us per step of fixed "
-        f"cost (Python and numpy call overhead, independent of B) and b = {fit_b * 1e9:.0f} ns "
-        f"per scenario-step of per-element work; the C loop spends {c_ns:.0f} ns per "
-        f"scenario-step, so even with no overhead at all ours would be {fit_b * 1e9 / c_ns:.1f}x "
-        f"slower than C per core (one pass over memory per numpy operation, complex arithmetic, "
-        f"temporaries). One small numpy binary operation costs {small_op * 1e6:.2f} us (complex, "
-        f"engine shapes at B = 1) or {small_float_op * 1e6:.2f} us (float), so a is about "
-        f"{fit_a / small_op:.0f}-{fit_a / small_float_op:.0f} numpy-call overheads per step "
-        f"(the source count is below); a large complex multiply costs {per_elem * 1e9:.2f} ns "
-        f"per element. Fixed and per-element cost are equal at B = {fit_a / fit_b:.0f}: at "
-        f"B = {n_scen // n_workers} (each of the {n_workers} processes of the split sweep) "
-        f"{100 * fit_a / (fit_a + fit_b * (n_scen // n_workers)):.0f} % of a step is overhead, "
-        f"at B = {n_scen} (one process) {100 * fit_a / (fit_a + fit_b * n_scen):.0f} %.\n"
+        f"Compiled kernel: a straight-line fit t(B) = a + b B gives a = {ca * 1e6:.1f} us per "
+        f"step of fixed cost (none to speak of: the kernel is one call per segment of "
+        f"{dynamics.SEGMENT_STEPS} steps) and b = {cb * 1e9:.0f} ns per scenario-step (the RK4 "
+        f"alone, nothing recorded); the C loop spends {c_ns:.0f} ns per scenario-step, so the "
+        f"compiled kernel takes {cb * 1e9 / c_ns:.2f}x C's time per scenario-step. The work is "
+        f"the same (4 right-hand sides of {2 * model.ball_phasors.shape[1]} balls, 2 cos/sin "
+        "pairs per scenario-step, no fastmath) in the other loop order (time steps outer, "
+        "scenarios inner: one step advances every scenario, as MODEL.md section 4 says of a "
+        "batch). That it beats the C file is not investigated further: the C is plain "
+        "`gcc -O2` and untuned; what matters here is that the compiled kernel is at C's "
+        "speed, so the limit is now the arithmetic of the right-hand side itself, not "
+        "overhead.\n"
+    )
+    L.append(
+        f"Where a compiled sweep's time goes (one process, timing every `_advance` call of one "
+        f"more sweep after the rounds): {f(sweep_cpu)} s CPU, of which {f(advance_cpu)} s "
+        f"({100 * advance_cpu / sweep_cpu:.0f} %) in {advance_calls} calls of `_advance` (the "
+        f"RK4 with its recording: {advance_ns:.0f} ns per scenario-step) and "
+        f"{f(sweep_cpu - advance_cpu)} s in the rest (static equilibrium {f(eq_seconds)} s, "
+        f"the rms, assembling the result). Split over {n_workers} processes, the parent's "
+        f"serial part is {f(min(m['compiled_parent_cpu']))} s (equilibrium, rms, sending the "
+        f"parts out and the records back at {math.ceil(n_steps / dynamics.SEGMENT_STEPS)} "
+        f"segment boundaries) and the busiest worker's CPU {f(busiest)} s, "
+        f"{worker_ns:.0f} ns per scenario-step against {advance_ns:.0f} ns in one process; so "
+        f"the split is {best['compiled_single_cpu'] / best['compiled_split_cpu']:.2f}x faster "
+        f"than one process on CPU, not {n_workers}x.\n"
+    )
+    na, nb = fit["numpy"]
+    L.append(
+        f"Numpy kernel (reference): a = {na * 1e6:.0f} us per step of fixed cost (Python and "
+        f"numpy call overhead, independent of B) and b = {nb * 1e9:.0f} ns per scenario-step; "
+        f"even with no overhead at all it would be {nb * 1e9 / c_ns:.1f}x slower than C per "
+        f"core (one pass over memory per numpy operation, complex arithmetic, temporaries). "
+        f"One small numpy binary operation costs {small_op * 1e6:.2f} us (complex, engine "
+        f"shapes at B = 1) or {small_float_op * 1e6:.2f} us (float), so a is about "
+        f"{na / small_op:.0f}-{na / small_float_op:.0f} numpy-call overheads per step (the "
+        f"source count is below); a large complex multiply costs {per_elem * 1e9:.2f} ns per "
+        f"element. Fixed and per-element cost are equal at B = {na / nb:.0f}: at "
+        f"B = {half_b} (each of the {n_workers} processes of the split sweep) "
+        f"{100 * na / (na + nb * half_b):.0f} % of a step is overhead, at B = {n_scen} (one "
+        f"process) {100 * na / (na + nb * n_scen):.0f} %. This is why the compiled kernel "
+        "exists.\n"
     )
     for size, prof in profiles.items():
         if isinstance(prof, Exception):
@@ -853,7 +1059,7 @@ def main(argv: list[str] | None = None) -> int:
         ops_step = sum(r[5] * r[4] for r in rows if r[4] >= 1)
         ops_rhs = sum(r[5] * r[4] for r in funcs.get(rhs_name, []))
         L.append(
-            f"Line-level timing at B = {size}: {inst * 1e6:.0f} us per step instrumented, "
+            f"Numpy kernel, line-level timing at B = {size}: {inst * 1e6:.0f} us per step instrumented, "
             f"{plain * 1e6:.0f} us plain (every statement of engine/dynamics.py's functions "
             f"timed, ~0.1 us of timer each, best of {LINE_RUNS} runs of "
             f"{60 if size == 1 else 20} steps per line; the instrumented run "

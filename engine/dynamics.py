@@ -21,9 +21,10 @@ with array operations.
 Two implementations of the RK4 loop (``kernel``): "numpy" is :class:`_Kernel`
 below, the reference, in numpy only as DESIGN.md asks of ``engine/``;
 "compiled" is :mod:`engine.rk4_compiled`, the same equations compiled with
-numba, several times faster (docs/PERFORMANCE.md, sweep section). numba is the one exception to DESIGN.md's numpy/scipy rule, confined to
-that module; "auto" (the default) takes the compiled kernel when numba can be
-imported and the numpy one otherwise.
+numba, several times faster (docs/PERFORMANCE.md, sweep section). numba is the
+one exception to DESIGN.md's numpy/scipy rule, confined to that module; "auto"
+(the default) takes the compiled kernel when numba can be imported and the
+numpy one otherwise.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 DESIGN.md keeps ``engine/`` to numpy and scipy. numba is the one exception,
 confined to this module: numpy cannot advance a batch fast enough (about 110
-array operations per RK4 step, ~170 us of fixed per-call overhead whatever the
+array operations per RK4 step, 90-170 us of fixed call overhead whatever the
 batch size; docs/PERFORMANCE.md, sweep section). ``engine.dynamics._Kernel``
 and ``engine.dynamics.accelerations`` stay the reference implementation and the
 fallback when numba is not installed; tests/engine/test_compiled_kernel.py
