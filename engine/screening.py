@@ -504,7 +504,13 @@ def criterion_from_references(
         "fault_peak_at_edge": edge_fault,
     }
     return Criterion(
-        s_ref, s_fault, float(threshold), "references", p_ref, p_fault, _json_safe(details),
+        s_ref,
+        s_fault,
+        float(threshold),
+        "references",
+        p_ref,
+        p_fault,
+        _json_safe(details),
         band_hz=_measured_band(ms),
     )
 

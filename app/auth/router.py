@@ -35,7 +35,9 @@ api = APIRouter(
     tags=["auth"],
     responses={
         401: {"description": "no or bad credentials"},
-        403: {"description": "the caller's role may not do this, or a cookie request without its CSRF token"},
+        403: {
+            "description": "the caller's role may not do this, or a cookie request without its CSRF token"
+        },
     },
 )
 
@@ -67,7 +69,12 @@ def _login_token(request: Request) -> str | None:
 
 
 def _login_form(
-    request: Request, *, next_url: str | None, error: str | None, username: str, status_code: int = 200
+    request: Request,
+    *,
+    next_url: str | None,
+    error: str | None,
+    username: str,
+    status_code: int = 200,
 ) -> Response:
     """The login page with a CSRF token in the form and the same token in its cookie."""
     token = _login_token(request) or secrets.token_urlsafe(32)
@@ -116,13 +123,19 @@ def login(
     expected = _login_token(request)
     if not csrf_token or not expected or not hmac.compare_digest(csrf_token, expected):
         return _login_form(
-            request, next_url=next, error=LOGIN_CSRF_REFUSED, username=username,
+            request,
+            next_url=next,
+            error=LOGIN_CSRF_REFUSED,
+            username=username,
             status_code=status.HTTP_403_FORBIDDEN,
         )
     user = service.authenticate(session, username, password)
     if user is None:
         return _login_form(
-            request, next_url=next, error="Wrong user name or password.", username=username,
+            request,
+            next_url=next,
+            error="Wrong user name or password.",
+            username=username,
             status_code=status.HTTP_401_UNAUTHORIZED,
         )
     settings = request.app.state.settings
@@ -154,13 +167,20 @@ def logout(request: Request, session: SessionDep, principal: CurrentUser) -> Res
 @api.get("/auth/me", response_model=Me)
 def me(principal: CurrentUser) -> Me:
     """The caller, and for a browser session the CSRF token its writes must send."""
-    return Me(kind=principal.kind, name=principal.name, role=principal.role, csrf_token=principal.csrf_token)
+    return Me(
+        kind=principal.kind,
+        name=principal.name,
+        role=principal.role,
+        csrf_token=principal.csrf_token,
+    )
 
 
 @api.post("/tokens", status_code=201, response_model=TokenCreated)
 def create_token(body: TokenCreate, session: SessionDep, principal: AdminOnly) -> TokenCreated:
     """A new bearer token; the response holds the token, shown this once only."""
-    row, plaintext = service.create_token(session, role=body.role, name=body.name, actor=principal.actor)
+    row, plaintext = service.create_token(
+        session, role=body.role, name=body.name, actor=principal.actor
+    )
     return TokenCreated(**TokenOut.model_validate(row).model_dump(), token=plaintext)
 
 
@@ -190,5 +210,3 @@ def create_user(body: UserCreate, session: SessionDep, principal: AdminOnly) -> 
 def list_users(session: SessionDep, principal: AdminOnly) -> list[UserOut]:
     """Every user."""
     return [UserOut.model_validate(u) for u in service.list_users(session)]
-
-

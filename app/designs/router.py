@@ -39,9 +39,15 @@ def get_design(design_id: int, session: SessionDep, principal: Reader) -> dict[s
     return service.design_json(session, service.get_design(session, design_id))
 
 
-@router.post("/designs/{design_id}/simulate", status_code=202, response_model=JobOut, responses=ERRORS)
+@router.post(
+    "/designs/{design_id}/simulate", status_code=202, response_model=JobOut, responses=ERRORS
+)
 def simulate(
-    design_id: int, request: Request, session: SessionDep, principal: QAWriter, body: SimulateIn | None = None
+    design_id: int,
+    request: Request,
+    session: SessionDep,
+    principal: QAWriter,
+    body: SimulateIn | None = None,
 ) -> JobOut:
     """A speed sweep of the model (a job; its result is ``bearing-screen simulate --json``).
     Without a body: 2160:4800:24 rpm, factors 1 and 1.5 (as ``simulate``)."""
@@ -56,7 +62,9 @@ def simulate(
     return JobOut.of(job)
 
 
-@router.post("/designs/{design_id}/impact", status_code=201, responses=ERRORS, openapi_extra=BODY_DOC)
+@router.post(
+    "/designs/{design_id}/impact", status_code=201, responses=ERRORS, openapi_extra=BODY_DOC
+)
 async def impact(
     design_id: int,
     request: Request,
@@ -82,8 +90,17 @@ async def impact(
     try:
         check_content_type(upload.content_type, upload.filename)
         body = await run_in_threadpool(
-            _impact, session, store, upload, design_id, sample_rate_hz, units, mass_g, band,
-            principal.actor, request.app.state.sessionmaker,
+            _impact,
+            session,
+            store,
+            upload,
+            design_id,
+            sample_rate_hz,
+            units,
+            mass_g,
+            band,
+            principal.actor,
+            request.app.state.sessionmaker,
         )
     except BaseException:
         upload.discard()
@@ -99,16 +116,27 @@ def _check_design(request: Request, design_id: int) -> None:
 
 
 def _impact(
-    session: Session, store: BlobStore, upload: Upload, design_id: int, sample_rate_hz: float | None,
-    units: str, mass_g: float | None, band: tuple[float, float] | None, actor: str, factory: Any,
+    session: Session,
+    store: BlobStore,
+    upload: Upload,
+    design_id: int,
+    sample_rate_hz: float | None,
+    units: str,
+    mass_g: float | None,
+    band: tuple[float, float] | None,
+    actor: str,
+    factory: Any,
 ) -> dict[str, Any]:
     data = upload.path.read_bytes()
     if not data:
         raise Invalid("file: the body is empty (0 bytes); send the tap recording as the body")
     try:
         parsed = parsers.parse_recording(
-            data, filename=upload.filename, content_type=upload.content_type,
-            sample_rate_hz=sample_rate_hz, units=units,
+            data,
+            filename=upload.filename,
+            content_type=upload.content_type,
+            sample_rate_hz=sample_rate_hz,
+            units=units,
         )
     except parsers.RecordingError as exc:
         raise Invalid(f"{exc.field or 'file'}: {exc.message}") from None
@@ -116,11 +144,23 @@ def _impact(
     try:
         store.put_file(upload.path, upload.sha256)
         if session.get(Blob, upload.sha256) is None:
-            session.add(Blob(sha256=upload.sha256, size_bytes=upload.size, path=store.relative_path(upload.sha256)))
+            session.add(
+                Blob(
+                    sha256=upload.sha256,
+                    size_bytes=upload.size,
+                    path=store.relative_path(upload.sha256),
+                )
+            )
             session.flush()
         body = service.analyse_impact(
-            session, design_id, samples_m_s2=parsed.samples_m_s2, sample_rate_hz=parsed.sample_rate_hz,
-            sha256=upload.sha256, mass_g=mass_g, band_hz=band, actor=actor,
+            session,
+            design_id,
+            samples_m_s2=parsed.samples_m_s2,
+            sample_rate_hz=parsed.sample_rate_hz,
+            sha256=upload.sha256,
+            mass_g=mass_g,
+            band_hz=band,
+            actor=actor,
         )
         session.commit()
     except BaseException:

@@ -82,7 +82,9 @@ def get_lot(code: str, session: SessionDep, principal: Reader) -> dict[str, Any]
 
 
 @router.patch("/lots/{code}", response_model=LotOut, responses=ERRORS)
-def update_lot(code: str, body: LotUpdate, session: SessionDep, principal: QAWriter) -> dict[str, Any]:
+def update_lot(
+    code: str, body: LotUpdate, session: SessionDep, principal: QAWriter
+) -> dict[str, Any]:
     """Change the lot's design and/or notes (the fields sent; the others are kept).
 
     ``{"design_id": N}`` gives a lot made without a design the one ``{"source": "model"}``
@@ -98,11 +100,17 @@ def update_lot(code: str, body: LotUpdate, session: SessionDep, principal: QAWri
 
 
 @router.post("/lots/{code}/bearings", status_code=201, response_model=BearingOut, responses=ERRORS)
-def create_bearing(code: str, body: BearingCreate, session: SessionDep, principal: RigWriter) -> dict[str, Any]:
+def create_bearing(
+    code: str, body: BearingCreate, session: SessionDep, principal: RigWriter
+) -> dict[str, Any]:
     """A bearing in an existing lot."""
     bearing = service.create_bearing(
-        session, code=code, serial=body.serial, role=body.role,
-        grease_fraction=body.grease_fraction, actor=principal.actor,
+        session,
+        code=code,
+        serial=body.serial,
+        role=body.role,
+        grease_fraction=body.grease_fraction,
+        actor=principal.actor,
     )
     return service.bearing_json(session, bearing, code)
 
@@ -130,10 +138,14 @@ def put_criterion(
         _wake(request)
         return JSONResponse(JobOut.of(job).model_dump(mode="json"), status_code=202)
     lot = service.set_criterion(
-        session, code,
+        session,
+        code,
         reference_speed_rpm=body.reference_speed_rpm,  # type: ignore[arg-type]
         fault_speed_rpm=body.fault_speed_rpm,  # type: ignore[arg-type]
-        threshold=body.threshold or 1.0, source="manual", details=None, actor=principal.actor,
+        threshold=body.threshold or 1.0,
+        source="manual",
+        details=None,
+        actor=principal.actor,
     )
     return service.lot_json(session, lot)
 

@@ -33,7 +33,7 @@ class LotUpdate(BaseModel):
     clear_criterion: bool = Field(
         default=False,
         description="with a new design_id: also clear the criterion from the model (derived from "
-        "the old design); derive it again with PUT /lots/{code}/criterion {\"source\": \"model\"}",
+        'the old design); derive it again with PUT /lots/{code}/criterion {"source": "model"}',
     )
 
     @model_validator(mode="after")
@@ -84,7 +84,10 @@ class BearingCreate(BaseModel):
     serial: str = Field(min_length=1, max_length=100, examples=["B0001"])
     role: Literal["unknown", "reference"] = "unknown"
     grease_fraction: float | None = Field(
-        default=None, gt=0, le=1, description="known grease fraction of a reference: 1.0, 0.5, 0.25 ..."
+        default=None,
+        gt=0,
+        le=1,
+        description="known grease fraction of a reference: 1.0, 0.5, 0.25 ...",
     )
 
 
@@ -118,7 +121,9 @@ class CriterionIn(BaseModel):
                 "give either reference_speed_rpm and fault_speed_rpm (by hand) or source "
                 "('references' or 'model'), not both"
             )
-        if self.source is None and (self.reference_speed_rpm is None or self.fault_speed_rpm is None):
+        if self.source is None and (
+            self.reference_speed_rpm is None or self.fault_speed_rpm is None
+        ):
             raise ValueError(
                 "give both reference_speed_rpm and fault_speed_rpm, or source: 'references' / 'model'"
             )

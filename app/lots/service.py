@@ -43,7 +43,9 @@ def get_lot(session: Session, code: str) -> Lot:
 def get_bearing(session: Session, code: str, serial: str) -> Bearing:
     """The bearing of a lot, or 404 naming what is missing."""
     lot = get_lot(session, code)
-    bearing = session.scalar(select(Bearing).where(Bearing.lot_id == lot.id, Bearing.serial == serial))
+    bearing = session.scalar(
+        select(Bearing).where(Bearing.lot_id == lot.id, Bearing.serial == serial)
+    )
     if bearing is None:
         raise NotFound(
             f"bearing {serial!r} does not exist in lot {code!r}; create it with "
@@ -60,7 +62,9 @@ def create_lot(
     if session.scalar(select(Lot.id).where(Lot.code == code)) is not None:
         raise Conflict(f"code: a lot {code!r} already exists; choose another code or use that lot")
     if design_id is not None and session.get(Design, design_id) is None:
-        raise NotFound(f"design_id: design {design_id} does not exist; create it with POST /api/v1/designs")
+        raise NotFound(
+            f"design_id: design {design_id} does not exist; create it with POST /api/v1/designs"
+        )
     lot = Lot(code=code, design_id=design_id, notes=notes or "", created_by=actor)
     session.add(lot)
     session.flush()
@@ -90,11 +94,13 @@ def update_lot(
                 "(GET /api/v1/designs/{id} shows one)"
             )
         busy = session.execute(
-            select(Job.id, Job.kind).where(
+            select(Job.id, Job.kind)
+            .where(
                 Job.lot_id == lot.id,
                 Job.kind.in_(("criterion", "screen")),
                 Job.status.in_(("queued", "running")),
-            ).limit(1)
+            )
+            .limit(1)
         ).first()
         if busy is not None:
             raise Conflict(
@@ -148,9 +154,12 @@ def _latest_screening(session: Session, lot: Lot) -> Screening | None:
 def lot_json(session: Session, lot: Lot) -> dict[str, Any]:
     """The API view of a lot: criterion, counts and the latest screening's summary."""
     n_bearings = session.scalar(select(func.count(Bearing.id)).where(Bearing.lot_id == lot.id)) or 0
-    n_recordings = session.scalar(
-        select(func.count(Recording.id)).join(Bearing).where(Bearing.lot_id == lot.id)
-    ) or 0
+    n_recordings = (
+        session.scalar(
+            select(func.count(Recording.id)).join(Bearing).where(Bearing.lot_id == lot.id)
+        )
+        or 0
+    )
     screening = _latest_screening(session, lot)
     return {
         "code": lot.code,
@@ -215,11 +224,17 @@ def bearing_json(session: Session, bearing: Bearing, code: str) -> dict[str, Any
     verdict = None
     if screening is not None:
         verdict = next(
-            (b for b in screening.result_json.get("bearings", []) if b.get("serial") == bearing.serial),
+            (
+                b
+                for b in screening.result_json.get("bearings", [])
+                if b.get("serial") == bearing.serial
+            ),
             None,
         )
     recordings = session.scalars(
-        select(Recording).where(Recording.bearing_id == bearing.id).order_by(Recording.speed_rpm, Recording.repeat)
+        select(Recording)
+        .where(Recording.bearing_id == bearing.id)
+        .order_by(Recording.speed_rpm, Recording.repeat)
     )
     return {
         "lot": code,
@@ -263,16 +278,23 @@ def set_criterion(
     lot.criterion_source = source
     lot.criterion_json = details
     audit.record(
-        session, actor, "criterion.set", f"lot:{code}",
-        reference_speed_rpm=reference_speed_rpm, fault_speed_rpm=fault_speed_rpm,
-        threshold=threshold, source=source,
+        session,
+        actor,
+        "criterion.set",
+        f"lot:{code}",
+        reference_speed_rpm=reference_speed_rpm,
+        fault_speed_rpm=fault_speed_rpm,
+        threshold=threshold,
+        source=source,
     )
     return lot
 
 
 def _check_has_recordings(session: Session, lot: Lot, what: str) -> None:
     """409 at once (not a failed job) for a lot with nothing measured yet."""
-    found = session.scalar(select(Recording.id).join(Bearing).where(Bearing.lot_id == lot.id).limit(1))
+    found = session.scalar(
+        select(Recording.id).join(Bearing).where(Bearing.lot_id == lot.id).limit(1)
+    )
     if found is None:
         raise Conflict(
             f"lot {lot.code!r} has no recordings yet, so {what} has nothing to work on; post "
@@ -283,9 +305,15 @@ def _check_has_recordings(session: Session, lot: Lot, what: str) -> None:
 
 def _check_references(session: Session, lot: Lot) -> None:
     """422 at once (not a failed job) when the lot lacks either kind of reference bearing."""
-    rows = session.execute(
-        select(Bearing.grease_fraction).where(Bearing.lot_id == lot.id, Bearing.role == "reference")
-    ).scalars().all()
+    rows = (
+        session.execute(
+            select(Bearing.grease_fraction).where(
+                Bearing.lot_id == lot.id, Bearing.role == "reference"
+            )
+        )
+        .scalars()
+        .all()
+    )
     nominal = sum(1 for g in rows if g is not None and g >= 1.0)
     under = sum(1 for g in rows if g is not None and g < 1.0)
     if nominal and under:
@@ -299,7 +327,9 @@ def _check_references(session: Session, lot: Lot) -> None:
     )
 
 
-def start_criterion_job(session: Session, code: str, *, source: str, threshold: float | None, actor: str) -> Job:
+def start_criterion_job(
+    session: Session, code: str, *, source: str, threshold: float | None, actor: str
+) -> Job:
     """Queue the derivation of the criterion from the lot's references or from the model."""
     from app.jobs.service import create_job
 
@@ -313,8 +343,11 @@ def start_criterion_job(session: Session, code: str, *, source: str, threshold: 
     if source == "references":
         _check_references(session, lot)
     return create_job(
-        session, "criterion", {"lot": code, "source": source, "threshold": threshold},
-        actor=actor, lot_id=lot.id,
+        session,
+        "criterion",
+        {"lot": code, "source": source, "threshold": threshold},
+        actor=actor,
+        lot_id=lot.id,
     )
 
 
@@ -367,10 +400,18 @@ def lot_measurements(
 
     rows = session.execute(
         select(
-            Bearing.serial, Bearing.role, Bearing.grease_fraction,
-            Recording.speed_rpm, Recording.repeat, Recording.rms_m_s2,
-            Recording.sha256, Recording.filename, Recording.source_format,
-            Recording.sample_rate_hz, Recording.units, Recording.id,
+            Bearing.serial,
+            Bearing.role,
+            Bearing.grease_fraction,
+            Recording.speed_rpm,
+            Recording.repeat,
+            Recording.rms_m_s2,
+            Recording.sha256,
+            Recording.filename,
+            Recording.source_format,
+            Recording.sample_rate_hz,
+            Recording.units,
+            Recording.id,
         )
         .join(Recording, Recording.bearing_id == Bearing.id, isouter=True)
         .where(Bearing.lot_id == lot.id)
@@ -384,7 +425,20 @@ def lot_measurements(
             raise ValueError("lot_measurements: a band needs the data dir of the raw files")
         store = BlobStore(data_dir)
     out = []
-    for serial, role, grease, speed, repeat, rms, sha256, filename, fmt, rate, units, rec_id in rows:
+    for (
+        serial,
+        role,
+        grease,
+        speed,
+        repeat,
+        rms,
+        sha256,
+        filename,
+        fmt,
+        rate,
+        units,
+        rec_id,
+    ) in rows:
         if speed is None:
             continue  # a bearing without recordings: listed as incomplete by the results
         if store is not None:
@@ -392,24 +446,36 @@ def lot_measurements(
                 rms = _band_rms(store, sha256, filename, fmt, rate, units, band_hz)
             except ValueError as exc:
                 if problems is not None:
-                    problems.append({
-                        "file": filename or f"recording {rec_id}",
-                        "row": None,
-                        "column": "sample_rate_hz" if "sample rate above" in str(exc) else None,
-                        "message": f"bearing {serial} at {speed:g} rpm (recording {rec_id}): {exc}",
-                    })
+                    problems.append(
+                        {
+                            "file": filename or f"recording {rec_id}",
+                            "row": None,
+                            "column": "sample_rate_hz" if "sample rate above" in str(exc) else None,
+                            "message": f"bearing {serial} at {speed:g} rpm (recording {rec_id}): {exc}",
+                        }
+                    )
                 continue
         out.append(
             Measurement(
-                serial=serial, role=role, grease_fraction=grease,
-                speed_rpm=speed, repeat=repeat or 1, rms_m_s2=rms, band_hz=band_hz,
+                serial=serial,
+                role=role,
+                grease_fraction=grease,
+                speed_rpm=speed,
+                repeat=repeat or 1,
+                rms_m_s2=rms,
+                band_hz=band_hz,
             )
         )
     return out
 
 
 def _band_rms(
-    store: Any, sha256: str, filename: str | None, fmt: str, rate: float, units: str,
+    store: Any,
+    sha256: str,
+    filename: str | None,
+    fmt: str,
+    rate: float,
+    units: str,
     band_hz: tuple[float, float],
 ) -> float:
     """A stored recording's rms in the band, from its raw file (ValueError saying why not)."""
@@ -423,8 +489,11 @@ def _band_rms(
         raise ValueError(f"its raw file {sha256[:12]}... cannot be read ({exc})") from None
     try:
         parsed = parsers.parse_recording(
-            data, filename=filename, content_type=RAW_CONTENT_TYPES.get(fmt),
-            sample_rate_hz=rate, units=units or "m/s^2",
+            data,
+            filename=filename,
+            content_type=RAW_CONTENT_TYPES.get(fmt),
+            sample_rate_hz=rate,
+            units=units or "m/s^2",
         )
     except parsers.RecordingError as exc:
         raise ValueError(f"its raw file cannot be parsed again ({exc.message})") from None
@@ -470,11 +539,14 @@ def criterion_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
     details = _criterion_details(criterion)
     with session_scope(ctx.factory) as session:
         set_criterion(
-            session, code,
+            session,
+            code,
             reference_speed_rpm=float(details["reference_speed_rpm"]),
             fault_speed_rpm=float(details["fault_speed_rpm"]),
             threshold=float(details.get("threshold", threshold)),
-            source=source, details=details, actor=ctx.actor,
+            source=source,
+            details=details,
+            actor=ctx.actor,
         )
     return {"lot": code, "criterion": details}
 
@@ -506,13 +578,22 @@ def ingest_problems(session: Session, lot: Lot) -> list[dict[str, Any]]:
     """Recordings refused by the lot's zip ingests (file, row, column, message), once each."""
     seen: dict[tuple, dict[str, Any]] = {}
     jobs = session.scalars(
-        select(Job).where(Job.lot_id == lot.id, Job.kind == "ingest_zip", Job.status == "done").order_by(Job.id)
+        select(Job)
+        .where(Job.lot_id == lot.id, Job.kind == "ingest_zip", Job.status == "done")
+        .order_by(Job.id)
     )
     for job in jobs:
         for e in (job.result_json or {}).get("errors", []):
             key = (e.get("file"), e.get("row"), e.get("column"), e.get("message"))
-            seen.setdefault(key, {"file": e.get("file"), "row": e.get("row"),
-                                  "column": e.get("column"), "message": e.get("message")})
+            seen.setdefault(
+                key,
+                {
+                    "file": e.get("file"),
+                    "row": e.get("row"),
+                    "column": e.get("column"),
+                    "message": e.get("message"),
+                },
+            )
     return list(seen.values())
 
 
@@ -549,23 +630,41 @@ def screen_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
     with session_scope(ctx.factory) as session:
         lot = get_lot(session, code)
         row = Screening(
-            lot_id=lot.id, job_id=ctx.job_id, criterion_json=result.get("criterion", {}),
-            summary_json=result.get("summary", {}), result_json=result,
-            result_csv=outcome.to_csv(), created_by=ctx.actor,
+            lot_id=lot.id,
+            job_id=ctx.job_id,
+            criterion_json=result.get("criterion", {}),
+            summary_json=result.get("summary", {}),
+            result_json=result,
+            result_csv=outcome.to_csv(),
+            created_by=ctx.actor,
         )
         session.add(row)
         session.flush()
         for b in result.get("bearings", []):
             bearing_id = serials.get(b["serial"], (None, None))[0]
             if bearing_id is not None:
-                session.add(Result(
-                    screening_id=row.id, bearing_id=bearing_id,
-                    ratio=b.get("ratio"), verdict=b.get("verdict") or "incomplete",
-                ))
+                session.add(
+                    Result(
+                        screening_id=row.id,
+                        bearing_id=bearing_id,
+                        ratio=b.get("ratio"),
+                        verdict=b.get("verdict") or "incomplete",
+                    )
+                )
         lot.status = "screened"
-        audit.record(session, ctx.actor, "lot.screen", f"lot:{code}", job_id=ctx.job_id,
-                     summary=result.get("summary", {}))
-    return {"lot": code, "summary": result.get("summary", {}), "results": f"/api/v1/lots/{code}/results"}
+        audit.record(
+            session,
+            ctx.actor,
+            "lot.screen",
+            f"lot:{code}",
+            job_id=ctx.job_id,
+            summary=result.get("summary", {}),
+        )
+    return {
+        "lot": code,
+        "summary": result.get("summary", {}),
+        "results": f"/api/v1/lots/{code}/results",
+    }
 
 
 def latest_screening(session: Session, code: str) -> Screening:
@@ -573,7 +672,9 @@ def latest_screening(session: Session, code: str) -> Screening:
     lot = get_lot(session, code)
     screening = _latest_screening(session, lot)
     if screening is None:
-        raise Conflict(f"lot {code!r} has not been screened yet; POST /api/v1/lots/{code}/screen first")
+        raise Conflict(
+            f"lot {code!r} has not been screened yet; POST /api/v1/lots/{code}/screen first"
+        )
     return screening
 
 

@@ -22,7 +22,9 @@ def test_token_create_prints_token_once_and_stores_only_hash(tmp_path) -> None: 
     db = (data / "bearing-screen.sqlite3").read_bytes()
     assert token.encode() not in db
     con = sqlite3.connect(data / "bearing-screen.sqlite3")
-    (name, role, token_hash), = con.execute("SELECT name, role, token_hash FROM tokens").fetchall()
+    ((name, role, token_hash),) = con.execute(
+        "SELECT name, role, token_hash FROM tokens"
+    ).fetchall()
     assert (name, role) == ("rig-07", "rig") and len(token_hash) == 64 and token not in token_hash
     bad = cli(data, "token", "create", "--role", "boss", "--name", "x")
     assert bad.returncode != 0 and "invalid choice" in bad.stderr
@@ -36,14 +38,34 @@ def test_token_create_prints_token_once_and_stores_only_hash(tmp_path) -> None: 
 
 def test_user_create_from_stdin_and_password_hash(tmp_path) -> None:  # noqa: ANN001
     data = tmp_path / "data"
-    out = cli(data, "user", "create", "--name", "bob", "--role", "qa", "--password-stdin", stdin="s3cret-pass\n")
+    out = cli(
+        data,
+        "user",
+        "create",
+        "--name",
+        "bob",
+        "--role",
+        "qa",
+        "--password-stdin",
+        stdin="s3cret-pass\n",
+    )
     assert out.returncode == 0, out.stderr
     con = sqlite3.connect(data / "bearing-screen.sqlite3")
     (stored,) = con.execute("SELECT password_hash FROM users WHERE name='bob'").fetchone()
     assert stored.startswith("scrypt$") and "s3cret-pass" not in stored
     assert verify_password("s3cret-pass", stored) and not verify_password("wrong", stored)
     assert hash_password("same") != hash_password("same")  # salted
-    dup = cli(data, "user", "create", "--name", "bob", "--role", "qa", "--password-stdin", stdin="another-pass\n")
+    dup = cli(
+        data,
+        "user",
+        "create",
+        "--name",
+        "bob",
+        "--role",
+        "qa",
+        "--password-stdin",
+        stdin="another-pass\n",
+    )
     assert dup.returncode == 2 and "already exists" in dup.stderr
     # The same checks behind the CLI, without another interpreter start-up.
     from app.auth.service import create_user
@@ -90,21 +112,33 @@ def test_login_form_needs_its_csrf_token(tmp_path) -> None:  # noqa: ANN001
         assert r.status_code == 403 and "bearing_screen_session" not in c.cookies
         c.cookies.clear()
         c.cookies.set("bearing_screen_login_csrf", "forged.cookie.value")
-        assert c.post("/login", data=creds | {"csrf_token": token}, follow_redirects=False).status_code == 403
+        assert (
+            c.post("/login", data=creds | {"csrf_token": token}, follow_redirects=False).status_code
+            == 403
+        )
         c.cookies.clear()
         for name, value in jar.items():
             c.cookies.set(name, value)
         ok = c.post("/login", data=creds | {"csrf_token": token}, follow_redirects=False)
         assert ok.status_code == 303 and ok.headers["location"] == "/lots"
         assert "bearing_screen_session" in c.cookies
-        session_cookie = next(v for v in ok.headers.get_list("set-cookie") if v.startswith("bearing_screen_session="))
+        session_cookie = next(
+            v for v in ok.headers.get_list("set-cookie") if v.startswith("bearing_screen_session=")
+        )
         assert "samesite=lax" in session_cookie.lower() and "httponly" in session_cookie.lower()
         # The token is used up with the login: the cookie is deleted.
-        deleted = next(v for v in ok.headers.get_list("set-cookie") if v.startswith("bearing_screen_login_csrf="))
+        deleted = next(
+            v
+            for v in ok.headers.get_list("set-cookie")
+            if v.startswith("bearing_screen_login_csrf=")
+        )
         assert "max-age=0" in deleted.lower() and "path=/login" in deleted.lower()
         # A bearer-token REST request needs no CSRF token at all.
         c.cookies.clear()
-        assert c.post("/api/v1/lots", json={"code": "BEARER-1"}, headers=svc.headers["qa"]).status_code == 201
+        assert (
+            c.post("/api/v1/lots", json={"code": "BEARER-1"}, headers=svc.headers["qa"]).status_code
+            == 201
+        )
 
 
 def test_login_cookie_csrf_logout(tmp_path) -> None:  # noqa: ANN001
@@ -114,13 +148,24 @@ def test_login_cookie_csrf_logout(tmp_path) -> None:  # noqa: ANN001
         assert page.status_code == 200
         assert 'name="username"' in page.text and 'name="password"' in page.text
         token = login_token(page.text)
-        bad = c.post("/login", data={"username": "alice", "password": "nope", "csrf_token": token},
-                     follow_redirects=False)
+        bad = c.post(
+            "/login",
+            data={"username": "alice", "password": "nope", "csrf_token": token},
+            follow_redirects=False,
+        )
         assert bad.status_code == 401 and "Wrong user name or password" in bad.text
         assert "bearing_screen_session" not in c.cookies
         assert login_token(bad.text) == token  # the same form token again
-        ok = c.post("/login", data={"username": "alice", "password": "correct horse", "next": "/lots",
-                                    "csrf_token": token}, follow_redirects=False)
+        ok = c.post(
+            "/login",
+            data={
+                "username": "alice",
+                "password": "correct horse",
+                "next": "/lots",
+                "csrf_token": token,
+            },
+            follow_redirects=False,
+        )
         assert ok.status_code == 303 and ok.headers["location"] == "/lots"
         assert "httponly" in ok.headers["set-cookie"].lower()
         me = c.get("/api/v1/auth/me").json()
@@ -131,12 +176,22 @@ def test_login_cookie_csrf_logout(tmp_path) -> None:  # noqa: ANN001
         r = c.post("/api/v1/lots", json={"code": "CSRF-1"}, headers={"X-CSRF-Token": "wrong"})
         assert r.status_code == 403
         # ... and accepted with it.
-        r = c.post("/api/v1/lots", json={"code": "CSRF-1"}, headers={"X-CSRF-Token": me["csrf_token"]})
+        r = c.post(
+            "/api/v1/lots", json={"code": "CSRF-1"}, headers={"X-CSRF-Token": me["csrf_token"]}
+        )
         assert r.status_code == 201 and r.json()["created_by"] == "user:alice"
         # An open redirect is not followed: next must be a local path.
         token = login_token(c.get("/login").text)
-        ok2 = c.post("/login", data={"username": "alice", "password": "correct horse", "next": "//evil.example",
-                                     "csrf_token": token}, follow_redirects=False)
+        ok2 = c.post(
+            "/login",
+            data={
+                "username": "alice",
+                "password": "correct horse",
+                "next": "//evil.example",
+                "csrf_token": token,
+            },
+            follow_redirects=False,
+        )
         assert ok2.headers["location"] == "/lots"
         me = c.get("/api/v1/auth/me").json()
         # Logout is a form post carrying csrf_token; afterwards the cookie is worthless.

@@ -17,17 +17,28 @@ FAST = params_to_json(FAST_PARAMS)
 
 def test_design_create_read_and_errors(service) -> None:  # noqa: ANN001
     c, qa, viewer = service.client, service.headers["qa"], service.headers["viewer"]
-    r = c.post("/api/v1/designs", json={"name": "608", "design": {"ball_count": 7}, "params": FAST}, headers=qa)
+    r = c.post(
+        "/api/v1/designs",
+        json={"name": "608", "design": {"ball_count": 7}, "params": FAST},
+        headers=qa,
+    )
     assert r.status_code == 201, r.text
     d = r.json()
     assert d["design"]["ball_count"] == 7 and d["params"]["fs_sim_hz"] == 25000.0
-    assert d["contact_stiffness_n_per_m1_5"] > 1e9 and set(d["characteristic_multiples"]) >= {"bpfo", "bpfi"}
+    assert d["contact_stiffness_n_per_m1_5"] > 1e9 and set(d["characteristic_multiples"]) >= {
+        "bpfo",
+        "bpfi",
+    }
     assert c.get(f"/api/v1/designs/{d['id']}", headers=viewer).json()["design"] == d["design"]
     before = service.snapshot()
     r = c.post("/api/v1/designs", json={"design": {"ball_count": 2}}, headers=qa)
     assert r.status_code == 422 and r.json()["detail"].startswith("design.ball_count:")
     r = c.post("/api/v1/designs", json={"design": {"balls": 7}}, headers=qa)
-    assert r.status_code == 422 and "design.balls" in r.json()["detail"] and "known keys" in r.json()["detail"]
+    assert (
+        r.status_code == 422
+        and "design.balls" in r.json()["detail"]
+        and "known keys" in r.json()["detail"]
+    )
     r = c.post("/api/v1/designs", json={"params": {"fs_sim_hz": -1}}, headers=qa)
     assert r.status_code == 422 and "params.fs_sim_hz" in r.json()["detail"]
     r = c.post(f"/api/v1/designs/{d['id']}/simulate", json={"speeds": "4000:3000:10"}, headers=qa)
@@ -56,8 +67,11 @@ def test_simulate_job_matches_engine_json(service) -> None:  # noqa: ANN001
     c, qa = service.client, service.headers["qa"]
     params = {**FAST, "settle_s": 0.02, "record_s": 0.02}
     design_id = c.post("/api/v1/designs", json={"params": params}, headers=qa).json()["id"]
-    r = c.post(f"/api/v1/designs/{design_id}/simulate", json={"speeds": "3800:3900:100", "factors": [1.0, 1.5]},
-               headers=qa)
+    r = c.post(
+        f"/api/v1/designs/{design_id}/simulate",
+        json={"speeds": "3800:3900:100", "factors": [1.0, 1.5]},
+        headers=qa,
+    )
     assert r.status_code == 202 and r.json()["kind"] == "simulate"
     done = service.wait_job(r.json(), timeout=120)
     assert done["status"] == "done", done
@@ -65,7 +79,9 @@ def test_simulate_job_matches_engine_json(service) -> None:  # noqa: ANN001
 
     design = design_from_json({})
     p = params_from_json(params, design)
-    expected = sweep_to_json(sweep(design, p, np.array([3800.0, 3900.0]), np.array([1.0, 1.5])), design, p)
+    expected = sweep_to_json(
+        sweep(design, p, np.array([3800.0, 3900.0]), np.array([1.0, 1.5])), design, p
+    )
     _assert_close(done["result"], json.loads(json.dumps(expected)))
     listed = c.get(f"/api/v1/designs/{design_id}", headers=qa).json()["simulations"]
     assert listed[-1]["job_id"] == done["id"] and listed[-1]["status"] == "done"
@@ -81,8 +97,11 @@ def test_impact_test_identifies_the_fixture(service) -> None:  # noqa: ANN001
     wd = 2 * np.pi * f_n * np.sqrt(1 - zeta**2)
     x = np.exp(-zeta * 2 * np.pi * f_n * t) * np.sin(wd * t)
     x += 1e-4 * np.random.default_rng(0).normal(size=t.size)
-    r = c.post(f"/api/v1/designs/{design_id}/impact?sample_rate_hz={fs:g}&mass_g=10",
-               content=x.astype("<f4").tobytes(), headers=qa | {"Content-Type": "application/octet-stream"})
+    r = c.post(
+        f"/api/v1/designs/{design_id}/impact?sample_rate_hz={fs:g}&mass_g=10",
+        content=x.astype("<f4").tobytes(),
+        headers=qa | {"Content-Type": "application/octet-stream"},
+    )
     assert r.status_code == 201, r.text
     got = r.json()
     assert got["natural_frequency_hz"] == pytest.approx(f_n, rel=0.005)
@@ -91,8 +110,11 @@ def test_impact_test_identifies_the_fixture(service) -> None:  # noqa: ANN001
     tests = c.get(f"/api/v1/designs/{design_id}", headers=qa).json()["impact_tests"]
     assert tests[-1]["id"] == got["id"]
     before = service.snapshot()
-    r = c.post(f"/api/v1/designs/{design_id}/impact?mass_g=10", content=x.astype("<f4").tobytes(),
-               headers=qa | {"Content-Type": "application/octet-stream"})
+    r = c.post(
+        f"/api/v1/designs/{design_id}/impact?mass_g=10",
+        content=x.astype("<f4").tobytes(),
+        headers=qa | {"Content-Type": "application/octet-stream"},
+    )
     assert r.status_code == 422 and "sample_rate_hz" in r.json()["detail"]
     assert service.snapshot() == before
 
@@ -102,23 +124,37 @@ def test_impact_on_unknown_design_is_404_before_the_body(service) -> None:  # no
     that is unreadable or over the upload limit (which would be 422 or 413 if it were read)."""
     c, qa = service.client, service.headers["qa"]
     before = service.snapshot()
-    r = c.post("/api/v1/designs/98765/impact?sample_rate_hz=20000&mass_g=10", content=b"not a recording",
-               headers=qa | {"Content-Type": "text/plain"})
+    r = c.post(
+        "/api/v1/designs/98765/impact?sample_rate_hz=20000&mass_g=10",
+        content=b"not a recording",
+        headers=qa | {"Content-Type": "text/plain"},
+    )
     assert r.status_code == 404, r.text
-    assert "design 98765 does not exist" in r.json()["detail"] and "POST /api/v1/designs" in r.json()["detail"]
+    assert (
+        "design 98765 does not exist" in r.json()["detail"]
+        and "POST /api/v1/designs" in r.json()["detail"]
+    )
     too_big = (b"\0" * (1 << 20) for _ in range(6))  # 6 MB, chunked: over the test's 5 MB limit
-    r = c.post("/api/v1/designs/98765/impact?sample_rate_hz=20000", content=too_big,
-               headers=qa | {"Content-Type": "application/octet-stream"})
+    r = c.post(
+        "/api/v1/designs/98765/impact?sample_rate_hz=20000",
+        content=too_big,
+        headers=qa | {"Content-Type": "application/octet-stream"},
+    )
     assert r.status_code == 404, r.text
-    r = c.post("/api/v1/designs/98765/impact?band_lo_hz=100", content=b"x",
-               headers=qa | {"Content-Type": "application/octet-stream"})
+    r = c.post(
+        "/api/v1/designs/98765/impact?band_lo_hz=100",
+        content=b"x",
+        headers=qa | {"Content-Type": "application/octet-stream"},
+    )
     assert r.status_code == 404  # the design first, then the query
     assert service.snapshot() == before
 
 
 @pytest.fixture(scope="module")
 def lot_without_references(tmp_path_factory):  # noqa: ANN001, ANN201
-    return simulate_lot(tmp_path_factory.mktemp("lot") / "norefs.zip", 0, 0, 12, 6, repeats=2, seed=4)
+    return simulate_lot(
+        tmp_path_factory.mktemp("lot") / "norefs.zip", 0, 0, 12, 6, repeats=2, seed=4
+    )
 
 
 def test_criterion_from_the_model_equals_offline(service, lot_without_references, tmp_path) -> None:  # noqa: ANN001
@@ -130,8 +166,14 @@ def test_criterion_from_the_model_equals_offline(service, lot_without_references
     design_id = c.post("/api/v1/designs", json={"params": FAST}, headers=qa).json()["id"]
     # A lot made without a design, its recordings in, then given its design (issue 4).
     assert c.post("/api/v1/lots", json={"code": "MODEL-1"}, headers=qa).status_code == 201
-    ingest = service.wait_job(c.post("/api/v1/lots/MODEL-1/uploads", content=lot.path.read_bytes(),
-                                     headers=qa | {"Content-Type": "application/zip"}).json(), timeout=120)
+    ingest = service.wait_job(
+        c.post(
+            "/api/v1/lots/MODEL-1/uploads",
+            content=lot.path.read_bytes(),
+            headers=qa | {"Content-Type": "application/zip"},
+        ).json(),
+        timeout=120,
+    )
     assert ingest["status"] == "done"
     r = c.put("/api/v1/lots/MODEL-1/criterion", json={"source": "model"}, headers=qa)
     assert r.status_code == 422 and "PATCH /api/v1/lots/MODEL-1" in r.json()["detail"]
@@ -141,18 +183,40 @@ def test_criterion_from_the_model_equals_offline(service, lot_without_references
     assert r.status_code == 202
     crit = service.wait_job(r.json(), timeout=180)
     assert crit["status"] == "done", crit
-    assert service.wait_job(c.post("/api/v1/lots/MODEL-1/screen", headers=qa).json())["status"] == "done"
+    assert (
+        service.wait_job(c.post("/api/v1/lots/MODEL-1/screen", headers=qa).json())["status"]
+        == "done"
+    )
     got = c.get("/api/v1/lots/MODEL-1/results", headers=qa).json()
     assert got["criterion"]["source"] == "model"
-    assert (got["criterion"]["reference_speed_rpm"], got["criterion"]["fault_speed_rpm"]) == (3815, 3960)
+    assert (got["criterion"]["reference_speed_rpm"], got["criterion"]["fault_speed_rpm"]) == (
+        3815,
+        3960,
+    )
     verdicts = {b["serial"]: b["verdict"] for b in got["bearings"]}
     assert verdicts == {s: "pass" if t == NOMINAL else "fail" for s, t in lot.truth.items()}
     design_file, params_file, out = tmp_path / "d.json", tmp_path / "p.json", tmp_path / "o.json"
     design_file.write_text("{}")
     params_file.write_text(json.dumps(FAST))
-    assert screen_cli.main_for_test([str(lot.path), "--criterion", "model", "--design", str(design_file),
-                                     "--params", str(params_file), "--workers", "1", "--json", str(out),
-                                     "--quiet"]) == 0
+    assert (
+        screen_cli.main_for_test(
+            [
+                str(lot.path),
+                "--criterion",
+                "model",
+                "--design",
+                str(design_file),
+                "--params",
+                str(params_file),
+                "--workers",
+                "1",
+                "--json",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     offline = json.loads(out.read_text())
     assert {b["serial"]: b["verdict"] for b in offline["bearings"]} == verdicts
     for b in got["bearings"]:
@@ -168,17 +232,33 @@ def test_design_json_file_as_the_whole_body(service) -> None:  # noqa: ANN001
     """DESIGN.md: POST /designs takes "the design and params JSON of bearing-screen simulate";
     a user posting the --design file itself (params keys beside it) gets the same design."""
     c, qa = service.client, service.headers["qa"]
-    wrapped = c.post("/api/v1/designs", json={"name": "608", "design": {"ball_count": 7, "name": "608"},
-                                              "params": {"fs_sim_hz": 25000.0}}, headers=qa)
+    wrapped = c.post(
+        "/api/v1/designs",
+        json={
+            "name": "608",
+            "design": {"ball_count": 7, "name": "608"},
+            "params": {"fs_sim_hz": 25000.0},
+        },
+        headers=qa,
+    )
     assert wrapped.status_code == 201, wrapped.text
-    bare = c.post("/api/v1/designs", json={"ball_count": 7, "name": "608", "fs_sim_hz": 25000.0}, headers=qa)
+    bare = c.post(
+        "/api/v1/designs", json={"ball_count": 7, "name": "608", "fs_sim_hz": 25000.0}, headers=qa
+    )
     assert bare.status_code == 201, bare.text
     assert bare.json()["name"] == "608"
-    assert bare.json()["design"] == wrapped.json()["design"] and bare.json()["params"] == wrapped.json()["params"]
+    assert (
+        bare.json()["design"] == wrapped.json()["design"]
+        and bare.json()["params"] == wrapped.json()["params"]
+    )
     before = service.snapshot()
     r = c.post("/api/v1/designs", json={"ball_count": 7, "balls": 8}, headers=qa)
     detail = r.json()["detail"]
-    assert r.status_code == 422 and detail.startswith("design.balls: unknown key") and "ball_count" in detail
+    assert (
+        r.status_code == 422
+        and detail.startswith("design.balls: unknown key")
+        and "ball_count" in detail
+    )
     assert "ball_count (body)" not in detail  # the design's own keys are not called unknown
     assert service.snapshot() == before
 

@@ -29,19 +29,32 @@ def test_csv_only_when_preferred(accept: str, csv: bool) -> None:
 def test_results_json_wins_when_preferred(service) -> None:  # noqa: ANN001
     c, qa = service.client, service.headers["qa"]
     assert c.post("/api/v1/lots", json={"code": "NEG-1"}, headers=qa).status_code == 201
-    assert c.post("/api/v1/lots/NEG-1/bearings", json={"serial": "B1"}, headers=qa).status_code == 201
+    assert (
+        c.post("/api/v1/lots/NEG-1/bearings", json={"serial": "B1"}, headers=qa).status_code == 201
+    )
     samples = np.random.default_rng(3).normal(size=4096).astype("<f4").tobytes()
     for speed in (3800, 4000):
-        r = c.post(f"/api/v1/lots/NEG-1/bearings/B1/recordings?speed_rpm={speed}&sample_rate_hz=10000",
-                   content=samples, headers=qa | {"Content-Type": "application/octet-stream"})
+        r = c.post(
+            f"/api/v1/lots/NEG-1/bearings/B1/recordings?speed_rpm={speed}&sample_rate_hz=10000",
+            content=samples,
+            headers=qa | {"Content-Type": "application/octet-stream"},
+        )
         assert r.status_code == 201, r.text
-    r = c.put("/api/v1/lots/NEG-1/criterion", json={"reference_speed_rpm": 3800, "fault_speed_rpm": 4000},
-              headers=qa)
+    r = c.put(
+        "/api/v1/lots/NEG-1/criterion",
+        json={"reference_speed_rpm": 3800, "fault_speed_rpm": 4000},
+        headers=qa,
+    )
     assert r.status_code == 200, r.text
     job = c.post("/api/v1/lots/NEG-1/screen", headers=qa).json()
     assert service.wait_job(job)["status"] == "done"
-    r = c.get("/api/v1/lots/NEG-1/results", headers=qa | {"Accept": "application/json, text/csv;q=0.1"})
-    assert r.headers["content-type"].startswith("application/json") and r.json()["bearings"][0]["serial"] == "B1"
+    r = c.get(
+        "/api/v1/lots/NEG-1/results", headers=qa | {"Accept": "application/json, text/csv;q=0.1"}
+    )
+    assert (
+        r.headers["content-type"].startswith("application/json")
+        and r.json()["bearings"][0]["serial"] == "B1"
+    )
     r = c.get("/api/v1/lots/NEG-1/results", headers=qa | {"Accept": "text/csv"})
     assert r.headers["content-type"].startswith("text/csv") and r.text.startswith("serial,")
 
@@ -49,8 +62,14 @@ def test_results_json_wins_when_preferred(service) -> None:  # noqa: ANN001
 def test_criterion_from_references_without_references_is_422_not_a_failed_job(service) -> None:  # noqa: ANN001
     c, qa = service.client, service.headers["qa"]
     assert c.post("/api/v1/lots", json={"code": "NOREF"}, headers=qa).status_code == 201
-    assert c.post("/api/v1/lots/NOREF/bearings", json={"serial": "N1", "role": "reference",
-                                                     "grease_fraction": 1.0}, headers=qa).status_code == 201
+    assert (
+        c.post(
+            "/api/v1/lots/NOREF/bearings",
+            json={"serial": "N1", "role": "reference", "grease_fraction": 1.0},
+            headers=qa,
+        ).status_code
+        == 201
+    )
     before = service.snapshot()
     r = c.put("/api/v1/lots/NOREF/criterion", json={"source": "model"}, headers=qa)
     assert r.status_code == 422 and "design_id" in r.json()["detail"]
@@ -58,8 +77,11 @@ def test_criterion_from_references_without_references_is_422_not_a_failed_job(se
     assert r.status_code == 409 and "no recordings yet" in r.json()["detail"], r.text
     assert "/api/v1/lots/NOREF/uploads" in r.json()["detail"]
     samples = np.random.default_rng(4).normal(size=4096).astype("<f4").tobytes()
-    r = c.post("/api/v1/lots/NOREF/bearings/N1/recordings?speed_rpm=3800&sample_rate_hz=10000",
-               content=samples, headers=qa | {"Content-Type": "application/octet-stream"})
+    r = c.post(
+        "/api/v1/lots/NOREF/bearings/N1/recordings?speed_rpm=3800&sample_rate_hz=10000",
+        content=samples,
+        headers=qa | {"Content-Type": "application/octet-stream"},
+    )
     assert r.status_code == 201, r.text
     before = service.snapshot()
     r = c.put("/api/v1/lots/NOREF/criterion", json={"source": "references"}, headers=qa)
@@ -102,7 +124,10 @@ def test_patch_lot_sets_design_and_notes(service) -> None:  # noqa: ANN001
     ]
     # The same value again changes nothing and writes no audit row.
     n = len(_audit(service, "lot.update"))
-    assert c.patch("/api/v1/lots/PATCH-1", json={"design_id": design_id}, headers=qa).status_code == 200
+    assert (
+        c.patch("/api/v1/lots/PATCH-1", json={"design_id": design_id}, headers=qa).status_code
+        == 200
+    )
     assert len(_audit(service, "lot.update")) == n
     # null removes the design.
     r = c.patch("/api/v1/lots/PATCH-1", json={"design_id": None}, headers=qa)
@@ -116,7 +141,10 @@ def test_patch_lot_refusals_say_how_to_fix(service) -> None:  # noqa: ANN001
     assert r.status_code == 404 and "POST /api/v1/lots" in r.json()["detail"]
     r = c.patch("/api/v1/lots/PATCH-2", json={"design_id": 424242}, headers=qa)
     assert r.status_code == 404
-    assert "design 424242 does not exist" in r.json()["detail"] and "POST /api/v1/designs" in r.json()["detail"]
+    assert (
+        "design 424242 does not exist" in r.json()["detail"]
+        and "POST /api/v1/designs" in r.json()["detail"]
+    )
     r = c.patch("/api/v1/lots/PATCH-2", json={}, headers=qa)
     assert r.status_code == 422 and "nothing to change" in r.json()["detail"]
     r = c.patch("/api/v1/lots/PATCH-2", json={"code": "RENAMED"}, headers=qa)
@@ -138,17 +166,31 @@ def test_patch_design_under_a_model_criterion_is_409_unless_cleared(service) -> 
     c, qa = service.client, service.headers["qa"]
     d1 = c.post("/api/v1/designs", json={"name": "d1"}, headers=qa).json()["id"]
     d2 = c.post("/api/v1/designs", json={"name": "d2"}, headers=qa).json()["id"]
-    assert c.post("/api/v1/lots", json={"code": "PATCH-3", "design_id": d1}, headers=qa).status_code == 201
+    assert (
+        c.post("/api/v1/lots", json={"code": "PATCH-3", "design_id": d1}, headers=qa).status_code
+        == 201
+    )
     # A criterion by hand does not depend on the design: it stays.
-    r = c.put("/api/v1/lots/PATCH-3/criterion", json={"reference_speed_rpm": 3800, "fault_speed_rpm": 4000},
-              headers=qa)
+    r = c.put(
+        "/api/v1/lots/PATCH-3/criterion",
+        json={"reference_speed_rpm": 3800, "fault_speed_rpm": 4000},
+        headers=qa,
+    )
     assert r.status_code == 200
     r = c.patch("/api/v1/lots/PATCH-3", json={"design_id": d2}, headers=qa)
     assert r.status_code == 200 and r.json()["criterion"]["source"] == "manual"
     # As the criterion job leaves it: derived from the model of design d2.
     with session_scope(service.factory) as s:
-        lots.set_criterion(s, "PATCH-3", reference_speed_rpm=3800, fault_speed_rpm=4000, threshold=1.0,
-                           source="model", details={"details": {}}, actor="test")
+        lots.set_criterion(
+            s,
+            "PATCH-3",
+            reference_speed_rpm=3800,
+            fault_speed_rpm=4000,
+            threshold=1.0,
+            source="model",
+            details={"details": {}},
+            actor="test",
+        )
     r = c.patch("/api/v1/lots/PATCH-3", json={"design_id": d1, "notes": "kept?"}, headers=qa)
     assert r.status_code == 409, r.text
     detail = r.json()["detail"]
@@ -161,7 +203,10 @@ def test_patch_design_under_a_model_criterion_is_409_unless_cleared(service) -> 
     r = c.patch("/api/v1/lots/PATCH-3", json={"design_id": d1, "clear_criterion": True}, headers=qa)
     assert r.status_code == 200, r.text
     assert r.json()["design_id"] == d1 and r.json()["criterion"] is None
-    assert _audit(service, "lot.update")[-1][2] == {"criterion_cleared": True, "design_id": [d2, d1]}
+    assert _audit(service, "lot.update")[-1][2] == {
+        "criterion_cleared": True,
+        "design_id": [d2, d1],
+    }
     r = c.post("/api/v1/lots/PATCH-3/screen", headers=qa)
     assert r.status_code == 409 and "no criterion yet" in r.json()["detail"]
 
@@ -179,7 +224,9 @@ def test_patch_design_while_a_criterion_job_is_queued_is_409(service) -> None:  
         from app.lots.service import get_lot
 
         lot_id = get_lot(s, "PATCH-4").id
-        job = create_job(s, "criterion", {"lot": "PATCH-4", "source": "model"}, actor="test", lot_id=lot_id)
+        job = create_job(
+            s, "criterion", {"lot": "PATCH-4", "source": "model"}, actor="test", lot_id=lot_id
+        )
         job.status = "running"  # as the dispatcher leaves it while it works (never picked up here)
         job_id = job.id
     r = c.patch("/api/v1/lots/PATCH-4", json={"design_id": d1}, headers=qa)

@@ -39,42 +39,107 @@ def _tap() -> bytes:
 # (method, route path template, concrete path, kwargs factory, roles allowed)
 ROUTES = [
     ("GET", "/api/v1/auth/me", "/api/v1/auth/me", lambda: {}, READ),
-    ("POST", "/api/v1/tokens", "/api/v1/tokens", lambda: {"json": {"name": "t", "role": "viewer"}}, ADMIN),
+    (
+        "POST",
+        "/api/v1/tokens",
+        "/api/v1/tokens",
+        lambda: {"json": {"name": "t", "role": "viewer"}},
+        ADMIN,
+    ),
     ("GET", "/api/v1/tokens", "/api/v1/tokens", lambda: {}, ADMIN),
     ("DELETE", "/api/v1/tokens/{token_id}", "/api/v1/tokens/999999", lambda: {}, ADMIN),
-    ("POST", "/api/v1/users", "/api/v1/users",
-     lambda: {"json": {"name": f"u{next(_counter)}", "role": "viewer", "password": "longenough"}}, ADMIN),
+    (
+        "POST",
+        "/api/v1/users",
+        "/api/v1/users",
+        lambda: {
+            "json": {"name": f"u{next(_counter)}", "role": "viewer", "password": "longenough"}
+        },
+        ADMIN,
+    ),
     ("GET", "/api/v1/users", "/api/v1/users", lambda: {}, ADMIN),
-    ("POST", "/api/v1/lots", "/api/v1/lots", lambda: {"json": {"code": f"NEW-{next(_counter)}"}}, QA),
+    (
+        "POST",
+        "/api/v1/lots",
+        "/api/v1/lots",
+        lambda: {"json": {"code": f"NEW-{next(_counter)}"}},
+        QA,
+    ),
     ("GET", "/api/v1/lots", "/api/v1/lots", lambda: {}, READ),
     ("GET", "/api/v1/lots/{code}", "/api/v1/lots/M1", lambda: {}, READ),
-    ("PATCH", "/api/v1/lots/{code}", "/api/v1/lots/M1", lambda: {"json": {"notes": f"n{next(_counter)}"}}, QA),
-    ("POST", "/api/v1/lots/{code}/bearings", "/api/v1/lots/M1/bearings",
-     lambda: {"json": {"serial": f"S{next(_counter)}"}}, RIG),
-    ("GET", "/api/v1/lots/{code}/bearings/{serial}", "/api/v1/lots/M1/bearings/B1", lambda: {}, READ),
-    ("PUT", "/api/v1/lots/{code}/criterion", "/api/v1/lots/M1/criterion",
-     lambda: {"json": {"reference_speed_rpm": 3815, "fault_speed_rpm": 3960}}, QA),
+    (
+        "PATCH",
+        "/api/v1/lots/{code}",
+        "/api/v1/lots/M1",
+        lambda: {"json": {"notes": f"n{next(_counter)}"}},
+        QA,
+    ),
+    (
+        "POST",
+        "/api/v1/lots/{code}/bearings",
+        "/api/v1/lots/M1/bearings",
+        lambda: {"json": {"serial": f"S{next(_counter)}"}},
+        RIG,
+    ),
+    (
+        "GET",
+        "/api/v1/lots/{code}/bearings/{serial}",
+        "/api/v1/lots/M1/bearings/B1",
+        lambda: {},
+        READ,
+    ),
+    (
+        "PUT",
+        "/api/v1/lots/{code}/criterion",
+        "/api/v1/lots/M1/criterion",
+        lambda: {"json": {"reference_speed_rpm": 3815, "fault_speed_rpm": 3960}},
+        QA,
+    ),
     ("POST", "/api/v1/lots/{code}/screen", "/api/v1/lots/M1/screen", lambda: {}, QA),
     ("GET", "/api/v1/lots/{code}/results", "/api/v1/lots/M1/results", lambda: {}, READ),
-    ("POST", "/api/v1/lots/{code}/bearings/{serial}/recordings",
-     "/api/v1/lots/M1/bearings/B1/recordings?speed_rpm=3815&sample_rate_hz=10000",
-     lambda: {"content": _samples(next(_counter) + 100), "headers": F32}, RIG),
-    ("POST", "/api/v1/lots/{code}/uploads", "/api/v1/lots/M1/uploads",
-     lambda: {"content": _zip(), "headers": {"Content-Type": "application/zip"}}, RIG),
+    (
+        "POST",
+        "/api/v1/lots/{code}/bearings/{serial}/recordings",
+        "/api/v1/lots/M1/bearings/B1/recordings?speed_rpm=3815&sample_rate_hz=10000",
+        lambda: {"content": _samples(next(_counter) + 100), "headers": F32},
+        RIG,
+    ),
+    (
+        "POST",
+        "/api/v1/lots/{code}/uploads",
+        "/api/v1/lots/M1/uploads",
+        lambda: {"content": _zip(), "headers": {"Content-Type": "application/zip"}},
+        RIG,
+    ),
     ("GET", "/api/v1/recordings/{recording_id}", "/api/v1/recordings/1", lambda: {}, READ),
     ("GET", "/api/v1/recordings/{recording_id}/raw", "/api/v1/recordings/1/raw", lambda: {}, READ),
     ("POST", "/api/v1/designs", "/api/v1/designs", lambda: {"json": {"name": "d"}}, QA),
     ("GET", "/api/v1/designs/{design_id}", "/api/v1/designs/1", lambda: {}, READ),
-    ("POST", "/api/v1/designs/{design_id}/simulate", "/api/v1/designs/1/simulate",
-     lambda: {"json": {"speeds": [3800.0], "factors": [1.0]}}, QA),
-    ("POST", "/api/v1/designs/{design_id}/impact", "/api/v1/designs/1/impact?sample_rate_hz=20000&mass_g=10",
-     lambda: {"content": _tap(), "headers": F32}, QA),
+    (
+        "POST",
+        "/api/v1/designs/{design_id}/simulate",
+        "/api/v1/designs/1/simulate",
+        lambda: {"json": {"speeds": [3800.0], "factors": [1.0]}},
+        QA,
+    ),
+    (
+        "POST",
+        "/api/v1/designs/{design_id}/impact",
+        "/api/v1/designs/1/impact?sample_rate_hz=20000&mass_g=10",
+        lambda: {"content": _tap(), "headers": F32},
+        QA,
+    ),
     ("GET", "/api/v1/jobs/{job_id}", "/api/v1/jobs/1", lambda: {}, READ),
     # The reports' routes (app/reports/router.py).
     ("GET", "/api/v1/lots/{code}/report", "/api/v1/lots/M1/report", lambda: {}, READ),
     ("GET", "/api/v1/lots/{code}/report.csv", "/api/v1/lots/M1/report.csv", lambda: {}, READ),
-    ("POST", "/api/v1/designs/{design_id}/calibrate", "/api/v1/designs/1/calibrate",
-     lambda: {"json": {"lot": "M1"}}, QA),
+    (
+        "POST",
+        "/api/v1/designs/{design_id}/calibrate",
+        "/api/v1/designs/1/calibrate",
+        lambda: {"json": {"lot": "M1"}},
+        QA,
+    ),
 ]
 PUBLIC = {("GET", "/healthz")}
 
@@ -86,8 +151,11 @@ def prepared(service):  # noqa: ANN001, ANN201
     assert c.post("/api/v1/designs", json={"name": "d"}, headers=qa).status_code == 201
     assert c.post("/api/v1/lots", json={"code": "M1"}, headers=qa).status_code == 201
     assert c.post("/api/v1/lots/M1/bearings", json={"serial": "B1"}, headers=qa).status_code == 201
-    r = c.post("/api/v1/lots/M1/bearings/B1/recordings?speed_rpm=3815&sample_rate_hz=10000",
-               content=_samples(0), headers=qa | F32)
+    r = c.post(
+        "/api/v1/lots/M1/bearings/B1/recordings?speed_rpm=3815&sample_rate_hz=10000",
+        content=_samples(0),
+        headers=qa | F32,
+    )
     assert r.status_code == 201 and r.json()["id"] == 1
     return service
 
@@ -102,11 +170,17 @@ def test_matrix_covers_every_route(service) -> None:  # noqa: ANN001
         for method in ops
     }
     assert len(documented) > 20
-    assert not documented - PUBLIC - declared, f"not in the matrix: {sorted(documented - PUBLIC - declared)}"
-    assert not declared - documented, f"in the matrix but not served: {sorted(declared - documented)}"
+    assert not documented - PUBLIC - declared, (
+        f"not in the matrix: {sorted(documented - PUBLIC - declared)}"
+    )
+    assert not declared - documented, (
+        f"in the matrix but not served: {sorted(declared - documented)}"
+    )
 
 
-@pytest.mark.parametrize("method,template,path,kwargs,allowed", ROUTES, ids=[f"{r[0]} {r[1]}" for r in ROUTES])
+@pytest.mark.parametrize(
+    "method,template,path,kwargs,allowed", ROUTES, ids=[f"{r[0]} {r[1]}" for r in ROUTES]
+)
 def test_route_role_matrix(prepared, method, template, path, kwargs, allowed) -> None:  # noqa: ANN001
     c = prepared.client
     r = c.request(method, path, **kwargs())
@@ -140,8 +214,14 @@ def test_every_write_is_audited(prepared) -> None:  # noqa: ANN001
     with session_scope(prepared.factory, read_only=True) as s:
         rows = s.execute(select(AuditEntry.actor, AuditEntry.action, AuditEntry.target)).all()
     actions = {a for _, a, _ in rows}
-    assert {"lot.create", "bearing.create", "recording.create", "design.create", "token.create",
-            "user.create"} <= actions
+    assert {
+        "lot.create",
+        "bearing.create",
+        "recording.create",
+        "design.create",
+        "token.create",
+        "user.create",
+    } <= actions
     assert ("token:test-qa", "lot.create", "lot:M1") in rows
 
 
@@ -152,7 +232,8 @@ def test_openapi_documents_401_and_403_on_every_guarded_route(service) -> None: 
         f"{method.upper()} {path}: {sorted({'401', '403'} - set(op.get('responses', {})))}"
         for path, ops in service.app.openapi()["paths"].items()
         for method, op in ops.items()
-        if (method.upper(), path) not in PUBLIC and not {"401", "403"} <= set(op.get("responses", {}))
+        if (method.upper(), path) not in PUBLIC
+        and not {"401", "403"} <= set(op.get("responses", {}))
     ]
     assert not missing, missing
 
@@ -160,7 +241,11 @@ def test_openapi_documents_401_and_403_on_every_guarded_route(service) -> None: 
 def test_unknown_route_and_wrong_method_say_where_to_look(service) -> None:  # noqa: ANN001
     c, qa = service.client, service.headers["qa"]
     r = c.get("/api/v1/lot", headers=qa)
-    assert r.status_code == 404 and "GET /api/v1/lot" in r.json()["detail"] and "/docs" in r.json()["detail"]
+    assert (
+        r.status_code == 404
+        and "GET /api/v1/lot" in r.json()["detail"]
+        and "/docs" in r.json()["detail"]
+    )
     r = c.get("/api/v1/lots/M1/screen", headers=qa)
     assert r.status_code == 405 and r.headers["allow"] == "POST"
     assert "use POST" in r.json()["detail"] and "/api/v1/lots/M1/screen" in r.json()["detail"]

@@ -28,7 +28,14 @@ def _offline(lot, tmp_path, *args: str) -> dict:  # noqa: ANN001
 def _compare(service_json: dict, offline: dict) -> None:
     assert set(service_json) == {"criterion", "bearings", "summary"}
     sc, oc = service_json["criterion"], offline["criterion"]
-    for key in ("reference_speed_rpm", "fault_speed_rpm", "threshold", "source", "description", "band_hz"):
+    for key in (
+        "reference_speed_rpm",
+        "fault_speed_rpm",
+        "threshold",
+        "source",
+        "description",
+        "band_hz",
+    ):
         assert sc[key] == oc[key], key
     s_b = {b["serial"]: b for b in service_json["bearings"]}
     o_b = {b["serial"]: b for b in offline["bearings"]}
@@ -50,12 +57,18 @@ def _compare(service_json: dict, offline: dict) -> None:
 def test_service_verdicts_equal_offline_screen(service, lot, tmp_path) -> None:  # noqa: ANN001
     c, qa, rig = service.client, service.headers["qa"], service.headers["rig"]
     assert c.post("/api/v1/lots", json={"code": "SIM-1"}, headers=qa).status_code == 201
-    r = c.post("/api/v1/lots/SIM-1/uploads", content=lot.path.read_bytes(),
-               headers=rig | {"Content-Type": "application/zip"})
+    r = c.post(
+        "/api/v1/lots/SIM-1/uploads",
+        content=lot.path.read_bytes(),
+        headers=rig | {"Content-Type": "application/zip"},
+    )
     assert r.status_code == 202, r.text
     ingest = service.wait_job(r.json(), timeout=120)
     assert ingest["status"] == "done", ingest
-    assert ingest["result"]["recordings_created"] == lot.n_recordings and ingest["result"]["errors"] == []
+    assert (
+        ingest["result"]["recordings_created"] == lot.n_recordings
+        and ingest["result"]["errors"] == []
+    )
 
     # The rig may read the lot, but not screen it.
     assert c.post("/api/v1/lots/SIM-1/screen", headers=rig).status_code == 403
@@ -82,8 +95,12 @@ def test_service_verdicts_equal_offline_screen(service, lot, tmp_path) -> None: 
     csv = c.get("/api/v1/lots/SIM-1/results", headers=rig | {"Accept": "text/csv"})
     assert csv.status_code == 200 and csv.headers["content-type"].startswith("text/csv")
     offline_csv = tmp_path / "offline.csv"
-    assert screen_cli.main_for_test([str(lot.path), "--criterion", "references", "--csv",
-                                     str(offline_csv), "--quiet"]) == 0
+    assert (
+        screen_cli.main_for_test(
+            [str(lot.path), "--criterion", "references", "--csv", str(offline_csv), "--quiet"]
+        )
+        == 0
+    )
     s_rows = sorted(csv.text.strip().splitlines()[1:])
     o_rows = sorted(offline_csv.read_text().strip().splitlines()[1:])
     assert csv.text.splitlines()[0] == offline_csv.read_text().splitlines()[0]
@@ -98,14 +115,32 @@ def test_service_verdicts_equal_offline_screen(service, lot, tmp_path) -> None: 
     assert bearing["result"]["verdict"] in ("pass", "fail")
 
     # A criterion by hand, the same as the offline --reference-speed/--fault-speed.
-    ref, fault = got.json()["criterion"]["reference_speed_rpm"], got.json()["criterion"]["fault_speed_rpm"]
-    r = c.put("/api/v1/lots/SIM-1/criterion",
-              json={"reference_speed_rpm": ref, "fault_speed_rpm": fault, "threshold": 1.05}, headers=qa)
+    ref, fault = (
+        got.json()["criterion"]["reference_speed_rpm"],
+        got.json()["criterion"]["fault_speed_rpm"],
+    )
+    r = c.put(
+        "/api/v1/lots/SIM-1/criterion",
+        json={"reference_speed_rpm": ref, "fault_speed_rpm": fault, "threshold": 1.05},
+        headers=qa,
+    )
     assert r.status_code == 200 and r.json()["criterion"]["source"] == "manual"
-    assert service.wait_job(c.post("/api/v1/lots/SIM-1/screen", headers=qa).json())["status"] == "done"
-    _compare(c.get("/api/v1/lots/SIM-1/results", headers=rig).json(),
-             _offline(lot, tmp_path, "--reference-speed", f"{ref:g}", "--fault-speed", f"{fault:g}",
-                      "--threshold", "1.05"))
+    assert (
+        service.wait_job(c.post("/api/v1/lots/SIM-1/screen", headers=qa).json())["status"] == "done"
+    )
+    _compare(
+        c.get("/api/v1/lots/SIM-1/results", headers=rig).json(),
+        _offline(
+            lot,
+            tmp_path,
+            "--reference-speed",
+            f"{ref:g}",
+            "--fault-speed",
+            f"{fault:g}",
+            "--threshold",
+            "1.05",
+        ),
+    )
 
 
 BAND_HZ = [400.0, 3000.0]
@@ -121,16 +156,24 @@ def test_model_band_measured_rms_service_equals_offline(service, lot, tmp_path) 
     params = {**params_to_json(FAST_PARAMS), "band_hz": BAND_HZ}
     design_id = c.post("/api/v1/designs", json={"params": params}, headers=qa).json()["id"]
     assert c.post("/api/v1/lots", json={"code": "BAND-1"}, headers=qa).status_code == 201
-    r = c.post("/api/v1/lots/BAND-1/uploads", content=lot.path.read_bytes(),
-               headers=rig | {"Content-Type": "application/zip"})
+    r = c.post(
+        "/api/v1/lots/BAND-1/uploads",
+        content=lot.path.read_bytes(),
+        headers=rig | {"Content-Type": "application/zip"},
+    )
     assert service.wait_job(r.json(), timeout=120)["status"] == "done"
-    assert c.patch("/api/v1/lots/BAND-1", json={"design_id": design_id}, headers=qa).status_code == 200
+    assert (
+        c.patch("/api/v1/lots/BAND-1", json={"design_id": design_id}, headers=qa).status_code == 200
+    )
     r = c.put("/api/v1/lots/BAND-1/criterion", json={"source": "model"}, headers=qa)
     assert r.status_code == 202, r.text
     crit = service.wait_job(r.json(), timeout=240)
     assert crit["status"] == "done", crit
     assert crit["result"]["criterion"]["band_hz"] == BAND_HZ
-    assert service.wait_job(c.post("/api/v1/lots/BAND-1/screen", headers=qa).json())["status"] == "done"
+    assert (
+        service.wait_job(c.post("/api/v1/lots/BAND-1/screen", headers=qa).json())["status"]
+        == "done"
+    )
     got = c.get("/api/v1/lots/BAND-1/results", headers=rig).json()
     assert got["criterion"]["source"] == "model" and got["criterion"]["band_hz"] == BAND_HZ
     assert "rms in 400-3000 Hz" in got["criterion"]["description"]
@@ -138,14 +181,26 @@ def test_model_band_measured_rms_service_equals_offline(service, lot, tmp_path) 
     design_file, params_file = tmp_path / "d.json", tmp_path / "p.json"
     design_file.write_text("{}")
     params_file.write_text(json.dumps(params))
-    offline = _offline(lot, tmp_path, "--criterion", "model", "--design", str(design_file),
-                       "--params", str(params_file), "--workers", "1")
+    offline = _offline(
+        lot,
+        tmp_path,
+        "--criterion",
+        "model",
+        "--design",
+        str(design_file),
+        "--params",
+        str(params_file),
+        "--workers",
+        "1",
+    )
     _compare(got, offline)
 
     # The band is really applied: each median rms is below that of the plain rms stored at ingest.
     serial = next(iter(lot.truth))
-    plain = {f"{rec['speed_rpm']:g}": [] for rec in
-             c.get(f"/api/v1/lots/BAND-1/bearings/{serial}", headers=rig).json()["recordings"]}
+    plain = {
+        f"{rec['speed_rpm']:g}": []
+        for rec in c.get(f"/api/v1/lots/BAND-1/bearings/{serial}", headers=rig).json()["recordings"]
+    }
     for rec in c.get(f"/api/v1/lots/BAND-1/bearings/{serial}", headers=rig).json()["recordings"]:
         plain[f"{rec['speed_rpm']:g}"].append(rec["rms_m_s2"])
     banded = next(b for b in got["bearings"] if b["serial"] == serial)["rms_by_speed_rpm"]
@@ -154,24 +209,41 @@ def test_model_band_measured_rms_service_equals_offline(service, lot, tmp_path) 
 
     # A criterion by hand compares measured with measured: plain rms again, as offline.
     ref, fault = got["criterion"]["reference_speed_rpm"], got["criterion"]["fault_speed_rpm"]
-    r = c.put("/api/v1/lots/BAND-1/criterion", json={"reference_speed_rpm": ref, "fault_speed_rpm": fault},
-              headers=qa)
+    r = c.put(
+        "/api/v1/lots/BAND-1/criterion",
+        json={"reference_speed_rpm": ref, "fault_speed_rpm": fault},
+        headers=qa,
+    )
     assert r.status_code == 200 and r.json()["criterion"]["band_hz"] is None
-    assert service.wait_job(c.post("/api/v1/lots/BAND-1/screen", headers=qa).json())["status"] == "done"
-    _compare(c.get("/api/v1/lots/BAND-1/results", headers=rig).json(),
-             _offline(lot, tmp_path, "--reference-speed", f"{ref:g}", "--fault-speed", f"{fault:g}"))
+    assert (
+        service.wait_job(c.post("/api/v1/lots/BAND-1/screen", headers=qa).json())["status"]
+        == "done"
+    )
+    _compare(
+        c.get("/api/v1/lots/BAND-1/results", headers=rig).json(),
+        _offline(lot, tmp_path, "--reference-speed", f"{ref:g}", "--fault-speed", f"{fault:g}"),
+    )
 
     # A recording too slow for the band cannot be measured in it: left out and listed (as offline
     # lists it), its bearing incomplete; the rest of the lot is screened.
-    assert c.post("/api/v1/lots/BAND-1/bearings", json={"serial": "SLOW1"}, headers=rig).status_code == 201
+    assert (
+        c.post("/api/v1/lots/BAND-1/bearings", json={"serial": "SLOW1"}, headers=rig).status_code
+        == 201
+    )
     samples = np.random.default_rng(5).normal(size=4000).astype("<f4").tobytes()
     for speed, rate in ((ref, 4000), (fault, 10000)):  # s_ref too slow, s_fault fine
-        r = c.post(f"/api/v1/lots/BAND-1/bearings/SLOW1/recordings?speed_rpm={speed:g}&sample_rate_hz={rate}",
-                   content=samples, headers=rig | {"Content-Type": "application/octet-stream"})
+        r = c.post(
+            f"/api/v1/lots/BAND-1/bearings/SLOW1/recordings?speed_rpm={speed:g}&sample_rate_hz={rate}",
+            content=samples,
+            headers=rig | {"Content-Type": "application/octet-stream"},
+        )
         assert r.status_code == 201, r.text
     r = c.put("/api/v1/lots/BAND-1/criterion", json={"source": "model"}, headers=qa)
     assert service.wait_job(r.json(), timeout=240)["status"] == "done"
-    assert service.wait_job(c.post("/api/v1/lots/BAND-1/screen", headers=qa).json())["status"] == "done"
+    assert (
+        service.wait_job(c.post("/api/v1/lots/BAND-1/screen", headers=qa).json())["status"]
+        == "done"
+    )
     again = c.get("/api/v1/lots/BAND-1/results", headers=rig).json()
     slow = next(b for b in again["bearings"] if b["serial"] == "SLOW1")
     assert slow["verdict"] == "incomplete"
@@ -189,8 +261,10 @@ def test_screening_refuses_rms_taken_in_another_band() -> None:
     from engine.screening import Measurement, criterion_from_references, manual_criterion, screen
 
     plain = [Measurement("A", "unknown", None, v, 1, r) for v, r in ((3815.0, 2.0), (3960.0, 1.0))]
-    banded = [Measurement("B", "unknown", None, v, 1, r, band_hz=(400, 3000)) for v, r in ((3815.0, 2.0),
-                                                                                           (3960.0, 1.0))]
+    banded = [
+        Measurement("B", "unknown", None, v, 1, r, band_hz=(400, 3000))
+        for v, r in ((3815.0, 2.0), (3960.0, 1.0))
+    ]
     assert banded[0].band_hz == (400.0, 3000.0)
     assert screen(plain, manual_criterion(3815, 3960)).bearings[0].verdict == "pass"
     with pytest.raises(ValueError, match=r"plain \(no band\), but rms in 400-3000 Hz"):
@@ -198,7 +272,10 @@ def test_screening_refuses_rms_taken_in_another_band() -> None:
     refs = [
         Measurement(s, "reference", g, v, 1, r, band_hz=(400, 3000))
         for s, g, peak in (("N", 1.0, 3815.0), ("F", 0.5, 3960.0))
-        for v, r in ((3815.0, 2.0 if peak == 3815.0 else 1.0), (3960.0, 2.0 if peak == 3960.0 else 1.0))
+        for v, r in (
+            (3815.0, 2.0 if peak == 3815.0 else 1.0),
+            (3960.0, 2.0 if peak == 3960.0 else 1.0),
+        )
     ]
     crit = criterion_from_references(refs)
     assert crit.band_hz == (400.0, 3000.0) and crit.to_json()["band_hz"] == [400.0, 3000.0]
@@ -208,5 +285,7 @@ def test_screening_refuses_rms_taken_in_another_band() -> None:
     from engine.design import BearingDesign
     from engine.screening import CriterionError, criterion_from_model
 
-    with pytest.raises(CriterionError, match=r"model's rms is in 400-3000 Hz .* but measured rms plain"):
+    with pytest.raises(
+        CriterionError, match=r"model's rms is in 400-3000 Hz .* but measured rms plain"
+    ):
         criterion_from_model(plain, BearingDesign(), replace(FAST_PARAMS, band=(400.0, 3000.0)))
