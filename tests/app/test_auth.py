@@ -194,8 +194,15 @@ def test_login_cookie_csrf_logout(tmp_path) -> None:  # noqa: ANN001
         )
         assert ok2.headers["location"] == "/lots"
         me = c.get("/api/v1/auth/me").json()
-        # Logout is a form post carrying csrf_token; afterwards the cookie is worthless.
+        # Logout is a form post carrying csrf_token (without it: 403 saying so, still logged in);
+        # afterwards the cookie is worthless.
         cookie = c.cookies.get("bearing_screen_session")
+        refused = c.post("/logout", data={}, follow_redirects=False)
+        assert refused.status_code == 403 and "csrf_token form field" in refused.json()["detail"]
+        assert c.get("/api/v1/auth/me").status_code == 200
+        # Every page's posting form carries the token (the logout form of the page frame).
+        page = c.get("/lots").text
+        assert f'name="csrf_token" value="{me["csrf_token"]}"' in page
         out = c.post("/logout", data={"csrf_token": me["csrf_token"]}, follow_redirects=False)
         assert out.status_code == 303
         c.cookies.set("bearing_screen_session", cookie)
@@ -224,3 +231,20 @@ def test_token_routes_and_revocation(service) -> None:  # noqa: ANN001
 def test_malformed_authorization(service, header: str) -> None:  # noqa: ANN001
     r = service.client.get("/api/v1/lots", headers={"Authorization": header})
     assert r.status_code == 401 and "Bearer" in r.json()["detail"]
+
+
+def test_every_posting_html_form_carries_the_csrf_token() -> None:
+    """A form that posts with the session cookie (or logs in) must carry csrf_token; forms the
+    pages' script sends (data-api-form) send the X-CSRF-Token header instead."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2] / "app"
+    forms = []
+    for template in sorted(root.glob("**/templates/*.html")):
+        text = template.read_text()
+        for m in re.finditer(r"<form\b([^>]*)>(.*?)</form>", text, flags=re.S | re.I):
+            attrs, body = m.group(1), m.group(2)
+            if re.search(r'method\s*=\s*"post"', attrs, flags=re.I):
+                forms.append(template.name)
+                assert 'name="csrf_token"' in body, f"{template}: a posting form without csrf_token"
+    assert {"login.html", "base.html"} <= set(forms)
