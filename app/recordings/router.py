@@ -1,8 +1,9 @@
 """Routes that receive recordings (one file, or a lot zip) and hand raw bytes back.
 
-The body is streamed to disk (``store.receive_upload``), parsed and measured
-in a worker thread, and only then is a short write transaction opened: a
-slow client never holds the database's write lock.
+The body is streamed to disk (``store.receive_upload``, hashing as it goes),
+parsed and measured in the ingest process pool (or a worker thread), and only
+then fsync'd, placed and written in one short transaction: a slow client never
+holds the database's write lock.
 """
 
 from __future__ import annotations
@@ -25,8 +26,9 @@ from app.jobs.service import create_job
 from app.lots.service import get_bearing, get_lot
 from app.models import Bearing, Blob, Job, Lot, Recording
 from app.recordings import service
+from app.recordings import store as _store_module
 from app.recordings.schemas import RecordingOut
-from app.recordings.store import BlobStore, Upload, receive_upload
+from app.recordings.store import BlobStore, Upload, fsync_file, receive_upload
 
 router = APIRouter(prefix="/api/v1", tags=["recordings"])
 
@@ -142,7 +144,8 @@ async def post_recording(
     settings = request.app.state.settings
     store = _store(request)
     await run_in_threadpool(_check_target, request, code, serial)
-    upload = await receive_upload(request, store, settings.max_upload_bytes)
+    # fsync'd later, in _store_and_commit's thread, before the file is placed.
+    upload = await receive_upload(request, store, settings.max_upload_bytes, fsync=False)
     placed: dict[str, bool] = {}  # set in the worker thread once the raw file is linked
     referenced = False
     try:
@@ -190,15 +193,18 @@ def _store_and_commit(
     key: str | None,
     placed: dict[str, bool],
 ) -> tuple[int, dict[str, Any]]:
-    """Place the raw file, write the rows and commit, in one worker thread; a 201 is only
-    sent for a committed row.
+    """fsync the received body, place it, write the rows and commit, in one worker thread;
+    a 201 is only sent for a committed row.
 
-    The raw file is hard-linked into the store first, with its directory fsync, before
-    the write transaction: outside the write lock (``placed["new"]`` tells the caller
-    to remove it again if no row ends up referring to it). The session is made here for
-    this one transaction (not the request-scoped ``SessionDep``, whose set-up and
-    commit would be two more thread hops).
+    The temp file is fsync'd here (not when it was received: a refused body never is),
+    then hard-linked into the store with its directory fsync, before the write
+    transaction: outside the write lock (``placed["new"]`` tells the caller to remove
+    it again if no row ends up referring to it). The session is made here for this
+    one transaction (not the request-scoped ``SessionDep``, whose set-up and commit
+    would be two more thread hops).
     """
+    if _store_module.FSYNC_UPLOADS:
+        fsync_file(upload.path)
     placed["new"] = _store(request).link_file(upload.path, upload.sha256)
     session = request.app.state.sessionmaker()
     try:

@@ -242,8 +242,22 @@ class _MultipartSink:
         }
 
 
-async def receive_upload(request: Request, store: BlobStore, limit: int) -> Upload:
+def fsync_file(path: Path) -> None:
+    """fsync a file by its path (the data of every descriptor of it reach the disk)."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+async def receive_upload(request: Request, store: BlobStore, limit: int, *, fsync: bool = True) -> Upload:
     """Stream the request body to a fsync'd temp file, stopping with 413 past ``limit`` bytes.
+
+    With ``fsync=False`` the caller fsyncs the temp file itself (:func:`fsync_file`)
+    before it places the file in the store: the recordings route does so in the
+    worker thread that then writes the row (one thread hop fewer, and a refused
+    body is never fsync'd).
 
     Raises
     ------
@@ -291,7 +305,7 @@ async def receive_upload(request: Request, store: BlobStore, limit: int) -> Uplo
                 except Exception as exc:
                     raise Invalid(f"multipart: the body ends early ({exc}); send it again") from None
             out.flush()
-            if FSYNC_UPLOADS:
+            if fsync and FSYNC_UPLOADS:
                 # fsync waits for the disk: in a worker thread, not on the event loop.
                 await run_in_threadpool(os.fsync, out.fileno())
     except BaseException:
