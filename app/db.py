@@ -60,8 +60,11 @@ def _install_sqlite_hooks(engine: Engine, busy_timeout_ms: int) -> None:
         if mode == "IMMEDIATE" and not conn.info.get("holds_write_lock"):
             if not write_lock.acquire(timeout=busy_timeout_ms / 1000):
                 raise OperationalError(
-                    "BEGIN IMMEDIATE", None,
-                    sqlite3.OperationalError("database is locked (waited for this process's writers)"),
+                    "BEGIN IMMEDIATE",
+                    None,
+                    sqlite3.OperationalError(
+                        "database is locked (waited for this process's writers)"
+                    ),
                 )
             conn.info["holds_write_lock"] = True
         try:

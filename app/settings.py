@@ -35,7 +35,8 @@ class Settings(BaseSettings):
     database_url: str = Field(default="", description="SQLAlchemy URL; empty: SQLite in data_dir")
     workers: int = Field(default_factory=_default_workers, ge=1, description="job worker processes")
     ingest_workers: int = Field(
-        default_factory=lambda: os.cpu_count() or 1, ge=0,
+        default_factory=lambda: os.cpu_count() or 1,
+        ge=0,
         description="processes that parse uploads and compute their features "
         "(0: in the web process's worker threads)",
     )

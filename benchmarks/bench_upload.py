@@ -123,8 +123,14 @@ def load() -> str:
     return "/".join(f"{x:.2f}" for x in os.getloadavg())
 
 
-def run_clients(port: int, path_for, headers: dict[str, str], bodies: list[list[bytes]], seconds: float,  # noqa: ANN001
-                server_pid: int) -> dict:
+def run_clients(
+    port: int,
+    path_for,
+    headers: dict[str, str],
+    bodies: list[list[bytes]],
+    seconds: float,  # noqa: ANN001
+    server_pid: int,
+) -> dict:
     """Each thread posts its own bodies in turn until time is up; returns counts and the
     server's CPU time per recording (its own process and its children) [ms]."""
     done = [0] * len(bodies)
@@ -138,7 +144,12 @@ def run_clients(port: int, path_for, headers: dict[str, str], bodies: list[list[
         k = 0
         while time.monotonic() < stop_at[0]:
             body = bodies[i][k % len(bodies[i])]
-            conn.request("POST", path_for(i, k), body=body, headers={**headers, "Content-Length": str(len(body))})
+            conn.request(
+                "POST",
+                path_for(i, k),
+                body=body,
+                headers={**headers, "Content-Length": str(len(body))},
+            )
             resp = conn.getresponse()
             resp.read()
             if resp.status not in (200, 201):
@@ -163,22 +174,31 @@ def run_clients(port: int, path_for, headers: dict[str, str], bodies: list[list[
     n = sum(done)
     mb = n * len(bodies[0][0]) / 1e6
     per = 1e3 / max(n, 1)
-    return {"recordings": n, "seconds": elapsed, "rec_per_s": n / elapsed, "mb_per_s": mb / elapsed,
-            "failures": failures[:5], "load_before": load_before,
-            "server_cpu_ms": (cpu1["server"] - cpu0["server"]) * per,
-            "children_cpu_ms": (cpu1["children"] - cpu0["children"]) * per,
-            "client_cpu_ms": (client1 - client0) * per}
+    return {
+        "recordings": n,
+        "seconds": elapsed,
+        "rec_per_s": n / elapsed,
+        "mb_per_s": mb / elapsed,
+        "failures": failures[:5],
+        "load_before": load_before,
+        "server_cpu_ms": (cpu1["server"] - cpu0["server"]) * per,
+        "children_cpu_ms": (cpu1["children"] - cpu0["children"]) * per,
+        "client_cpu_ms": (client1 - client0) * per,
+    }
 
 
 def bare_run(bodies: list[list[bytes]], seconds: float) -> dict:
     """One run of the bare endpoint (a fresh uvicorn process)."""
     port = free_port()
-    proc = subprocess.Popen([sys.executable, __file__, "--serve-bare", str(port)], cwd=ROOT,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, __file__, "--serve-bare", str(port)], cwd=ROOT, start_new_session=True
+    )
     try:
         wait_up(port, "/", proc)
         headers = {"Content-Type": "application/octet-stream"}
-        run_clients(port, lambda i, k: "/upload", headers, bodies, 3.0, proc.pid)  # warm-up, as the service's
+        run_clients(
+            port, lambda i, k: "/upload", headers, bodies, 3.0, proc.pid
+        )  # warm-up, as the service's
         return run_clients(port, lambda i, k: "/upload", headers, bodies, seconds, proc.pid)
     finally:
         stop(proc)
@@ -187,26 +207,67 @@ def bare_run(bodies: list[list[bytes]], seconds: float) -> dict:
 def service_run(bodies: list[list[bytes]], seconds: float, ingest_workers: int | None) -> dict:
     """One run of ``bearing-screen serve`` on a fresh data dir; counts the stored rows after."""
     tmp = Path(tempfile.mkdtemp(prefix="bench-upload-"))
-    env = {**os.environ, "BEARING_SCREEN_DATA_DIR": str(tmp / "data"), "BEARING_SCREEN_MAX_UPLOAD_MB": "64"}
+    env = {
+        **os.environ,
+        "BEARING_SCREEN_DATA_DIR": str(tmp / "data"),
+        "BEARING_SCREEN_MAX_UPLOAD_MB": "64",
+    }
     if ingest_workers is not None:
         env["BEARING_SCREEN_INGEST_WORKERS"] = str(ingest_workers)
-    out = subprocess.run([sys.executable, "-m", "app.service_cli", "token", "create", "--role", "rig",
-                          "--name", "bench"], cwd=ROOT, env=env, capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "app.service_cli",
+            "token",
+            "create",
+            "--role",
+            "rig",
+            "--name",
+            "bench",
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     token = out.stdout.strip().splitlines()[-1]
     port = free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "app.service_cli", "serve", "--port", str(port),
-                             "--log-level", "warning"], cwd=ROOT, env=env, start_new_session=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "app.service_cli",
+            "serve",
+            "--port",
+            str(port),
+            "--log-level",
+            "warning",
+        ],
+        cwd=ROOT,
+        env=env,
+        start_new_session=True,
+    )
     try:
         wait_up(port, "/healthz", proc)
         from app.db import make_engine, make_sessionmaker, session_scope
         from app.lots import service as lots
 
-        factory = make_sessionmaker(make_engine(f"sqlite:///{tmp / 'data' / 'bearing-screen.sqlite3'}"))
+        factory = make_sessionmaker(
+            make_engine(f"sqlite:///{tmp / 'data' / 'bearing-screen.sqlite3'}")
+        )
         with session_scope(factory) as s:
             lots.create_lot(s, code="BENCH", design_id=None, notes="", actor="bench")
             for i in range(len(bodies)):
-                lots.create_bearing(s, code="BENCH", serial=f"B{i:02d}", role="unknown",
-                                    grease_fraction=None, actor="bench")
+                lots.create_bearing(
+                    s,
+                    code="BENCH",
+                    serial=f"B{i:02d}",
+                    role="unknown",
+                    grease_fraction=None,
+                    actor="bench",
+                )
         headers = {"Content-Type": "application/octet-stream", "Authorization": f"Bearer {token}"}
 
         def path_for(base: int):  # noqa: ANN202
@@ -246,7 +307,9 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=15.0)
     parser.add_argument("--clients", type=int, default=16)
     parser.add_argument("--runs", type=int, default=2, help="bare + service pairs (default 2)")
-    parser.add_argument("--ingest-workers", type=int, help="BEARING_SCREEN_INGEST_WORKERS of the service")
+    parser.add_argument(
+        "--ingest-workers", type=int, help="BEARING_SCREEN_INGEST_WORKERS of the service"
+    )
     parser.add_argument("--no-write", action="store_true", help="do not update docs/PERFORMANCE.md")
     parser.add_argument("--serve-bare", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -260,13 +323,17 @@ def main() -> int:
     rng = np.random.default_rng(0)
     # Distinct bodies (the service would answer a repeat with 200 from its dedup): 40 per client.
     per_client = 40
-    bodies = [[rng.normal(size=SAMPLES).astype("<f4").tobytes() for _ in range(per_client)]
-              for _ in range(args.clients)]
+    bodies = [
+        [rng.normal(size=SAMPLES).astype("<f4").tobytes() for _ in range(per_client)]
+        for _ in range(args.clients)
+    ]
     runs = []
     for _ in range(args.runs):
         bare = bare_run(bodies, args.seconds)
         service = service_run(bodies, args.seconds, args.ingest_workers)
-        runs.append({"bare": bare, "service": service, "ratio": service["mb_per_s"] / bare["mb_per_s"]})
+        runs.append(
+            {"bare": bare, "service": service, "ratio": service["mb_per_s"] / bare["mb_per_s"]}
+        )
         print(json.dumps(runs[-1], indent=1), flush=True)
     floor = cost_floor(bodies[0][0])
     print(json.dumps(floor, indent=1))
@@ -296,8 +363,11 @@ def cost_floor(body: bytes) -> dict[str, float]:
     recording_features(parsed.samples_m_s2, 51200)
     return {
         "sha256_ms": best(lambda: hashlib.sha256(body).hexdigest()),
-        "parse_ms": best(lambda: parse_recording(body, content_type="application/octet-stream",
-                                                 sample_rate_hz=51200)),
+        "parse_ms": best(
+            lambda: parse_recording(
+                body, content_type="application/octet-stream", sample_rate_hz=51200
+            )
+        ),
         "features_ms": best(lambda: recording_features(parsed.samples_m_s2, 51200)),
     }
 
@@ -314,16 +384,19 @@ def machine() -> str:
     return f"{os.cpu_count()} cores (nproc), {cpu}, {platform.system()} {platform.machine()}, Python {platform.python_version()}"
 
 
-
 def write_section(runs: list[dict], f: dict[str, float], args: argparse.Namespace) -> None:
     cores = os.cpu_count() or 1
     ratios = sorted(r["ratio"] for r in runs)
     best = max(runs, key=lambda r: r["ratio"])
     b, s = best["bare"], best["service"]
     placement = (
-        "default: one ingest process per core" if args.ingest_workers is None
-        else ("parse + features in the web process's threads" if args.ingest_workers == 0
-              else f"{args.ingest_workers} ingest processes")
+        "default: one ingest process per core"
+        if args.ingest_workers is None
+        else (
+            "parse + features in the web process's threads"
+            if args.ingest_workers == 0
+            else f"{args.ingest_workers} ingest processes"
+        )
     )
     rows = "\n".join(
         f"| {i + 1} | {r['bare']['load_before']} | {r['bare']['rec_per_s']:.0f} | {r['bare']['mb_per_s']:.0f} "
@@ -339,8 +412,8 @@ def write_section(runs: list[dict], f: dict[str, float], args: argparse.Namespac
     reached = "reached" if ratios[-1] >= 0.5 else "not reached on this machine"
     body = f"""## Upload throughput: 1 MB recordings from {args.clients} concurrent clients (benchmarks/bench_upload.py)
 
-Reproduce: `.venv/bin/python benchmarks/bench_upload.py --seconds {args.seconds:g} --clients {args.clients} --runs {args.runs}{'' if args.ingest_workers is None else f' --ingest-workers {args.ingest_workers}'}` (writes this section).
-Machine: {machine()}; {time.strftime('%Y-%m-%d', time.gmtime())}. Clients, servers and the ingest
+Reproduce: `.venv/bin/python benchmarks/bench_upload.py --seconds {args.seconds:g} --clients {args.clients} --runs {args.runs}{"" if args.ingest_workers is None else f" --ingest-workers {args.ingest_workers}"}` (writes this section).
+Machine: {machine()}; {time.strftime("%Y-%m-%d", time.gmtime())}. Clients, servers and the ingest
 pool all share this machine (loopback), which other jobs may share too: the load
 average (1/5/15 min) before each phase is in the table. Both servers are started
 by the same `uvicorn.run(app, host, port, log_level="warning")` call, one process
@@ -355,19 +428,19 @@ that is not counted.
 **Ratio service / bare: {ratios[-1]:.2f} best, {ratios[len(ratios) // 2]:.2f} median of {len(runs)}** (target: at least 0.5; {reached}).
 
 Why, per recording (CPU time, median, measured in this process unless said):
-sha256 {f['sha256_ms']:.1f} ms, `parse_recording` {f['parse_ms']:.1f} ms (read, check finite, to float64),
-`engine.signals.recording_features` {f['features_ms']:.1f} ms (of which the FFT of the whole
+sha256 {f["sha256_ms"]:.1f} ms, `parse_recording` {f["parse_ms"]:.1f} ms (read, check finite, to float64),
+`engine.signals.recording_features` {f["features_ms"]:.1f} ms (of which the FFT of the whole
 record for the velocity bands is about 4 ms at 2^18 samples); together {steps:.1f} ms that every
 accepted upload must spend. The service as a whole spent {service_cpu:.1f} ms per recording in the
-best run (from /proc: web process {s['server_cpu_ms']:.1f} ms, ingest pool {s['children_cpu_ms']:.1f} ms),
+best run (from /proc: web process {s["server_cpu_ms"]:.1f} ms, ingest pool {s["children_cpu_ms"]:.1f} ms),
 so its web part (HTTP, streaming the body to disk, fsync, token look-up, target check, one
 write transaction, the response) is about {service_cpu - steps:.1f} ms. The bare endpoint spends
-{b['server_cpu_ms']:.2f} ms per recording; the clients, on the same cores, {s['client_cpu_ms']:.1f} ms.
+{b["server_cpu_ms"]:.2f} ms per recording; the clients, on the same cores, {s["client_cpu_ms"]:.1f} ms.
 
 The floor: {cores} cores / {service_cpu:.1f} ms = {1e3 * cores / service_cpu:.0f} recordings/s if the service had every
-core to itself, against {b['rec_per_s']:.0f}/s for a body that is only read. Half of the bare rate
-({0.5 * b['rec_per_s']:.0f}/s) would need at most {budget:.1f} ms of CPU per recording for the whole
-pipeline on {cores} cores, less than the features alone ({f['features_ms']:.1f} ms): a 1 MB body costs the
+core to itself, against {b["rec_per_s"]:.0f}/s for a body that is only read. Half of the bare rate
+({0.5 * b["rec_per_s"]:.0f}/s) would need at most {budget:.1f} ms of CPU per recording for the whole
+pipeline on {cores} cores, less than the features alone ({f["features_ms"]:.1f} ms): a 1 MB body costs the
 bare endpoint about 1 ms, and no honest ingest (hash, parse, features once, commit) gets near that.
 The features are computed once at ingest, as the issue asks; cheaper only by computing less
 (a float32 FFT would save ~1 ms but moves the band values by up to 4e-6 relative on a tonal

@@ -92,7 +92,9 @@ async def get_current_user(request: Request) -> Principal:
             session_id = cookie_signer(request).loads(cookie, max_age=settings.session_hours * 3600)
         except BadSignature:
             session_id = None
-        principal = await run_in_threadpool(_lookup, request, None, session_id) if session_id else None
+        principal = (
+            await run_in_threadpool(_lookup, request, None, session_id) if session_id else None
+        )
         if principal is None:
             raise _unauthorized("the session has expired or was ended; log in again at /login")
         if request.method not in SAFE_METHODS:

@@ -134,7 +134,12 @@ def verify_password(password: str, stored: str) -> bool:
         return False
     expected = base64.b64decode(digest)
     got = hashlib.scrypt(
-        password.encode(), salt=base64.b64decode(salt), n=int(n), r=int(r), p=int(p), dklen=len(expected)
+        password.encode(),
+        salt=base64.b64decode(salt),
+        n=int(n),
+        r=int(r),
+        p=int(p),
+        dklen=len(expected),
     )
     return hmac.compare_digest(got, expected)
 
@@ -199,5 +204,10 @@ def session_principal(session: Session, session_id: str) -> Principal | None:
         return None
     user = row.user
     return Principal(
-        kind="user", id=user.id, name=user.name, role=user.role, via="cookie", csrf_token=row.csrf_token
+        kind="user",
+        id=user.id,
+        name=user.name,
+        role=user.role,
+        via="cookie",
+        csrf_token=row.csrf_token,
     )

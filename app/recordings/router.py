@@ -78,7 +78,9 @@ ERRORS: dict[int | str, dict[str, Any]] = {
     401: {"description": "no or bad credentials"},
     403: {"description": "the caller's role may not do this"},
     404: {"description": "unknown lot or bearing"},
-    409: {"description": "Idempotency-Key reused for another request, or the repeat number is taken"},
+    409: {
+        "description": "Idempotency-Key reused for another request, or the repeat number is taken"
+    },
     413: {"description": "body over BEARING_SCREEN_MAX_UPLOAD_MB"},
     415: {"description": "unsupported Content-Type"},
     422: {"description": "bad parameter or unreadable file; `detail` says which and why"},
@@ -114,7 +116,10 @@ def _check_target(request: Request, code: str, serial: str | None) -> None:
     "/lots/{code}/bearings/{serial}/recordings",
     status_code=201,
     response_model=RecordingOut,
-    responses={**ERRORS, 200: {"model": RecordingOut, "description": "the same bytes were stored already"}},
+    responses={
+        **ERRORS,
+        200: {"model": RecordingOut, "description": "the same bytes were stored already"},
+    },
     openapi_extra=BODY_DOC,
 )
 async def post_recording(
@@ -127,16 +132,27 @@ async def post_recording(
     ],
     sample_rate_hz: Annotated[
         float | None,
-        Query(gt=0, le=10_000_000, allow_inf_nan=False, description="[Hz]; needed when the file has none"),
+        Query(
+            gt=0,
+            le=10_000_000,
+            allow_inf_nan=False,
+            description="[Hz]; needed when the file has none",
+        ),
     ] = None,
     units: Annotated[Units, Query(description="m/s^2 (or m/s2) or g")] = "m/s^2",
-    repeat: Annotated[int | None, Query(ge=1, description="1, 2 ...; default: the next one")] = None,
-    measured_speed_rpm: Annotated[float | None, Query(gt=0, le=100_000, allow_inf_nan=False)] = None,
+    repeat: Annotated[
+        int | None, Query(ge=1, description="1, 2 ...; default: the next one")
+    ] = None,
+    measured_speed_rpm: Annotated[
+        float | None, Query(gt=0, le=100_000, allow_inf_nan=False)
+    ] = None,
     axis: Annotated[str | None, Query(max_length=20)] = None,
     rig: Annotated[str | None, Query(max_length=100)] = None,
     operator: Annotated[str | None, Query(max_length=100)] = None,
     measured_at: Annotated[dt.datetime | None, Query(description="ISO 8601")] = None,
-    variable: Annotated[str | None, Query(max_length=100, description=".mat variable / TDMS channel")] = None,
+    variable: Annotated[
+        str | None, Query(max_length=100, description=".mat variable / TDMS channel")
+    ] = None,
     idempotency_key: Annotated[str | None, Header(max_length=200)] = None,
 ) -> JSONResponse:
     """One recording of one bearing at one speed: 201 with its id, sha256 and rms; 200 with the
@@ -151,16 +167,36 @@ async def post_recording(
     try:
         service.check_content_type(upload.content_type, upload.filename)
         analysis = await analyse_in_pool(
-            request, upload.path, filename=upload.filename, content_type=upload.content_type,
-            sample_rate_hz=sample_rate_hz, units=units, variable=variable,
+            request,
+            upload.path,
+            filename=upload.filename,
+            content_type=upload.content_type,
+            sample_rate_hz=sample_rate_hz,
+            units=units,
+            variable=variable,
         )
         meta = service.RecordingMeta(
-            speed_rpm=speed_rpm, units=units, repeat=repeat, measured_speed_rpm=measured_speed_rpm,
-            axis=axis, rig=rig, operator=operator, measured_at=measured_at, filename=upload.filename,
+            speed_rpm=speed_rpm,
+            units=units,
+            repeat=repeat,
+            measured_speed_rpm=measured_speed_rpm,
+            axis=axis,
+            rig=rig,
+            operator=operator,
+            measured_at=measured_at,
+            filename=upload.filename,
         )
         status, body = await run_in_threadpool(
-            _store_and_commit, request, upload, analysis, code, serial, meta,
-            principal.actor, idempotency_key, placed,
+            _store_and_commit,
+            request,
+            upload,
+            analysis,
+            code,
+            serial,
+            meta,
+            principal.actor,
+            idempotency_key,
+            placed,
         )
         referenced = body.get("sha256") == upload.sha256
     finally:
@@ -209,8 +245,15 @@ def _store_and_commit(
     session = request.app.state.sessionmaker()
     try:
         return service.store_recording_retrying(
-            session, _store(request), upload, analysis, lot_code=code, serial=serial, meta=meta,
-            actor=actor, idempotency_key=key,
+            session,
+            _store(request),
+            upload,
+            analysis,
+            lot_code=code,
+            serial=serial,
+            meta=meta,
+            actor=actor,
+            idempotency_key=key,
             request_path=f"{request.url.path}?{request.url.query}",
         )
     finally:
@@ -224,7 +267,9 @@ def _store_and_commit(
     responses=ERRORS,
     openapi_extra=ZIP_DOC,
 )
-async def post_lot_zip(code: str, request: Request, session: SessionDep, principal: RigWriter) -> JSONResponse:
+async def post_lot_zip(
+    code: str, request: Request, session: SessionDep, principal: RigWriter
+) -> JSONResponse:
     """A lot zip (manifest.csv + recordings): checked at once (422 for a missing manifest, a
     missing file, a ``..`` path), then ingested by a job that creates missing bearings."""
     settings = request.app.state.settings
@@ -248,18 +293,36 @@ async def post_lot_zip(code: str, request: Request, session: SessionDep, princip
 
 
 def _queue_zip_job(
-    session: Session, store: BlobStore, upload: Upload, code: str, actor: str, summary: dict[str, Any]
+    session: Session,
+    store: BlobStore,
+    upload: Upload,
+    code: str,
+    actor: str,
+    summary: dict[str, Any],
 ) -> Job:
     """Keep the zip as a blob and queue its ingest; committed before the 202 goes out."""
     lot = get_lot(session, code)
     store.put_file(upload.path, upload.sha256)
     if session.get(Blob, upload.sha256) is None:
-        session.add(Blob(sha256=upload.sha256, size_bytes=upload.size, path=store.relative_path(upload.sha256)))
+        session.add(
+            Blob(
+                sha256=upload.sha256,
+                size_bytes=upload.size,
+                path=store.relative_path(upload.sha256),
+            )
+        )
     job = create_job(
-        session, "ingest_zip",
-        {"lot": code, "zip_sha256": upload.sha256, "recordings": summary["recordings"],
-         "warnings": summary["warnings"], "filename": upload.filename},
-        actor=actor, lot_id=lot.id,
+        session,
+        "ingest_zip",
+        {
+            "lot": code,
+            "zip_sha256": upload.sha256,
+            "recordings": summary["recordings"],
+            "warnings": summary["warnings"],
+            "filename": upload.filename,
+        },
+        actor=actor,
+        lot_id=lot.id,
     )
     session.commit()  # committed before the dispatcher is woken and before the 202
     return job
@@ -281,7 +344,9 @@ def get_recording(recording_id: int, session: SessionDep, principal: Reader) -> 
 
 
 @router.get("/recordings/{recording_id}/raw", responses=ERRORS)
-def get_raw(recording_id: int, request: Request, session: SessionDep, principal: Reader) -> FileResponse:
+def get_raw(
+    recording_id: int, request: Request, session: SessionDep, principal: Reader
+) -> FileResponse:
     """The raw bytes exactly as uploaded."""
     rec = session.get(Recording, recording_id)
     if rec is None:
@@ -291,4 +356,3 @@ def get_raw(recording_id: int, request: Request, session: SessionDep, principal:
         media_type="application/octet-stream",
         filename=rec.filename or f"recording-{rec.id}.bin",
     )
-

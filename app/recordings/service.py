@@ -122,7 +122,9 @@ def analyse(
 def check_speed(speed_rpm: float, field: str = "speed_rpm") -> float:
     """The speed set point must be in (0, 100000] rpm."""
     if not (math.isfinite(speed_rpm) and 0 < speed_rpm <= MAX_SPEED_RPM):
-        raise Invalid(f"{field}: {speed_rpm:g} rpm is outside (0, {MAX_SPEED_RPM:g}] rpm; give the shaft speed in rpm")
+        raise Invalid(
+            f"{field}: {speed_rpm:g} rpm is outside (0, {MAX_SPEED_RPM:g}] rpm; give the shaft speed in rpm"
+        )
     return speed_rpm
 
 
@@ -182,12 +184,25 @@ def replay_idempotent(
 
 
 def remember_idempotent(
-    session: Session, actor: str, key: str | None, method: str, path: str, status: int, body: dict[str, Any]
+    session: Session,
+    actor: str,
+    key: str | None,
+    method: str,
+    path: str,
+    status: int,
+    body: dict[str, Any],
 ) -> None:
     """Keep the answer so that a retry with the same key gets it again."""
     if key:
         session.add(
-            IdempotencyKey(actor=actor, key=key, method=method, path=path, status_code=status, response_json=body)
+            IdempotencyKey(
+                actor=actor,
+                key=key,
+                method=method,
+                path=path,
+                status_code=status,
+                response_json=body,
+            )
         )
 
 
@@ -231,9 +246,13 @@ def bearing_id_of(db: Session | Connection, lot_code: str, serial: str) -> int |
     return db.scalar(_BEARING_ID, {"code": lot_code, "serial": serial})
 
 
-def _same_recording_id(db: Session | Connection, bearing_id: int, speed_rpm: float, sha256: str) -> int | None:
+def _same_recording_id(
+    db: Session | Connection, bearing_id: int, speed_rpm: float, sha256: str
+) -> int | None:
     """The recording with these bytes at this bearing and speed (the unique key), if any."""
-    return db.scalar(_SAME_RECORDING, {"bearing_id": bearing_id, "speed_rpm": speed_rpm, "sha256": sha256})
+    return db.scalar(
+        _SAME_RECORDING, {"bearing_id": bearing_id, "speed_rpm": speed_rpm, "sha256": sha256}
+    )
 
 
 def _answer_existing(
@@ -298,8 +317,13 @@ def store_recording(
     if same is not None:
         upload.discard()
         return _answer_existing(
-            session, same, lot_code=lot_code, serial=serial, actor=actor,
-            idempotency_key=idempotency_key, request_path=request_path,
+            session,
+            same,
+            lot_code=lot_code,
+            serial=serial,
+            actor=actor,
+            idempotency_key=idempotency_key,
+            request_path=request_path,
         )
     if meta.repeat is not None:
         taken = conn.scalar(
@@ -317,7 +341,11 @@ def store_recording(
     if conn.scalar(_BLOB_STORED, {"sha256": upload.sha256}) is None:
         conn.execute(
             _INSERT_BLOB,
-            {"sha256": upload.sha256, "size_bytes": upload.size, "path": store.relative_path(upload.sha256)},
+            {
+                "sha256": upload.sha256,
+                "size_bytes": upload.size,
+                "path": store.relative_path(upload.sha256),
+            },
         )
     row = {
         "bearing_id": bearing_id,
@@ -355,7 +383,9 @@ def store_recording(
     return 201, body
 
 
-def _recording_body(rec_id: int, row: dict[str, Any], *, lot_code: str, serial: str) -> dict[str, Any]:
+def _recording_body(
+    rec_id: int, row: dict[str, Any], *, lot_code: str, serial: str
+) -> dict[str, Any]:
     """:func:`recording_json` of a row just inserted (its values, not an ORM object)."""
     measured_at = row["measured_at"]
     return {
@@ -382,7 +412,9 @@ def _recording_body(rec_id: int, row: dict[str, Any], *, lot_code: str, serial: 
     }
 
 
-def store_recording_retrying(session: Session, *args: Any, **kwargs: Any) -> tuple[int, dict[str, Any]]:
+def store_recording_retrying(
+    session: Session, *args: Any, **kwargs: Any
+) -> tuple[int, dict[str, Any]]:
     """:func:`store_recording` and commit; once more in a new transaction after an
     ``IntegrityError`` (a concurrent request committed the same unique key, recording,
     blob or Idempotency-Key, first): the retry answers as for a repeat (200, existing id,
@@ -420,7 +452,9 @@ def list_recordings(session: Session, lot_code: str, serial: str) -> list[dict[s
     """Every recording of a bearing, by speed then repeat."""
     bearing = get_bearing(session, lot_code, serial)
     rows = session.scalars(
-        select(Recording).where(Recording.bearing_id == bearing.id).order_by(Recording.speed_rpm, Recording.repeat)
+        select(Recording)
+        .where(Recording.bearing_id == bearing.id)
+        .order_by(Recording.speed_rpm, Recording.repeat)
     )
     return [recording_json(r, lot_code=lot_code, serial=serial) for r in rows]
 
@@ -448,8 +482,13 @@ def check_lot_zip(path: Path) -> dict[str, Any]:
             rows, errors = parsers.read_lot_manifest(zf)
         except parsers.LotZipError as exc:
             where = ", ".join(
-                p for p in (exc.file, f"line {exc.row}" if exc.row else None,
-                            f"column {exc.column}" if exc.column else None) if p
+                p
+                for p in (
+                    exc.file,
+                    f"line {exc.row}" if exc.row else None,
+                    f"column {exc.column}" if exc.column else None,
+                )
+                if p
             )
             raise Invalid(f"{where or 'zip'}: {exc.message}") from None
     warnings = [e for e in errors if e.warning]
@@ -469,13 +508,24 @@ def check_lot_zip(path: Path) -> dict[str, Any]:
 def _get_or_create_bearing(
     session: Session, lot: Lot, serial: str, role: str, grease: float | None, actor: str
 ) -> tuple[Bearing, bool]:
-    bearing = session.scalar(select(Bearing).where(Bearing.lot_id == lot.id, Bearing.serial == serial))
+    bearing = session.scalar(
+        select(Bearing).where(Bearing.lot_id == lot.id, Bearing.serial == serial)
+    )
     if bearing is not None:
         return bearing, False
-    bearing = Bearing(lot_id=lot.id, serial=serial, role=role, grease_fraction=grease, created_by=actor)
+    bearing = Bearing(
+        lot_id=lot.id, serial=serial, role=role, grease_fraction=grease, created_by=actor
+    )
     session.add(bearing)
     session.flush()
-    audit.record(session, actor, "bearing.create", f"lot:{lot.code}/bearing:{serial}", role=role, source="zip")
+    audit.record(
+        session,
+        actor,
+        "bearing.create",
+        f"lot:{lot.code}/bearing:{serial}",
+        role=role,
+        source="zip",
+    )
     return bearing, True
 
 
@@ -509,11 +559,15 @@ def ingest_zip_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
                 )
                 bearings_created += made
                 if bearing.role != entry.role:
-                    errors.append({
-                        "file": entry.file, "row": entry.row, "column": "role",
-                        "message": f"bearing {entry.serial} is a {bearing.role} bearing in this lot, "
-                        f"the manifest says {entry.role}; the recording was stored, the role kept",
-                    })
+                    errors.append(
+                        {
+                            "file": entry.file,
+                            "row": entry.row,
+                            "column": "role",
+                            "message": f"bearing {entry.serial} is a {bearing.role} bearing in this lot, "
+                            f"the manifest says {entry.role}; the recording was stored, the role kept",
+                        }
+                    )
                 dup = session.scalar(
                     select(Recording.id).where(
                         Recording.bearing_id == bearing.id,
@@ -527,23 +581,31 @@ def ingest_zip_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
                 if not store.exists(sha):  # removed by a concurrent clean-up: place it again
                     store.put_bytes(entry.data)
                 _ensure_blob(session, store, sha, len(entry.data))
-                session.add(Recording(
-                    bearing_id=bearing.id,
-                    speed_rpm=entry.speed_rpm,
-                    repeat=entry.repeat,
-                    sample_rate_hz=analysis.sample_rate_hz,
-                    units=entry.units,
-                    sha256=sha,
-                    filename=entry.file,
-                    source_format=analysis.source_format,
-                    n_samples=analysis.n_samples,
-                    rms_m_s2=analysis.rms_m_s2,
-                    features_json=analysis.features,
-                    created_by=ctx.actor,
-                ))
+                session.add(
+                    Recording(
+                        bearing_id=bearing.id,
+                        speed_rpm=entry.speed_rpm,
+                        repeat=entry.repeat,
+                        sample_rate_hz=analysis.sample_rate_hz,
+                        units=entry.units,
+                        sha256=sha,
+                        filename=entry.file,
+                        source_format=analysis.source_format,
+                        n_samples=analysis.n_samples,
+                        rms_m_s2=analysis.rms_m_s2,
+                        features_json=analysis.features,
+                        created_by=ctx.actor,
+                    )
+                )
                 created += 1
-            audit.record(session, ctx.actor, "recording.create_batch", f"lot:{lot_code}",
-                         job_id=ctx.job_id, count=len(batch))
+            audit.record(
+                session,
+                ctx.actor,
+                "recording.create_batch",
+                f"lot:{lot_code}",
+                job_id=ctx.job_id,
+                count=len(batch),
+            )
         batch.clear()
 
     # fsync waits for the disk; several at once let the file system commit them together.
@@ -557,7 +619,14 @@ def ingest_zip_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
     for item in parsers.iter_lot_zip(zip_path):
         if isinstance(item, parsers.LotError):
             if not item.warning:  # a warning (an ignored column) refuses nothing
-                errors.append({"file": item.file, "row": item.row, "column": item.column, "message": item.message})
+                errors.append(
+                    {
+                        "file": item.file,
+                        "row": item.row,
+                        "column": item.column,
+                        "message": item.message,
+                    }
+                )
                 done += 1
             continue
         analysis = Analysis(

@@ -251,7 +251,9 @@ def fsync_file(path: Path) -> None:
         os.close(fd)
 
 
-async def receive_upload(request: Request, store: BlobStore, limit: int, *, fsync: bool = True) -> Upload:
+async def receive_upload(
+    request: Request, store: BlobStore, limit: int, *, fsync: bool = True
+) -> Upload:
     """Stream the request body to a fsync'd temp file, stopping with 413 past ``limit`` bytes.
 
     With ``fsync=False`` the caller fsyncs the temp file itself (:func:`fsync_file`)
@@ -282,7 +284,9 @@ async def receive_upload(request: Request, store: BlobStore, limit: int, *, fsyn
                 _, params = parse_options_header(content_type)
                 boundary = params.get(b"boundary")
                 if not boundary:
-                    raise Invalid("multipart: the Content-Type has no boundary; let the client set it")
+                    raise Invalid(
+                        "multipart: the Content-Type has no boundary; let the client set it"
+                    )
                 sink = _MultipartSink(out, hasher)
                 parser = MultipartParser(boundary, sink.callbacks())  # type: ignore[arg-type]
             async for chunk in request.stream():
@@ -295,7 +299,9 @@ async def receive_upload(request: Request, store: BlobStore, limit: int, *, fsyn
                     except Invalid:
                         raise
                     except Exception as exc:
-                        raise Invalid(f"multipart: the body is not valid multipart data ({exc})") from None
+                        raise Invalid(
+                            f"multipart: the body is not valid multipart data ({exc})"
+                        ) from None
                 else:
                     out.write(chunk)
                     hasher.update(chunk)
@@ -303,7 +309,9 @@ async def receive_upload(request: Request, store: BlobStore, limit: int, *, fsyn
                 try:
                     parser.finalize()
                 except Exception as exc:
-                    raise Invalid(f"multipart: the body ends early ({exc}); send it again") from None
+                    raise Invalid(
+                        f"multipart: the body ends early ({exc}); send it again"
+                    ) from None
             out.flush()
             if fsync and FSYNC_UPLOADS:
                 # fsync waits for the disk: in a worker thread, not on the event loop.
@@ -318,5 +326,7 @@ async def receive_upload(request: Request, store: BlobStore, limit: int, *, fsyn
                 "multipart: no file part named 'file'; send the recording as -F file=@NAME, "
                 "or as the raw body with its Content-Type"
             )
-        return Upload(temp, sink.size, hasher.hexdigest(), sink.filename, sink.content_type, sink.fields)
+        return Upload(
+            temp, sink.size, hasher.hexdigest(), sink.filename, sink.content_type, sink.fields
+        )
     return Upload(temp, received, hasher.hexdigest(), None, content_type)

@@ -47,8 +47,9 @@ def _mat(x: np.ndarray) -> bytes:
 def _tdms(x: np.ndarray) -> bytes:
     buf = io.BytesIO()
     with TdmsWriter(buf) as w:
-        w.write_segment([ChannelObject("g", "acc", x.astype(np.float64),
-                                       properties={"wf_increment": 1.0 / FS})])
+        w.write_segment(
+            [ChannelObject("g", "acc", x.astype(np.float64), properties={"wf_increment": 1.0 / FS})]
+        )
     return buf.getvalue()
 
 
@@ -81,29 +82,43 @@ def test_every_format_raw_and_multipart(lot, fmt: str) -> None:  # noqa: ANN001
     body = encode(x)
     rate = f"&sample_rate_hz={FS:g}" if needs_rate else ""
     rig = lot.headers["rig"]
-    r = lot.client.post(f"{REC}?speed_rpm=3815{rate}", content=body, headers=rig | {"Content-Type": ctype})
+    r = lot.client.post(
+        f"{REC}?speed_rpm=3815{rate}", content=body, headers=rig | {"Content-Type": ctype}
+    )
     assert r.status_code == 201, r.text
     got = r.json()
     assert got["sha256"] == hashlib.sha256(body).hexdigest()
-    assert got["source_format"] == fmt and got["n_samples"] == x.size and got["sample_rate_hz"] == FS
+    assert (
+        got["source_format"] == fmt and got["n_samples"] == x.size and got["sample_rate_hz"] == FS
+    )
     expected = recording_features(x.astype(float), FS)["rms_m_s2"]
     assert got["rms_m_s2"] == pytest.approx(expected, rel=1e-5)
     # The raw bytes are kept exactly as sent, read-only.
     raw = lot.client.get(f"/api/v1/recordings/{got['id']}/raw", headers=rig)
     assert raw.content == body
-    path = lot.settings.resolved_data_dir / "raw" / got["sha256"][:2] / got["sha256"][2:4] / got["sha256"]
+    path = (
+        lot.settings.resolved_data_dir
+        / "raw"
+        / got["sha256"][:2]
+        / got["sha256"][2:4]
+        / got["sha256"]
+    )
     assert path.read_bytes() == body and not (path.stat().st_mode & 0o222)
     # The same bytes as a multipart file at another speed: a new recording, the same blob.
-    r2 = lot.client.post(f"{REC}?speed_rpm=3960{rate}", files={"file": (f"rec.{fmt}", body)}, headers=rig)
+    r2 = lot.client.post(
+        f"{REC}?speed_rpm=3960{rate}", files={"file": (f"rec.{fmt}", body)}, headers=rig
+    )
     assert r2.status_code == 201, r2.text
     assert r2.json()["sha256"] == got["sha256"] and r2.json()["filename"] == f"rec.{fmt}"
 
 
 def test_units_g(lot) -> None:  # noqa: ANN001
     x = _signal(seed=5)
-    r = lot.client.post(f"{REC}?speed_rpm=4100&sample_rate_hz={FS:g}&units=g",
-                        content=x.astype("<f4").tobytes(),
-                        headers=lot.headers["rig"] | {"Content-Type": "application/octet-stream"})
+    r = lot.client.post(
+        f"{REC}?speed_rpm=4100&sample_rate_hz={FS:g}&units=g",
+        content=x.astype("<f4").tobytes(),
+        headers=lot.headers["rig"] | {"Content-Type": "application/octet-stream"},
+    )
     assert r.status_code == 201
     expected = recording_features(x.astype(float) * G_M_S2, FS)["rms_m_s2"]
     assert r.json()["rms_m_s2"] == pytest.approx(expected, rel=1e-5)
@@ -124,7 +139,10 @@ def test_same_bytes_same_bearing_and_speed_stored_once(lot) -> None:  # noqa: AN
 
 def test_idempotency_key_replays_the_first_answer(lot) -> None:  # noqa: ANN001
     url = f"{REC}?speed_rpm=3480&sample_rate_hz={FS:g}"
-    h = lot.headers["rig"] | {"Content-Type": "application/octet-stream", "Idempotency-Key": "rig7-0001"}
+    h = lot.headers["rig"] | {
+        "Content-Type": "application/octet-stream",
+        "Idempotency-Key": "rig7-0001",
+    }
     first = lot.client.post(url, content=_signal(seed=21).astype("<f4").tobytes(), headers=h)
     assert first.status_code == 201
     before = lot.snapshot()
@@ -133,8 +151,11 @@ def test_idempotency_key_replays_the_first_answer(lot) -> None:  # noqa: ANN001
     assert retry.status_code == 201 and retry.json() == first.json()
     assert lot.snapshot() == before
     # The key used on another request is a conflict, named.
-    other = lot.client.post(f"{REC}?speed_rpm=3481&sample_rate_hz={FS:g}",
-                            content=_signal(seed=23).astype("<f4").tobytes(), headers=h)
+    other = lot.client.post(
+        f"{REC}?speed_rpm=3481&sample_rate_hz={FS:g}",
+        content=_signal(seed=23).astype("<f4").tobytes(),
+        headers=h,
+    )
     assert other.status_code == 409 and "Idempotency-Key" in other.json()["detail"]
     assert lot.snapshot() == before
 
@@ -166,55 +187,198 @@ def _inf_f32() -> bytes:
 
 BAD = [
     # name, url, kwargs, status, words the detail must contain
-    ("empty file", f"{REC}?speed_rpm=3815&sample_rate_hz=10000", {"content": b"", "headers": F32}, 422, ["empty"]),
-    ("NaN sample", f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
-     {"content": _nan_csv(), "headers": {"Content-Type": "text/csv"}}, 422, ["NaN"]),
-    ("inf sample", f"{REC}?speed_rpm=3815&sample_rate_hz=10000", {"content": _inf_f32(), "headers": F32}, 422, ["inf"]),
-    ("non-numeric CSV", f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
-     {"content": b"acc\n0.1\n0.2\nabc\n0.3\n", "headers": {"Content-Type": "text/csv"}}, 422, ["abc", "number"]),
-    ("wrong column count", f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
-     {"content": b"time,acc\n" + b"".join(f"{i / 1e4},0.1\n".encode() for i in range(100)) + b"0.5,0.1,0.3\n",
-      "headers": {"Content-Type": "text/csv"}}, 422, ["line 102", "3 columns"]),
-    ("unknown content type", f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
-     {"content": GOOD, "headers": {"Content-Type": "image/png"}}, 415, ["image/png", "text/csv"]),
-    ("WAV truncated header", f"{REC}?speed_rpm=3815",
-     {"content": WAV_OK[:30], "headers": {"Content-Type": "audio/wav"}}, 422, ["WAV"]),
-    ("sample rate missing", f"{REC}?speed_rpm=3815", {"content": GOOD, "headers": F32}, 422, ["sample_rate_hz"]),
-    ("sample rate zero", f"{REC}?speed_rpm=3815&sample_rate_hz=0", {"content": GOOD, "headers": F32}, 422,
-     ["sample_rate_hz", "greater than 0"]),
-    ("sample rate negative", f"{REC}?speed_rpm=3815&sample_rate_hz=-5", {"content": GOOD, "headers": F32}, 422,
-     ["sample_rate_hz"]),
-    ("speed too high", f"{REC}?speed_rpm=100001&sample_rate_hz=10000", {"content": GOOD, "headers": F32}, 422,
-     ["speed_rpm", "100000"]),
-    ("speed zero", f"{REC}?speed_rpm=0&sample_rate_hz=10000", {"content": GOOD, "headers": F32}, 422, ["speed_rpm"]),
-    ("speed missing", f"{REC}?sample_rate_hz=10000", {"content": GOOD, "headers": F32}, 422,
-     ["speed_rpm", "required"]),
-    ("unknown lot", "/api/v1/lots/NOPE/bearings/B1/recordings?speed_rpm=3815&sample_rate_hz=10000",
-     {"content": GOOD, "headers": F32}, 404, ["NOPE", "POST /api/v1/lots"]),
-    ("unknown bearing", "/api/v1/lots/R1/bearings/NOPE/recordings?speed_rpm=3815&sample_rate_hz=10000",
-     {"content": GOOD, "headers": F32}, 404, ["NOPE", "bearings"]),
-    ("multipart without file part", f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
-     {"data": {"x": "1"}, "files": {"other": ("a.f32", GOOD)}}, 422, ["file"]),
-    ("zip without manifest", "/api/v1/lots/R1/uploads",
-     {"content": _zip({"a.f32": GOOD}), "headers": {"Content-Type": "application/zip"}}, 422, ["manifest.csv"]),
-    ("manifest naming a missing file", "/api/v1/lots/R1/uploads",
-     {"content": _zip({"manifest.csv": b"serial,speed_rpm,file,sample_rate_hz\nB1,3815,a.f32,10000\n"
-                       b"B1,3960,missing.f32,10000\n", "a.f32": GOOD}),
-      "headers": {"Content-Type": "application/zip"}}, 422, ["missing.f32", "line 3"]),
-    ("zip entry with ..", "/api/v1/lots/R1/uploads",
-     {"content": _zip({"manifest.csv": b"serial,speed_rpm,file,sample_rate_hz\nB1,3815,a.f32,10000\n",
-                       "a.f32": GOOD, "../evil.f32": GOOD}),
-      "headers": {"Content-Type": "application/zip"}}, 422, ["../evil.f32", "outside"]),
-    ("manifest path with ..", "/api/v1/lots/R1/uploads",
-     {"content": _zip({"manifest.csv": b"serial,speed_rpm,file,sample_rate_hz\nB1,3815,../a.f32,10000\n",
-                       "a.f32": GOOD}),
-      "headers": {"Content-Type": "application/zip"}}, 422, ["../a.f32"]),
-    ("not a zip", "/api/v1/lots/R1/uploads",
-     {"content": b"PK not really", "headers": {"Content-Type": "application/zip"}}, 422, ["zip"]),
-    ("zip to unknown lot", "/api/v1/lots/NOPE/uploads",
-     {"content": _zip({"a.f32": GOOD}), "headers": {"Content-Type": "application/zip"}}, 404, ["NOPE"]),
-    ("body over the limit (declared)", f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
-     {"content": b"\0" * 5_000_004, "headers": F32}, 413, ["5 MB", "BEARING_SCREEN_MAX_UPLOAD_MB"]),
+    (
+        "empty file",
+        f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
+        {"content": b"", "headers": F32},
+        422,
+        ["empty"],
+    ),
+    (
+        "NaN sample",
+        f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
+        {"content": _nan_csv(), "headers": {"Content-Type": "text/csv"}},
+        422,
+        ["NaN"],
+    ),
+    (
+        "inf sample",
+        f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
+        {"content": _inf_f32(), "headers": F32},
+        422,
+        ["inf"],
+    ),
+    (
+        "non-numeric CSV",
+        f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
+        {"content": b"acc\n0.1\n0.2\nabc\n0.3\n", "headers": {"Content-Type": "text/csv"}},
+        422,
+        ["abc", "number"],
+    ),
+    (
+        "wrong column count",
+        f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
+        {
+            "content": b"time,acc\n"
+            + b"".join(f"{i / 1e4},0.1\n".encode() for i in range(100))
+            + b"0.5,0.1,0.3\n",
+            "headers": {"Content-Type": "text/csv"},
+        },
+        422,
+        ["line 102", "3 columns"],
+    ),
+    (
+        "unknown content type",
+        f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
+        {"content": GOOD, "headers": {"Content-Type": "image/png"}},
+        415,
+        ["image/png", "text/csv"],
+    ),
+    (
+        "WAV truncated header",
+        f"{REC}?speed_rpm=3815",
+        {"content": WAV_OK[:30], "headers": {"Content-Type": "audio/wav"}},
+        422,
+        ["WAV"],
+    ),
+    (
+        "sample rate missing",
+        f"{REC}?speed_rpm=3815",
+        {"content": GOOD, "headers": F32},
+        422,
+        ["sample_rate_hz"],
+    ),
+    (
+        "sample rate zero",
+        f"{REC}?speed_rpm=3815&sample_rate_hz=0",
+        {"content": GOOD, "headers": F32},
+        422,
+        ["sample_rate_hz", "greater than 0"],
+    ),
+    (
+        "sample rate negative",
+        f"{REC}?speed_rpm=3815&sample_rate_hz=-5",
+        {"content": GOOD, "headers": F32},
+        422,
+        ["sample_rate_hz"],
+    ),
+    (
+        "speed too high",
+        f"{REC}?speed_rpm=100001&sample_rate_hz=10000",
+        {"content": GOOD, "headers": F32},
+        422,
+        ["speed_rpm", "100000"],
+    ),
+    (
+        "speed zero",
+        f"{REC}?speed_rpm=0&sample_rate_hz=10000",
+        {"content": GOOD, "headers": F32},
+        422,
+        ["speed_rpm"],
+    ),
+    (
+        "speed missing",
+        f"{REC}?sample_rate_hz=10000",
+        {"content": GOOD, "headers": F32},
+        422,
+        ["speed_rpm", "required"],
+    ),
+    (
+        "unknown lot",
+        "/api/v1/lots/NOPE/bearings/B1/recordings?speed_rpm=3815&sample_rate_hz=10000",
+        {"content": GOOD, "headers": F32},
+        404,
+        ["NOPE", "POST /api/v1/lots"],
+    ),
+    (
+        "unknown bearing",
+        "/api/v1/lots/R1/bearings/NOPE/recordings?speed_rpm=3815&sample_rate_hz=10000",
+        {"content": GOOD, "headers": F32},
+        404,
+        ["NOPE", "bearings"],
+    ),
+    (
+        "multipart without file part",
+        f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
+        {"data": {"x": "1"}, "files": {"other": ("a.f32", GOOD)}},
+        422,
+        ["file"],
+    ),
+    (
+        "zip without manifest",
+        "/api/v1/lots/R1/uploads",
+        {"content": _zip({"a.f32": GOOD}), "headers": {"Content-Type": "application/zip"}},
+        422,
+        ["manifest.csv"],
+    ),
+    (
+        "manifest naming a missing file",
+        "/api/v1/lots/R1/uploads",
+        {
+            "content": _zip(
+                {
+                    "manifest.csv": b"serial,speed_rpm,file,sample_rate_hz\nB1,3815,a.f32,10000\n"
+                    b"B1,3960,missing.f32,10000\n",
+                    "a.f32": GOOD,
+                }
+            ),
+            "headers": {"Content-Type": "application/zip"},
+        },
+        422,
+        ["missing.f32", "line 3"],
+    ),
+    (
+        "zip entry with ..",
+        "/api/v1/lots/R1/uploads",
+        {
+            "content": _zip(
+                {
+                    "manifest.csv": b"serial,speed_rpm,file,sample_rate_hz\nB1,3815,a.f32,10000\n",
+                    "a.f32": GOOD,
+                    "../evil.f32": GOOD,
+                }
+            ),
+            "headers": {"Content-Type": "application/zip"},
+        },
+        422,
+        ["../evil.f32", "outside"],
+    ),
+    (
+        "manifest path with ..",
+        "/api/v1/lots/R1/uploads",
+        {
+            "content": _zip(
+                {
+                    "manifest.csv": b"serial,speed_rpm,file,sample_rate_hz\nB1,3815,../a.f32,10000\n",
+                    "a.f32": GOOD,
+                }
+            ),
+            "headers": {"Content-Type": "application/zip"},
+        },
+        422,
+        ["../a.f32"],
+    ),
+    (
+        "not a zip",
+        "/api/v1/lots/R1/uploads",
+        {"content": b"PK not really", "headers": {"Content-Type": "application/zip"}},
+        422,
+        ["zip"],
+    ),
+    (
+        "zip to unknown lot",
+        "/api/v1/lots/NOPE/uploads",
+        {"content": _zip({"a.f32": GOOD}), "headers": {"Content-Type": "application/zip"}},
+        404,
+        ["NOPE"],
+    ),
+    (
+        "body over the limit (declared)",
+        f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
+        {"content": b"\0" * 5_000_004, "headers": F32},
+        413,
+        ["5 MB", "BEARING_SCREEN_MAX_UPLOAD_MB"],
+    ),
 ]
 
 
@@ -240,8 +404,11 @@ def test_body_over_limit_streamed_without_length(lot) -> None:  # noqa: ANN001
         for _ in range(60):
             yield b"\0" * 100_000
 
-    r = lot.client.post(f"{REC}?speed_rpm=3815&sample_rate_hz=10000", content=chunks(),
-                        headers=lot.headers["rig"] | F32)
+    r = lot.client.post(
+        f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
+        content=chunks(),
+        headers=lot.headers["rig"] | F32,
+    )
     assert r.status_code == 413 and "limit" in r.json()["detail"]
     assert lot.snapshot() == before
 
@@ -261,14 +428,20 @@ def test_body_validation_names_the_field(lot) -> None:  # noqa: ANN001
     r = c.post("/api/v1/lots", json={"notes": "x"}, headers=qa)
     assert r.status_code == 422 and r.json()["detail"].startswith("code (body): is required")
     r = c.post("/api/v1/lots/R1/bearings", json={"serial": "X", "role": "boss"}, headers=qa)
-    assert r.status_code == 422 and "role (body)" in r.json()["detail"] and "'boss'" in r.json()["detail"]
+    assert (
+        r.status_code == 422
+        and "role (body)" in r.json()["detail"]
+        and "'boss'" in r.json()["detail"]
+    )
     r = c.post("/api/v1/lots/R1/bearings", json={"serial": "X", "role": "reference"}, headers=qa)
     assert r.status_code == 422 and "grease_fraction" in r.json()["detail"]
     r = c.post("/api/v1/lots", json={"code": "a/b"}, headers=qa)
     assert r.status_code == 422 and "code" in r.json()["detail"]
     r = c.put("/api/v1/lots/R1/criterion", json={"reference_speed_rpm": 3815}, headers=qa)
     assert r.status_code == 422 and "fault_speed_rpm" in r.json()["detail"]
-    r = c.post("/api/v1/lots", content=b"{not json", headers=qa | {"Content-Type": "application/json"})
+    r = c.post(
+        "/api/v1/lots", content=b"{not json", headers=qa | {"Content-Type": "application/json"}
+    )
     assert r.status_code == 422 and "json" in r.json()["detail"].lower()
 
 
@@ -283,18 +456,25 @@ def test_explicit_repeat_taken_by_other_bytes_is_409(lot) -> None:  # noqa: ANN0
     r = lot.client.post(url, content=_signal(seed=32).astype("<f4").tobytes(), headers=h)
     assert r.status_code == 409, r.text
     detail = r.json()["detail"]
-    assert detail.startswith("repeat:") and "repeat 1 at 3725 rpm" in detail and "repeat 2" in detail
+    assert (
+        detail.startswith("repeat:") and "repeat 1 at 3725 rpm" in detail and "repeat 2" in detail
+    )
     assert lot.snapshot() == before  # no row, no file
     again = lot.client.post(url, content=_signal(seed=31).astype("<f4").tobytes(), headers=h)
     assert again.status_code == 200 and again.json()["id"] == first.json()["id"]
-    nxt = lot.client.post(url.replace("&repeat=1", ""), content=_signal(seed=32).astype("<f4").tobytes(), headers=h)
+    nxt = lot.client.post(
+        url.replace("&repeat=1", ""), content=_signal(seed=32).astype("<f4").tobytes(), headers=h
+    )
     assert nxt.status_code == 201 and nxt.json()["repeat"] == 2
 
 
 @pytest.mark.parametrize(
     ("query", "words"),
     [
-        ("speed_rpm=3815&sample_rate_hz=10000&units=mm", ["units (query)", "'m/s^2'", "'g'", "'mm'"]),
+        (
+            "speed_rpm=3815&sample_rate_hz=10000&units=mm",
+            ["units (query)", "'m/s^2'", "'g'", "'mm'"],
+        ),
         ("speed_rpm=nan&sample_rate_hz=10000", ["speed_rpm (query)", "finite"]),
         ("speed_rpm=inf&sample_rate_hz=10000", ["speed_rpm (query)", "finite"]),
         ("speed_rpm=3815&sample_rate_hz=nan", ["sample_rate_hz (query)", "finite"]),
@@ -303,8 +483,11 @@ def test_explicit_repeat_taken_by_other_bytes_is_409(lot) -> None:  # noqa: ANN0
 def test_query_errors_say_what_is_allowed(lot, query: str, words: list[str]) -> None:  # noqa: ANN001
     """No regular expression and no 'less than 100000' for NaN in what a rig operator reads."""
     before = lot.snapshot()
-    r = lot.client.post(f"{REC}?{query}", content=_signal(seed=3).astype("<f4").tobytes(),
-                        headers=lot.headers["rig"] | F32)
+    r = lot.client.post(
+        f"{REC}?{query}",
+        content=_signal(seed=3).astype("<f4").tobytes(),
+        headers=lot.headers["rig"] | F32,
+    )
     assert r.status_code == 422, r.text
     detail = r.json()["detail"]
     for word in words:
@@ -319,7 +502,9 @@ def test_whole_body_errors_read_as_sentences(lot) -> None:  # noqa: ANN001
     detail = r.json()["detail"]
     assert r.status_code == 422 and detail.startswith("body: give both reference_speed_rpm"), detail
     assert "Value error" not in detail and "whole body" not in detail and "got {" not in detail
-    r = c.post("/api/v1/lots", content=b'{"code": ', headers=qa | {"Content-Type": "application/json"})
+    r = c.post(
+        "/api/v1/lots", content=b'{"code": ', headers=qa | {"Content-Type": "application/json"}
+    )
     detail = r.json()["detail"]
     assert r.status_code == 422 and detail.startswith("body: not valid JSON at character"), detail
     assert "application/json" in detail
@@ -328,8 +513,11 @@ def test_whole_body_errors_read_as_sentences(lot) -> None:  # noqa: ANN001
     r = c.post("/api/v1/lots", json=["R9"], headers=qa)
     assert r.status_code == 422 and r.json()["detail"].startswith("body: must be a JSON object")
     # curl -d without -H 'Content-Type: application/json': say which header is missing.
-    r = c.post("/api/v1/lots", content=b'{"code": "R9"}',
-               headers=qa | {"Content-Type": "application/x-www-form-urlencoded"})
+    r = c.post(
+        "/api/v1/lots",
+        content=b'{"code": "R9"}',
+        headers=qa | {"Content-Type": "application/x-www-form-urlencoded"},
+    )
     assert r.status_code == 422 and "Content-Type: application/json" in r.json()["detail"], r.text
     # An optional field may be sent as null.
     r = c.post("/api/v1/lots", json={"code": "R9", "notes": None}, headers=qa)
@@ -339,10 +527,15 @@ def test_whole_body_errors_read_as_sentences(lot) -> None:  # noqa: ANN001
 def test_zip_problems_are_one_sentence_each(lot) -> None:  # noqa: ANN001
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w") as zf:
-        zf.writestr("manifest.csv", "serial,speed_rpm,file,sample_rate_hz\nZ1,3815,missing.f32,10000\n")
+        zf.writestr(
+            "manifest.csv", "serial,speed_rpm,file,sample_rate_hz\nZ1,3815,missing.f32,10000\n"
+        )
     before = lot.snapshot()
-    r = lot.client.post("/api/v1/lots/R1/uploads", content=buf.getvalue(),
-                        headers=lot.headers["rig"] | {"Content-Type": "application/zip"})
+    r = lot.client.post(
+        "/api/v1/lots/R1/uploads",
+        content=buf.getvalue(),
+        headers=lot.headers["rig"] | {"Content-Type": "application/zip"},
+    )
     assert r.status_code == 422 and "missing.f32" in r.json()["detail"]
     assert ".." not in r.json()["detail"] and ". Fix manifest.csv" in r.json()["detail"]
     assert lot.snapshot() == before
@@ -352,21 +545,35 @@ def test_zip_warnings_are_told_by_their_flag_not_their_wording(tmp_path, monkeyp
     from app.recordings import parsers, service
 
     path = tmp_path / "lot.zip"
-    path.write_bytes(_zip({"manifest.csv": "serial,speed_rpm,file,sample_rate_hz\nZ1,3815,a.f32,10000\n",
-                           "a.f32": GOOD}))
+    path.write_bytes(
+        _zip(
+            {
+                "manifest.csv": "serial,speed_rpm,file,sample_rate_hz\nZ1,3815,a.f32,10000\n",
+                "a.f32": GOOD,
+            }
+        )
+    )
     real = parsers.read_lot_manifest
 
     def with_extra(zf, *a, **k):  # noqa: ANN001, ANN002, ANN003, ANN202
         rows, errors = real(zf, *a, **k)
-        return rows, [*errors, parsers.LotError("manifest.csv", 1, None, "A note; nothing is left out.", warning=True)]
+        return rows, [
+            *errors,
+            parsers.LotError("manifest.csv", 1, None, "A note; nothing is left out.", warning=True),
+        ]
 
     monkeypatch.setattr(parsers, "read_lot_manifest", with_extra)
     summary = service.check_lot_zip(path)
-    assert summary["recordings"] == 1 and summary["warnings"] == ["manifest.csv, manifest line 1: A note; nothing is left out."]
+    assert summary["recordings"] == 1 and summary["warnings"] == [
+        "manifest.csv, manifest line 1: A note; nothing is left out."
+    ]
 
     def with_fatal(zf, *a, **k):  # noqa: ANN001, ANN002, ANN003, ANN202
         rows, errors = real(zf, *a, **k)
-        return rows, [*errors, parsers.LotError("manifest.csv", 2, "x", "Unknown column wording, but a refusal.")]
+        return rows, [
+            *errors,
+            parsers.LotError("manifest.csv", 2, "x", "Unknown column wording, but a refusal."),
+        ]
 
     monkeypatch.setattr(parsers, "read_lot_manifest", with_fatal)
     with pytest.raises(Exception, match="1 problem"):
@@ -411,7 +618,12 @@ def test_ingest_workers_0_analyses_in_threads(tmp_path, monkeypatch) -> None:  #
     assert Settings().ingest_workers == 0
     path = tmp_path / "a.f32"
     path.write_bytes(GOOD)
-    kwargs = {"filename": None, "content_type": "application/octet-stream", "sample_rate_hz": FS, "units": "m/s^2"}
+    kwargs = {
+        "filename": None,
+        "content_type": "application/octet-stream",
+        "sample_rate_hz": FS,
+        "units": "m/s^2",
+    }
     pool = IngestPool(0)
     try:
         pool.warm_up()
