@@ -19,7 +19,7 @@ the load average (``os.getloadavg``) before each phase, since the machine
 may be shared. Usage:
 
     .venv/bin/python benchmarks/bench_upload.py [--seconds 15] [--clients 16] [--runs 2]
-        [--ingest-workers N] [--no-write]
+        [--ingest-workers N] [--also-threads] [--no-write]
 
 ``--ingest-workers`` sets BEARING_SCREEN_INGEST_WORKERS for the service (default:
 its own default, one process per core; 0: parse and features in the web
@@ -310,6 +310,11 @@ def main() -> int:
     parser.add_argument(
         "--ingest-workers", type=int, help="BEARING_SCREEN_INGEST_WORKERS of the service"
     )
+    parser.add_argument(
+        "--also-threads",
+        action="store_true",
+        help="after each service run, one with BEARING_SCREEN_INGEST_WORKERS=0 (features in threads)",
+    )
     parser.add_argument("--no-write", action="store_true", help="do not update docs/PERFORMANCE.md")
     parser.add_argument("--serve-bare", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -331,9 +336,12 @@ def main() -> int:
     for _ in range(args.runs):
         bare = bare_run(bodies, args.seconds)
         service = service_run(bodies, args.seconds, args.ingest_workers)
-        runs.append(
-            {"bare": bare, "service": service, "ratio": service["mb_per_s"] / bare["mb_per_s"]}
-        )
+        run = {"bare": bare, "service": service, "ratio": service["mb_per_s"] / bare["mb_per_s"]}
+        if args.also_threads:
+            # The other placement, right after: parse + features in the web process's threads.
+            threads = service_run(bodies, args.seconds, 0)
+            run |= {"threads": threads, "threads_ratio": threads["mb_per_s"] / bare["mb_per_s"]}
+        runs.append(run)
         print(json.dumps(runs[-1], indent=1), flush=True)
     floor = cost_floor(bodies[0][0])
     print(json.dumps(floor, indent=1))
@@ -359,7 +367,10 @@ def cost_floor(body: bytes) -> dict[str, float]:
             out.append(time.process_time() - t)
         return 1e3 * sorted(out)[len(out) // 2]
 
+    import scipy.fft
+
     parsed = parse_recording(body, content_type="application/octet-stream", sample_rate_hz=51200)
+    centred = parsed.samples_m_s2 - parsed.samples_m_s2.mean()
     recording_features(parsed.samples_m_s2, 51200)
     return {
         "sha256_ms": best(lambda: hashlib.sha256(body).hexdigest()),
@@ -369,6 +380,7 @@ def cost_floor(body: bytes) -> dict[str, float]:
             )
         ),
         "features_ms": best(lambda: recording_features(parsed.samples_m_s2, 51200)),
+        "fft_ms": best(lambda: scipy.fft.rfft(centred)),
     }
 
 
@@ -406,13 +418,35 @@ def write_section(runs: list[dict], f: dict[str, float], args: argparse.Namespac
         f"| {r['service']['client_cpu_ms']:.1f} | **{r['ratio']:.2f}** |"
         for i, r in enumerate(runs)
     )
+    threads_part = ""
+    if args.also_threads:
+        threads_rows = "\n".join(
+            f"| {i + 1} | {r['threads']['load_before']} | {r['threads']['recordings']} ({r['threads']['stored']}) "
+            f"| {r['threads']['rec_per_s']:.1f} | {r['threads']['mb_per_s']:.1f} "
+            f"| {r['threads']['server_cpu_ms']:.1f} | **{r['threads_ratio']:.2f}** |"
+            for i, r in enumerate(runs)
+        )
+        threads_part = f"""
+The other placement, run right after each service run above:
+`BEARING_SCREEN_INGEST_WORKERS=0`, parse and features in the web process's worker threads
+(no second process reads the file; numpy and pocketfft release the GIL for the heavy part):
+
+| run | load before | recordings (stored, with warm-up) | rec/s | MB/s | CPU ms/rec (web process) | ratio to the same run's bare |
+|---|---|---|---|---|---|---|
+{threads_rows}
+"""
     service_cpu = s["server_cpu_ms"] + s["children_cpu_ms"]
     steps = f["sha256_ms"] + f["parse_ms"] + f["features_ms"]
     budget = 1e3 * cores / (0.5 * b["rec_per_s"])
+    versus = (
+        f"less than the features alone ({f['features_ms']:.1f} ms)"
+        if budget < f["features_ms"]
+        else f"against {service_cpu:.1f} ms measured"
+    )
     reached = "reached" if ratios[-1] >= 0.5 else "not reached on this machine"
     body = f"""## Upload throughput: 1 MB recordings from {args.clients} concurrent clients (benchmarks/bench_upload.py)
 
-Reproduce: `.venv/bin/python benchmarks/bench_upload.py --seconds {args.seconds:g} --clients {args.clients} --runs {args.runs}{"" if args.ingest_workers is None else f" --ingest-workers {args.ingest_workers}"}` (writes this section).
+Reproduce: `.venv/bin/python benchmarks/bench_upload.py --seconds {args.seconds:g} --clients {args.clients} --runs {args.runs}{"" if args.ingest_workers is None else f" --ingest-workers {args.ingest_workers}"}{" --also-threads" if args.also_threads else ""}` (writes this section).
 Machine: {machine()}; {time.strftime("%Y-%m-%d", time.gmtime())}. Clients, servers and the ingest
 pool all share this machine (loopback), which other jobs may share too: the load
 average (1/5/15 min) before each phase is in the table. Both servers are started
@@ -421,27 +455,31 @@ each; the service is `bearing-screen serve` ({placement}). Each run is the bare
 endpoint then the service, each on a fresh process (and data dir), each after a 3 s warm-up
 that is not counted.
 
-| run | load before (bare) | bare rec/s | bare MB/s | bare CPU ms/rec | load before (service) | service recordings (stored) | service rec/s | service MB/s | service CPU ms/rec (web + ingest pool) | clients CPU ms/rec | ratio |
+| run | load before (bare) | bare rec/s | bare MB/s | bare CPU ms/rec | load before (service) | service recordings (stored, with warm-up) | service rec/s | service MB/s | service CPU ms/rec (web + ingest pool) | clients CPU ms/rec | ratio |
 |---|---|---|---|---|---|---|---|---|---|---|---|
 {rows}
 
+{threads_part}
 **Ratio service / bare: {ratios[-1]:.2f} best, {ratios[len(ratios) // 2]:.2f} median of {len(runs)}** (target: at least 0.5; {reached}).
 
 Why, per recording (CPU time, median, measured in this process unless said):
 sha256 {f["sha256_ms"]:.1f} ms, `parse_recording` {f["parse_ms"]:.1f} ms (read, check finite, to float64),
 `engine.signals.recording_features` {f["features_ms"]:.1f} ms (of which the FFT of the whole
-record for the velocity bands is about 4 ms at 2^18 samples); together {steps:.1f} ms that every
-accepted upload must spend. The service as a whole spent {service_cpu:.1f} ms per recording in the
-best run (from /proc: web process {s["server_cpu_ms"]:.1f} ms, ingest pool {s["children_cpu_ms"]:.1f} ms),
-so its web part (HTTP, streaming the body to disk, fsync, token look-up, target check, one
-write transaction, the response) is about {service_cpu - steps:.1f} ms. The bare endpoint spends
-{b["server_cpu_ms"]:.2f} ms per recording; the clients, on the same cores, {s["client_cpu_ms"]:.1f} ms.
+record for the velocity bands, `scipy.fft.rfft` of 2^18 float64 samples, {f["fft_ms"]:.1f} ms); together {steps:.1f} ms that every
+accepted upload must spend (measured after the runs, at load {load()}). Under the run, the
+service as a whole spent {service_cpu:.1f} ms per recording in the best run (from /proc): the web
+process {s["server_cpu_ms"]:.1f} ms (HTTP, streaming the body to a temp file with sha256 on the way,
+token look-up, target check, fsync of file and directory, one write transaction, the response) and
+the ingest pool {s["children_cpu_ms"]:.1f} ms (read the file, parse, features, hand back the result).
+CPU times of the same steps grow with the load (shared caches and cores): compare runs at
+similar load. The bare endpoint spends {b["server_cpu_ms"]:.2f} ms per recording; the clients, on the
+same cores, {s["client_cpu_ms"]:.1f} ms.
 
 The floor: {cores} cores / {service_cpu:.1f} ms = {1e3 * cores / service_cpu:.0f} recordings/s if the service had every
 core to itself, against {b["rec_per_s"]:.0f}/s for a body that is only read. Half of the bare rate
 ({0.5 * b["rec_per_s"]:.0f}/s) would need at most {budget:.1f} ms of CPU per recording for the whole
-pipeline on {cores} cores, less than the features alone ({f["features_ms"]:.1f} ms): a 1 MB body costs the
-bare endpoint about 1 ms, and no honest ingest (hash, parse, features once, commit) gets near that.
+pipeline on {cores} cores, {versus}: a 1 MB body costs the bare endpoint about
+{b["server_cpu_ms"]:.0f} ms, and no honest ingest (hash, parse, features once, commit) gets near that.
 The features are computed once at ingest, as the issue asks; cheaper only by computing less
 (a float32 FFT would save ~1 ms but moves the band values by up to 4e-6 relative on a tonal
 record, outside the 1e-6 kept here). The rate grows with cores: the ingest pool
