@@ -27,7 +27,8 @@ class LotUpdate(BaseModel):
     design_id: int | None = Field(
         default=None,
         description="a design from POST /designs; null removes the lot's design. Refused (409) "
-        "while a criterion from the model is in force or being derived, unless clear_criterion",
+        "while a criterion or screen job of the lot runs, and while a criterion from the model "
+        "is in force unless clear_criterion",
     )
     notes: str | None = Field(default=None, max_length=10_000, description="replaces the notes")
     clear_criterion: bool = Field(
