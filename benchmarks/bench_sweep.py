@@ -1004,10 +1004,11 @@ def main(argv: list[str] | None = None) -> int:
         f"the same (4 right-hand sides of {2 * model.ball_phasors.shape[1]} balls, 2 cos/sin "
         "pairs per scenario-step, no fastmath) in the other loop order (time steps outer, "
         "scenarios inner: one step advances every scenario, as MODEL.md section 4 says of a "
-        "batch). That it beats the C file is not investigated further: the C is plain "
-        "`gcc -O2` and untuned; what matters here is that the compiled kernel is at C's "
-        "speed, so the limit is now the arithmetic of the right-hand side itself, not "
-        "overhead.\n"
+        f"batch). {'That it is faster than' if cb * 1e9 < c_ns else 'How far it is from'} "
+        "the C file is not investigated further (the C is plain `gcc -O2`, untuned; the "
+        "ratio varied by about 0.2 between our runs on this shared machine): what matters is "
+        "that the compiled kernel runs at about C's speed, so its limit is the arithmetic of "
+        "the right-hand side itself, not overhead.\n"
     )
     L.append(
         f"Where a compiled sweep's time goes (one process, timing every `_advance` call of one "
