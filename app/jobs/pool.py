@@ -21,6 +21,7 @@ left ``running`` with nothing running it.
 from __future__ import annotations
 
 import asyncio
+import ctypes
 import functools
 import logging
 import multiprocessing
@@ -195,6 +196,28 @@ class Dispatcher:
                     service.finish(session, job_id, error=f"{type(exc).__name__}: {exc}")
 
 
+INGEST_MMAP_THRESHOLD = 32 << 20
+INGEST_TRIM_THRESHOLD = 128 << 20
+
+
+def _ingest_worker_init() -> None:
+    """Keep freed memory in the worker for the next upload (glibc only).
+
+    Each upload allocates some 10 MB of short-lived arrays (the samples as
+    float64, the centred copy, the spectrum). glibc's defaults hand such blocks
+    back to the kernel when they are freed, so the next upload faults every page
+    in again: about 1000 page faults and 2 ms of kernel time per 1 MB recording,
+    a quarter of the worker's CPU. With these thresholds (allocations up to 32 MB
+    from the heap, up to 128 MB of free heap kept) the pages stay mapped.
+    """
+    try:
+        mallopt = ctypes.CDLL("libc.so.6").mallopt
+    except (OSError, AttributeError):
+        return  # not glibc: its allocator has its own policy
+    mallopt(-3, INGEST_MMAP_THRESHOLD)  # M_MMAP_THRESHOLD
+    mallopt(-1, INGEST_TRIM_THRESHOLD)  # M_TRIM_THRESHOLD
+
+
 def _warm_up() -> None:
     """Import what ingest needs, so the first upload does not pay for it."""
     import app.recordings.parsers  # noqa: F401
@@ -218,12 +241,15 @@ class IngestPool:
 
     def _make(self) -> ProcessPoolExecutor:
         return ProcessPoolExecutor(
-            max_workers=self._workers, mp_context=multiprocessing.get_context("spawn")
+            max_workers=self._workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_ingest_worker_init,
         )
 
     def warm_up(self) -> None:
         """Start the workers now (in the background)."""
         if self._pool is None:
+            _ingest_worker_init()  # the analyses run in this process's threads
             _warm_up()
             return
         for _ in range(self._workers):
