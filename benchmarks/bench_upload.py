@@ -101,6 +101,14 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def minflt(pid: int) -> int:
+    """Minor page faults of one process so far (0 when it is gone)."""
+    try:
+        return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[7])
+    except (OSError, IndexError, ValueError):
+        return 0
+
+
 def tree_cpu_s(pid: int) -> dict[str, float]:
     """CPU time [s] of a server process and, separately, of its descendants (live ones)."""
     children: dict[int, list[int]] = {}
@@ -116,7 +124,12 @@ def tree_cpu_s(pid: int) -> dict[str, float]:
         p = todo.pop()
         below.append(p)
         todo.extend(children.get(p, []))
-    return {"server": _cpu_s(pid), "children": sum(_cpu_s(p) for p in below)}
+    return {
+        "server": _cpu_s(pid),
+        "children": sum(_cpu_s(p) for p in below),
+        "server_minflt": minflt(pid),
+        "children_minflt": sum(minflt(p) for p in below),
+    }
 
 
 def load() -> str:
@@ -184,6 +197,8 @@ def run_clients(
         "server_cpu_ms": (cpu1["server"] - cpu0["server"]) * per,
         "children_cpu_ms": (cpu1["children"] - cpu0["children"]) * per,
         "client_cpu_ms": (client1 - client0) * per,
+        "server_faults_per_rec": (cpu1["server_minflt"] - cpu0["server_minflt"]) / max(n, 1),
+        "children_faults_per_rec": (cpu1["children_minflt"] - cpu0["children_minflt"]) / max(n, 1),
     }
 
 
@@ -369,6 +384,9 @@ def cost_floor(body: bytes) -> dict[str, float]:
 
     import scipy.fft
 
+    from app.jobs.pool import _ingest_worker_init
+
+    _ingest_worker_init()  # as in an ingest worker (freed arrays stay mapped)
     parsed = parse_recording(body, content_type="application/octet-stream", sample_rate_hz=51200)
     centred = parsed.samples_m_s2 - parsed.samples_m_s2.mean()
     recording_features(parsed.samples_m_s2, 51200)
