@@ -67,25 +67,49 @@ def main() -> int:
 
     rows = []
     for name, data, ours, theirs, theirs_name in (
-        ("CSV", csv_bytes,
-         lambda: parse_recording(csv_bytes, content_type="text/csv", sample_rate_hz=51200),
-         arrow_csv, "pyarrow.csv.read_csv (+ to_numpy float64)"),
-        ("raw float32", f32_bytes,
-         lambda: parse_recording(f32_bytes, content_type="application/octet-stream", sample_rate_hz=51200),
-         lambda: np.frombuffer(f32_bytes, "<f4"), "numpy.frombuffer"),
-        ("raw float32 (reader + float64 copy)", f32_bytes,
-         lambda: parse_recording(f32_bytes, content_type="application/octet-stream", sample_rate_hz=51200),
-         lambda: np.frombuffer(f32_bytes, "<f4").astype(np.float64), "numpy.frombuffer(...).astype(float64)"),
-        (".npy", npy_bytes,
-         lambda: parse_recording(npy_bytes, content_type="application/x-npy", sample_rate_hz=51200),
-         lambda: np.load(io.BytesIO(npy_bytes)), "numpy.load"),
+        (
+            "CSV",
+            csv_bytes,
+            lambda: parse_recording(csv_bytes, content_type="text/csv", sample_rate_hz=51200),
+            arrow_csv,
+            "pyarrow.csv.read_csv (+ to_numpy float64)",
+        ),
+        (
+            "raw float32",
+            f32_bytes,
+            lambda: parse_recording(
+                f32_bytes, content_type="application/octet-stream", sample_rate_hz=51200
+            ),
+            lambda: np.frombuffer(f32_bytes, "<f4"),
+            "numpy.frombuffer",
+        ),
+        (
+            "raw float32 (reader + float64 copy)",
+            f32_bytes,
+            lambda: parse_recording(
+                f32_bytes, content_type="application/octet-stream", sample_rate_hz=51200
+            ),
+            lambda: np.frombuffer(f32_bytes, "<f4").astype(np.float64),
+            "numpy.frombuffer(...).astype(float64)",
+        ),
+        (
+            ".npy",
+            npy_bytes,
+            lambda: parse_recording(
+                npy_bytes, content_type="application/x-npy", sample_rate_hz=51200
+            ),
+            lambda: np.load(io.BytesIO(npy_bytes)),
+            "numpy.load",
+        ),
     ):
         check = ours()
         assert np.allclose(check.samples_m_s2, x, rtol=1e-6), name
         t_ours, t_theirs = best(ours), best(theirs)
         rows.append((name, len(data), t_ours, t_theirs, theirs_name))
-        print(f"{name}: parse_recording {len(data) / t_ours / 1e6:.0f} MB/s, {theirs_name} "
-              f"{len(data) / t_theirs / 1e6:.0f} MB/s, ratio {t_theirs / t_ours:.2f}")
+        print(
+            f"{name}: parse_recording {len(data) / t_ours / 1e6:.0f} MB/s, {theirs_name} "
+            f"{len(data) / t_theirs / 1e6:.0f} MB/s, ratio {t_theirs / t_ours:.2f}"
+        )
     if not args.no_write:
         lines = [
             "## Ingest parse rate (benchmarks/bench_ingest.py)",
