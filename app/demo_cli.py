@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import multiprocessing
-import os
 import secrets
 import shutil
 import sys
@@ -170,7 +169,7 @@ def set_up_demo(
     from app.recordings.store import BlobStore
     from app.settings import Settings
     from engine.design import design_from_json
-    from engine.dynamics import params_from_json
+    from engine.dynamics import default_process_count, params_from_json
 
     say = _say if verbose else (lambda _t: None)
     t0 = time.monotonic()
@@ -207,7 +206,7 @@ def set_up_demo(
         f"[demo] simulating {n_bearings} bearings at {len(speeds_rpm)} speeds: one batch of at most "
         f"{n_scenarios} scenarios ({SCATTER_LEVELS} stiffness levels per grease group) ..."
     )
-    workers = workers or max(1, min(os.cpu_count() or 1, 8))
+    workers = workers or default_process_count()
     last = [0.0]
 
     tty = sys.stdout.isatty()

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing
-import os
 import sys
+import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -14,22 +14,40 @@ from typing import Any
 from tqdm import tqdm
 
 from engine.design import ParameterError, characteristic_multiples, design_from_json
-from engine.dynamics import params_from_json
+from engine.dynamics import KERNELS, default_process_count, params_from_json, resolve_kernel
 from engine.sweep import parse_factors, parse_speeds, sweep, sweep_to_json
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register `simulate`."""
-    p = sub.add_parser("simulate", help="sweep the bearing model over shaft speeds",
-                       description="Simulate the bearing model (MODEL.md) over a speed grid "
-                       "for each stiffness factor and report the speed of maximum rms.")
+    p = sub.add_parser(
+        "simulate",
+        help="sweep the bearing model over shaft speeds",
+        description="Simulate the bearing model (MODEL.md) over a speed grid "
+        "for each stiffness factor and report the speed of maximum rms.",
+    )
     p.add_argument("--design", type=Path, help="design JSON (missing keys: Table 1 defaults)")
     p.add_argument("--params", type=Path, help="model params JSON (missing keys: defaults)")
-    p.add_argument("--speeds", default="2160:4800:24",
-                   help="start:stop:step (stop included when on the grid) or a comma list [rpm]")
+    p.add_argument(
+        "--speeds",
+        default="2160:4800:24",
+        help="start:stop:step (stop included when on the grid) or a comma list [rpm]",
+    )
     p.add_argument("--factors", default="1,1.5", help="contact stiffness factors, comma list")
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
-                   help="processes to split the batch over (default: all cores)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="processes to split the batch over (default: 1 with the compiled "
+        "kernel, which is faster than starting a pool; all cores with numpy)",
+    )
+    p.add_argument(
+        "--kernel",
+        choices=KERNELS,
+        default="auto",
+        help="RK4 implementation: compiled (numba) or numpy (the reference); "
+        "auto takes compiled when numba imports",
+    )
     p.add_argument("--json", type=Path, dest="json_out", help="write the result JSON here")
     p.add_argument("--plot", type=Path, help="write a Plotly HTML file here")
     p.set_defaults(func=simulate_command)
@@ -53,29 +71,49 @@ def simulate_command(args: argparse.Namespace) -> int:
         params = params_from_json(_load_json(args.params, "params"), design)
         speeds = parse_speeds(args.speeds)
         factors = parse_factors(args.factors)
+        kernel = resolve_kernel(args.kernel)
     except ParameterError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
 
-    with tqdm(total=100, desc="RK4 steps", unit="%", bar_format="{l_bar}{bar}| {elapsed}<{remaining}") as bar:
+    workers = args.workers if args.workers is not None else default_process_count(kernel)
+    if workers < 1:
+        print("error: --workers must be at least 1", file=sys.stderr)
+        return 2
+    started = time.perf_counter()
+    with tqdm(
+        total=100, desc="RK4 steps", unit="%", bar_format="{l_bar}{bar}| {elapsed}<{remaining}"
+    ) as bar:
+
         def progress(fraction: float) -> None:
             bar.n = round(100 * fraction)
             bar.refresh()
 
-        if args.workers > 1 and speeds.size * factors.size > 1:
+        if workers > 1 and speeds.size * factors.size > 1:
             ctx = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(args.workers, mp_context=ctx) as pool:
-                result = sweep(design, params, speeds, factors, progress=progress, executor=pool)
+            with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+                result = sweep(
+                    design, params, speeds, factors, progress=progress, executor=pool, kernel=kernel
+                )
         else:
-            result = sweep(design, params, speeds, factors, progress=progress)
+            workers = 1
+            result = sweep(design, params, speeds, factors, progress=progress, kernel=kernel)
+    elapsed_s = time.perf_counter() - started
 
     out = sweep_to_json(result, design, params)
     mult = characteristic_multiples(design)
+    print(
+        f"{speeds.size * factors.size} scenarios in {elapsed_s:.1f} s ({kernel} kernel, "
+        f"{workers} process{'es' if workers > 1 else ''})"
+    )
     print(f"contact stiffness k_b = {result.contact_stiffness:.4e} N/m^1.5")
-    print("characteristic frequencies (x shaft speed): "
-          + ", ".join(f"{k.upper()} {v:.5f}" for k, v in mult.items()))
-    for f, peak, edge, stat in zip(result.factors, result.peak_speed_rpm, result.peak_at_edge,
-                                   result.stationary, strict=True):
+    print(
+        "characteristic frequencies (x shaft speed): "
+        + ", ".join(f"{k.upper()} {v:.5f}" for k, v in mult.items())
+    )
+    for f, peak, edge, stat in zip(
+        result.factors, result.peak_speed_rpm, result.peak_at_edge, result.stationary, strict=True
+    ):
         note = " (at the edge of the grid)" if edge else ""
         if not stat.all():
             note += f" ({int((~stat).sum())} non-stationary speeds)"

@@ -69,6 +69,8 @@ __all__ = [
     "params_to_json",
     "KERNELS",
     "compiled_kernel_available",
+    "resolve_kernel",
+    "default_process_count",
 ]
 
 # --- Numerical defaults, in one place, each with its reason ------------------
@@ -476,7 +478,7 @@ def compiled_kernel_available() -> bool:
     return _compiled_module() is not None
 
 
-def _resolve_kernel(kernel: str) -> str:
+def resolve_kernel(kernel: str) -> str:
     """The kernel that runs for ``kernel`` in :data:`KERNELS`: "numpy" or "compiled".
 
     Raises
@@ -499,6 +501,17 @@ def _resolve_kernel(kernel: str) -> str:
     return "numpy"
 
 
+def default_process_count(kernel: str = "auto") -> int:
+    """How many processes a sweep should be split over when the user does not say.
+
+    One with the compiled kernel: the default sweep takes it ~2.5 s CPU, less than
+    starting a spawn pool whose workers import numpy, scipy and numba (3-8 s measured
+    here), so a pool pays off only for much larger batches. Every core with the numpy
+    kernel (~12 s CPU for the same sweep). docs/PERFORMANCE.md has both figures.
+    """
+    return 1 if resolve_kernel(kernel) == "compiled" else (os.cpu_count() or 1)
+
+
 def _advance(
     part: _Part, n_steps: int, record_from: int, kernel: str = "auto"
 ) -> tuple[_Part, np.ndarray]:
@@ -515,7 +528,7 @@ def _advance(
     (part, record)
         The advanced part and the recorded samples, shape (B, n_recorded).
     """
-    if _resolve_kernel(kernel) == "compiled":
+    if resolve_kernel(kernel) == "compiled":
         state, record = _compiled_module().advance(
             part.model, part.state, part.step, n_steps, record_from, part.dt, part.output_body
         )
@@ -670,7 +683,7 @@ def simulate(
     -------
     SimulationResult
     """
-    kernel = _resolve_kernel(kernel)  # here, so that every part runs the same one
+    kernel = resolve_kernel(kernel)  # here, so that every part runs the same one
     model = build_batch(design, params, speed_rpm, stiffness_factor, damping_factor)
     dt = 1.0 / params.fs_sim
     n_settle = int(round(params.settle * params.fs_sim))

@@ -6,6 +6,7 @@ fallback tests still run.
 """
 
 import multiprocessing
+import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 
@@ -151,7 +152,15 @@ def test_kernel_names_are_checked(monkeypatch):
         simulate(DESIGN, SHORT, 3815.0, kernel="fortran")
     # Without numba: "auto" falls back to numpy, "compiled" says what is missing.
     monkeypatch.setattr(dynamics, "_compiled_module", lambda: None)
-    assert dynamics._resolve_kernel("auto") == "numpy"
+    assert dynamics.resolve_kernel("auto") == "numpy"
+    assert dynamics.default_process_count() == (os.cpu_count() or 1)  # numpy: every core
     with pytest.raises(ParameterError, match="the compiled kernel needs numba"):
         simulate(DESIGN, SHORT, 3815.0, kernel="compiled")
     assert np.isfinite(simulate(DESIGN, SHORT, 3815.0).rms).all()
+
+
+@needs_numba
+def test_one_process_by_default_with_the_compiled_kernel():
+    assert dynamics.resolve_kernel("auto") == "compiled"
+    assert dynamics.default_process_count("compiled") == 1
+    assert dynamics.default_process_count("numpy") == (os.cpu_count() or 1)
