@@ -10,7 +10,8 @@ checks that the two agree to 1e-10.
 
 The kernel is compiled on first use and cached on disk (``cache=True``, in
 ``engine/__pycache__`` next to this file, or NUMBA_CACHE_DIR): the first call in
-a fresh clone compiles (tens of seconds), every later process loads the cache.
+a fresh clone compiles (about 6 s CPU here), every later process loads the cache
+(about 0.7 s with the numba import).
 No ``fastmath``: the floating-point operations are the ones written, so the
 results match the numpy path to rounding.
 
