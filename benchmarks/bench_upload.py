@@ -496,12 +496,15 @@ same cores, {s["client_cpu_ms"]:.1f} ms.
 The floor: {cores} cores / {service_cpu:.1f} ms = {1e3 * cores / service_cpu:.0f} recordings/s if the service had every
 core to itself, against {b["rec_per_s"]:.0f}/s for a body that is only read. Half of the bare rate
 ({0.5 * b["rec_per_s"]:.0f}/s) would need at most {budget:.1f} ms of CPU per recording for the whole
-pipeline on {cores} cores, {versus}: a 1 MB body costs the bare endpoint about
-{b["server_cpu_ms"]:.0f} ms, and no honest ingest (hash, parse, features once, commit) gets near that.
+pipeline on {cores} cores, {versus}. The steps no honest ingest can skip (sha256, parse, features
+once: {steps:.1f} ms) plus what the bare endpoint itself spends on HTTP ({b["server_cpu_ms"]:.1f} ms) come to
+{steps + b["server_cpu_ms"]:.1f} ms{" already over that budget" if steps + b["server_cpu_ms"] > budget else ""}, before any disk, database or process hand-over work.
 The features are computed once at ingest, as the issue asks; cheaper only by computing less
 (a float32 FFT would save ~1 ms but moves the band values by up to 4e-6 relative on a tonal
-record, outside the 1e-6 kept here). The rate grows with cores: the ingest pool
-(`BEARING_SCREEN_INGEST_WORKERS`) takes parse and features off the web process.
+record, outside the 1e-6 kept here). With more cores the rate should grow (the ingest pool,
+`BEARING_SCREEN_INGEST_WORKERS`, takes parse and features off the web process; the web process's
+own {s["server_cpu_ms"]:.1f} ms per recording then bounds one uvicorn process at about
+{1e3 / s["server_cpu_ms"]:.0f} recordings/s); not measured here, on {cores} cores.
 """
     replace_section("bench_upload", body)
 
