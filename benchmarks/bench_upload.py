@@ -36,6 +36,7 @@ import http.client
 import json
 import os
 import platform
+import shutil
 import signal
 import socket
 import subprocess
@@ -304,6 +305,8 @@ def service_run(bodies: list[list[bytes]], seconds: float, ingest_workers: int |
         from app.models import Recording
 
         result["stored"] = s.scalar(select(func.count(Recording.id)))
+    factory.kw["bind"].dispose()
+    shutil.rmtree(tmp, ignore_errors=True)  # about 1 MB per stored recording
     return result
 
 
