@@ -121,7 +121,18 @@ def rms(
         if sample_rate_hz is None:
             raise ValueError("a band needs the sample rate")
         centred = bandpass(centred, sample_rate_hz, band_hz, axis=axis)
-    return np.sqrt(np.mean(centred * centred, axis=axis))
+    return np.sqrt(_mean_square(centred, axis))
+
+
+def _mean_square(centred: np.ndarray, axis: int = -1) -> np.ndarray:
+    """mean(c^2) along ``axis``: the one summation :func:`rms` and ingest both use.
+
+    A sum of products (einsum: no temporary, and no BLAS call, which is slow on a
+    busy machine; see :func:`recording_features`), so that an rms stored at ingest
+    and one computed offline from the same samples are equal to the last bit.
+    """
+    moved = np.moveaxis(centred, axis, -1)
+    return np.einsum("...i,...i->...", moved, moved) / moved.shape[-1]
 
 
 # --- time-domain shape features ---------------------------------------------
@@ -726,7 +737,7 @@ def recording_features(samples_m_s2: np.ndarray, sample_rate_hz: float) -> dict[
     # OpenBLAS ddot of 2^18 samples takes 5-10 ms instead of 0.1 ms when the
     # other cores are busy, as they are under upload load), the peak is max/min.
     c = a - a.mean()
-    m2 = float(np.einsum("i,i->", c, c)) / n
+    m2 = float(_mean_square(c))
     r = math.sqrt(m2)
     pk = max(float(c.max()), -float(c.min()))  # = max |c|
     c2 = c * c

@@ -104,9 +104,9 @@ def test_service_verdicts_equal_offline_screen(service, lot, tmp_path) -> None: 
     s_rows = sorted(csv.text.strip().splitlines()[1:])
     o_rows = sorted(offline_csv.read_text().strip().splitlines()[1:])
     assert csv.text.splitlines()[0] == offline_csv.read_text().splitlines()[0]
-    # serial and verdict (the rms cells may differ in the last digit: ingest's features and
-    # the offline rms sum in different orders)
-    assert [r.split(",")[0:6:5] for r in s_rows] == [r.split(",")[0:6:5] for r in o_rows]
+    # Every cell, rms included: ingest's features and the offline rms are one summation
+    # (engine.signals._mean_square), so they agree to the last digit.
+    assert s_rows == o_rows
 
     lot_view = c.get("/api/v1/lots/SIM-1", headers=rig).json()
     assert lot_view["status"] == "screened" and lot_view["criterion"]["source"] == "references"

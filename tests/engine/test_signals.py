@@ -356,3 +356,14 @@ def test_band_edges_are_half_open_on_exact_bins():
     v = signals.band_velocity_rms(x, fs)
     assert v["medium"] == pytest.approx(1e3 / (2 * np.pi * 300.0) / math.sqrt(2), rel=1e-6)
     assert v["low"] < 1e-6 * v["medium"]
+
+
+def test_ingest_rms_equals_the_offline_rms_to_the_last_bit():
+    # The service stores recording_features' rms; offline screening takes
+    # engine.screening.measurement_rms. Verdicts agree only if these are the same number.
+    from engine.screening import measurement_rms
+
+    rng = np.random.default_rng(7)
+    for n in (2, 3, 2500, 100_003, 262_144):
+        x = (rng.standard_normal(n) * 3.0 + 1.0).astype(np.float32).astype(float)
+        assert signals.recording_features(x, 10_000.0)["rms_m_s2"] == measurement_rms(x, 10_000.0)
