@@ -51,8 +51,28 @@ def make_executor(settings: Settings) -> Executor:
         client = Client(settings.executor)
         return client.get_executor(pure=False)
     return ProcessPoolExecutor(
-        max_workers=settings.workers, mp_context=multiprocessing.get_context("spawn")
+        max_workers=settings.workers,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=_job_worker_init,
     )
+
+
+def _job_worker_init() -> None:
+    """Load the compiled RK4 kernel when a job worker starts (engine.rk4_compiled).
+
+    About 0.7 s from numba's disk cache (6 s to compile on a fresh install), paid
+    here in the background instead of by the first simulation or calibration job.
+    A worker without numba runs the numpy kernel: nothing to load.
+    """
+    from engine.dynamics import compiled_kernel_available
+
+    if compiled_kernel_available():
+        from engine import rk4_compiled
+
+        try:
+            rk4_compiled.warm_up()
+        except Exception:  # an initializer that raises breaks the whole pool
+            log.exception("could not load the compiled RK4 kernel; the first job compiles it")
 
 
 def _shutdown(executor: Executor) -> None:
