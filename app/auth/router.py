@@ -4,10 +4,14 @@ CSRF: the session cookie is ``SameSite=Lax`` and ``HttpOnly``; every unsafe requ
 that authenticates by it carries the session's CSRF token (``app.auth.deps``). The
 login form has no session yet, so it is guarded by a double-submit token: ``GET
 /login`` sets a signed ``HttpOnly``, ``SameSite=Strict`` cookie (path ``/login``)
-holding a random token and puts the same token in the form's hidden ``csrf_token``;
-``POST /login`` without both, or with two that differ, is a 403 that says so (a page
-of another site can neither read the token nor set the cookie, so it cannot log a
-victim's browser into the attacker's account). REST with a bearer token is unaffected.
+holding a random token and puts the same token in the form's hidden ``csrf_token``.
+A ``POST /login`` from a browser (it sends ``Origin`` or ``Sec-Fetch-Site``) without
+both, or with two that differ, or from another site's page, is a 403 that says so (a
+page of another site can neither read the token nor set the cookie, nor hide its
+Origin, so it cannot log a victim's browser into the attacker's account). A client
+that is not a browser (no Origin, no Sec-Fetch-Site, no token, no cookie: curl, a
+script) may post just ``username`` and ``password``, the fields of DESIGN.md's
+contract: login CSRF needs a victim's browser. REST with a bearer token is unaffected.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import hmac
 import secrets
 from pathlib import Path
 from typing import Annotated
+from urllib.parse import urlsplit
 
 from fastapi import APIRouter, Form, Request, Response, status
 from fastapi.responses import HTMLResponse, RedirectResponse
@@ -47,7 +52,8 @@ LOGIN_CSRF_MAX_AGE_S = 12 * 3600
 """How long a login form stays good; an older one is refused with a fresh form to retry."""
 LOGIN_CSRF_REFUSED = (
     "The login form's security token (csrf_token) was missing, expired or did not match its "
-    "cookie, so the login was refused (this protects against another site logging you in). "
+    "cookie, or the form was posted from another site, so the login was refused (this "
+    "protects against another site logging you in). "
     "This page has a fresh form: log in again. Scripts should use a bearer token instead."
 )
 
@@ -66,6 +72,20 @@ def _login_token(request: Request) -> str | None:
     except BadSignature:
         return None
     return token if isinstance(token, str) and token else None
+
+
+def _login_csrf_ok(request: Request, form_token: str | None) -> bool:
+    """Whether a POST /login passes the login-CSRF check of the module docstring."""
+    origin = request.headers.get("origin")
+    fetch_site = request.headers.get("sec-fetch-site")
+    if origin is not None and urlsplit(origin).netloc != request.headers.get("host"):
+        return False  # another site's page ("null" included)
+    if fetch_site in ("cross-site", "same-site"):
+        return False
+    expected = _login_token(request)
+    if origin is None and fetch_site is None and not form_token and expected is None:
+        return True  # not a browser: a script posting the contract's two fields
+    return bool(form_token and expected and hmac.compare_digest(form_token, expected))
 
 
 def _login_form(
@@ -118,10 +138,9 @@ def login(
     next: Annotated[str | None, Form()] = None,
     csrf_token: Annotated[str | None, Form()] = None,
 ) -> Response:
-    """Check the form's CSRF token (403 without it), then the password; on success set
-    the signed session cookie and go to ``next``."""
-    expected = _login_token(request)
-    if not csrf_token or not expected or not hmac.compare_digest(csrf_token, expected):
+    """Check the login CSRF (403, see the module docstring), then the password; on
+    success set the signed session cookie and go to ``next``."""
+    if not _login_csrf_ok(request, csrf_token):
         return _login_form(
             request,
             next_url=next,

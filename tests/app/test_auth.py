@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 import sqlite3
 
+import httpx
 import pytest
 
 from app.auth.service import hash_password, verify_password
@@ -87,14 +88,25 @@ def login_token(html: str) -> str:
 
 
 def test_login_form_needs_its_csrf_token(tmp_path) -> None:  # noqa: ANN001
-    """Login CSRF: a login form posted without the token of its own GET /login (as a page
-    of another site would post it) is refused with a 403 that says why; with it, it works."""
+    """Login CSRF: a browser's login form posted without the token of its own GET /login,
+    or from another site, is refused with a 403 that says why; with it, it works."""
     with running_service(tmp_path / "data") as svc:
         c = svc.client
         creds = {"username": "alice", "password": "correct horse", "next": "/lots"}
-        r = c.post("/login", data=creds, follow_redirects=False)  # no form token, no cookie
-        assert r.status_code == 403 and "csrf_token" in r.text and "was missing" in r.text
-        assert "bearing_screen_session" not in c.cookies
+        host = httpx.URL(str(c.base_url)).netloc.decode()
+        browser_like = [
+            {"Origin": "https://evil.example"},  # another site's page
+            {"Origin": "null"},  # an opaque origin (sandboxed frame, no-referrer)
+            {"Sec-Fetch-Site": "cross-site"},
+            {"Origin": f"http://{host}"},  # our own origin, but no token: not our form
+            {"Sec-Fetch-Site": "same-origin"},
+        ]
+        for headers in browser_like:
+            r = c.post("/login", data=creds, headers=headers, follow_redirects=False)
+            assert r.status_code == 403, headers
+            assert "csrf_token" in r.text and "was missing" in r.text
+            assert "bearing_screen_session" not in c.cookies
+            c.cookies.clear()
         page = c.get("/login")
         cookie = page.headers["set-cookie"].lower()
         assert "bearing_screen_login_csrf=" in cookie and "httponly" in cookie
@@ -133,6 +145,11 @@ def test_login_form_needs_its_csrf_token(tmp_path) -> None:  # noqa: ANN001
             if v.startswith("bearing_screen_login_csrf=")
         )
         assert "max-age=0" in deleted.lower() and "path=/login" in deleted.lower()
+        # A client that is not a browser (no Origin, no Sec-Fetch-Site, no token, no
+        # cookie) may post just the contract's username and password.
+        c.cookies.clear()
+        r = c.post("/login", data={"username": "alice", "password": "correct horse"})
+        assert r.status_code == 200 and "bearing_screen_session" in c.cookies  # followed to /lots
         # A bearer-token REST request needs no CSRF token at all.
         c.cookies.clear()
         assert (
