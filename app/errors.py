@@ -47,3 +47,8 @@ class UnsupportedMediaType(ServiceError):
     """A Content-Type no parser reads (415)."""
 
     status_code = 415
+
+
+MAX_ID = 2**63 - 1
+"""SQLite's largest INTEGER: an id, repeat or design_id above it cannot be looked up or stored,
+so the routes refuse it (422 naming the field and the limit) before it reaches the database."""

@@ -23,6 +23,7 @@ from typing import Annotated
 from urllib.parse import urlsplit
 
 from fastapi import APIRouter, Form, Request, Response, status
+from fastapi import Path as PathParam
 from fastapi.responses import HTMLResponse, RedirectResponse
 from fastapi.templating import Jinja2Templates
 from itsdangerous import BadSignature, URLSafeTimedSerializer
@@ -31,6 +32,7 @@ from app.auth import service
 from app.auth.deps import SESSION_COOKIE, AdminOnly, CurrentUser, cookie_signer
 from app.auth.schemas import Me, TokenCreate, TokenCreated, TokenOut, UserCreate, UserOut
 from app.db import SessionDep
+from app.errors import MAX_ID
 
 templates = Jinja2Templates(directory=str(Path(__file__).parent / "templates"))
 
@@ -210,7 +212,9 @@ def list_tokens(session: SessionDep, principal: AdminOnly) -> list[TokenOut]:
 
 
 @api.delete("/tokens/{token_id}", status_code=204)
-def revoke_token(token_id: int, session: SessionDep, principal: AdminOnly) -> Response:
+def revoke_token(
+    token_id: Annotated[int, PathParam(le=MAX_ID)], session: SessionDep, principal: AdminOnly
+) -> Response:
     """Revoke a token."""
     service.revoke_token(session, token_id, actor=principal.actor)
     return Response(status_code=204)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Request
+from fastapi import Path as PathParam
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 from sqlalchemy.orm import Session
@@ -13,7 +14,7 @@ from app.auth.deps import QAWriter, Reader
 from app.db import SessionDep, session_scope
 from app.designs import service
 from app.designs.schemas import DesignCreate, DesignOut, SimulateIn
-from app.errors import Invalid
+from app.errors import MAX_ID, Invalid
 from app.jobs.schemas import JobOut
 from app.models import Blob
 from app.recordings import parsers
@@ -34,7 +35,9 @@ def create_design(body: DesignCreate, session: SessionDep, principal: QAWriter) 
 
 
 @router.get("/designs/{design_id}", response_model=DesignOut, responses=ERRORS)
-def get_design(design_id: int, session: SessionDep, principal: Reader) -> dict[str, Any]:
+def get_design(
+    design_id: Annotated[int, PathParam(le=MAX_ID)], session: SessionDep, principal: Reader
+) -> dict[str, Any]:
     """A design with k_b, characteristic frequencies, impact tests and simulations."""
     return service.design_json(session, service.get_design(session, design_id))
 
@@ -43,7 +46,7 @@ def get_design(design_id: int, session: SessionDep, principal: Reader) -> dict[s
     "/designs/{design_id}/simulate", status_code=202, response_model=JobOut, responses=ERRORS
 )
 def simulate(
-    design_id: int,
+    design_id: Annotated[int, PathParam(le=MAX_ID)],
     request: Request,
     session: SessionDep,
     principal: QAWriter,
@@ -66,7 +69,7 @@ def simulate(
     "/designs/{design_id}/impact", status_code=201, responses=ERRORS, openapi_extra=BODY_DOC
 )
 async def impact(
-    design_id: int,
+    design_id: Annotated[int, PathParam(le=MAX_ID)],
     request: Request,
     session: SessionDep,
     principal: QAWriter,
@@ -119,7 +122,7 @@ def _impact(
     session: Session,
     store: BlobStore,
     upload: Upload,
-    design_id: int,
+    design_id: Annotated[int, PathParam(le=MAX_ID)],
     sample_rate_hz: float | None,
     units: str,
     mass_g: float | None,

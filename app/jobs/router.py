@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+from typing import Annotated
+
 from fastapi import APIRouter
+from fastapi import Path as PathParam
 
 from app.auth.deps import Reader
 from app.db import SessionDep
+from app.errors import MAX_ID
 from app.jobs import service
 from app.jobs.schemas import JobOut
 
@@ -20,6 +24,8 @@ ERRORS: dict[int | str, dict[str, str]] = {
 
 
 @router.get("/jobs/{job_id}", response_model=JobOut, responses=ERRORS)
-def get_job(job_id: int, session: SessionDep, principal: Reader) -> JobOut:
+def get_job(
+    job_id: Annotated[int, PathParam(le=MAX_ID)], session: SessionDep, principal: Reader
+) -> JobOut:
     """A job's status, progress (0-1), error and result."""
     return JobOut.of(service.get_job(session, job_id))

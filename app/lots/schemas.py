@@ -6,13 +6,17 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from app.errors import MAX_ID
+
 
 class LotCreate(BaseModel):
     """``POST /lots``."""
 
     model_config = ConfigDict(extra="forbid")
     code: str = Field(min_length=1, max_length=100, examples=["LOT-2026-001"])
-    design_id: int | None = Field(default=None, description="a design from POST /designs")
+    design_id: int | None = Field(
+        default=None, le=MAX_ID, description="a design from POST /designs"
+    )
     notes: str | None = Field(default="", max_length=10_000)
 
 
@@ -26,6 +30,7 @@ class LotUpdate(BaseModel):
     model_config = ConfigDict(extra="forbid")
     design_id: int | None = Field(
         default=None,
+        le=MAX_ID,
         description="a design from POST /designs; null removes the lot's design. Refused (409) "
         "while a criterion or screen job of the lot runs, and while a criterion from the model "
         "is in force unless clear_criterion",
@@ -111,7 +116,7 @@ class CriterionIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
     reference_speed_rpm: float | None = Field(default=None, gt=0, le=100_000)
     fault_speed_rpm: float | None = Field(default=None, gt=0, le=100_000)
-    threshold: float | None = Field(default=None, gt=0)
+    threshold: float | None = Field(default=None, gt=0, allow_inf_nan=False)
     source: Literal["references", "model"] | None = None
 
     @model_validator(mode="after")

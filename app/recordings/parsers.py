@@ -36,6 +36,7 @@ import re
 import struct
 import warnings
 import zipfile
+import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -918,6 +919,19 @@ ROLES = ("reference", "unknown")
 MAX_SPEED_RPM = 100_000.0
 DEFAULT_MAX_MEMBER_BYTES = 1 << 30
 """Largest uncompressed recording read from a zip (1 GiB), against zip bombs."""
+MAX_MANIFEST_BYTES = 64 << 20
+"""A manifest over this (uncompressed) is refused before it is unpacked (a zip bomb)."""
+ZIP_READ_ERRORS = (
+    zipfile.BadZipFile,
+    OSError,
+    EOFError,
+    ValueError,
+    NotImplementedError,
+    RuntimeError,
+    zlib.error,
+)
+"""What reading a damaged, encrypted or oddly compressed zip entry raises (bad CRC, no
+password, an unsupported compression method, a corrupt deflate stream)."""
 
 
 @dataclass(frozen=True)
@@ -1263,7 +1277,23 @@ def read_lot_manifest(zf: zipfile.ZipFile) -> tuple[list[ManifestRow], list[LotE
             )
             continue
         members[_normalise(info.filename)] = info.filename
-    raw = zf.read(manifest_name)
+    size = zf.getinfo(manifest_name).file_size
+    if size > MAX_MANIFEST_BYTES:
+        raise LotZipError(
+            f"{MANIFEST_NAME} is {size / 2**20:.0f} MiB uncompressed, more than the "
+            f"{MAX_MANIFEST_BYTES / 2**20:.0f} MiB a manifest may have (one short line per "
+            f"recording); check that the right file is named {MANIFEST_NAME}.",
+            file=MANIFEST_NAME,
+        )
+    try:
+        raw = zf.read(manifest_name)
+    except ZIP_READ_ERRORS as exc:
+        raise LotZipError(
+            f"{MANIFEST_NAME} cannot be unpacked from the zip ({exc}); the zip is damaged, "
+            f"encrypted or uses a compression other than deflate. Zip the lot again without "
+            f"a password.",
+            file=MANIFEST_NAME,
+        ) from None
     if raw.startswith(b"\xef\xbb\xbf"):  # Excel's UTF-8 byte-order mark
         raw = raw[3:]
     try:
@@ -1430,7 +1460,7 @@ def _iter_entries(
                 continue
             try:
                 data = zf.read(info)
-            except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:
+            except ZIP_READ_ERRORS as exc:
                 yield LotError(
                     row.file,
                     row.row,

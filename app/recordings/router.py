@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Header, Query, Request
+from fastapi import Path as PathParam
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, JSONResponse
 from sqlalchemy import bindparam, select
@@ -20,7 +21,7 @@ from sqlalchemy.orm import Session
 
 from app.auth.deps import Reader, RigWriter
 from app.db import SessionDep, read_connection, session_scope
-from app.errors import Invalid, NotFound
+from app.errors import MAX_ID, Invalid, NotFound
 from app.jobs.schemas import JobOut
 from app.jobs.service import create_job
 from app.lots.service import get_bearing, get_lot
@@ -141,7 +142,7 @@ async def post_recording(
     ] = None,
     units: Annotated[Units, Query(description="m/s^2 (or m/s2) or g")] = "m/s^2",
     repeat: Annotated[
-        int | None, Query(ge=1, description="1, 2 ...; default: the next one")
+        int | None, Query(ge=1, le=MAX_ID, description="1, 2 ...; default: the next one")
     ] = None,
     measured_speed_rpm: Annotated[
         float | None, Query(gt=0, le=100_000, allow_inf_nan=False)
@@ -329,7 +330,9 @@ def _queue_zip_job(
 
 
 @router.get("/recordings/{recording_id}", response_model=RecordingOut, responses=ERRORS)
-def get_recording(recording_id: int, session: SessionDep, principal: Reader) -> dict[str, Any]:
+def get_recording(
+    recording_id: Annotated[int, PathParam(le=MAX_ID)], session: SessionDep, principal: Reader
+) -> dict[str, Any]:
     """One recording's metadata and features."""
     row = session.execute(
         select(Recording, Bearing.serial, Lot.code)
@@ -345,7 +348,10 @@ def get_recording(recording_id: int, session: SessionDep, principal: Reader) -> 
 
 @router.get("/recordings/{recording_id}/raw", responses=ERRORS)
 def get_raw(
-    recording_id: int, request: Request, session: SessionDep, principal: Reader
+    recording_id: Annotated[int, PathParam(le=MAX_ID)],
+    request: Request,
+    session: SessionDep,
+    principal: Reader,
 ) -> FileResponse:
     """The raw bytes exactly as uploaded."""
     rec = session.get(Recording, recording_id)

@@ -111,8 +111,17 @@ def analyse(
         if exc.field == "content_type":
             raise UnsupportedMediaType(f"content_type: {exc.message}") from None
         raise Invalid(f"{exc.field or 'file'}: {exc.message}") from None
+    features = features_of(parsed.samples_m_s2, parsed.sample_rate_hz)
+    if features.get("rms_m_s2") is None:
+        # Finite samples whose squares overflow (|x| near 1e154 and up): no rms to screen.
+        peak = float(np.max(np.abs(parsed.samples_m_s2)))
+        raise Invalid(
+            f"file: the samples reach {peak:.3g} m/s^2, too large to compute an rms (it "
+            "overflows); check the file's units and scaling (an accelerometer reads at most "
+            "about 1e6 m/s^2)"
+        )
     return Analysis(
-        features=features_of(parsed.samples_m_s2, parsed.sample_rate_hz),
+        features=features,
         n_samples=int(parsed.samples_m_s2.size),
         sample_rate_hz=float(parsed.sample_rate_hz),
         source_format=parsed.source_format,

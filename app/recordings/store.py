@@ -288,7 +288,13 @@ async def receive_upload(
                         "multipart: the Content-Type has no boundary; let the client set it"
                     )
                 sink = _MultipartSink(out, hasher)
-                parser = MultipartParser(boundary, sink.callbacks())  # type: ignore[arg-type]
+                try:
+                    parser = MultipartParser(boundary, sink.callbacks())  # type: ignore[arg-type]
+                except Exception as exc:  # e.g. a boundary over 256 characters
+                    raise Invalid(
+                        f"multipart: the Content-Type's boundary is not usable ({exc}); "
+                        "let the client set it"
+                    ) from None
             async for chunk in request.stream():
                 received += len(chunk)
                 if received > limit:

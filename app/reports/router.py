@@ -4,13 +4,17 @@ the calibration job behind the design page's Figs. 8-9. Thin: the builders are i
 
 from __future__ import annotations
 
+from typing import Annotated
+
 from fastapi import APIRouter, Request
+from fastapi import Path as PathParam
 from fastapi.responses import HTMLResponse, PlainTextResponse
 from pydantic import BaseModel, Field
 from sqlalchemy.orm import Session
 
 from app.auth.deps import QAWriter, Reader
 from app.db import SessionDep
+from app.errors import MAX_ID
 from app.jobs.schemas import JobOut
 from app.reports import calibration
 from app.reports import service as reports
@@ -65,7 +69,11 @@ def _start(session: Session, design_id: int, lot: str, actor: str) -> JobOut:
     "/designs/{design_id}/calibrate", status_code=202, response_model=JobOut, responses=ERRORS
 )
 def calibrate(
-    design_id: int, body: CalibrationIn, request: Request, session: SessionDep, principal: QAWriter
+    design_id: Annotated[int, PathParam(le=MAX_ID)],
+    body: CalibrationIn,
+    request: Request,
+    session: SessionDep,
+    principal: QAWriter,
 ) -> JobOut:
     """Calibrate the design's contact stiffness per speed and reference group on a lot
     (a job; the paper's Figs. 8-9 on the design page)."""

@@ -242,6 +242,8 @@ def test_token_routes_and_revocation(service) -> None:  # noqa: ANN001
     assert all("token" not in t and "token_hash" not in t for t in listed)
     assert c.delete(f"/api/v1/tokens/{token_id}", headers=h["admin"]).status_code == 204
     assert c.get("/api/v1/lots", headers=rig).status_code == 401
+    r = c.delete(f"/api/v1/tokens/{2**63}", headers=h["admin"])  # past SQLite's INTEGER: not a 500
+    assert r.status_code == 422 and "token_id" in r.json()["detail"], r.text
 
 
 @pytest.mark.parametrize("header", ["Basic abc", "Bearer", "Bearer    "])

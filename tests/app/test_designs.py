@@ -45,6 +45,22 @@ def test_design_create_read_and_errors(service) -> None:  # noqa: ANN001
     assert r.status_code == 422 and "speeds" in r.json()["detail"]
     assert service.snapshot() == before
     assert c.get("/api/v1/designs/9999", headers=viewer).status_code == 404
+    # Ids past SQLite's INTEGER range: a 422 naming design_id on every design route, not a 500.
+    huge = 2**63
+    for method, path, kwargs in (
+        ("GET", f"/api/v1/designs/{huge}", {}),
+        ("POST", f"/api/v1/designs/{huge}/simulate", {}),
+        ("POST", f"/api/v1/designs/{huge}/calibrate", {"json": {"lot": "X"}}),
+        (
+            "POST",
+            f"/api/v1/designs/{huge}/impact?sample_rate_hz=10000",
+            {"content": b"1\n2\n", "headers": {"Content-Type": "text/csv"}},
+        ),
+    ):
+        headers = {**kwargs.pop("headers", {}), **qa}
+        r = c.request(method, path, headers=headers, **kwargs)
+        assert r.status_code == 422 and "design_id" in r.json()["detail"], (path, r.text)
+    assert service.snapshot() == before
 
 
 def _assert_close(got, expected, path: str = "") -> None:  # noqa: ANN001

@@ -77,6 +77,12 @@ def test_unknown_job_is_404(service) -> None:  # noqa: ANN001
     assert r.status_code == 404 and "987654" in r.json()["detail"]
 
 
+def test_job_id_beyond_the_database_range_is_422_not_500(service) -> None:  # noqa: ANN001
+    r = service.client.get(f"/api/v1/jobs/{2**63}", headers=service.headers["viewer"])
+    assert r.status_code == 422, r.text
+    assert "job_id" in r.json()["detail"] and "9223372036854775807" in r.json()["detail"]
+
+
 @pytest.fixture
 def diagnostic(monkeypatch):  # noqa: ANN001, ANN201
     # Spawned workers inherit the environment: it enables the diagnostic task kinds.

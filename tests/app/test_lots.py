@@ -159,6 +159,27 @@ def test_patch_lot_refusals_say_how_to_fix(service) -> None:  # noqa: ANN001
     assert r.status_code == 422 and "PATCH /api/v1/lots/PATCH-2" in r.json()["detail"]
 
 
+def test_numbers_the_database_cannot_hold_are_422_and_change_nothing(service) -> None:  # noqa: ANN001
+    """A design_id past SQLite's INTEGER range, and a threshold of Infinity (JSON accepts it
+    from Python clients), were a 500 and a stored null threshold."""
+    c, qa = service.client, service.headers["qa"]
+    r = c.post("/api/v1/lots", json={"code": "BIG-1", "design_id": 2**63}, headers=qa)
+    assert r.status_code == 422 and "design_id" in r.json()["detail"], r.text
+    assert c.get("/api/v1/lots/BIG-1", headers=qa).status_code == 404
+    assert c.post("/api/v1/lots", json={"code": "BIG-1"}, headers=qa).status_code == 201
+    r = c.patch("/api/v1/lots/BIG-1", json={"design_id": 10**30}, headers=qa)
+    assert r.status_code == 422 and "design_id" in r.json()["detail"], r.text
+    body = b'{"reference_speed_rpm": 3000, "fault_speed_rpm": 4000, "threshold": Infinity}'
+    r = c.put(
+        "/api/v1/lots/BIG-1/criterion",
+        content=body,
+        headers={**qa, "Content-Type": "application/json"},
+    )
+    assert r.status_code == 422 and "threshold" in r.json()["detail"], r.text
+    lot = c.get("/api/v1/lots/BIG-1", headers=qa).json()
+    assert lot["criterion"] is None and lot["design_id"] is None
+
+
 def test_patch_design_under_a_model_criterion_is_409_unless_cleared(service) -> None:  # noqa: ANN001
     from app.db import session_scope
     from app.lots import service as lots

@@ -185,6 +185,44 @@ def _inf_f32() -> bytes:
     return x.astype("<f4").tobytes()
 
 
+def _zip_patched(
+    files: dict[str, bytes], *, method: int | None = None, encrypted: bool = False
+) -> bytes:
+    """A stored zip whose headers then claim another compression method, or encryption."""
+    data = bytearray(_zip(files))
+    for sig, flag_at, method_at in ((b"PK\x03\x04", 6, 8), (b"PK\x01\x02", 8, 10)):
+        i = data.find(sig)
+        while i >= 0:
+            if encrypted:
+                data[i + flag_at] |= 1
+            if method is not None:
+                data[i + method_at : i + method_at + 2] = method.to_bytes(2, "little")
+            i = data.find(sig, i + 4)
+    return bytes(data)
+
+
+def _zip_bad_crc() -> bytes:
+    data = bytearray(_zip({"manifest.csv": MANIFEST_OK, "a.f32": GOOD}))
+    at = data.find(b"serial,")
+    data[at] = ord("S")  # the stored manifest no longer matches its CRC-32
+    return bytes(data)
+
+
+def _zip_big_manifest() -> bytes:
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("manifest.csv", b"serial,speed_rpm,file\n" + b"\n" * (65 << 20))
+    return buf.getvalue()  # about 65 kB: under the upload limit, 65 MiB unpacked
+
+
+MANIFEST_OK = b"serial,speed_rpm,file,sample_rate_hz\nB1,3815,a.f32,10000\n"
+ZIP_CT = {"Content-Type": "application/zip"}
+
+
+def _npy_huge() -> bytes:
+    return _npy(np.full(4096, 1e200) * np.sign(_signal(seed=9)))
+
+
 BAD = [
     # name, url, kwargs, status, words the detail must contain
     (
@@ -378,6 +416,64 @@ BAD = [
         {"content": b"\0" * 5_000_004, "headers": F32},
         413,
         ["5 MB", "BEARING_SCREEN_MAX_UPLOAD_MB"],
+    ),
+    (
+        "repeat over the database's integer range",
+        f"{REC}?speed_rpm=3815&sample_rate_hz=10000&repeat=9223372036854775808",
+        {"content": GOOD, "headers": F32},
+        422,
+        ["repeat", "9223372036854775807"],
+    ),
+    (
+        "samples whose rms overflows",
+        f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
+        {"content": _npy_huge(), "headers": {"Content-Type": "application/x-npy"}},
+        422,
+        ["rms", "units"],
+    ),
+    (
+        "multipart boundary over 256 characters",
+        f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
+        {
+            "content": b"x",
+            "headers": {"Content-Type": "multipart/form-data; boundary=" + "a" * 300},
+        },
+        422,
+        ["boundary"],
+    ),
+    (
+        "zip with an unsupported compression method",
+        "/api/v1/lots/R1/uploads",
+        {
+            "content": _zip_patched({"manifest.csv": MANIFEST_OK, "a.f32": GOOD}, method=99),
+            "headers": ZIP_CT,
+        },
+        422,
+        ["manifest.csv", "compression"],
+    ),
+    (
+        "zip with an encrypted manifest",
+        "/api/v1/lots/R1/uploads",
+        {
+            "content": _zip_patched({"manifest.csv": MANIFEST_OK, "a.f32": GOOD}, encrypted=True),
+            "headers": ZIP_CT,
+        },
+        422,
+        ["manifest.csv", "password"],
+    ),
+    (
+        "zip whose manifest fails its CRC",
+        "/api/v1/lots/R1/uploads",
+        {"content": _zip_bad_crc(), "headers": ZIP_CT},
+        422,
+        ["manifest.csv", "damaged"],
+    ),
+    (
+        "zip bomb manifest",
+        "/api/v1/lots/R1/uploads",
+        {"content": _zip_big_manifest(), "headers": ZIP_CT},
+        422,
+        ["manifest.csv", "65 MiB", "64 MiB"],
     ),
 ]
 
@@ -631,3 +727,12 @@ def test_ingest_workers_0_analyses_in_threads(tmp_path, monkeypatch) -> None:  #
     finally:
         pool.shutdown()
     assert got == service.analyse(path, **kwargs)
+
+
+@pytest.mark.parametrize("path", ["/api/v1/recordings/{}", "/api/v1/recordings/{}/raw"])
+def test_recording_id_beyond_the_database_range_is_422(lot, path: str) -> None:  # noqa: ANN001
+    """An id over SQLite's INTEGER range is refused naming the field, not a 500."""
+    r = lot.client.get(path.format(2**63), headers=lot.headers["viewer"])
+    assert r.status_code == 422, r.text
+    assert "recording_id" in r.json()["detail"]
+    assert "9223372036854775807" in r.json()["detail"]
