@@ -86,6 +86,12 @@ def test_bearing_page_shows_recordings_and_spectra(
     page.locator("#bearings-table tbody tr td:first-child a").first.click()
     page.wait_for_url(re.compile(r"/bearings/"))
     assert page.locator("#recordings-table tbody tr").count() >= 4
+    # Every column in view at a laptop's 1366 px: the table does not scroll sideways.
+    scroll_w, client_w = page.evaluate(
+        "(() => { const s = document.querySelector('#recordings-table').closest('.scroll');"
+        " return [s.scrollWidth, s.clientWidth]; })()"
+    )
+    assert scroll_w <= client_w, (scroll_w, client_w)
     for sel in ("#fig-rms", "#fig-spectrum", "#fig-envelope"):
         page.wait_for_function(
             "(sel) => { const d = document.querySelector(sel); return d && d.data && d.data.length > 0; }",
