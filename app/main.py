@@ -107,6 +107,21 @@ def _install_handlers(app: FastAPI) -> None:
             use = f"use {allow}" if allow else "see /docs for its methods"
             detail = f"{request.method} is not a method of {path}; {use} (every route is listed at /docs)"
             return JSONResponse({"detail": detail}, status_code=405, headers=exc.headers)
+        if exc.status_code == 400 and exc.detail == "There was an error parsing the body":
+            # FastAPI's answer when a JSON body is not text at all (or nested past the
+            # recursion limit): say so, like any other invalid JSON body (422).
+            cause = exc.__cause__
+            if isinstance(cause, UnicodeDecodeError):
+                why = f"byte {cause.start + 1} is not UTF-8 text"
+            elif isinstance(cause, RecursionError):
+                why = "it is nested too deeply"
+            else:
+                why = type(cause).__name__ if cause else "it cannot be read"
+            detail = (
+                f"body: not valid JSON ({why}); send a JSON object as UTF-8 text with "
+                "Content-Type: application/json (see /docs for the fields)"
+            )
+            return JSONResponse({"detail": detail}, status_code=422)
         return await http_exception_handler(request, exc)
 
     @app.exception_handler(RequestValidationError)
@@ -217,7 +232,38 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True, start_
     if static.is_dir():
         app.mount("/static", StaticFiles(directory=static), name="static")
     _install_offline_docs(app)
+    _install_error_schema(app)
     return app
+
+
+def _install_error_schema(app: FastAPI) -> None:
+    """The 422 body in /openapi.json as the handlers send it: ``detail`` is one string
+    (FastAPI documents its default, a list), ``errors`` the list."""
+    generate = app.openapi
+
+    def openapi() -> dict:
+        if app.openapi_schema is None:
+            schemas = generate().get("components", {}).get("schemas", {})
+            if "HTTPValidationError" in schemas:
+                schemas["HTTPValidationError"] = {
+                    "title": "HTTPValidationError",
+                    "type": "object",
+                    "required": ["detail"],
+                    "properties": {
+                        "detail": {
+                            "type": "string",
+                            "title": "Detail",
+                            "description": "what was wrong and how to fix it, one sentence per field",
+                        },
+                        "errors": {
+                            "type": "array",
+                            "items": {"$ref": "#/components/schemas/ValidationError"},
+                        },
+                    },
+                }
+        return app.openapi_schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
 
 
 def _install_offline_docs(app: FastAPI) -> None:

@@ -346,7 +346,19 @@ def get_recording(
     return service.recording_json(rec, lot_code=code, serial=serial)
 
 
-@router.get("/recordings/{recording_id}/raw", responses=ERRORS)
+@router.get(
+    "/recordings/{recording_id}/raw",
+    response_class=FileResponse,
+    responses={
+        **ERRORS,
+        200: {
+            "description": "the raw bytes exactly as uploaded",
+            "content": {
+                "application/octet-stream": {"schema": {"type": "string", "format": "binary"}}
+            },
+        },
+    },
+)
 def get_raw(
     recording_id: Annotated[int, PathParam(le=MAX_ID)],
     request: Request,

@@ -328,6 +328,12 @@ async def receive_upload(
     if sink is not None:
         if sink.files == 0:
             temp.unlink(missing_ok=True)
+            if "file" in sink.fields:
+                raise Invalid(
+                    "multipart: the part 'file' is a text field, not a file (its "
+                    "Content-Disposition has no filename); send the recording as "
+                    "-F file=@NAME, or as the raw body with its Content-Type"
+                )
             raise Invalid(
                 "multipart: no file part named 'file'; send the recording as -F file=@NAME, "
                 "or as the raw body with its Content-Type"

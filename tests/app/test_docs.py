@@ -12,3 +12,12 @@ def test_docs_page_loads_swagger_ui_from_the_app_not_a_cdn(service):
         assert got.status_code == 200 and len(got.content) > 10_000
     spec = service.client.get("/openapi.json")
     assert spec.status_code == 200 and "/api/v1/lots" in spec.json()["paths"]
+
+
+def test_openapi_documents_the_422_body_as_sent(service):
+    """``detail`` is one string (what the handlers send), not FastAPI's default list."""
+    spec = service.client.get("/openapi.json").json()
+    error = spec["components"]["schemas"]["HTTPValidationError"]
+    assert error["properties"]["detail"]["type"] == "string" and error["required"] == ["detail"]
+    r = service.client.get("/api/v1/jobs/abc", headers=service.headers["viewer"])
+    assert r.status_code == 422 and isinstance(r.json()["detail"], str)

@@ -442,6 +442,16 @@ BAD = [
         ["boundary"],
     ),
     (
+        "multipart 'file' sent as a text field",
+        f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
+        {
+            "content": b'--abc\r\nContent-Disposition: form-data; name="file"\r\n\r\n1,2,3\r\n--abc--\r\n',
+            "headers": {"Content-Type": "multipart/form-data; boundary=abc"},
+        },
+        422,
+        ["text field", "filename", "file=@"],
+    ),
+    (
         "zip with an unsupported compression method",
         "/api/v1/lots/R1/uploads",
         {
@@ -736,3 +746,22 @@ def test_recording_id_beyond_the_database_range_is_422(lot, path: str) -> None: 
     assert r.status_code == 422, r.text
     assert "recording_id" in r.json()["detail"]
     assert "9223372036854775807" in r.json()["detail"]
+
+
+@pytest.mark.parametrize(
+    "body,words",
+    [(b'{"code": "\xe9"}', ["byte 11", "UTF-8"]), (b"[" * 100_000 + b"]" * 100_000, ["nested"])],
+    ids=["not utf-8", "nested too deep"],
+)
+def test_json_body_that_is_not_text_is_a_422_that_says_so(lot, body: bytes, words: list[str]) -> None:  # noqa: ANN001
+    """FastAPI's bare 400 'There was an error parsing the body' (undocumented, says nothing
+    of the fix) is a 422 like any other invalid JSON body."""
+    before = lot.snapshot()
+    r = lot.client.post(
+        "/api/v1/lots", content=body, headers=lot.headers["qa"] | {"Content-Type": "application/json"}
+    )
+    detail = r.json()["detail"]
+    assert r.status_code == 422 and detail.startswith("body: not valid JSON"), r.text
+    for word in words + ["application/json"]:
+        assert word in detail, f"{word!r} not in {detail!r}"
+    assert lot.snapshot() == before
