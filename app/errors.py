@@ -50,5 +50,6 @@ class UnsupportedMediaType(ServiceError):
 
 
 MAX_ID = 2**63 - 1
-"""SQLite's largest INTEGER: an id, repeat or design_id above it cannot be looked up or stored,
-so the routes refuse it (422 naming the field and the limit) before it reaches the database."""
+"""SQLite's largest INTEGER: an id, repeat or design_id outside [1, MAX_ID] cannot be looked up
+or stored (nor exist: ids start at 1), so the routes refuse it (422 naming the field and the
+limit) before it reaches the database."""

@@ -211,9 +211,11 @@ def list_tokens(session: SessionDep, principal: AdminOnly) -> list[TokenOut]:
     return [TokenOut.model_validate(t) for t in service.list_tokens(session)]
 
 
-@api.delete("/tokens/{token_id}", status_code=204)
+@api.delete(
+    "/tokens/{token_id}", status_code=204, responses={404: {"description": "no such token"}}
+)
 def revoke_token(
-    token_id: Annotated[int, PathParam(le=MAX_ID)], session: SessionDep, principal: AdminOnly
+    token_id: Annotated[int, PathParam(ge=1, le=MAX_ID)], session: SessionDep, principal: AdminOnly
 ) -> Response:
     """Revoke a token."""
     service.revoke_token(session, token_id, actor=principal.actor)

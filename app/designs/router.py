@@ -36,7 +36,7 @@ def create_design(body: DesignCreate, session: SessionDep, principal: QAWriter) 
 
 @router.get("/designs/{design_id}", response_model=DesignOut, responses=ERRORS)
 def get_design(
-    design_id: Annotated[int, PathParam(le=MAX_ID)], session: SessionDep, principal: Reader
+    design_id: Annotated[int, PathParam(ge=1, le=MAX_ID)], session: SessionDep, principal: Reader
 ) -> dict[str, Any]:
     """A design with k_b, characteristic frequencies, impact tests and simulations."""
     return service.design_json(session, service.get_design(session, design_id))
@@ -46,7 +46,7 @@ def get_design(
     "/designs/{design_id}/simulate", status_code=202, response_model=JobOut, responses=ERRORS
 )
 def simulate(
-    design_id: Annotated[int, PathParam(le=MAX_ID)],
+    design_id: Annotated[int, PathParam(ge=1, le=MAX_ID)],
     request: Request,
     session: SessionDep,
     principal: QAWriter,
@@ -69,7 +69,7 @@ def simulate(
     "/designs/{design_id}/impact", status_code=201, responses=ERRORS, openapi_extra=BODY_DOC
 )
 async def impact(
-    design_id: Annotated[int, PathParam(le=MAX_ID)],
+    design_id: Annotated[int, PathParam(ge=1, le=MAX_ID)],
     request: Request,
     session: SessionDep,
     principal: QAWriter,
@@ -122,7 +122,7 @@ def _impact(
     session: Session,
     store: BlobStore,
     upload: Upload,
-    design_id: Annotated[int, PathParam(le=MAX_ID)],
+    design_id: Annotated[int, PathParam(ge=1, le=MAX_ID)],
     sample_rate_hz: float | None,
     units: str,
     mass_g: float | None,

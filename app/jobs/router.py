@@ -25,7 +25,7 @@ ERRORS: dict[int | str, dict[str, str]] = {
 
 @router.get("/jobs/{job_id}", response_model=JobOut, responses=ERRORS)
 def get_job(
-    job_id: Annotated[int, PathParam(le=MAX_ID)], session: SessionDep, principal: Reader
+    job_id: Annotated[int, PathParam(ge=1, le=MAX_ID)], session: SessionDep, principal: Reader
 ) -> JobOut:
     """A job's status, progress (0-1), error and result."""
     return JobOut.of(service.get_job(session, job_id))

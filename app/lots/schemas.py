@@ -15,7 +15,7 @@ class LotCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
     code: str = Field(min_length=1, max_length=100, examples=["LOT-2026-001"])
     design_id: int | None = Field(
-        default=None, le=MAX_ID, description="a design from POST /designs"
+        default=None, ge=1, le=MAX_ID, description="a design from POST /designs"
     )
     notes: str | None = Field(default="", max_length=10_000)
 
@@ -30,6 +30,7 @@ class LotUpdate(BaseModel):
     model_config = ConfigDict(extra="forbid")
     design_id: int | None = Field(
         default=None,
+        ge=1,
         le=MAX_ID,
         description="a design from POST /designs; null removes the lot's design. Refused (409) "
         "while a criterion or screen job of the lot runs, and while a criterion from the model "

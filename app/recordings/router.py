@@ -331,7 +331,7 @@ def _queue_zip_job(
 
 @router.get("/recordings/{recording_id}", response_model=RecordingOut, responses=ERRORS)
 def get_recording(
-    recording_id: Annotated[int, PathParam(le=MAX_ID)], session: SessionDep, principal: Reader
+    recording_id: Annotated[int, PathParam(ge=1, le=MAX_ID)], session: SessionDep, principal: Reader
 ) -> dict[str, Any]:
     """One recording's metadata and features."""
     row = session.execute(
@@ -360,7 +360,7 @@ def get_recording(
     },
 )
 def get_raw(
-    recording_id: Annotated[int, PathParam(le=MAX_ID)],
+    recording_id: Annotated[int, PathParam(ge=1, le=MAX_ID)],
     request: Request,
     session: SessionDep,
     principal: Reader,

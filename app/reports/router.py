@@ -69,7 +69,7 @@ def _start(session: Session, design_id: int, lot: str, actor: str) -> JobOut:
     "/designs/{design_id}/calibrate", status_code=202, response_model=JobOut, responses=ERRORS
 )
 def calibrate(
-    design_id: Annotated[int, PathParam(le=MAX_ID)],
+    design_id: Annotated[int, PathParam(ge=1, le=MAX_ID)],
     body: CalibrationIn,
     request: Request,
     session: SessionDep,

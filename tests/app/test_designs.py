@@ -46,14 +46,14 @@ def test_design_create_read_and_errors(service) -> None:  # noqa: ANN001
     assert service.snapshot() == before
     assert c.get("/api/v1/designs/9999", headers=viewer).status_code == 404
     # Ids past SQLite's INTEGER range: a 422 naming design_id on every design route, not a 500.
-    huge = 2**63
     for method, path, kwargs in (
-        ("GET", f"/api/v1/designs/{huge}", {}),
-        ("POST", f"/api/v1/designs/{huge}/simulate", {}),
-        ("POST", f"/api/v1/designs/{huge}/calibrate", {"json": {"lot": "X"}}),
+        ("GET", f"/api/v1/designs/{2**63}", {}),
+        ("GET", f"/api/v1/designs/{-(2**70)}", {}),
+        ("POST", f"/api/v1/designs/{-(2**70)}/simulate", {}),
+        ("POST", f"/api/v1/designs/{2**63}/calibrate", {"json": {"lot": "X"}}),
         (
             "POST",
-            f"/api/v1/designs/{huge}/impact?sample_rate_hz=10000",
+            f"/api/v1/designs/{2**63}/impact?sample_rate_hz=10000",
             {"content": b"1\n2\n", "headers": {"Content-Type": "text/csv"}},
         ),
     ):

@@ -81,6 +81,8 @@ def test_job_id_beyond_the_database_range_is_422_not_500(service) -> None:  # no
     r = service.client.get(f"/api/v1/jobs/{2**63}", headers=service.headers["viewer"])
     assert r.status_code == 422, r.text
     assert "job_id" in r.json()["detail"] and "9223372036854775807" in r.json()["detail"]
+    r = service.client.get(f"/api/v1/jobs/{-(2**70)}", headers=service.headers["viewer"])
+    assert r.status_code == 422 and "greater than or equal to 1" in r.json()["detail"], r.text
 
 
 @pytest.fixture

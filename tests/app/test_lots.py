@@ -169,6 +169,8 @@ def test_numbers_the_database_cannot_hold_are_422_and_change_nothing(service) ->
     assert c.post("/api/v1/lots", json={"code": "BIG-1"}, headers=qa).status_code == 201
     r = c.patch("/api/v1/lots/BIG-1", json={"design_id": 10**30}, headers=qa)
     assert r.status_code == 422 and "design_id" in r.json()["detail"], r.text
+    r = c.patch("/api/v1/lots/BIG-1", json={"design_id": -(10**30)}, headers=qa)
+    assert r.status_code == 422 and "design_id" in r.json()["detail"], r.text
     body = b'{"reference_speed_rpm": 3000, "fault_speed_rpm": 4000, "threshold": Infinity}'
     r = c.put(
         "/api/v1/lots/BIG-1/criterion",

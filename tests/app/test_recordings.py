@@ -746,6 +746,8 @@ def test_recording_id_beyond_the_database_range_is_422(lot, path: str) -> None: 
     assert r.status_code == 422, r.text
     assert "recording_id" in r.json()["detail"]
     assert "9223372036854775807" in r.json()["detail"]
+    r = lot.client.get(path.format(-(2**70)), headers=lot.headers["viewer"])
+    assert r.status_code == 422 and "recording_id" in r.json()["detail"], r.text
 
 
 @pytest.mark.parametrize(
@@ -753,12 +755,16 @@ def test_recording_id_beyond_the_database_range_is_422(lot, path: str) -> None: 
     [(b'{"code": "\xe9"}', ["byte 11", "UTF-8"]), (b"[" * 100_000 + b"]" * 100_000, ["nested"])],
     ids=["not utf-8", "nested too deep"],
 )
-def test_json_body_that_is_not_text_is_a_422_that_says_so(lot, body: bytes, words: list[str]) -> None:  # noqa: ANN001
+def test_json_body_that_is_not_text_is_a_422_that_says_so(
+    lot, body: bytes, words: list[str]
+) -> None:  # noqa: ANN001
     """FastAPI's bare 400 'There was an error parsing the body' (undocumented, says nothing
     of the fix) is a 422 like any other invalid JSON body."""
     before = lot.snapshot()
     r = lot.client.post(
-        "/api/v1/lots", content=body, headers=lot.headers["qa"] | {"Content-Type": "application/json"}
+        "/api/v1/lots",
+        content=body,
+        headers=lot.headers["qa"] | {"Content-Type": "application/json"},
     )
     detail = r.json()["detail"]
     assert r.status_code == 422 and detail.startswith("body: not valid JSON"), r.text
