@@ -917,6 +917,9 @@ REQUIRED_COLUMNS = ("serial", "speed_rpm", "file")
 OPTIONAL_COLUMNS = ("sample_rate_hz", "units", "repeat", "role", "grease_fraction", "variable")
 ROLES = ("reference", "unknown")
 MAX_SPEED_RPM = 100_000.0
+MAX_REPEAT = 1_000_000
+"""Largest repeat number (query or manifest): the next one is max + 1, kept far from the
+database's INTEGER limit."""
 DEFAULT_MAX_MEMBER_BYTES = 1 << 30
 """Largest uncompressed recording read from a zip (1 GiB), against zip bombs."""
 MAX_MANIFEST_BYTES = 64 << 20
@@ -1218,8 +1221,11 @@ class _RowReader:
         repeat_text = self.cell("repeat")
         if repeat_text:
             rv = _float_cell(repeat_text)
-            if rv is None or rv < 1 or rv != int(rv):
-                self.bad("repeat", f"The repeat {repeat_text!r} is not a whole number >= 1.")
+            if rv is None or rv < 1 or rv != int(rv) or rv > MAX_REPEAT:
+                self.bad(
+                    "repeat",
+                    f"The repeat {repeat_text!r} is not a whole number from 1 to {MAX_REPEAT}.",
+                )
             else:
                 repeat = int(rv)
         return {

@@ -28,6 +28,7 @@ from app.lots.service import get_bearing, get_lot
 from app.models import Bearing, Blob, Job, Lot, Recording
 from app.recordings import service
 from app.recordings import store as _store_module
+from app.recordings.parsers import MAX_REPEAT
 from app.recordings.schemas import RecordingOut
 from app.recordings.store import BlobStore, Upload, fsync_file, receive_upload
 
@@ -142,7 +143,7 @@ async def post_recording(
     ] = None,
     units: Annotated[Units, Query(description="m/s^2 (or m/s2) or g")] = "m/s^2",
     repeat: Annotated[
-        int | None, Query(ge=1, le=MAX_ID, description="1, 2 ...; default: the next one")
+        int | None, Query(ge=1, le=MAX_REPEAT, description="1, 2 ...; default: the next one")
     ] = None,
     measured_speed_rpm: Annotated[
         float | None, Query(gt=0, le=100_000, allow_inf_nan=False)

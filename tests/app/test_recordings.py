@@ -418,11 +418,27 @@ BAD = [
         ["5 MB", "BEARING_SCREEN_MAX_UPLOAD_MB"],
     ),
     (
-        "repeat over the database's integer range",
-        f"{REC}?speed_rpm=3815&sample_rate_hz=10000&repeat=9223372036854775808",
+        "repeat past the limit (the next one would overflow the database)",
+        f"{REC}?speed_rpm=3815&sample_rate_hz=10000&repeat=9223372036854775807",
         {"content": GOOD, "headers": F32},
         422,
-        ["repeat", "9223372036854775807"],
+        ["repeat", "1000000"],
+    ),
+    (
+        "manifest repeat past the limit",
+        "/api/v1/lots/R1/uploads",
+        {
+            "content": _zip(
+                {
+                    "manifest.csv": b"serial,speed_rpm,file,sample_rate_hz,repeat\n"
+                    b"B1,3815,a.f32,10000,9223372036854775807\n",
+                    "a.f32": GOOD,
+                }
+            ),
+            "headers": ZIP_CT,
+        },
+        422,
+        ["repeat", "line 2", "1 to 1000000"],
     ),
     (
         "samples whose rms overflows",
