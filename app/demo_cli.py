@@ -72,7 +72,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--bearings",
         type=int,
         default=24,
-        help="bearings to screen in the demo lot (default 24; plus 12 references)",
+        help="bearings to screen in the demo lot (default 24; plus 2 borderline ones and "
+        "12 references: 38 bearings in all)",
     )
     p.add_argument("--seed", type=int, default=2026, help="random seed of the simulated lot")
     p.set_defaults(func=demo_command)
@@ -371,7 +372,19 @@ def _demo_impact_test(
 def demo_command(args: argparse.Namespace) -> int:
     """Set up the demo, print the login and URL, serve."""
     from app.reports.service import summary_line
+    from app.service_cli import ConfigError, load_settings
 
+    if args.bearings < 0:
+        print(
+            f"error: --bearings {args.bearings}: give 0 or more bearings to screen", file=sys.stderr
+        )
+        return 2
+    try:
+        # A bad BEARING_SCREEN_* variable is named before anything is made or wiped.
+        load_settings(data_dir=args.data_dir or Path("."), database_url="")
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     try:
         data_dir = prepare_data_dir(args.data_dir)
         setup = set_up_demo(data_dir, n_unknown=args.bearings, seed=args.seed)

@@ -17,19 +17,27 @@ from app.models import ROLES
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register `serve`, `token create` and `user create`."""
     serve = sub.add_parser(
-        "serve", help="migrate the database, then serve the web app and REST API",
+        "serve",
+        help="migrate the database, then serve the web app and REST API",
         description="Upgrade the database to the Alembic head, then serve with uvicorn. "
         "Configured by BEARING_SCREEN_* environment variables (see README).",
     )
-    serve.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    serve.add_argument(
+        "--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)"
+    )
     serve.add_argument("--port", type=int, default=8000, help="port (default 8000)")
     serve.add_argument("--data-dir", help="overrides BEARING_SCREEN_DATA_DIR")
-    serve.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"])
+    serve.add_argument(
+        "--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"]
+    )
     serve.set_defaults(func=serve_command)
 
-    token = sub.add_parser("token", help="API tokens").add_subparsers(dest="token_command", required=True)
+    token = sub.add_parser("token", help="API tokens").add_subparsers(
+        dest="token_command", required=True
+    )
     create = token.add_parser(
-        "create", help="create a bearer token; prints it alone on the last line, once",
+        "create",
+        help="create a bearer token; prints it alone on the last line, once",
         description="Create an API token. Only its hash is stored: copy it now.",
     )
     create.add_argument("--role", required=True, choices=ROLES)
@@ -37,29 +45,104 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     create.add_argument("--data-dir", help="overrides BEARING_SCREEN_DATA_DIR")
     create.set_defaults(func=token_create_command)
 
-    user = sub.add_parser("user", help="browser users").add_subparsers(dest="user_command", required=True)
+    user = sub.add_parser("user", help="browser users").add_subparsers(
+        dest="user_command", required=True
+    )
     ucreate = user.add_parser("create", help="create a user who logs in at /login")
     ucreate.add_argument("--name", required=True)
     ucreate.add_argument("--role", required=True, choices=ROLES)
-    ucreate.add_argument("--password-stdin", action="store_true", help="read the password from stdin")
+    ucreate.add_argument(
+        "--password-stdin", action="store_true", help="read the password from stdin"
+    )
     ucreate.add_argument("--data-dir", help="overrides BEARING_SCREEN_DATA_DIR")
     ucreate.set_defaults(func=user_create_command)
 
 
-def _settings(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+class ConfigError(Exception):
+    """The settings or the database they name cannot be used; the message says how to fix it."""
+
+
+def load_settings(**overrides: object):  # type: ignore[no-untyped-def]
+    """``Settings(**overrides)``, a bad ``BEARING_SCREEN_*`` variable raised as a ConfigError naming it."""
+    from pydantic import ValidationError
+
     from app.settings import Settings
 
+    try:
+        return Settings(**overrides)  # type: ignore[arg-type]
+    except ValidationError as exc:
+        problems = []
+        for err in exc.errors():
+            field = ".".join(str(part) for part in err.get("loc", ())) or "settings"
+            var = f"BEARING_SCREEN_{field.upper()}"
+            value = os.environ.get(var)
+            got = f" (it is {value!r})" if value is not None else ""
+            problems.append(f"{var}: {err.get('msg', 'invalid')}{got}")
+        raise ConfigError(
+            "; ".join(problems) + ". Fix or unset the environment variable (README: Service)"
+        ) from None
+
+
+def describe_database_error(exc: BaseException, url: str) -> str:
+    """What went wrong opening or migrating the database, and which setting to change."""
+    from sqlalchemy.exc import ArgumentError, OperationalError
+
+    shown = url.split("@")[-1] if "@" in url else url  # never echo a password
+    if isinstance(exc, ArgumentError):
+        return (
+            f"BEARING_SCREEN_DATABASE_URL: {shown!r} is not a database URL this install can use "
+            f"({exc}); give sqlite:///path/to/file.sqlite3 or postgresql+psycopg://..., or leave "
+            "it empty for SQLite in the data directory"
+        )
+    if isinstance(exc, ModuleNotFoundError):
+        return (
+            f"BEARING_SCREEN_DATABASE_URL: {shown!r} needs the Python package {exc.name!r}, "
+            f"which is not installed; install it (pip install {exc.name}) or use SQLite"
+        )
+    if isinstance(exc, OperationalError):
+        return (
+            f"cannot open the database {shown!r} ({exc.orig}); check BEARING_SCREEN_DATABASE_URL "
+            "(or BEARING_SCREEN_DATA_DIR for the default SQLite file): the folder must exist and "
+            "be writable, the server must answer"
+        )
+    return f"cannot open the database {shown!r}: {exc}"
+
+
+def _database_errors() -> tuple[type[BaseException], ...]:
+    from sqlalchemy.exc import ArgumentError, OperationalError
+
+    return (ArgumentError, OperationalError, ModuleNotFoundError)
+
+
+def _settings(args: argparse.Namespace):  # type: ignore[no-untyped-def]
     if getattr(args, "data_dir", None):
         os.environ["BEARING_SCREEN_DATA_DIR"] = args.data_dir
-    return Settings()
+    settings = load_settings()
+    try:
+        settings.resolved_data_dir  # noqa: B018 -- creates the folder
+    except OSError as exc:
+        raise ConfigError(
+            f"BEARING_SCREEN_DATA_DIR (or --data-dir): cannot create {settings.data_dir} "
+            f"({exc.strerror}); give a folder you can write to"
+        ) from None
+    return settings
 
 
 def _factory(settings):  # type: ignore[no-untyped-def]
     from app.db import make_engine, make_sessionmaker
+
+    _upgrade(settings)
+    return make_sessionmaker(make_engine(settings.resolved_database_url))
+
+
+def _upgrade(settings) -> None:  # type: ignore[no-untyped-def]
     from app.migrate import upgrade
 
-    upgrade(settings.resolved_database_url)
-    return make_sessionmaker(make_engine(settings.resolved_database_url))
+    url = settings.resolved_database_url
+    try:
+        upgrade(url)
+    except _database_errors() as exc:
+        raise ConfigError(describe_database_error(exc, url)) from None
 
 
 def serve_command(args: argparse.Namespace) -> int:
@@ -67,12 +150,20 @@ def serve_command(args: argparse.Namespace) -> int:
     import uvicorn
 
     from app.main import create_app
-    from app.migrate import upgrade
 
-    settings = _settings(args)
-    upgrade(settings.resolved_database_url)
+    try:
+        settings = _settings(args)
+        _upgrade(settings)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     print(f"bearing-screen: data in {settings.resolved_data_dir}", file=sys.stderr)
-    uvicorn.run(create_app(settings, migrate=False), host=args.host, port=args.port, log_level=args.log_level)
+    uvicorn.run(
+        create_app(settings, migrate=False),
+        host=args.host,
+        port=args.port,
+        log_level=args.log_level,
+    )
     return 0
 
 
@@ -82,15 +173,20 @@ def token_create_command(args: argparse.Namespace) -> int:
     from app.db import session_scope
     from app.errors import ServiceError
 
-    settings = _settings(args)
     try:
+        settings = _settings(args)
         with session_scope(_factory(settings)) as session:
             row, plaintext = create_token(session, role=args.role, name=args.name, actor=CLI.actor)
             token_id = row.id
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     except ServiceError as exc:
         print(f"error: {exc.detail}", file=sys.stderr)
         return 2
-    print(f"token {token_id} for {args.name!r}, role {args.role}; only its hash is stored, copy it now:")
+    print(
+        f"token {token_id} for {args.name!r}, role {args.role}; only its hash is stored, copy it now:"
+    )
     print(plaintext)
     return 0
 
@@ -108,10 +204,13 @@ def user_create_command(args: argparse.Namespace) -> int:
         if password != getpass.getpass("again: "):
             print("error: the passwords differ", file=sys.stderr)
             return 2
-    settings = _settings(args)
     try:
+        settings = _settings(args)
         with session_scope(_factory(settings)) as session:
             create_user(session, name=args.name, role=args.role, password=password, actor=CLI.actor)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     except ServiceError as exc:
         print(f"error: {exc.detail}", file=sys.stderr)
         return 2
