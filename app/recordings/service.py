@@ -22,7 +22,7 @@ from sqlalchemy.orm import Session
 
 from app import audit
 from app.errors import Conflict, Invalid, UnsupportedMediaType
-from app.lots.service import get_bearing, get_lot
+from app.lots.service import CODE_RE, get_bearing, get_lot
 from app.models import AuditEntry, Bearing, Blob, IdempotencyKey, Lot, Recording, utcnow
 from app.recordings import parsers
 from app.recordings.store import BlobStore, Upload
@@ -502,6 +502,19 @@ def check_lot_zip(path: Path) -> dict[str, Any]:
             raise Invalid(f"{where or 'zip'}: {exc.message}") from None
     warnings = [e for e in errors if e.warning]
     fatal = [e for e in errors if e not in warnings]
+    # The job creates missing bearings: their serials must be ones the API can address
+    # (POST /lots/{code}/bearings refuses the others), e.g. no '/', at most 100 characters.
+    fatal += [
+        parsers.LotError(
+            row.file,
+            row.row,
+            "serial",
+            f"The serial {row.serial[:120]!r} is not allowed; use 1-100 letters, digits, '.', "
+            "'_' or '-' (it appears in URLs), starting with a letter or digit.",
+        )
+        for row in rows
+        if not CODE_RE.match(row.serial)
+    ]
     if fatal:
         shown = "; ".join(str(e).rstrip(". ") for e in fatal[:20])  # each ends a sentence
         more = f" (and {len(fatal) - 20} more)" if len(fatal) > 20 else ""

@@ -468,6 +468,23 @@ BAD = [
         ["text field", "filename", "file=@"],
     ),
     (
+        "manifest serials the API cannot address",
+        "/api/v1/lots/R1/uploads",
+        {
+            "content": _zip(
+                {
+                    "manifest.csv": b"serial,speed_rpm,file,sample_rate_hz\na/b,3815,a.f32,10000\n"
+                    + b"Q" * 300
+                    + b",3960,a.f32,10000\n",
+                    "a.f32": GOOD,
+                }
+            ),
+            "headers": ZIP_CT,
+        },
+        422,
+        ["2 problem(s)", "line 2, column serial", "'a/b' is not allowed", "line 3", "1-100"],
+    ),
+    (
         "zip with an unsupported compression method",
         "/api/v1/lots/R1/uploads",
         {
