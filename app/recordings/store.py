@@ -177,6 +177,7 @@ class _MultipartSink:
         self.content_type: str | None = None
         self.fields: dict[str, str] = {}
         self.files = 0
+        self.ended = False  # the closing boundary was read
         self._header_name = b""
         self._header_value = b""
         self._headers: dict[bytes, bytes] = {}
@@ -230,8 +231,12 @@ class _MultipartSink:
         if not self._is_file and self._name:
             self.fields[self._name] = self._buffer.decode("utf-8", "replace")
 
+    def on_end(self) -> None:
+        self.ended = True
+
     def callbacks(self) -> dict[str, object]:
         return {
+            "on_end": self.on_end,
             "on_part_begin": self.on_part_begin,
             "on_header_field": self.on_header_field,
             "on_header_value": self.on_header_value,
@@ -318,6 +323,11 @@ async def receive_upload(
                     raise Invalid(
                         f"multipart: the body ends early ({exc}); send it again"
                     ) from None
+                if not sink.ended:  # finalize() does not check it (python-multipart 0.0.x)
+                    raise Invalid(
+                        "multipart: the body ends before its closing boundary (cut off in "
+                        "transit?); nothing was stored, send it again"
+                    )
             out.flush()
             if fsync and FSYNC_UPLOADS:
                 # fsync waits for the disk: in a worker thread, not on the event loop.

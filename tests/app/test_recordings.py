@@ -485,6 +485,17 @@ BAD = [
         ["2 problem(s)", "line 2, column serial", "'a/b' is not allowed", "line 3", "1-100"],
     ),
     (
+        "multipart cut off before its closing boundary",
+        f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
+        {
+            "content": b'--abc\r\nContent-Disposition: form-data; name="file"; '
+            b'filename="a.f32"\r\n\r\n' + GOOD,
+            "headers": {"Content-Type": "multipart/form-data; boundary=abc"},
+        },
+        422,
+        ["closing boundary", "send it again"],
+    ),
+    (
         "zip with an unsupported compression method",
         "/api/v1/lots/R1/uploads",
         {
