@@ -78,6 +78,10 @@ class _UsageError(Exception):
     """A problem with the command's input; printed as 'error: ...', exit code 2."""
 
 
+MAX_SPEED_RPM = 100_000.0
+"""Largest shaft speed `inspect` takes: the REST API's speed_rpm range is (0, 100000]."""
+
+
 def _parse_band(text: str | None) -> tuple[float, float] | None:
     if text is None:
         return None
@@ -168,12 +172,14 @@ def inspect_recording(
         data, filename=filename, sample_rate_hz=sample_rate_hz, units=units, variable=variable
     )
     speed = speed_rpm if speed_rpm is not None else rec.speed_rpm
-    if speed is None or not speed > 0:
+    if speed is None or not 0 < speed <= MAX_SPEED_RPM:
+        # inf used to pass `> 0` and then exhaust memory naming envelope lines.
         raise ValueError(
             "the shaft speed is needed to name the envelope lines: give --speed-rpm "
             "(the file stores no X###RPM variable)"
             if speed is None
-            else f"the shaft speed must be > 0 rpm, got {speed}"
+            else f"the shaft speed must be > 0 and <= {MAX_SPEED_RPM:g} rpm (as the REST API's "
+            f"speed_rpm), got {speed}; give --speed-rpm"
         )
     if n_peaks < 1:
         raise ValueError(f"--peaks must be a whole number >= 1, got {n_peaks}")

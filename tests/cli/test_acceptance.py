@@ -165,3 +165,17 @@ def test_readme_inspect_example_makes_the_design_file_it_uses():
     readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
     assert "--design cwru-6205.json" in readme
     assert "> cwru-6205.json" in readme  # the file is made, not assumed
+
+
+@pytest.mark.parametrize("speed", ["inf", "nan", "1e30", "100001", "0"])
+def test_inspect_refuses_a_shaft_speed_outside_the_rest_range(speed, tmp_path, capsys):
+    """`--speed-rpm inf` passed `> 0` and was killed for memory naming envelope lines."""
+    import numpy as np
+
+    from app.lotsim import encode_recording
+
+    rec = tmp_path / "r.wav"
+    rec.write_bytes(encode_recording(np.random.default_rng(0).normal(size=4096), 25600, "wav"))
+    code = main(["inspect", str(rec), f"--speed-rpm={speed}"])
+    err = capsys.readouterr().err
+    assert code == 2 and "the shaft speed must be > 0 and <= 100000 rpm" in err
