@@ -274,7 +274,18 @@ def _check_args(args: argparse.Namespace) -> None:
     if args.criterion != "model" and (args.design is not None or args.params is not None):
         raise _UsageError("--design and --params are used only with --criterion model")
     if not (math.isfinite(args.threshold) and args.threshold > 0):
-        raise _UsageError(f"--threshold must be > 0, got {args.threshold}")
+        raise _UsageError(f"--threshold must be > 0 and finite, got {args.threshold}")
+    for option, value in (
+        ("--reference-speed", args.reference_speed),
+        ("--fault-speed", args.fault_speed),
+    ):
+        # Named by the option here; the engine's message would name its field.
+        if value is not None and not (math.isfinite(value) and 0 < value <= 100_000):
+            raise _UsageError(f"{option} must be a speed > 0 and <= 100000 rpm, got {value}")
+    if args.under_factor is not None and not (
+        math.isfinite(args.under_factor) and args.under_factor > 0
+    ):
+        raise _UsageError(f"--under-factor must be > 0 and finite, got {args.under_factor}")
     if args.workers < 1:
         raise _UsageError(f"--workers must be >= 1, got {args.workers}")
     for option, out in (

@@ -179,3 +179,30 @@ def test_inspect_refuses_a_shaft_speed_outside_the_rest_range(speed, tmp_path, c
     code = main(["inspect", str(rec), f"--speed-rpm={speed}"])
     err = capsys.readouterr().err
     assert code == 2 and "the shaft speed must be > 0 and <= 100000 rpm" in err
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--reference-speed", "nan", "--fault-speed", "4000"], "--reference-speed must be"),
+        (["--reference-speed", "3800", "--fault-speed", "inf"], "--fault-speed must be"),
+        (["--reference-speed", "3800", "--fault-speed", "4000", "--threshold", "inf"], "finite"),
+        (["--criterion", "model", "--design", "d.json", "--under-factor", "nan"], "--under-factor"),
+    ],
+)
+def test_screen_names_the_option_of_a_non_finite_number(argv, message, tmp_path, capsys):
+    """The engine's messages named its fields (reference_speed_rpm, 'the under-lubrication
+    factor'), not the options a user typed; refused before the zip is read."""
+    (tmp_path / "d.json").write_text("{}")
+    lot = tmp_path / "lot.zip"
+    lot.write_bytes(b"")
+    import os
+
+    cwd = os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        code = main(["screen", str(lot), *argv, "--quiet"])
+    finally:
+        os.chdir(cwd)
+    err = capsys.readouterr().err
+    assert code == 2 and message in err, err
