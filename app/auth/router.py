@@ -9,8 +9,8 @@ A ``POST /login`` from a browser (it sends ``Origin`` or ``Sec-Fetch-Site``) wit
 both, or with two that differ, or from another site's page, is a 403 that says so (a
 page of another site can neither read the token nor set the cookie, nor hide its
 Origin, so it cannot log a victim's browser into the attacker's account). A client
-that is not a browser (no Origin, no Sec-Fetch-Site, no token, no cookie: curl, a
-script) may post just ``username`` and ``password``, the fields of DESIGN.md's
+that is not a browser (no Origin, no Sec-Fetch-Site, no form token: curl, a script,
+with or without the cookie of an earlier try) may post just ``username`` and ``password``, the fields of DESIGN.md's
 contract: login CSRF needs a victim's browser. REST with a bearer token is unaffected.
 """
 
@@ -84,9 +84,11 @@ def _login_csrf_ok(request: Request, form_token: str | None) -> bool:
         return False  # another site's page ("null" included)
     if fetch_site in ("cross-site", "same-site"):
         return False
+    if origin is None and fetch_site is None and not form_token:
+        # Not a browser (every browser sends Origin with a cross-site POST): a script
+        # posting the contract's two fields, perhaps with the cookie of a failed try.
+        return True
     expected = _login_token(request)
-    if origin is None and fetch_site is None and not form_token and expected is None:
-        return True  # not a browser: a script posting the contract's two fields
     return bool(form_token and expected and hmac.compare_digest(form_token, expected))
 
 

@@ -112,8 +112,11 @@ def test_login_form_needs_its_csrf_token(tmp_path) -> None:  # noqa: ANN001
         assert "bearing_screen_login_csrf=" in cookie and "httponly" in cookie
         assert "samesite=strict" in cookie and "path=/login" in cookie
         token = login_token(page.text)
-        # The cookie alone is not enough (a cross-site form cannot know the token) ...
-        r = c.post("/login", data=creds, follow_redirects=False)
+        # From a browser, the cookie alone is not enough (a cross-site form cannot know the
+        # token) ...
+        r = c.post(
+            "/login", data=creds, headers={"Origin": f"http://{host}"}, follow_redirects=False
+        )
         assert r.status_code == 403 and "bearing_screen_session" not in c.cookies
         # ... nor a token without its cookie, nor a token that is not the cookie's.
         r = c.post("/login", data=creds | {"csrf_token": "guessed"}, follow_redirects=False)
@@ -145,9 +148,12 @@ def test_login_form_needs_its_csrf_token(tmp_path) -> None:  # noqa: ANN001
             if v.startswith("bearing_screen_login_csrf=")
         )
         assert "max-age=0" in deleted.lower() and "path=/login" in deleted.lower()
-        # A client that is not a browser (no Origin, no Sec-Fetch-Site, no token, no
-        # cookie) may post just the contract's username and password.
+        # A client that is not a browser (no Origin, no Sec-Fetch-Site, no form token) may
+        # post just the contract's username and password, also again after a wrong password
+        # left the login form's cookie in its jar.
         c.cookies.clear()
+        wrong = c.post("/login", data={"username": "alice", "password": "nope"})
+        assert wrong.status_code == 401 and "bearing_screen_login_csrf" in c.cookies
         r = c.post("/login", data={"username": "alice", "password": "correct horse"})
         assert r.status_code == 200 and "bearing_screen_session" in c.cookies  # followed to /lots
         # A bearer-token REST request needs no CSRF token at all.
