@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import multiprocessing
 import sys
 import time
@@ -65,54 +64,6 @@ def _load_json(path: Path | None, what: str) -> dict[str, Any] | None:
         raise ParameterError(what, f"{path} is not valid JSON ({exc})") from None
 
 
-_EXAMPLES = {"speeds": "--speeds 2160:4800:24 or --speeds 3815,3960", "factors": "--factors 1,1.5"}
-MAX_SPEEDS = 20_000
-"""Largest speed grid `simulate` takes (the default sweep has 111 speeds)."""
-
-
-def _check_finite_text(text: str, key: str) -> None:
-    """Refuse NaN and infinity, which ``float()`` parses and no comparison catches.
-
-    Checked on the text, before the engine builds a grid from it (``3000:inf:10``
-    would otherwise end in an OverflowError).
-    """
-    for part in text.replace(":", ",").split(","):
-        try:
-            value = float(part)
-        except ValueError:
-            continue  # the engine's parser names malformed text
-        if not math.isfinite(value):
-            raise ParameterError(
-                key,
-                f"{part.strip()!r} is not a finite number; give finite numbers, e.g. {_EXAMPLES[key]}",
-            )
-
-
-def _parse_speeds(text: str) -> Any:
-    _check_finite_text(text, "speeds")
-    parts = text.strip().split(":")
-    if len(parts) == 3:
-        try:
-            start, stop, step = (float(p) for p in parts)
-        except ValueError:
-            start = stop = step = 0.0  # malformed: the engine's parser says so
-        if step > 0 and stop >= start and (stop - start) / step + 1 > MAX_SPEEDS:
-            raise ParameterError(
-                "speeds",
-                f"{text.strip()!r} makes {int((stop - start) / step) + 1} speeds, more than "
-                f"{MAX_SPEEDS}; use a larger step (e.g. --speeds 2160:4800:24)",
-            )
-    speeds = parse_speeds(text)
-    if speeds.size > MAX_SPEEDS:
-        raise ParameterError("speeds", f"{speeds.size} speeds, more than {MAX_SPEEDS}; give fewer")
-    return speeds
-
-
-def _parse_factors(text: str) -> Any:
-    _check_finite_text(text, "factors")
-    return parse_factors(text)
-
-
 def _check_output(path: Path | None, option: str) -> None:
     """Refuse an output path that cannot be written before the sweep runs, not after."""
     if path is None:
@@ -129,8 +80,8 @@ def simulate_command(args: argparse.Namespace) -> int:
     try:
         design = design_from_json(_load_json(args.design, "design"))
         params = params_from_json(_load_json(args.params, "params"), design)
-        speeds = _parse_speeds(args.speeds)
-        factors = _parse_factors(args.factors)
+        speeds = parse_speeds(args.speeds)  # finite, > 0, at most engine.sweep.MAX_SPEEDS
+        factors = parse_factors(args.factors)
         kernel = resolve_kernel(args.kernel)
         _check_output(args.json_out, "--json")
         _check_output(args.plot, "--plot")

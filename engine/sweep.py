@@ -6,7 +6,7 @@ single :func:`engine.dynamics.simulate` call.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass
 
@@ -15,7 +15,16 @@ import numpy as np
 from engine.design import BearingDesign, ParameterError, characteristic_frequencies, design_to_json
 from engine.dynamics import ModelParams, params_to_json, simulate
 
-__all__ = ["SweepResult", "sweep", "sweep_to_json", "refine_peak", "parse_speeds", "parse_factors"]
+__all__ = [
+    "SweepResult",
+    "sweep",
+    "sweep_to_json",
+    "refine_peak",
+    "parse_speeds",
+    "parse_factors",
+    "check_speeds",
+    "MAX_SPEEDS",
+]
 
 
 @dataclass(frozen=True)
@@ -148,45 +157,87 @@ def sweep(
     )
 
 
-def parse_speeds(text: str) -> np.ndarray:
+MAX_SPEEDS = 20_000
+"""Most speeds one sweep takes (the default has 111): a longer grid is a typo, and
+it is refused before it is built (``1:1e8:1`` would allocate 800 MB)."""
+
+
+def _finite(text: str, key: str, example: str) -> float:
+    """``float(text)``, refusing NaN and infinity (``float`` parses both, no comparison
+    catches NaN, and an infinite grid end overflows)."""
+    value = float(text)
+    if not np.isfinite(value):
+        raise ParameterError(key, f"{text.strip()!r} is not a finite number; give e.g. {example}")
+    return value
+
+
+def check_speeds(
+    speeds_rpm: Sequence[float] | np.ndarray, max_count: int = MAX_SPEEDS
+) -> np.ndarray:
+    """Sorted speeds [rpm] after checking them: 1 to ``max_count`` of them, each finite and > 0.
+
+    Raises
+    ------
+    ParameterError
+        Named ``speeds``, saying what to change.
+    """
+    speeds = np.asarray(speeds_rpm, dtype=float).ravel()
+    if speeds.size == 0:
+        raise ParameterError("speeds", "no speed given; give e.g. 2160:4800:24 or 3815,3960")
+    if speeds.size > max_count:
+        raise ParameterError(
+            "speeds", f"{speeds.size} speeds, more than {max_count}; use a larger step or fewer"
+        )
+    if not np.isfinite(speeds).all():
+        raise ParameterError("speeds", "every speed must be a finite number of rpm")
+    if np.any(speeds <= 0):
+        raise ParameterError("speeds", "every speed must be > 0 rpm")
+    return np.sort(speeds)
+
+
+def parse_speeds(text: str, max_count: int = MAX_SPEEDS) -> np.ndarray:
     """Speeds from ``start:stop:step`` (stop included when on the grid) or a comma list [rpm].
 
     Raises
     ------
     ParameterError
-        Malformed text, or a speed <= 0.
+        Malformed text, NaN or infinity, a speed <= 0, or more than ``max_count`` speeds.
     """
     text = text.strip()
+    example = "2160:4800:24 or 3815,3960"
     try:
         if ":" in text:
-            parts = [float(p) for p in text.split(":")]
+            parts = [_finite(p, "speeds", example) for p in text.split(":")]
             if len(parts) != 3:
                 raise ValueError
             start, stop, step = parts
             if step <= 0 or stop < start:
                 raise ParameterError("speeds", "start:stop:step needs step > 0 and stop >= start")
             n = int(np.floor((stop - start) / step + 1e-9)) + 1
+            if n > max_count:  # before the grid is built
+                raise ParameterError(
+                    "speeds",
+                    f"{text!r} makes {n} speeds, more than {max_count}; use a larger step",
+                )
             speeds = start + step * np.arange(n)
         else:
-            speeds = np.array([float(p) for p in text.split(",") if p.strip()])
+            speeds = np.array([_finite(p, "speeds", example) for p in text.split(",") if p.strip()])
     except ValueError as exc:
         if isinstance(exc, ParameterError):
             raise
         raise ParameterError(
             "speeds", f"expected start:stop:step or a comma list of rpm, got {text!r}"
         ) from None
-    if speeds.size == 0:
-        raise ParameterError("speeds", "no speed given")
-    if np.any(speeds <= 0):
-        raise ParameterError("speeds", "every speed must be > 0 rpm")
-    return np.sort(speeds)
+    return check_speeds(speeds, max_count)
 
 
 def parse_factors(text: str) -> np.ndarray:
-    """Stiffness factors from a comma list, each > 0."""
+    """Stiffness factors from a comma list, each finite and > 0."""
     try:
-        facs = np.array([float(p) for p in text.split(",") if p.strip()])
-    except ValueError:
+        facs = np.array([_finite(p, "factors", "1,1.5") for p in text.split(",") if p.strip()])
+    except ValueError as exc:
+        if isinstance(exc, ParameterError):
+            raise
         raise ParameterError("factors", f"expected a comma list of numbers, got {text!r}") from None
     if facs.size == 0 or np.any(facs <= 0):
         raise ParameterError("factors", "give at least one factor, each > 0")

@@ -9,7 +9,7 @@ import pytest
 
 from engine.design import BearingDesign, ParameterError
 from engine.dynamics import DEFAULT_PARAMS
-from engine.sweep import parse_speeds, refine_peak, sweep
+from engine.sweep import check_speeds, parse_factors, parse_speeds, refine_peak, sweep
 
 DESIGN = BearingDesign()
 SPEEDS = np.arange(2160.0, 4800.0 + 1, 24.0)  # the default grid, 111 speeds
@@ -69,3 +69,30 @@ def test_parse_speeds():
     for bad in ("fast", "0,100", "1:2", "10:5:1", "-5:10:1"):
         with pytest.raises(ParameterError):
             parse_speeds(bad)
+
+
+@pytest.mark.parametrize(
+    ("text", "words"),
+    [
+        ("3000:inf:10", "'inf' is not a finite number"),  # was an OverflowError
+        ("nan", "'nan' is not a finite number"),
+        ("3800,-inf", "'-inf' is not a finite number"),
+        ("1:100000000:1", "100000000 speeds, more than 20000"),  # refused before it is built
+        ("0,3800", "every speed must be > 0 rpm"),
+        ("4800:2160:24", "stop >= start"),
+    ],
+)
+def test_speed_grids_are_refused_by_name(text, words):
+    with pytest.raises(ParameterError, match="speeds") as info:
+        parse_speeds(text)
+    assert words in str(info.value)
+
+
+def test_checked_speeds_and_factors():
+    assert parse_speeds("2160:4800:24").size == 111 and parse_speeds("3960,3815")[0] == 3815
+    np.testing.assert_array_equal(check_speeds([3960.0, 3815.0]), [3815.0, 3960.0])
+    for bad in ([], [float("nan")], [-5.0], [1.0] * 20_001):
+        with pytest.raises(ParameterError, match="speeds"):
+            check_speeds(bad)
+    with pytest.raises(ParameterError, match="factors: 'inf' is not a finite number"):
+        parse_factors("1,inf")
