@@ -17,7 +17,9 @@ from app.errors import Invalid, NotFound
 from app.models import Design, ImpactTest, Job
 
 
-def _engine_objects(design_json: dict[str, Any] | None, params_json: dict[str, Any] | None) -> tuple[Any, Any]:
+def _engine_objects(
+    design_json: dict[str, Any] | None, params_json: dict[str, Any] | None
+) -> tuple[Any, Any]:
     from engine.design import ParameterError, design_from_json
     from engine.dynamics import params_from_json
 
@@ -32,6 +34,8 @@ def _engine_objects(design_json: dict[str, Any] | None, params_json: dict[str, A
     return design, params
 
 
+MAX_JOB_SPEEDS = 2000
+"""Most speeds one simulate job takes (the default sweep has 111)."""
 SWEEP_OUTPUT_KEYS = frozenset({"speeds_rpm", "factors", "rms_m_s2", "peak_speed_rpm"})
 """Keys that mark a body as the output of ``bearing-screen simulate --json``."""
 
@@ -67,7 +71,12 @@ def wrap_bare_design(body: Any) -> Any:
 
 
 def create_design(
-    session: Session, *, name: str, design: dict[str, Any] | None, params: dict[str, Any] | None, actor: str
+    session: Session,
+    *,
+    name: str,
+    design: dict[str, Any] | None,
+    params: dict[str, Any] | None,
+    actor: str,
 ) -> Design:
     """Validate with the engine (422 naming the key) and store the normalised JSON."""
     from engine.design import design_to_json
@@ -107,23 +116,30 @@ def design_json(session: Session, row: Design) -> dict[str, Any]:
     sims = session.scalars(
         select(Job).where(Job.design_id == row.id, Job.kind == "simulate").order_by(Job.id)
     )
-    return finite_json({
-        "id": row.id,
-        "name": row.name,
-        "design": row.design_json,
-        "params": row.params_json,
-        "contact_stiffness_n_per_m1_5": d.contact_stiffness or contact_stiffness(d),
-        "characteristic_multiples": characteristic_multiples(d),
-        "impact_tests": [
-            {"id": i.id, "sha256": i.sha256, "created_at": i.created_at.isoformat(), **i.result_json}
-            for i in impacts
-        ],
-        "simulations": [
-            {"job_id": j.id, "status": j.status, "url": f"/api/v1/jobs/{j.id}"} for j in sims
-        ],
-        "created_at": row.created_at.isoformat(),
-        "created_by": row.created_by,
-    })
+    return finite_json(
+        {
+            "id": row.id,
+            "name": row.name,
+            "design": row.design_json,
+            "params": row.params_json,
+            "contact_stiffness_n_per_m1_5": d.contact_stiffness or contact_stiffness(d),
+            "characteristic_multiples": characteristic_multiples(d),
+            "impact_tests": [
+                {
+                    "id": i.id,
+                    "sha256": i.sha256,
+                    "created_at": i.created_at.isoformat(),
+                    **i.result_json,
+                }
+                for i in impacts
+            ],
+            "simulations": [
+                {"job_id": j.id, "status": j.status, "url": f"/api/v1/jobs/{j.id}"} for j in sims
+            ],
+            "created_at": row.created_at.isoformat(),
+            "created_by": row.created_by,
+        }
+    )
 
 
 def start_simulation(
@@ -132,22 +148,32 @@ def start_simulation(
     """Queue a speed sweep of a design (checked here, so a bad grid is a 422, not a failed job)."""
     from app.jobs.service import create_job
     from engine.design import ParameterError
-    from engine.sweep import parse_speeds
+    from engine.sweep import check_speeds, parse_speeds
 
     get_design(session, design_id)
-    try:
-        grid = parse_speeds(speeds) if isinstance(speeds, str) else [float(s) for s in speeds]
+    try:  # finite, > 0, at most 2000 (a job, not an interactive sweep); a grid is not built past it
+        if isinstance(speeds, str):
+            grid = parse_speeds(speeds, max_count=MAX_JOB_SPEEDS)
+        else:
+            grid = check_speeds(speeds, max_count=MAX_JOB_SPEEDS)
     except (ParameterError, ValueError) as exc:
         reason = str(exc).removeprefix("speeds: ")
-        raise Invalid(f"speeds: {reason}; give 'start:stop:step' in rpm, e.g. '2160:4800:24'") from None
-    if len(grid) == 0 or len(grid) > 2000:
-        raise Invalid(f"speeds: {len(grid)} speeds; give 1 to 2000")
-    if not factors or any(not 0 < f <= 10 for f in factors):
+        raise Invalid(
+            f"speeds: {reason}; give 'start:stop:step' in rpm, e.g. '2160:4800:24', or a list "
+            f"of 1 to {MAX_JOB_SPEEDS} speeds > 0"
+        ) from None
+    if not factors or any(not 0 < f <= 10 for f in factors):  # (0, 10] also refuses NaN, inf
         raise Invalid("factors: give 1-10 stiffness factors in (0, 10], e.g. [1.0, 1.5]")
     return create_job(
-        session, "simulate",
-        {"design_id": design_id, "speeds_rpm": [float(s) for s in grid], "factors": [float(f) for f in factors]},
-        actor=actor, design_id=design_id,
+        session,
+        "simulate",
+        {
+            "design_id": design_id,
+            "speeds_rpm": [float(s) for s in grid],
+            "factors": [float(f) for f in factors],
+        },
+        actor=actor,
+        design_id=design_id,
     )
 
 
@@ -163,7 +189,10 @@ def simulate_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
         row = get_design(session, payload["design_id"])
         design, params = _engine_objects(row.design_json, row.params_json)
     result = sweep(
-        design, params, np.asarray(payload["speeds_rpm"], float), np.asarray(payload["factors"], float),
+        design,
+        params,
+        np.asarray(payload["speeds_rpm"], float),
+        np.asarray(payload["factors"], float),
         progress=ctx.progress,
     )
     return finite_json(sweep_to_json(result, design, params))
@@ -201,10 +230,16 @@ def analyse_impact(
         raise Invalid(f"file: the impact test cannot be analysed: {exc}") from None
     data = finite_json(result.to_json())
     test = ImpactTest(
-        design_id=design_id, sha256=sha256, sample_rate_hz=sample_rate_hz,
-        housing_mass_g=mass_kg * 1000.0, result_json=data, created_by=actor,
+        design_id=design_id,
+        sha256=sha256,
+        sample_rate_hz=sample_rate_hz,
+        housing_mass_g=mass_kg * 1000.0,
+        result_json=data,
+        created_by=actor,
     )
     session.add(test)
     session.flush()
-    audit.record(session, actor, "design.impact", f"design:{design_id}/impact:{test.id}", sha256=sha256)
+    audit.record(
+        session, actor, "design.impact", f"design:{design_id}/impact:{test.id}", sha256=sha256
+    )
     return {"id": test.id, "design_id": design_id, "sha256": sha256, **data}

@@ -43,6 +43,20 @@ def test_design_create_read_and_errors(service) -> None:  # noqa: ANN001
     assert r.status_code == 422 and "params.fs_sim_hz" in r.json()["detail"]
     r = c.post(f"/api/v1/designs/{d['id']}/simulate", json={"speeds": "4000:3000:10"}, headers=qa)
     assert r.status_code == 422 and "speeds" in r.json()["detail"]
+    # No grid that cannot run becomes a job: NaN, infinity (was a 500), <= 0 in a list, huge.
+    for speeds, words in (
+        ("3000:inf:10", "'inf' is not a finite number"),
+        ("nan", "'nan' is not a finite number"),
+        ([-5], "every speed must be > 0 rpm"),
+        ("1:100000000:1", "more than 2000"),
+        ([3800.0] * 2001, "more than 2000"),
+    ):
+        r = c.post(
+            f"/api/v1/designs/{d['id']}/simulate",
+            json={"speeds": speeds, "factors": [1]},
+            headers=qa,
+        )
+        assert r.status_code == 422 and words in r.json()["detail"], (speeds, r.text)
     assert service.snapshot() == before
     assert c.get("/api/v1/designs/9999", headers=viewer).status_code == 404
     # Ids past SQLite's INTEGER range: a 422 naming design_id on every design route, not a 500.
