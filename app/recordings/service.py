@@ -176,9 +176,19 @@ def _next_repeat(db: Session | Connection, bearing_id: int, speed_rpm: float) ->
 
 
 def replay_idempotent(
-    session: Session, actor: str, key: str | None, method: str, path: str
+    session: Session,
+    actor: str,
+    key: str | None,
+    method: str,
+    path: str,
+    sha256: str | None = None,
 ) -> tuple[int, dict[str, Any]] | None:
-    """The stored answer to an earlier request with this ``Idempotency-Key``, if any."""
+    """The stored answer to an earlier request with this ``Idempotency-Key``, if any.
+
+    A key reused for another route or query is a 409; for other bytes (given
+    ``sha256``) a 422, as the IETF Idempotency-Key draft has it: a retry repeats its
+    request exactly, and answering for the first body would silently drop the second.
+    """
     if not key:
         return None
     row = session.get(IdempotencyKey, (actor, key))
@@ -188,6 +198,13 @@ def replay_idempotent(
         raise Conflict(
             f"Idempotency-Key {key!r} was already used for {row.method} {row.path}; "
             "use a new key for each distinct request"
+        )
+    stored_sha256 = row.response_json.get("sha256")
+    if sha256 is not None and stored_sha256 is not None and stored_sha256 != sha256:
+        raise Invalid(
+            f"Idempotency-Key {key!r} was already used for a body with sha256 {stored_sha256}, "
+            f"and this body's is {sha256}; a retry must send the same bytes: use a new key "
+            "for a new recording"
         )
     return row.status_code, row.response_json
 
@@ -313,7 +330,9 @@ def store_recording(
     The hot path is Core statements (a handful of indexed look-ups and three
     inserts), no ORM unit of work: ingest is the busiest write of the service.
     """
-    replay = replay_idempotent(session, actor, idempotency_key, "POST", request_path)
+    replay = replay_idempotent(
+        session, actor, idempotency_key, "POST", request_path, sha256=upload.sha256
+    )
     if replay is not None:
         upload.discard()
         return replay

@@ -146,9 +146,17 @@ def test_idempotency_key_replays_the_first_answer(lot) -> None:  # noqa: ANN001
     first = lot.client.post(url, content=_signal(seed=21).astype("<f4").tobytes(), headers=h)
     assert first.status_code == 201
     before = lot.snapshot()
-    # A retry (even with a body that differs, e.g. re-read from the sensor) gets the same answer.
-    retry = lot.client.post(url, content=_signal(seed=22).astype("<f4").tobytes(), headers=h)
+    # A retry of the same request gets the same answer, and stores nothing more.
+    retry = lot.client.post(url, content=_signal(seed=21).astype("<f4").tobytes(), headers=h)
     assert retry.status_code == 201 and retry.json() == first.json()
+    assert lot.snapshot() == before
+    # The key with other bytes is refused (422, IETF Idempotency-Key draft), not answered
+    # for the first body, which would silently drop these.
+    changed = lot.client.post(url, content=_signal(seed=22).astype("<f4").tobytes(), headers=h)
+    assert changed.status_code == 422, changed.text
+    assert (
+        "Idempotency-Key" in changed.json()["detail"] and "same bytes" in changed.json()["detail"]
+    )
     assert lot.snapshot() == before
     # The key used on another request is a conflict, named.
     other = lot.client.post(
