@@ -13,6 +13,7 @@ from typing import Annotated, Any
 from urllib.parse import quote
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request
+from fastapi import Path as PathParam
 from fastapi.responses import (
     FileResponse,
     HTMLResponse,
@@ -26,7 +27,7 @@ from fastapi.templating import Jinja2Templates
 from app.auth.deps import get_current_user
 from app.auth.service import Principal
 from app.db import SessionDep
-from app.errors import ServiceError
+from app.errors import MAX_ID, ServiceError
 from app.pages import service
 from app.reports import service as reports
 
@@ -140,7 +141,11 @@ def lot_csv(code: str, request: Request, session: SessionDep, user: PageUser) ->
 
 @router.get("/lots/{code}/jobs/{job_id}/recordings")
 def job_recordings(
-    code: str, job_id: int, request: Request, session: SessionDep, user: PageUser
+    code: str,
+    job_id: Annotated[int, PathParam(ge=1, le=MAX_ID)],
+    request: Request,
+    session: SessionDep,
+    user: PageUser,
 ) -> Response:
     """JSON for the upload page: the recordings an ingest job stored."""
     if user is None:
@@ -155,7 +160,7 @@ def bearing_page(
     request: Request,
     session: SessionDep,
     user: PageUser,
-    recording: Annotated[int | None, Query(ge=1)] = None,
+    recording: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None,
 ) -> Response:
     """A bearing: its recordings, rms against speed, spectra of the chosen recording."""
     if user is None:
@@ -184,7 +189,7 @@ def upload_page(
 
 @router.get("/designs/{design_id}", response_class=HTMLResponse)
 def design_page(
-    design_id: int,
+    design_id: Annotated[int, PathParam(ge=1, le=MAX_ID)],
     request: Request,
     session: SessionDep,
     user: PageUser,

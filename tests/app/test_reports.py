@@ -179,6 +179,14 @@ def test_pages_redirect_to_login_then_render(demo) -> None:  # noqa: ANN001
     design = client.get(f"/designs/{setup.design_id}")
     assert design.status_code == 200 and "Natural frequency" in design.text  # the demo's tap test
     assert client.get("/upload").status_code == 200
+    # Ids past SQLite's INTEGER range are refused (422), not a 500.
+    huge = 2**63
+    for path in (
+        f"/designs/{huge}",
+        f"/lots/{setup.lot_code}/bearings/REF-N01?recording={huge}",
+        f"/lots/{setup.lot_code}/jobs/{huge}/recordings",
+    ):
+        assert client.get(path).status_code == 422, path
     js = client.get("/vendor/plotly.min.js")
     assert js.status_code == 200 and len(js.content) > 1_000_000
     assert Path(reports.plotly_js_path()).read_bytes()[:100] == js.content[:100]
