@@ -127,9 +127,7 @@ def _install_handlers(app: FastAPI) -> None:
     @app.exception_handler(RequestValidationError)
     async def _validation_error(_request: Request, exc: RequestValidationError) -> JSONResponse:
         # FastAPI's default is a list of dicts; rigs and people read one string.
-        errors = [
-            {k: v for k, v in e.items() if k in ("loc", "msg", "type")} for e in exc.errors()
-        ]
+        errors = [{k: v for k, v in e.items() if k in ("loc", "msg", "type")} for e in exc.errors()]
         return JSONResponse({"detail": validation_detail(exc), "errors": errors}, status_code=422)
 
     @app.exception_handler(IntegrityError)
@@ -150,7 +148,9 @@ def _install_handlers(app: FastAPI) -> None:
         )
 
 
-def create_app(settings: Settings | None = None, *, migrate: bool = True, start_workers: bool = True) -> FastAPI:
+def create_app(
+    settings: Settings | None = None, *, migrate: bool = True, start_workers: bool = True
+) -> FastAPI:
     """The application for ``settings`` (default: from the environment)."""
     settings = settings or get_settings()
 

@@ -148,7 +148,9 @@ class Recording(Base):
 
     __tablename__ = "recordings"
     __table_args__ = (
-        UniqueConstraint("bearing_id", "speed_rpm", "sha256", name="uq_recordings_bearing_speed_sha"),
+        UniqueConstraint(
+            "bearing_id", "speed_rpm", "sha256", name="uq_recordings_bearing_speed_sha"
+        ),
     )
     id: Mapped[int] = mapped_column(primary_key=True)
     bearing_id: Mapped[int] = mapped_column(ForeignKey("bearings.id"), index=True)

@@ -23,6 +23,7 @@ class DesignCreate(BaseModel):
         from app.designs.service import wrap_bare_design
 
         return wrap_bare_design(data)
+
     name: str = Field(default="design", max_length=200)
     design: dict[str, Any] | None = Field(
         default=None, description="as `simulate --design`; missing keys: Table 1 defaults"
@@ -36,7 +37,9 @@ class SimulateIn(BaseModel):
     """``POST /designs/{id}/simulate``: the sweep grid."""
 
     model_config = ConfigDict(extra="forbid")
-    speeds: str | list[float] = Field(default="2160:4800:24", description="'start:stop:step' [rpm] or a list")
+    speeds: str | list[float] = Field(
+        default="2160:4800:24", description="'start:stop:step' [rpm] or a list"
+    )
     factors: list[float] = Field(default=[1.0, 1.5], description="contact stiffness factors")
 
 

@@ -79,7 +79,9 @@ def set_progress(session: Session, job_id: int, fraction: float) -> None:
     )
 
 
-def finish(session: Session, job_id: int, *, result: dict[str, Any] | None = None, error: str | None = None) -> None:
+def finish(
+    session: Session, job_id: int, *, result: dict[str, Any] | None = None, error: str | None = None
+) -> None:
     """Mark a job done (``result``) or failed (``error``)."""
     values: dict[str, Any] = {"finished_at": utcnow()}
     if error is None:

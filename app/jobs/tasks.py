@@ -56,7 +56,9 @@ class TaskContext:
     def progress(self, fraction: float) -> None:
         """Record progress 0-1, at most a few times a second (each is a write)."""
         now = time.monotonic()
-        if fraction < 1.0 and (now - self._last_write < 0.25 or fraction - self._last_value < 0.005):
+        if fraction < 1.0 and (
+            now - self._last_write < 0.25 or fraction - self._last_value < 0.005
+        ):
             return
         from app.jobs import service
 

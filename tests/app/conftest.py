@@ -52,7 +52,12 @@ class Service:
         with session_scope(self.factory, read_only=True) as s:
             counts = {
                 name: s.scalar(select(func.count()).select_from(model))
-                for name, model in (("recordings", Recording), ("blobs", Blob), ("jobs", Job), ("bearings", Bearing))
+                for name, model in (
+                    ("recordings", Recording),
+                    ("blobs", Blob),
+                    ("jobs", Job),
+                    ("bearings", Bearing),
+                )
             }
         counts["raw_files"] = sum(1 for p in (data / "raw").rglob("*") if p.is_file())
         counts["tmp_files"] = sum(1 for p in (data / "tmp").iterdir())
@@ -73,8 +78,13 @@ class Service:
 
 def make_settings(data_dir: Path, **overrides) -> Settings:  # noqa: ANN003
     """Settings for a test: its own data dir and SQLite file, one worker, a 5 MB limit."""
-    values = {"data_dir": data_dir, "workers": 1, "ingest_workers": 1, "max_upload_mb": 5,
-              "secret_key": "test-secret-key"}
+    values = {
+        "data_dir": data_dir,
+        "workers": 1,
+        "ingest_workers": 1,
+        "max_upload_mb": 5,
+        "secret_key": "test-secret-key",
+    }
     values.update(overrides)
     return Settings(**values)
 
@@ -132,17 +142,38 @@ class LiveServer:
         self.process.wait(timeout=10)
 
 
-def start_server(data_dir: Path, port: int | None = None, env: dict[str, str] | None = None) -> LiveServer:
+def start_server(
+    data_dir: Path, port: int | None = None, env: dict[str, str] | None = None
+) -> LiveServer:
     """Start ``python -m app.service_cli serve`` and wait for /healthz."""
     port = port or free_port()
     data_dir.mkdir(parents=True, exist_ok=True)
     log_path = data_dir.parent / f"server-{port}-{time.time_ns()}.log"
-    full_env = {**os.environ, "BEARING_SCREEN_DATA_DIR": str(data_dir), "BEARING_SCREEN_WORKERS": "1", "BEARING_SCREEN_INGEST_WORKERS": "1",
-                "BEARING_SCREEN_SECRET_KEY": "live-secret", **(env or {})}
+    full_env = {
+        **os.environ,
+        "BEARING_SCREEN_DATA_DIR": str(data_dir),
+        "BEARING_SCREEN_WORKERS": "1",
+        "BEARING_SCREEN_INGEST_WORKERS": "1",
+        "BEARING_SCREEN_SECRET_KEY": "live-secret",
+        **(env or {}),
+    }
     with open(log_path, "wb") as log:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "app.service_cli", "serve", "--port", str(port), "--log-level", "warning"],
-            cwd=ROOT, env=full_env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+            [
+                sys.executable,
+                "-m",
+                "app.service_cli",
+                "serve",
+                "--port",
+                str(port),
+                "--log-level",
+                "warning",
+            ],
+            cwd=ROOT,
+            env=full_env,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
         )
     server = LiveServer(f"http://127.0.0.1:{port}", data_dir, proc, log_path)
     deadline = time.monotonic() + 30
@@ -171,6 +202,11 @@ def cli(data_dir: Path, *args: str, stdin: str | None = None) -> subprocess.Comp
     """Run the service commands as a user would (``python -m app.service_cli``)."""
     env = {**os.environ, "BEARING_SCREEN_DATA_DIR": str(data_dir)}
     return subprocess.run(
-        [sys.executable, "-m", "app.service_cli", *args], cwd=ROOT, env=env,
-        input=stdin, capture_output=True, text=True, timeout=60,
+        [sys.executable, "-m", "app.service_cli", *args],
+        cwd=ROOT,
+        env=env,
+        input=stdin,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )

@@ -32,8 +32,21 @@ def test_upgrade_from_empty_matches_models(db_url: str) -> None:
         tables = set(inspect(conn).get_table_names())
     assert diff == []
     assert set(Base.metadata.tables) <= tables
-    assert {"lots", "bearings", "recordings", "blobs", "jobs", "users", "tokens", "sessions",
-            "audit", "idempotency_keys", "designs", "results", "screenings"} <= tables
+    assert {
+        "lots",
+        "bearings",
+        "recordings",
+        "blobs",
+        "jobs",
+        "users",
+        "tokens",
+        "sessions",
+        "audit",
+        "idempotency_keys",
+        "designs",
+        "results",
+        "screenings",
+    } <= tables
     upgrade(db_url)  # a second upgrade is a no-op
 
 

@@ -39,7 +39,9 @@ def test_zip_upload_job_creates_bearings_and_is_idempotent(service) -> None:  # 
     c, qa, rig = service.client, service.headers["qa"], service.headers["rig"]
     assert c.post("/api/v1/lots", json={"code": "Z1"}, headers=qa).status_code == 201
     body = _lot_zip(bad=True)
-    r = c.post("/api/v1/lots/Z1/uploads", content=body, headers=rig | {"Content-Type": "application/zip"})
+    r = c.post(
+        "/api/v1/lots/Z1/uploads", content=body, headers=rig | {"Content-Type": "application/zip"}
+    )
     assert r.status_code == 202, r.text
     job = r.json()
     assert job["kind"] == "ingest_zip" and job["status"] in ("queued", "running")
@@ -51,11 +53,15 @@ def test_zip_upload_job_creates_bearings_and_is_idempotent(service) -> None:  # 
     (err,) = result["errors"]  # the NaN recording is refused, the others are stored
     assert err["file"] == "rec/Z0_3815.f32" and err["row"] == 2 and "NaN" in err["message"]
     ref = c.get("/api/v1/lots/Z1/bearings/Z0", headers=rig).json()
-    assert ref["role"] == "reference" and ref["grease_fraction"] == 1.0 and len(ref["recordings"]) == 1
+    assert (
+        ref["role"] == "reference" and ref["grease_fraction"] == 1.0 and len(ref["recordings"]) == 1
+    )
     assert c.get("/api/v1/lots/Z1", headers=rig).json()["recordings"] == 5
     # The same zip again (multipart this time): nothing new.
     before = service.snapshot()
-    r = c.post("/api/v1/lots/Z1/uploads", files={"file": ("lot.zip", body, "application/zip")}, headers=rig)
+    r = c.post(
+        "/api/v1/lots/Z1/uploads", files={"file": ("lot.zip", body, "application/zip")}, headers=rig
+    )
     again = service.wait_job(r.json())
     assert again["result"]["recordings_created"] == 0 and again["result"]["duplicates"] == 5
     after = service.snapshot()
@@ -102,7 +108,11 @@ def test_worker_crash_recreates_pool_and_retries(tmp_path, diagnostic) -> None: 
     with running_service(tmp_path / "data") as svc:
         once = _queue(svc, "diagnostic.crash", {"only_first_attempt": True})
         done = svc.wait_job(once)
-        assert done["status"] == "done" and done["attempts"] == 2 and done["result"] == {"survived": True}
+        assert (
+            done["status"] == "done"
+            and done["attempts"] == 2
+            and done["result"] == {"survived": True}
+        )
         always = _queue(svc, "diagnostic.crash", {})
         failed = svc.wait_job(always)
         assert failed["status"] == "failed" and failed["attempts"] == 3
@@ -114,10 +124,14 @@ def test_worker_crash_recreates_pool_and_retries(tmp_path, diagnostic) -> None: 
 
 def test_job_left_running_is_requeued_at_startup(tmp_path, diagnostic) -> None:  # noqa: ANN001
     data = tmp_path / "data"
-    with running_service(data, ) as svc:
+    with running_service(
+        data,
+    ) as svc:
         svc.app.state.dispatcher.stop()  # nobody runs jobs now: simulate a crash mid-job
         with session_scope(svc.factory) as s:
-            job_id = jobs.create_job(s, "diagnostic.sleep", {"seconds": 0.2, "steps": 2}, actor="test").id
+            job_id = jobs.create_job(
+                s, "diagnostic.sleep", {"seconds": 0.2, "steps": 2}, actor="test"
+            ).id
         with session_scope(svc.factory) as s:
             assert jobs.claim(s, job_id) == 1  # claimed by a dispatcher that then "died"
     with running_service(data) as svc:  # start-up recovery
@@ -131,8 +145,11 @@ def test_job_left_running_is_requeued_at_startup(tmp_path, diagnostic) -> None: 
 def test_failed_task_reports_its_error(service) -> None:  # noqa: ANN001
     c, qa = service.client, service.headers["qa"]
     assert c.post("/api/v1/lots", json={"code": "EMPTY"}, headers=qa).status_code == 201
-    r = c.put("/api/v1/lots/EMPTY/criterion", json={"reference_speed_rpm": 3815, "fault_speed_rpm": 3960},
-              headers=qa)
+    r = c.put(
+        "/api/v1/lots/EMPTY/criterion",
+        json={"reference_speed_rpm": 3815, "fault_speed_rpm": 3960},
+        headers=qa,
+    )
     assert r.status_code == 200
     r = c.post("/api/v1/lots/EMPTY/screen", headers=qa)
     assert r.status_code == 202

@@ -36,7 +36,12 @@ def test_sixteen_concurrent_rigs_store_every_upload_exactly_once(tmp_path) -> No
         with httpx.Client(base_url=server.url, timeout=60) as c:
             assert c.post("/api/v1/lots", json={"code": "LIVE"}, headers=qa).status_code == 201
             for i in range(CLIENTS):
-                assert c.post("/api/v1/lots/LIVE/bearings", json={"serial": f"B{i:02d}"}, headers=rig).status_code == 201
+                assert (
+                    c.post(
+                        "/api/v1/lots/LIVE/bearings", json={"serial": f"B{i:02d}"}, headers=rig
+                    ).status_code
+                    == 201
+                )
         results: list[tuple[int, int, str, int, dict]] = []
         errors: list[BaseException] = []
         lock = threading.Lock()
@@ -45,15 +50,29 @@ def test_sixteen_concurrent_rigs_store_every_upload_exactly_once(tmp_path) -> No
         def rig_client(i: int) -> None:
             try:
                 rng = np.random.default_rng(i)
-                bodies = [rng.normal(size=65_536).astype("<f4").tobytes() for _ in range(PER_CLIENT)]
+                bodies = [
+                    rng.normal(size=65_536).astype("<f4").tobytes() for _ in range(PER_CLIENT)
+                ]
                 with httpx.Client(base_url=server.url, timeout=120) as c:
                     start.wait()
                     for k, body in enumerate([*bodies, bodies[0]]):  # the last one is a resend
                         speed = 3000 + 100 * (k % PER_CLIENT)
-                        r = c.post(f"/api/v1/lots/LIVE/bearings/B{i:02d}/recordings?speed_rpm={speed}"
-                                   f"&sample_rate_hz=25600", content=body, headers=rig | F32)
+                        r = c.post(
+                            f"/api/v1/lots/LIVE/bearings/B{i:02d}/recordings?speed_rpm={speed}"
+                            f"&sample_rate_hz=25600",
+                            content=body,
+                            headers=rig | F32,
+                        )
                         with lock:
-                            results.append((i, speed, hashlib.sha256(body).hexdigest(), r.status_code, r.json()))
+                            results.append(
+                                (
+                                    i,
+                                    speed,
+                                    hashlib.sha256(body).hexdigest(),
+                                    r.status_code,
+                                    r.json(),
+                                )
+                            )
             except BaseException as exc:  # noqa: BLE001
                 errors.append(exc)
 
@@ -73,7 +92,9 @@ def test_sixteen_concurrent_rigs_store_every_upload_exactly_once(tmp_path) -> No
             "SELECT b.serial, r.speed_rpm, r.sha256 FROM recordings r JOIN bearings b ON b.id = r.bearing_id"
         ).fetchall()
         assert len(rows) == len(set(rows)) == CLIENTS * PER_CLIENT
-        accepted = {(f"B{i:02d}", float(speed), sha) for i, speed, sha, code, _ in results if code == 201}
+        accepted = {
+            (f"B{i:02d}", float(speed), sha) for i, speed, sha, code, _ in results if code == 201
+        }
         assert set(rows) == accepted
         for (sha,) in con.execute("SELECT sha256 FROM blobs"):
             path = data / "raw" / sha[:2] / sha[2:4] / sha
@@ -98,15 +119,22 @@ def test_kill9_keeps_accepted_uploads_and_requeues_running_jobs(tmp_path, diagno
     body = np.random.default_rng(9).normal(size=100_000).astype("<f4").tobytes()
     with httpx.Client(base_url=server.url, timeout=60) as c:
         assert c.post("/api/v1/lots", json={"code": "K9"}, headers=qa).status_code == 201
-        assert c.post("/api/v1/lots/K9/bearings", json={"serial": "B1"}, headers=qa).status_code == 201
-        r = c.post("/api/v1/lots/K9/bearings/B1/recordings?speed_rpm=3815&sample_rate_hz=25600",
-                   content=body, headers=qa | F32)
+        assert (
+            c.post("/api/v1/lots/K9/bearings", json={"serial": "B1"}, headers=qa).status_code == 201
+        )
+        r = c.post(
+            "/api/v1/lots/K9/bearings/B1/recordings?speed_rpm=3815&sample_rate_hz=25600",
+            content=body,
+            headers=qa | F32,
+        )
         assert r.status_code == 201
         rec = r.json()
     # A long job, picked up by the live server's dispatcher.
     factory = make_sessionmaker(make_engine(f"sqlite:///{data / 'bearing-screen.sqlite3'}"))
     with session_scope(factory) as s:
-        job_id = jobs.create_job(s, "diagnostic.sleep", {"seconds": 3.0, "steps": 30}, actor="test").id
+        job_id = jobs.create_job(
+            s, "diagnostic.sleep", {"seconds": 3.0, "steps": 30}, actor="test"
+        ).id
     with httpx.Client(base_url=server.url, timeout=10) as c:
         deadline = time.monotonic() + 30
         while (j := c.get(f"/api/v1/jobs/{job_id}", headers=qa).json())["progress"] <= 0:
@@ -122,13 +150,19 @@ def test_kill9_keeps_accepted_uploads_and_requeues_running_jobs(tmp_path, diagno
             assert got.status_code == 200 and got.json()["sha256"] == rec["sha256"]
             assert c.get(f"/api/v1/recordings/{rec['id']}/raw", headers=qa).content == body
             deadline = time.monotonic() + 60
-            while (j := c.get(f"/api/v1/jobs/{job_id}", headers=qa).json())["status"] not in ("done", "failed"):
+            while (j := c.get(f"/api/v1/jobs/{job_id}", headers=qa).json())["status"] not in (
+                "done",
+                "failed",
+            ):
                 assert time.monotonic() < deadline, j
                 time.sleep(0.1)
             assert j["status"] == "done" and j["attempts"] == 2, j
             # Re-sending the accepted upload after the crash: the same recording, not a new one.
-            again = c.post("/api/v1/lots/K9/bearings/B1/recordings?speed_rpm=3815&sample_rate_hz=25600",
-                           content=body, headers=qa | F32)
+            again = c.post(
+                "/api/v1/lots/K9/bearings/B1/recordings?speed_rpm=3815&sample_rate_hz=25600",
+                content=body,
+                headers=qa | F32,
+            )
             assert again.status_code == 200 and again.json()["id"] == rec["id"]
     finally:
         stop_server(server)
