@@ -151,8 +151,8 @@ def _latest_screening(session: Session, lot: Lot) -> Screening | None:
     )
 
 
-def lot_json(session: Session, lot: Lot) -> dict[str, Any]:
-    """The API view of a lot: criterion, counts and the latest screening's summary."""
+def lot_counts(session: Session, lot: Lot) -> tuple[int, int]:
+    """(bearings, recordings) of a lot, counted by the database."""
     n_bearings = session.scalar(select(func.count(Bearing.id)).where(Bearing.lot_id == lot.id)) or 0
     n_recordings = (
         session.scalar(
@@ -160,6 +160,12 @@ def lot_json(session: Session, lot: Lot) -> dict[str, Any]:
         )
         or 0
     )
+    return n_bearings, n_recordings
+
+
+def lot_json(session: Session, lot: Lot) -> dict[str, Any]:
+    """The API view of a lot: criterion, counts and the latest screening's summary."""
+    n_bearings, n_recordings = lot_counts(session, lot)
     screening = _latest_screening(session, lot)
     return {
         "code": lot.code,

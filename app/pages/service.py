@@ -192,13 +192,7 @@ def lot_page(session: Session, code: str) -> dict[str, Any]:
 
 def _lot_info(session: Session, lot: Lot) -> dict[str, Any]:
     """The lot's own fields and counts (without loading its screenings' JSON)."""
-    n_bearings = session.scalar(select(func.count(Bearing.id)).where(Bearing.lot_id == lot.id)) or 0
-    n_recordings = (
-        session.scalar(
-            select(func.count(Recording.id)).join(Bearing).where(Bearing.lot_id == lot.id)
-        )
-        or 0
-    )
+    n_bearings, n_recordings = lots.lot_counts(session, lot)
     return {
         "code": lot.code,
         "design_id": lot.design_id,

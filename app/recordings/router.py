@@ -30,7 +30,7 @@ from app.recordings import service
 from app.recordings import store as _store_module
 from app.recordings.parsers import MAX_REPEAT
 from app.recordings.schemas import RecordingOut
-from app.recordings.store import BlobStore, Upload, fsync_file, receive_upload
+from app.recordings.store import BlobStore, Upload, fsync_path, receive_upload
 
 router = APIRouter(prefix="/api/v1", tags=["recordings"])
 
@@ -242,7 +242,7 @@ def _store_and_commit(
     would be two more thread hops).
     """
     if _store_module.FSYNC_UPLOADS:
-        fsync_file(upload.path)
+        fsync_path(upload.path)
     placed["new"] = _store(request).link_file(upload.path, upload.sha256)
     session = request.app.state.sessionmaker()
     try:

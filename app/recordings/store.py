@@ -52,7 +52,9 @@ class Upload:
             self.path.unlink()
 
 
-def _fsync_dir(path: Path) -> None:
+def fsync_path(path: Path) -> None:
+    """fsync a file or a directory by its path (for a file: the data of every descriptor
+    of it reach the disk; for a directory: the names just linked or renamed in it)."""
     fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
@@ -96,7 +98,7 @@ class BlobStore:
         final.parent.mkdir(parents=True, exist_ok=True)
         os.chmod(temp, 0o444)
         os.replace(temp, final)
-        _fsync_dir(final.parent)
+        fsync_path(final.parent)
         return True
 
     def link_file(self, temp: Path, sha256: str) -> bool:
@@ -114,7 +116,7 @@ class BlobStore:
             os.link(temp, final)
         except FileExistsError:
             return False  # a concurrent upload of the same bytes placed it first
-        _fsync_dir(final.parent)
+        fsync_path(final.parent)
         return True
 
     def ensure_placed(self, temp: Path, sha256: str) -> None:
@@ -247,21 +249,12 @@ class _MultipartSink:
         }
 
 
-def fsync_file(path: Path) -> None:
-    """fsync a file by its path (the data of every descriptor of it reach the disk)."""
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 async def receive_upload(
     request: Request, store: BlobStore, limit: int, *, fsync: bool = True
 ) -> Upload:
     """Stream the request body to a fsync'd temp file, stopping with 413 past ``limit`` bytes.
 
-    With ``fsync=False`` the caller fsyncs the temp file itself (:func:`fsync_file`)
+    With ``fsync=False`` the caller fsyncs the temp file itself (:func:`fsync_path`)
     before it places the file in the store: the recordings route does so in the
     worker thread that then writes the row (one thread hop fewer, and a refused
     body is never fsync'd).

@@ -12,15 +12,7 @@ import json
 import pytest
 
 from app.cli import main
-
-FAST = {"settle_s": 0.02, "record_s": 0.01}
-
-
-@pytest.fixture
-def params_file(tmp_path):
-    path = tmp_path / "params.json"
-    path.write_text(json.dumps(FAST))
-    return path
+from tests.cli.conftest import FAST
 
 
 def _simulate(argv, capsys):

@@ -6,15 +6,6 @@ import pytest
 
 from app.cli import main
 
-FAST = {"settle_s": 0.02, "record_s": 0.01}
-
-
-@pytest.fixture
-def params_file(tmp_path):
-    path = tmp_path / "params.json"
-    path.write_text(json.dumps(FAST))
-    return path
-
 
 def test_simulate_writes_json_and_plot(tmp_path, params_file, capsys):
     out, plot = tmp_path / "out.json", tmp_path / "sweep.html"
