@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from app.errors import output_file_problem
 from app.recordings.parsers import RecordingError, parse_recording
 from engine import signals
 from engine.design import (
@@ -284,10 +285,9 @@ def inspect_command(args: argparse.Namespace) -> int:
     """Run ``inspect``: print the report, write ``--json``; exit code 0, or 2 on bad input."""
     try:
         path: Path = args.file
-        if args.json_out is not None and not args.json_out.parent.is_dir():
-            raise _UsageError(
-                f"--json {args.json_out}: the folder {args.json_out.parent} does not exist"
-            )
+        problem = args.json_out and output_file_problem(args.json_out, "--json")
+        if problem:
+            raise _UsageError(problem)
         try:
             data = path.read_bytes()
         except OSError as exc:

@@ -39,6 +39,7 @@ from typing import Any
 
 from tqdm import tqdm
 
+from app.errors import output_file_problem
 from app.recordings.parsers import LotEntry, LotError, LotZipError, iter_lot_zip, read_lot_manifest
 from engine.design import BearingDesign, ParameterError, design_from_json
 from engine.screening import (
@@ -293,8 +294,9 @@ def _check_args(args: argparse.Namespace) -> None:
         ("--csv", args.csv_out),
         ("--report", args.report),
     ):
-        if out is not None and not out.parent.is_dir():  # say so before the work, not after
-            raise _UsageError(f"{option} {out}: the folder {out.parent} does not exist")
+        problem = out and output_file_problem(out, option)  # before the work, not after
+        if problem:
+            raise _UsageError(problem)
 
 
 def _reference_counts(measurements: list[Measurement]) -> tuple[int, int]:

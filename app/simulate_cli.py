@@ -13,6 +13,7 @@ from typing import Any
 
 from tqdm import tqdm
 
+from app.errors import output_file_problem
 from engine.design import ParameterError, characteristic_multiples, design_from_json
 from engine.dynamics import KERNELS, default_process_count, params_from_json, resolve_kernel
 from engine.sweep import parse_factors, parse_speeds, sweep, sweep_to_json
@@ -66,13 +67,9 @@ def _load_json(path: Path | None, what: str) -> dict[str, Any] | None:
 
 def _check_output(path: Path | None, option: str) -> None:
     """Refuse an output path that cannot be written before the sweep runs, not after."""
-    if path is None:
-        return
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise ParameterError(option, f"{path}: the folder {folder} does not exist; create it first")
-    if path.is_dir():
-        raise ParameterError(option, f"{path} is a folder; give a file name")
+    problem = path and output_file_problem(path, option)
+    if problem:
+        raise ParameterError(option, problem.removeprefix(f"{option} "))
 
 
 def simulate_command(args: argparse.Namespace) -> int:
