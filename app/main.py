@@ -23,9 +23,10 @@ from sqlalchemy.exc import IntegrityError, OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from app.auth import router as auth_router
-from app.db import make_engine, make_sessionmaker, session_scope
+from app.core.db import make_engine, make_sessionmaker, session_scope
+from app.core.errors import ServiceError
+from app.core.settings import Settings, get_settings
 from app.designs.router import router as designs_router
-from app.errors import ServiceError
 from app.jobs import service as jobs_service
 from app.jobs.router import router as jobs_router
 from app.lots.router import router as lots_router
@@ -33,7 +34,6 @@ from app.pages.router import router as pages_router
 from app.recordings.router import router as recordings_router
 from app.recordings.store import BlobStore
 from app.reports.router import router as reports_router
-from app.settings import Settings, get_settings
 
 log = logging.getLogger("bearing_screen")
 ROOT = Path(__file__).resolve().parent.parent
@@ -159,7 +159,7 @@ def create_app(
         from app.jobs.pool import Dispatcher, ExecutorHolder, IngestPool
 
         if migrate:
-            from app.migrate import upgrade
+            from app.core.migrate import upgrade
 
             upgrade(settings.resolved_database_url)
         removed = app.state.blob_store.clear_temp()

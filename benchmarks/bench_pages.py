@@ -58,12 +58,12 @@ def build_lot(
     from sqlalchemy import insert
 
     from app.auth import service as auth
-    from app.db import make_engine, make_sessionmaker, session_scope
-    from app.demo_cli import _run_job_here
+    from app.cli.demo import _run_job_here
+    from app.core.db import make_engine, make_sessionmaker, session_scope
+    from app.core.migrate import upgrade
+    from app.core.models import Bearing, Blob, Recording, utcnow
+    from app.core.settings import Settings
     from app.lots import service as lots
-    from app.migrate import upgrade
-    from app.models import Bearing, Blob, Recording, utcnow
-    from app.settings import Settings
 
     settings = Settings(data_dir=data_dir, database_url="", workers=1, secret_key="bench")
     upgrade(settings.resolved_database_url)

@@ -16,7 +16,7 @@ Run from the repository root::
    lot is ONE batch of 2 x 3 x 12 = 72 scenarios at MODEL.md's default settings;
    the recordings differ by re-mounting gain and white noise), written as a zip in
    every file format in turn, then screened like ``bearing-screen screen LOT.zip``
-   does: read + parse + rms of every recording (``app.screen_cli.read_lot``), the
+   does: read + parse + rms of every recording (``app.cli.screen.read_lot``), the
    criterion from the references, the verdicts, the JSON. Time per recording.
 """
 
@@ -38,8 +38,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from app.cli.screen import read_lot  # noqa: E402
 from app.recordings.parsers import parse_recording  # noqa: E402
-from app.screen_cli import read_lot  # noqa: E402
 from benchmarks.perfdoc import replace_section  # noqa: E402
 from engine.dynamics import DEFAULT_PARAMS  # noqa: E402
 from engine.screening import criterion_from_references, screen  # noqa: E402
@@ -210,7 +210,7 @@ def section(features, parsers, lot, quick: bool) -> str:
         "",
         "| step | time |",
         "|---|---|",
-        f"| read + parse + rms of every recording (`app.screen_cli.read_lot`) | {lot['read_s']:.1f} s |",
+        f"| read + parse + rms of every recording (`app.cli.screen.read_lot`) | {lot['read_s']:.1f} s |",
         f"| criterion from the references | {lot['criterion_s'] * 1e3:.0f} ms |",
         f"| verdicts + summary + ROC (`engine.screening.screen`) | {lot['screen_s'] * 1e3:.0f} ms |",
         f"| JSON ({lot['json_kib']:.0f} KiB) | {lot['json_s'] * 1e3:.0f} ms |",

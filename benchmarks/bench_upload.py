@@ -234,7 +234,7 @@ def service_run(bodies: list[list[bytes]], seconds: float, ingest_workers: int |
         [
             sys.executable,
             "-m",
-            "app.service_cli",
+            "app.cli.service",
             "token",
             "create",
             "--role",
@@ -254,7 +254,7 @@ def service_run(bodies: list[list[bytes]], seconds: float, ingest_workers: int |
         [
             sys.executable,
             "-m",
-            "app.service_cli",
+            "app.cli.service",
             "serve",
             "--port",
             str(port),
@@ -267,7 +267,7 @@ def service_run(bodies: list[list[bytes]], seconds: float, ingest_workers: int |
     )
     try:
         wait_up(port, "/healthz", proc)
-        from app.db import make_engine, make_sessionmaker, session_scope
+        from app.core.db import make_engine, make_sessionmaker, session_scope
         from app.lots import service as lots
 
         factory = make_sessionmaker(
@@ -302,7 +302,7 @@ def service_run(bodies: list[list[bytes]], seconds: float, ingest_workers: int |
     with session_scope(factory, read_only=True) as s:
         from sqlalchemy import func, select
 
-        from app.models import Recording
+        from app.core.models import Recording
 
         result["stored"] = s.scalar(select(func.count(Recording.id)))
     factory.kw["bind"].dispose()

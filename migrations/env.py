@@ -1,7 +1,7 @@
 """Alembic environment: the URL comes from the service's settings (or the caller's config).
 
 Batch mode (``render_as_batch=True``) so that ALTERs work on SQLite, and the
-engine from ``app.db.make_engine`` so migrations run with the same pragmas
+engine from ``app.core.db.make_engine`` so migrations run with the same pragmas
 and transactional DDL as the service.
 """
 
@@ -9,16 +9,16 @@ from __future__ import annotations
 
 from alembic import context
 
-from app.db import make_engine
-from app.models import Base
-from app.settings import get_settings
+from app.core.db import make_engine
+from app.core.models import Base
+from app.core.settings import get_settings
 
 config = context.config
 target_metadata = Base.metadata
 
 
 def _url() -> str:
-    # `app.migrate.upgrade(url)` passes the URL; the alembic CLI uses the settings.
+    # `app.core.migrate.upgrade(url)` passes the URL; the alembic CLI uses the settings.
     return config.get_main_option("sqlalchemy.url") or get_settings().resolved_database_url
 
 

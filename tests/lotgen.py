@@ -34,8 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from app.lotsim import FORMATS as ALL_FORMATS
-from app.lotsim import MANIFEST_COLUMNS, encode_recording
+from app.simulation.lot import FORMATS as ALL_FORMATS
+from app.simulation.lot import MANIFEST_COLUMNS, encode_recording
 from engine.design import BearingDesign
 from engine.dynamics import DEFAULT_PARAMS, ModelParams, simulate
 from engine.screening import Measurement

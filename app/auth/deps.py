@@ -20,7 +20,7 @@ from itsdangerous import BadSignature, URLSafeTimedSerializer
 
 from app.auth import service
 from app.auth.service import Principal
-from app.db import read_connection, session_scope
+from app.core.db import read_connection, session_scope
 
 SESSION_COOKIE = "bearing_screen_session"
 CSRF_HEADER = "X-CSRF-Token"

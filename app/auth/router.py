@@ -31,8 +31,8 @@ from itsdangerous import BadSignature, URLSafeTimedSerializer
 from app.auth import service
 from app.auth.deps import SESSION_COOKIE, AdminOnly, CurrentUser, cookie_signer
 from app.auth.schemas import Me, TokenCreate, TokenCreated, TokenOut, UserCreate, UserOut
-from app.db import SessionDep
-from app.errors import MAX_ID
+from app.core.db import SessionDep
+from app.core.errors import MAX_ID
 
 templates = Jinja2Templates(directory=str(Path(__file__).parent / "templates"))
 

@@ -18,9 +18,9 @@ from typing import Literal
 from sqlalchemy import Connection, bindparam, select
 from sqlalchemy.orm import Session
 
-from app import audit
-from app.errors import Conflict, Invalid, NotFound
-from app.models import ROLES, ApiToken, User, WebSession, utcnow
+from app.core import audit
+from app.core.errors import Conflict, Invalid, NotFound
+from app.core.models import ROLES, ApiToken, User, WebSession, utcnow
 
 TOKEN_PREFIX = "bst_"
 _SCRYPT = {"n": 2**14, "r": 8, "p": 1}

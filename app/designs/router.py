@@ -11,12 +11,12 @@ from fastapi.responses import JSONResponse
 from sqlalchemy.orm import Session
 
 from app.auth.deps import QAWriter, Reader
-from app.db import SessionDep, session_scope
+from app.core.db import SessionDep, session_scope
+from app.core.errors import MAX_ID, Invalid
+from app.core.models import Blob
 from app.designs import service
 from app.designs.schemas import DesignCreate, DesignOut, SimulateIn
-from app.errors import MAX_ID, Invalid
 from app.jobs.schemas import JobOut
-from app.models import Blob
 from app.recordings import parsers
 from app.recordings.router import BODY_DOC, ERRORS, Units
 from app.recordings.service import check_content_type, discard_new_blob

@@ -12,9 +12,9 @@ from typing import Any
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app import audit
-from app.errors import Invalid, NotFound
-from app.models import Design, ImpactTest, Job
+from app.core import audit
+from app.core.errors import Invalid, NotFound
+from app.core.models import Design, ImpactTest, Job
 
 
 def _engine_objects(
@@ -181,7 +181,7 @@ def simulate_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
     """Job ``simulate``: the sweep's JSON (the same as ``bearing-screen simulate --json``)."""
     import numpy as np
 
-    from app.db import session_scope
+    from app.core.db import session_scope
     from app.recordings.service import finite_json
     from engine.sweep import sweep, sweep_to_json
 

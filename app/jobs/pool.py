@@ -34,10 +34,10 @@ from typing import Any, TypeVar
 
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.db import session_scope
+from app.core.db import session_scope
+from app.core.settings import Settings
 from app.jobs import service
 from app.jobs.tasks import run_job
-from app.settings import Settings
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")

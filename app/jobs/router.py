@@ -8,8 +8,8 @@ from fastapi import APIRouter
 from fastapi import Path as PathParam
 
 from app.auth.deps import Reader
-from app.db import SessionDep
-from app.errors import MAX_ID
+from app.core.db import SessionDep
+from app.core.errors import MAX_ID
 from app.jobs import service
 from app.jobs.schemas import JobOut
 

@@ -7,7 +7,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, Field
 
-from app.models import Job
+from app.core.models import Job
 
 
 class JobOut(BaseModel):

@@ -12,9 +12,9 @@ from typing import Any
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
-from app import audit
-from app.errors import NotFound
-from app.models import Job, utcnow
+from app.core import audit
+from app.core.errors import NotFound
+from app.core.models import Job, utcnow
 
 
 def create_job(

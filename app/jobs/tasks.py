@@ -19,7 +19,7 @@ from typing import Any
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.db import make_engine, make_sessionmaker, session_scope
+from app.core.db import make_engine, make_sessionmaker, session_scope
 
 TASKS: dict[str, str] = {
     "ingest_zip": "app.recordings.service:ingest_zip_task",
@@ -86,8 +86,8 @@ def run_job(job_id: int, database_url: str, data_dir: str, attempt: int = 1) -> 
     ``attempt`` is unused here but makes every submission distinct (a Dask
     executor must never merge a retry with the run that crashed).
     """
+    from app.core.models import Job
     from app.jobs import service
-    from app.models import Job
 
     factory = _factory(database_url)
     with session_scope(factory, read_only=True) as session:
@@ -116,7 +116,7 @@ def run_job(job_id: int, database_url: str, data_dir: str, attempt: int = 1) -> 
 def _crash_task(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
     """Kill this worker process (diagnostic): exercises the BrokenProcessPool path."""
     if payload.get("only_first_attempt"):
-        from app.models import Job
+        from app.core.models import Job
 
         with session_scope(ctx.factory, read_only=True) as session:
             if session.get(Job, ctx.job_id).attempts > 1:  # type: ignore[union-attr]

@@ -6,7 +6,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from app.errors import MAX_ID
+from app.core.errors import MAX_ID
 
 
 class LotCreate(BaseModel):

@@ -15,9 +15,9 @@ from typing import Any
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from app import audit
-from app.errors import Conflict, Invalid, NotFound
-from app.models import Bearing, Design, Job, Lot, Recording, Result, Screening
+from app.core import audit
+from app.core.errors import Conflict, Invalid, NotFound
+from app.core.models import Bearing, Design, Job, Lot, Recording, Result, Screening
 
 CODE_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
 CRITERION_SOURCES = ("references", "model")
@@ -517,7 +517,7 @@ def _design_and_params(session: Session, lot: Lot) -> tuple[Any, Any]:
 
 def criterion_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
     """Job ``criterion``: derive s_ref and s_fault from references or the model; put it in force."""
-    from app.db import session_scope
+    from app.core.db import session_scope
     from engine import screening
 
     code, source = payload["lot"], payload["source"]
@@ -605,7 +605,7 @@ def ingest_problems(session: Session, lot: Lot) -> list[dict[str, Any]]:
 
 def screen_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
     """Job ``screen``: verdicts for every bearing; stored as the lot's latest screening."""
-    from app.db import session_scope
+    from app.core.db import session_scope
     from app.recordings.service import finite_json
     from engine import screening
 

@@ -26,8 +26,8 @@ from fastapi.templating import Jinja2Templates
 
 from app.auth.deps import get_current_user
 from app.auth.service import Principal
-from app.db import SessionDep
-from app.errors import MAX_ID, ServiceError
+from app.core.db import SessionDep
+from app.core.errors import MAX_ID, ServiceError
 from app.pages import service
 from app.reports import service as reports
 

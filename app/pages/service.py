@@ -16,8 +16,8 @@ from markupsafe import Markup
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
+from app.core.models import Bearing, Design, ImpactTest, Job, Lot, Recording, Screening
 from app.lots import service as lots
-from app.models import Bearing, Design, ImpactTest, Job, Lot, Recording, Screening
 from app.reports import figures
 from app.reports import service as reports
 
@@ -383,7 +383,7 @@ def upload_page(session: Session, lot_code: str | None) -> dict[str, Any]:
 
 def job_recordings(session: Session, code: str, job_id: int) -> list[dict[str, Any]]:
     """The recordings an ingest job of this lot stored (created while it ran)."""
-    from app.errors import NotFound
+    from app.core.errors import NotFound
 
     lot = lots.get_lot(session, code)
     job = session.get(Job, job_id)

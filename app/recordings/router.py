@@ -20,12 +20,12 @@ from sqlalchemy import bindparam, select
 from sqlalchemy.orm import Session
 
 from app.auth.deps import Reader, RigWriter
-from app.db import SessionDep, read_connection, session_scope
-from app.errors import MAX_ID, Invalid, NotFound
+from app.core.db import SessionDep, read_connection, session_scope
+from app.core.errors import MAX_ID, Invalid, NotFound
+from app.core.models import Bearing, Blob, Job, Lot, Recording
 from app.jobs.schemas import JobOut
 from app.jobs.service import create_job
 from app.lots.service import get_bearing, get_lot
-from app.models import Bearing, Blob, Job, Lot, Recording
 from app.recordings import service
 from app.recordings import store as _store_module
 from app.recordings.parsers import MAX_REPEAT

@@ -20,10 +20,10 @@ from sqlalchemy import Connection, bindparam, func, insert, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from app import audit
-from app.errors import Conflict, Invalid, UnsupportedMediaType
+from app.core import audit
+from app.core.errors import Conflict, Invalid, UnsupportedMediaType
+from app.core.models import AuditEntry, Bearing, Blob, IdempotencyKey, Lot, Recording, utcnow
 from app.lots.service import CODE_RE, get_bearing, get_lot
-from app.models import AuditEntry, Bearing, Blob, IdempotencyKey, Lot, Recording, utcnow
 from app.recordings import parsers
 from app.recordings.store import BlobStore, Upload
 
@@ -469,7 +469,7 @@ def discard_new_blob(session_factory: Any, store: BlobStore, sha256: str) -> Non
     the same bytes either committed its row first (the file stays) or finds the
     file gone in its own transaction and places it again.
     """
-    from app.db import session_scope
+    from app.core.db import session_scope
 
     with session_scope(session_factory) as session:
         if session.get(Blob, sha256) is None:
@@ -577,7 +577,7 @@ def ingest_zip_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
     deduplicated by bearing, speed and sha256. Returns counts and the list of
     recordings refused, each with its file, manifest line, column and reason.
     """
-    from app.db import session_scope
+    from app.core.db import session_scope
 
     store = BlobStore(ctx.data_dir)
     zip_path = store.path(payload["zip_sha256"])

@@ -28,7 +28,7 @@ from fastapi import Request
 from fastapi.concurrency import run_in_threadpool
 from python_multipart.multipart import MultipartParser, parse_options_header
 
-from app.errors import Invalid, TooLarge
+from app.core.errors import Invalid, TooLarge
 
 FSYNC_UPLOADS = True
 """fsync every received body before it is parsed (durability of a 201)."""

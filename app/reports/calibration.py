@@ -15,18 +15,18 @@ from typing import Any
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from app.errors import Invalid
-from app.models import Job
+from app.core.errors import Invalid
+from app.core.models import Job
 
 KIND = "calibrate"
 
 
 def start_calibration_job(session: Session, design_id: int, lot_code: str, *, actor: str) -> Job:
     """Queue the calibration of a design on a lot's measurements (422 without enough speeds)."""
+    from app.core.models import Bearing, Recording
     from app.designs.service import get_design
     from app.jobs.service import create_job
     from app.lots.service import get_lot
-    from app.models import Bearing, Recording
 
     get_design(session, design_id)
     lot = get_lot(session, lot_code)
@@ -70,7 +70,7 @@ def calibration_targets(measurements: list[Any]) -> dict[str, dict[float, float]
 
 def calibrate_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
     """Job ``calibrate``: ``{"lot", "calibration": CalibrationResult.to_json()}``."""
-    from app.db import session_scope
+    from app.core.db import session_scope
     from app.designs.service import get_design
     from app.lots.service import get_lot, lot_measurements
     from app.recordings.service import finite_json

@@ -13,8 +13,8 @@ from pydantic import BaseModel, Field
 from sqlalchemy.orm import Session
 
 from app.auth.deps import QAWriter, Reader
-from app.db import SessionDep
-from app.errors import MAX_ID
+from app.core.db import SessionDep
+from app.core.errors import MAX_ID
 from app.jobs.schemas import JobOut
 from app.reports import calibration
 from app.reports import service as reports

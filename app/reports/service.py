@@ -514,7 +514,7 @@ def lot_facts(session: Any, lot: Any) -> LotReportData:
     """A stored lot's provenance: design, who set the criterion and screened, who measured what."""
     from sqlalchemy import func, select
 
-    from app.models import AuditEntry, Bearing, Design, Recording, Screening
+    from app.core.models import AuditEntry, Bearing, Design, Recording, Screening
 
     design = session.get(Design, lot.design_id) if lot.design_id is not None else None
     set_entry = session.scalar(

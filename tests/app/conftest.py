@@ -24,10 +24,10 @@ from fastapi.testclient import TestClient
 from sqlalchemy import func, select
 
 from app.auth.service import CLI, create_token, create_user
-from app.db import session_scope
+from app.core.db import session_scope
+from app.core.models import Bearing, Blob, Job, Recording, User
+from app.core.settings import Settings
 from app.main import create_app
-from app.models import Bearing, Blob, Job, Recording, User
-from app.settings import Settings
 
 ROOT = Path(__file__).resolve().parents[2]
 ROLES = ("viewer", "rig", "qa", "admin")
@@ -145,7 +145,7 @@ class LiveServer:
 def start_server(
     data_dir: Path, port: int | None = None, env: dict[str, str] | None = None
 ) -> LiveServer:
-    """Start ``python -m app.service_cli serve`` and wait for /healthz."""
+    """Start ``python -m app.cli.service serve`` and wait for /healthz."""
     port = port or free_port()
     data_dir.mkdir(parents=True, exist_ok=True)
     log_path = data_dir.parent / f"server-{port}-{time.time_ns()}.log"
@@ -162,7 +162,7 @@ def start_server(
             [
                 sys.executable,
                 "-m",
-                "app.service_cli",
+                "app.cli.service",
                 "serve",
                 "--port",
                 str(port),
@@ -199,10 +199,10 @@ def stop_server(server: LiveServer) -> None:
 
 
 def cli(data_dir: Path, *args: str, stdin: str | None = None) -> subprocess.CompletedProcess:
-    """Run the service commands as a user would (``python -m app.service_cli``)."""
+    """Run the service commands as a user would (``python -m app.cli.service``)."""
     env = {**os.environ, "BEARING_SCREEN_DATA_DIR": str(data_dir)}
     return subprocess.run(
-        [sys.executable, "-m", "app.service_cli", *args],
+        [sys.executable, "-m", "app.cli.service", *args],
         cwd=ROOT,
         env=env,
         input=stdin,

@@ -70,8 +70,8 @@ def test_user_create_from_stdin_and_password_hash(tmp_path) -> None:  # noqa: AN
     assert dup.returncode == 2 and "already exists" in dup.stderr
     # The same checks behind the CLI, without another interpreter start-up.
     from app.auth.service import create_user
-    from app.db import make_engine, make_sessionmaker, session_scope
-    from app.errors import Invalid
+    from app.core.db import make_engine, make_sessionmaker, session_scope
+    from app.core.errors import Invalid
 
     factory = make_sessionmaker(make_engine(f"sqlite:///{data / 'bearing-screen.sqlite3'}"))
     with pytest.raises(Invalid, match="at least 8"), session_scope(factory) as s:

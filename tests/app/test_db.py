@@ -11,9 +11,9 @@ from alembic.migration import MigrationContext
 from sqlalchemy import inspect, select, text
 from sqlalchemy.exc import IntegrityError, OperationalError
 
-from app.db import make_engine, make_sessionmaker, session_scope
-from app.migrate import upgrade
-from app.models import Base, Bearing
+from app.core.db import make_engine, make_sessionmaker, session_scope
+from app.core.migrate import upgrade
+from app.core.models import Base, Bearing
 
 
 @pytest.fixture

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from app import screen_cli
+from app.cli import screen as screen_cli
 from engine.design import design_from_json
 from engine.dynamics import in_phase_mode_frequency_hz, params_from_json, params_to_json
 from tests.lotgen import FAST_PARAMS, NOMINAL, simulate_lot
@@ -299,9 +299,9 @@ def test_sweep_output_as_body_and_simulate_without_body(tmp_path) -> None:  # no
     from fastapi.testclient import TestClient
     from sqlalchemy import select
 
-    from app.db import session_scope
+    from app.core.db import session_scope
+    from app.core.models import Job
     from app.main import create_app
-    from app.models import Job
     from engine.design import design_from_json, design_to_json
     from engine.dynamics import params_from_json
     from engine.sweep import sweep, sweep_to_json

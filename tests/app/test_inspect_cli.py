@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.inspect_cli import main_for_test
+from app.cli.inspect import main_for_test
 from engine.design import BearingDesign, characteristic_frequencies
 
 CWRU_DIR = Path(__file__).parents[2].parent / "shared" / "data" / "cwru"

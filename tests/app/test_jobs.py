@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from sqlalchemy import select
 
-from app.db import session_scope
+from app.core.db import session_scope
+from app.core.models import Job
 from app.jobs import service as jobs
-from app.models import Job
 from tests.app.conftest import running_service
 
 FS = 10_000.0

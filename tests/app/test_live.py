@@ -12,7 +12,7 @@ import httpx
 import numpy as np
 import pytest
 
-from app.db import make_engine, make_sessionmaker, session_scope
+from app.core.db import make_engine, make_sessionmaker, session_scope
 from app.jobs import service as jobs
 from tests.app.conftest import cli, start_server, stop_server
 

@@ -95,8 +95,8 @@ def test_criterion_from_references_without_references_is_422_not_a_failed_job(se
 def _audit(service, action: str) -> list[tuple[str, str, dict]]:  # noqa: ANN001
     from sqlalchemy import select
 
-    from app.db import session_scope
-    from app.models import AuditEntry
+    from app.core.db import session_scope
+    from app.core.models import AuditEntry
 
     with session_scope(service.factory, read_only=True) as s:
         rows = s.execute(
@@ -183,7 +183,7 @@ def test_numbers_the_database_cannot_hold_are_422_and_change_nothing(service) ->
 
 
 def test_patch_design_under_a_model_criterion_is_409_unless_cleared(service) -> None:  # noqa: ANN001
-    from app.db import session_scope
+    from app.core.db import session_scope
     from app.lots import service as lots
 
     c, qa = service.client, service.headers["qa"]
@@ -235,9 +235,9 @@ def test_patch_design_under_a_model_criterion_is_409_unless_cleared(service) -> 
 
 
 def test_patch_design_while_a_criterion_job_is_queued_is_409(service) -> None:  # noqa: ANN001
-    from app.db import session_scope
+    from app.core.db import session_scope
+    from app.core.models import Job
     from app.jobs.service import create_job
-    from app.models import Job
 
     c, qa = service.client, service.headers["qa"]
     d1 = c.post("/api/v1/designs", json={"name": "d1"}, headers=qa).json()["id"]

@@ -768,9 +768,9 @@ def test_a_concurrent_identical_upload_meets_the_unique_key_and_gets_200(lot, mo
 def test_ingest_workers_0_analyses_in_threads(tmp_path, monkeypatch) -> None:  # noqa: ANN001
     import asyncio
 
+    from app.core.settings import Settings
     from app.jobs.pool import IngestPool
     from app.recordings import service
-    from app.settings import Settings
 
     monkeypatch.setenv("BEARING_SCREEN_INGEST_WORKERS", "0")
     assert Settings().ingest_workers == 0

@@ -101,10 +101,10 @@ def test_report_is_self_contained_and_escapes_text() -> None:
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory: pytest.TempPathFactory):  # noqa: ANN201
     from app.auth.service import create_token
-    from app.db import make_engine, make_sessionmaker, session_scope
-    from app.demo_cli import prepare_data_dir, set_up_demo
+    from app.cli.demo import prepare_data_dir, set_up_demo
+    from app.core.db import make_engine, make_sessionmaker, session_scope
+    from app.core.settings import Settings
     from app.main import create_app
-    from app.settings import Settings
 
     data_dir = prepare_data_dir(tmp_path_factory.mktemp("reports") / "data")
     setup = set_up_demo(

@@ -208,8 +208,8 @@ def test_healthz_needs_no_token(service) -> None:  # noqa: ANN001
 def test_every_write_is_audited(prepared) -> None:  # noqa: ANN001
     from sqlalchemy import select
 
-    from app.db import session_scope
-    from app.models import AuditEntry
+    from app.core.db import session_scope
+    from app.core.models import AuditEntry
 
     with session_scope(prepared.factory, read_only=True) as s:
         rows = s.execute(select(AuditEntry.actor, AuditEntry.action, AuditEntry.target)).all()

@@ -8,7 +8,7 @@ import statistics
 import numpy as np
 import pytest
 
-from app import screen_cli
+from app.cli import screen as screen_cli
 from engine.dynamics import params_to_json
 from tests.lotgen import FAST_PARAMS, NOMINAL, simulate_lot
 

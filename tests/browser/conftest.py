@@ -1,7 +1,7 @@
 """Browser tests: Debian's chromium driven by Playwright against a live uvicorn of the app.
 
 The server runs in a subprocess on a free 127.0.0.1 port with a demo-like lot in a
-temporary data directory (built by ``app.demo_cli.set_up_demo``, the code of
+temporary data directory (built by ``app.cli.demo.set_up_demo``, the code of
 ``bearing-screen demo``). Screenshots go to ``$BEARING_SCREEN_ARTIFACTS``
 (default ``./test-artifacts``).
 
@@ -82,7 +82,7 @@ class LiveServer:
 def live_server(
     tmp_path_factory: pytest.TempPathFactory, chromium_executable: str
 ) -> Iterator[LiveServer]:
-    from app.demo_cli import prepare_data_dir, set_up_demo
+    from app.cli.demo import prepare_data_dir, set_up_demo
 
     data_dir = prepare_data_dir(tmp_path_factory.mktemp("browser") / "data")
     setup = set_up_demo(

@@ -164,7 +164,7 @@ def test_inspect_refuses_a_shaft_speed_outside_the_rest_range(speed, tmp_path, c
     """`--speed-rpm inf` passed `> 0` and was killed for memory naming envelope lines."""
     import numpy as np
 
-    from app.lotsim import encode_recording
+    from app.simulation.lot import encode_recording
 
     rec = tmp_path / "r.wav"
     rec.write_bytes(encode_recording(np.random.default_rng(0).normal(size=4096), 25600, "wav"))

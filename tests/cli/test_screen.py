@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from app.screen_cli import main_for_test
+from app.cli.screen import main_for_test
 from tests.lotgen import ALL_FORMATS, FAST_PARAMS, NOMINAL, simulate_lot
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -241,7 +241,7 @@ def test_the_console_command_is_registered(lot, tmp_path) -> None:
 
 def test_every_format_and_unit_gives_the_rms_of_the_samples_written(lot) -> None:
     """The zip path (6 formats, some files in g) gives the in-memory rms of the same lot."""
-    from app.screen_cli import read_lot
+    from app.cli.screen import read_lot
     from tests.lotgen import lot_measurements
 
     reading = read_lot(lot.path)

@@ -9,7 +9,11 @@ from __future__ import annotations
 import argparse
 import sys
 
-from app import demo_cli, inspect_cli, screen_cli, service_cli, simulate_cli
+from app.cli import demo as demo_cli
+from app.cli import inspect as inspect_cli
+from app.cli import screen as screen_cli
+from app.cli import service as service_cli
+from app.cli import simulate as simulate_cli
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -13,7 +13,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from app.errors import output_file_problem
+from app.core.errors import output_file_problem
 from engine.design import ParameterError, characteristic_multiples, design_from_json
 from engine.dynamics import KERNELS, default_process_count, params_from_json, resolve_kernel
 from engine.sweep import parse_factors, parse_speeds, sweep, sweep_to_json

@@ -11,7 +11,7 @@ import getpass
 import os
 import sys
 
-from app.models import ROLES
+from app.core.models import ROLES
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -66,7 +66,7 @@ def load_settings(**overrides: object):  # type: ignore[no-untyped-def]
     """``Settings(**overrides)``, a bad ``BEARING_SCREEN_*`` variable raised as a ConfigError naming it."""
     from pydantic import ValidationError
 
-    from app.settings import Settings
+    from app.core.settings import Settings
 
     try:
         return Settings(**overrides)  # type: ignore[arg-type]
@@ -129,14 +129,14 @@ def _settings(args: argparse.Namespace):  # type: ignore[no-untyped-def]
 
 
 def _factory(settings):  # type: ignore[no-untyped-def]
-    from app.db import make_engine, make_sessionmaker
+    from app.core.db import make_engine, make_sessionmaker
 
     _upgrade(settings)
     return make_sessionmaker(make_engine(settings.resolved_database_url))
 
 
 def _upgrade(settings) -> None:  # type: ignore[no-untyped-def]
-    from app.migrate import upgrade
+    from app.core.migrate import upgrade
 
     url = settings.resolved_database_url
     try:
@@ -170,8 +170,8 @@ def serve_command(args: argparse.Namespace) -> int:
 def token_create_command(args: argparse.Namespace) -> int:
     """Create a token; the token is the last line of stdout, printed this once."""
     from app.auth.service import CLI, create_token
-    from app.db import session_scope
-    from app.errors import ServiceError
+    from app.core.db import session_scope
+    from app.core.errors import ServiceError
 
     try:
         settings = _settings(args)
@@ -194,8 +194,8 @@ def token_create_command(args: argparse.Namespace) -> int:
 def user_create_command(args: argparse.Namespace) -> int:
     """Create a browser user; the password comes from stdin or an interactive prompt."""
     from app.auth.service import CLI, create_user
-    from app.db import session_scope
-    from app.errors import ServiceError
+    from app.core.db import session_scope
+    from app.core.errors import ServiceError
 
     if args.password_stdin:
         password = sys.stdin.readline().rstrip("\r\n")
@@ -219,7 +219,7 @@ def user_create_command(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run these commands alone (``python -m app.service_cli``), without the other CLI modules."""
+    """Run these commands alone (``python -m app.cli.service``), without the other CLI modules."""
     parser = argparse.ArgumentParser(prog="bearing-screen")
     add_parser(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(argv)

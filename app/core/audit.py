@@ -6,7 +6,7 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
-from app.models import AuditEntry
+from app.core.models import AuditEntry
 
 
 def record(session: Session, actor: str, action: str, target: str, **detail: Any) -> None:

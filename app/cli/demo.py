@@ -6,7 +6,7 @@ What it does, in order (DESIGN.md "CLI"; under a minute once packages are instal
    upgraded to the Alembic head;
 2. a demo user (role qa) with a random password, a design (MODEL.md Table 1)
    and a lot;
-3. the lot simulated by the engine in ONE batch (``app.lotsim``: nominal and
+3. the lot simulated by the engine in ONE batch (``app.simulation.lot``: nominal and
    under-lubricated references, bearings to screen, two borderline ones; stiffness
    scatter in a few levels per group, damping per level, gain per bearing and
    repeat, measurement noise), written as a lot zip;
@@ -44,7 +44,7 @@ DEMO_LOT = "DEMO-2026-01"
 DEMO_DESIGN = "608 fan bearing (MODEL.md Table 1)"
 DEMO_SPEEDS_RPM = (3600.0, 3700.0, 3800.0, 3900.0, 4000.0, 4100.0, 4200.0)
 SCATTER_LEVELS = 6
-"""Stiffness levels per grease group (``app.lotsim.simulate_lot(levels=...)``): the batch stays
+"""Stiffness levels per grease group (``app.simulation.lot.simulate_lot(levels=...)``): the batch stays
 small whatever the lot size, while bearings still peak at different speeds."""
 
 
@@ -116,10 +116,10 @@ class DemoSetup:
 
 def _run_job_here(factory: Any, settings: Any, job_id: int) -> dict[str, Any]:
     """Claim a committed job and run it in this process with the worker's own code."""
-    from app.db import session_scope
+    from app.core.db import session_scope
+    from app.core.models import Job
     from app.jobs import service as jobs
     from app.jobs.tasks import run_job
-    from app.models import Job
 
     with session_scope(factory) as session:
         attempt = jobs.claim(session, job_id)
@@ -158,17 +158,17 @@ def set_up_demo(
     The same service functions and job code as the REST API; the simulation is one
     batch split over ``workers`` processes.
     """
-    from app import lotsim
     from app.auth import service as auth
-    from app.db import make_engine, make_sessionmaker, session_scope
+    from app.core.db import make_engine, make_sessionmaker, session_scope
+    from app.core.migrate import upgrade
+    from app.core.models import Blob
+    from app.core.settings import Settings
     from app.designs import service as designs
     from app.jobs.service import create_job
     from app.lots import service as lots
-    from app.migrate import upgrade
-    from app.models import Blob
     from app.recordings.service import check_lot_zip
     from app.recordings.store import BlobStore
-    from app.settings import Settings
+    from app.simulation import lot as lotsim
     from engine.design import design_from_json
     from engine.dynamics import default_process_count, params_from_json
 
@@ -339,9 +339,9 @@ def _demo_impact_test(
     """Analyse a simulated tap on the fixture (the design page's impact-test result)."""
     import io
 
-    from app.db import session_scope
+    from app.core.db import session_scope
+    from app.core.models import Blob
     from app.designs import service as designs
-    from app.models import Blob
     from engine.dynamics import in_phase_mode_frequency_hz
 
     rate = 51_200.0
@@ -371,8 +371,8 @@ def _demo_impact_test(
 
 def demo_command(args: argparse.Namespace) -> int:
     """Set up the demo, print the login and URL, serve."""
+    from app.cli.service import ConfigError, load_settings
     from app.reports.service import summary_line
-    from app.service_cli import ConfigError, load_settings
 
     if args.bearings < 0:
         print(
@@ -408,8 +408,8 @@ def demo_command(args: argparse.Namespace) -> int:
         return 0
     import uvicorn
 
+    from app.core.settings import Settings
     from app.main import create_app
-    from app.settings import Settings
 
     settings = Settings(data_dir=setup.data_dir, database_url="")
     uvicorn.run(

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from app.errors import output_file_problem
+from app.core.errors import output_file_problem
 from app.recordings.parsers import RecordingError, parse_recording
 from engine import signals
 from engine.design import (

@@ -39,7 +39,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from app.errors import output_file_problem
+from app.core.errors import output_file_problem
 from app.recordings.parsers import LotEntry, LotError, LotZipError, iter_lot_zip, read_lot_manifest
 from engine.design import BearingDesign, ParameterError, design_from_json
 from engine.screening import (

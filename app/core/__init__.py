@@ -1,0 +1,1 @@
+"""What every domain shares: settings, database, ORM tables, errors, audit, migrations."""

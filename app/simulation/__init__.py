@@ -1,0 +1,1 @@
+"""The one lot simulator: the demo, the tests and the benchmarks make their lots with it."""
