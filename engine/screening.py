@@ -49,6 +49,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from engine._json import finite_json
 from engine.calibrate import calibrate
 from engine.design import BearingDesign
 from engine.dynamics import ModelParams
@@ -409,7 +410,7 @@ class Criterion:
 
     def to_json(self) -> dict[str, object]:
         """The ``criterion`` object of ``bearing-screen screen --json``."""
-        return _json_safe(
+        return finite_json(
             {
                 "reference_speed_rpm": self.reference_speed_rpm,
                 "fault_speed_rpm": self.fault_speed_rpm,
@@ -510,7 +511,7 @@ def criterion_from_references(
         "references",
         p_ref,
         p_fault,
-        _json_safe(details),
+        finite_json(details),
         band_hz=_measured_band(ms),
     )
 
@@ -645,7 +646,14 @@ def criterion_from_model(
     if progress is not None:
         progress(1.0)
     return Criterion(
-        s_ref, s_fault, float(threshold), "model", p_ref, p_fault, _json_safe(details), band_hz=band
+        s_ref,
+        s_fault,
+        float(threshold),
+        "model",
+        p_ref,
+        p_fault,
+        finite_json(details),
+        band_hz=band,
     )
 
 
@@ -683,7 +691,7 @@ class BearingResult:
 
     def to_json(self) -> dict[str, object]:
         """One entry of ``bearings`` in ``bearing-screen screen --json``."""
-        return _json_safe(
+        return finite_json(
             {
                 "serial": self.serial,
                 "role": self.role,
@@ -738,7 +746,7 @@ class Roc:
 
     def to_json(self) -> dict[str, object]:
         """JSON dict of the curve and its best threshold."""
-        return _json_safe(
+        return finite_json(
             {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
         )
 
@@ -1009,23 +1017,7 @@ def screen(
         "groups": {g: {speed_key(v): s.to_json() for v, s in by.items()} for g, by in box.items()},
         "roc": None if roc is None else roc.to_json(),
     }
-    return ScreeningResult(criterion, tuple(results), _json_safe(summary), roc, box)
+    return ScreeningResult(criterion, tuple(results), finite_json(summary), roc, box)
 
 
 # --- JSON ---------------------------------------------------------------------------------
-def _json_safe(x: object) -> object:
-    """Recursively: numpy scalars to Python, NaN/inf to None, tuples to lists, keys to str."""
-    if isinstance(x, dict):
-        return {str(k): _json_safe(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_json_safe(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return [_json_safe(v) for v in x.tolist()]
-    if isinstance(x, bool | np.bool_):
-        return bool(x)
-    if isinstance(x, int | np.integer):
-        return int(x)
-    if isinstance(x, float | np.floating):
-        v = float(x)
-        return v if math.isfinite(v) else None
-    return x

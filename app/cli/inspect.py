@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -21,7 +20,7 @@ import numpy as np
 
 from app.core.errors import output_file_problem
 from app.recordings.parsers import RecordingError, parse_recording
-from engine import signals
+from engine import finite_json, signals
 from engine.design import (
     BearingDesign,
     ParameterError,
@@ -104,17 +103,6 @@ def _load_design(path: Path | None) -> BearingDesign:
         raise _UsageError(f"--design: {path} is not valid JSON ({exc})") from None
     except ParameterError as exc:
         raise _UsageError(f"--design {path}: {exc}") from None
-
-
-def _finite_or_none(v: Any) -> Any:
-    """JSON has no NaN: not-available values are null."""
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    if isinstance(v, dict):
-        return {k: _finite_or_none(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_finite_or_none(x) for x in v]
-    return v
 
 
 def inspect_recording(
@@ -230,7 +218,7 @@ def inspect_recording(
         },
         "fault_line": verdict,
     }
-    return _finite_or_none(out)
+    return finite_json(out)
 
 
 def _fmt(v: float | None, spec: str) -> str:

@@ -15,6 +15,7 @@ from sqlalchemy.orm import Session
 from app.core import audit
 from app.core.errors import Invalid, NotFound
 from app.core.models import Design, ImpactTest, Job
+from engine import finite_json
 
 
 def _engine_objects(
@@ -105,7 +106,6 @@ def get_design(session: Session, design_id: int) -> Design:
 
 def design_json(session: Session, row: Design) -> dict[str, Any]:
     """The API view: the JSON forms, k_b, characteristic multiples, impact tests, simulations."""
-    from app.recordings.service import finite_json
     from engine.design import characteristic_multiples
     from engine.hertz import contact_stiffness
 
@@ -182,7 +182,6 @@ def simulate_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
     import numpy as np
 
     from app.core.db import session_scope
-    from app.recordings.service import finite_json
     from engine.sweep import sweep, sweep_to_json
 
     with session_scope(ctx.factory, read_only=True) as session:
@@ -210,7 +209,6 @@ def analyse_impact(
     actor: str,
 ) -> dict[str, Any]:
     """Identify f_n, zeta, k_h and c_h from a tap recording (MODEL.md section 5) and keep it."""
-    from app.recordings.service import finite_json
     from engine import impact
 
     row = get_design(session, design_id)

@@ -18,6 +18,7 @@ from sqlalchemy.orm import Session
 from app.core import audit
 from app.core.errors import Conflict, Invalid, NotFound
 from app.core.models import Bearing, Design, Job, Lot, Recording, Result, Screening
+from engine import finite_json
 
 CODE_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
 CRITERION_SOURCES = ("references", "model")
@@ -558,7 +559,6 @@ def criterion_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
 
 
 def _criterion_details(criterion: Any) -> dict[str, Any]:
-    from app.recordings.service import finite_json
 
     return finite_json(criterion.to_json())
 
@@ -606,7 +606,6 @@ def ingest_problems(session: Session, lot: Lot) -> list[dict[str, Any]]:
 def screen_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
     """Job ``screen``: verdicts for every bearing; stored as the lot's latest screening."""
     from app.core.db import session_scope
-    from app.recordings.service import finite_json
     from engine import screening
 
     code = payload["lot"]

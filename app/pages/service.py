@@ -8,7 +8,6 @@ the pages offer goes through the REST API (with the session's CSRF token).
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +19,7 @@ from app.core.models import Bearing, Design, ImpactTest, Job, Lot, Recording, Sc
 from app.lots import service as lots
 from app.reports import figures
 from app.reports import service as reports
+from engine import finite_or_none
 
 ACTIVE_JOB_STATUSES = ("queued", "running")
 DEFAULT_LINE_SPEED_RPM = 3815.0
@@ -33,14 +33,6 @@ LOT_JOB_KINDS = ("ingest_zip", "criterion", "screen")
 def _div(fig: Any, div_id: str, height_px: int = 420, *, keep_title: bool = False) -> Markup:
     """A figure for a page card: the card's heading names it, so the plot's own title goes."""
     return Markup(figures.figure_div(fig, div_id, height_px=height_px, title=keep_title))
-
-
-def _num(value: Any) -> float | None:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        return None
-    return v if math.isfinite(v) else None
 
 
 def _job_view(job: Job | None) -> dict[str, Any] | None:
@@ -112,7 +104,7 @@ def lots_overview(session: Session, query: str | None = None) -> list[dict[str, 
                 "bearings": int(n_bearings.get(lot.id, 0)),
                 "counts": {v: int(counts.get(v, 0) or 0) for v in reports.VERDICT_ORDER},
                 "screened": screening is not None,
-                "pass_rate": _num(summary.get("pass_rate")),
+                "pass_rate": finite_or_none(summary.get("pass_rate")),
                 "last_activity": last,
                 "notes": lot.notes or "",
             }
@@ -292,7 +284,7 @@ def _choose_recording(
         for r in recordings:
             if r["id"] == recording_id:
                 return r
-    s_ref = _num((criterion or {}).get("reference_speed_rpm"))
+    s_ref = finite_or_none((criterion or {}).get("reference_speed_rpm"))
     if s_ref is not None:
         at_ref = [r for r in recordings if abs(float(r["speed_rpm"]) - s_ref) < 1e-6]
         if at_ref:
@@ -320,7 +312,7 @@ def recording_spectra(
     except (OSError, ValueError) as exc:
         return {"error": f"the raw file of this recording cannot be read: {exc}"}
     design, design_name = _design_for(session, lot)
-    speed = _num(rec.get("measured_speed_rpm")) or float(rec["speed_rpm"])
+    speed = finite_or_none(rec.get("measured_speed_rpm")) or float(rec["speed_rpm"])
     lines = {k: float(v) for k, v in characteristic_frequencies(design, speed).items()}
     shaft = speed / 60.0
     x = parsed.samples_m_s2

@@ -44,6 +44,8 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
+from engine import finite_or_none
+
 __all__ = [
     "CONTENT_TYPES",
     "EXTENSIONS",
@@ -1101,15 +1103,6 @@ def _find_manifest(zf: zipfile.ZipFile) -> tuple[str, str]:
     return top[0], posixpath.dirname(top[0].replace("\\", "/"))
 
 
-def _float_cell(text: str) -> float | None:
-    """A finite number, or None."""
-    try:
-        v = float(text)
-    except ValueError:
-        return None
-    return v if math.isfinite(v) else None
-
-
 class _RowReader:
     """Checks one manifest line, collecting every problem on it (not only the first)."""
 
@@ -1145,7 +1138,7 @@ class _RowReader:
         if not serial:
             self.bad("serial", "The serial is empty; every line needs the bearing's serial number.")
         speed_text = self.cell("speed_rpm")
-        speed = _float_cell(speed_text)
+        speed = finite_or_none(speed_text)
         if speed is None:
             self.bad(
                 "speed_rpm",
@@ -1180,7 +1173,7 @@ class _RowReader:
         rate = None
         rate_text = self.cell("sample_rate_hz")
         if rate_text:
-            rate = _float_cell(rate_text)
+            rate = finite_or_none(rate_text)
             if rate is None or rate <= 0:
                 self.bad(
                     "sample_rate_hz",
@@ -1204,7 +1197,7 @@ class _RowReader:
         grease = None
         grease_text = self.cell("grease_fraction")
         if grease_text:
-            grease = _float_cell(grease_text)
+            grease = finite_or_none(grease_text)
             if grease is None or not 0 < grease <= 1:
                 self.bad(
                     "grease_fraction",
@@ -1220,7 +1213,7 @@ class _RowReader:
         repeat = None
         repeat_text = self.cell("repeat")
         if repeat_text:
-            rv = _float_cell(repeat_text)
+            rv = finite_or_none(repeat_text)
             if rv is None or rv < 1 or rv != int(rv) or rv > MAX_REPEAT:
                 self.bad(
                     "repeat",

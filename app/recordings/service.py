@@ -26,24 +26,12 @@ from app.core.models import AuditEntry, Bearing, Blob, IdempotencyKey, Lot, Reco
 from app.lots.service import CODE_RE, get_bearing, get_lot
 from app.recordings import parsers
 from app.recordings.store import BlobStore, Upload
+from engine import finite_json
 
 RAW_CONTENT_TYPES = tuple(parsers.CONTENT_TYPES)
 MAX_SPEED_RPM = 100_000.0
 BATCH = 25
 """Zip entries written per transaction (short transactions leave room for rig uploads)."""
-
-
-def finite_json(value: Any) -> Any:
-    """JSON-safe copy: NaN and infinities become None (JSON has neither)."""
-    if isinstance(value, dict):
-        return {str(k): finite_json(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [finite_json(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 @dataclass(frozen=True)

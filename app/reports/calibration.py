@@ -17,6 +17,7 @@ from sqlalchemy.orm import Session
 
 from app.core.errors import Invalid
 from app.core.models import Job
+from engine import finite_json
 
 KIND = "calibrate"
 
@@ -73,7 +74,6 @@ def calibrate_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
     from app.core.db import session_scope
     from app.designs.service import get_design
     from app.lots.service import get_lot, lot_measurements
-    from app.recordings.service import finite_json
     from engine.calibrate import calibrate
     from engine.design import design_from_json
     from engine.dynamics import params_from_json

@@ -21,6 +21,8 @@ import numpy as np
 import plotly.graph_objects as go
 import plotly.io as pio
 
+from engine import finite_or_none
+
 __all__ = [
     "PAPER_PEAKS_RPM",
     "FACTOR_COLOURS",
@@ -255,16 +257,6 @@ def group_colour(
     return GROUP_COLOURS[index % len(GROUP_COLOURS)]
 
 
-def _finite(value: Any) -> float | None:
-    if value is None:
-        return None
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        return None
-    return v if math.isfinite(v) else None
-
-
 # --- simulation --------------------------------------------------------------
 
 
@@ -333,7 +325,7 @@ def _criterion_marks(criterion: Mapping[str, Any] | None) -> dict[str, str]:
     """speed label -> "s_ref" / "s_fault" for the criterion's two speeds."""
     marks: dict[str, str] = {}
     for key, name in (("reference_speed_rpm", "s_ref"), ("fault_speed_rpm", "s_fault")):
-        value = _finite((criterion or {}).get(key))
+        value = finite_or_none((criterion or {}).get(key))
         if value is not None:
             marks[f"{value:.0f}"] = name
     return marks
@@ -454,8 +446,8 @@ def speed_shift_figure(
                 marker={"size": 6},
             )
         )
-        peak = _finite(series.get("peak_speed_rpm"))
-        peak_rms = _finite(series.get("peak_rms_m_s2"))
+        peak = finite_or_none(series.get("peak_speed_rpm"))
+        peak_rms = finite_or_none(series.get("peak_rms_m_s2"))
         if peak is not None and peak_rms is not None:
             labelled = label_peaks is None or group in label_peaks
             fig.add_trace(
@@ -483,7 +475,7 @@ def speed_shift_figure(
             ("reference_speed_rpm", "s_ref", "#1f5fbf"),
             ("fault_speed_rpm", "s_fault", "#c62828"),
         ):
-            value = _finite(criterion.get(key))
+            value = finite_or_none(criterion.get(key))
             if value is None:
                 continue
             fig.add_vline(
@@ -522,7 +514,7 @@ def fault_feature_figure(
                 (i, b)
                 for i, b in indexed
                 if b.get("verdict") == verdict
-                and _finite(b.get("ratio")) is not None
+                and finite_or_none(b.get("ratio")) is not None
                 and (b.get("role") == "reference") == reference
             ]
             if not points:
@@ -557,7 +549,7 @@ def fault_feature_figure(
 def _bearing_hover(b: Mapping[str, Any]) -> str:
     text = str(b.get("serial", ""))
     if b.get("role") == "reference":
-        grease = _finite(b.get("grease_fraction"))
+        grease = finite_or_none(b.get("grease_fraction"))
         text += " (reference" + (f", grease {grease:g})" if grease is not None else ")")
     return text
 
@@ -589,7 +581,7 @@ def roc_figure(
             hoverinfo="skip",
         )
     )
-    auc = _finite(roc.get("auc"))
+    auc = finite_or_none(roc.get("auc"))
     fig.add_trace(
         _scatter(
             x=fpr,
@@ -601,10 +593,10 @@ def roc_figure(
             text=[f"threshold {t:.3f}" for t in thresholds] if thresholds else None,
         )
     )
-    best = _finite(roc.get("best_threshold"))
+    best = finite_or_none(roc.get("best_threshold"))
     bx, by = (
-        _finite(roc.get("best_false_positive_rate")),
-        _finite(roc.get("best_true_positive_rate")),
+        finite_or_none(roc.get("best_false_positive_rate")),
+        finite_or_none(roc.get("best_true_positive_rate")),
     )
     if best is not None and bx is not None and by is not None:
         fig.add_trace(
@@ -677,7 +669,7 @@ def bearing_rms_figure(
             ("reference_speed_rpm", "s_ref", "#1f5fbf"),
             ("fault_speed_rpm", "s_fault", "#c62828"),
         ):
-            value = _finite(criterion.get(key))
+            value = finite_or_none(criterion.get(key))
             if value is not None:
                 fig.add_vline(
                     x=value,
@@ -752,7 +744,7 @@ def spectrum_figure(
     top = max((float(v) for v in amplitude), default=1.0)
     span = x_max_hz if x_max_hz is not None else (float(freq_hz[-1]) if len(freq_hz) else 1.0)
     for name, f0 in (lines_hz or {}).items():
-        f0v = _finite(f0)
+        f0v = finite_or_none(f0)
         if f0v is None or f0v <= 0:
             continue
         colour = LINE_COLOURS.get(name, "#5c6bc0")
@@ -795,7 +787,7 @@ def _calibration_groups(calibration: Mapping[str, Any]) -> list[tuple[str, Mappi
 
 def _group_name(group: str) -> str:
     """A calibration group for people: a grease fraction ("0.5") reads "grease 0.5"."""
-    return f"grease {group}" if _finite(group) is not None else group
+    return f"grease {group}" if finite_or_none(group) is not None else group
 
 
 def calibration_factor_figure(
@@ -854,7 +846,7 @@ def calibration_ratio_figure(
         ratio = data.get("ratio_to_nominal")
         if ratio is None:
             ratio = [
-                (_finite(a) or math.nan) / (_finite(b) or math.nan)
+                (finite_or_none(a) or math.nan) / (finite_or_none(b) or math.nan)
                 for a, b in zip(data["factor"], base["factor"], strict=False)
             ]
         fig.add_trace(

@@ -25,7 +25,6 @@ from __future__ import annotations
 import csv
 import datetime as dt
 import io
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -37,6 +36,7 @@ from jinja2 import Environment, FileSystemLoader, select_autoescape
 from markupsafe import Markup
 
 from app.reports import figures
+from engine import finite_or_none
 
 __all__ = [
     "BOX_RULE",
@@ -76,14 +76,6 @@ _TEMPLATES = Path(__file__).parent / "templates"
 
 
 # --- small helpers --------------------------------------------------------------
-
-
-def _num(value: Any) -> float | None:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        return None
-    return v if math.isfinite(v) else None
 
 
 def speed_key(speed_rpm: float) -> str:
@@ -127,7 +119,7 @@ def _script_safe(js: str) -> str:
 def bearing_group(bearing: Mapping[str, Any]) -> str:
     """The group label of a bearing: references by grease, bearings to screen by verdict."""
     if bearing.get("role") == "reference":
-        grease = _num(bearing.get("grease_fraction"))
+        grease = finite_or_none(bearing.get("grease_fraction"))
         if grease is None:
             return "reference"
         kind = "nominal" if grease >= 1.0 else "under-lubricated"
@@ -158,7 +150,7 @@ def group_colours(groups: Sequence[str]) -> dict[str, str]:
 
 def _group_sort_key(label: str) -> tuple[int, float, int]:
     if label.startswith("reference, grease "):
-        grease = _num(label.split()[2]) or 0.0
+        grease = finite_or_none(label.split()[2]) or 0.0
         return (0, -grease, 0)
     if label.startswith("to screen: "):
         verdict = label.removeprefix("to screen: ")
@@ -173,7 +165,7 @@ def _pools(result: Mapping[str, Any]) -> dict[str, dict[float, list[float]]]:
     for b in result.get("bearings", []):
         group = bearing_group(b)
         for key, rms in (b.get("rms_by_speed_rpm") or {}).items():
-            value = _num(rms)
+            value = finite_or_none(rms)
             if value is not None:
                 pools.setdefault(group, {}).setdefault(float(key), []).append(value)
     return {
@@ -229,7 +221,7 @@ def lot_group_medians(
 def lot_figures(result: Mapping[str, Any]) -> dict[str, go.Figure]:
     """The lot's figures: ``box`` (Fig. 4), ``shift``, ``feature`` (Fig. 5), and ``roc`` if any."""
     criterion = result.get("criterion") or {}
-    threshold = _num(criterion.get("threshold")) or 1.0
+    threshold = finite_or_none(criterion.get("threshold")) or 1.0
     pools = _pools(result)
     medians = lot_group_medians(result, pools)
     colours = group_colours(list(medians))
@@ -253,9 +245,11 @@ def _roc_points(roc: Mapping[str, Any]) -> dict[str, Any]:
     """The engine's ROC JSON with the best threshold's point located on the curve."""
     out = dict(roc)
     thresholds = list(roc.get("thresholds") or [])
-    best = _num(roc.get("best_threshold"))
+    best = finite_or_none(roc.get("best_threshold"))
     if best is not None and thresholds:
-        i = min(range(len(thresholds)), key=lambda k: abs((_num(thresholds[k]) or 0.0) - best))
+        i = min(
+            range(len(thresholds)), key=lambda k: abs((finite_or_none(thresholds[k]) or 0.0) - best)
+        )
         out["best_false_positive_rate"] = roc["fpr"][i]
         out["best_true_positive_rate"] = roc["tpr"][i]
     return out
@@ -269,9 +263,9 @@ def bearing_rows(result: Mapping[str, Any]) -> list[dict[str, Any]]:
     recordings, note."""
     criterion = result.get("criterion") or {}
     ref_key = fault_key = None
-    if _num(criterion.get("reference_speed_rpm")) is not None:
+    if finite_or_none(criterion.get("reference_speed_rpm")) is not None:
         ref_key = speed_key(float(criterion["reference_speed_rpm"]))
-    if _num(criterion.get("fault_speed_rpm")) is not None:
+    if finite_or_none(criterion.get("fault_speed_rpm")) is not None:
         fault_key = speed_key(float(criterion["fault_speed_rpm"]))
     rows = []
     for b in result.get("bearings", []):
@@ -281,12 +275,12 @@ def bearing_rows(result: Mapping[str, Any]) -> list[dict[str, Any]]:
             {
                 "serial": b.get("serial"),
                 "role": b.get("role"),
-                "grease_fraction": _num(b.get("grease_fraction")),
-                "ratio": _num(b.get("ratio")),
-                "ratio_uncertainty": _num(b.get("ratio_uncertainty")),
+                "grease_fraction": finite_or_none(b.get("grease_fraction")),
+                "ratio": finite_or_none(b.get("ratio")),
+                "ratio_uncertainty": finite_or_none(b.get("ratio_uncertainty")),
                 "verdict": b.get("verdict") or "incomplete",
-                "rms_ref": _num(rms.get(ref_key)) if ref_key else None,
-                "rms_fault": _num(rms.get(fault_key)) if fault_key else None,
+                "rms_ref": finite_or_none(rms.get(ref_key)) if ref_key else None,
+                "rms_fault": finite_or_none(rms.get(fault_key)) if fault_key else None,
                 "recordings": int(sum(int(n) for n in repeats.values())) if repeats else len(rms),
                 "speeds": len(rms),
                 "note": b.get("note"),
@@ -318,7 +312,7 @@ def build_results_csv(result: Mapping[str, Any]) -> str:
     )
 
     def cell(v: Any) -> str:
-        n = _num(v) if not isinstance(v, str) else None
+        n = finite_or_none(v) if not isinstance(v, str) else None
         if isinstance(v, bool) or v is None:
             return "" if v is None else str(v)
         if n is not None:
@@ -337,7 +331,7 @@ def build_results_csv(result: Mapping[str, Any]) -> str:
                 cell(row["verdict"]),
                 row["recordings"],
                 cell(row["note"]),
-                *[cell(_num(rms.get(k))) for k in keys],
+                *[cell(finite_or_none(rms.get(k))) for k in keys],
             ]
         )
     return out.getvalue()
@@ -393,7 +387,7 @@ def _environment() -> Environment:
 
 def format_number(value: Any, digits: int = 4) -> str:
     """A number for people: 4 significant digits, '–' for none."""
-    v = _num(value)
+    v = finite_or_none(value)
     if v is None:
         return "–"
     return f"{v:.{digits}g}"
@@ -424,7 +418,7 @@ def criterion_facts(criterion: Mapping[str, Any]) -> list[tuple[str, str]]:
         ("reference_peak_rpm", "Refined nominal peak"),
         ("fault_peak_rpm", "Refined under-lubricated peak"),
     ):
-        v = _num(criterion.get(key))
+        v = finite_or_none(criterion.get(key))
         if v is not None:
             facts.append((label, f"{v:.0f} rpm"))
     details = criterion.get("details") or {}
@@ -438,17 +432,17 @@ def criterion_facts(criterion: Mapping[str, Any]) -> list[tuple[str, str]]:
     if source == "model":
         if details.get("calibrated_on"):
             facts.append(("Calibrated on", str(details["calibrated_on"])))
-        f = _num(details.get("calibration_factor"))
+        f = finite_or_none(details.get("calibration_factor"))
         if f is not None:
             facts.append(("Calibrated stiffness factor", f"{f:.3f} × k_b (Hertz)"))
-        u = _num(details.get("under_lubrication_factor"))
+        u = finite_or_none(details.get("under_lubrication_factor"))
         if u is not None:
             facts.append(("Under-lubrication factor", f"{u:g} × k_b"))
         for key, label in (
             ("model_nominal_peak_rpm", "Model: nominal peak"),
             ("model_fault_peak_rpm", "Model: under-lubricated peak"),
         ):
-            v = _num(details.get(key))
+            v = finite_or_none(details.get(key))
             if v is not None:
                 facts.append((label, f"{v:.0f} rpm"))
     return facts
@@ -595,7 +589,7 @@ def summary_line(summary: Mapping[str, Any]) -> str:
     """'36 bearings: 20 pass, 10 fail, 2 marginal, 4 incomplete; pass rate 62.5 %'."""
     counts = summary.get("counts") or {}
     parts = ", ".join(f"{int(counts.get(v, 0) or 0)} {v}" for v in VERDICT_ORDER)
-    rate = _num(summary.get("pass_rate"))
+    rate = finite_or_none(summary.get("pass_rate"))
     tail = f"; pass rate {100 * rate:.1f} %" if rate is not None else ""
     return f"{summary.get('n_bearings', '?')} bearings: {parts}{tail}"
 
