@@ -12,6 +12,20 @@ from alembic import op
 
 
 
+def _created() -> list[sa.Column]:
+    """Who made a row and when: the same two columns on every table that records it."""
+    return [
+        sa.Column('created_at', sa.DateTime(timezone=True), nullable=False),
+        sa.Column('created_by', sa.String(length=200), nullable=False),
+    ]
+
+
+def _index(table: str, column: str) -> None:
+    """The plain index ix_<table>_<column> (batch mode, as every ALTER on SQLite)."""
+    with op.batch_alter_table(table, schema=None) as batch_op:
+        batch_op.create_index(batch_op.f(f'ix_{table}_{column}'), [column], unique=False)
+
+
 revision: str = '0001'
 down_revision: str | None = None
 branch_labels: str | Sequence[str] | None = None
@@ -29,8 +43,7 @@ def upgrade() -> None:
     sa.Column('detail_json', sa.JSON(), nullable=False),
     sa.PrimaryKeyConstraint('id', name=op.f('pk_audit'))
     )
-    with op.batch_alter_table('audit', schema=None) as batch_op:
-        batch_op.create_index(batch_op.f('ix_audit_at'), ['at'], unique=False)
+    _index('audit', 'at')
 
     op.create_table('blobs',
     sa.Column('sha256', sa.String(length=64), nullable=False),
@@ -44,8 +57,7 @@ def upgrade() -> None:
     sa.Column('name', sa.String(length=200), nullable=False),
     sa.Column('design_json', sa.JSON(), nullable=False),
     sa.Column('params_json', sa.JSON(), nullable=False),
-    sa.Column('created_at', sa.DateTime(timezone=True), nullable=False),
-    sa.Column('created_by', sa.String(length=200), nullable=False),
+    *_created(),
     sa.PrimaryKeyConstraint('id', name=op.f('pk_designs'))
     )
     op.create_table('idempotency_keys',
@@ -64,8 +76,7 @@ def upgrade() -> None:
     sa.Column('role', sa.String(length=10), nullable=False),
     sa.Column('token_hash', sa.String(length=64), nullable=False),
     sa.Column('prefix', sa.String(length=16), nullable=False),
-    sa.Column('created_at', sa.DateTime(timezone=True), nullable=False),
-    sa.Column('created_by', sa.String(length=200), nullable=False),
+    *_created(),
     sa.Column('revoked_at', sa.DateTime(timezone=True), nullable=True),
     sa.PrimaryKeyConstraint('id', name=op.f('pk_tokens')),
     sa.UniqueConstraint('token_hash', name=op.f('uq_tokens_token_hash'))
@@ -87,14 +98,12 @@ def upgrade() -> None:
     sa.Column('sample_rate_hz', sa.Float(), nullable=False),
     sa.Column('housing_mass_g', sa.Float(), nullable=True),
     sa.Column('result_json', sa.JSON(), nullable=False),
-    sa.Column('created_at', sa.DateTime(timezone=True), nullable=False),
-    sa.Column('created_by', sa.String(length=200), nullable=False),
+    *_created(),
     sa.ForeignKeyConstraint(['design_id'], ['designs.id'], name=op.f('fk_impact_tests_design_id_designs')),
     sa.ForeignKeyConstraint(['sha256'], ['blobs.sha256'], name=op.f('fk_impact_tests_sha256_blobs')),
     sa.PrimaryKeyConstraint('id', name=op.f('pk_impact_tests'))
     )
-    with op.batch_alter_table('impact_tests', schema=None) as batch_op:
-        batch_op.create_index(batch_op.f('ix_impact_tests_design_id'), ['design_id'], unique=False)
+    _index('impact_tests', 'design_id')
 
     op.create_table('lots',
     sa.Column('id', sa.Integer(), nullable=False),
@@ -123,8 +132,7 @@ def upgrade() -> None:
     sa.ForeignKeyConstraint(['user_id'], ['users.id'], name=op.f('fk_sessions_user_id_users')),
     sa.PrimaryKeyConstraint('id', name=op.f('pk_sessions'))
     )
-    with op.batch_alter_table('sessions', schema=None) as batch_op:
-        batch_op.create_index(batch_op.f('ix_sessions_user_id'), ['user_id'], unique=False)
+    _index('sessions', 'user_id')
 
     op.create_table('bearings',
     sa.Column('id', sa.Integer(), nullable=False),
@@ -132,14 +140,12 @@ def upgrade() -> None:
     sa.Column('serial', sa.String(length=100), nullable=False),
     sa.Column('role', sa.String(length=20), nullable=False),
     sa.Column('grease_fraction', sa.Float(), nullable=True),
-    sa.Column('created_at', sa.DateTime(timezone=True), nullable=False),
-    sa.Column('created_by', sa.String(length=200), nullable=False),
+    *_created(),
     sa.ForeignKeyConstraint(['lot_id'], ['lots.id'], name=op.f('fk_bearings_lot_id_lots')),
     sa.PrimaryKeyConstraint('id', name=op.f('pk_bearings')),
     sa.UniqueConstraint('lot_id', 'serial', name='uq_bearings_lot_serial')
     )
-    with op.batch_alter_table('bearings', schema=None) as batch_op:
-        batch_op.create_index(batch_op.f('ix_bearings_lot_id'), ['lot_id'], unique=False)
+    _index('bearings', 'lot_id')
 
     op.create_table('jobs',
     sa.Column('id', sa.Integer(), nullable=False),
@@ -182,8 +188,7 @@ def upgrade() -> None:
     sa.Column('n_samples', sa.Integer(), nullable=False),
     sa.Column('rms_m_s2', sa.Float(), nullable=False),
     sa.Column('features_json', sa.JSON(), nullable=False),
-    sa.Column('created_at', sa.DateTime(timezone=True), nullable=False),
-    sa.Column('created_by', sa.String(length=200), nullable=False),
+    *_created(),
     sa.ForeignKeyConstraint(['bearing_id'], ['bearings.id'], name=op.f('fk_recordings_bearing_id_bearings')),
     sa.ForeignKeyConstraint(['sha256'], ['blobs.sha256'], name=op.f('fk_recordings_sha256_blobs')),
     sa.PrimaryKeyConstraint('id', name=op.f('pk_recordings')),
@@ -200,14 +205,12 @@ def upgrade() -> None:
     sa.Column('criterion_json', sa.JSON(), nullable=False),
     sa.Column('summary_json', sa.JSON(), nullable=False),
     sa.Column('result_json', sa.JSON(), nullable=False),
-    sa.Column('created_at', sa.DateTime(timezone=True), nullable=False),
-    sa.Column('created_by', sa.String(length=200), nullable=False),
+    *_created(),
     sa.ForeignKeyConstraint(['job_id'], ['jobs.id'], name=op.f('fk_screenings_job_id_jobs')),
     sa.ForeignKeyConstraint(['lot_id'], ['lots.id'], name=op.f('fk_screenings_lot_id_lots')),
     sa.PrimaryKeyConstraint('id', name=op.f('pk_screenings'))
     )
-    with op.batch_alter_table('screenings', schema=None) as batch_op:
-        batch_op.create_index(batch_op.f('ix_screenings_lot_id'), ['lot_id'], unique=False)
+    _index('screenings', 'lot_id')
 
     op.create_table('results',
     sa.Column('id', sa.Integer(), nullable=False),
