@@ -2,18 +2,21 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from alembic import command
 from alembic.config import Config
 
-ROOT = Path(__file__).resolve().parents[2]
+from app.core.resources import migrations_dir
 
 
 def alembic_config(url: str) -> Config:
-    """An Alembic config for ``url`` with the repository's ``migrations/`` scripts."""
-    config = Config(str(ROOT / "alembic.ini"))
-    config.set_main_option("script_location", str(ROOT / "migrations"))
+    """An Alembic config for ``url`` with the service's migration scripts.
+
+    Built in code, so an installed wheel needs no ``alembic.ini`` (the repository's
+    ``alembic.ini`` is for the ``alembic`` command in a checkout).
+    """
+    config = Config()
+    config.set_main_option("script_location", str(migrations_dir()))
+    config.set_main_option("path_separator", "os")
     config.set_main_option("sqlalchemy.url", url.replace("%", "%%"))
     return config
 
