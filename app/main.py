@@ -11,7 +11,6 @@ from __future__ import annotations
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
-from pathlib import Path
 
 from fastapi import FastAPI, Request
 from fastapi.exception_handlers import http_exception_handler
@@ -25,6 +24,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from app.auth import router as auth_router
 from app.core.db import make_engine, make_sessionmaker, session_scope
 from app.core.errors import ServiceError
+from app.core.resources import static_dir
 from app.core.settings import Settings, get_settings
 from app.designs.router import router as designs_router
 from app.jobs import service as jobs_service
@@ -36,7 +36,6 @@ from app.recordings.store import BlobStore
 from app.reports.router import router as reports_router
 
 log = logging.getLogger("bearing_screen")
-ROOT = Path(__file__).resolve().parent.parent
 
 
 def _location(loc: tuple | list) -> str:
@@ -228,9 +227,7 @@ def create_app(
     app.include_router(jobs_router)
     app.include_router(reports_router)
     app.include_router(pages_router)
-    static = ROOT / "static"
-    if static.is_dir():
-        app.mount("/static", StaticFiles(directory=static), name="static")
+    app.mount("/static", StaticFiles(directory=static_dir()), name="static")
     _install_offline_docs(app)
     _install_error_schema(app)
     return app

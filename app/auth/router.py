@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import hmac
 import secrets
-from pathlib import Path
 from typing import Annotated
 from urllib.parse import urlsplit
 
@@ -33,8 +32,9 @@ from app.auth.deps import SESSION_COOKIE, AdminOnly, CurrentUser, cookie_signer
 from app.auth.schemas import Me, TokenCreate, TokenCreated, TokenOut, UserCreate, UserOut
 from app.core.db import SessionDep
 from app.core.errors import MAX_ID
+from app.core.resources import templates_dir
 
-templates = Jinja2Templates(directory=str(Path(__file__).parent / "templates"))
+templates = Jinja2Templates(directory=str(templates_dir("app.auth")))
 
 pages = APIRouter(tags=["auth"])
 api = APIRouter(

@@ -8,7 +8,6 @@ token (``X-CSRF-Token``), so every write has one path, one check, one audit.
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Annotated, Any
 from urllib.parse import quote
 
@@ -28,11 +27,12 @@ from app.auth.deps import get_current_user
 from app.auth.service import Principal
 from app.core.db import SessionDep
 from app.core.errors import MAX_ID, ServiceError
+from app.core.resources import templates_dir
 from app.pages import service
 from app.reports import service as reports
 
 router = APIRouter(include_in_schema=False)
-templates = Jinja2Templates(directory=str(Path(__file__).parent / "templates"))
+templates = Jinja2Templates(directory=str(templates_dir("app.pages")))
 templates.env.filters["num"] = reports.format_number
 templates.env.filters["when"] = reports.format_time
 templates.env.globals["verdict_order"] = reports.VERDICT_ORDER

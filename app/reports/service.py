@@ -28,13 +28,13 @@ import io
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
-from pathlib import Path
 from typing import Any
 
 import plotly.graph_objects as go
 from jinja2 import Environment, FileSystemLoader, select_autoescape
 from markupsafe import Markup
 
+from app.core.resources import plotly_js_path, static_dir, templates_dir
 from app.reports import figures
 from engine import finite_or_none
 
@@ -50,6 +50,7 @@ __all__ = [
     "lot_report_data",
     "lot_report_html",
     "plotly_js",
+    "plotly_js_path",
     "static_dir",
 ]
 
@@ -72,7 +73,7 @@ SOURCE_WORDS = {
     "manual": "given by hand",
 }
 
-_TEMPLATES = Path(__file__).parent / "templates"
+_TEMPLATES = templates_dir("app.reports")
 
 
 # --- small helpers --------------------------------------------------------------
@@ -85,27 +86,12 @@ def speed_key(speed_rpm: float) -> str:
     return _key(speed_rpm)
 
 
-def static_dir() -> Path:
-    """The directory of the CSS and JS files (``static/`` of the checkout, or ``app/static``)."""
-    packaged = Path(__file__).resolve().parents[1] / "static"
-    if packaged.is_dir():
-        return packaged
-    return Path(__file__).resolve().parents[2] / "static"
-
-
 @lru_cache(maxsize=1)
 def plotly_js() -> str:
     """The plotly.js bundle that ships inside the plotly package (never a CDN)."""
     from plotly.offline import get_plotlyjs
 
     return get_plotlyjs()
-
-
-def plotly_js_path() -> Path:
-    """The file ``plotly/package_data/plotly.min.js`` of the installed plotly package."""
-    import plotly
-
-    return Path(plotly.__file__).parent / "package_data" / "plotly.min.js"
 
 
 def _script_safe(js: str) -> str:
