@@ -21,6 +21,8 @@ __all__ = [
     "characteristic_multiples",
     "design_from_json",
     "design_to_json",
+    "json_value",
+    "validate_design",
     "DESIGN_JSON_KEYS",
 ]
 
@@ -161,8 +163,28 @@ _JSON_FIELDS: dict[str, tuple[str, float, str]] = {
 DESIGN_JSON_KEYS: tuple[str, ...] = tuple(_JSON_FIELDS)
 
 
-def _number(key: str, value: Any, kind: str) -> Any:
-    """Check one JSON value's type; bool is not a number here."""
+def json_value(key: str, value: Any, kind: str) -> Any:
+    """One value of a JSON form, checked for its kind; bool is not a number here.
+
+    Parameters
+    ----------
+    key : str
+        The JSON key, named by the error.
+    value : object
+        The value as parsed from JSON.
+    kind : {"str", "int", "float", "float?"}
+        What it must be ("float?": a number or None).
+
+    Returns
+    -------
+    str, int, float or None
+        The value: a whole number as int for "int", a float for "float".
+
+    Raises
+    ------
+    ParameterError
+        Wrong type, NaN or infinity, or a fraction where a whole number is needed.
+    """
     if kind == "str":
         if not isinstance(value, str):
             raise ParameterError(key, f"expected a string, got {type(value).__name__}")
@@ -231,7 +253,7 @@ def design_from_json(data: dict[str, Any] | None) -> BearingDesign:
         if key not in _JSON_FIELDS:
             raise ParameterError(key, f"unknown key; known keys: {', '.join(DESIGN_JSON_KEYS)}")
         attr, factor, kind = _JSON_FIELDS[key]
-        value = _number(key, value, kind)
+        value = json_value(key, value, kind)
         values[attr] = value * factor if isinstance(value, float) else value
     return validate_design(BearingDesign(**values))
 

@@ -58,19 +58,17 @@ def make_executor(settings: Settings) -> Executor:
 
 
 def _job_worker_init() -> None:
-    """Load the compiled RK4 kernel when a job worker starts (engine.rk4_compiled).
+    """Load the compiled RK4 kernel when a job worker starts (``warm_up_compiled_kernel``).
 
     About 0.7 s from numba's disk cache (6 s to compile on a fresh install), paid
     here in the background instead of by the first simulation or calibration job.
     A worker without numba runs the numpy kernel: nothing to load.
     """
-    from engine.dynamics import compiled_kernel_available
+    from engine.dynamics import compiled_kernel_available, warm_up_compiled_kernel
 
     if compiled_kernel_available():
-        from engine import rk4_compiled
-
         try:
-            rk4_compiled.warm_up()
+            warm_up_compiled_kernel()
         except Exception:  # an initializer that raises breaks the whole pool
             log.exception("could not load the compiled RK4 kernel; the first job compiles it")
 
@@ -240,7 +238,7 @@ def _ingest_worker_init() -> None:
 
 def _warm_up() -> None:
     """Import what ingest needs, so the first upload does not pay for it."""
-    import app.recordings.parsers  # noqa: F401
+    import app.recordings.formats  # noqa: F401
     import engine.signals  # noqa: F401
 
 

@@ -1,4 +1,4 @@
-"""The compiled RK4 (engine/rk4_compiled.py, numba) against the numpy reference (MODEL.md s. 3-4).
+"""The compiled RK4 (engine/dynamics/_rk4_numba.py, numba) against the numpy reference (MODEL.md s. 3-4).
 
 numba is a required dependency, so these run in CI; where it cannot be imported
 the compiled tests are skipped with the reason shown (pytest -ra), and the
@@ -18,8 +18,9 @@ from engine.design import BearingDesign, ParameterError
 from engine.dynamics import (
     DEFAULT_HOUSING,
     DEFAULT_PARAMS,
-    _advance,
-    _Part,
+    SubBatch,
+    _rk4,  # its import of numba is replaced by a failing one below
+    advance,
     build_batch,
     compiled_kernel_available,
     integrate,
@@ -62,9 +63,9 @@ def test_compiled_advance_equals_the_numpy_reference(housing, clearance):
     model, state = _batch(housing, clearance)
     assert (model.chi == 0).any() and (model.chi > 0).any()
     output_body = 0 if housing is None else 2
-    part = _Part(model, state, 0, 1 / DEFAULT_PARAMS.fs_sim, output_body)
-    ref, ref_record = _advance(part, 1500, 1000, kernel="numpy")
-    fast, fast_record = _advance(part, 1500, 1000, kernel="compiled")
+    part = SubBatch(model, state, 0, 1 / DEFAULT_PARAMS.fs_sim, output_body)
+    ref, ref_record = advance(part, 1500, 1000, kernel="numpy")
+    fast, fast_record = advance(part, 1500, 1000, kernel="compiled")
     assert fast.step == ref.step == 1500
     assert fast_record.shape == ref_record.shape == (model.size, 500)
     _assert_close(fast_record, ref_record)
@@ -77,10 +78,10 @@ def test_compiled_advance_equals_the_numpy_reference(housing, clearance):
 def test_compiled_segments_continue_exactly():
     # simulate() advances in segments; the phase of the cage is recomputed at each start.
     model, state = _batch(DEFAULT_HOUSING, 2e-8)
-    part = _Part(model, state, 0, 2e-5, 2)
-    whole, whole_record = _advance(part, 600, 100, kernel="compiled")
-    first, rec_a = _advance(part, 250, 100, kernel="compiled")
-    second, rec_b = _advance(first, 350, 100, kernel="compiled")
+    part = SubBatch(model, state, 0, 2e-5, 2)
+    whole, whole_record = advance(part, 600, 100, kernel="compiled")
+    first, rec_a = advance(part, 250, 100, kernel="compiled")
+    second, rec_b = advance(first, 350, 100, kernel="compiled")
     np.testing.assert_array_equal(second.state, whole.state)
     np.testing.assert_array_equal(np.concatenate((rec_a, rec_b), axis=1), whole_record)
 
@@ -104,11 +105,11 @@ def test_simulate_with_either_kernel_gives_the_same_response(housing):
 def test_compiled_batch_equals_scenarios_run_one_by_one():
     # From the same start, a scenario's arithmetic does not depend on the rest of the batch.
     model, state = _batch(DEFAULT_HOUSING, 2e-8)
-    part = _Part(model, state, 0, 2e-5, 2)
-    batch, batch_record = _advance(part, 400, 200, kernel="compiled")
+    part = SubBatch(model, state, 0, 2e-5, 2)
+    batch, batch_record = advance(part, 400, 200, kernel="compiled")
     for b in range(model.size):
-        one = _Part(model.take(slice(b, b + 1)), state[:, :, b : b + 1].copy(), 0, 2e-5, 2)
-        alone, alone_record = _advance(one, 400, 200, kernel="compiled")
+        one = SubBatch(model.take(slice(b, b + 1)), state[:, :, b : b + 1].copy(), 0, 2e-5, 2)
+        alone, alone_record = advance(one, 400, 200, kernel="compiled")
         np.testing.assert_array_equal(alone.state[..., 0], batch.state[..., b])
         np.testing.assert_array_equal(alone_record[0], batch_record[b])
     # Through simulate(), each start is its own static equilibrium (a batched Newton
@@ -151,7 +152,7 @@ def test_kernel_names_are_checked(monkeypatch):
     with pytest.raises(ParameterError, match="kernel: expected one of auto, numpy, compiled"):
         simulate(DESIGN, SHORT, 3815.0, kernel="fortran")
     # Without numba: "auto" falls back to numpy, "compiled" says what is missing.
-    monkeypatch.setattr(dynamics, "_compiled_module", lambda: None)
+    monkeypatch.setattr(_rk4, "_compiled_module", lambda: None)
     assert dynamics.resolve_kernel("auto") == "numpy"
     assert dynamics.default_process_count() == (os.cpu_count() or 1)  # numpy: every core
     with pytest.raises(ParameterError, match="the compiled kernel needs numba"):

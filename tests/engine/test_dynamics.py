@@ -11,6 +11,7 @@ from engine.dynamics import (
     DEFAULT_HOUSING,
     DEFAULT_PARAMS,
     Housing,
+    NumpyKernel,
     accelerations,
     build_batch,
     decimate,
@@ -224,8 +225,6 @@ def test_stiffer_contacts_raise_the_in_phase_mode():
 
 @pytest.mark.parametrize("housing", [DEFAULT_HOUSING, None])
 def test_fast_kernel_equals_the_reference_equations(housing):
-    from engine.dynamics import _Kernel
-
     params = replace(DEFAULT_PARAMS, housing=housing)
     design = replace(DESIGN, radial_clearance=2e-8)
     model = build_batch(design, params, [2500.0, 3815.0, 4700.0], [1.0, 1.5, 0.7], [1.0, 2.0, 0.5])
@@ -235,7 +234,7 @@ def test_fast_kernel_equals_the_reference_equations(housing):
     v = (rng.normal(size=(n, 3)) + 1j * rng.normal(size=(n, 3))) * 1e-4
     rot = np.exp(1j * np.array([0.3, 1.7, -2.0]))
     reference = accelerations(model, z, v, rot)
-    kernel = _Kernel(model)
+    kernel = NumpyKernel(model)
     fast = kernel(np.concatenate((z, v)), kernel.balls(rot.conj()))
     np.testing.assert_allclose(fast[:n], v)
     np.testing.assert_allclose(

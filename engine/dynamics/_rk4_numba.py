@@ -3,15 +3,19 @@
 DESIGN.md keeps ``engine/`` to numpy and scipy. numba is the one exception,
 confined to this module: numpy cannot advance a batch fast enough (about 110
 array operations per RK4 step, 90-170 us of fixed call overhead whatever the
-batch size; docs/PERFORMANCE.md, sweep section). ``engine.dynamics._Kernel``
-and ``engine.dynamics.accelerations`` stay the reference implementation and the
+batch size; docs/PERFORMANCE.md, sweep section). :class:`engine.dynamics.NumpyKernel`
+and :func:`engine.dynamics.accelerations` stay the reference implementation and the
 fallback when numba is not installed; tests/engine/test_compiled_kernel.py
 checks that the two agree to 1e-10.
 
+The kernel takes plain arrays and floats (no :class:`engine.dynamics.BatchModel`),
+and this module imports nothing of the engine: ``engine.dynamics._rk4`` unpacks a
+batch into these arguments and imports this module on first use.
+
 The kernel is compiled on first use and cached on disk (``cache=True``, in
-``engine/__pycache__`` next to this file, or NUMBA_CACHE_DIR): the first call in
-a fresh clone compiles (about 6 s CPU here), every later process loads the cache
-(about 0.7 s with the numba import).
+``engine/dynamics/__pycache__`` next to this file, or NUMBA_CACHE_DIR): the first
+call in a fresh clone compiles (about 6 s CPU here), every later process loads the
+cache (about 0.7 s with the numba import).
 No ``fastmath``: the floating-point operations are the ones written, so the
 results match the numpy path to rounding.
 
@@ -23,15 +27,11 @@ stay 0 when there is no housing (outer races fixed, MODEL.md section 3).
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numba
 import numpy as np
 
-if TYPE_CHECKING:
-    from engine.dynamics import BatchModel
-
-__all__ = ["advance", "warm_up"]
+__all__ = ["N_STATE", "advance_real", "warm_up"]
 
 N_STATE = 12
 
@@ -104,7 +104,7 @@ def _rhs(y, dy, cr, sr, bc, bs, wc, k_b, chi, const, housing):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _advance(
+def advance_real(
     state, record, first, n_steps, record_from, out_index, dt, cage_speed, k_b, chi,
     bc, bs, const, housing,
 ):  # fmt: skip
@@ -173,79 +173,6 @@ def _advance(
             r += 1
 
 
-def advance(
-    model: BatchModel,
-    state: np.ndarray,
-    first: int,
-    n_steps: int,
-    record_from: int,
-    dt: float,
-    output_body: int,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Advance a sub-batch by ``n_steps`` classical RK4 steps, as ``engine.dynamics._advance``.
-
-    Stages at t, t + dt/2, t + dt with t = (first + i) dt (MODEL.md section 4);
-    the y acceleration of ``output_body`` is recorded from the first stage of
-    every step whose index is >= ``record_from``.
-
-    Parameters
-    ----------
-    model : engine.dynamics.BatchModel
-    state : ndarray, complex, (2, n_body, B)
-        Positions and velocities z, dz/dt at step ``first``.
-    first, n_steps, record_from : int
-        Index of the first step, steps to take, first step recorded.
-    dt : float
-        Step [s].
-    output_body : int
-        0, 1: bearing 1, 2; 2: the housing.
-
-    Returns
-    -------
-    (state, record)
-        The advanced state (complex, (2, n_body, B)) and the recorded samples,
-        shape (B, n_recorded) [m/s^2].
-    """
-    n_body, size = state.shape[1], state.shape[2]
-    real = np.zeros((size, N_STATE))
-    for half in range(2):  # positions, velocities
-        real[:, 6 * half : 6 * half + 2 * n_body : 2] = state[half].real.T
-        real[:, 6 * half + 1 : 6 * half + 2 * n_body : 2] = state[half].imag.T
-    n_rec = max(0, first + n_steps - max(first, record_from))
-    record = np.empty((size, n_rec))
-    h = model.housing
-    _advance(
-        real,
-        record,
-        int(first),
-        int(n_steps),
-        int(record_from),
-        6 + 2 * int(output_body) + 1,
-        float(dt),
-        np.ascontiguousarray(model.cage_speed, dtype=float),
-        np.ascontiguousarray(model.k_b, dtype=float),
-        np.ascontiguousarray(model.chi, dtype=float),
-        np.ascontiguousarray(model.ball_phasors[:, :, 0].real),
-        np.ascontiguousarray(model.ball_phasors[:, :, 0].imag),
-        (
-            float(model.moving_mass),
-            float(model.shaft_stiffness),
-            float(model.shaft_damping),
-            float(model.load),
-            float(model.clearance),
-            float(h.mass) if h is not None else 1.0,
-            float(h.stiffness) if h is not None else 0.0,
-            float(h.damping) if h is not None else 0.0,
-        ),
-        h is not None,
-    )
-    out = np.empty((2, n_body, size), dtype=complex)
-    for half in range(2):
-        out[half].real = real[:, 6 * half : 6 * half + 2 * n_body : 2].T
-        out[half].imag = real[:, 6 * half + 1 : 6 * half + 2 * n_body : 2].T
-    return out, record
-
-
 def warm_up() -> None:
     """Compile the kernel, or load it from the disk cache, with a one-step call.
 
@@ -255,7 +182,7 @@ def warm_up() -> None:
     real = np.zeros((1, N_STATE))
     one = np.ones(1)
     ball = np.ones((2, 1))
-    _advance(
+    advance_real(
         real, np.empty((1, 1)), 0, 1, 0, 11, 1e-6, one, one, one, ball, ball,
         (1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0), True,
     )  # fmt: skip

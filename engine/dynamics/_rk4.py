@@ -1,0 +1,243 @@
+"""Which RK4 kernel runs, and advancing a sub-batch with it (MODEL.md section 4).
+
+Two implementations of the same RK4 loop: "numpy", :func:`advance_numpy` (the
+reference), and "compiled", ``engine.dynamics._rk4_numba`` (numba, imported on
+first use: importing numba takes ~0.3 s). "auto" takes the compiled one when numba
+can be imported. :func:`advance` runs either on a :class:`SubBatch`.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, replace
+from types import ModuleType
+
+import numpy as np
+
+from engine.design import ParameterError
+from engine.dynamics._model import BatchModel
+from engine.dynamics._rk4_numpy import advance_numpy
+
+__all__ = [
+    "KERNELS",
+    "SubBatch",
+    "advance",
+    "compiled_kernel_available",
+    "default_process_count",
+    "integrate",
+    "resolve_kernel",
+    "warm_up_compiled_kernel",
+]
+
+KERNELS = ("auto", "numpy", "compiled")
+"""Implementations of the RK4 loop: see the module docstring of :mod:`engine.dynamics`."""
+
+
+@dataclass(frozen=True)
+class SubBatch:
+    """A sub-batch in flight: its model, state and step counter (picklable).
+
+    Attributes
+    ----------
+    model : BatchModel
+    state : ndarray, complex, (2, n_body, B)
+        Positions and velocities at step ``step``.
+    step : int
+        Steps taken since t = 0.
+    dt : float
+        Step [s].
+    output_body : int
+        Whose y acceleration is recorded: 0, 1 bearing 1, 2; 2 the housing.
+    """
+
+    model: BatchModel
+    state: np.ndarray  # (2, n_body, B) complex: positions, velocities
+    step: int
+    dt: float
+    output_body: int
+
+
+def _compiled_module() -> ModuleType | None:
+    """``engine.dynamics._rk4_numba``, or None when numba cannot be imported."""
+    try:
+        # Imported on first use, not with this module: numba is optional and its import
+        # takes ~0.3 s (``bearing-screen --help`` imports the engine).
+        from engine.dynamics import _rk4_numba
+    except ImportError:
+        return None
+    return _rk4_numba
+
+
+def compiled_kernel_available() -> bool:
+    """Whether the compiled RK4 kernel (numba) can run here.
+
+    Examples
+    --------
+    >>> compiled_kernel_available() in (True, False)
+    True
+    """
+    return _compiled_module() is not None
+
+
+def warm_up_compiled_kernel() -> None:
+    """Compile the numba kernel, or load it from the disk cache, with a one-step call.
+
+    Call before handing work to a pool of processes, so that the parent writes the
+    cache once and the workers only load it.
+
+    Raises
+    ------
+    ParameterError
+        When numba cannot be imported (as ``resolve_kernel("compiled")``).
+    """
+    resolve_kernel("compiled")
+    _compiled_module().warm_up()
+
+
+def resolve_kernel(kernel: str) -> str:
+    """The kernel that runs for ``kernel`` in :data:`KERNELS`: "numpy" or "compiled".
+
+    Raises
+    ------
+    ParameterError
+        An unknown name, or "compiled" when numba cannot be imported.
+
+    Examples
+    --------
+    >>> resolve_kernel("numpy")
+    'numpy'
+    >>> resolve_kernel("auto") == ("compiled" if compiled_kernel_available() else "numpy")
+    True
+    """
+    if kernel not in KERNELS:
+        raise ParameterError("kernel", f"expected one of {', '.join(KERNELS)}, got {kernel!r}")
+    if kernel == "numpy":
+        return kernel
+    if compiled_kernel_available():
+        return "compiled"
+    if kernel == "compiled":
+        raise ParameterError(
+            "kernel",
+            "the compiled kernel needs numba, which cannot be imported here "
+            "(pip install 'numba>=0.60'); kernel='numpy' runs without it",
+        )
+    return "numpy"
+
+
+def default_process_count(kernel: str = "auto") -> int:
+    """How many processes a sweep should be split over when the user does not say.
+
+    One with the compiled kernel: the default sweep takes it ~2.5 s CPU, less than
+    starting a spawn pool whose workers import numpy, scipy and numba (3-8 s measured
+    here), so a pool pays off only for much larger batches. Every core with the numpy
+    kernel (~12 s CPU for the same sweep). docs/PERFORMANCE.md has both figures.
+    """
+    return 1 if resolve_kernel(kernel) == "compiled" else (os.cpu_count() or 1)
+
+
+def _advance_compiled(
+    model: BatchModel,
+    state: np.ndarray,
+    first: int,
+    n_steps: int,
+    record_from: int,
+    dt: float,
+    output_body: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`advance_numpy` by the numba kernel: the batch unpacked into arrays and floats.
+
+    The state goes to one row of 12 reals per scenario (the layout of
+    ``engine.dynamics._rk4_numba``) and back; the arguments and results are those
+    of :func:`advance_numpy`.
+    """
+    rk4 = _compiled_module()
+    n_body, size = state.shape[1], state.shape[2]
+    real = np.zeros((size, rk4.N_STATE))
+    for half in range(2):  # positions, velocities
+        real[:, 6 * half : 6 * half + 2 * n_body : 2] = state[half].real.T
+        real[:, 6 * half + 1 : 6 * half + 2 * n_body : 2] = state[half].imag.T
+    n_rec = max(0, first + n_steps - max(first, record_from))
+    record = np.empty((size, n_rec))
+    h = model.housing
+    rk4.advance_real(
+        real,
+        record,
+        int(first),
+        int(n_steps),
+        int(record_from),
+        6 + 2 * int(output_body) + 1,
+        float(dt),
+        np.ascontiguousarray(model.cage_speed, dtype=float),
+        np.ascontiguousarray(model.k_b, dtype=float),
+        np.ascontiguousarray(model.chi, dtype=float),
+        np.ascontiguousarray(model.ball_phasors[:, :, 0].real),
+        np.ascontiguousarray(model.ball_phasors[:, :, 0].imag),
+        (
+            float(model.moving_mass),
+            float(model.shaft_stiffness),
+            float(model.shaft_damping),
+            float(model.load),
+            float(model.clearance),
+            float(h.mass) if h is not None else 1.0,
+            float(h.stiffness) if h is not None else 0.0,
+            float(h.damping) if h is not None else 0.0,
+        ),
+        h is not None,
+    )
+    out = np.empty((2, n_body, size), dtype=complex)
+    for half in range(2):
+        out[half].real = real[:, 6 * half : 6 * half + 2 * n_body : 2].T
+        out[half].imag = real[:, 6 * half + 1 : 6 * half + 2 * n_body : 2].T
+    return out, record
+
+
+def advance(
+    part: SubBatch, n_steps: int, record_from: int, kernel: str = "auto"
+) -> tuple[SubBatch, np.ndarray]:
+    """Advance a sub-batch by ``n_steps`` classical RK4 steps (MODEL.md section 4).
+
+    The paper's ode4: stages at t, t + dt/2, t + dt. The measured acceleration
+    (y of ``output_body``) is taken from the first stage of each step whose
+    index is >= ``record_from``. ``kernel`` (:data:`KERNELS`) picks the
+    implementation: the numba one, or :func:`advance_numpy` (the reference).
+
+    Parameters
+    ----------
+    part : SubBatch
+    n_steps, record_from : int
+        Steps to take, first step recorded.
+    kernel : {"auto", "numpy", "compiled"}
+
+    Returns
+    -------
+    (part, record)
+        The advanced part and the recorded samples, shape (B, n_recorded) [m/s^2].
+    """
+    step = _advance_compiled if resolve_kernel(kernel) == "compiled" else advance_numpy
+    state, record = step(
+        part.model, part.state, part.step, n_steps, record_from, part.dt, part.output_body
+    )
+    return replace(part, state=state, step=part.step + n_steps), record
+
+
+def integrate(
+    model: BatchModel, state: np.ndarray, dt: float, n_steps: int, kernel: str = "auto"
+) -> np.ndarray:
+    """Advance a batch by ``n_steps`` classical RK4 steps of size ``dt`` from t = 0.
+
+    Parameters
+    ----------
+    model : BatchModel
+    state : ndarray, complex, (2, n_body, B)
+        Positions and velocities at t = 0.
+    kernel : {"auto", "numpy", "compiled"}
+        As :func:`engine.dynamics.simulate`.
+
+    Returns
+    -------
+    ndarray, complex, (2, n_body, B)
+        The state at t = n_steps dt.
+    """
+    part = SubBatch(model, np.asarray(state, dtype=complex), 0, dt, 0)
+    advanced, _ = advance(part, n_steps, record_from=n_steps, kernel=kernel)
+    return advanced.state
