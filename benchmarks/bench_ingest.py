@@ -30,7 +30,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from app.recordings.parsers import parse_recording  # noqa: E402
+from app.recordings.formats import parse_recording  # noqa: E402
 from benchmarks.bench_upload import machine  # noqa: E402
 from benchmarks.perfdoc import replace_section  # noqa: E402
 

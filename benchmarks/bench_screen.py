@@ -39,7 +39,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from app.cli.screen import read_lot  # noqa: E402
-from app.recordings.parsers import parse_recording  # noqa: E402
+from app.recordings.formats import parse_recording  # noqa: E402
 from benchmarks.perfdoc import replace_section  # noqa: E402
 from engine.dynamics import DEFAULT_PARAMS  # noqa: E402
 from engine.screening import criterion_from_references, screen  # noqa: E402

@@ -374,7 +374,7 @@ def cost_floor(body: bytes) -> dict[str, float]:
     """CPU time of the steps every accepted upload must take, in this process [ms]."""
     import hashlib
 
-    from app.recordings.parsers import parse_recording
+    from app.recordings.formats import parse_recording
     from engine.signals import recording_features
 
     def best(fn, n: int = 15) -> float:  # noqa: ANN001

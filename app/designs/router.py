@@ -17,7 +17,7 @@ from app.core.models import Blob
 from app.designs import service
 from app.designs.schemas import DesignCreate, DesignOut, SimulateIn
 from app.jobs.schemas import JobOut
-from app.recordings import parsers
+from app.recordings import formats
 from app.recordings.router import BODY_DOC, ERRORS, Units
 from app.recordings.service import check_content_type, discard_new_blob
 from app.recordings.store import BlobStore, Upload, receive_upload
@@ -134,14 +134,14 @@ def _impact(
     if not data:
         raise Invalid("file: the body is empty (0 bytes); send the tap recording as the body")
     try:
-        parsed = parsers.parse_recording(
+        parsed = formats.parse_recording(
             data,
             filename=upload.filename,
             content_type=upload.content_type,
             sample_rate_hz=sample_rate_hz,
             units=units,
         )
-    except parsers.RecordingError as exc:
+    except formats.RecordingError as exc:
         raise Invalid(f"{exc.field or 'file'}: {exc.message}") from None
     service.get_design(session, design_id)
     try:

@@ -486,7 +486,7 @@ def _band_rms(
     band_hz: tuple[float, float],
 ) -> float:
     """A stored recording's rms in the band, from its raw file (ValueError saying why not)."""
-    from app.recordings import parsers
+    from app.recordings import formats as parsers
     from engine.screening import check_band, measurement_rms
 
     check_band(rate, band_hz)  # before reading the file

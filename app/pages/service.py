@@ -296,14 +296,14 @@ def recording_spectra(
     session: Session, data_dir: Path, lot: Lot, rec: dict[str, Any]
 ) -> dict[str, Any]:
     """Spectrum and envelope spectrum of one stored recording, FTF/BPFO/BPFI/BSF marked."""
-    from app.recordings import parsers
+    from app.recordings import formats
     from app.recordings.store import BlobStore
     from engine.design import characteristic_frequencies
     from engine.signals import amplitude_spectrum, envelope_spectrum
 
     try:
         data = BlobStore(data_dir).read(rec["sha256"])
-        parsed = parsers.parse_recording(
+        parsed = formats.parse_recording(
             data,
             filename=rec.get("filename"),
             sample_rate_hz=rec["sample_rate_hz"],

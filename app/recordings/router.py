@@ -28,7 +28,7 @@ from app.jobs.service import create_job
 from app.lots.service import get_bearing, get_lot
 from app.recordings import service
 from app.recordings import store as _store_module
-from app.recordings.parsers import MAX_REPEAT
+from app.recordings.formats import MAX_REPEAT
 from app.recordings.schemas import RecordingOut
 from app.recordings.store import BlobStore, Upload, fsync_path, receive_upload
 

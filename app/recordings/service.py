@@ -1,7 +1,7 @@
 """Recordings: parse and measure at ingest, store the raw bytes once, deduplicate.
 
 Plain functions shared by the routers, the job worker (zip ingest) and the
-CLI. Parsing is ``app.recordings.parsers`` (the same code as the offline
+CLI. Parsing is ``app.recordings.formats`` (the same code as the offline
 ``bearing-screen screen``); features are ``engine.signals.recording_features``,
 computed once, here, and stored with the row.
 """
@@ -24,11 +24,11 @@ from app.core import audit
 from app.core.errors import Conflict, Invalid, UnsupportedMediaType
 from app.core.models import AuditEntry, Bearing, Blob, IdempotencyKey, Lot, Recording, utcnow
 from app.lots.service import CODE_RE, get_bearing, get_lot
-from app.recordings import parsers
+from app.recordings import formats
 from app.recordings.store import BlobStore, Upload
 from engine import finite_json
 
-RAW_CONTENT_TYPES = tuple(parsers.CONTENT_TYPES)
+RAW_CONTENT_TYPES = tuple(formats.CONTENT_TYPES)
 MAX_SPEED_RPM = 100_000.0
 BATCH = 25
 """Zip entries written per transaction (short transactions leave room for rig uploads)."""
@@ -59,7 +59,7 @@ def features_of(samples_m_s2: np.ndarray, sample_rate_hz: float) -> dict[str, An
 def check_content_type(content_type: str | None, filename: str | None) -> None:
     """415 for a raw body whose Content-Type no parser reads (multipart uses the file name)."""
     ct = (content_type or "").split(";")[0].strip().lower()
-    if filename is None and ct not in parsers.CONTENT_TYPES:
+    if filename is None and ct not in formats.CONTENT_TYPES:
         raise UnsupportedMediaType(
             f"Content-Type {ct or '(none)'!r} is not a recording format; send the raw body with "
             f"one of {', '.join(RAW_CONTENT_TYPES)}, or multipart/form-data with the file in "
@@ -87,7 +87,7 @@ def analyse(
     if filename and ct in ("", "application/octet-stream", "text/plain"):
         ct = ""  # browsers label unknown files octet-stream: let the extension decide
     try:
-        parsed = parsers.parse_recording(
+        parsed = formats.parse_recording(
             data,
             filename=filename,
             content_type=ct or None,
@@ -95,7 +95,7 @@ def analyse(
             units=units,
             variable=variable,
         )
-    except parsers.RecordingError as exc:
+    except formats.RecordingError as exc:
         if exc.field == "content_type":
             raise UnsupportedMediaType(f"content_type: {exc.message}") from None
         raise Invalid(f"{exc.field or 'file'}: {exc.message}") from None
@@ -495,8 +495,8 @@ def check_lot_zip(path: Path) -> dict[str, Any]:
         ) from None
     with zf:
         try:
-            rows, errors = parsers.read_lot_manifest(zf)
-        except parsers.LotZipError as exc:
+            rows, errors = formats.read_lot_manifest(zf)
+        except formats.LotZipError as exc:
             where = ", ".join(
                 p
                 for p in (
@@ -512,7 +512,7 @@ def check_lot_zip(path: Path) -> dict[str, Any]:
     # The job creates missing bearings: their serials must be ones the API can address
     # (POST /lots/{code}/bearings refuses the others), e.g. no '/', at most 100 characters.
     fatal += [
-        parsers.LotError(
+        formats.LotError(
             row.file,
             row.row,
             "serial",
@@ -571,7 +571,7 @@ def ingest_zip_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
     zip_path = store.path(payload["zip_sha256"])
     lot_code = payload["lot"]
     with zipfile.ZipFile(zip_path) as zf:
-        total = max(1, len(parsers.read_lot_manifest(zf)[0]))
+        total = max(1, len(formats.read_lot_manifest(zf)[0]))
     created = duplicates = bearings_created = 0
     errors: list[dict[str, Any]] = []
     batch: list[tuple[Any, Analysis, str, bool]] = []
@@ -645,8 +645,8 @@ def ingest_zip_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
         flush()
 
     done = 0
-    for item in parsers.iter_lot_zip(zip_path):
-        if isinstance(item, parsers.LotError):
+    for item in formats.iter_lot_zip(zip_path):
+        if isinstance(item, formats.LotError):
             if not item.warning:  # a warning (an ignored column) refuses nothing
                 errors.append(
                     {

@@ -1,4 +1,4 @@
-"""app.recordings.parsers: every format round-trips, every bad input is explained."""
+"""app.recordings.formats: every format round-trips, every bad input is explained."""
 
 from __future__ import annotations
 
@@ -12,8 +12,7 @@ import pytest
 import scipy.io
 from nptdms import ChannelObject, GroupObject, TdmsWriter
 
-from app.recordings import parsers
-from app.recordings.parsers import (
+from app.recordings.formats import (
     G_M_S2,
     LotEntry,
     LotError,
@@ -23,6 +22,7 @@ from app.recordings.parsers import (
     parse_recording,
     read_lot_manifest,
 )
+from app.recordings.formats import csv as formats_csv
 
 FS = 25_600.0
 
@@ -40,7 +40,7 @@ def samples() -> np.ndarray:
 def csv_path(request, monkeypatch):
     """Run CSV tests through the pyarrow fast path and through the pure-numpy fallback."""
     if request.param == "numpy":
-        monkeypatch.setattr(parsers, "_csv_fast_pyarrow", lambda *a: None)
+        monkeypatch.setattr(formats_csv, "_csv_fast_pyarrow", lambda *a: None)
     else:
         pytest.importorskip("pyarrow")
     return request.param

@@ -13,7 +13,7 @@ import scipy.io
 from nptdms import ChannelObject, TdmsWriter
 from scipy.io import wavfile
 
-from app.recordings.parsers import G_M_S2
+from app.recordings.formats import G_M_S2
 from engine.signals import recording_features
 
 FS = 10_000.0
@@ -700,7 +700,7 @@ def test_zip_problems_are_one_sentence_each(lot) -> None:  # noqa: ANN001
 
 
 def test_zip_warnings_are_told_by_their_flag_not_their_wording(tmp_path, monkeypatch) -> None:  # noqa: ANN001
-    from app.recordings import parsers, service
+    from app.recordings import formats, service
 
     path = tmp_path / "lot.zip"
     path.write_bytes(
@@ -711,16 +711,16 @@ def test_zip_warnings_are_told_by_their_flag_not_their_wording(tmp_path, monkeyp
             }
         )
     )
-    real = parsers.read_lot_manifest
+    real = formats.read_lot_manifest
 
     def with_extra(zf, *a, **k):  # noqa: ANN001, ANN002, ANN003, ANN202
         rows, errors = real(zf, *a, **k)
         return rows, [
             *errors,
-            parsers.LotError("manifest.csv", 1, None, "A note; nothing is left out.", warning=True),
+            formats.LotError("manifest.csv", 1, None, "A note; nothing is left out.", warning=True),
         ]
 
-    monkeypatch.setattr(parsers, "read_lot_manifest", with_extra)
+    monkeypatch.setattr(formats, "read_lot_manifest", with_extra)
     summary = service.check_lot_zip(path)
     assert summary["recordings"] == 1 and summary["warnings"] == [
         "manifest.csv, manifest line 1: A note; nothing is left out."
@@ -730,10 +730,10 @@ def test_zip_warnings_are_told_by_their_flag_not_their_wording(tmp_path, monkeyp
         rows, errors = real(zf, *a, **k)
         return rows, [
             *errors,
-            parsers.LotError("manifest.csv", 2, "x", "Unknown column wording, but a refusal."),
+            formats.LotError("manifest.csv", 2, "x", "Unknown column wording, but a refusal."),
         ]
 
-    monkeypatch.setattr(parsers, "read_lot_manifest", with_fatal)
+    monkeypatch.setattr(formats, "read_lot_manifest", with_fatal)
     with pytest.raises(Exception, match="1 problem"):
         service.check_lot_zip(path)
 
