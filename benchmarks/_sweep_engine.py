@@ -14,26 +14,32 @@ from types import ModuleType
 
 import numpy as np
 
-from engine import dynamics, rk4_compiled
+from engine import dynamics
 from engine.dynamics import BatchModel
 
 KERNELS = ("compiled", "numpy")  # engine.dynamics kernels measured, the default first
 KERNEL_LABEL = {"compiled": "compiled kernel", "numpy": "numpy kernel"}
-COMPILED_SOURCE = "engine/rk4_compiled.py"  # the compiled kernel's file, as the report names it
-COMPILED_MODULE = "engine.rk4_compiled"  # the module FIRST_USE_SCRIPT imports
-RK4_FUNCTION = "engine.dynamics.integrate"  # what rk4_steps calls, as the report names it
-NUMPY_KERNEL_NAME = "engine.dynamics._Kernel"  # the numpy right-hand side, as the report names it
-NUMPY_ENTRY = "integrate"  # the public function of the numpy module the line profile runs
+COMPILED_SOURCE = "engine/dynamics/_rk4_numba.py"  # the compiled kernel's file, for the report
+NUMPY_KERNEL_NAME = "engine.dynamics.NumpyKernel"  # the numpy right-hand side, for the report
+RK4_FUNCTION = "engine.dynamics.integrate"  # what rk4_steps calls, for the report
+NUMPY_ENTRY = "advance_numpy"  # the public function of the numpy module the line profile runs
+# How FIRST_USE_SCRIPT loads and first calls the compiled kernel, for the report.
+FIRST_USE_STEPS = (
+    "`engine.dynamics.compiled_kernel_available()`, which imports the kernel's module, then "
+    "`engine.dynamics.warm_up_compiled_kernel()`, a one-step call"
+)
 
 # A fresh process's first use of the compiled kernel: its import (numba included), then
-# its first call; prints the wall and CPU seconds of each as JSON.
+# its first call; prints the wall and CPU seconds of each as JSON. engine.dynamics itself
+# is imported before the clock starts (it does not import numba).
 FIRST_USE_SCRIPT = """
 import json, time
 import numpy
+from engine import dynamics
 t0, c0 = time.perf_counter(), time.process_time()
-from engine import rk4_compiled
+assert dynamics.compiled_kernel_available()
 t1, c1 = time.perf_counter(), time.process_time()
-rk4_compiled.warm_up()
+dynamics.warm_up_compiled_kernel()
 t2, c2 = time.perf_counter(), time.process_time()
 print(json.dumps({"import": [t1 - t0, c1 - c0], "first_call": [t2 - t1, c2 - c1]}))
 """
@@ -46,7 +52,7 @@ def segment_steps() -> int:
 
 def warm_up_compiled_kernel() -> None:
     """Compile the compiled kernel, or load it from numba's disk cache (a one-step call)."""
-    rk4_compiled.warm_up()
+    dynamics.warm_up_compiled_kernel()
 
 
 def rk4_steps(
@@ -73,8 +79,15 @@ def rk4_steps(
 
 
 def numpy_kernel_module() -> ModuleType:
-    """The public module whose source holds the numpy RK4 loop and its right-hand side."""
-    return dynamics
+    """The module that defines the numpy RK4 loop and its right-hand side.
+
+    Found from the public function (``engine.dynamics.advance_numpy``), whichever
+    module of the package holds it.
+    """
+    module = inspect.getmodule(getattr(dynamics, NUMPY_ENTRY))
+    if module is None:
+        raise RuntimeError(f"no module found for engine.dynamics.{NUMPY_ENTRY}")
+    return module
 
 
 def numpy_kernel_source() -> tuple[str, str, str, str | None]:
@@ -88,7 +101,15 @@ def run_numpy_rk4(
 ) -> np.ndarray:
     """The numpy RK4 of a namespace executed from :func:`numpy_kernel_source`; the state.
 
-    ``namespace`` is the module's own dict or an instrumented copy of it, so that
-    the line profile and the plain run call the same entry point.
+    ``n_steps`` from step 0, every step recorded (the y acceleration of the last
+    body), as ``engine.dynamics.simulate`` records. ``namespace`` is an instrumented
+    copy of the module's dict (see :func:`plain_numpy_rk4` for the engine's own).
     """
-    return namespace[NUMPY_ENTRY](model, state, dt, n_steps, kernel="numpy")
+    state, _ = namespace[NUMPY_ENTRY](model, state, 0, n_steps, 0, dt, model.n_body - 1)
+    return state
+
+
+def plain_numpy_rk4(model: BatchModel, state: np.ndarray, dt: float, n_steps: int) -> np.ndarray:
+    """The engine's own numpy RK4, as :func:`run_numpy_rk4` runs the copy; the state."""
+    state, _ = dynamics.advance_numpy(model, state, 0, n_steps, 0, dt, model.n_body - 1)
+    return state

@@ -82,9 +82,10 @@ def machine() -> dict[str, str]:
 
 
 def first_use_costs() -> dict[str, dict[str, list[float]]]:
-    """Wall and CPU s of importing engine.rk4_compiled (numba) and of its first call, in
+    """Wall and CPU s of importing the compiled kernel (numba) and of its first call, in
     fresh processes: "compile" with an empty cache, "cached" with that cache written,
-    "in_tree" with the default cache (engine/__pycache__, as an editable install has it)."""
+    "in_tree" with the default cache (__pycache__ next to the kernel, as an editable
+    install has it)."""
 
     def fresh(env: dict[str, str]) -> dict[str, list[float]]:
         out = subprocess.run(

@@ -16,7 +16,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from benchmarks._sweep_engine import NUMPY_ENTRY, numpy_kernel_source, rk4_steps, run_numpy_rk4
+from benchmarks._sweep_engine import (
+    NUMPY_ENTRY,
+    numpy_kernel_source,
+    plain_numpy_rk4,
+    run_numpy_rk4,
+)
 from benchmarks._sweep_runs import batch_of
 from engine.dynamics import BatchModel
 
@@ -160,7 +165,7 @@ def plain_seconds_per_step(
     plain_t = math.inf
     for _ in range(LINE_RUNS):
         t0 = time.perf_counter()
-        plain = rk4_steps(sub, state, dt, n_steps, "numpy")
+        plain = plain_numpy_rk4(sub, state, dt, n_steps)
         plain_t = min(plain_t, (time.perf_counter() - t0) / n_steps)
     return plain_t, plain
 

@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from benchmarks._sweep_engine import (
-    COMPILED_MODULE,
     COMPILED_SOURCE,
+    FIRST_USE_STEPS,
     KERNEL_LABEL,
     KERNELS,
     NUMPY_KERNEL_NAME,
@@ -241,8 +241,7 @@ def first_use_table(r: SweepReport) -> list[str]:
     L.append(
         "numba compiles the kernel on its first call and caches it on disk (`cache=True`; "
         f"`{source.parent}/__pycache__/{source.stem}.*.nbi, *.nbc`, ignored by git, or "
-        f"NUMBA_CACHE_DIR). Measured in fresh processes (`import {COMPILED_MODULE}` then its "
-        "one-step `warm_up()`), wall (CPU) s:\n"
+        f"NUMBA_CACHE_DIR). Measured in fresh processes ({FIRST_USE_STEPS}), wall (CPU) s:\n"
     )
     L.append("| case | import (numba included) | first call | total |")
     L.append("|---|---|---|---|")
@@ -259,7 +258,7 @@ def first_use_table(r: SweepReport) -> list[str]:
         )
     L.append("")
     L.append(
-        "`simulate(..., executor=...)` with the compiled kernel calls `warm_up()` in the parent "
+        "`simulate(..., executor=...)` with the compiled kernel warms it up in the parent "
         "before it submits work, so the cache is written once and each spawned worker only "
         "loads it (once per worker process); the benchmark's pool is warmed the same way "
         f"before timing ({fixed(r.pool_start)} s for {r.n_workers} spawned workers, imports "
