@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import AsyncIterator
-from contextlib import asynccontextmanager
+from contextlib import ExitStack, asynccontextmanager
 
 from fastapi import FastAPI, Request
 from fastapi.exception_handlers import http_exception_handler
@@ -24,10 +24,12 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from app.auth import router as auth_router
 from app.core.db import make_engine, make_sessionmaker, session_scope
 from app.core.errors import ServiceError
+from app.core.migrate import upgrade
 from app.core.resources import static_dir
 from app.core.settings import Settings, get_settings
 from app.designs.router import router as designs_router
 from app.jobs import service as jobs_service
+from app.jobs.pool import Dispatcher, ExecutorHolder, IngestPool
 from app.jobs.router import router as jobs_router
 from app.lots.router import router as lots_router
 from app.pages.router import router as pages_router
@@ -147,6 +149,40 @@ def _install_handlers(app: FastAPI) -> None:
         )
 
 
+def _recover(app: FastAPI, settings: Settings, *, migrate: bool) -> None:
+    """Start-up: upgrade the schema, clear half-received uploads, re-queue crashed jobs."""
+    if migrate:
+        upgrade(settings.resolved_database_url)
+    removed = app.state.blob_store.clear_temp()
+    if removed:
+        log.warning("removed %d half-received upload(s) left by a previous run", removed)
+    with session_scope(app.state.sessionmaker) as session:
+        requeued = jobs_service.recover(session, max_attempts=settings.job_attempts)
+    if requeued:
+        log.warning("re-queued jobs left running by a previous run: %s", requeued)
+
+
+def _start_workers(app: FastAPI, settings: Settings, stack: ExitStack) -> None:
+    """The ingest pool, the job executor and its dispatcher, woken by every commit that
+    queued a job (``jobs.service.enqueue``); each is stopped by ``stack`` at shutdown."""
+    ingest = IngestPool(settings.ingest_workers)
+    stack.callback(ingest.shutdown)
+    ingest.warm_up()
+    app.state.ingest_pool = ingest
+    holder = ExecutorHolder(settings)
+    stack.callback(holder.shutdown)
+    dispatcher = Dispatcher(app.state.sessionmaker, settings, holder)
+    app.state.executor = holder
+    app.state.dispatcher = dispatcher
+    stack.enter_context(jobs_service.wake_on_commit(app.state.sessionmaker, dispatcher.wake))
+    dispatcher.start()
+    stack.callback(dispatcher.stop)
+
+
+def _forget_workers(app: FastAPI) -> None:
+    app.state.dispatcher = app.state.ingest_pool = None
+
+
 def create_app(
     settings: Settings | None = None, *, migrate: bool = True, start_workers: bool = True
 ) -> FastAPI:
@@ -155,40 +191,13 @@ def create_app(
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        from app.jobs.pool import Dispatcher, ExecutorHolder, IngestPool
-
-        if migrate:
-            from app.core.migrate import upgrade
-
-            upgrade(settings.resolved_database_url)
-        removed = app.state.blob_store.clear_temp()
-        if removed:
-            log.warning("removed %d half-received upload(s) left by a previous run", removed)
-        with session_scope(app.state.sessionmaker) as session:
-            requeued = jobs_service.recover(session, max_attempts=settings.job_attempts)
-        if requeued:
-            log.warning("re-queued jobs left running by a previous run: %s", requeued)
-        holder = dispatcher = ingest = None
-        if start_workers:
-            ingest = IngestPool(settings.ingest_workers)
-            ingest.warm_up()
-            app.state.ingest_pool = ingest
-            holder = ExecutorHolder(settings)
-            dispatcher = Dispatcher(app.state.sessionmaker, settings, holder)
-            app.state.executor = holder
-            app.state.dispatcher = dispatcher
-            dispatcher.start()
-        try:
+        _recover(app, settings, migrate=migrate)
+        with ExitStack() as stack:  # undone in reverse order at shutdown
+            stack.callback(app.state.engine.dispose)
+            stack.callback(_forget_workers, app)
+            if start_workers:
+                _start_workers(app, settings, stack)
             yield
-        finally:
-            if dispatcher is not None:
-                dispatcher.stop()
-            if holder is not None:
-                holder.shutdown()
-            if ingest is not None:
-                ingest.shutdown()
-            app.state.dispatcher = app.state.ingest_pool = None
-            app.state.engine.dispose()
 
     app = FastAPI(
         title="bearing-screen",

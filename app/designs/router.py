@@ -47,7 +47,6 @@ def get_design(
 )
 def simulate(
     design_id: Annotated[int, PathParam(ge=1, le=MAX_ID)],
-    request: Request,
     session: SessionDep,
     principal: QAWriter,
     body: SimulateIn | None = None,
@@ -58,11 +57,7 @@ def simulate(
     job = service.start_simulation(
         session, design_id, speeds=body.speeds, factors=body.factors, actor=principal.actor
     )
-    session.commit()
-    dispatcher = getattr(request.app.state, "dispatcher", None)
-    if dispatcher is not None:
-        dispatcher.wake()
-    return JobOut.of(job)
+    return JobOut.of(job)  # committed by SessionDep before the 202; the commit wakes the dispatcher
 
 
 @router.post(

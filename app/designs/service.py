@@ -146,7 +146,7 @@ def start_simulation(
     session: Session, design_id: int, *, speeds: str | list[float], factors: list[float], actor: str
 ) -> Job:
     """Queue a speed sweep of a design (checked here, so a bad grid is a 422, not a failed job)."""
-    from app.jobs.service import create_job
+    from app.jobs.service import enqueue
     from engine.design import ParameterError
     from engine.sweep import check_speeds, parse_speeds
 
@@ -164,7 +164,7 @@ def start_simulation(
         ) from None
     if not factors or any(not 0 < f <= 10 for f in factors):  # (0, 10] also refuses NaN, inf
         raise Invalid("factors: give 1-10 stiffness factors in (0, 10], e.g. [1.0, 1.5]")
-    return create_job(
+    return enqueue(
         session,
         "simulate",
         {

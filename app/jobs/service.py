@@ -1,23 +1,31 @@
-"""The job table: create, read, claim, finish, and recover after a crash.
+"""The job table: queue, read, claim, finish, and recover after a crash.
 
 A job is a row; the dispatcher (``app.jobs.pool``) only ever sees committed
 rows, so a job is never run before the transaction that created it commits,
-and a rolled-back request leaves no job behind.
+and a rolled-back request leaves no job behind. :func:`enqueue` is the one way
+to queue a job: it adds the row to the caller's transaction and marks the
+session, and the ``after_commit`` hook of :func:`wake_on_commit` wakes the
+dispatcher once that transaction commits (nobody commits or wakes by hand).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
-from sqlalchemy import select, update
-from sqlalchemy.orm import Session
+from sqlalchemy import event, select, update
+from sqlalchemy.orm import Session, SessionTransaction, sessionmaker
 
 from app.core import audit
 from app.core.errors import NotFound
 from app.core.models import Job, utcnow
 
+_ENQUEUED = "app.jobs.enqueued"
+"""``session.info`` key: this session's transaction queued a job (wake the dispatcher on commit)."""
 
-def create_job(
+
+def enqueue(
     session: Session,
     kind: str,
     payload: dict[str, Any],
@@ -26,7 +34,28 @@ def create_job(
     lot_id: int | None = None,
     design_id: int | None = None,
 ) -> Job:
-    """Add a queued job to the session's transaction (it runs once that commits)."""
+    """Add a queued job to the session's transaction; it runs once that transaction commits.
+
+    Parameters
+    ----------
+    session
+        The caller's session; the job is flushed (it has its id) but not committed.
+    kind
+        A job kind of ``app.jobs.tasks.TASKS``.
+    payload
+        The task's JSON arguments.
+    actor
+        Who queued it (audit log, ``created_by``).
+    lot_id, design_id
+        The lot or design the job works on, if any.
+
+    Returns
+    -------
+    Job
+        The new ``queued`` row. The session is marked, so the dispatcher is woken by the
+        hook of :func:`wake_on_commit` when the transaction commits (a rollback leaves no
+        job and wakes nobody).
+    """
     job = Job(
         kind=kind,
         payload_json=payload,
@@ -39,7 +68,42 @@ def create_job(
     session.add(job)
     session.flush()
     audit.record(session, actor, "job.create", f"job:{job.id}", kind=kind)
+    session.info[_ENQUEUED] = True
     return job
+
+
+create_job = enqueue  # the old name, until cli/demo, reports/calibration and recordings/router move
+
+
+@contextmanager
+def wake_on_commit(factory: sessionmaker[Session], wake: Callable[[], None]) -> Iterator[None]:
+    """Within the block, ``wake()`` after each commit of a ``factory`` session that queued a job.
+
+    Parameters
+    ----------
+    factory
+        The app's sessionmaker (its sessions, made before or after, get the hooks).
+    wake
+        Called in the committing thread once the transaction is on disk
+        (``Dispatcher.wake``).
+    """
+
+    def after_commit(session: Session) -> None:
+        # A savepoint's release also reports a commit: wait for the outer transaction.
+        if not session.in_nested_transaction() and session.info.pop(_ENQUEUED, False):
+            wake()
+
+    def after_transaction_end(session: Session, transaction: SessionTransaction) -> None:
+        if transaction.parent is None:  # committed (woken above) or rolled back: forget it
+            session.info.pop(_ENQUEUED, None)
+
+    event.listen(factory, "after_commit", after_commit)
+    event.listen(factory, "after_transaction_end", after_transaction_end)
+    try:
+        yield
+    finally:
+        event.remove(factory, "after_commit", after_commit)
+        event.remove(factory, "after_transaction_end", after_transaction_end)
 
 
 def get_job(session: Session, job_id: int) -> Job:

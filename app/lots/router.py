@@ -52,14 +52,6 @@ def wants_csv(accept: str) -> bool:
     return csv > 0 and csv > _quality(accept, "application/json")
 
 
-def _wake(request: Request) -> None:
-    # The job's row is committed by the session dependency before the response
-    # goes out; the dispatcher polls anyway, this only saves it the wait.
-    dispatcher = getattr(request.app.state, "dispatcher", None)
-    if dispatcher is not None:
-        dispatcher.wake()
-
-
 @router.post("/lots", status_code=201, response_model=LotOut, responses=ERRORS)
 def create_lot(body: LotCreate, session: SessionDep, principal: QAWriter) -> dict[str, Any]:
     """A new lot."""
@@ -126,16 +118,13 @@ def get_bearing(code: str, serial: str, session: SessionDep, principal: Reader) 
     response_model=LotOut | JobOut,
     responses={**ERRORS, 202: {"model": JobOut, "description": "derivation started (a job)"}},
 )
-def put_criterion(
-    code: str, body: CriterionIn, request: Request, session: SessionDep, principal: QAWriter
-) -> Any:
+def put_criterion(code: str, body: CriterionIn, session: SessionDep, principal: QAWriter) -> Any:
     """Set the criterion by hand (200, the lot), or derive it from references or the model (202, a job)."""
     if body.source is not None:
         job = service.start_criterion_job(
             session, code, source=body.source, threshold=body.threshold, actor=principal.actor
         )
-        session.commit()
-        _wake(request)
+        # Committed by SessionDep before the 202 goes out; the commit wakes the dispatcher.
         return JSONResponse(JobOut.of(job).model_dump(mode="json"), status_code=202)
     lot = service.set_criterion(
         session,
@@ -151,12 +140,10 @@ def put_criterion(
 
 
 @router.post("/lots/{code}/screen", status_code=202, response_model=JobOut, responses=ERRORS)
-def screen(code: str, request: Request, session: SessionDep, principal: QAWriter) -> JobOut:
+def screen(code: str, session: SessionDep, principal: QAWriter) -> JobOut:
     """Screen the lot with its criterion (a job; poll GET /jobs/{id})."""
     job = service.start_screen_job(session, code, actor=principal.actor)
-    session.commit()  # the dispatcher sees only committed jobs: commit, then wake it
-    _wake(request)
-    return JobOut.of(job)
+    return JobOut.of(job)  # committed by SessionDep before the 202; the commit wakes the dispatcher
 
 
 @router.get(

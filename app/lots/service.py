@@ -338,7 +338,7 @@ def start_criterion_job(
     session: Session, code: str, *, source: str, threshold: float | None, actor: str
 ) -> Job:
     """Queue the derivation of the criterion from the lot's references or from the model."""
-    from app.jobs.service import create_job
+    from app.jobs.service import enqueue
 
     lot = get_lot(session, code)
     if source == "model" and lot.design_id is None:
@@ -349,7 +349,7 @@ def start_criterion_job(
     _check_has_recordings(session, lot, f"a criterion from the {source}")
     if source == "references":
         _check_references(session, lot)
-    return create_job(
+    return enqueue(
         session,
         "criterion",
         {"lot": code, "source": source, "threshold": threshold},
@@ -360,7 +360,7 @@ def start_criterion_job(
 
 def start_screen_job(session: Session, code: str, *, actor: str) -> Job:
     """Queue the screening of a lot with its criterion (409 when there is none yet)."""
-    from app.jobs.service import create_job
+    from app.jobs.service import enqueue
 
     lot = get_lot(session, code)
     if lot.reference_speed_rpm is None:
@@ -368,7 +368,7 @@ def start_screen_job(session: Session, code: str, *, actor: str) -> Job:
             f"lot {code!r} has no criterion yet; PUT /api/v1/lots/{code}/criterion with "
             '{"reference_speed_rpm", "fault_speed_rpm"} or {"source": "references"} first'
         )
-    return create_job(session, "screen", {"lot": code}, actor=actor, lot_id=lot.id)
+    return enqueue(session, "screen", {"lot": code}, actor=actor, lot_id=lot.id)
 
 
 # --- screening (in a worker) -----------------------------------------------------------

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from sqlalchemy import select
 
-from app.core.db import session_scope
+from app.core.db import make_engine, make_sessionmaker, session_scope
+from app.core.migrate import upgrade
 from app.core.models import Job
 from app.jobs import service as jobs
 from tests.app.conftest import running_service
@@ -71,11 +72,40 @@ def test_zip_upload_job_creates_bearings_and_is_idempotent(service) -> None:  # 
 def test_job_rows_only_after_commit(service) -> None:  # noqa: ANN001
     """A job created in a transaction that rolls back never exists, so never runs."""
     with pytest.raises(RuntimeError), session_scope(service.factory) as s:
-        job = jobs.create_job(s, "screen", {"lot": "nope"}, actor="test")
+        job = jobs.enqueue(s, "screen", {"lot": "nope"}, actor="test")
         job_id = job.id
         raise RuntimeError("the request failed after creating the job")
     with session_scope(service.factory, read_only=True) as s:
         assert s.get(Job, job_id) is None
+
+
+def test_enqueue_wakes_the_dispatcher_once_the_job_is_committed(tmp_path) -> None:  # noqa: ANN001
+    """The hook wakes only after a commit that queued a job, and the job is visible then."""
+    url = f"sqlite:///{tmp_path / 'jobs.sqlite3'}"
+    upgrade(url)
+    factory = make_sessionmaker(make_engine(url))
+    woken: list[int] = []
+
+    def wake() -> None:  # what the dispatcher would see at that moment
+        with session_scope(factory, read_only=True) as s:
+            woken.append(len(jobs.queued_job_ids(s, 100)))
+
+    with jobs.wake_on_commit(factory, wake):
+        with pytest.raises(RuntimeError), session_scope(factory) as s:
+            jobs.enqueue(s, "screen", {"lot": "nope"}, actor="test")
+            raise RuntimeError("rolled back")
+        assert woken == []  # a rollback wakes nobody and leaves no job
+        with session_scope(factory) as s:
+            with s.begin_nested():
+                jobs.enqueue(s, "screen", {"lot": "A"}, actor="test")
+            assert woken == []  # a savepoint's release is not the commit
+        assert woken == [1]
+        with session_scope(factory) as s:
+            s.execute(select(Job.id))  # a commit that queued nothing
+        assert woken == [1]
+    with session_scope(factory) as s:  # the hooks are removed with the block
+        jobs.enqueue(s, "screen", {"lot": "B"}, actor="test")
+    assert woken == [1]
 
 
 def test_unknown_job_is_404(service) -> None:  # noqa: ANN001
@@ -99,9 +129,8 @@ def diagnostic(monkeypatch):  # noqa: ANN001, ANN201
 
 def _queue(svc, kind: str, payload: dict) -> dict:  # noqa: ANN001
     with session_scope(svc.factory) as s:
-        job_id = jobs.create_job(s, kind, payload, actor="test").id
-    svc.app.state.dispatcher.wake()
-    return {"id": job_id}
+        job_id = jobs.enqueue(s, kind, payload, actor="test").id
+    return {"id": job_id}  # the commit woke the dispatcher
 
 
 def test_worker_crash_recreates_pool_and_retries(tmp_path, diagnostic) -> None:  # noqa: ANN001
@@ -129,7 +158,7 @@ def test_job_left_running_is_requeued_at_startup(tmp_path, diagnostic) -> None: 
     ) as svc:
         svc.app.state.dispatcher.stop()  # nobody runs jobs now: simulate a crash mid-job
         with session_scope(svc.factory) as s:
-            job_id = jobs.create_job(
+            job_id = jobs.enqueue(
                 s, "diagnostic.sleep", {"seconds": 0.2, "steps": 2}, actor="test"
             ).id
         with session_scope(svc.factory) as s:

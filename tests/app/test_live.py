@@ -132,9 +132,7 @@ def test_kill9_keeps_accepted_uploads_and_requeues_running_jobs(tmp_path, diagno
     # A long job, picked up by the live server's dispatcher.
     factory = make_sessionmaker(make_engine(f"sqlite:///{data / 'bearing-screen.sqlite3'}"))
     with session_scope(factory) as s:
-        job_id = jobs.create_job(
-            s, "diagnostic.sleep", {"seconds": 3.0, "steps": 30}, actor="test"
-        ).id
+        job_id = jobs.enqueue(s, "diagnostic.sleep", {"seconds": 3.0, "steps": 30}, actor="test").id
     with httpx.Client(base_url=server.url, timeout=10) as c:
         deadline = time.monotonic() + 30
         while (j := c.get(f"/api/v1/jobs/{job_id}", headers=qa).json())["progress"] <= 0:

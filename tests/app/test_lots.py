@@ -237,7 +237,7 @@ def test_patch_design_under_a_model_criterion_is_409_unless_cleared(service) -> 
 def test_patch_design_while_a_criterion_job_is_queued_is_409(service) -> None:  # noqa: ANN001
     from app.core.db import session_scope
     from app.core.models import Job
-    from app.jobs.service import create_job
+    from app.jobs.service import enqueue
 
     c, qa = service.client, service.headers["qa"]
     d1 = c.post("/api/v1/designs", json={"name": "d1"}, headers=qa).json()["id"]
@@ -247,7 +247,7 @@ def test_patch_design_while_a_criterion_job_is_queued_is_409(service) -> None:  
         from app.lots.service import get_lot
 
         lot_id = get_lot(s, "PATCH-4").id
-        job = create_job(
+        job = enqueue(
             s, "criterion", {"lot": "PATCH-4", "source": "model"}, actor="test", lot_id=lot_id
         )
         job.status = "running"  # as the dispatcher leaves it while it works (never picked up here)
