@@ -22,7 +22,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.core.db import make_engine, make_sessionmaker, session_scope
 
 TASKS: dict[str, str] = {
-    "ingest_zip": "app.recordings.service:ingest_zip_task",
+    "ingest_zip": "app.recordings.tasks:ingest_zip",
     "screen": "app.lots.service:screen_task",
     "criterion": "app.lots.service:criterion_task",
     "simulate": "app.designs.service:simulate_task",

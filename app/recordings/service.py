@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 import zipfile
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,18 +19,15 @@ from sqlalchemy import Connection, bindparam, func, insert, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from app.core import audit
 from app.core.errors import Conflict, Invalid, UnsupportedMediaType
 from app.core.models import AuditEntry, Bearing, Blob, IdempotencyKey, Lot, Recording, utcnow
-from app.lots.service import CODE_RE, get_bearing, get_lot
+from app.lots.service import CODE_RE, get_bearing
 from app.recordings import formats
 from app.recordings.store import BlobStore, Upload
 from engine import finite_json
 
 RAW_CONTENT_TYPES = tuple(formats.CONTENT_TYPES)
 MAX_SPEED_RPM = 100_000.0
-BATCH = 25
-"""Zip entries written per transaction (short transactions leave room for rig uploads)."""
 
 
 @dataclass(frozen=True)
@@ -149,12 +145,6 @@ def recording_json(rec: Recording, *, lot_code: str, serial: str) -> dict[str, A
         "created_at": rec.created_at.isoformat(),
         "created_by": rec.created_by,
     }
-
-
-def _ensure_blob(session: Session, store: BlobStore, sha256: str, size: int) -> None:
-    if session.get(Blob, sha256) is None:
-        session.add(Blob(sha256=sha256, size_bytes=size, path=store.relative_path(sha256)))
-        session.flush()  # before the row that refers to it (foreign keys are checked at once)
 
 
 def _next_repeat(db: Session | Connection, bearing_id: int, speed_rpm: float) -> int:
@@ -532,150 +522,3 @@ def check_lot_zip(path: Path) -> dict[str, Any]:
     if not rows:
         raise Invalid("manifest.csv: it lists no recordings; add one line per recording")
     return {"recordings": len(rows), "warnings": [str(w) for w in warnings]}
-
-
-def _get_or_create_bearing(
-    session: Session, lot: Lot, serial: str, role: str, grease: float | None, actor: str
-) -> tuple[Bearing, bool]:
-    bearing = session.scalar(
-        select(Bearing).where(Bearing.lot_id == lot.id, Bearing.serial == serial)
-    )
-    if bearing is not None:
-        return bearing, False
-    bearing = Bearing(
-        lot_id=lot.id, serial=serial, role=role, grease_fraction=grease, created_by=actor
-    )
-    session.add(bearing)
-    session.flush()
-    audit.record(
-        session,
-        actor,
-        "bearing.create",
-        f"lot:{lot.code}/bearing:{serial}",
-        role=role,
-        source="zip",
-    )
-    return bearing, True
-
-
-def ingest_zip_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
-    """Job ``ingest_zip``: every recording of a stored lot zip, in short transactions.
-
-    Idempotent (a re-run after a crash skips what is stored already): rows are
-    deduplicated by bearing, speed and sha256. Returns counts and the list of
-    recordings refused, each with its file, manifest line, column and reason.
-    """
-    from app.core.db import session_scope
-
-    store = BlobStore(ctx.data_dir)
-    zip_path = store.path(payload["zip_sha256"])
-    lot_code = payload["lot"]
-    with zipfile.ZipFile(zip_path) as zf:
-        total = max(1, len(formats.read_lot_manifest(zf)[0]))
-    created = duplicates = bearings_created = 0
-    errors: list[dict[str, Any]] = []
-    batch: list[tuple[Any, Analysis, str, bool]] = []
-
-    def flush() -> None:
-        nonlocal created, duplicates, bearings_created
-        if not batch:
-            return
-        with session_scope(ctx.factory) as session:
-            lot = get_lot(session, lot_code)
-            for entry, analysis, sha, _new in batch:
-                bearing, made = _get_or_create_bearing(
-                    session, lot, entry.serial, entry.role, entry.grease_fraction, ctx.actor
-                )
-                bearings_created += made
-                if bearing.role != entry.role:
-                    errors.append(
-                        {
-                            "file": entry.file,
-                            "row": entry.row,
-                            "column": "role",
-                            "message": f"bearing {entry.serial} is a {bearing.role} bearing in this lot, "
-                            f"the manifest says {entry.role}; the recording was stored, the role kept",
-                        }
-                    )
-                dup = session.scalar(
-                    select(Recording.id).where(
-                        Recording.bearing_id == bearing.id,
-                        Recording.speed_rpm == entry.speed_rpm,
-                        Recording.sha256 == sha,
-                    )
-                )
-                if dup is not None:
-                    duplicates += 1
-                    continue
-                if not store.exists(sha):  # removed by a concurrent clean-up: place it again
-                    store.put_bytes(entry.data)
-                _ensure_blob(session, store, sha, len(entry.data))
-                session.add(
-                    Recording(
-                        bearing_id=bearing.id,
-                        speed_rpm=entry.speed_rpm,
-                        repeat=entry.repeat,
-                        sample_rate_hz=analysis.sample_rate_hz,
-                        units=entry.units,
-                        sha256=sha,
-                        filename=entry.file,
-                        source_format=analysis.source_format,
-                        n_samples=analysis.n_samples,
-                        rms_m_s2=analysis.rms_m_s2,
-                        features_json=analysis.features,
-                        created_by=ctx.actor,
-                    )
-                )
-                created += 1
-            audit.record(
-                session,
-                ctx.actor,
-                "recording.create_batch",
-                f"lot:{lot_code}",
-                job_id=ctx.job_id,
-                count=len(batch),
-            )
-        batch.clear()
-
-    # fsync waits for the disk; several at once let the file system commit them together.
-    writers = ThreadPoolExecutor(max_workers=8, thread_name_prefix="blob-writer")
-
-    def place_and_flush() -> None:
-        list(writers.map(lambda entry: store.put_bytes(entry[0].data), batch))
-        flush()
-
-    done = 0
-    for item in formats.iter_lot_zip(zip_path):
-        if isinstance(item, formats.LotError):
-            if not item.warning:  # a warning (an ignored column) refuses nothing
-                errors.append(
-                    {
-                        "file": item.file,
-                        "row": item.row,
-                        "column": item.column,
-                        "message": item.message,
-                    }
-                )
-                done += 1
-            continue
-        analysis = Analysis(
-            features=features_of(item.samples_m_s2, item.sample_rate_hz),
-            n_samples=int(item.samples_m_s2.size),
-            sample_rate_hz=float(item.sample_rate_hz),
-            source_format=item.source_format,
-        )
-        batch.append((item, analysis, item.sha256, False))
-        done += 1
-        if len(batch) >= BATCH:
-            place_and_flush()
-        ctx.progress(min(done / total, 0.99))
-    place_and_flush()
-    writers.shutdown()
-    return {
-        "lot": lot_code,
-        "recordings_created": created,
-        "duplicates": duplicates,
-        "bearings_created": bearings_created,
-        "refused": len(errors),
-        "errors": errors,
-    }

@@ -1,0 +1,234 @@
+"""Job bodies of recordings: ``ingest_zip``, every recording of a stored lot zip.
+
+Run in a job worker (``app.jobs.tasks.TASKS``); the zip was checked
+(:func:`app.recordings.service.check_lot_zip`) and kept as a blob before the
+job was queued.
+"""
+
+from __future__ import annotations
+
+import zipfile
+from concurrent.futures import Executor, ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.core import audit
+from app.core.db import session_scope
+from app.core.models import Bearing, Blob, Lot, Recording
+from app.jobs.tasks import TaskContext
+from app.lots.service import get_lot
+from app.recordings import formats
+from app.recordings.service import Analysis, features_of
+from app.recordings.store import BlobStore
+
+BATCH = 25
+"""Zip entries written per transaction (short transactions leave room for rig uploads)."""
+
+BLOB_WRITERS = 8
+"""Threads that write a batch's raw files: fsync waits for the disk, and several at once
+let the file system commit them together."""
+
+
+@dataclass
+class IngestCounts:
+    """What an ingest did so far: rows created, duplicates skipped, bearings made, refusals."""
+
+    created: int = 0
+    duplicates: int = 0
+    bearings_created: int = 0
+    errors: list[dict[str, Any]] = field(default_factory=list)
+
+    def refuse(self, file: str | None, row: int | None, column: str | None, message: str) -> None:
+        """Note a recording refused (or a remark on one), pointing at its manifest line."""
+        self.errors.append({"file": file, "row": row, "column": column, "message": message})
+
+    def result(self, lot_code: str) -> dict[str, Any]:
+        """The job's result: the counts and every recording refused, with its reason."""
+        return {
+            "lot": lot_code,
+            "recordings_created": self.created,
+            "duplicates": self.duplicates,
+            "bearings_created": self.bearings_created,
+            "refused": len(self.errors),
+            "errors": self.errors,
+        }
+
+
+@dataclass(frozen=True)
+class _Analysed:
+    """A zip entry read and measured, waiting for its batch's transaction."""
+
+    entry: formats.LotEntry
+    analysis: Analysis
+
+
+def ingest_zip(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
+    """Job ``ingest_zip``: every recording of a stored lot zip, in short transactions.
+
+    Idempotent (a re-run after a crash skips what is stored already): rows are
+    deduplicated by bearing, speed and sha256.
+
+    Parameters
+    ----------
+    ctx : TaskContext
+        The worker's context (sessions, data dir, actor, progress).
+    payload : dict
+        ``lot`` (its code) and ``zip_sha256`` (the stored zip).
+
+    Returns
+    -------
+    dict
+        ``lot``, ``recordings_created``, ``duplicates``, ``bearings_created``,
+        ``refused`` and ``errors`` (each recording refused, with its file,
+        manifest line, column and reason).
+    """
+    store = BlobStore(ctx.data_dir)
+    zip_path = store.path(payload["zip_sha256"])
+    lot_code = payload["lot"]
+    total = _manifest_rows(zip_path)
+    counts = IngestCounts()
+    batch: list[_Analysed] = []
+    done = 0
+    with ThreadPoolExecutor(BLOB_WRITERS, thread_name_prefix="blob-writer") as writers:
+        for item in formats.iter_lot_zip(zip_path):
+            if isinstance(item, formats.LotError):
+                if not item.warning:  # a warning (an ignored column) refuses nothing
+                    counts.refuse(item.file, item.row, item.column, item.message)
+                    done += 1
+                continue
+            batch.append(_Analysed(item, _analyse(item)))
+            done += 1
+            if len(batch) >= BATCH:
+                _write_batch(ctx, store, writers, lot_code, batch, counts)
+            ctx.progress(min(done / total, 0.99))
+        _write_batch(ctx, store, writers, lot_code, batch, counts)
+    return counts.result(lot_code)
+
+
+def _manifest_rows(zip_path: Path) -> int:
+    """How many recordings the manifest lists (at least 1: the progress's denominator)."""
+    with zipfile.ZipFile(zip_path) as zf:
+        return max(1, len(formats.read_lot_manifest(zf)[0]))
+
+
+def _analyse(entry: formats.LotEntry) -> Analysis:
+    """The ingest features of a parsed zip entry."""
+    return Analysis(
+        features=features_of(entry.samples_m_s2, entry.sample_rate_hz),
+        n_samples=int(entry.samples_m_s2.size),
+        sample_rate_hz=float(entry.sample_rate_hz),
+        source_format=entry.source_format,
+    )
+
+
+def _write_batch(
+    ctx: TaskContext,
+    store: BlobStore,
+    writers: Executor,
+    lot_code: str,
+    batch: list[_Analysed],
+    counts: IngestCounts,
+) -> None:
+    """Place the batch's raw files (in parallel), then store its rows in one transaction;
+    empties ``batch``."""
+    list(writers.map(lambda item: store.put_bytes(item.entry.data), batch))
+    if not batch:
+        return
+    with session_scope(ctx.factory) as session:
+        lot = get_lot(session, lot_code)
+        for item in batch:
+            _store_entry(session, store, lot, item, ctx.actor, counts)
+        audit.record(
+            session,
+            ctx.actor,
+            "recording.create_batch",
+            f"lot:{lot_code}",
+            job_id=ctx.job_id,
+            count=len(batch),
+        )
+    batch.clear()
+
+
+def _store_entry(
+    session: Session, store: BlobStore, lot: Lot, item: _Analysed, actor: str, counts: IngestCounts
+) -> None:
+    """One entry's recording row (its bearing made if new), unless the same bytes are there."""
+    entry, analysis = item.entry, item.analysis
+    bearing, made = _get_or_create_bearing(
+        session, lot, entry.serial, entry.role, entry.grease_fraction, actor
+    )
+    counts.bearings_created += made
+    if bearing.role != entry.role:
+        counts.refuse(
+            entry.file,
+            entry.row,
+            "role",
+            f"bearing {entry.serial} is a {bearing.role} bearing in this lot, "
+            f"the manifest says {entry.role}; the recording was stored, the role kept",
+        )
+    dup = session.scalar(
+        select(Recording.id).where(
+            Recording.bearing_id == bearing.id,
+            Recording.speed_rpm == entry.speed_rpm,
+            Recording.sha256 == entry.sha256,
+        )
+    )
+    if dup is not None:
+        counts.duplicates += 1
+        return
+    if not store.exists(entry.sha256):  # removed by a concurrent clean-up: place it again
+        store.put_bytes(entry.data)
+    _ensure_blob(session, store, entry.sha256, len(entry.data))
+    session.add(
+        Recording(
+            bearing_id=bearing.id,
+            speed_rpm=entry.speed_rpm,
+            repeat=entry.repeat,
+            sample_rate_hz=analysis.sample_rate_hz,
+            units=entry.units,
+            sha256=entry.sha256,
+            filename=entry.file,
+            source_format=analysis.source_format,
+            n_samples=analysis.n_samples,
+            rms_m_s2=analysis.rms_m_s2,
+            features_json=analysis.features,
+            created_by=actor,
+        )
+    )
+    counts.created += 1
+
+
+def _get_or_create_bearing(
+    session: Session, lot: Lot, serial: str, role: str, grease: float | None, actor: str
+) -> tuple[Bearing, bool]:
+    """The lot's bearing of that serial, made (role and grease from the manifest) if new."""
+    bearing = session.scalar(
+        select(Bearing).where(Bearing.lot_id == lot.id, Bearing.serial == serial)
+    )
+    if bearing is not None:
+        return bearing, False
+    bearing = Bearing(
+        lot_id=lot.id, serial=serial, role=role, grease_fraction=grease, created_by=actor
+    )
+    session.add(bearing)
+    session.flush()
+    audit.record(
+        session,
+        actor,
+        "bearing.create",
+        f"lot:{lot.code}/bearing:{serial}",
+        role=role,
+        source="zip",
+    )
+    return bearing, True
+
+
+def _ensure_blob(session: Session, store: BlobStore, sha256: str, size: int) -> None:
+    """The ``blobs`` row of a placed raw file, added if missing."""
+    if session.get(Blob, sha256) is None:
+        session.add(Blob(sha256=sha256, size_bytes=size, path=store.relative_path(sha256)))
+        session.flush()  # before the row that refers to it (foreign keys are checked at once)
