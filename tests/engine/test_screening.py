@@ -1,4 +1,4 @@
-"""Screening: criterion, R, verdicts, ROC (engine/screening.py; MODEL.md section 6)."""
+"""Screening: criterion, R, verdicts, ROC (engine/screening/; MODEL.md section 6)."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from app.simulation import FAST_PARAMS, NOMINAL, lot_measurements
 from engine.design import BearingDesign
 from engine.screening import (
     Criterion,
@@ -21,7 +22,6 @@ from engine.screening import (
     screen,
     speed_key,
 )
-from tests.lotgen import FAST_PARAMS, NOMINAL, lot_measurements
 
 MODEL_GRID = np.round(np.arange(0.6, 1.8 + 1e-9, 0.1), 10)  # coarse: keeps the model tests short
 
