@@ -7,6 +7,7 @@ benchmark replaces only its own, so they can run in any order.
 from __future__ import annotations
 
 import os
+import platform
 import tempfile
 from pathlib import Path
 
@@ -32,3 +33,16 @@ def replace_section(name: str, body: str, doc: Path = DOC) -> None:
     with tempfile.NamedTemporaryFile("w", dir=doc.parent, delete=False) as tmp:
         tmp.write(text)
     os.replace(tmp.name, doc)
+
+
+def machine() -> str:
+    """Cores, CPU model, OS, architecture and Python version, in one line."""
+    cpu = "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{os.cpu_count()} cores (nproc), {cpu}, {platform.system()} {platform.machine()}, Python {platform.python_version()}"
