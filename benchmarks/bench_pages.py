@@ -35,10 +35,21 @@ import time
 from pathlib import Path
 
 import numpy as np
+from fastapi.testclient import TestClient
+from sqlalchemy import insert
+from sqlalchemy.orm import Session, sessionmaker
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from app.auth import service as auth  # noqa: E402
+from app.cli.demo import _run_job_here  # noqa: E402
+from app.core.db import make_engine, make_sessionmaker, session_scope  # noqa: E402
+from app.core.migrate import upgrade  # noqa: E402
+from app.core.models import Bearing, Blob, Recording, utcnow  # noqa: E402
+from app.core.settings import Settings  # noqa: E402
+from app.lots import service as lots  # noqa: E402
+from app.main import create_app  # noqa: E402
 from benchmarks.perfdoc import replace_section  # noqa: E402
 
 DOC = ROOT / "docs" / "PERFORMANCE.md"
@@ -48,103 +59,109 @@ CODE = "BENCH-1000"
 
 
 def log(msg: str) -> None:
+    """Print ``msg`` to stderr, marked as this benchmark's."""
     print(f"[bench_pages] {msg}", file=sys.stderr, flush=True)
 
 
-def build_lot(
-    data_dir: Path, n_bearings: int, repeats: int, seed: int = 1
-) -> tuple[object, str, str]:
-    """A migrated database with one screened lot; returns (settings, username, password)."""
-    from sqlalchemy import insert
+def lot_roles(n_bearings: int) -> tuple[list[str], list[float | None]]:
+    """Role and grease fraction per bearing: 2 % nominal and 2 % under-lubricated references."""
+    n_ref = max(2, n_bearings // 50)
+    roles = (["reference"] * (2 * n_ref)) + ["unknown"] * (n_bearings - 2 * n_ref)
+    grease = [1.0] * n_ref + [0.5] * n_ref + [None] * (n_bearings - 2 * n_ref)
+    return roles, grease
 
-    from app.auth import service as auth
-    from app.cli.demo import _run_job_here
-    from app.core.db import make_engine, make_sessionmaker, session_scope
-    from app.core.migrate import upgrade
-    from app.core.models import Bearing, Blob, Recording, utcnow
-    from app.core.settings import Settings
-    from app.lots import service as lots
 
-    settings = Settings(data_dir=data_dir, database_url="", workers=1, secret_key="bench")
-    upgrade(settings.resolved_database_url)
-    engine = make_engine(settings.resolved_database_url)
-    factory = make_sessionmaker(engine)
-    rng = np.random.default_rng(seed)
-    n_ref = max(2, n_bearings // 50)  # 2 % nominal and 2 % under-lubricated references
-    with session_scope(factory) as session:
-        auth.create_user(
-            session, name="bench", role="qa", password="bench-password", actor="cli:bench"
-        )
-        lot = lots.create_lot(
-            session, code=CODE, design_id=None, notes="benchmark lot", actor="cli:bench"
-        )
-        roles = (["reference"] * (2 * n_ref)) + ["unknown"] * (n_bearings - 2 * n_ref)
-        grease = [1.0] * n_ref + [0.5] * n_ref + [None] * (n_bearings - 2 * n_ref)
-        now = utcnow()
-        session.execute(
-            insert(Bearing),
-            [
-                {
-                    "lot_id": lot.id,
-                    "serial": f"S{i:05d}",
-                    "role": roles[i],
-                    "grease_fraction": grease[i],
-                    "created_at": now,
-                    "created_by": "cli:bench",
-                }
-                for i in range(n_bearings)
-            ],
-        )
-        ids = [
-            b.id
-            for b in session.query(Bearing).filter(Bearing.lot_id == lot.id).order_by(Bearing.id)
-        ]
-        under = np.array([g is not None and g < 1 for g in grease])
-        under |= np.array([g is None for g in grease]) & (rng.random(n_bearings) < 0.2)
-        peak = np.where(under, 4000.0, 3800.0) + rng.normal(0, 15, n_bearings)
-        gain = np.exp(0.1 * rng.standard_normal(n_bearings))
-        blobs, recs = [], []
-        k = 0
-        for i, bearing_id in enumerate(ids):
-            base = gain[i] * (1e-3 + 1e-2 / (1 + ((SPEEDS - peak[i]) / 60.0) ** 2))
-            for j, speed in enumerate(SPEEDS):
-                for r in range(repeats):
-                    k += 1
-                    sha = f"{k:064x}"
-                    rms = float(base[j] * np.exp(0.05 * rng.standard_normal()))
-                    blobs.append(
-                        {
-                            "sha256": sha,
-                            "size_bytes": 4 * 25600,
-                            "path": f"raw/{sha}",
-                            "created_at": now,
-                        }
-                    )
-                    recs.append(
-                        {
-                            "bearing_id": bearing_id,
-                            "speed_rpm": float(speed),
-                            "repeat": r + 1,
-                            "sample_rate_hz": 25600.0,
-                            "units": "m/s^2",
-                            "sha256": sha,
-                            "filename": f"S{i:05d}_{speed:.0f}_{r + 1}.f32",
-                            "source_format": "f32",
-                            "n_samples": 25600,
-                            "rms_m_s2": rms,
-                            "rig": "rig-07",
-                            "features_json": {
-                                "rms_m_s2": rms,
-                                "crest_factor": 3.1,
-                                "kurtosis": 0.1,
-                                "band_velocity_rms_mm_s": {"low": 0.1, "medium": 0.2, "high": 0.05},
-                            },
-                            "created_at": now,
-                            "created_by": "token:rig-07",
-                        }
-                    )
-        session.execute(insert(Blob), blobs)
-        session.execute(insert(Recording), recs)
+def add_bearings(session: Session, lot_id: int, roles: list[str], grease: list) -> list[int]:
+    """Insert bearings S00000, S00001, ... of the lot in one statement; their ids in order."""
+    now = utcnow()
+    session.execute(
+        insert(Bearing),
+        [
+            {
+                "lot_id": lot_id,
+                "serial": f"S{i:05d}",
+                "role": role,
+                "grease_fraction": grease[i],
+                "created_at": now,
+                "created_by": "cli:bench",
+            }
+            for i, role in enumerate(roles)
+        ],
+    )
+    return [
+        b.id for b in session.query(Bearing).filter(Bearing.lot_id == lot_id).order_by(Bearing.id)
+    ]
+
+
+def rms_curves(grease: list, rng: np.random.Generator) -> np.ndarray:
+    """Per bearing, the rms at each of SPEEDS before scatter [m/s^2], shape (n, len(SPEEDS)).
+
+    A peak near 3800 rpm (nominal) or 4000 rpm (under-lubricated: the references with
+    grease < 1 and a fifth of the unknowns), scattered by 15 rpm, and a mounting gain.
+    """
+    n_bearings = len(grease)
+    under = np.array([g is not None and g < 1 for g in grease])
+    under |= np.array([g is None for g in grease]) & (rng.random(n_bearings) < 0.2)
+    peak = np.where(under, 4000.0, 3800.0) + rng.normal(0, 15, n_bearings)
+    gain = np.exp(0.1 * rng.standard_normal(n_bearings))
+    return gain[:, None] * (1e-3 + 1e-2 / (1 + ((SPEEDS[None, :] - peak[:, None]) / 60.0) ** 2))
+
+
+def recording_row(
+    bearing_id: int, i: int, speed: float, repeat: int, sha: str, rms: float, now: dt.datetime
+) -> dict[str, object]:
+    """One Recording row as ingest leaves it (rms and features; the raw file not written)."""
+    return {
+        "bearing_id": bearing_id,
+        "speed_rpm": float(speed),
+        "repeat": repeat,
+        "sample_rate_hz": 25600.0,
+        "units": "m/s^2",
+        "sha256": sha,
+        "filename": f"S{i:05d}_{speed:.0f}_{repeat}.f32",
+        "source_format": "f32",
+        "n_samples": 25600,
+        "rms_m_s2": rms,
+        "rig": "rig-07",
+        "features_json": {
+            "rms_m_s2": rms,
+            "crest_factor": 3.1,
+            "kurtosis": 0.1,
+            "band_velocity_rms_mm_s": {"low": 0.1, "medium": 0.2, "high": 0.05},
+        },
+        "created_at": now,
+        "created_by": "token:rig-07",
+    }
+
+
+def add_recordings(
+    session: Session, ids: list[int], base: np.ndarray, repeats: int, rng: np.random.Generator
+) -> None:
+    """Insert ``repeats`` recordings per bearing and speed, rms scattered by 5 %, and blobs."""
+    now = utcnow()
+    blobs, recs = [], []
+    k = 0
+    for i, bearing_id in enumerate(ids):
+        for j, speed in enumerate(SPEEDS):
+            for r in range(repeats):
+                k += 1
+                sha = f"{k:064x}"
+                rms = float(base[i, j] * np.exp(0.05 * rng.standard_normal()))
+                blobs.append(
+                    {
+                        "sha256": sha,
+                        "size_bytes": 4 * 25600,
+                        "path": f"raw/{sha}",
+                        "created_at": now,
+                    }
+                )
+                recs.append(recording_row(bearing_id, i, speed, r + 1, sha, rms, now))
+    session.execute(insert(Blob), blobs)
+    session.execute(insert(Recording), recs)
+
+
+def screen_lot(factory: sessionmaker, settings: Settings) -> None:
+    """The criterion from the references, then the screening, by the jobs' own code."""
     with session_scope(factory) as session:
         crit = lots.start_criterion_job(
             session, CODE, source="references", threshold=None, actor="cli:bench"
@@ -153,6 +170,28 @@ def build_lot(
     with session_scope(factory) as session:
         screen = lots.start_screen_job(session, CODE, actor="cli:bench").id
     _run_job_here(factory, settings, screen)
+
+
+def build_lot(
+    data_dir: Path, n_bearings: int, repeats: int, seed: int = 1
+) -> tuple[Settings, str, str]:
+    """A migrated database with one screened lot; returns (settings, username, password)."""
+    settings = Settings(data_dir=data_dir, database_url="", workers=1, secret_key="bench")
+    upgrade(settings.resolved_database_url)
+    engine = make_engine(settings.resolved_database_url)
+    factory = make_sessionmaker(engine)
+    rng = np.random.default_rng(seed)
+    roles, grease = lot_roles(n_bearings)
+    with session_scope(factory) as session:
+        auth.create_user(
+            session, name="bench", role="qa", password="bench-password", actor="cli:bench"
+        )
+        lot = lots.create_lot(
+            session, code=CODE, design_id=None, notes="benchmark lot", actor="cli:bench"
+        )
+        ids = add_bearings(session, lot.id, roles, grease)
+        add_recordings(session, ids, rms_curves(grease, rng), repeats, rng)
+    screen_lot(factory, settings)
     engine.dispose()
     return settings, "bench", "bench-password"
 
@@ -171,10 +210,7 @@ def time_get(client, url: str, repeats: int) -> tuple[float, float, int]:  # typ
 
 
 def run(n_bearings: int, repeats: int) -> dict[str, object]:
-    from fastapi.testclient import TestClient
-
-    from app.main import create_app
-
+    """Store and screen the lot, then time the pages; the timings and the run's facts."""
     load = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
@@ -206,6 +242,8 @@ def run(n_bearings: int, repeats: int) -> dict[str, object]:
 
 
 def section(res: dict[str, object]) -> str:
+    """The Markdown of this benchmark's section."""
+
     def row(name: str, key: str) -> str:
         best, med, size = res[key]  # type: ignore[misc]
         verdict = "yes" if med < 1.0 else "**no**"
@@ -247,6 +285,7 @@ def write_section(text: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run, print the section and (unless --quick) write it; 1 when a page took 1 s or more."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="100 bearings; print only")
     ap.add_argument("--bearings", type=int, default=None, help="lot size (default 1000, quick 100)")
