@@ -21,6 +21,7 @@ import numba
 import numpy as np
 import scipy
 
+from benchmarks._procstat import cpu_seconds
 from benchmarks._sweep_engine import FIRST_USE_SCRIPT
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -32,12 +33,8 @@ def log(msg: str) -> None:
 
 
 def proc_cpu(pid: int) -> float:
-    """CPU seconds (user + system) of a process so far, from /proc (Linux)."""
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return math.nan
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    """CPU seconds (user + system) of a process so far, from /proc (Linux); NaN when gone."""
+    return cpu_seconds(pid, gone=math.nan)
 
 
 def git_state() -> str:
