@@ -13,7 +13,15 @@ CWRU recordings can be checked against it:
 magnitude, mean removed; 4. Hann-windowed FFT of the whole record. A line's
 prominence is its height in dB over the median of the spectrum in
 [0.75 f, 1.25 f]; a kinematic line is looked for within +-3 % of its
-expected frequency (rolling elements slip), shaft harmonics within +-2 %.
+expected frequency (rolling elements slip), shaft harmonics within +-2 %
+(``engine/_spectral_lines.py``, re-exported here).
+
+Like ``scipy.signal``, the features of a record (:func:`rms`, :func:`peak`,
+:func:`crest_factor`, :func:`kurtosis`, :func:`band_velocity_rms`,
+:func:`amplitude_spectrum`, :func:`bandpass`) take ``axis`` (default -1): an
+array of records gives one value per record, each the value of that record alone.
+A 1-D record gives a Python float where it always did. The kurtogram, the
+envelope spectrum and the ingest features take one 1-D record.
 """
 
 from __future__ import annotations
@@ -26,7 +34,13 @@ import numpy as np
 from scipy import fft as _fft
 from scipy import signal as _signal
 
-from engine.design import BearingDesign, characteristic_frequencies
+from engine._spectral_lines import (
+    FAULT_LINES,
+    characteristic_amplitudes,
+    envelope_peaks,
+    fault_line_verdict,
+    pick_line,
+)
 
 __all__ = [
     "BANDPASS_ORDER",
@@ -58,9 +72,6 @@ ISO_VELOCITY_BANDS_HZ: dict[str, tuple[float, float]] = {
 }
 """ISO 15242-1 style velocity bands [Hz]: Low, Medium, High."""
 
-FAULT_LINES: tuple[str, ...] = ("ftf", "bpfo", "bpfi", "bsf", "2xbsf")
-"""The kinematic fault lines scored by :func:`fault_line_verdict` (shared data README)."""
-
 
 def bandpass(
     x: np.ndarray, sample_rate_hz: float, band_hz: tuple[float, float], axis: int = -1
@@ -75,11 +86,23 @@ def bandpass(
         Sample rate [Hz].
     band_hz : (float, float)
         Pass band [lo, hi] in Hz, 0 < lo < hi < sample_rate_hz / 2.
+    axis : int
+        The axis of the samples (default -1).
 
     Returns
     -------
     ndarray
         The filtered samples, same shape as ``x``.
+
+    Examples
+    --------
+    A 50 Hz and a 1 kHz tone; the 200-2000 Hz band keeps the second only:
+
+    >>> t = np.arange(10_000) / 10_000.0
+    >>> x = np.sin(2 * np.pi * 50 * t) + np.sin(2 * np.pi * 1000 * t)
+    >>> y = bandpass(x, 10_000.0, (200.0, 2000.0))
+    >>> round(float(rms(y[1000:-1000])), 3)
+    0.707
     """
     lo, hi = (float(b) for b in band_hz)
     nyquist = 0.5 * sample_rate_hz
@@ -109,11 +132,26 @@ def rms(
         Needed only with ``band_hz``.
     band_hz : (float, float), optional
         Measurement band [Hz].
+    axis : int
+        The axis of the samples (default -1).
 
     Returns
     -------
-    ndarray or float
+    ndarray or numpy float
         rms in the unit of ``x``, reduced along ``axis``.
+
+    Examples
+    --------
+    A sine of amplitude 1 on an offset of 3, and twice it, as one array of two records:
+
+    >>> t = np.arange(1000) / 1000.0
+    >>> x = 3.0 + np.sin(2 * np.pi * 50 * t)
+    >>> round(float(rms(x)), 6)
+    0.707107
+    >>> rms(np.stack((x, 2 * x))).round(6)
+    array([0.707107, 1.414214])
+    >>> rms(np.stack((x, 2 * x), axis=1), axis=0).round(6)
+    array([0.707107, 1.414214])
     """
     x = np.asarray(x, dtype=float)
     centred = x - x.mean(axis=axis, keepdims=True)
@@ -148,7 +186,28 @@ def _as_record(x: np.ndarray) -> np.ndarray:
     return x
 
 
-def peak(x: np.ndarray) -> float:
+def _records(x: np.ndarray, axis: int) -> np.ndarray:
+    """Records along ``axis`` as a float array with that axis last, at least 2 samples each.
+
+    C-contiguous (a copy only when ``axis`` is not already last), so that every
+    record is reduced along contiguous memory exactly as a 1-D record is.
+    """
+    x = np.asarray(x, dtype=float)
+    if x.ndim == 0:
+        raise ValueError("expected an array of samples, got a scalar")
+    x = np.ascontiguousarray(np.moveaxis(x, axis, -1))
+    if x.shape[-1] < 2:
+        raise ValueError(f"a record needs at least 2 samples, got {x.shape[-1]}")
+    return x
+
+
+def _float_or_array(value: np.ndarray) -> float | np.ndarray:
+    """A Python float for the value of one 1-D record, else the array of values."""
+    value = np.asarray(value)
+    return float(value) if value.ndim == 0 else value
+
+
+def peak(x: np.ndarray, axis: int = -1) -> float | np.ndarray:
     """Peak value max |a - mean(a)|, in the unit of ``x``.
 
     The mean is removed first, as for :func:`rms`, so that a sensor offset
@@ -157,18 +216,28 @@ def peak(x: np.ndarray) -> float:
     Parameters
     ----------
     x : ndarray
-        One record (e.g. acceleration [m/s^2]).
+        Records along ``axis`` (e.g. acceleration [m/s^2]).
+    axis : int
+        The axis of the samples (default -1).
 
     Returns
     -------
-    float
-        Peak of the mean-removed record [unit of ``x``].
+    float or ndarray
+        Peak of the mean-removed record [unit of ``x``]: a float for a 1-D
+        record, else one per record.
+
+    Examples
+    --------
+    >>> peak(np.array([1.0, 3.0, 2.0]))
+    1.0
+    >>> peak(np.array([[1.0, 3.0, 2.0], [0.0, 0.0, 6.0]]))
+    array([1., 4.])
     """
-    x = _as_record(x)
-    return float(np.max(np.abs(x - x.mean())))
+    r = _records(x, axis)
+    return _float_or_array(np.max(np.abs(r - r.mean(axis=-1, keepdims=True)), axis=-1))
 
 
-def crest_factor(x: np.ndarray) -> float:
+def crest_factor(x: np.ndarray, axis: int = -1) -> float | np.ndarray:
     """Crest factor = peak / rms of the mean-removed record (dimensionless).
 
     A sine gives sqrt(2); impacts from a local defect raise it.
@@ -176,19 +245,30 @@ def crest_factor(x: np.ndarray) -> float:
     Parameters
     ----------
     x : ndarray
-        One record.
+        Records along ``axis``.
+    axis : int
+        The axis of the samples (default -1).
 
     Returns
     -------
-    float
+    float or ndarray
         peak / rms; ``nan`` for a constant record (rms 0).
+
+    Examples
+    --------
+    >>> t = np.arange(1000) / 1000.0
+    >>> round(crest_factor(np.sin(2 * np.pi * 50 * t)), 6)
+    1.414214
+    >>> crest_factor(np.ones(4))
+    nan
     """
-    x = _as_record(x)
-    r = float(rms(x))
-    return peak(x) / r if r > 0 else math.nan
+    r = _records(x, axis)
+    rm = rms(r)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return _float_or_array(np.where(rm > 0, peak(r) / rm, math.nan))
 
 
-def kurtosis(x: np.ndarray) -> float:
+def kurtosis(x: np.ndarray, axis: int = -1) -> float | np.ndarray:
     """Excess kurtosis m4 / m2^2 - 3 with 1/N moments (dimensionless).
 
     The biased (population) estimator, as ``scipy.stats.kurtosis(x)`` with its
@@ -198,20 +278,28 @@ def kurtosis(x: np.ndarray) -> float:
     Parameters
     ----------
     x : ndarray
-        One record.
+        Records along ``axis``.
+    axis : int
+        The axis of the samples (default -1).
 
     Returns
     -------
-    float
+    float or ndarray
         Excess kurtosis; ``nan`` for a constant record.
+
+    Examples
+    --------
+    >>> t = np.arange(1000) / 1000.0
+    >>> round(kurtosis(np.sin(2 * np.pi * 50 * t)), 6)
+    -1.5
     """
-    x = _as_record(x)
-    c = x - x.mean()
+    r = _records(x, axis)
+    c = r - r.mean(axis=-1, keepdims=True)
     c2 = c * c
-    m2 = float(np.mean(c2))
-    if m2 <= 0:
-        return math.nan
-    return float(np.mean(c2 * c2)) / (m2 * m2) - 3.0  # m4 / m2^2 - 3
+    m2 = np.mean(c2, axis=-1)
+    m4 = np.mean(c2 * c2, axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return _float_or_array(np.where(m2 > 0, m4 / (m2 * m2) - 3.0, math.nan))  # m4 / m2^2 - 3
 
 
 # --- spectra -----------------------------------------------------------------
@@ -221,7 +309,8 @@ def band_velocity_rms(
     samples_m_s2: np.ndarray,
     sample_rate_hz: float,
     bands_hz: dict[str, tuple[float, float]] | None = None,
-) -> dict[str, float | None]:
+    axis: int = -1,
+) -> dict[str, float | np.ndarray | None]:
     """Velocity rms in the ISO 15242-style bands, from acceleration [mm/s].
 
     The acceleration spectrum is integrated in the frequency domain,
@@ -233,22 +322,34 @@ def band_velocity_rms(
     Parameters
     ----------
     samples_m_s2 : ndarray
-        One acceleration record [m/s^2].
+        Acceleration records along ``axis`` [m/s^2].
     sample_rate_hz : float
         Sample rate [Hz].
     bands_hz : dict, optional
         name -> (lo, hi) [Hz], each band half-open [lo, hi); default
         :data:`ISO_VELOCITY_BANDS_HZ` (``low`` 50-300, ``medium`` 300-1800,
         ``high`` 1800-10000 Hz).
+    axis : int
+        The axis of the samples (default -1).
 
     Returns
     -------
     dict
-        name -> velocity rms [mm/s], or None when the band's upper edge is
-        above the Nyquist frequency (not measurable at this sample rate).
+        name -> velocity rms [mm/s] (a float for a 1-D record, else one per
+        record), or None when the band's upper edge is above the Nyquist
+        frequency (not measurable at this sample rate).
+
+    Examples
+    --------
+    1 m/s^2 at 100 Hz is a velocity of amplitude 1 / (2 pi 100) m/s, rms 1.1254 mm/s:
+
+    >>> t = np.arange(5000) / 5000.0
+    >>> v = band_velocity_rms(np.sin(2 * np.pi * 100 * t), 5000.0)
+    >>> round(v["low"], 4), round(v["medium"], 4), v["high"]
+    (1.1254, 0.0, None)
     """
-    a = _as_record(samples_m_s2)
-    return _band_velocity_rms_centred(a - a.mean(), sample_rate_hz, bands_hz)
+    a = _records(samples_m_s2, axis)
+    return _band_velocity_rms_centred(a - a.mean(axis=-1, keepdims=True), sample_rate_hz, bands_hz)
 
 
 def _bin_at_or_above(f_hz: float, step_hz: float, size: int) -> int:
@@ -266,8 +367,8 @@ def _band_velocity_rms_centred(
     centred: np.ndarray,
     sample_rate_hz: float,
     bands_hz: dict[str, tuple[float, float]] | None = None,
-) -> dict[str, float | None]:
-    """:func:`band_velocity_rms` of a record whose mean is removed already (float64, 1-D).
+) -> dict[str, float | np.ndarray | None]:
+    """:func:`band_velocity_rms` of records whose mean is removed already (float64, samples last).
 
     Only the bins inside a band are squared and weighted (the default bands
     end at 10 kHz, 39 % of the bins at 51.2 kHz); ``centred`` is not changed.
@@ -276,36 +377,36 @@ def _band_velocity_rms_centred(
     if not fs > 0:
         raise ValueError(f"sample rate must be > 0 Hz, got {sample_rate_hz}")
     bands = ISO_VELOCITY_BANDS_HZ if bands_hz is None else bands_hz
-    n = centred.size
+    n = centred.shape[-1]
     nyquist = 0.5 * fs
     size = n // 2 + 1  # bins of the one-sided spectrum
     step = fs / n  # freq[k] = k * step, as rfftfreq(n, 1/fs)
     spectrum = None
-    out: dict[str, float | None] = {}
+    out: dict[str, float | np.ndarray | None] = {}
     for name, (lo, hi) in bands.items():
         if hi > nyquist:
             out[name] = None  # not measurable: do not pretend it is zero
             continue
         if spectrum is None:
-            spectrum = _fft.rfft(centred)
+            spectrum = _fft.rfft(centred, axis=-1)
         # half-open [lo, hi): a line exactly on a shared edge counts in one band only
         i0 = _bin_at_or_above(lo, step, size)
         i1 = _bin_at_or_above(hi, step, size)
-        band = spectrum[i0:i1]
+        band = spectrum[..., i0:i1]
         power = band.real * band.real + band.imag * band.imag
         omega = np.arange(i0, i1) * step * (2.0 * np.pi)
         # |V|^2 = |A|^2 / (2 pi f)^2; one-sided Parseval: mean square =
         # (2 / N^2) sum |X_k|^2 over 0 < k < N/2; the Nyquist bin (even N) is
         # not mirrored, so it counts once.
-        total = 2.0 * float(np.einsum("i,i->", power, 1.0 / (omega * omega)))
+        total = 2.0 * np.einsum("...i,i->...", power, 1.0 / (omega * omega))
         if n % 2 == 0 and i1 == size and i1 > i0:
-            total -= float(power[-1] / (omega[-1] * omega[-1]))
-        out[name] = 1e3 * math.sqrt(total / (n * n))  # m/s -> mm/s
+            total = total - power[..., -1] / (omega[-1] * omega[-1])
+        out[name] = _float_or_array(1e3 * np.sqrt(total / (n * n)))  # m/s -> mm/s
     return out
 
 
 def amplitude_spectrum(
-    x: np.ndarray, fs: float, window: str | None = "hann"
+    x: np.ndarray, fs: float, window: str | None = "hann", axis: int = -1
 ) -> tuple[np.ndarray, np.ndarray]:
     """Single-sided amplitude spectrum, amplitude-correct for a sine.
 
@@ -316,28 +417,37 @@ def amplitude_spectrum(
     Parameters
     ----------
     x : ndarray
-        One record (unit u).
+        Records along ``axis`` (unit u).
     fs : float
         Sample rate [Hz].
     window : str or None
         A ``scipy.signal.get_window`` name (default Hann); None: rectangular.
+    axis : int
+        The axis of the samples (default -1); the spectrum runs along it.
 
     Returns
     -------
     freq_hz : ndarray
         Bin frequencies [Hz], resolution fs / N.
     amplitude : ndarray
-        Peak amplitude per bin [u].
+        Peak amplitude per bin [u], shaped like ``x`` with N // 2 + 1 bins along ``axis``.
+
+    Examples
+    --------
+    >>> t = np.arange(1000) / 1000.0
+    >>> freq, amp = amplitude_spectrum(2.5 * np.sin(2 * np.pi * 50 * t), 1000.0)
+    >>> float(freq[np.argmax(amp)]), round(float(amp.max()), 6)
+    (50.0, 2.5)
     """
-    x = _as_record(x)
-    n = x.size
+    r = _records(x, axis)
+    n = r.shape[-1]
     w = np.ones(n) if window is None else _signal.get_window(window, n, fftbins=True)
-    spectrum = np.abs(_fft.rfft((x - x.mean()) * w, workers=-1))
+    spectrum = np.abs(_fft.rfft((r - r.mean(axis=-1, keepdims=True)) * w, axis=-1, workers=-1))
     amplitude = spectrum * (2.0 / np.sum(w))  # coherent gain of the window
-    amplitude[0] *= 0.5  # DC has no negative-frequency twin
+    amplitude[..., 0] *= 0.5  # DC has no negative-frequency twin
     if n % 2 == 0:
-        amplitude[-1] *= 0.5  # nor has the Nyquist bin
-    return _fft.rfftfreq(n, 1.0 / fs), amplitude
+        amplitude[..., -1] *= 0.5  # nor has the Nyquist bin
+    return _fft.rfftfreq(n, 1.0 / fs), np.moveaxis(amplitude, -1, axis)
 
 
 def _kurtosis_bands(
@@ -433,281 +543,6 @@ def envelope_spectrum(
     envelope = np.abs(_signal.hilbert(filtered))
     freq, amplitude = amplitude_spectrum(envelope, fs, window="hann")  # removes the mean
     return freq, amplitude, band
-
-
-# --- lines in a spectrum -------------------------------------------------------
-
-
-def _local_floor(freq: np.ndarray, amp: np.ndarray, f: float) -> float:
-    """Median of the spectrum in [0.75 f, 1.25 f], the local floor of a line at f."""
-    i0 = int(np.searchsorted(freq, 0.75 * f, side="left"))
-    i1 = int(np.searchsorted(freq, 1.25 * f, side="right"))
-    return float(np.median(amp[i0:i1])) if i1 > i0 else math.nan
-
-
-def _prominence_db(amplitude: float, floor: float) -> float:
-    """20 log10(amplitude / floor) [dB], the height of a line over its local floor."""
-    if not floor > 0 or not amplitude > 0:
-        return math.nan
-    return 20.0 * math.log10(amplitude / floor)
-
-
-def pick_line(
-    freq: np.ndarray, amp: np.ndarray, target_hz: float, tolerance: float = 0.03
-) -> dict[str, float]:
-    """The largest line within +-tolerance of an expected frequency.
-
-    Parameters
-    ----------
-    freq, amp : ndarray
-        A spectrum (e.g. from :func:`envelope_spectrum`), ``freq`` ascending [Hz].
-    target_hz : float
-        Expected frequency [Hz].
-    tolerance : float
-        Relative half-width of the search window (0.03: +-3 %, for slip).
-
-    Returns
-    -------
-    dict
-        ``target_hz``, ``frequency_hz`` (where the largest bin is),
-        ``amplitude`` [unit of amp], ``prominence_db`` (over the median of the
-        spectrum in [0.75 f, 1.25 f], f the target). Amplitude and frequency
-        are ``nan`` when the window holds no bin (target above the spectrum).
-    """
-    freq = np.asarray(freq, dtype=float)
-    amp = np.asarray(amp, dtype=float)
-    target = float(target_hz)
-    i0 = int(np.searchsorted(freq, target * (1.0 - tolerance), side="left"))
-    i1 = int(np.searchsorted(freq, target * (1.0 + tolerance), side="right"))
-    if i1 <= i0 or target <= 0:
-        return {
-            "target_hz": target,
-            "frequency_hz": math.nan,
-            "amplitude": math.nan,
-            "prominence_db": math.nan,
-        }
-    k = i0 + int(np.argmax(amp[i0:i1]))
-    a = float(amp[k])
-    return {
-        "target_hz": target,
-        "frequency_hz": float(freq[k]),
-        "amplitude": a,
-        "prominence_db": _prominence_db(a, _local_floor(freq, amp, target)),
-    }
-
-
-def _kinematic_lines(design: BearingDesign, speed_rpm: float) -> dict[str, tuple[float, float]]:
-    """Fault lines and their frequency per unit multiple: name -> (frequency Hz, BSF multiple).
-
-    2xBSF (the rolling element hitting both races) is the second BSF harmonic,
-    so its harmonics are named by the BSF multiple: 2 x 2xBSF = ``4xbsf``.
-    """
-    cf = {k: float(v) for k, v in characteristic_frequencies(design, float(speed_rpm)).items()}
-    return {
-        "ftf": (cf["ftf"], 1.0),
-        "bpfo": (cf["bpfo"], 1.0),
-        "bpfi": (cf["bpfi"], 1.0),
-        "bsf": (cf["bsf"], 1.0),
-        "2xbsf": (cf["bsf"], 2.0),
-    }
-
-
-def _harmonic_name(line: str, harmonic: int) -> str:
-    """``bpfo``, ``2xbpfo``, ...; BSF family named by its BSF multiple (2xbsf h2 -> 4xbsf)."""
-    if line == "2xbsf":
-        return f"{2 * harmonic}xbsf"
-    return line if harmonic == 1 else f"{harmonic}x{line}"
-
-
-def characteristic_amplitudes(
-    freq: np.ndarray,
-    amp: np.ndarray,
-    design: BearingDesign,
-    speed_rpm: float,
-    harmonics: int = 2,
-    tolerance: float = 0.03,
-) -> dict[str, dict[str, Any]]:
-    """Lines at FTF, BPFO, BPFI, BSF, 2xBSF and their harmonics, picked with slip tolerance.
-
-    Parameters
-    ----------
-    freq, amp : ndarray
-        A spectrum, usually the envelope spectrum [Hz], [u].
-    design : BearingDesign
-        Geometry for the kinematic frequencies (MODEL.md section 1).
-    speed_rpm : float
-        Shaft speed [rpm].
-    harmonics : int
-        Highest harmonic order h looked at (1: fundamentals only).
-    tolerance : float
-        Relative search half-width (0.03: +-3 %).
-
-    Returns
-    -------
-    dict
-        name -> :func:`pick_line`'s dict plus ``line`` (the fundamental's name)
-        and ``harmonic`` (h). Names are ``ftf``, ``bpfo``, ``bpfi``, ``bsf``,
-        ``2xbsf`` for h = 1 and ``2xbpfo``, ``3xbpfi``, ``4xbsf`` ... above;
-        the second BSF harmonic *is* ``2xbsf`` and appears once.
-    """
-    if harmonics < 1:
-        raise ValueError(f"harmonics must be >= 1, got {harmonics}")
-    out: dict[str, dict[str, Any]] = {}
-    for h in range(1, harmonics + 1):  # fundamentals first: 2xbsf keeps line "2xbsf"
-        for line, (f_line, multiple) in _kinematic_lines(design, speed_rpm).items():
-            name = _harmonic_name(line, h)
-            if name in out:
-                continue
-            picked = pick_line(freq, amp, h * multiple * f_line, tolerance)
-            out[name] = {"line": line, "harmonic": h, **picked}
-    return out
-
-
-def fault_line_verdict(
-    lines: dict[str, dict[str, Any]], min_prominence_db: float = 10.0
-) -> dict[str, Any]:
-    """The shared data README's verdict: the most prominent fundamental fault line.
-
-    Of FTF, BPFO, BPFI, BSF and 2xBSF (fundamentals only: high harmonics of
-    any of them fall within 3 % of some shaft harmonic and say little), the
-    one with the largest prominence is named when it stands at least
-    ``min_prominence_db`` over its local floor.
-
-    Parameters
-    ----------
-    lines : dict
-        :func:`characteristic_amplitudes`' result.
-    min_prominence_db : float
-        Threshold for "seen" [dB].
-
-    Returns
-    -------
-    dict
-        ``line`` (name, or None when none reaches the threshold),
-        ``most_prominent`` (name regardless of the threshold),
-        ``prominence_db`` of that line.
-    """
-    scored = [(lines[k]["prominence_db"], k) for k in FAULT_LINES if k in lines]
-    scored = [(p, k) for p, k in scored if not math.isnan(p)]
-    if not scored:
-        return {"line": None, "most_prominent": None, "prominence_db": math.nan}
-    best_db, best = max(scored)
-    return {
-        "line": best if best_db >= min_prominence_db else None,
-        "most_prominent": best,
-        "prominence_db": best_db,
-    }
-
-
-def _match_candidates(
-    design: BearingDesign,
-    speed_rpm: float,
-    f_max_hz: float,
-    kinematic_harmonics: int,
-    kinematic_tolerance: float,
-    shaft_tolerance: float,
-) -> list[tuple[str, float, float]]:
-    """Named frequencies a peak may match: (name, frequency Hz, relative tolerance)."""
-    f_shaft = float(speed_rpm) / 60.0
-    out: list[tuple[str, float, float]] = []
-    for line, (f_line, multiple) in _kinematic_lines(design, speed_rpm).items():
-        # The README names FTF itself only; its harmonics crowd the low end.
-        top = 1 if line == "ftf" else kinematic_harmonics
-        for h in range(1, top + 1):
-            name = _harmonic_name(line, h)
-            if all(name != c[0] for c in out):
-                out.append((name, h * multiple * f_line, kinematic_tolerance))
-    h = 1
-    while h * f_shaft <= f_max_hz * (1.0 + shaft_tolerance):
-        out.append((f"{h}xshaft", h * f_shaft, shaft_tolerance))
-        h += 1
-    return out
-
-
-def envelope_peaks(
-    freq: np.ndarray,
-    amp: np.ndarray,
-    design: BearingDesign,
-    speed_rpm: float,
-    n: int = 10,
-    f_min_hz: float = 5.0,
-    f_max_bpfi: float = 4.5,
-    kinematic_harmonics: int = 3,
-    kinematic_tolerance: float = 0.03,
-    shaft_tolerance: float = 0.02,
-    min_separation_hz: float = 1.0,
-) -> list[dict[str, Any]]:
-    """The strongest peaks of an envelope spectrum, named by what they match.
-
-    Peaks are local maxima between ``f_min_hz`` and ``f_max_bpfi`` x BPFI, at
-    least ``min_separation_hz`` apart (so one smeared, slipping line counts
-    once), ranked by amplitude. A peak is named after the expected frequency
-    it lies closest to relative to that frequency's tolerance: kinematic
-    lines (``ftf``; ``bpfo``, ``bpfi``, ``bsf``, ``2xbsf`` and their harmonics
-    up to ``kinematic_harmonics``, e.g. ``2xbpfo``, ``4xbsf``) within
-    ``kinematic_tolerance``, shaft harmonics ``1xshaft``, ``2xshaft`` ...
-    within ``shaft_tolerance`` (the shared data README's naming).
-
-    Parameters
-    ----------
-    freq, amp : ndarray
-        The envelope spectrum [Hz], [u].
-    design : BearingDesign
-        Geometry for the kinematic frequencies.
-    speed_rpm : float
-        Shaft speed [rpm].
-    n : int
-        How many peaks to return.
-    f_min_hz : float
-        Lowest peak frequency [Hz].
-    f_max_bpfi : float
-        Highest peak frequency as a multiple of BPFI.
-    kinematic_harmonics : int
-        Highest harmonic of BPFO, BPFI, BSF, 2xBSF that is named.
-    kinematic_tolerance, shaft_tolerance : float
-        Relative match tolerances (0.03, 0.02).
-    min_separation_hz : float
-        Minimum distance between two reported peaks [Hz].
-
-    Returns
-    -------
-    list of dict
-        Strongest first; each ``frequency_hz``, ``amplitude``, ``prominence_db``
-        (over the median in [0.75 f, 1.25 f]) and ``match`` (a name or None).
-    """
-    freq = np.asarray(freq, dtype=float)
-    amp = np.asarray(amp, dtype=float)
-    f_hi = f_max_bpfi * float(characteristic_frequencies(design, float(speed_rpm))["bpfi"])
-    i0 = int(np.searchsorted(freq, f_min_hz, side="left"))
-    i1 = int(np.searchsorted(freq, f_hi, side="right"))
-    if i1 - i0 < 3:
-        return []
-    df = float(freq[1] - freq[0])
-    distance = max(1, int(round(min_separation_hz / df)))
-    idx, _ = _signal.find_peaks(amp[i0:i1], distance=distance)
-    idx = idx + i0
-    idx = idx[np.argsort(amp[idx])[::-1][:n]]
-    candidates = _match_candidates(
-        design, speed_rpm, f_hi, kinematic_harmonics, kinematic_tolerance, shaft_tolerance
-    )
-    out = []
-    for k in idx:
-        f = float(freq[k])
-        best, best_score = None, math.inf
-        for name, f_c, tol in candidates:
-            score = abs(f - f_c) / (tol * f_c)  # < 1 inside the window
-            if score <= 1.0 and score < best_score:
-                best, best_score = name, score
-        a = float(amp[k])
-        out.append(
-            {
-                "frequency_hz": f,
-                "amplitude": a,
-                "prominence_db": _prominence_db(a, _local_floor(freq, amp, f)),
-                "match": best,
-            }
-        )
-    return out
 
 
 # --- ingest ---------------------------------------------------------------------

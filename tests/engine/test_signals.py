@@ -70,6 +70,52 @@ def test_amplitude_spectrum_of_sine_peaks_at_its_amplitude(window):
     assert freq[1] - freq[0] == pytest.approx(1 / seconds)
 
 
+# --- records along an axis --------------------------------------------------------------
+
+
+@pytest.mark.parametrize("n", [4096, 4097])
+def test_features_along_an_axis_equal_the_features_of_each_record(n):
+    # Like scipy.signal: an array of records gives one value per record along ``axis``,
+    # the value of that record alone; a 1-D record gives the Python float it always did.
+    fs = 20_480.0
+    rng = np.random.default_rng(n)
+    t = np.arange(n) / fs
+    rows = np.stack([_sine(1.0 + k, 200.0 * (k + 1), fs, n / fs) for k in range(3)])
+    rows += 0.1 * rng.normal(size=rows.shape) + 5.0
+    rows[2, ::400] += 30.0 * np.cos(t[::400])  # impulsive: kurtosis and crest factor differ
+    bands = {**signals.ISO_VELOCITY_BANDS_HZ, "to_nyquist": (5000.0, fs / 2)}
+    scalar_features = {
+        "rms": lambda x, axis=-1: signals.rms(x, axis=axis),
+        "rms_band": lambda x, axis=-1: signals.rms(x, fs, (500.0, 5000.0), axis=axis),
+        "peak": signals.peak,
+        "crest_factor": signals.crest_factor,
+        "kurtosis": signals.kurtosis,
+    }
+    for name, feature in scalar_features.items():
+        one_by_one = np.array([feature(row) for row in rows])
+        for axis, x in ((-1, rows), (0, rows.T), (1, rows[:, None, :].transpose(1, 2, 0))):
+            got = feature(x, axis=axis)
+            np.testing.assert_allclose(got.ravel(), one_by_one, rtol=1e-12, atol=0, err_msg=name)
+    for name in ("peak", "crest_factor", "kurtosis"):
+        assert type(scalar_features[name](rows[0])) is float, name
+    for axis, x in ((-1, rows), (0, rows.T)):
+        velocity = signals.band_velocity_rms(x, fs, bands, axis=axis)
+        for k, row in enumerate(rows):
+            alone = signals.band_velocity_rms(row, fs, bands)
+            assert all(type(v) is float for v in alone.values())
+            for band, value in alone.items():
+                assert velocity[band][k] == pytest.approx(value, rel=1e-12), band
+        freq, amp = signals.amplitude_spectrum(x, fs, axis=axis)
+        for k, row in enumerate(rows):
+            freq_1, amp_1 = signals.amplitude_spectrum(row, fs)
+            np.testing.assert_array_equal(freq, freq_1)
+            np.testing.assert_allclose(np.take(amp, k, axis=1 + axis), amp_1, rtol=1e-12)
+    assert signals.band_velocity_rms(rows[:, :1000], 2000.0)["high"] is None  # above Nyquist
+    filtered = signals.bandpass(rows.T, fs, (500.0, 5000.0), axis=0)
+    for k, row in enumerate(rows):
+        np.testing.assert_allclose(filtered[:, k], signals.bandpass(row, fs, (500.0, 5000.0)))
+
+
 # --- ISO velocity bands ---------------------------------------------------------------
 
 
