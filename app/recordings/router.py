@@ -16,21 +16,15 @@ from fastapi import APIRouter, Header, Query, Request
 from fastapi import Path as PathParam
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, JSONResponse
-from sqlalchemy import bindparam, select
-from sqlalchemy.orm import Session
 
 from app.auth.deps import Reader, RigWriter
-from app.core.db import SessionDep, read_connection, session_scope
-from app.core.errors import MAX_ID, Invalid, NotFound
-from app.core.models import Bearing, Blob, Job, Lot, Recording
+from app.core.db import SessionDep
+from app.core.errors import MAX_ID
 from app.jobs.schemas import JobOut
-from app.jobs.service import create_job
-from app.lots.service import get_bearing, get_lot
-from app.recordings import service
-from app.recordings import store as _store_module
+from app.recordings import ingest, service
 from app.recordings.formats import MAX_REPEAT
 from app.recordings.schemas import RecordingOut
-from app.recordings.store import BlobStore, Upload, fsync_path, receive_upload
+from app.recordings.store import BlobStore, Upload, receive_upload
 
 router = APIRouter(prefix="/api/v1", tags=["recordings"])
 
@@ -93,27 +87,6 @@ def _store(request: Request) -> BlobStore:
     return request.app.state.blob_store
 
 
-_LOT_ID = select(Lot.id).where(Lot.code == bindparam("code"))
-
-
-def _check_target(request: Request, code: str, serial: str | None) -> None:
-    # A read-only look before the body is read: a wrong URL fails fast (404)
-    # without streaming megabytes; the write transaction checks again. One Core
-    # query on a plain connection; the ORM look-up only to word a 404.
-    factory = request.app.state.sessionmaker
-    with read_connection(factory) as conn:
-        if serial is None:
-            found = conn.scalar(_LOT_ID, {"code": code})
-        else:
-            found = service.bearing_id_of(conn, code, serial)
-    if found is None:
-        with session_scope(factory, read_only=True) as session:
-            if serial is None:
-                get_lot(session, code)
-            else:
-                get_bearing(session, code, serial)
-
-
 @router.post(
     "/lots/{code}/bearings/{serial}/recordings",
     status_code=201,
@@ -159,11 +132,48 @@ async def post_recording(
 ) -> JSONResponse:
     """One recording of one bearing at one speed: 201 with its id, sha256 and rms; 200 with the
     existing id when the same bytes were posted for this bearing and speed before."""
-    settings = request.app.state.settings
+    factory = request.app.state.sessionmaker
+    await run_in_threadpool(service.check_upload_target, factory, code, serial)
+    # fsync'd later, in ingest.store_upload's thread, before the file is placed.
+    upload = await receive_upload(
+        request, _store(request), request.app.state.settings.max_upload_bytes, fsync=False
+    )
+    meta = ingest.RecordingMeta(
+        speed_rpm=speed_rpm,
+        units=units,
+        repeat=repeat,
+        measured_speed_rpm=measured_speed_rpm,
+        axis=axis,
+        rig=rig,
+        operator=operator,
+        measured_at=measured_at,
+        filename=upload.filename,
+    )
+    status, body = await _analyse_and_store(
+        request,
+        upload,
+        sample_rate_hz=sample_rate_hz,
+        variable=variable,
+        lot_code=code,
+        serial=serial,
+        meta=meta,
+        actor=principal.actor,
+        idempotency_key=idempotency_key,
+    )
+    return JSONResponse(body, status_code=status)
+
+
+async def _analyse_and_store(
+    request: Request,
+    upload: Upload,
+    *,
+    sample_rate_hz: float | None,
+    variable: str | None,
+    **store_kwargs: Any,
+) -> tuple[int, dict[str, Any]]:
+    """Parse and measure the received body (ingest pool), then store it (a worker thread);
+    the temp file is always removed, and a raw file placed for no row is removed again."""
     store = _store(request)
-    await run_in_threadpool(_check_target, request, code, serial)
-    # fsync'd later, in _store_and_commit's thread, before the file is placed.
-    upload = await receive_upload(request, store, settings.max_upload_bytes, fsync=False)
     placed: dict[str, bool] = {}  # set in the worker thread once the raw file is linked
     referenced = False
     try:
@@ -174,31 +184,18 @@ async def post_recording(
             filename=upload.filename,
             content_type=upload.content_type,
             sample_rate_hz=sample_rate_hz,
-            units=units,
+            units=store_kwargs["meta"].units,
             variable=variable,
         )
-        meta = service.RecordingMeta(
-            speed_rpm=speed_rpm,
-            units=units,
-            repeat=repeat,
-            measured_speed_rpm=measured_speed_rpm,
-            axis=axis,
-            rig=rig,
-            operator=operator,
-            measured_at=measured_at,
-            filename=upload.filename,
-        )
         status, body = await run_in_threadpool(
-            _store_and_commit,
-            request,
+            ingest.store_upload,
+            request.app.state.sessionmaker,
+            store,
             upload,
             analysis,
-            code,
-            serial,
-            meta,
-            principal.actor,
-            idempotency_key,
-            placed,
+            placed=placed,
+            request_path=f"{request.url.path}?{request.url.query}",
+            **store_kwargs,
         )
         referenced = body.get("sha256") == upload.sha256
     finally:
@@ -208,7 +205,7 @@ async def post_recording(
             await run_in_threadpool(
                 service.discard_new_blob, request.app.state.sessionmaker, store, upload.sha256
             )
-    return JSONResponse(body, status_code=status)
+    return status, body
 
 
 async def analyse_in_pool(request: Request, path: Path, **kwargs: Any) -> service.Analysis:
@@ -218,48 +215,6 @@ async def analyse_in_pool(request: Request, path: Path, **kwargs: Any) -> servic
     if pool is None:
         return await run_in_threadpool(service.analyse, path, **kwargs)
     return await pool.run(service.analyse, path, **kwargs)
-
-
-def _store_and_commit(
-    request: Request,
-    upload: Upload,
-    analysis: service.Analysis,
-    code: str,
-    serial: str,
-    meta: service.RecordingMeta,
-    actor: str,
-    key: str | None,
-    placed: dict[str, bool],
-) -> tuple[int, dict[str, Any]]:
-    """fsync the received body, place it, write the rows and commit, in one worker thread;
-    a 201 is only sent for a committed row.
-
-    The temp file is fsync'd here (not when it was received: a refused body never is),
-    then hard-linked into the store with its directory fsync, before the write
-    transaction: outside the write lock (``placed["new"]`` tells the caller to remove
-    it again if no row ends up referring to it). The session is made here for this
-    one transaction (not the request-scoped ``SessionDep``, whose set-up and commit
-    would be two more thread hops).
-    """
-    if _store_module.FSYNC_UPLOADS:
-        fsync_path(upload.path)
-    placed["new"] = _store(request).link_file(upload.path, upload.sha256)
-    session = request.app.state.sessionmaker()
-    try:
-        return service.store_recording_retrying(
-            session,
-            _store(request),
-            upload,
-            analysis,
-            lot_code=code,
-            serial=serial,
-            meta=meta,
-            actor=actor,
-            idempotency_key=key,
-            request_path=f"{request.url.path}?{request.url.query}",
-        )
-    finally:
-        session.close()
 
 
 @router.post(
@@ -274,60 +229,18 @@ async def post_lot_zip(
 ) -> JSONResponse:
     """A lot zip (manifest.csv + recordings): checked at once (422 for a missing manifest, a
     missing file, a ``..`` path), then ingested by a job that creates missing bearings."""
-    settings = request.app.state.settings
     store = _store(request)
-    await run_in_threadpool(_check_target, request, code, None)
-    upload = await receive_upload(request, store, settings.max_upload_bytes)
+    await run_in_threadpool(service.check_upload_target, request.app.state.sessionmaker, code, None)
+    upload = await receive_upload(request, store, request.app.state.settings.max_upload_bytes)
     try:
-        if upload.size == 0:
-            raise Invalid("file: the body is empty (0 bytes); send the lot's .zip as the body")
-        summary = await run_in_threadpool(service.check_lot_zip, upload.path)
         job = await run_in_threadpool(
-            _queue_zip_job, session, store, upload, code, principal.actor, summary
+            service.accept_lot_zip, session, store, upload, lot_code=code, actor=principal.actor
         )
     except BaseException:
         upload.discard()
         raise
-    dispatcher = getattr(request.app.state, "dispatcher", None)
-    if dispatcher is not None:
-        dispatcher.wake()
+    # SessionDep commits before the 202 is sent; the commit wakes the dispatcher.
     return JSONResponse(JobOut.of(job).model_dump(mode="json"), status_code=202)
-
-
-def _queue_zip_job(
-    session: Session,
-    store: BlobStore,
-    upload: Upload,
-    code: str,
-    actor: str,
-    summary: dict[str, Any],
-) -> Job:
-    """Keep the zip as a blob and queue its ingest; committed before the 202 goes out."""
-    lot = get_lot(session, code)
-    store.put_file(upload.path, upload.sha256)
-    if session.get(Blob, upload.sha256) is None:
-        session.add(
-            Blob(
-                sha256=upload.sha256,
-                size_bytes=upload.size,
-                path=store.relative_path(upload.sha256),
-            )
-        )
-    job = create_job(
-        session,
-        "ingest_zip",
-        {
-            "lot": code,
-            "zip_sha256": upload.sha256,
-            "recordings": summary["recordings"],
-            "warnings": summary["warnings"],
-            "filename": upload.filename,
-        },
-        actor=actor,
-        lot_id=lot.id,
-    )
-    session.commit()  # committed before the dispatcher is woken and before the 202
-    return job
 
 
 @router.get("/recordings/{recording_id}", response_model=RecordingOut, responses=ERRORS)
@@ -335,16 +248,7 @@ def get_recording(
     recording_id: Annotated[int, PathParam(ge=1, le=MAX_ID)], session: SessionDep, principal: Reader
 ) -> dict[str, Any]:
     """One recording's metadata and features."""
-    row = session.execute(
-        select(Recording, Bearing.serial, Lot.code)
-        .join(Bearing, Recording.bearing_id == Bearing.id)
-        .join(Lot, Bearing.lot_id == Lot.id)
-        .where(Recording.id == recording_id)
-    ).first()
-    if row is None:
-        raise NotFound(f"recording {recording_id} does not exist")
-    rec, serial, code = row
-    return service.recording_json(rec, lot_code=code, serial=serial)
+    return service.recording_view(session, recording_id)
 
 
 @router.get(
@@ -367,9 +271,7 @@ def get_raw(
     principal: Reader,
 ) -> FileResponse:
     """The raw bytes exactly as uploaded."""
-    rec = session.get(Recording, recording_id)
-    if rec is None:
-        raise NotFound(f"recording {recording_id} does not exist")
+    rec = service.get_recording(session, recording_id)
     return FileResponse(
         _store(request).path(rec.sha256),
         media_type="application/octet-stream",

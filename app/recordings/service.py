@@ -1,9 +1,11 @@
-"""Recordings: parse and measure at ingest, store the raw bytes once, deduplicate.
+"""Recordings: parse and measure at ingest, read them back, and accept lot zips.
 
 Plain functions shared by the routers, the job worker (zip ingest) and the
 CLI. Parsing is ``app.recordings.formats`` (the same code as the offline
 ``bearing-screen screen``); features are ``engine.signals.recording_features``,
-computed once, here, and stored with the row.
+computed once, here, and stored with the row. Writing one uploaded recording
+(deduplicated, idempotent) is ``app.recordings.ingest``; the zip's job is
+``app.recordings.tasks``.
 """
 
 from __future__ import annotations
@@ -15,13 +17,20 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from sqlalchemy import Connection, bindparam, func, insert, select
-from sqlalchemy.exc import IntegrityError
-from sqlalchemy.orm import Session
+from sqlalchemy import Connection, bindparam, select
+from sqlalchemy.orm import Session, sessionmaker
 
-from app.core.errors import Conflict, Invalid, UnsupportedMediaType
-from app.core.models import AuditEntry, Bearing, Blob, IdempotencyKey, Lot, Recording, utcnow
-from app.lots.service import CODE_RE, get_bearing
+from app.core.db import read_connection, session_scope
+from app.core.errors import Invalid, NotFound, UnsupportedMediaType
+from app.core.models import (
+    Bearing,
+    Blob,
+    Job,
+    Lot,
+    Recording,
+)
+from app.jobs.service import enqueue
+from app.lots.service import CODE_RE, get_bearing, get_lot
 from app.recordings import formats
 from app.recordings.store import BlobStore, Upload
 from engine import finite_json
@@ -147,102 +156,19 @@ def recording_json(rec: Recording, *, lot_code: str, serial: str) -> dict[str, A
     }
 
 
-def _next_repeat(db: Session | Connection, bearing_id: int, speed_rpm: float) -> int:
-    # MAX over the unique key's index (bearing_id, speed_rpm, ...); no repeat yet: 1.
-    top = db.scalar(_MAX_REPEAT, {"bearing_id": bearing_id, "speed_rpm": speed_rpm})
-    return (top or 0) + 1
-
-
-def replay_idempotent(
-    session: Session,
-    actor: str,
-    key: str | None,
-    method: str,
-    path: str,
-    sha256: str | None = None,
-) -> tuple[int, dict[str, Any]] | None:
-    """The stored answer to an earlier request with this ``Idempotency-Key``, if any.
-
-    A key reused for another route or query is a 409; for other bytes (given
-    ``sha256``) a 422, as the IETF Idempotency-Key draft has it: a retry repeats its
-    request exactly, and answering for the first body would silently drop the second.
-    """
-    if not key:
-        return None
-    row = session.get(IdempotencyKey, (actor, key))
-    if row is None:
-        return None
-    if (row.method, row.path) != (method, path):
-        raise Conflict(
-            f"Idempotency-Key {key!r} was already used for {row.method} {row.path}; "
-            "use a new key for each distinct request"
-        )
-    stored_sha256 = row.response_json.get("sha256")
-    if sha256 is not None and stored_sha256 is not None and stored_sha256 != sha256:
-        raise Invalid(
-            f"Idempotency-Key {key!r} was already used for a body with sha256 {stored_sha256}, "
-            f"and this body's is {sha256}; a retry must send the same bytes: use a new key "
-            "for a new recording"
-        )
-    return row.status_code, row.response_json
-
-
-def remember_idempotent(
-    session: Session,
-    actor: str,
-    key: str | None,
-    method: str,
-    path: str,
-    status: int,
-    body: dict[str, Any],
-) -> None:
-    """Keep the answer so that a retry with the same key gets it again."""
-    if key:
-        session.add(
-            IdempotencyKey(
-                actor=actor,
-                key=key,
-                method=method,
-                path=path,
-                status_code=status,
-                response_json=body,
-            )
-        )
-
-
-@dataclass(frozen=True)
-class RecordingMeta:
-    """What the client says about a recording (query parameters or manifest columns)."""
-
-    speed_rpm: float
-    units: str = "m/s^2"
-    repeat: int | None = None
-    measured_speed_rpm: float | None = None
-    axis: str | None = None
-    rig: str | None = None
-    operator: str | None = None
-    measured_at: Any = None
-    filename: str | None = None
-
-
-# The statements of every upload, built once: building a select() costs 0.3-0.5 ms of
-# CPU, more than SQLite takes to run it (about 0.06 ms for these indexed look-ups).
-_AT_SPEED = (
-    Recording.bearing_id == bindparam("bearing_id"),
-    Recording.speed_rpm == bindparam("speed_rpm"),
-)
+# Built once: building a select() costs more CPU than SQLite takes to run it (every upload
+# looks up its bearing, app.recordings.ingest).
 _BEARING_ID = (
     select(Bearing.id)
     .join(Lot, Bearing.lot_id == Lot.id)
     .where(Lot.code == bindparam("code"), Bearing.serial == bindparam("serial"))
 )
-_SAME_RECORDING = select(Recording.id).where(*_AT_SPEED, Recording.sha256 == bindparam("sha256"))
-_REPEAT_TAKEN = select(Recording.id).where(*_AT_SPEED, Recording.repeat == bindparam("repeat"))
-_MAX_REPEAT = select(func.max(Recording.repeat)).where(*_AT_SPEED)
-_BLOB_STORED = select(Blob.sha256).where(Blob.sha256 == bindparam("sha256"))
-_INSERT_BLOB = insert(Blob)
-_INSERT_RECORDING = insert(Recording)
-_INSERT_AUDIT = insert(AuditEntry)
+_LOT_ID = select(Lot.id).where(Lot.code == bindparam("code"))
+_RECORDING_AT = (
+    select(Recording, Bearing.serial, Lot.code)
+    .join(Bearing, Recording.bearing_id == Bearing.id)
+    .join(Lot, Bearing.lot_id == Lot.id)
+)
 
 
 def bearing_id_of(db: Session | Connection, lot_code: str, serial: str) -> int | None:
@@ -250,194 +176,43 @@ def bearing_id_of(db: Session | Connection, lot_code: str, serial: str) -> int |
     return db.scalar(_BEARING_ID, {"code": lot_code, "serial": serial})
 
 
-def _same_recording_id(
-    db: Session | Connection, bearing_id: int, speed_rpm: float, sha256: str
-) -> int | None:
-    """The recording with these bytes at this bearing and speed (the unique key), if any."""
-    return db.scalar(
-        _SAME_RECORDING, {"bearing_id": bearing_id, "speed_rpm": speed_rpm, "sha256": sha256}
-    )
+def check_upload_target(
+    session_factory: sessionmaker[Session], lot_code: str, serial: str | None
+) -> None:
+    """404 unless the lot (and the bearing, given ``serial``) exists: a look before an
+    upload's body is read, so that a wrong URL fails fast without streaming megabytes.
 
-
-def _answer_existing(
-    session: Session,
-    recording_id: int,
-    *,
-    lot_code: str,
-    serial: str,
-    actor: str,
-    idempotency_key: str | None,
-    request_path: str,
-) -> tuple[int, dict[str, Any]]:
-    existing = session.get(Recording, recording_id)
-    assert existing is not None
-    body = recording_json(existing, lot_code=lot_code, serial=serial) | {"duplicate": True}
-    remember_idempotent(session, actor, idempotency_key, "POST", request_path, 200, body)
-    return 200, body
-
-
-def store_recording(
-    session: Session,
-    store: BlobStore,
-    upload: Upload,
-    analysis: Analysis,
-    *,
-    lot_code: str,
-    serial: str,
-    meta: RecordingMeta,
-    actor: str,
-    idempotency_key: str | None = None,
-    request_path: str = "",
-) -> tuple[int, dict[str, Any]]:
-    """Store one analysed upload: (201, recording), or (200, the existing one) for the same
-    bytes at the same bearing and speed, or the replay of an ``Idempotency-Key``.
-
-    The raw file was linked into the store before (outside the write lock,
-    :meth:`BlobStore.link_file`); here, under the lock, it is checked to be
-    still there. If no row ends up referring to it, :func:`discard_new_blob`
-    removes it again.
-
-    "The same bytes at the same bearing and speed" is the table's unique key
-    (``uq_recordings_bearing_speed_sha``). It is looked up first; a concurrent
-    transaction that inserts the same key between that look-up and this insert
-    (possible on a server database; SQLite's single writer rules it out) makes
-    the insert raise ``IntegrityError``: the caller rolls back and calls again,
-    and the second call finds the committed row and answers 200
-    (:func:`store_recording_retrying`).
-
-    The hot path is Core statements (a handful of indexed look-ups and three
-    inserts), no ORM unit of work: ingest is the busiest write of the service.
+    One Core query on a plain read-only connection; the ORM look-up only to word the
+    404. The write transaction checks again.
     """
-    replay = replay_idempotent(
-        session, actor, idempotency_key, "POST", request_path, sha256=upload.sha256
-    )
-    if replay is not None:
-        upload.discard()
-        return replay
-    conn = session.connection()  # BEGIN IMMEDIATE: the write lock, from here to the commit
-    bearing_id = bearing_id_of(conn, lot_code, serial)
-    if bearing_id is None:
-        get_bearing(session, lot_code, serial)  # the 404 naming what is missing
-        raise AssertionError("unreachable")  # pragma: no cover
-    same = _same_recording_id(conn, bearing_id, meta.speed_rpm, upload.sha256)
-    if same is not None:
-        upload.discard()
-        return _answer_existing(
-            session,
-            same,
-            lot_code=lot_code,
-            serial=serial,
-            actor=actor,
-            idempotency_key=idempotency_key,
-            request_path=request_path,
-        )
-    if meta.repeat is not None:
-        taken = conn.scalar(
-            _REPEAT_TAKEN,
-            {"bearing_id": bearing_id, "speed_rpm": meta.speed_rpm, "repeat": meta.repeat},
-        )
-        if taken is not None:
-            # As the offline lot manifest: one recording per bearing, speed and repeat.
-            raise Conflict(
-                f"repeat: bearing {serial!r} already has repeat {meta.repeat} at {meta.speed_rpm:g} rpm "
-                f"(recording {taken}, other bytes); leave repeat out to store this one as repeat "
-                f"{_next_repeat(session, bearing_id, meta.speed_rpm)}, or give an unused repeat number"
-            )
-    store.ensure_placed(upload.path, upload.sha256)
-    if conn.scalar(_BLOB_STORED, {"sha256": upload.sha256}) is None:
-        conn.execute(
-            _INSERT_BLOB,
-            {
-                "sha256": upload.sha256,
-                "size_bytes": upload.size,
-                "path": store.relative_path(upload.sha256),
-            },
-        )
-    row = {
-        "bearing_id": bearing_id,
-        "speed_rpm": meta.speed_rpm,
-        "measured_speed_rpm": meta.measured_speed_rpm,
-        "repeat": meta.repeat or _next_repeat(conn, bearing_id, meta.speed_rpm),
-        "sample_rate_hz": analysis.sample_rate_hz,
-        "units": meta.units,
-        "axis": meta.axis,
-        "rig": meta.rig,
-        "operator": meta.operator,
-        "measured_at": meta.measured_at,
-        "sha256": upload.sha256,
-        "filename": meta.filename or upload.filename,
-        "source_format": analysis.source_format,
-        "n_samples": analysis.n_samples,
-        "rms_m_s2": analysis.rms_m_s2,
-        "features_json": analysis.features,
-        "created_at": utcnow(),
-        "created_by": actor,
-    }
-    rec_id = conn.execute(_INSERT_RECORDING, row).inserted_primary_key[0]
-    conn.execute(
-        _INSERT_AUDIT,
-        {
-            "at": row["created_at"],
-            "actor": actor,
-            "action": "recording.create",
-            "target": f"lot:{lot_code}/bearing:{serial}/recording:{rec_id}",
-            "detail_json": {"sha256": upload.sha256, "speed_rpm": meta.speed_rpm},
-        },
-    )
-    body = _recording_body(rec_id, row, lot_code=lot_code, serial=serial) | {"duplicate": False}
-    remember_idempotent(session, actor, idempotency_key, "POST", request_path, 201, body)
-    return 201, body
+    with read_connection(session_factory) as conn:
+        if serial is None:
+            found = conn.scalar(_LOT_ID, {"code": lot_code})
+        else:
+            found = bearing_id_of(conn, lot_code, serial)
+    if found is None:
+        with session_scope(session_factory, read_only=True) as session:
+            if serial is None:
+                get_lot(session, lot_code)
+            else:
+                get_bearing(session, lot_code, serial)
 
 
-def _recording_body(
-    rec_id: int, row: dict[str, Any], *, lot_code: str, serial: str
-) -> dict[str, Any]:
-    """:func:`recording_json` of a row just inserted (its values, not an ORM object)."""
-    measured_at = row["measured_at"]
-    return {
-        "id": rec_id,
-        "lot": lot_code,
-        "serial": serial,
-        "speed_rpm": row["speed_rpm"],
-        "measured_speed_rpm": row["measured_speed_rpm"],
-        "repeat": row["repeat"],
-        "sample_rate_hz": row["sample_rate_hz"],
-        "units": row["units"],
-        "axis": row["axis"],
-        "rig": row["rig"],
-        "operator": row["operator"],
-        "measured_at": measured_at.isoformat() if measured_at else None,
-        "sha256": row["sha256"],
-        "filename": row["filename"],
-        "source_format": row["source_format"],
-        "n_samples": row["n_samples"],
-        "rms_m_s2": row["rms_m_s2"],
-        "features": row["features_json"],
-        "created_at": row["created_at"].isoformat(),
-        "created_by": row["created_by"],
-    }
+def get_recording(session: Session, recording_id: int) -> Recording:
+    """The recording row, or 404."""
+    rec = session.get(Recording, recording_id)
+    if rec is None:
+        raise NotFound(f"recording {recording_id} does not exist")
+    return rec
 
 
-def store_recording_retrying(
-    session: Session, *args: Any, **kwargs: Any
-) -> tuple[int, dict[str, Any]]:
-    """:func:`store_recording` and commit; once more in a new transaction after an
-    ``IntegrityError`` (a concurrent request committed the same unique key, recording,
-    blob or Idempotency-Key, first): the retry answers as for a repeat (200, existing id,
-    or the stored Idempotency-Key answer). A 201 is only returned for a committed row."""
-    for attempt in (1, 2):
-        try:
-            result = store_recording(session, *args, **kwargs)
-            session.commit()
-            return result
-        except IntegrityError:
-            session.rollback()
-            if attempt == 2:
-                raise
-        except BaseException:
-            session.rollback()
-            raise
-    raise AssertionError("unreachable")  # pragma: no cover
+def recording_view(session: Session, recording_id: int) -> dict[str, Any]:
+    """The API view of one recording (:func:`recording_json`), or 404."""
+    row = session.execute(_RECORDING_AT.where(Recording.id == recording_id)).first()
+    if row is None:
+        raise NotFound(f"recording {recording_id} does not exist")
+    rec, serial, code = row
+    return recording_json(rec, lot_code=code, serial=serial)
 
 
 def discard_new_blob(session_factory: Any, store: BlobStore, sha256: str) -> None:
@@ -447,22 +222,29 @@ def discard_new_blob(session_factory: Any, store: BlobStore, sha256: str) -> Non
     the same bytes either committed its row first (the file stays) or finds the
     file gone in its own transaction and places it again.
     """
-    from app.core.db import session_scope
-
     with session_scope(session_factory) as session:
         if session.get(Blob, sha256) is None:
             store.remove_new(sha256)
 
 
-def list_recordings(session: Session, lot_code: str, serial: str) -> list[dict[str, Any]]:
-    """Every recording of a bearing, by speed then repeat."""
-    bearing = get_bearing(session, lot_code, serial)
-    rows = session.scalars(
-        select(Recording)
-        .where(Recording.bearing_id == bearing.id)
-        .order_by(Recording.speed_rpm, Recording.repeat)
-    )
-    return [recording_json(r, lot_code=lot_code, serial=serial) for r in rows]
+def ensure_blob_row(session: Session, store: BlobStore, sha256: str, size: int) -> None:
+    """Add the ``blobs`` row of a raw file placed in the store, unless it is there.
+
+    Parameters
+    ----------
+    session : Session
+        The transaction that will refer to the blob (flushed here: foreign keys
+        are checked at once).
+    store : BlobStore
+        Where the file lies (its path relative to the data dir goes in the row).
+    sha256 : str
+        The file's hex digest.
+    size : int
+        Its size [bytes].
+    """
+    if session.get(Blob, sha256) is None:
+        session.add(Blob(sha256=sha256, size_bytes=size, path=store.relative_path(sha256)))
+        session.flush()  # before the row that refers to it (foreign keys are checked at once)
 
 
 # --- lot zips ------------------------------------------------------------------------
@@ -522,3 +304,101 @@ def check_lot_zip(path: Path) -> dict[str, Any]:
     if not rows:
         raise Invalid("manifest.csv: it lists no recordings; add one line per recording")
     return {"recordings": len(rows), "warnings": [str(w) for w in warnings]}
+
+
+def accept_lot_zip(
+    session: Session, store: BlobStore, upload: Upload, *, lot_code: str, actor: str
+) -> Job:
+    """Check a received lot zip, keep it as a blob and queue its ingest (POST /uploads).
+
+    Parameters
+    ----------
+    session : Session
+        The request's transaction (the job runs once it commits).
+    store : BlobStore
+        The raw files; the zip is moved into it.
+    upload : Upload
+        The received zip.
+    lot_code : str
+        The lot it belongs to.
+    actor : str
+        Who sent it.
+
+    Returns
+    -------
+    Job
+        The queued ``ingest_zip`` job.
+
+    Raises
+    ------
+    Invalid
+        An empty body, or a zip :func:`check_lot_zip` refuses (nothing stored).
+    NotFound
+        No such lot.
+    """
+    if upload.size == 0:
+        raise Invalid("file: the body is empty (0 bytes); send the lot's .zip as the body")
+    summary = check_lot_zip(upload.path)
+    lot = get_lot(session, lot_code)
+    store.put_file(upload.path, upload.sha256)
+    return queue_lot_zip(
+        session,
+        store,
+        lot=lot,
+        sha256=upload.sha256,
+        size=upload.size,
+        filename=upload.filename,
+        summary=summary,
+        actor=actor,
+    )
+
+
+def queue_lot_zip(
+    session: Session,
+    store: BlobStore,
+    *,
+    lot: Lot,
+    sha256: str,
+    size: int,
+    filename: str | None,
+    summary: dict[str, Any],
+    actor: str,
+) -> Job:
+    """The ``blobs`` row of a lot zip placed in the store, and the job that ingests it.
+
+    Parameters
+    ----------
+    session : Session
+        The transaction (the job runs once it commits).
+    store : BlobStore
+        Where the zip was placed.
+    lot : Lot
+        The lot the zip belongs to.
+    sha256, size : str, int
+        The zip's hex digest and size [bytes].
+    filename : str or None
+        Its name as sent.
+    summary : dict
+        :func:`check_lot_zip`'s answer (``recordings``, ``warnings``).
+    actor : str
+        Who sent it.
+
+    Returns
+    -------
+    Job
+        The queued ``ingest_zip`` job (``app.recordings.tasks.ingest_zip``).
+    """
+    ensure_blob_row(session, store, sha256, size)
+    return enqueue(
+        session,
+        "ingest_zip",
+        {
+            "lot": lot.code,
+            "zip_sha256": sha256,
+            "recordings": summary["recordings"],
+            "warnings": summary["warnings"],
+            "filename": filename,
+        },
+        actor=actor,
+        lot_id=lot.id,
+    )

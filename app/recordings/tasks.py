@@ -18,11 +18,11 @@ from sqlalchemy.orm import Session
 
 from app.core import audit
 from app.core.db import session_scope
-from app.core.models import Bearing, Blob, Lot, Recording
+from app.core.models import Bearing, Lot, Recording
 from app.jobs.tasks import TaskContext
 from app.lots.service import get_lot
 from app.recordings import formats
-from app.recordings.service import Analysis, features_of
+from app.recordings.service import Analysis, ensure_blob_row, features_of
 from app.recordings.store import BlobStore
 
 BATCH = 25
@@ -182,7 +182,7 @@ def _store_entry(
         return
     if not store.exists(entry.sha256):  # removed by a concurrent clean-up: place it again
         store.put_bytes(entry.data)
-    _ensure_blob(session, store, entry.sha256, len(entry.data))
+    ensure_blob_row(session, store, entry.sha256, len(entry.data))
     session.add(
         Recording(
             bearing_id=bearing.id,
@@ -225,10 +225,3 @@ def _get_or_create_bearing(
         source="zip",
     )
     return bearing, True
-
-
-def _ensure_blob(session: Session, store: BlobStore, sha256: str, size: int) -> None:
-    """The ``blobs`` row of a placed raw file, added if missing."""
-    if session.get(Blob, sha256) is None:
-        session.add(Blob(sha256=sha256, size_bytes=size, path=store.relative_path(sha256)))
-        session.flush()  # before the row that refers to it (foreign keys are checked at once)
