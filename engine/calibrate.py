@@ -38,10 +38,13 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from concurrent.futures import Executor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
 
+from engine._json import finite_json, finite_or_none
+from engine._progress import sub_progress
 from engine.design import BearingDesign
 from engine.dynamics import ModelParams, simulate
 from engine.sweep import refine_peak
@@ -110,12 +113,12 @@ class GroupCalibration:
             "simulated_rms_m_s2": _floats(self.simulated_rms),
             "residual": _floats(self.residual),
             "bracketed": [bool(b) for b in self.bracketed],
-            "overall_factor": _float(self.overall_factor),
-            "overall_residual": _float(self.overall_residual),
+            "overall_factor": finite_or_none(self.overall_factor),
+            "overall_residual": finite_or_none(self.overall_residual),
             "ratio_to_nominal": None
             if self.ratio_to_nominal is None
             else _floats(self.ratio_to_nominal),
-            "overall_ratio_to_nominal": _float(self.overall_ratio_to_nominal),
+            "overall_ratio_to_nominal": finite_or_none(self.overall_ratio_to_nominal),
         }
 
 
@@ -152,19 +155,14 @@ class CalibrationResult:
             "contact_stiffness_n_per_m1_5": self.contact_stiffness,
             "speeds_rpm": _floats(self.speeds_rpm),
             "factor_grid": _floats(self.factor_grid),
-            "grid_rms_m_s2": [_floats(row) for row in self.grid_rms],
+            "grid_rms_m_s2": _floats(self.grid_rms),
             "groups": {k: g.to_json() for k, g in self.groups.items()},
         }
 
 
-def _float(x: float | None) -> float | None:
-    """A finite float or None."""
-    return None if x is None or not math.isfinite(float(x)) else float(x)
-
-
-def _floats(a: np.ndarray) -> list[float | None]:
-    """A list of finite floats, NaN/inf as None."""
-    return [_float(v) for v in np.asarray(a, dtype=float).ravel()]
+def _floats(a: np.ndarray) -> list:
+    """An array as (nested) lists of finite floats, NaN/inf as None."""
+    return finite_json(np.asarray(a, dtype=float))
 
 
 def _check_targets(targets: Mapping[str, Mapping[float, float]]) -> dict[str, dict[float, float]]:
@@ -223,6 +221,183 @@ def _initial_estimate(
     return s, float(grid[lo]), float(grid[hi]), False
 
 
+@dataclass
+class _GroupState:
+    """One group's calibration while it is refined (steps 3-4 of the module docstring).
+
+    The arrays have one entry per speed the group was measured at.
+    """
+
+    rows: np.ndarray  # index of each speed in the grid batch's speeds
+    measured: np.ndarray  # measured rms [m/s^2]
+    factor: np.ndarray  # the current estimate of s
+    lo: np.ndarray  # the bracket [lo, hi] of the root ...
+    hi: np.ndarray
+    r_lo: np.ndarray  # ... and the residuals at its ends
+    r_hi: np.ndarray
+    bracketed: np.ndarray  # bool: a sign change was found
+    simulated: np.ndarray  # rms at the last evaluated factor [m/s^2] (NaN before)
+    overall: float  # s*, then s** after the first refinement batch
+    triple: np.ndarray  # s* - h, s*, s* + h, evaluated in the first batch
+    overall_rms: np.ndarray  # (3, S): rms at the triple
+    final_rms: np.ndarray  # rms at s**, evaluated in the second batch
+
+    def take_rms(self, i: int, value: float, narrow_again: bool) -> None:
+        """Narrow speed i's bracket with the rms at its estimate; regula falsi for the next."""
+        self.simulated[i] = value
+        if not self.bracketed[i]:
+            return
+        r0 = math.log(max(value, 1e-300)) - math.log(self.measured[i])
+        s0 = self.factor[i]
+        if r0 * self.r_lo[i] <= 0:  # the root lies in [lo, s0]
+            self.hi[i], self.r_hi[i] = s0, r0
+        else:
+            self.lo[i], self.r_lo[i] = s0, r0
+        if narrow_again:  # regula falsi for the next evaluation
+            lo, hi, rl, rh = self.lo[i], self.hi[i], self.r_lo[i], self.r_hi[i]
+            self.factor[i] = lo - rl * (hi - lo) / (rh - rl) if rh != rl else 0.5 * (lo + hi)
+
+    def refine_overall(self) -> None:
+        """s** from the parabola through J(s* - h), J(s*), J(s* + h)."""
+        r3 = np.log(np.maximum(self.overall_rms, 1e-300)) - np.log(self.measured)[None, :]
+        cost = np.mean(r3**2, axis=1)
+        s_new, _, _ = refine_peak(self.triple, -cost)
+        self.overall = float(np.clip(s_new, self.triple[0], self.triple[-1]))
+
+
+class _Slot(NamedTuple):
+    """One scenario of a refinement batch: whose it is and what it evaluates."""
+
+    group: _GroupState
+    kind: str  # "speed" (the estimate at speed i), "overall" (triple[t]) or "final" (s**)
+    i: int
+    t: int
+    factor: float
+
+
+def _initial_state(
+    grid: np.ndarray, log_grid: np.ndarray, rows: np.ndarray, measured: np.ndarray
+) -> _GroupState:
+    """Steps 2-3 for one group: s* and each speed's first estimate and bracket."""
+    r = log_grid[rows] - np.log(measured)[:, None]
+    s_star = _overall_factor(grid, r)
+    est = np.array([_initial_estimate(grid, r[i], s_star) for i in range(rows.size)])
+    j = int(np.clip(np.searchsorted(grid, s_star), 1, grid.size - 1))
+    h = 0.5 * (grid[j] - grid[j - 1])  # half the local grid step
+    return _GroupState(
+        rows=rows,
+        measured=measured,
+        factor=est[:, 0],
+        lo=est[:, 1],
+        hi=est[:, 2],
+        r_lo=np.array([np.interp(est[i, 1], grid, r[i]) for i in range(rows.size)]),
+        r_hi=np.array([np.interp(est[i, 2], grid, r[i]) for i in range(rows.size)]),
+        bracketed=est[:, 3].astype(bool),
+        simulated=np.full(rows.size, np.nan),
+        overall=s_star,
+        triple=np.array([max(s_star - h, 0.5 * s_star), s_star, s_star + h]),
+        overall_rms=np.full((3, rows.size), np.nan),
+        final_rms=np.full(rows.size, np.nan),
+    )
+
+
+def _batch_slots(states: Mapping[str, _GroupState], step: int, n_fit: int) -> list[_Slot]:
+    """The scenarios of refinement batch ``step`` (step 4 of the module docstring).
+
+    Per speed: every estimate in batch 0, then the bracketed ones, for ``n_fit``
+    batches. Overall: batch 0 evaluates s* and s* +- h, batch 1 evaluates s**.
+    """
+    slots: list[_Slot] = []
+    for st in states.values():
+        if step < n_fit:
+            todo = np.arange(st.factor.size) if step == 0 else np.flatnonzero(st.bracketed)
+            slots += [_Slot(st, "speed", int(i), 0, st.factor[i]) for i in todo]
+        for i in range(st.factor.size):
+            if step == 0:
+                slots += [_Slot(st, "overall", i, t, s_t) for t, s_t in enumerate(st.triple)]
+            elif step == 1:
+                slots.append(_Slot(st, "final", i, 0, st.overall))
+    return slots
+
+
+def _refine(
+    design: BearingDesign,
+    params: ModelParams,
+    speeds: np.ndarray,
+    states: Mapping[str, _GroupState],
+    refine_steps: int,
+    progress: Callable[[float], None] | None,
+    done: float,
+    executor: Executor | None,
+) -> None:
+    """Step 4: the refinement batches, each one :func:`engine.dynamics.simulate` call.
+
+    ``progress`` is the whole calibration's, of which the share ``done`` is done.
+    """
+    n_fit = max(refine_steps, 1)
+    n_batches = max(n_fit, 2)
+    for step in range(n_batches):
+        slots = _batch_slots(states, step, n_fit)
+        if not slots:
+            break
+        res = simulate(
+            design,
+            params,
+            np.array([speeds[slot.group.rows[slot.i]] for slot in slots]),
+            np.array([slot.factor for slot in slots]),
+            progress=sub_progress(
+                progress,
+                done + (1 - done) * step / n_batches,
+                done + (1 - done) * (step + 1) / n_batches,
+            ),
+            executor=executor,
+        )
+        for slot, value in zip(slots, res.rms, strict=True):
+            if slot.kind == "overall":
+                slot.group.overall_rms[slot.t, slot.i] = value
+            elif slot.kind == "final":
+                slot.group.final_rms[slot.i] = value
+            else:
+                slot.group.take_rms(slot.i, value, narrow_again=step < n_fit - 1)
+        if step == 0:
+            for st in states.values():
+                st.refine_overall()
+
+
+def _group_calibrations(
+    states: Mapping[str, _GroupState], speeds: np.ndarray, nominal: str | None
+) -> dict[str, GroupCalibration]:
+    """The result per group, with ratios to the nominal group when there is one."""
+    groups: dict[str, GroupCalibration] = {}
+    for g, st in states.items():
+        ov_r = np.log(st.final_rms / st.measured)
+        groups[g] = GroupCalibration(
+            group=g,
+            speeds_rpm=speeds[st.rows],
+            measured_rms=st.measured,
+            factor=st.factor.copy(),
+            simulated_rms=st.simulated,
+            residual=st.simulated / st.measured - 1.0,
+            bracketed=st.bracketed.copy(),
+            overall_factor=st.overall,
+            overall_residual=float(np.sqrt(np.mean(ov_r**2))),
+        )
+    if nominal is None:
+        return groups
+    ref = groups[nominal]
+    ref_by_speed = dict(zip(ref.speeds_rpm.tolist(), ref.factor.tolist(), strict=True))
+    for g, gc in groups.items():
+        ratio = np.array(
+            [s / ref_by_speed.get(v, np.nan) for v, s in zip(gc.speeds_rpm, gc.factor, strict=True)]
+        )
+        groups[g] = replace(
+            gc,
+            ratio_to_nominal=ratio,
+            overall_ratio_to_nominal=gc.overall_factor / ref.overall_factor,
+        )
+    return groups
+
+
 def calibrate(
     design: BearingDesign,
     params: ModelParams,
@@ -259,6 +434,19 @@ def calibrate(
     Returns
     -------
     CalibrationResult
+
+    Examples
+    --------
+    The model's own rms at 3815 rpm and k_b x 1.2 is found again (short records):
+
+    >>> from dataclasses import replace
+    >>> from engine.design import BearingDesign
+    >>> from engine.dynamics import DEFAULT_PARAMS
+    >>> design, short = BearingDesign(), replace(DEFAULT_PARAMS, settle=0.01, record=0.004)
+    >>> target = float(simulate(design, short, 3815.0, 1.2).rms[0])
+    >>> result = calibrate(design, short, {"1": {3815.0: target}}, factors=[0.9, 1.1, 1.3, 1.5])
+    >>> round(float(result.groups["1"].factor[0]), 2)
+    1.2
     """
     tgt = _check_targets(targets)
     grid = np.asarray(DEFAULT_FACTOR_GRID if factors is None else factors, dtype=float).ravel()
@@ -266,158 +454,33 @@ def calibrate(
         raise ValueError("the factor grid needs >= 3 ascending factors, each > 0")
     speeds = np.array(sorted({v for by in tgt.values() for v in by}))
     index = {v: i for i, v in enumerate(speeds)}
-
     # Progress: the grid is most of the work; each refinement batch a small share.
     grid_share = grid.size / (grid.size + len(tgt) * (4 + max(refine_steps, 1)))
-
-    def _sub(lo: float, hi: float) -> Callable[[float], None] | None:
-        if progress is None:
-            return None
-        return lambda f: progress(lo + (hi - lo) * f)
-
     # 1. The grid batch: every speed x every factor.
     first = simulate(
         design,
         params,
         speeds[:, None],
         grid[None, :],
-        progress=_sub(0.0, grid_share),
+        progress=sub_progress(progress, 0.0, grid_share),
         executor=executor,
     )
     grid_rms = first.rms.reshape(speeds.size, grid.size)
     log_grid = np.log(np.maximum(grid_rms, 1e-300))
-
     # 2.-3. Overall factor and per-speed initial estimates.
-    state: dict[str, dict[str, np.ndarray]] = {}
-    overall: dict[str, float] = {}
-    for g, by in tgt.items():
-        rows = np.array([index[v] for v in by])
-        meas = np.array(list(by.values()))
-        r = log_grid[rows] - np.log(meas)[:, None]
-        s_star = _overall_factor(grid, r)
-        overall[g] = s_star
-        est = np.array([_initial_estimate(grid, r[i], s_star) for i in range(rows.size)])
-        state[g] = {
-            "rows": rows,
-            "meas": meas,
-            "s": est[:, 0],
-            "lo": est[:, 1],
-            "hi": est[:, 2],
-            "bracketed": est[:, 3].astype(bool),
-            "r_lo": np.array([np.interp(est[i, 1], grid, r[i]) for i in range(rows.size)]),
-            "r_hi": np.array([np.interp(est[i, 2], grid, r[i]) for i in range(rows.size)]),
-            "sim": np.full(rows.size, np.nan),
-        }
-
-    # 4. Refinement batches. Per speed: evaluate the estimate, narrow the bracket,
-    # re-interpolate (regula falsi) for up to max(refine_steps, 1) evaluations. Overall:
-    # batch 0 evaluates s* and s* +- h (h = half the local grid step), a parabola through
-    # the three J values gives s**, batch 1 evaluates s** for its residual.
-    n_fit = max(refine_steps, 1)
-    n_batches = max(n_fit, 2)
-    triple: dict[str, np.ndarray] = {}
-    for g in state:
-        j = int(np.clip(np.searchsorted(grid, overall[g]), 1, grid.size - 1))
-        h = 0.5 * (grid[j] - grid[j - 1])
-        triple[g] = np.array([max(overall[g] - h, 0.5 * overall[g]), overall[g], overall[g] + h])
-    overall_eval: dict[str, np.ndarray] = {
-        g: np.full((3, st["s"].size), np.nan) for g, st in state.items()
+    states = {
+        g: _initial_state(
+            grid, log_grid, np.array([index[v] for v in by]), np.array(list(by.values()))
+        )
+        for g, by in tgt.items()
     }
-    overall_final: dict[str, np.ndarray] = {}
-    for step in range(n_batches):
-        speed_list, factor_list, slots = [], [], []
-        for g, st in state.items():
-            if step < n_fit:
-                todo = np.arange(st["s"].size) if step == 0 else np.flatnonzero(st["bracketed"])
-                for i in todo:
-                    speed_list.append(speeds[st["rows"][i]])
-                    factor_list.append(st["s"][i])
-                    slots.append((g, "speed", int(i)))
-            for i in range(st["s"].size):
-                for t, s_t in enumerate(
-                    triple[g] if step == 0 else [overall[g]] if step == 1 else []
-                ):
-                    speed_list.append(speeds[st["rows"][i]])
-                    factor_list.append(s_t)
-                    slots.append((g, f"overall{t}" if step == 0 else "final", int(i)))
-        if not slots:
-            break
-        res = simulate(
-            design,
-            params,
-            np.array(speed_list),
-            np.array(factor_list),
-            progress=_sub(
-                grid_share + (1 - grid_share) * step / n_batches,
-                grid_share + (1 - grid_share) * (step + 1) / n_batches,
-            ),
-            executor=executor,
-        )
-        for (g, kind, i), value in zip(slots, res.rms, strict=True):
-            st = state[g]
-            if kind.startswith("overall"):
-                overall_eval[g][int(kind[-1]), i] = value
-                continue
-            if kind == "final":
-                overall_final.setdefault(g, np.full(st["s"].size, np.nan))[i] = value
-                continue
-            st["sim"][i] = value
-            if not st["bracketed"][i]:
-                continue
-            r0 = math.log(max(value, 1e-300)) - math.log(st["meas"][i])
-            s0 = st["s"][i]
-            if r0 * st["r_lo"][i] <= 0:  # the root lies in [lo, s0]
-                st["hi"][i], st["r_hi"][i] = s0, r0
-            else:
-                st["lo"][i], st["r_lo"][i] = s0, r0
-            if step < n_fit - 1:  # regula falsi for the next evaluation
-                lo, hi, rl, rh = st["lo"][i], st["hi"][i], st["r_lo"][i], st["r_hi"][i]
-                st["s"][i] = lo - rl * (hi - lo) / (rh - rl) if rh != rl else 0.5 * (lo + hi)
-        if step == 0:  # s** from the parabola through J(s* - h), J(s*), J(s* + h)
-            for g, st in state.items():
-                r3 = np.log(np.maximum(overall_eval[g], 1e-300)) - np.log(st["meas"])[None, :]
-                cost = np.mean(r3**2, axis=1)
-                s_new, _, _ = refine_peak(triple[g], -cost)
-                overall[g] = float(np.clip(s_new, triple[g][0], triple[g][-1]))
-
-    # Assemble, with ratios to the nominal group.
-    groups: dict[str, GroupCalibration] = {}
+    # 4. Refinement batches.
+    _refine(design, params, speeds, states, refine_steps, progress, grid_share, executor)
     nominal = nominal_group if nominal_group in tgt else None
-    for g, st in state.items():
-        sim = st["sim"]
-        ov_r = np.log(overall_final[g] / st["meas"])
-        groups[g] = GroupCalibration(
-            group=g,
-            speeds_rpm=speeds[st["rows"]],
-            measured_rms=st["meas"],
-            factor=st["s"].copy(),
-            simulated_rms=sim,
-            residual=sim / st["meas"] - 1.0,
-            bracketed=st["bracketed"].copy(),
-            overall_factor=overall[g],
-            overall_residual=float(np.sqrt(np.mean(ov_r**2))),
-        )
-    if nominal is not None:
-        ref = groups[nominal]
-        ref_by_speed = dict(zip(ref.speeds_rpm.tolist(), ref.factor.tolist(), strict=True))
-        for g, gc in groups.items():
-            ratio = np.array(
-                [
-                    s / ref_by_speed.get(v, np.nan)
-                    for v, s in zip(gc.speeds_rpm, gc.factor, strict=True)
-                ]
-            )
-            groups[g] = GroupCalibration(
-                **{
-                    **gc.__dict__,
-                    "ratio_to_nominal": ratio,
-                    "overall_ratio_to_nominal": gc.overall_factor / ref.overall_factor,
-                }
-            )
     if progress is not None:
         progress(1.0)
     return CalibrationResult(
-        groups=groups,
+        groups=_group_calibrations(states, speeds, nominal),
         nominal_group=nominal,
         speeds_rpm=speeds,
         factor_grid=grid,
