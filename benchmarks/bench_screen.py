@@ -40,11 +40,13 @@ sys.path.insert(0, str(ROOT))
 
 from app.cli.screen import read_lot  # noqa: E402
 from app.recordings.formats import parse_recording  # noqa: E402
+from app.simulation import FORMATS as ALL_FORMATS  # noqa: E402
+from app.simulation import NOMINAL, encode_recording  # noqa: E402
+from app.simulation import write_test_lot as simulate_lot  # noqa: E402
 from benchmarks.perfdoc import replace_section  # noqa: E402
 from engine.dynamics import DEFAULT_PARAMS  # noqa: E402
 from engine.screening import criterion_from_references, screen  # noqa: E402
 from engine.signals import amplitude_spectrum, envelope_spectrum, recording_features, rms  # noqa: E402
-from tests.lotgen import ALL_FORMATS, NOMINAL, encode_recording, simulate_lot  # noqa: E402
 
 DOC = ROOT / "docs" / "PERFORMANCE.md"
 MARK_BEGIN, MARK_END = "<!-- bench_screen -->", "<!-- /bench_screen -->"

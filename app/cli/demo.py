@@ -6,7 +6,7 @@ What it does, in order (DESIGN.md "CLI"; under a minute once packages are instal
    upgraded to the Alembic head;
 2. a demo user (role qa) with a random password, a design (MODEL.md Table 1)
    and a lot;
-3. the lot simulated by the engine in ONE batch (``app.simulation.lot``: nominal and
+3. the lot simulated by the engine in ONE batch (``app.simulation``: nominal and
    under-lubricated references, bearings to screen, two borderline ones; stiffness
    scatter in a few levels per group, damping per level, gain per bearing and
    repeat, measurement noise), written as a lot zip;
@@ -44,7 +44,7 @@ DEMO_LOT = "DEMO-2026-01"
 DEMO_DESIGN = "608 fan bearing (MODEL.md Table 1)"
 DEMO_SPEEDS_RPM = (3600.0, 3700.0, 3800.0, 3900.0, 4000.0, 4100.0, 4200.0)
 SCATTER_LEVELS = 6
-"""Stiffness levels per grease group (``app.simulation.lot.simulate_lot(levels=...)``): the batch stays
+"""Stiffness levels per grease group (``app.simulation.Scatter.levels``): the batch stays
 small whatever the lot size, while bearings still peak at different speeds."""
 
 
@@ -168,7 +168,7 @@ def set_up_demo(
     from app.lots import service as lots
     from app.recordings.service import check_lot_zip
     from app.recordings.store import BlobStore
-    from app.simulation import lot as lotsim
+    from app.simulation import Scatter, lot_zip_bytes, simulate_lot
     from engine.design import design_from_json
     from engine.dynamics import default_process_count, params_from_json
 
@@ -232,22 +232,22 @@ def set_up_demo(
         n_borderline=2,
         repeats=repeats,
         seed=seed,
-        levels=SCATTER_LEVELS,
+        scatter=Scatter(levels=SCATTER_LEVELS),
         missing=[("B0003", 4000.0)] if n_unknown >= 3 else [],
         progress=progress,
     )
     if workers > 1:
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            lot = lotsim.simulate_lot(design, params, executor=pool, **kwargs)
+            lot = simulate_lot(design, params, executor=pool, **kwargs)
     else:
-        lot = lotsim.simulate_lot(design, params, **kwargs)
+        lot = simulate_lot(design, params, **kwargs)
     say(
         f"[demo] {len(lot.recordings)} recordings of {len(lot.bearings)} bearings simulated "
         f"({time.monotonic() - t0:.1f} s)"
     )
 
     # The lot zip goes the way of POST /lots/{code}/uploads: checked, kept as a blob, a job.
-    zip_bytes = lotsim.lot_zip_bytes(lot, fmt="f32")
+    zip_bytes = lot_zip_bytes(lot, fmt="f32")
     zip_path = data_dir / f"{DEMO_LOT}.zip"
     zip_path.write_bytes(zip_bytes)
     summary = check_lot_zip(zip_path)
@@ -372,7 +372,7 @@ def _demo_impact_test(
 def demo_command(args: argparse.Namespace) -> int:
     """Set up the demo, print the login and URL, serve."""
     from app.cli.service import ConfigError, load_settings
-    from app.reports.service import summary_line
+    from app.reports.wording import summary_line
 
     if args.bearings < 0:
         print(

@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from app.cli import screen as screen_cli
+from app.simulation import FAST_PARAMS, NOMINAL
+from app.simulation import write_test_lot as simulate_lot
 from engine.design import design_from_json
 from engine.dynamics import in_phase_mode_frequency_hz, params_from_json, params_to_json
-from tests.lotgen import FAST_PARAMS, NOMINAL, simulate_lot
 
 FAST = params_to_json(FAST_PARAMS)
 

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from app.cli import screen as screen_cli
+from app.simulation import FAST_PARAMS, NOMINAL
+from app.simulation import write_test_lot as simulate_lot
 from engine.dynamics import params_to_json
-from tests.lotgen import FAST_PARAMS, NOMINAL, simulate_lot
 
 
 @pytest.fixture(scope="module")

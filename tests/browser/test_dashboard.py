@@ -115,7 +115,7 @@ def upload_zip(
     live_server: LiveServer, tmp_path_factory: pytest.TempPathFactory
 ) -> tuple[Path, list[str]]:
     """A small lot zip with two new bearings (simulated by the model)."""
-    from app.simulation import lot as lotsim
+    import app.simulation as lotsim
     from engine.design import design_from_json
     from engine.dynamics import params_from_json
 

@@ -7,11 +7,16 @@ variable and how to fix it, with exit status 2.
 
 from __future__ import annotations
 
+import io
 import json
+import os
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from app.cli import main
+from app.simulation import encode_recording
 from tests.cli.conftest import FAST
 
 
@@ -108,7 +113,7 @@ def test_service_commands_name_a_bad_setting(argv, env, words, tmp_path, monkeyp
     monkeypatch.setenv("BEARING_SCREEN_DATA_DIR", str(tmp_path / "data"))
     for key, value in env.items():
         monkeypatch.setenv(key, value)
-    monkeypatch.setattr("sys.stdin", __import__("io").StringIO("a-long-password\n"))
+    monkeypatch.setattr("sys.stdin", io.StringIO("a-long-password\n"))
     code = main(argv)
     out, err = capsys.readouterr()
     assert code == 2 and out == ""
@@ -152,8 +157,6 @@ def test_demo_help_counts_every_bearing(capsys):
 
 
 def test_readme_inspect_example_makes_the_design_file_it_uses():
-    from pathlib import Path
-
     readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
     assert "--design cwru-6205.json" in readme
     assert "> cwru-6205.json" in readme  # the file is made, not assumed
@@ -162,10 +165,6 @@ def test_readme_inspect_example_makes_the_design_file_it_uses():
 @pytest.mark.parametrize("speed", ["inf", "nan", "1e30", "100001", "0"])
 def test_inspect_refuses_a_shaft_speed_outside_the_rest_range(speed, tmp_path, capsys):
     """`--speed-rpm inf` passed `> 0` and was killed for memory naming envelope lines."""
-    import numpy as np
-
-    from app.simulation.lot import encode_recording
-
     rec = tmp_path / "r.wav"
     rec.write_bytes(encode_recording(np.random.default_rng(0).normal(size=4096), 25600, "wav"))
     code = main(["inspect", str(rec), f"--speed-rpm={speed}"])
@@ -188,8 +187,6 @@ def test_screen_names_the_option_of_a_non_finite_number(argv, message, tmp_path,
     (tmp_path / "d.json").write_text("{}")
     lot = tmp_path / "lot.zip"
     lot.write_bytes(b"")
-    import os
-
     cwd = os.getcwd()
     os.chdir(tmp_path)
     try:

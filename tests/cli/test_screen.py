@@ -1,4 +1,4 @@
-"""`bearing-screen screen LOT.zip` on simulated lots (app/screen_cli.py)."""
+"""`bearing-screen screen LOT.zip` on simulated lots (app/cli/screen.py, app/lots/offline.py)."""
 
 from __future__ import annotations
 
@@ -10,10 +10,11 @@ import sys
 import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from app.cli.screen import main_for_test
-from tests.lotgen import ALL_FORMATS, FAST_PARAMS, NOMINAL, simulate_lot
+from app.cli.screen import main_for_test, read_lot
+from app.simulation import FAST_PARAMS, FORMATS, NOMINAL, lot_measurements, write_test_lot
 
 ROOT = Path(__file__).resolve().parents[2]
 FAST_PARAMS_JSON = {
@@ -26,12 +27,14 @@ FAST_PARAMS_JSON = {
 @pytest.fixture(scope="session")
 def lot(tmp_path_factory):
     """4 + 4 references and 16 bearings to screen, 6 speeds x 2 repeats, in every file format."""
-    return simulate_lot(tmp_path_factory.mktemp("lot") / "lot.zip", 4, 4, 10, 6, repeats=2, seed=3)
+    return write_test_lot(
+        tmp_path_factory.mktemp("lot") / "lot.zip", 4, 4, 10, 6, repeats=2, seed=3
+    )
 
 
 @pytest.fixture(scope="session")
 def lot_without_references(tmp_path_factory):
-    return simulate_lot(
+    return write_test_lot(
         tmp_path_factory.mktemp("lot") / "norefs.zip", 0, 0, 12, 6, repeats=2, seed=4
     )
 
@@ -50,7 +53,7 @@ def check_verdicts(js: dict, truth: dict[str, str]) -> None:
 
 
 def test_every_format_is_read_and_verdicts_match_the_truth(lot, tmp_path, capsys) -> None:
-    assert set(lot.formats) == set(ALL_FORMATS) and min(lot.formats.values()) > 0
+    assert set(lot.formats) == set(FORMATS) and min(lot.formats.values()) > 0
     out_json = tmp_path / "r.json"
     code, out, _ = run([str(lot.path), "--json", str(out_json)], capsys)
     assert code == 0
@@ -241,9 +244,6 @@ def test_the_console_command_is_registered(lot, tmp_path) -> None:
 
 def test_every_format_and_unit_gives_the_rms_of_the_samples_written(lot) -> None:
     """The zip path (6 formats, some files in g) gives the in-memory rms of the same lot."""
-    from app.cli.screen import read_lot
-    from tests.lotgen import lot_measurements
-
     reading = read_lot(lot.path)
     assert not reading.problems and len(reading.measurements) == lot.n_recordings
     direct, truth = lot_measurements(4, 4, 10, 6, lot.speeds_rpm, lot.repeats, seed=3)
@@ -256,8 +256,6 @@ def test_every_format_and_unit_gives_the_rms_of_the_samples_written(lot) -> None
 
 # --- small hand-made lots (sines of chosen rms) ----------------------------------------------
 def _sine_csv(rms: float, fs: float = 10_000.0, n: int = 4000) -> bytes:
-    import numpy as np
-
     t = np.arange(n) / fs
     x = rms * np.sqrt(2) * np.sin(2 * np.pi * 125.0 * t)  # whole periods: rms exact
     return ("\n".join(repr(float(v)) for v in x) + "\n").encode()

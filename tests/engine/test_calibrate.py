@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from app.simulation import FAST_PARAMS
 from engine.calibrate import calibrate
 from engine.design import BearingDesign
 from engine.dynamics import simulate
-from tests.lotgen import FAST_PARAMS
 
 SPEEDS = np.array([3480.0, 3815.0, 3960.0, 4300.0])
 TRUE = {"1": 1.07, "0.5": 1.53}  # off the factor grid on purpose
