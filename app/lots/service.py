@@ -18,6 +18,7 @@ from sqlalchemy.orm import Session
 from app.core import audit
 from app.core.errors import Conflict, Invalid, NotFound
 from app.core.models import Bearing, Design, Job, Lot, Recording, Result, Screening
+from app.recordings.schemas import check_speed, recording_json
 from engine import finite_json
 
 CODE_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
@@ -224,8 +225,6 @@ def create_bearing(
 
 def bearing_json(session: Session, bearing: Bearing, code: str) -> dict[str, Any]:
     """The API view of a bearing, with its recordings and latest verdict."""
-    from app.recordings.service import recording_json
-
     lot = bearing.lot
     screening = _latest_screening(session, lot)
     verdict = None
@@ -267,8 +266,6 @@ def set_criterion(
     actor: str,
 ) -> Lot:
     """Put a criterion in force on a lot (by hand, or derived by a job)."""
-    from app.recordings.service import check_speed
-
     lot = get_lot(session, code)
     check_speed(reference_speed_rpm, "reference_speed_rpm")
     check_speed(fault_speed_rpm, "fault_speed_rpm")

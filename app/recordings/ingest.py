@@ -21,7 +21,8 @@ from app.core.errors import Conflict, Invalid
 from app.core.models import AuditEntry, Blob, IdempotencyKey, Recording, utcnow
 from app.lots.service import get_bearing
 from app.recordings import store as _store_module
-from app.recordings.service import Analysis, bearing_id_of, recording_json
+from app.recordings.schemas import RecordingOut
+from app.recordings.service import Analysis, bearing_id_of
 from app.recordings.store import BlobStore, Upload, fsync_path
 
 
@@ -139,7 +140,7 @@ def _answer_existing(
 ) -> tuple[int, dict[str, Any]]:
     existing = session.get(Recording, recording_id)
     assert existing is not None
-    body = recording_json(existing, lot_code=lot_code, serial=serial) | {"duplicate": True}
+    body = RecordingOut.of(existing, lot=lot_code, serial=serial, duplicate=True).model_dump()
     remember_idempotent(session, actor, idempotency_key, "POST", request_path, 200, body)
     return 200, body
 
@@ -213,7 +214,9 @@ def store_recording(
         )
     row = _recording_row(conn, bearing_id, upload, analysis, meta, actor)
     rec_id = _insert_recording(conn, row, target=f"lot:{lot_code}/bearing:{serial}")
-    body = _recording_body(rec_id, row, lot_code=lot_code, serial=serial) | {"duplicate": False}
+    body = RecordingOut.of(
+        row | {"id": rec_id}, lot=lot_code, serial=serial, duplicate=False
+    ).model_dump()
     remember_idempotent(session, actor, idempotency_key, "POST", request_path, 201, body)
     return 201, body
 
@@ -278,35 +281,6 @@ def _insert_recording(conn: Connection, row: dict[str, Any], *, target: str) -> 
         },
     )
     return rec_id
-
-
-def _recording_body(
-    rec_id: int, row: dict[str, Any], *, lot_code: str, serial: str
-) -> dict[str, Any]:
-    """:func:`recording_json` of a row just inserted (its values, not an ORM object)."""
-    measured_at = row["measured_at"]
-    return {
-        "id": rec_id,
-        "lot": lot_code,
-        "serial": serial,
-        "speed_rpm": row["speed_rpm"],
-        "measured_speed_rpm": row["measured_speed_rpm"],
-        "repeat": row["repeat"],
-        "sample_rate_hz": row["sample_rate_hz"],
-        "units": row["units"],
-        "axis": row["axis"],
-        "rig": row["rig"],
-        "operator": row["operator"],
-        "measured_at": measured_at.isoformat() if measured_at else None,
-        "sha256": row["sha256"],
-        "filename": row["filename"],
-        "source_format": row["source_format"],
-        "n_samples": row["n_samples"],
-        "rms_m_s2": row["rms_m_s2"],
-        "features": row["features_json"],
-        "created_at": row["created_at"].isoformat(),
-        "created_by": row["created_by"],
-    }
 
 
 def store_recording_retrying(

@@ -246,7 +246,7 @@ async def post_lot_zip(
 @router.get("/recordings/{recording_id}", response_model=RecordingOut, responses=ERRORS)
 def get_recording(
     recording_id: Annotated[int, PathParam(ge=1, le=MAX_ID)], session: SessionDep, principal: Reader
-) -> dict[str, Any]:
+) -> RecordingOut:
     """One recording's metadata and features."""
     return service.recording_view(session, recording_id)
 

@@ -1,14 +1,28 @@
-"""Response bodies of the recording routes (the request body is the file itself)."""
+"""The recording of the REST contract, built from its row, and the check of a speed set point.
+
+Leaf module: the lots room uses :func:`recording_json` (a bearing lists its
+recordings) and :func:`check_speed` (a criterion's speeds) without importing
+the recordings service, which depends on lots.
+"""
 
 from __future__ import annotations
 
+import datetime as dt
+import math
+from collections.abc import Mapping
 from typing import Any
 
-from pydantic import BaseModel, Field
+from pydantic import AliasChoices, BaseModel, ConfigDict, Field, field_validator
+
+from app.core.errors import Invalid
+from app.core.models import Recording
+from app.recordings.formats import MAX_SPEED_RPM
 
 
 class RecordingOut(BaseModel):
     """A stored recording: its id, sha256, rms and the other ingest features."""
+
+    model_config = ConfigDict(from_attributes=True)
 
     id: int
     lot: str
@@ -27,7 +41,101 @@ class RecordingOut(BaseModel):
     source_format: str
     n_samples: int
     rms_m_s2: float = Field(description="rms after mean removal [m/s^2]")
-    features: dict[str, Any] = Field(description="engine.signals.recording_features at ingest")
+    features: dict[str, Any] = Field(
+        description="engine.signals.recording_features at ingest",
+        validation_alias=AliasChoices("features", "features_json"),  # the row's column
+    )
     created_at: str
     created_by: str
     duplicate: bool | None = Field(default=None, description="true: these bytes were stored before")
+
+    @field_validator("measured_at", "created_at", mode="before")
+    @classmethod
+    def _iso_8601(cls, value: Any) -> Any:
+        """A row's datetime as ISO 8601 text (``datetime.isoformat``)."""
+        return value.isoformat() if isinstance(value, dt.datetime) else value
+
+    @classmethod
+    def of(
+        cls,
+        row: Recording | Mapping[str, Any],
+        *,
+        lot: str,
+        serial: str,
+        duplicate: bool | None = None,
+    ) -> RecordingOut:
+        """The view of a recording row.
+
+        Parameters
+        ----------
+        row : Recording or mapping
+            The ORM row, or the column values of a row just inserted (with its ``id``).
+        lot, serial : str
+            The lot's code and the bearing's serial (the row holds only the bearing's id).
+        duplicate : bool, optional
+            For an upload's answer: whether these bytes were stored before.
+
+        Returns
+        -------
+        RecordingOut
+        """
+        return cls.model_validate(_Placed(row, lot, serial, duplicate))
+
+
+class _Placed:
+    """A recording row seen with its lot and bearing: the attributes :class:`RecordingOut` reads."""
+
+    __slots__ = ("_row", "duplicate", "lot", "serial")
+
+    def __init__(
+        self, row: Recording | Mapping[str, Any], lot: str, serial: str, duplicate: bool | None
+    ) -> None:
+        self._row, self.lot, self.serial, self.duplicate = row, lot, serial, duplicate
+
+    def __getattr__(self, name: str) -> Any:
+        if isinstance(self._row, Mapping):
+            try:
+                return self._row[name]
+            except KeyError:
+                raise AttributeError(name) from None
+        return getattr(self._row, name)
+
+
+def recording_json(rec: Recording, *, lot_code: str, serial: str) -> dict[str, Any]:
+    """The API view of a recording (as a bearing lists it: without ``duplicate``).
+
+    Parameters
+    ----------
+    rec : Recording
+        The row.
+    lot_code, serial : str
+        The lot's code and the bearing's serial.
+
+    Returns
+    -------
+    dict
+        :class:`RecordingOut`'s fields, ``duplicate`` left out.
+    """
+    return RecordingOut.of(rec, lot=lot_code, serial=serial).model_dump(exclude={"duplicate"})
+
+
+def check_speed(speed_rpm: float, field: str = "speed_rpm") -> float:
+    """A speed set point in (0, MAX_SPEED_RPM] rpm, else 422 naming ``field``.
+
+    Parameters
+    ----------
+    speed_rpm : float
+        The speed [rpm].
+    field : str
+        The request field it came from (named in the message).
+
+    Returns
+    -------
+    float
+        ``speed_rpm``, unchanged.
+    """
+    if not (math.isfinite(speed_rpm) and 0 < speed_rpm <= MAX_SPEED_RPM):
+        raise Invalid(
+            f"{field}: {speed_rpm:g} rpm is outside (0, {MAX_SPEED_RPM:g}] rpm; give the shaft speed in rpm"
+        )
+    return speed_rpm

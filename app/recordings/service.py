@@ -10,7 +10,6 @@ computed once, here, and stored with the row. Writing one uploaded recording
 
 from __future__ import annotations
 
-import math
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,21 +21,16 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.db import read_connection, session_scope
 from app.core.errors import Invalid, NotFound, UnsupportedMediaType
-from app.core.models import (
-    Bearing,
-    Blob,
-    Job,
-    Lot,
-    Recording,
-)
+from app.core.models import Bearing, Blob, Job, Lot, Recording
 from app.jobs.service import enqueue
 from app.lots.service import CODE_RE, get_bearing, get_lot
 from app.recordings import formats
+from app.recordings.schemas import RecordingOut
 from app.recordings.store import BlobStore, Upload
 from engine import finite_json
+from engine.signals import recording_features
 
 RAW_CONTENT_TYPES = tuple(formats.CONTENT_TYPES)
-MAX_SPEED_RPM = 100_000.0
 
 
 @dataclass(frozen=True)
@@ -56,8 +50,6 @@ class Analysis:
 
 def features_of(samples_m_s2: np.ndarray, sample_rate_hz: float) -> dict[str, Any]:
     """The ingest features (``engine.signals.recording_features``), JSON-safe."""
-    from engine.signals import recording_features
-
     return finite_json(recording_features(samples_m_s2, sample_rate_hz))
 
 
@@ -121,41 +113,6 @@ def analyse(
     )
 
 
-def check_speed(speed_rpm: float, field: str = "speed_rpm") -> float:
-    """The speed set point must be in (0, 100000] rpm."""
-    if not (math.isfinite(speed_rpm) and 0 < speed_rpm <= MAX_SPEED_RPM):
-        raise Invalid(
-            f"{field}: {speed_rpm:g} rpm is outside (0, {MAX_SPEED_RPM:g}] rpm; give the shaft speed in rpm"
-        )
-    return speed_rpm
-
-
-def recording_json(rec: Recording, *, lot_code: str, serial: str) -> dict[str, Any]:
-    """The API view of a recording."""
-    return {
-        "id": rec.id,
-        "lot": lot_code,
-        "serial": serial,
-        "speed_rpm": rec.speed_rpm,
-        "measured_speed_rpm": rec.measured_speed_rpm,
-        "repeat": rec.repeat,
-        "sample_rate_hz": rec.sample_rate_hz,
-        "units": rec.units,
-        "axis": rec.axis,
-        "rig": rec.rig,
-        "operator": rec.operator,
-        "measured_at": rec.measured_at.isoformat() if rec.measured_at else None,
-        "sha256": rec.sha256,
-        "filename": rec.filename,
-        "source_format": rec.source_format,
-        "n_samples": rec.n_samples,
-        "rms_m_s2": rec.rms_m_s2,
-        "features": rec.features_json,
-        "created_at": rec.created_at.isoformat(),
-        "created_by": rec.created_by,
-    }
-
-
 # Built once: building a select() costs more CPU than SQLite takes to run it (every upload
 # looks up its bearing, app.recordings.ingest).
 _BEARING_ID = (
@@ -206,13 +163,13 @@ def get_recording(session: Session, recording_id: int) -> Recording:
     return rec
 
 
-def recording_view(session: Session, recording_id: int) -> dict[str, Any]:
-    """The API view of one recording (:func:`recording_json`), or 404."""
+def recording_view(session: Session, recording_id: int) -> RecordingOut:
+    """The API view of one recording, or 404."""
     row = session.execute(_RECORDING_AT.where(Recording.id == recording_id)).first()
     if row is None:
         raise NotFound(f"recording {recording_id} does not exist")
     rec, serial, code = row
-    return recording_json(rec, lot_code=code, serial=serial)
+    return RecordingOut.of(rec, lot=code, serial=serial)
 
 
 def discard_new_blob(session_factory: Any, store: BlobStore, sha256: str) -> None:
