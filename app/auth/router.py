@@ -22,7 +22,6 @@ from typing import Annotated
 from urllib.parse import urlsplit
 
 from fastapi import APIRouter, Form, Request, Response, status
-from fastapi import Path as PathParam
 from fastapi.responses import HTMLResponse, RedirectResponse
 from fastapi.templating import Jinja2Templates
 from itsdangerous import BadSignature, URLSafeTimedSerializer
@@ -30,8 +29,7 @@ from itsdangerous import BadSignature, URLSafeTimedSerializer
 from app.auth import service
 from app.auth.deps import SESSION_COOKIE, AdminOnly, CurrentUser, cookie_signer
 from app.auth.schemas import Me, TokenCreate, TokenCreated, TokenOut, UserCreate, UserOut
-from app.core.db import SessionDep
-from app.core.errors import MAX_ID
+from app.core.deps import IdPath, SessionDep
 from app.core.resources import templates_dir
 
 templates = Jinja2Templates(directory=str(templates_dir("app.auth")))
@@ -216,9 +214,7 @@ def list_tokens(session: SessionDep, principal: AdminOnly) -> list[TokenOut]:
 @api.delete(
     "/tokens/{token_id}", status_code=204, responses={404: {"description": "no such token"}}
 )
-def revoke_token(
-    token_id: Annotated[int, PathParam(ge=1, le=MAX_ID)], session: SessionDep, principal: AdminOnly
-) -> Response:
+def revoke_token(token_id: IdPath, session: SessionDep, principal: AdminOnly) -> Response:
     """Revoke a token."""
     service.revoke_token(session, token_id, actor=principal.actor)
     return Response(status_code=204)

@@ -5,14 +5,14 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Request
-from fastapi import Path as PathParam
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 from sqlalchemy.orm import Session
 
 from app.auth.deps import QAWriter, Reader
-from app.core.db import SessionDep, session_scope
-from app.core.errors import MAX_ID, Invalid
+from app.core.db import session_scope
+from app.core.deps import IdPath, SessionDep
+from app.core.errors import Invalid
 from app.core.models import Blob
 from app.designs import service
 from app.designs.schemas import DesignCreate, DesignOut, SimulateIn
@@ -35,9 +35,7 @@ def create_design(body: DesignCreate, session: SessionDep, principal: QAWriter) 
 
 
 @router.get("/designs/{design_id}", response_model=DesignOut, responses=ERRORS)
-def get_design(
-    design_id: Annotated[int, PathParam(ge=1, le=MAX_ID)], session: SessionDep, principal: Reader
-) -> dict[str, Any]:
+def get_design(design_id: IdPath, session: SessionDep, principal: Reader) -> dict[str, Any]:
     """A design with k_b, characteristic frequencies, impact tests and simulations."""
     return service.design_json(session, service.get_design(session, design_id))
 
@@ -46,7 +44,7 @@ def get_design(
     "/designs/{design_id}/simulate", status_code=202, response_model=JobOut, responses=ERRORS
 )
 def simulate(
-    design_id: Annotated[int, PathParam(ge=1, le=MAX_ID)],
+    design_id: IdPath,
     session: SessionDep,
     principal: QAWriter,
     body: SimulateIn | None = None,
@@ -64,7 +62,7 @@ def simulate(
     "/designs/{design_id}/impact", status_code=201, responses=ERRORS, openapi_extra=BODY_DOC
 )
 async def impact(
-    design_id: Annotated[int, PathParam(ge=1, le=MAX_ID)],
+    design_id: IdPath,
     request: Request,
     session: SessionDep,
     principal: QAWriter,
@@ -117,7 +115,7 @@ def _impact(
     session: Session,
     store: BlobStore,
     upload: Upload,
-    design_id: Annotated[int, PathParam(ge=1, le=MAX_ID)],
+    design_id: int,
     sample_rate_hz: float | None,
     units: str,
     mass_g: float | None,

@@ -2,14 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Annotated
-
 from fastapi import APIRouter
-from fastapi import Path as PathParam
 
 from app.auth.deps import Reader
-from app.core.db import SessionDep
-from app.core.errors import MAX_ID
+from app.core.deps import IdPath, SessionDep
 from app.jobs import service
 from app.jobs.schemas import JobOut
 
@@ -24,8 +20,6 @@ ERRORS: dict[int | str, dict[str, str]] = {
 
 
 @router.get("/jobs/{job_id}", response_model=JobOut, responses=ERRORS)
-def get_job(
-    job_id: Annotated[int, PathParam(ge=1, le=MAX_ID)], session: SessionDep, principal: Reader
-) -> JobOut:
+def get_job(job_id: IdPath, session: SessionDep, principal: Reader) -> JobOut:
     """A job's status, progress (0-1), error and result."""
     return JobOut.of(service.get_job(session, job_id))

@@ -8,7 +8,7 @@ from fastapi import APIRouter, Request, Response
 from fastapi.responses import JSONResponse, PlainTextResponse
 
 from app.auth.deps import QAWriter, Reader, RigWriter
-from app.core.db import SessionDep
+from app.core.deps import SessionDep
 from app.jobs.schemas import JobOut
 from app.lots import service
 from app.lots.schemas import BearingCreate, BearingOut, CriterionIn, LotCreate, LotOut, LotUpdate
