@@ -35,6 +35,22 @@ def _engine_objects(
     return design, params
 
 
+def design_objects(row: Design) -> tuple[Any, Any]:
+    """A stored design's engine objects: ``(BearingDesign, ModelParams)``.
+
+    Parameters
+    ----------
+    row
+        The design row (its JSON forms were normalised by :func:`create_design`).
+
+    Returns
+    -------
+    tuple
+        ``engine.design.BearingDesign`` and ``engine.dynamics.ModelParams``.
+    """
+    return _engine_objects(row.design_json, row.params_json)
+
+
 MAX_JOB_SPEEDS = 2000
 """Most speeds one simulate job takes (the default sweep has 111)."""
 SWEEP_OUTPUT_KEYS = frozenset({"speeds_rpm", "factors", "rms_m_s2", "peak_speed_rpm"})
@@ -175,26 +191,6 @@ def start_simulation(
         actor=actor,
         design_id=design_id,
     )
-
-
-def simulate_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
-    """Job ``simulate``: the sweep's JSON (the same as ``bearing-screen simulate --json``)."""
-    import numpy as np
-
-    from app.core.db import session_scope
-    from engine.sweep import sweep, sweep_to_json
-
-    with session_scope(ctx.factory, read_only=True) as session:
-        row = get_design(session, payload["design_id"])
-        design, params = _engine_objects(row.design_json, row.params_json)
-    result = sweep(
-        design,
-        params,
-        np.asarray(payload["speeds_rpm"], float),
-        np.asarray(payload["factors"], float),
-        progress=ctx.progress,
-    )
-    return finite_json(sweep_to_json(result, design, params))
 
 
 def analyse_impact(

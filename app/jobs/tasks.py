@@ -1,8 +1,10 @@
 """What runs inside a worker process: :func:`run_job` and the registry of job kinds.
 
-Each kind maps to a plain function ``task(ctx, payload) -> dict`` in a domain
-service. The worker opens its own database engine (one per process), so only
-the job id and two strings cross the process boundary.
+Each kind maps to a plain function ``task(ctx: TaskContext, payload) -> dict`` in
+its domain's own ``tasks.py`` (``app.lots.tasks``, ``app.designs.tasks``, ...),
+named by a string so this module imports no domain. The worker opens its own
+database engine (one per process), so only the job id and two strings cross the
+process boundary.
 """
 
 from __future__ import annotations
@@ -20,12 +22,14 @@ from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.db import make_engine, make_sessionmaker, session_scope
+from app.core.models import Job
+from app.jobs import service
 
 TASKS: dict[str, str] = {
     "ingest_zip": "app.recordings.tasks:ingest_zip",
-    "screen": "app.lots.service:screen_task",
-    "criterion": "app.lots.service:criterion_task",
-    "simulate": "app.designs.service:simulate_task",
+    "screen": "app.lots.tasks:screen",
+    "criterion": "app.lots.tasks:criterion",
+    "simulate": "app.designs.tasks:simulate",
     "calibrate": "app.reports.calibration:calibrate_task",
 }
 """Job kind -> ``module:function`` (imported in the worker on first use)."""
@@ -60,8 +64,6 @@ class TaskContext:
             now - self._last_write < 0.25 or fraction - self._last_value < 0.005
         ):
             return
-        from app.jobs import service
-
         with session_scope(self.factory) as session:
             service.set_progress(session, self.job_id, fraction)
         self._last_write, self._last_value = now, fraction
@@ -74,7 +76,11 @@ def _factory(database_url: str) -> sessionmaker[Session]:
     return _ENGINES[database_url][1]
 
 
-def resolve(kind: str) -> Callable[[TaskContext, dict[str, Any]], dict[str, Any]]:
+Task = Callable[[TaskContext, dict[str, Any]], dict[str, Any]]
+"""A job body: ``task(ctx, payload) -> result`` (JSON in, JSON out)."""
+
+
+def resolve(kind: str) -> Task:
     """The task function of a job kind."""
     module, _, name = TASKS[kind].partition(":")
     return getattr(importlib.import_module(module), name)
@@ -86,9 +92,6 @@ def run_job(job_id: int, database_url: str, data_dir: str, attempt: int = 1) -> 
     ``attempt`` is unused here but makes every submission distinct (a Dask
     executor must never merge a retry with the run that crashed).
     """
-    from app.core.models import Job
-    from app.jobs import service
-
     factory = _factory(database_url)
     with session_scope(factory, read_only=True) as session:
         job = session.get(Job, job_id)
@@ -116,8 +119,6 @@ def run_job(job_id: int, database_url: str, data_dir: str, attempt: int = 1) -> 
 def _crash_task(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
     """Kill this worker process (diagnostic): exercises the BrokenProcessPool path."""
     if payload.get("only_first_attempt"):
-        from app.core.models import Job
-
         with session_scope(ctx.factory, read_only=True) as session:
             if session.get(Job, ctx.job_id).attempts > 1:  # type: ignore[union-attr]
                 return {"survived": True}

@@ -17,9 +17,8 @@ from sqlalchemy.orm import Session
 
 from app.core import audit
 from app.core.errors import Conflict, Invalid, NotFound
-from app.core.models import Bearing, Design, Job, Lot, Recording, Result, Screening
+from app.core.models import Bearing, Design, Job, Lot, Recording, Screening
 from app.recordings.schemas import check_speed, recording_json
-from engine import finite_json
 
 CODE_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
 CRITERION_SOURCES = ("references", "model")
@@ -368,7 +367,7 @@ def start_screen_job(session: Session, code: str, *, actor: str) -> Job:
     return enqueue(session, "screen", {"lot": code}, actor=actor, lot_id=lot.id)
 
 
-# --- screening (in a worker) -----------------------------------------------------------
+# --- the measured rms (the jobs of app.lots.tasks, and calibration) ---------------------
 
 
 RAW_CONTENT_TYPES = {
@@ -502,171 +501,6 @@ def _band_rms(
     except parsers.RecordingError as exc:
         raise ValueError(f"its raw file cannot be parsed again ({exc.message})") from None
     return measurement_rms(parsed.samples_m_s2, parsed.sample_rate_hz, band_hz)
-
-
-def _design_and_params(session: Session, lot: Lot) -> tuple[Any, Any]:
-    from engine.design import design_from_json
-    from engine.dynamics import params_from_json
-
-    design_row = session.get(Design, lot.design_id)
-    design = design_from_json(design_row.design_json)
-    return design, params_from_json(design_row.params_json, design)
-
-
-def criterion_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
-    """Job ``criterion``: derive s_ref and s_fault from references or the model; put it in force."""
-    from app.core.db import session_scope
-    from engine import screening
-
-    code, source = payload["lot"], payload["source"]
-    problems: list[dict[str, Any]] = []
-    with session_scope(ctx.factory, read_only=True) as session:
-        lot = get_lot(session, code)
-        threshold = payload.get("threshold") or lot.threshold or 1.0
-        band = None
-        if source == "model":
-            design, params = _design_and_params(session, lot)
-            band = params.band  # the model's rms is taken in it: the measured rms too
-        measurements = lot_measurements(
-            session, lot, band_hz=band, data_dir=ctx.data_dir, problems=problems
-        )
-    if problems and not measurements:
-        raise ValueError(
-            f"no recording of lot {code!r} can be measured in the model's band: {problems[0]['message']}"
-        )
-    if source == "references":
-        criterion = screening.criterion_from_references(measurements, threshold=threshold)
-    else:
-        criterion = screening.criterion_from_model(
-            measurements, design, params, threshold=threshold, progress=ctx.progress
-        )
-    details = _criterion_details(criterion)
-    with session_scope(ctx.factory) as session:
-        set_criterion(
-            session,
-            code,
-            reference_speed_rpm=float(details["reference_speed_rpm"]),
-            fault_speed_rpm=float(details["fault_speed_rpm"]),
-            threshold=float(details.get("threshold", threshold)),
-            source=source,
-            details=details,
-            actor=ctx.actor,
-        )
-    return {"lot": code, "criterion": details}
-
-
-def _criterion_details(criterion: Any) -> dict[str, Any]:
-
-    return finite_json(criterion.to_json())
-
-
-def _lot_criterion(lot: Lot) -> Any:
-    """The lot's criterion as an ``engine.screening.Criterion`` (peaks and details kept)."""
-    from engine.screening import Criterion
-
-    stored = lot.criterion_json or {}
-    return Criterion(
-        reference_speed_rpm=lot.reference_speed_rpm,
-        fault_speed_rpm=lot.fault_speed_rpm,
-        threshold=lot.threshold,
-        source=lot.criterion_source or "manual",
-        reference_peak_rpm=stored.get("reference_peak_rpm"),
-        fault_peak_rpm=stored.get("fault_peak_rpm"),
-        details=stored.get("details") or {},
-        band_hz=stored.get("band_hz"),  # None for one stored before bands were kept: plain rms
-    )
-
-
-def ingest_problems(session: Session, lot: Lot) -> list[dict[str, Any]]:
-    """Recordings refused by the lot's zip ingests (file, row, column, message), once each."""
-    seen: dict[tuple, dict[str, Any]] = {}
-    jobs = session.scalars(
-        select(Job)
-        .where(Job.lot_id == lot.id, Job.kind == "ingest_zip", Job.status == "done")
-        .order_by(Job.id)
-    )
-    for job in jobs:
-        for e in (job.result_json or {}).get("errors", []):
-            key = (e.get("file"), e.get("row"), e.get("column"), e.get("message"))
-            seen.setdefault(
-                key,
-                {
-                    "file": e.get("file"),
-                    "row": e.get("row"),
-                    "column": e.get("column"),
-                    "message": e.get("message"),
-                },
-            )
-    return list(seen.values())
-
-
-def screen_task(ctx: Any, payload: dict[str, Any]) -> dict[str, Any]:
-    """Job ``screen``: verdicts for every bearing; stored as the lot's latest screening."""
-    from app.core.db import session_scope
-    from engine import screening
-
-    code = payload["lot"]
-    band_problems: list[dict[str, Any]] = []
-    with session_scope(ctx.factory, read_only=True) as session:
-        lot = get_lot(session, code)
-        criterion = _lot_criterion(lot)
-        # Measured as the criterion says: plain, or in the model's band (as offline).
-        measurements = lot_measurements(
-            session, lot, band_hz=criterion.band_hz, data_dir=ctx.data_dir, problems=band_problems
-        )
-        serials = {b.serial: (b.id, b.role) for b in lot.bearings}
-        problems = ingest_problems(session, lot) + band_problems
-    ctx.progress(0.2)
-    if not measurements and band_problems:
-        raise ValueError(
-            f"no recording of lot {code!r} can be measured in the criterion's band: "
-            f"{band_problems[0]['message']}"
-        )
-    if not measurements:
-        raise ValueError(f"lot {code!r} has no recordings yet; post recordings or a lot zip first")
-    outcome = screening.screen(measurements, criterion)
-    result = finite_json(outcome.to_json())
-    # As `bearing-screen screen --json`: the recordings that could not be used.
-    result["summary"] = {**result["summary"], "problems": problems}
-    ctx.progress(0.8)
-    with session_scope(ctx.factory) as session:
-        lot = get_lot(session, code)
-        row = Screening(
-            lot_id=lot.id,
-            job_id=ctx.job_id,
-            criterion_json=result.get("criterion", {}),
-            summary_json=result.get("summary", {}),
-            result_json=result,
-            result_csv=outcome.to_csv(),
-            created_by=ctx.actor,
-        )
-        session.add(row)
-        session.flush()
-        for b in result.get("bearings", []):
-            bearing_id = serials.get(b["serial"], (None, None))[0]
-            if bearing_id is not None:
-                session.add(
-                    Result(
-                        screening_id=row.id,
-                        bearing_id=bearing_id,
-                        ratio=b.get("ratio"),
-                        verdict=b.get("verdict") or "incomplete",
-                    )
-                )
-        lot.status = "screened"
-        audit.record(
-            session,
-            ctx.actor,
-            "lot.screen",
-            f"lot:{code}",
-            job_id=ctx.job_id,
-            summary=result.get("summary", {}),
-        )
-    return {
-        "lot": code,
-        "summary": result.get("summary", {}),
-        "results": f"/api/v1/lots/{code}/results",
-    }
 
 
 def latest_screening(session: Session, code: str) -> Screening:

@@ -1,0 +1,205 @@
+"""Job bodies of lots: ``criterion`` (derive a criterion, put it in force) and ``screen``.
+
+Run in a job worker (``app.jobs.tasks.TASKS``); queued by
+:func:`app.lots.service.start_criterion_job` and
+:func:`app.lots.service.start_screen_job`. The verdicts are ``engine.screening``'s on
+the lot's measured rms (:func:`app.lots.service.lot_measurements`), so they equal
+the offline ``bearing-screen screen`` on the same files.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.core import audit
+from app.core.db import session_scope
+from app.core.models import Job, Lot, Result, Screening
+from app.designs.service import design_objects, get_design
+from app.jobs.tasks import TaskContext
+from app.lots.service import get_lot, lot_measurements, set_criterion
+from engine import finite_json, screening
+from engine.screening import Criterion, Measurement, ScreeningResult
+
+
+def criterion(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
+    """Job ``criterion``: derive s_ref and s_fault from the references or the model.
+
+    Parameters
+    ----------
+    ctx
+        The job's context (database, data dir, progress, actor).
+    payload
+        ``{"lot": code, "source": "references" | "model", "threshold": float | None}``.
+
+    Returns
+    -------
+    dict
+        ``{"lot", "criterion"}``: the criterion now in force (as ``screen --json``).
+    """
+    code, source = payload["lot"], payload["source"]
+    problems: list[dict[str, Any]] = []
+    with session_scope(ctx.factory, read_only=True) as session:
+        lot = get_lot(session, code)
+        threshold = payload.get("threshold") or lot.threshold or 1.0
+        band = None
+        if source == "model":
+            design, params = design_objects(get_design(session, lot.design_id))  # type: ignore[arg-type]
+            band = params.band  # the model's rms is taken in it: the measured rms too
+        measurements = lot_measurements(
+            session, lot, band_hz=band, data_dir=ctx.data_dir, problems=problems
+        )
+    if problems and not measurements:
+        raise ValueError(
+            f"no recording of lot {code!r} can be measured in the model's band: {problems[0]['message']}"
+        )
+    if source == "references":
+        derived = screening.criterion_from_references(measurements, threshold=threshold)
+    else:
+        derived = screening.criterion_from_model(
+            measurements, design, params, threshold=threshold, progress=ctx.progress
+        )
+    details = finite_json(derived.to_json())
+    with session_scope(ctx.factory) as session:
+        set_criterion(
+            session,
+            code,
+            reference_speed_rpm=float(details["reference_speed_rpm"]),
+            fault_speed_rpm=float(details["fault_speed_rpm"]),
+            threshold=float(details.get("threshold", threshold)),
+            source=source,
+            details=details,
+            actor=ctx.actor,
+        )
+    return {"lot": code, "criterion": details}
+
+
+def _lot_criterion(lot: Lot) -> Criterion:
+    """The lot's criterion in force as an ``engine.screening.Criterion`` (peaks and details kept)."""
+    stored = lot.criterion_json or {}
+    return Criterion(
+        reference_speed_rpm=lot.reference_speed_rpm,  # type: ignore[arg-type]
+        fault_speed_rpm=lot.fault_speed_rpm,  # type: ignore[arg-type]
+        threshold=lot.threshold,
+        source=lot.criterion_source or "manual",
+        reference_peak_rpm=stored.get("reference_peak_rpm"),
+        fault_peak_rpm=stored.get("fault_peak_rpm"),
+        details=stored.get("details") or {},
+        band_hz=stored.get("band_hz"),  # None for one stored before bands were kept: plain rms
+    )
+
+
+def ingest_problems(session: Session, lot: Lot) -> list[dict[str, Any]]:
+    """Recordings refused by the lot's zip ingests (file, row, column, message), once each."""
+    seen: dict[tuple, dict[str, Any]] = {}
+    jobs = session.scalars(
+        select(Job)
+        .where(Job.lot_id == lot.id, Job.kind == "ingest_zip", Job.status == "done")
+        .order_by(Job.id)
+    )
+    for job in jobs:
+        for e in (job.result_json or {}).get("errors", []):
+            problem = {k: e.get(k) for k in ("file", "row", "column", "message")}
+            seen.setdefault(tuple(problem.values()), problem)
+    return list(seen.values())
+
+
+def _screening_input(
+    ctx: TaskContext, code: str
+) -> tuple[Criterion, list[Measurement], dict[str, int], list[dict[str, Any]]]:
+    """The criterion, the measurements (plain, or in the criterion's band as offline), the
+    bearing ids by serial, and the problems (refused at ingest, or not measurable in the band);
+    progress 0.2 once read, then a ValueError if nothing can be screened."""
+    band_problems: list[dict[str, Any]] = []
+    with session_scope(ctx.factory, read_only=True) as session:
+        lot = get_lot(session, code)
+        in_force = _lot_criterion(lot)
+        measurements = lot_measurements(
+            session, lot, band_hz=in_force.band_hz, data_dir=ctx.data_dir, problems=band_problems
+        )
+        bearing_ids = {b.serial: b.id for b in lot.bearings}
+        problems = ingest_problems(session, lot) + band_problems
+    ctx.progress(0.2)
+    if not measurements and band_problems:
+        raise ValueError(
+            f"no recording of lot {code!r} can be measured in the criterion's band: "
+            f"{band_problems[0]['message']}"
+        )
+    if not measurements:
+        raise ValueError(f"lot {code!r} has no recordings yet; post recordings or a lot zip first")
+    return in_force, measurements, bearing_ids, problems
+
+
+def _store_screening(
+    ctx: TaskContext,
+    code: str,
+    result: dict[str, Any],
+    outcome: ScreeningResult,
+    bearing_ids: dict[str, int],
+) -> None:
+    """The lot's latest screening, one Result row per known bearing, and the audit entry."""
+    with session_scope(ctx.factory) as session:
+        lot = get_lot(session, code)
+        row = Screening(
+            lot_id=lot.id,
+            job_id=ctx.job_id,
+            criterion_json=result.get("criterion", {}),
+            summary_json=result.get("summary", {}),
+            result_json=result,
+            result_csv=outcome.to_csv(),
+            created_by=ctx.actor,
+        )
+        session.add(row)
+        session.flush()
+        for b in result.get("bearings", []):
+            bearing_id = bearing_ids.get(b["serial"])
+            if bearing_id is not None:
+                session.add(
+                    Result(
+                        screening_id=row.id,
+                        bearing_id=bearing_id,
+                        ratio=b.get("ratio"),
+                        verdict=b.get("verdict") or "incomplete",
+                    )
+                )
+        lot.status = "screened"
+        audit.record(
+            session,
+            ctx.actor,
+            "lot.screen",
+            f"lot:{code}",
+            job_id=ctx.job_id,
+            summary=result.get("summary", {}),
+        )
+
+
+def screen(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
+    """Job ``screen``: verdicts for every bearing, stored as the lot's latest screening.
+
+    Parameters
+    ----------
+    ctx
+        The job's context (database, data dir, progress, actor).
+    payload
+        ``{"lot": code}``.
+
+    Returns
+    -------
+    dict
+        ``{"lot", "summary", "results"}``: the summary and where the verdicts are.
+    """
+    code = payload["lot"]
+    in_force, measurements, bearing_ids, problems = _screening_input(ctx, code)
+    outcome = screening.screen(measurements, in_force)
+    result = finite_json(outcome.to_json())
+    # As `bearing-screen screen --json`: the recordings that could not be used.
+    result["summary"] = {**result["summary"], "problems": problems}
+    ctx.progress(0.8)
+    _store_screening(ctx, code, result, outcome, bearing_ids)
+    return {
+        "lot": code,
+        "summary": result.get("summary", {}),
+        "results": f"/api/v1/lots/{code}/results",
+    }
