@@ -1,9 +1,10 @@
 """The dashboard: server-rendered pages at DESIGN.md's paths, and plotly.js from the plotly package.
 
 Thin: who is asking (a browser session; else a redirect to /login), what to
-show (``app.pages.service``), and a Jinja2 template (autoescaped). Pages only
-read; their buttons and forms call the REST API with the session's CSRF
-token (``X-CSRF-Token``), so every write has one path, one check, one audit.
+show (``app.pages.service``, ``app.pages.bearing``, ``app.pages.design``), and a
+Jinja2 template (autoescaped). Pages only read; their buttons and forms call the
+REST API with the session's CSRF token (``X-CSRF-Token``), so every write has one
+path, one check, one audit.
 """
 
 from __future__ import annotations
@@ -16,7 +17,6 @@ from fastapi import Path as PathParam
 from fastapi.responses import (
     FileResponse,
     HTMLResponse,
-    JSONResponse,
     PlainTextResponse,
     RedirectResponse,
     Response,
@@ -27,15 +27,18 @@ from app.auth.deps import get_current_user
 from app.auth.service import Principal
 from app.core.db import SessionDep
 from app.core.errors import MAX_ID, ServiceError
-from app.core.resources import templates_dir
-from app.pages import service
+from app.core.resources import plotly_js_path, templates_dir
+from app.pages import bearing, design, service
+from app.pages.schemas import JobRecordingOut
 from app.reports import service as reports
+from app.reports.table import build_results_csv
+from app.reports.wording import VERDICT_ORDER, format_number, format_time, report_filename
 
 router = APIRouter(include_in_schema=False)
 templates = Jinja2Templates(directory=str(templates_dir("app.pages")))
-templates.env.filters["num"] = reports.format_number
-templates.env.filters["when"] = reports.format_time
-templates.env.globals["verdict_order"] = reports.VERDICT_ORDER
+templates.env.filters["num"] = format_number
+templates.env.filters["when"] = format_time
+templates.env.globals["verdict_order"] = VERDICT_ORDER
 
 ROLE_WRITES = {"qa": True, "admin": True, "rig": False, "viewer": False}
 
@@ -131,26 +134,24 @@ def lot_csv(code: str, request: Request, session: SessionDep, user: PageUser) ->
     except ServiceError as exc:
         return _error(request, user, exc)
     return PlainTextResponse(
-        reports.build_results_csv(result),
+        build_results_csv(result),
         media_type="text/csv",
-        headers={
-            "Content-Disposition": f'attachment; filename="{reports.report_filename(code, "csv")}"'
-        },
+        headers={"Content-Disposition": f'attachment; filename="{report_filename(code, "csv")}"'},
     )
 
 
-@router.get("/lots/{code}/jobs/{job_id}/recordings")
+@router.get("/lots/{code}/jobs/{job_id}/recordings", response_model=list[JobRecordingOut])
 def job_recordings(
     code: str,
     job_id: Annotated[int, PathParam(ge=1, le=MAX_ID)],
     request: Request,
     session: SessionDep,
     user: PageUser,
-) -> Response:
+) -> list[JobRecordingOut]:
     """JSON for the upload page: the recordings an ingest job stored."""
     if user is None:
         raise HTTPException(status_code=401, detail="log in at /login")
-    return JSONResponse(service.job_recordings(session, code, job_id))
+    return service.job_recordings(session, code, job_id)
 
 
 @router.get("/lots/{code}/bearings/{serial}", response_class=HTMLResponse)
@@ -166,7 +167,7 @@ def bearing_page(
     if user is None:
         return _login_redirect(request)
     try:
-        view = service.bearing_page(
+        view = bearing.bearing_page(
             session, request.app.state.settings.resolved_data_dir, code, serial, recording
         )
     except ServiceError as exc:
@@ -199,7 +200,7 @@ def design_page(
     if user is None:
         return _login_redirect(request)
     try:
-        view = service.design_page(session, design_id, speed)
+        view = design.design_page(session, design_id, speed)
     except ServiceError as exc:
         return _error(request, user, exc)
     return _render(request, user, "design.html", view)
@@ -209,7 +210,7 @@ def design_page(
 def plotly_js() -> FileResponse:
     """plotly.js as shipped inside the plotly package (no CDN: factory networks are offline)."""
     return FileResponse(
-        reports.plotly_js_path(),
+        plotly_js_path(),
         media_type="text/javascript",
         headers={"Cache-Control": "public, max-age=86400"},
     )

@@ -1,6 +1,6 @@
 """``/api/v1`` routes of the reports: the lot report (HTML), the results CSV beside it, and
 the calibration job behind the design page's Figs. 8-9. Thin: the builders are in
-``app.reports.service`` and ``app.reports.calibration``."""
+``app.reports.service``, ``app.reports.table`` and ``app.reports.calibration``."""
 
 from __future__ import annotations
 
@@ -18,6 +18,8 @@ from app.core.errors import MAX_ID
 from app.jobs.schemas import JobOut
 from app.reports import calibration
 from app.reports import service as reports
+from app.reports.table import build_results_csv
+from app.reports.wording import report_filename
 
 router = APIRouter(prefix="/api/v1", tags=["reports"])
 
@@ -36,7 +38,7 @@ def lot_report(code: str, session: SessionDep, principal: Reader) -> HTMLRespons
     html = reports.lot_report_html(session, code)
     return HTMLResponse(
         html,
-        headers={"Content-Disposition": f'attachment; filename="{reports.report_filename(code)}"'},
+        headers={"Content-Disposition": f'attachment; filename="{report_filename(code)}"'},
     )
 
 
@@ -45,11 +47,9 @@ def lot_report_csv(code: str, session: SessionDep, principal: Reader) -> PlainTe
     """The results beside the report: one row per bearing (R, u_R, verdict, rms per speed)."""
     result, _facts = reports.lot_report_data(session, code)
     return PlainTextResponse(
-        reports.build_results_csv(result),
+        build_results_csv(result),
         media_type="text/csv",
-        headers={
-            "Content-Disposition": f'attachment; filename="{reports.report_filename(code, "csv")}"'
-        },
+        headers={"Content-Disposition": f'attachment; filename="{report_filename(code, "csv")}"'},
     )
 
 

@@ -11,7 +11,16 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from app.auth.service import create_token
+from app.cli.demo import prepare_data_dir, set_up_demo
+from app.core.db import make_engine, make_sessionmaker, session_scope
+from app.core.resources import plotly_js_path
+from app.core.settings import Settings
+from app.main import create_app
 from app.reports import service as reports
+from app.reports.aggregates import group_labels, lot_box_stats
+from app.reports.table import build_results_csv
+from app.reports.wording import VERDICT_ORDER
 
 PASSWORD = "report-test-pw"
 
@@ -48,7 +57,7 @@ def _result(serials_by_verdict: dict[str, int], speeds=(3700.0, 3800.0, 3900.0))
             "note": None,
         }
     )
-    counts = {v: sum(1 for b in bearings if b["verdict"] == v) for v in reports.VERDICT_ORDER}
+    counts = {v: sum(1 for b in bearings if b["verdict"] == v) for v in VERDICT_ORDER}
     return {
         "criterion": {
             "reference_speed_rpm": 3800.0,
@@ -64,7 +73,7 @@ def _result(serials_by_verdict: dict[str, int], speeds=(3700.0, 3800.0, 3900.0))
 
 def test_box_statistics_are_the_bearings_percentiles() -> None:
     result = _result({"pass": 9, "fail": 4})
-    boxes = {(b["group"], b["speed_rpm"]): b for b in reports.lot_box_stats(result)}
+    boxes = {(b["group"], b["speed_rpm"]): b for b in lot_box_stats(result)}
     values = [
         b["rms_by_speed_rpm"]["3800"]
         for b in result["bearings"]
@@ -75,7 +84,7 @@ def test_box_statistics_are_the_bearings_percentiles() -> None:
     assert (box["q1"], box["median"], box["q3"], box["n"]) == pytest.approx((q1, med, q3, 9))
     assert min(values) <= box["lowerfence"] <= q1 and q3 <= box["upperfence"] <= max(values)
     # references first (by grease), then bearings to screen by verdict
-    assert reports.group_labels(result) == [
+    assert group_labels(result) == [
         "reference, grease 1 (nominal)",
         "to screen: pass",
         "to screen: fail",
@@ -93,19 +102,13 @@ def test_report_is_self_contained_and_escapes_text() -> None:
     for name in ("box", "shift", "feature"):
         assert f'id="report-{name}"' in html
     assert "@media print" in html and "size: A4" in html
-    rows = list(csv.DictReader(io.StringIO(reports.build_results_csv(result))))
+    rows = list(csv.DictReader(io.StringIO(build_results_csv(result))))
     assert len(rows) == len(result["bearings"])
     assert rows[0]["verdict"] == "pass" and rows[0]["rms_m_s2_at_3800_rpm"]
 
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory: pytest.TempPathFactory):  # noqa: ANN201
-    from app.auth.service import create_token
-    from app.cli.demo import prepare_data_dir, set_up_demo
-    from app.core.db import make_engine, make_sessionmaker, session_scope
-    from app.core.settings import Settings
-    from app.main import create_app
-
     data_dir = prepare_data_dir(tmp_path_factory.mktemp("reports") / "data")
     setup = set_up_demo(
         data_dir,
@@ -189,4 +192,4 @@ def test_pages_redirect_to_login_then_render(demo) -> None:  # noqa: ANN001
         assert client.get(path).status_code == 422, path
     js = client.get("/vendor/plotly.min.js")
     assert js.status_code == 200 and len(js.content) > 1_000_000
-    assert Path(reports.plotly_js_path()).read_bytes()[:100] == js.content[:100]
+    assert Path(plotly_js_path()).read_bytes()[:100] == js.content[:100]

@@ -1,0 +1,117 @@
+"""The per-bearing table of a screened lot, and the results CSV beside the report."""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections.abc import Mapping
+from typing import Any
+
+from engine import finite_or_none
+from engine.screening import speed_key
+
+__all__ = ["CSV_COLUMNS", "bearing_rows", "build_results_csv"]
+
+CSV_COLUMNS = (
+    "serial",
+    "role",
+    "grease_fraction",
+    "ratio",
+    "ratio_uncertainty",
+    "verdict",
+    "recordings",
+    "note",
+)
+"""The CSV's first columns; one ``rms_m_s2_at_<speed>_rpm`` column a speed follows."""
+
+
+def _criterion_key(criterion: Mapping[str, Any], key: str) -> str | None:
+    """The JSON key of one of the criterion's speeds, None when it is not set."""
+    if finite_or_none(criterion.get(key)) is None:
+        return None
+    return speed_key(float(criterion[key]))
+
+
+def bearing_rows(result: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """One row per bearing: serial, role, grease, R (+- u_R), verdict, rms at s_ref and s_fault,
+    recordings, note.
+
+    Parameters
+    ----------
+    result : dict
+        The JSON of ``bearing-screen screen --json`` (``criterion``, ``bearings``).
+
+    Returns
+    -------
+    list of dict
+        ``serial``, ``role``, ``grease_fraction``, ``ratio``, ``ratio_uncertainty``,
+        ``verdict``, ``rms_ref``, ``rms_fault`` [m/s²], ``recordings``, ``speeds``,
+        ``note``; numbers that are not finite are None.
+    """
+    criterion = result.get("criterion") or {}
+    ref_key = _criterion_key(criterion, "reference_speed_rpm")
+    fault_key = _criterion_key(criterion, "fault_speed_rpm")
+    rows = []
+    for b in result.get("bearings", []):
+        rms = b.get("rms_by_speed_rpm") or {}
+        repeats = b.get("repeats_by_speed_rpm") or {}
+        rows.append(
+            {
+                "serial": b.get("serial"),
+                "role": b.get("role"),
+                "grease_fraction": finite_or_none(b.get("grease_fraction")),
+                "ratio": finite_or_none(b.get("ratio")),
+                "ratio_uncertainty": finite_or_none(b.get("ratio_uncertainty")),
+                "verdict": b.get("verdict") or "incomplete",
+                "rms_ref": finite_or_none(rms.get(ref_key)) if ref_key else None,
+                "rms_fault": finite_or_none(rms.get(fault_key)) if fault_key else None,
+                "recordings": int(sum(int(n) for n in repeats.values())) if repeats else len(rms),
+                "speeds": len(rms),
+                "note": b.get("note"),
+            }
+        )
+    return rows
+
+
+def _cell(v: Any) -> str:
+    """A CSV cell: numbers as Python writes them (floats round-trip), '' for none."""
+    n = finite_or_none(v) if not isinstance(v, str) else None
+    if isinstance(v, bool) or v is None:
+        return "" if v is None else str(v)
+    if n is not None:
+        return repr(n) if isinstance(v, float) else str(v)
+    return str(v) if isinstance(v, str) else ""
+
+
+def build_results_csv(result: Mapping[str, Any]) -> str:
+    """The CSV beside the report: one row per bearing, then the rms at every speed.
+
+    Parameters
+    ----------
+    result : dict
+        The JSON of ``bearing-screen screen --json``.
+
+    Returns
+    -------
+    str
+        The CSV text: :data:`CSV_COLUMNS`, then ``rms_m_s2_at_<speed>_rpm`` [m/s²] for
+        every speed any bearing was measured at, ascending.
+    """
+    speeds = sorted(
+        {float(k) for b in result.get("bearings", []) for k in (b.get("rms_by_speed_rpm") or {})}
+    )
+    keys = [speed_key(s) for s in speeds]
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow([*CSV_COLUMNS, *[f"rms_m_s2_at_{k}_rpm" for k in keys]])
+    for b, row in zip(result.get("bearings", []), bearing_rows(result), strict=True):
+        rms = b.get("rms_by_speed_rpm") or {}
+        writer.writerow(
+            [
+                *[_cell(row[c]) for c in CSV_COLUMNS[:6]],
+                row["recordings"],  # a count, always there
+                _cell(row["note"]),
+                *[_cell(finite_or_none(rms.get(k))) for k in keys],
+            ]
+        )
+    return out.getvalue()
