@@ -38,7 +38,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from app.cli.screen import read_lot  # noqa: E402
+from app.lots.offline import read_lot  # noqa: E402
 from app.recordings.formats import parse_recording  # noqa: E402
 from app.simulation import FORMATS as ALL_FORMATS  # noqa: E402
 from app.simulation import NOMINAL, encode_recording  # noqa: E402

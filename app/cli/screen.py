@@ -1,12 +1,8 @@
 """`bearing-screen screen LOT.zip`: the whole screening offline, no server.
 
-Reads a lot zip (``manifest.csv`` + recordings, :func:`app.recordings.parsers.iter_lot_zip`)
-one recording at a time with a progress bar, takes each recording's rms with
-:func:`engine.screening.measurement_rms` (as the service does: plain, the rms stored at
-ingest; with ``--criterion model`` in the model's measurement band ``band_hz`` when its
-params set one, as the service then takes it from the stored raw files), derives or
-takes the criterion, screens every bearing (:func:`engine.screening.screen`),
-prints a table and a summary, and writes ``--json`` / ``--csv`` / ``--report``.
+Parses the options, screens the lot with :mod:`app.lots.offline` (read the zip with a
+progress bar, take or derive the criterion, screen every bearing), prints a table and a
+summary, and writes ``--json`` / ``--csv`` / ``--report``.
 
 Criterion, in this order of precedence:
 
@@ -27,69 +23,34 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import multiprocessing
 import os
 import sys
 import zipfile
-from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
 
 from app.core.errors import output_file_problem
-from app.recordings.parsers import LotEntry, LotError, LotZipError, iter_lot_zip, read_lot_manifest
-from engine.design import BearingDesign, ParameterError, design_from_json
-from engine.screening import (
-    Criterion,
-    CriterionError,
-    Measurement,
-    ScreeningResult,
-    criterion_from_model,
-    criterion_from_references,
-    manual_criterion,
-    measurement_rms,
-    screen,
-    speed_key,
+from app.lots.offline import (
+    LotReading,
+    ScreeningInputError,
+    choose_criterion,
+    count_rows,
+    model_from_json,
+    read_lot,
+    result_json,
+    write_report,
 )
+from app.recordings.formats import LotError, LotZipError
+from engine.design import ParameterError
+from engine.screening import Criterion, CriterionError, ScreeningResult, screen
 
-__all__ = [
-    "LotReading",
-    "add_parser",
-    "choose_criterion",
-    "main_for_test",
-    "print_result",
-    "read_lot",
-    "result_json",
-    "screen_command",
-    "write_report",
-]
+__all__ = ["add_parser", "main_for_test", "print_result", "screen_command"]
 
 
 class _UsageError(Exception):
     """Bad input on the command line or in a file it names; printed, exit code 2."""
-
-
-@dataclass(frozen=True)
-class LotReading:
-    """What was read from a lot zip.
-
-    Attributes
-    ----------
-    measurements : list of Measurement
-        One per recording that could be used.
-    problems : list of LotError
-        Every manifest line or recording that could not be used (file, row, column, message),
-        problems of the whole lot first, then by manifest line.
-    n_rows : int
-        Valid manifest lines (recordings attempted).
-    """
-
-    measurements: list[Measurement]
-    problems: list[LotError]
-    n_rows: int
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -131,121 +92,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     return p
 
 
-# --- Reading the lot ------------------------------------------------------------------------
-def _count_rows(path: Path) -> tuple[int, int]:
-    """(valid manifest lines, manifest problems) of the zip (for the progress bar's total)."""
-    with zipfile.ZipFile(path) as zf:
-        rows, errors = read_lot_manifest(zf)
-    return len(rows), len(errors)
-
-
-def read_lot(
-    path: Path,
-    *,
-    band_hz: tuple[float, float] | None = None,
-    progress: Callable[[int], None] | None = None,
-) -> LotReading:
-    """Every usable recording's rms as a Measurement, and every problem, from a lot zip.
-
-    Parameters
-    ----------
-    path : Path
-        The lot zip.
-    band_hz : (float, float), optional
-        Measurement band [Hz] for the rms (the model's band, when it has one).
-    progress : callable, optional
-        Called with 1 after each manifest line handled (a tqdm ``update``).
-
-    Returns
-    -------
-    LotReading
-
-    Raises
-    ------
-    LotZipError
-        Not a zip, or no usable manifest.
-    """
-    try:
-        n_rows, n_manifest_errors = _count_rows(path)
-    except (zipfile.BadZipFile, OSError):
-        n_rows, n_manifest_errors = 0, 0  # iter_lot_zip raises with the reason
-    measurements: list[Measurement] = []
-    problems: list[LotError] = []
-    first_line: dict[tuple[str, float, str], int] = {}  # (serial, speed, sha256) -> manifest line
-    roles: dict[str, tuple[str, float | None, int]] = {}  # serial -> (role, grease, first line)
-    for item in iter_lot_zip(path):
-        if isinstance(item, LotError):
-            problems.append(item)  # the manifest's own problems come first
-            if len(problems) > n_manifest_errors and progress is not None:
-                progress(1)
-            continue
-        grease = item.grease_fraction if item.role == "reference" else None  # else ignored
-        role_line = roles.setdefault(item.serial, (item.role, grease, item.row))
-        if role_line[:2] != (item.role, grease):
-            # As the service: the bearing keeps the role of its first line; say which line differs.
-            role, grease_first, first = role_line
-            problems.append(
-                LotError(
-                    item.file,
-                    item.row,
-                    "role" if role != item.role else "grease_fraction",
-                    f"Bearing {item.serial} is role {role} (grease_fraction {grease_first}) on manifest "
-                    f"line {first}, but this line says role {item.role} (grease_fraction "
-                    f"{grease}); one bearing has one role. The recording was used "
-                    f"with the first line's role; correct the manifest.",
-                    warning=True,
-                )
-            )
-            item = replace(item, role=role, grease_fraction=grease_first)
-        line = first_line.setdefault((item.serial, item.speed_rpm, item.sha256), item.row)
-        if line != item.row:
-            # As the service: the same bytes for the same bearing and speed count once.
-            problem = LotError(
-                item.file,
-                item.row,
-                "file",
-                f"The recording has the same bytes as the one on manifest line {line} (bearing "
-                f"{item.serial} at {item.speed_rpm:g} rpm); one recording counts once, not as "
-                f"another repeat. Remove the duplicate line, or name the repeat's own recording.",
-            )
-        else:
-            problem = _measure(item, band_hz, measurements)
-        if problem is not None:
-            problems.append(problem)
-        if progress is not None:
-            progress(1)
-    problems.sort(key=lambda p: (p.row is not None, p.row or 0))  # lot-wide first, then by line
-    return LotReading(measurements, problems, n_rows)
-
-
-def _measure(
-    entry: LotEntry, band_hz: tuple[float, float] | None, out: list[Measurement]
-) -> LotError | None:
-    """Append the entry's Measurement to ``out``, or return why it cannot be used."""
-    band = band_hz
-    if band is not None and band[1] >= 0.5 * entry.sample_rate_hz:
-        column = "sample_rate_hz"  # measurement_rms says why: the rate is below the band's
-    else:
-        column = None
-    try:
-        value = measurement_rms(entry.samples_m_s2, entry.sample_rate_hz, band)
-        out.append(
-            Measurement(
-                serial=entry.serial,
-                role=entry.role,
-                grease_fraction=entry.grease_fraction,
-                speed_rpm=float(entry.speed_rpm),
-                repeat=int(entry.repeat),
-                rms_m_s2=value,
-                band_hz=band,
-            )
-        )
-    except ValueError as exc:
-        return LotError(entry.file, entry.row, column, str(exc))
-    return None
-
-
-# --- The criterion --------------------------------------------------------------------------
+# --- The options ----------------------------------------------------------------------------
 def _load_json(path: Path | None, what: str) -> dict[str, Any] | None:
     """A JSON object from a file, or None without a path."""
     if path is None:
@@ -263,7 +110,7 @@ def _load_json(path: Path | None, what: str) -> dict[str, Any] | None:
     return data
 
 
-def _check_args(args: argparse.Namespace) -> None:
+def _check_criterion_options(args: argparse.Namespace) -> None:
     """Refuse contradictory or incomplete criterion options."""
     manual = (args.reference_speed, args.fault_speed)
     if (manual[0] is None) != (manual[1] is None):
@@ -274,6 +121,10 @@ def _check_args(args: argparse.Namespace) -> None:
         raise _UsageError("--criterion model needs --design design.json (the lot's bearing design)")
     if args.criterion != "model" and (args.design is not None or args.params is not None):
         raise _UsageError("--design and --params are used only with --criterion model")
+
+
+def _check_numbers_and_outputs(args: argparse.Namespace) -> None:
+    """Refuse a number out of range, named by its option, and an output that cannot be written."""
     if not (math.isfinite(args.threshold) and args.threshold > 0):
         raise _UsageError(f"--threshold must be > 0 and finite, got {args.threshold}")
     for option, value in (
@@ -299,89 +150,64 @@ def _check_args(args: argparse.Namespace) -> None:
             raise _UsageError(problem)
 
 
-def _reference_counts(measurements: list[Measurement]) -> tuple[int, int]:
-    """(nominal references, under-lubricated references) by distinct serial."""
-    nominal = {
-        m.serial for m in measurements if m.role == "reference" and (m.grease_fraction or 0) >= 1
-    }
-    under = {
-        m.serial
-        for m in measurements
-        if m.role == "reference" and m.grease_fraction is not None and m.grease_fraction < 1
-    }
-    return len(nominal), len(under)
+# --- The work -------------------------------------------------------------------------------
+def _read(args: argparse.Namespace, band_hz: tuple[float, float] | None) -> LotReading:
+    """The lot read with a progress bar; refused when no recording of it can be used."""
+    if not args.lot.is_file():
+        raise _UsageError(f"{args.lot}: no such file")
+    try:
+        n_rows = count_rows(args.lot)[0]
+    except (zipfile.BadZipFile, OSError):
+        n_rows = 0  # iter_lot_zip says what is wrong
+    with tqdm(total=n_rows, desc="recordings", unit="rec", disable=args.quiet) as bar:
+        reading = read_lot(args.lot, band_hz=band_hz, progress=bar.update)
+    reason = reading.unusable_reason()
+    if reason is not None:
+        _print_problems_to_stderr(reading.problems, warnings=True)
+        raise _UsageError(f"{args.lot}: {reason}")
+    return reading
 
 
-def choose_criterion(
-    args: argparse.Namespace,
-    measurements: list[Measurement],
-    *,
-    design: BearingDesign | None = None,
-    params: Any = None,
-    quiet: bool = False,
+def _criterion(
+    args: argparse.Namespace, reading: LotReading, design: Any, params: Any
 ) -> Criterion:
-    """The criterion the options ask for (module docstring); CriterionError when impossible."""
-    if args.reference_speed is not None:
-        try:
-            crit = manual_criterion(args.reference_speed, args.fault_speed, args.threshold)
-        except ValueError as exc:
-            raise _UsageError(str(exc)) from None
-        measured = {speed_key(m.speed_rpm) for m in measurements}
-        for option, speed in (
-            ("--reference-speed", crit.reference_speed_rpm),
-            ("--fault-speed", crit.fault_speed_rpm),
-        ):
-            if speed_key(speed) not in measured:
-                listed = ", ".join(
-                    speed_key(v) for v in sorted({m.speed_rpm for m in measurements})
-                )
-                raise _UsageError(
-                    f"{option} {speed:g}: the lot has no usable recording at {speed:g} rpm, so "
-                    f"every bearing would be incomplete. Its measured speeds [rpm]: {listed}"
-                )
-        return crit
-    mode = args.criterion
-    if mode is None:
-        n_nom, n_under = _reference_counts(measurements)
-        if n_nom and n_under:
-            mode = "references"
-        else:
-            missing = []
-            if not n_nom:
-                missing.append("nominal reference bearings (role reference, grease_fraction 1.0)")
-            if not n_under:
-                missing.append(
-                    "under-lubricated reference bearings (role reference, grease_fraction < 1)"
-                )
-            raise CriterionError(
-                "no criterion given, and the lot cannot supply one: it has no "
-                + " and no ".join(missing)
-                + f" ({n_nom} nominal, {n_under} under-lubricated references). Give "
-                "--reference-speed RPM --fault-speed RPM, or --criterion model --design design.json"
-            )
-    if mode == "references":
-        return criterion_from_references(measurements, args.threshold)
-    assert design is not None and params is not None
-    with tqdm(
-        total=100,
-        desc="model",
-        unit="%",
-        disable=quiet,
-        bar_format="{l_bar}{bar}| {elapsed}<{remaining}",
-    ) as bar:
+    """The criterion the options ask for; what was left out is listed when there is none."""
+    options: dict[str, Any] = {
+        "reference_speed_rpm": args.reference_speed,
+        "fault_speed_rpm": args.fault_speed,
+        "mode": args.criterion,
+        "threshold": args.threshold,
+        "under_factor": args.under_factor,
+        "design": design,
+        "params": params,
+        "workers": args.workers,
+    }
+    try:
+        if args.criterion != "model":
+            return choose_criterion(reading.measurements, **options)
+        with tqdm(
+            total=100,
+            desc="model",
+            unit="%",
+            disable=args.quiet,
+            bar_format="{l_bar}{bar}| {elapsed}<{remaining}",
+        ) as bar:
 
-        def progress(fraction: float) -> None:
-            bar.n = round(100 * fraction)
-            bar.refresh()
+            def progress(fraction: float) -> None:
+                bar.n = round(100 * fraction)
+                bar.refresh()
 
-        kwargs = {"threshold": args.threshold, "under_lubrication_factor": args.under_factor}
-        if args.workers > 1:
-            ctx = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(args.workers, mp_context=ctx) as pool:
-                return criterion_from_model(
-                    measurements, design, params, progress=progress, executor=pool, **kwargs
-                )
-        return criterion_from_model(measurements, design, params, progress=progress, **kwargs)
+            return choose_criterion(reading.measurements, progress=progress, **options)
+    except (CriterionError, ScreeningInputError):
+        # What was left out may be why there is no criterion.
+        _print_problems_to_stderr(reading.problems, warnings=False)
+        raise
+
+
+def _print_problems_to_stderr(problems: list[LotError], *, warnings: bool) -> None:
+    for p in problems:
+        if warnings or not p.warning:
+            print(f"  {p}", file=sys.stderr)
 
 
 # --- Output ---------------------------------------------------------------------------------
@@ -389,30 +215,12 @@ def _fmt(x: float | None, spec: str = ".3f") -> str:
     return "-" if x is None else format(x, spec)
 
 
-def _percent(x: float | None) -> str:
-    return "-" if x is None else f"{100 * x:.0f}%"
+def _percent(x: float | None, spec: str = ".0f") -> str:
+    return "-" if x is None else f"{100 * x:{spec}}%"
 
 
-def _problem_json(p: LotError) -> dict[str, Any]:
-    return {
-        "file": p.file,
-        "row": p.row,
-        "column": p.column,
-        "message": p.message,
-        "warning": p.warning,
-    }
-
-
-def result_json(result: ScreeningResult, problems: list[LotError]) -> dict[str, Any]:
-    """``result.to_json()`` with the unusable recordings listed in ``summary.problems``."""
-    out = result.to_json()
-    out["summary"] = {**out["summary"], "problems": [_problem_json(p) for p in problems]}
-    return out
-
-
-def print_result(result: ScreeningResult, problems: list[LotError], n_rows: int, file=None) -> None:
-    """The table of bearings, the summary and the problems, for people."""
-    file = file or sys.stdout
+def _print_bearings(result: ScreeningResult, file: Any) -> None:
+    """One line per bearing: serial, role, R, u_R, verdict (and why)."""
     width = max([len("serial"), *(len(b.serial) for b in result.bearings)])
     print(f"{'serial':<{width}}  {'role':<9}  {'R':>8}  {'u_R':>7}  verdict", file=file)
     for b in result.bearings:
@@ -422,6 +230,10 @@ def print_result(result: ScreeningResult, problems: list[LotError], n_rows: int,
             f"{b.verdict}{note}",
             file=file,
         )
+
+
+def _print_counts(result: ScreeningResult, file: Any) -> None:
+    """Bearings by verdict and the pass rates."""
     s = result.summary
     c = s["counts"]
     print("", file=file)
@@ -430,22 +242,23 @@ def print_result(result: ScreeningResult, problems: list[LotError], n_rows: int,
         f"{c['incomplete']} incomplete)",
         file=file,
     )
-    rate = s["pass_rate"]
     print(
-        f"pass rate: {'-' if rate is None else f'{100 * rate:.1f}%'} "
+        f"pass rate: {_percent(s['pass_rate'], '.1f')} "
         f"(pass / bearings with a verdict other than incomplete)",
         file=file,
     )
     unknown = s["by_role"].get("unknown")
     if unknown and s["by_role"].get("reference"):
-        ur = unknown["pass_rate"]
         print(
-            f"  bearings to screen: {unknown['n']}, pass rate {'-' if ur is None else f'{100 * ur:.1f}%'}; "
+            f"  bearings to screen: {unknown['n']}, pass rate {_percent(unknown['pass_rate'], '.1f')}; "
             f"references agree with their grease: {_percent(s['reference_agreement'])}",
             file=file,
         )
-    print(f"criterion: {result.criterion.describe()}", file=file)
-    crit = result.criterion
+
+
+def _print_criterion(crit: Criterion, file: Any) -> None:
+    """The criterion, its refined peaks and its warnings."""
+    print(f"criterion: {crit.describe()}", file=file)
     if crit.reference_peak_rpm is not None and crit.fault_peak_rpm is not None:
         print(
             f"  refined peaks: {crit.reference_peak_rpm:.0f} rpm (reference), "
@@ -474,14 +287,25 @@ def print_result(result: ScreeningResult, problems: list[LotError], n_rows: int,
                 "the true peak may lie outside it (measure a wider range)",
                 file=file,
             )
-    if result.roc is not None:
-        roc = result.roc
-        print(
-            f"ROC on {roc.n_nominal} nominal + {roc.n_under_lubricated} under-lubricated references: "
-            f"AUC {roc.auc:.3f}, best threshold {roc.best_threshold:.3f} (Youden's J {roc.best_j:.2f}); "
-            f"at threshold {roc.default_threshold:g}: TPR {roc.default_tpr:.2f}, FPR {roc.default_fpr:.2f}",
-            file=file,
-        )
+
+
+def _print_roc(result: ScreeningResult, file: Any) -> None:
+    """The ROC of R on the references, when there is one."""
+    roc = result.roc
+    if roc is None:
+        return
+    print(
+        f"ROC on {roc.n_nominal} nominal + {roc.n_under_lubricated} under-lubricated references: "
+        f"AUC {roc.auc:.3f}, best threshold {roc.best_threshold:.3f} (Youden's J {roc.best_j:.2f}); "
+        f"at threshold {roc.default_threshold:g}: TPR {roc.default_tpr:.2f}, FPR {roc.default_fpr:.2f}",
+        file=file,
+    )
+
+
+def _print_problems(
+    result: ScreeningResult, problems: list[LotError], n_rows: int, file: Any
+) -> None:
+    """The recordings not used, the warnings, and how many recordings were used."""
     refused = [p for p in problems if not p.warning]
     warnings = [p for p in problems if p.warning]
     if refused:
@@ -498,89 +322,19 @@ def print_result(result: ScreeningResult, problems: list[LotError], n_rows: int,
     print(f"recordings used: {n_used} of {n_rows} valid manifest lines", file=file)
 
 
-def write_report(
-    result: ScreeningResult, path: Path, problems: list[LotError] | None = None
-) -> Path:
-    """A self-contained HTML report of a screening (plotly.js inlined once; opens offline).
-
-    The shared lot report of :func:`app.reports.service.build_lot_report_html`
-    (summary, criterion, the lot figures, the bearings) plus the problems.
-
-    Parameters
-    ----------
-    result : ScreeningResult
-    path : Path
-        The HTML file to write.
-    problems : list of LotError, optional
-        Unusable recordings, listed in the report.
-
-    Returns
-    -------
-    Path
-    """
-    from app.reports.service import LotReportData, build_lot_report_html
-
-    path = Path(path)
-    # The report lists its problems under "Recordings not used": warnings left nothing out.
-    js = result_json(result, [p for p in problems or [] if not p.warning])
-    # The lot's name is not known here: the report says "Lot screening report".
-    data = LotReportData(code="", source_note="screened offline with bearing-screen screen")
-    path.write_text(build_lot_report_html(js, data), encoding="utf-8")
-    return path
+def print_result(
+    result: ScreeningResult, problems: list[LotError], n_rows: int, file: Any = None
+) -> None:
+    """The table of bearings, the summary and the problems, for people."""
+    file = file or sys.stdout
+    _print_bearings(result, file)
+    _print_counts(result, file)
+    _print_criterion(result.criterion, file)
+    _print_roc(result, file)
+    _print_problems(result, problems, n_rows, file)
 
 
-# --- The command ----------------------------------------------------------------------------
-def screen_command(args: argparse.Namespace) -> int:
-    """Run ``screen``; exit code 0, or 2 on bad input."""
-    try:
-        _check_args(args)
-        design = params = None
-        if args.criterion == "model":
-            from engine.dynamics import params_from_json
-
-            try:
-                design = design_from_json(_load_json(args.design, "design"))
-                params = params_from_json(_load_json(args.params, "params"), design)
-            except ParameterError as exc:
-                raise _UsageError(f"model: {exc}") from None
-        if not args.lot.is_file():
-            raise _UsageError(f"{args.lot}: no such file")
-        band = getattr(params, "band", None)
-        try:
-            n_rows = _count_rows(args.lot)[0]
-        except (zipfile.BadZipFile, OSError):
-            n_rows = 0  # iter_lot_zip says what is wrong
-        with tqdm(total=n_rows, desc="recordings", unit="rec", disable=args.quiet) as bar:
-            reading = read_lot(args.lot, band_hz=band, progress=bar.update)
-        if not reading.measurements:
-            for p in reading.problems:
-                print(f"  {p}", file=sys.stderr)
-            if not reading.n_rows and not any(not p.warning for p in reading.problems):
-                raise _UsageError(
-                    f"{args.lot}: manifest.csv lists no recordings (it has only its header); add "
-                    "one line per recording: serial,speed_rpm,file"
-                )
-            raise _UsageError(f"{args.lot}: no usable recording in the lot")
-        try:
-            criterion = choose_criterion(
-                args, reading.measurements, design=design, params=params, quiet=args.quiet
-            )
-        except (CriterionError, _UsageError):
-            for p in reading.problems:  # what was left out may be why there is no criterion
-                if not p.warning:
-                    print(f"  {p}", file=sys.stderr)
-            raise
-        result = screen(reading.measurements, criterion)
-    except LotZipError as exc:
-        print(f"error: {args.lot}: {exc}", file=sys.stderr)
-        return 2
-    except (CriterionError, _UsageError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except ValueError as exc:  # e.g. one serial with two roles in the manifest
-        print(f"error: {args.lot}: {exc}", file=sys.stderr)
-        return 2
-    print_result(result, reading.problems, reading.n_rows)
+def _write_outputs(args: argparse.Namespace, result: ScreeningResult, reading: LotReading) -> None:
     if args.json_out is not None:
         args.json_out.write_text(
             json.dumps(result_json(result, reading.problems), indent=1, allow_nan=False)
@@ -592,6 +346,35 @@ def screen_command(args: argparse.Namespace) -> int:
     if args.report is not None:
         write_report(result, args.report, reading.problems)
         print(f"wrote {args.report}")
+
+
+# --- The command ----------------------------------------------------------------------------
+def screen_command(args: argparse.Namespace) -> int:
+    """Run ``screen``; exit code 0, or 2 on bad input."""
+    try:
+        _check_criterion_options(args)
+        _check_numbers_and_outputs(args)
+        design = params = None
+        if args.criterion == "model":
+            try:
+                design, params = model_from_json(
+                    _load_json(args.design, "design"), _load_json(args.params, "params")
+                )
+            except ParameterError as exc:
+                raise _UsageError(f"model: {exc}") from None
+        reading = _read(args, getattr(params, "band", None))
+        result = screen(reading.measurements, _criterion(args, reading, design, params))
+    except LotZipError as exc:
+        print(f"error: {args.lot}: {exc}", file=sys.stderr)
+        return 2
+    except (CriterionError, ScreeningInputError, _UsageError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:  # e.g. one serial with two roles in the manifest
+        print(f"error: {args.lot}: {exc}", file=sys.stderr)
+        return 2
+    print_result(result, reading.problems, reading.n_rows)
+    _write_outputs(args, result, reading)
     return 0
 
 

@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.cli.screen import main_for_test, read_lot
+from app.cli.screen import main_for_test
+from app.lots.offline import read_lot
 from app.simulation import FAST_PARAMS, FORMATS, NOMINAL, lot_measurements, write_test_lot
 
 ROOT = Path(__file__).resolve().parents[2]
