@@ -162,11 +162,13 @@ def _serving(installed: Installed, data: Path) -> Iterator[str]:
         yield url
     finally:
         os.killpg(proc.pid, signal.SIGTERM)
-        try:
+        with contextlib.suppress(subprocess.TimeoutExpired):
             proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
+        # Then whatever of its group is left: the server if it lingers, and pool workers
+        # that outlive it (a spawned worker of `serve` can stay behind after SIGTERM).
+        with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(timeout=10)
+        proc.wait(timeout=10)
 
 
 def _answers(url: str) -> bool:
