@@ -279,48 +279,19 @@ async def receive_upload(
         with open(temp, "wb") as out:
             parser = None
             if multipart:
-                _, params = parse_options_header(content_type)
-                boundary = params.get(b"boundary")
-                if not boundary:
-                    raise Invalid(
-                        "multipart: the Content-Type has no boundary; let the client set it"
-                    )
                 sink = _MultipartSink(out, hasher)
-                try:
-                    parser = MultipartParser(boundary, sink.callbacks())  # type: ignore[arg-type]
-                except Exception as exc:  # e.g. a boundary over 256 characters
-                    raise Invalid(
-                        f"multipart: the Content-Type's boundary is not usable ({exc}); "
-                        "let the client set it"
-                    ) from None
+                parser = _multipart_parser(content_type or "", sink)
             async for chunk in request.stream():
                 received += len(chunk)
                 if received > limit:
                     raise _limit_error(limit)
                 if parser is not None:
-                    try:
-                        parser.write(chunk)
-                    except Invalid:
-                        raise
-                    except Exception as exc:
-                        raise Invalid(
-                            f"multipart: the body is not valid multipart data ({exc})"
-                        ) from None
+                    _feed(parser, chunk)
                 else:
                     out.write(chunk)
                     hasher.update(chunk)
             if parser is not None:
-                try:
-                    parser.finalize()
-                except Exception as exc:
-                    raise Invalid(
-                        f"multipart: the body ends early ({exc}); send it again"
-                    ) from None
-                if not sink.ended:  # finalize() does not check it (python-multipart 0.0.x)
-                    raise Invalid(
-                        "multipart: the body ends before its closing boundary (cut off in "
-                        "transit?); nothing was stored, send it again"
-                    )
+                _finish(parser, sink)
             out.flush()
             if fsync and FSYNC_UPLOADS:
                 # fsync waits for the disk: in a worker thread, not on the event loop.
@@ -329,19 +300,61 @@ async def receive_upload(
         temp.unlink(missing_ok=True)
         raise
     if sink is not None:
-        if sink.files == 0:
-            temp.unlink(missing_ok=True)
-            if "file" in sink.fields:
-                raise Invalid(
-                    "multipart: the part 'file' is a text field, not a file (its "
-                    "Content-Disposition has no filename); send the recording as "
-                    "-F file=@NAME, or as the raw body with its Content-Type"
-                )
-            raise Invalid(
-                "multipart: no file part named 'file'; send the recording as -F file=@NAME, "
-                "or as the raw body with its Content-Type"
-            )
-        return Upload(
-            temp, sink.size, hasher.hexdigest(), sink.filename, sink.content_type, sink.fields
-        )
+        return _file_part(temp, hasher, sink)
     return Upload(temp, received, hasher.hexdigest(), None, content_type)
+
+
+def _multipart_parser(content_type: str, sink: _MultipartSink) -> MultipartParser:
+    """A multipart parser for the Content-Type's boundary, writing to ``sink``."""
+    _, params = parse_options_header(content_type)
+    boundary = params.get(b"boundary")
+    if not boundary:
+        raise Invalid("multipart: the Content-Type has no boundary; let the client set it")
+    try:
+        return MultipartParser(boundary, sink.callbacks())  # type: ignore[arg-type]
+    except Exception as exc:  # e.g. a boundary over 256 characters
+        raise Invalid(
+            f"multipart: the Content-Type's boundary is not usable ({exc}); let the client set it"
+        ) from None
+
+
+def _feed(parser: MultipartParser, chunk: bytes) -> None:
+    """One chunk of the body into the multipart parser (its errors as 422)."""
+    try:
+        parser.write(chunk)
+    except Invalid:
+        raise
+    except Exception as exc:
+        raise Invalid(f"multipart: the body is not valid multipart data ({exc})") from None
+
+
+def _finish(parser: MultipartParser, sink: _MultipartSink) -> None:
+    """The end of a multipart body: refused when it is cut off before its closing boundary."""
+    try:
+        parser.finalize()
+    except Exception as exc:
+        raise Invalid(f"multipart: the body ends early ({exc}); send it again") from None
+    if not sink.ended:  # finalize() does not check it (python-multipart 0.0.x)
+        raise Invalid(
+            "multipart: the body ends before its closing boundary (cut off in "
+            "transit?); nothing was stored, send it again"
+        )
+
+
+def _file_part(temp: Path, hasher: Any, sink: _MultipartSink) -> Upload:
+    """The upload of a multipart body's ``file`` part (422, temp file removed, when none)."""
+    if sink.files == 0:
+        temp.unlink(missing_ok=True)
+        if "file" in sink.fields:
+            raise Invalid(
+                "multipart: the part 'file' is a text field, not a file (its "
+                "Content-Disposition has no filename); send the recording as "
+                "-F file=@NAME, or as the raw body with its Content-Type"
+            )
+        raise Invalid(
+            "multipart: no file part named 'file'; send the recording as -F file=@NAME, "
+            "or as the raw body with its Content-Type"
+        )
+    return Upload(
+        temp, sink.size, hasher.hexdigest(), sink.filename, sink.content_type, sink.fields
+    )

@@ -231,312 +231,182 @@ def _npy_huge() -> bytes:
     return _npy(np.full(4096, 1e200) * np.sign(_signal(seed=9)))
 
 
+QUERY = "speed_rpm=3815&sample_rate_hz=10000"
+CSV = {"Content-Type": "text/csv"}
+MULTIPART_ABC = {"Content-Type": "multipart/form-data; boundary=abc"}
+
+
+def _upload(
+    name: str,
+    words: list[str],
+    content: bytes = GOOD,
+    *,
+    query: str = QUERY,
+    headers: dict[str, str] = F32,
+    url: str = REC,
+    status: int = 422,
+) -> tuple:
+    """A refused recording upload: (name, url, request kwargs, status, words of the detail)."""
+    return (name, f"{url}?{query}", {"content": content, "headers": headers}, status, words)
+
+
+def _lot_upload(
+    name: str, words: list[str], content: bytes, *, lot: str = "R1", status: int = 422
+) -> tuple:
+    """A refused lot zip: (name, url, request kwargs, status, words of the detail)."""
+    return (
+        name,
+        f"/api/v1/lots/{lot}/uploads",
+        {"content": content, "headers": ZIP_CT},
+        status,
+        words,
+    )
+
+
+def _manifest_zip(manifest: bytes, **more: bytes) -> bytes:
+    """A lot zip of ``manifest`` and a good a.f32 (and ``more`` files by name)."""
+    return _zip({"manifest.csv": manifest, "a.f32": GOOD, **more})
+
+
 BAD = [
     # name, url, kwargs, status, words the detail must contain
-    (
-        "empty file",
-        f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
-        {"content": b"", "headers": F32},
-        422,
-        ["empty"],
-    ),
-    (
-        "NaN sample",
-        f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
-        {"content": _nan_csv(), "headers": {"Content-Type": "text/csv"}},
-        422,
-        ["NaN"],
-    ),
-    (
-        "inf sample",
-        f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
-        {"content": _inf_f32(), "headers": F32},
-        422,
-        ["inf"],
-    ),
-    (
-        "non-numeric CSV",
-        f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
-        {"content": b"acc\n0.1\n0.2\nabc\n0.3\n", "headers": {"Content-Type": "text/csv"}},
-        422,
-        ["abc", "number"],
-    ),
-    (
+    _upload("empty file", ["empty"], b""),
+    _upload("NaN sample", ["NaN"], _nan_csv(), headers=CSV),
+    _upload("inf sample", ["inf"], _inf_f32()),
+    _upload("non-numeric CSV", ["abc", "number"], b"acc\n0.1\n0.2\nabc\n0.3\n", headers=CSV),
+    _upload(
         "wrong column count",
-        f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
-        {
-            "content": b"time,acc\n"
-            + b"".join(f"{i / 1e4},0.1\n".encode() for i in range(100))
-            + b"0.5,0.1,0.3\n",
-            "headers": {"Content-Type": "text/csv"},
-        },
-        422,
         ["line 102", "3 columns"],
+        b"time,acc\n"
+        + b"".join(f"{i / 1e4},0.1\n".encode() for i in range(100))
+        + b"0.5,0.1,0.3\n",
+        headers=CSV,
     ),
-    (
+    _upload(
         "unknown content type",
-        f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
-        {"content": GOOD, "headers": {"Content-Type": "image/png"}},
-        415,
         ["image/png", "text/csv"],
+        headers={"Content-Type": "image/png"},
+        status=415,
     ),
-    (
+    _upload(
         "WAV truncated header",
-        f"{REC}?speed_rpm=3815",
-        {"content": WAV_OK[:30], "headers": {"Content-Type": "audio/wav"}},
-        422,
         ["WAV"],
+        WAV_OK[:30],
+        query="speed_rpm=3815",
+        headers={"Content-Type": "audio/wav"},
     ),
-    (
-        "sample rate missing",
-        f"{REC}?speed_rpm=3815",
-        {"content": GOOD, "headers": F32},
-        422,
-        ["sample_rate_hz"],
-    ),
-    (
+    _upload("sample rate missing", ["sample_rate_hz"], query="speed_rpm=3815"),
+    _upload(
         "sample rate zero",
-        f"{REC}?speed_rpm=3815&sample_rate_hz=0",
-        {"content": GOOD, "headers": F32},
-        422,
         ["sample_rate_hz", "greater than 0"],
+        query="speed_rpm=3815&sample_rate_hz=0",
     ),
-    (
-        "sample rate negative",
-        f"{REC}?speed_rpm=3815&sample_rate_hz=-5",
-        {"content": GOOD, "headers": F32},
-        422,
-        ["sample_rate_hz"],
+    _upload("sample rate negative", ["sample_rate_hz"], query="speed_rpm=3815&sample_rate_hz=-5"),
+    _upload(
+        "speed too high", ["speed_rpm", "100000"], query="speed_rpm=100001&sample_rate_hz=10000"
     ),
-    (
-        "speed too high",
-        f"{REC}?speed_rpm=100001&sample_rate_hz=10000",
-        {"content": GOOD, "headers": F32},
-        422,
-        ["speed_rpm", "100000"],
-    ),
-    (
-        "speed zero",
-        f"{REC}?speed_rpm=0&sample_rate_hz=10000",
-        {"content": GOOD, "headers": F32},
-        422,
-        ["speed_rpm"],
-    ),
-    (
-        "speed missing",
-        f"{REC}?sample_rate_hz=10000",
-        {"content": GOOD, "headers": F32},
-        422,
-        ["speed_rpm", "required"],
-    ),
-    (
+    _upload("speed zero", ["speed_rpm"], query="speed_rpm=0&sample_rate_hz=10000"),
+    _upload("speed missing", ["speed_rpm", "required"], query="sample_rate_hz=10000"),
+    _upload(
         "unknown lot",
-        "/api/v1/lots/NOPE/bearings/B1/recordings?speed_rpm=3815&sample_rate_hz=10000",
-        {"content": GOOD, "headers": F32},
-        404,
         ["NOPE", "POST /api/v1/lots"],
+        url="/api/v1/lots/NOPE/bearings/B1/recordings",
+        status=404,
     ),
-    (
+    _upload(
         "unknown bearing",
-        "/api/v1/lots/R1/bearings/NOPE/recordings?speed_rpm=3815&sample_rate_hz=10000",
-        {"content": GOOD, "headers": F32},
-        404,
         ["NOPE", "bearings"],
+        url="/api/v1/lots/R1/bearings/NOPE/recordings",
+        status=404,
     ),
     (
         "multipart without file part",
-        f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
+        f"{REC}?{QUERY}",
         {"data": {"x": "1"}, "files": {"other": ("a.f32", GOOD)}},
         422,
         ["file"],
     ),
-    (
-        "zip without manifest",
-        "/api/v1/lots/R1/uploads",
-        {"content": _zip({"a.f32": GOOD}), "headers": {"Content-Type": "application/zip"}},
-        422,
-        ["manifest.csv"],
-    ),
-    (
+    _lot_upload("zip without manifest", ["manifest.csv"], _zip({"a.f32": GOOD})),
+    _lot_upload(
         "manifest naming a missing file",
-        "/api/v1/lots/R1/uploads",
-        {
-            "content": _zip(
-                {
-                    "manifest.csv": b"serial,speed_rpm,file,sample_rate_hz\nB1,3815,a.f32,10000\n"
-                    b"B1,3960,missing.f32,10000\n",
-                    "a.f32": GOOD,
-                }
-            ),
-            "headers": {"Content-Type": "application/zip"},
-        },
-        422,
         ["missing.f32", "line 3"],
+        _manifest_zip(MANIFEST_OK + b"B1,3960,missing.f32,10000\n"),
     ),
-    (
+    _lot_upload(
         "zip entry with ..",
-        "/api/v1/lots/R1/uploads",
-        {
-            "content": _zip(
-                {
-                    "manifest.csv": b"serial,speed_rpm,file,sample_rate_hz\nB1,3815,a.f32,10000\n",
-                    "a.f32": GOOD,
-                    "../evil.f32": GOOD,
-                }
-            ),
-            "headers": {"Content-Type": "application/zip"},
-        },
-        422,
         ["../evil.f32", "outside"],
+        _manifest_zip(MANIFEST_OK, **{"../evil.f32": GOOD}),
     ),
-    (
+    _lot_upload(
         "manifest path with ..",
-        "/api/v1/lots/R1/uploads",
-        {
-            "content": _zip(
-                {
-                    "manifest.csv": b"serial,speed_rpm,file,sample_rate_hz\nB1,3815,../a.f32,10000\n",
-                    "a.f32": GOOD,
-                }
-            ),
-            "headers": {"Content-Type": "application/zip"},
-        },
-        422,
         ["../a.f32"],
+        _manifest_zip(b"serial,speed_rpm,file,sample_rate_hz\nB1,3815,../a.f32,10000\n"),
     ),
-    (
-        "not a zip",
-        "/api/v1/lots/R1/uploads",
-        {"content": b"PK not really", "headers": {"Content-Type": "application/zip"}},
-        422,
-        ["zip"],
-    ),
-    (
-        "zip to unknown lot",
-        "/api/v1/lots/NOPE/uploads",
-        {"content": _zip({"a.f32": GOOD}), "headers": {"Content-Type": "application/zip"}},
-        404,
-        ["NOPE"],
-    ),
-    (
+    _lot_upload("not a zip", ["zip"], b"PK not really"),
+    _lot_upload("zip to unknown lot", ["NOPE"], _zip({"a.f32": GOOD}), lot="NOPE", status=404),
+    _upload(
         "body over the limit (declared)",
-        f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
-        {"content": b"\0" * 5_000_004, "headers": F32},
-        413,
         ["5 MB", "BEARING_SCREEN_MAX_UPLOAD_MB"],
+        b"\0" * 5_000_004,
+        status=413,
     ),
-    (
+    _upload(
         "repeat past the limit (the next one would overflow the database)",
-        f"{REC}?speed_rpm=3815&sample_rate_hz=10000&repeat=9223372036854775807",
-        {"content": GOOD, "headers": F32},
-        422,
         ["repeat", "1000000"],
+        query=f"{QUERY}&repeat=9223372036854775807",
     ),
-    (
+    _lot_upload(
         "manifest repeat past the limit",
-        "/api/v1/lots/R1/uploads",
-        {
-            "content": _zip(
-                {
-                    "manifest.csv": b"serial,speed_rpm,file,sample_rate_hz,repeat\n"
-                    b"B1,3815,a.f32,10000,9223372036854775807\n",
-                    "a.f32": GOOD,
-                }
-            ),
-            "headers": ZIP_CT,
-        },
-        422,
         ["repeat", "line 2", "1 to 1000000"],
+        _manifest_zip(
+            b"serial,speed_rpm,file,sample_rate_hz,repeat\nB1,3815,a.f32,10000,9223372036854775807\n"
+        ),
     ),
-    (
+    _upload(
         "samples whose rms overflows",
-        f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
-        {"content": _npy_huge(), "headers": {"Content-Type": "application/x-npy"}},
-        422,
         ["rms", "units"],
+        _npy_huge(),
+        headers={"Content-Type": "application/x-npy"},
     ),
-    (
+    _upload(
         "multipart boundary over 256 characters",
-        f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
-        {
-            "content": b"x",
-            "headers": {"Content-Type": "multipart/form-data; boundary=" + "a" * 300},
-        },
-        422,
         ["boundary"],
+        b"x",
+        headers={"Content-Type": "multipart/form-data; boundary=" + "a" * 300},
     ),
-    (
+    _upload(
         "multipart 'file' sent as a text field",
-        f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
-        {
-            "content": b'--abc\r\nContent-Disposition: form-data; name="file"\r\n\r\n1,2,3\r\n--abc--\r\n',
-            "headers": {"Content-Type": "multipart/form-data; boundary=abc"},
-        },
-        422,
         ["text field", "filename", "file=@"],
+        b'--abc\r\nContent-Disposition: form-data; name="file"\r\n\r\n1,2,3\r\n--abc--\r\n',
+        headers=MULTIPART_ABC,
     ),
-    (
+    _lot_upload(
         "manifest serials the API cannot address",
-        "/api/v1/lots/R1/uploads",
-        {
-            "content": _zip(
-                {
-                    "manifest.csv": b"serial,speed_rpm,file,sample_rate_hz\na/b,3815,a.f32,10000\n"
-                    + b"Q" * 300
-                    + b",3960,a.f32,10000\n",
-                    "a.f32": GOOD,
-                }
-            ),
-            "headers": ZIP_CT,
-        },
-        422,
         ["2 problem(s)", "line 2, column serial", "'a/b' is not allowed", "line 3", "1-100"],
+        _manifest_zip(
+            b"serial,speed_rpm,file,sample_rate_hz\na/b,3815,a.f32,10000\n"
+            + b"Q" * 300
+            + b",3960,a.f32,10000\n"
+        ),
     ),
-    (
+    _upload(
         "multipart cut off before its closing boundary",
-        f"{REC}?speed_rpm=3815&sample_rate_hz=10000",
-        {
-            "content": b'--abc\r\nContent-Disposition: form-data; name="file"; '
-            b'filename="a.f32"\r\n\r\n' + GOOD,
-            "headers": {"Content-Type": "multipart/form-data; boundary=abc"},
-        },
-        422,
         ["closing boundary", "send it again"],
+        b'--abc\r\nContent-Disposition: form-data; name="file"; filename="a.f32"\r\n\r\n' + GOOD,
+        headers=MULTIPART_ABC,
     ),
-    (
+    _lot_upload(
         "zip with an unsupported compression method",
-        "/api/v1/lots/R1/uploads",
-        {
-            "content": _zip_patched({"manifest.csv": MANIFEST_OK, "a.f32": GOOD}, method=99),
-            "headers": ZIP_CT,
-        },
-        422,
         ["manifest.csv", "compression"],
+        _zip_patched({"manifest.csv": MANIFEST_OK, "a.f32": GOOD}, method=99),
     ),
-    (
+    _lot_upload(
         "zip with an encrypted manifest",
-        "/api/v1/lots/R1/uploads",
-        {
-            "content": _zip_patched({"manifest.csv": MANIFEST_OK, "a.f32": GOOD}, encrypted=True),
-            "headers": ZIP_CT,
-        },
-        422,
         ["manifest.csv", "password"],
+        _zip_patched({"manifest.csv": MANIFEST_OK, "a.f32": GOOD}, encrypted=True),
     ),
-    (
-        "zip whose manifest fails its CRC",
-        "/api/v1/lots/R1/uploads",
-        {"content": _zip_bad_crc(), "headers": ZIP_CT},
-        422,
-        ["manifest.csv", "damaged"],
-    ),
-    (
-        "zip bomb manifest",
-        "/api/v1/lots/R1/uploads",
-        {"content": _zip_big_manifest(), "headers": ZIP_CT},
-        422,
-        ["manifest.csv", "65 MiB", "64 MiB"],
-    ),
+    _lot_upload("zip whose manifest fails its CRC", ["manifest.csv", "damaged"], _zip_bad_crc()),
+    _lot_upload("zip bomb manifest", ["manifest.csv", "65 MiB", "64 MiB"], _zip_big_manifest()),
 ]
 
 

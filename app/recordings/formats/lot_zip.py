@@ -55,6 +55,20 @@ class LotEntry:
     source_format: str
 
 
+_FROM_ROW = (
+    "serial",
+    "speed_rpm",
+    "file",
+    "units",
+    "repeat",
+    "role",
+    "grease_fraction",
+    "variable",
+    "row",
+)
+"""The fields a LotEntry takes from its ManifestRow as they are."""
+
+
 def iter_lot_zip(
     source: str | Path | BinaryIO, *, max_member_bytes: int = DEFAULT_MAX_MEMBER_BYTES
 ) -> Iterator[LotEntry | LotError]:
@@ -142,15 +156,7 @@ def _read_entry(
     except RecordingError as exc:
         return LotError(row.file, row.row, exc.field or "file", exc.message)
     return LotEntry(
-        serial=row.serial,
-        speed_rpm=row.speed_rpm,
-        file=row.file,
-        units=row.units,
-        repeat=row.repeat,
-        role=row.role,
-        grease_fraction=row.grease_fraction,
-        variable=row.variable,
-        row=row.row,
+        **{name: getattr(row, name) for name in _FROM_ROW},
         data=data,
         sha256=hashlib.sha256(data).hexdigest(),
         samples_m_s2=parsed.samples_m_s2,
