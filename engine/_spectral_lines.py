@@ -64,6 +64,17 @@ def pick_line(
         ``amplitude`` [unit of amp], ``prominence_db`` (over the median of the
         spectrum in [0.75 f, 1.25 f], f the target). Amplitude and frequency
         are ``nan`` when the window holds no bin (target above the spectrum).
+
+    Examples
+    --------
+    A line at 97 Hz, looked for at 98 Hz (+-3 %):
+
+    >>> freq = np.arange(0.0, 500.0, 1.0)
+    >>> amp = np.full(freq.size, 0.01)
+    >>> amp[97] = 1.0
+    >>> line = pick_line(freq, amp, 98.0)
+    >>> line["frequency_hz"], line["amplitude"], round(line["prominence_db"], 1)
+    (97.0, 1.0, 40.0)
     """
     freq = np.asarray(freq, dtype=float)
     amp = np.asarray(amp, dtype=float)
@@ -140,6 +151,18 @@ def characteristic_amplitudes(
         and ``harmonic`` (h). Names are ``ftf``, ``bpfo``, ``bpfi``, ``bsf``,
         ``2xbsf`` for h = 1 and ``2xbpfo``, ``3xbpfi``, ``4xbsf`` ... above;
         the second BSF harmonic *is* ``2xbsf`` and appears once.
+
+    Examples
+    --------
+    A line at the BPFO of the paper's bearing at 3815 rpm (136.6 Hz):
+
+    >>> from engine.design import BearingDesign
+    >>> freq = np.arange(0.0, 1000.0, 0.5)
+    >>> amp = np.full(freq.size, 0.01)
+    >>> amp[273] = 1.0  # 136.5 Hz
+    >>> lines = characteristic_amplitudes(freq, amp, BearingDesign(), 3815.0)
+    >>> lines["bpfo"]["frequency_hz"], lines["bpfo"]["harmonic"], sorted(lines)[:4]
+    (136.5, 1, ['2xbpfi', '2xbpfo', '2xbsf', '2xftf'])
     """
     if harmonics < 1:
         raise ValueError(f"harmonics must be >= 1, got {harmonics}")
@@ -177,6 +200,14 @@ def fault_line_verdict(
         ``line`` (name, or None when none reaches the threshold),
         ``most_prominent`` (name regardless of the threshold),
         ``prominence_db`` of that line.
+
+    Examples
+    --------
+    >>> lines = {"bpfo": {"prominence_db": 24.0}, "bpfi": {"prominence_db": 6.0}}
+    >>> fault_line_verdict(lines)
+    {'line': 'bpfo', 'most_prominent': 'bpfo', 'prominence_db': 24.0}
+    >>> fault_line_verdict(lines, min_prominence_db=30.0)["line"] is None
+    True
     """
     scored = [(lines[k]["prominence_db"], k) for k in FAULT_LINES if k in lines]
     scored = [(p, k) for p, k in scored if not math.isnan(p)]

@@ -13,8 +13,10 @@ CWRU recordings can be checked against it:
 magnitude, mean removed; 4. Hann-windowed FFT of the whole record. A line's
 prominence is its height in dB over the median of the spectrum in
 [0.75 f, 1.25 f]; a kinematic line is looked for within +-3 % of its
-expected frequency (rolling elements slip), shaft harmonics within +-2 %
-(``engine/_spectral_lines.py``, re-exported here).
+expected frequency (rolling elements slip), shaft harmonics within +-2 %.
+
+The velocity bands and the amplitude spectrum live in ``engine/_spectra.py``, the
+lines of a spectrum in ``engine/_spectral_lines.py``; both are re-exported here.
 
 Like ``scipy.signal``, the features of a record (:func:`rms`, :func:`peak`,
 :func:`crest_factor`, :func:`kurtosis`, :func:`band_velocity_rms`,
@@ -31,9 +33,15 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from scipy import fft as _fft
 from scipy import signal as _signal
 
+from engine._records import as_record, as_records, float_or_array
+from engine._spectra import (
+    ISO_VELOCITY_BANDS_HZ,
+    amplitude_spectrum,
+    band_velocity_rms,
+    band_velocity_rms_centred,
+)
 from engine._spectral_lines import (
     FAULT_LINES,
     characteristic_amplitudes,
@@ -64,13 +72,6 @@ __all__ = [
 
 BANDPASS_ORDER = 4
 """Butterworth order of every band-pass here (as the shared data README's method)."""
-
-ISO_VELOCITY_BANDS_HZ: dict[str, tuple[float, float]] = {
-    "low": (50.0, 300.0),
-    "medium": (300.0, 1800.0),
-    "high": (1800.0, 10000.0),
-}
-"""ISO 15242-1 style velocity bands [Hz]: Low, Medium, High."""
 
 
 def bandpass(
@@ -176,37 +177,6 @@ def _mean_square(centred: np.ndarray, axis: int = -1) -> np.ndarray:
 # --- time-domain shape features ---------------------------------------------
 
 
-def _as_record(x: np.ndarray) -> np.ndarray:
-    """One record as a 1-D float array with at least two samples."""
-    x = np.asarray(x, dtype=float)
-    if x.ndim != 1:
-        raise ValueError(f"expected a 1-D record, got shape {x.shape}")
-    if x.size < 2:
-        raise ValueError(f"a record needs at least 2 samples, got {x.size}")
-    return x
-
-
-def _records(x: np.ndarray, axis: int) -> np.ndarray:
-    """Records along ``axis`` as a float array with that axis last, at least 2 samples each.
-
-    C-contiguous (a copy only when ``axis`` is not already last), so that every
-    record is reduced along contiguous memory exactly as a 1-D record is.
-    """
-    x = np.asarray(x, dtype=float)
-    if x.ndim == 0:
-        raise ValueError("expected an array of samples, got a scalar")
-    x = np.ascontiguousarray(np.moveaxis(x, axis, -1))
-    if x.shape[-1] < 2:
-        raise ValueError(f"a record needs at least 2 samples, got {x.shape[-1]}")
-    return x
-
-
-def _float_or_array(value: np.ndarray) -> float | np.ndarray:
-    """A Python float for the value of one 1-D record, else the array of values."""
-    value = np.asarray(value)
-    return float(value) if value.ndim == 0 else value
-
-
 def peak(x: np.ndarray, axis: int = -1) -> float | np.ndarray:
     """Peak value max |a - mean(a)|, in the unit of ``x``.
 
@@ -233,8 +203,8 @@ def peak(x: np.ndarray, axis: int = -1) -> float | np.ndarray:
     >>> peak(np.array([[1.0, 3.0, 2.0], [0.0, 0.0, 6.0]]))
     array([1., 4.])
     """
-    r = _records(x, axis)
-    return _float_or_array(np.max(np.abs(r - r.mean(axis=-1, keepdims=True)), axis=-1))
+    r = as_records(x, axis)
+    return float_or_array(np.max(np.abs(r - r.mean(axis=-1, keepdims=True)), axis=-1))
 
 
 def crest_factor(x: np.ndarray, axis: int = -1) -> float | np.ndarray:
@@ -262,10 +232,10 @@ def crest_factor(x: np.ndarray, axis: int = -1) -> float | np.ndarray:
     >>> crest_factor(np.ones(4))
     nan
     """
-    r = _records(x, axis)
+    r = as_records(x, axis)
     rm = rms(r)
     with np.errstate(divide="ignore", invalid="ignore"):
-        return _float_or_array(np.where(rm > 0, peak(r) / rm, math.nan))
+        return float_or_array(np.where(rm > 0, peak(r) / rm, math.nan))
 
 
 def kurtosis(x: np.ndarray, axis: int = -1) -> float | np.ndarray:
@@ -293,161 +263,16 @@ def kurtosis(x: np.ndarray, axis: int = -1) -> float | np.ndarray:
     >>> round(kurtosis(np.sin(2 * np.pi * 50 * t)), 6)
     -1.5
     """
-    r = _records(x, axis)
+    r = as_records(x, axis)
     c = r - r.mean(axis=-1, keepdims=True)
     c2 = c * c
     m2 = np.mean(c2, axis=-1)
     m4 = np.mean(c2 * c2, axis=-1)
     with np.errstate(divide="ignore", invalid="ignore"):
-        return _float_or_array(np.where(m2 > 0, m4 / (m2 * m2) - 3.0, math.nan))  # m4 / m2^2 - 3
+        return float_or_array(np.where(m2 > 0, m4 / (m2 * m2) - 3.0, math.nan))  # m4 / m2^2 - 3
 
 
 # --- spectra -----------------------------------------------------------------
-
-
-def band_velocity_rms(
-    samples_m_s2: np.ndarray,
-    sample_rate_hz: float,
-    bands_hz: dict[str, tuple[float, float]] | None = None,
-    axis: int = -1,
-) -> dict[str, float | np.ndarray | None]:
-    """Velocity rms in the ISO 15242-style bands, from acceleration [mm/s].
-
-    The acceleration spectrum is integrated in the frequency domain,
-    V(f) = A(f) / (i 2 pi f), and the band's mean square follows from
-    Parseval's theorem on the one-sided spectrum of the whole record
-    (rectangular window, no padding, so a sine on any bin in the band gives
-    exactly A / (2 pi f) / sqrt(2)).
-
-    Parameters
-    ----------
-    samples_m_s2 : ndarray
-        Acceleration records along ``axis`` [m/s^2].
-    sample_rate_hz : float
-        Sample rate [Hz].
-    bands_hz : dict, optional
-        name -> (lo, hi) [Hz], each band half-open [lo, hi); default
-        :data:`ISO_VELOCITY_BANDS_HZ` (``low`` 50-300, ``medium`` 300-1800,
-        ``high`` 1800-10000 Hz).
-    axis : int
-        The axis of the samples (default -1).
-
-    Returns
-    -------
-    dict
-        name -> velocity rms [mm/s] (a float for a 1-D record, else one per
-        record), or None when the band's upper edge is above the Nyquist
-        frequency (not measurable at this sample rate).
-
-    Examples
-    --------
-    1 m/s^2 at 100 Hz is a velocity of amplitude 1 / (2 pi 100) m/s, rms 1.1254 mm/s:
-
-    >>> t = np.arange(5000) / 5000.0
-    >>> v = band_velocity_rms(np.sin(2 * np.pi * 100 * t), 5000.0)
-    >>> round(v["low"], 4), round(v["medium"], 4), v["high"]
-    (1.1254, 0.0, None)
-    """
-    a = _records(samples_m_s2, axis)
-    return _band_velocity_rms_centred(a - a.mean(axis=-1, keepdims=True), sample_rate_hz, bands_hz)
-
-
-def _bin_at_or_above(f_hz: float, step_hz: float, size: int) -> int:
-    """The first k in [0, size] with k * step_hz >= f_hz: ``searchsorted(freq, f, "left")``
-    on freq = arange(size) * step_hz, found without building freq (same float products)."""
-    k = min(max(math.ceil(f_hz / step_hz), 0), size)
-    while k > 0 and (k - 1) * step_hz >= f_hz:
-        k -= 1
-    while k < size and k * step_hz < f_hz:
-        k += 1
-    return k
-
-
-def _band_velocity_rms_centred(
-    centred: np.ndarray,
-    sample_rate_hz: float,
-    bands_hz: dict[str, tuple[float, float]] | None = None,
-) -> dict[str, float | np.ndarray | None]:
-    """:func:`band_velocity_rms` of records whose mean is removed already (float64, samples last).
-
-    Only the bins inside a band are squared and weighted (the default bands
-    end at 10 kHz, 39 % of the bins at 51.2 kHz); ``centred`` is not changed.
-    """
-    fs = float(sample_rate_hz)
-    if not fs > 0:
-        raise ValueError(f"sample rate must be > 0 Hz, got {sample_rate_hz}")
-    bands = ISO_VELOCITY_BANDS_HZ if bands_hz is None else bands_hz
-    n = centred.shape[-1]
-    nyquist = 0.5 * fs
-    size = n // 2 + 1  # bins of the one-sided spectrum
-    step = fs / n  # freq[k] = k * step, as rfftfreq(n, 1/fs)
-    spectrum = None
-    out: dict[str, float | np.ndarray | None] = {}
-    for name, (lo, hi) in bands.items():
-        if hi > nyquist:
-            out[name] = None  # not measurable: do not pretend it is zero
-            continue
-        if spectrum is None:
-            spectrum = _fft.rfft(centred, axis=-1)
-        # half-open [lo, hi): a line exactly on a shared edge counts in one band only
-        i0 = _bin_at_or_above(lo, step, size)
-        i1 = _bin_at_or_above(hi, step, size)
-        band = spectrum[..., i0:i1]
-        power = band.real * band.real + band.imag * band.imag
-        omega = np.arange(i0, i1) * step * (2.0 * np.pi)
-        # |V|^2 = |A|^2 / (2 pi f)^2; one-sided Parseval: mean square =
-        # (2 / N^2) sum |X_k|^2 over 0 < k < N/2; the Nyquist bin (even N) is
-        # not mirrored, so it counts once.
-        total = 2.0 * np.einsum("...i,i->...", power, 1.0 / (omega * omega))
-        if n % 2 == 0 and i1 == size and i1 > i0:
-            total = total - power[..., -1] / (omega[-1] * omega[-1])
-        out[name] = _float_or_array(1e3 * np.sqrt(total / (n * n)))  # m/s -> mm/s
-    return out
-
-
-def amplitude_spectrum(
-    x: np.ndarray, fs: float, window: str | None = "hann", axis: int = -1
-) -> tuple[np.ndarray, np.ndarray]:
-    """Single-sided amplitude spectrum, amplitude-correct for a sine.
-
-    amplitude_k = 2 |X_k| / sum(w) for 0 < f < Nyquist (DC and Nyquist not
-    doubled), X = FFT(w (x - mean x)): a sine of amplitude A on a bin shows
-    its peak A at its frequency whatever the window.
-
-    Parameters
-    ----------
-    x : ndarray
-        Records along ``axis`` (unit u).
-    fs : float
-        Sample rate [Hz].
-    window : str or None
-        A ``scipy.signal.get_window`` name (default Hann); None: rectangular.
-    axis : int
-        The axis of the samples (default -1); the spectrum runs along it.
-
-    Returns
-    -------
-    freq_hz : ndarray
-        Bin frequencies [Hz], resolution fs / N.
-    amplitude : ndarray
-        Peak amplitude per bin [u], shaped like ``x`` with N // 2 + 1 bins along ``axis``.
-
-    Examples
-    --------
-    >>> t = np.arange(1000) / 1000.0
-    >>> freq, amp = amplitude_spectrum(2.5 * np.sin(2 * np.pi * 50 * t), 1000.0)
-    >>> float(freq[np.argmax(amp)]), round(float(amp.max()), 6)
-    (50.0, 2.5)
-    """
-    r = _records(x, axis)
-    n = r.shape[-1]
-    w = np.ones(n) if window is None else _signal.get_window(window, n, fftbins=True)
-    spectrum = np.abs(_fft.rfft((r - r.mean(axis=-1, keepdims=True)) * w, axis=-1, workers=-1))
-    amplitude = spectrum * (2.0 / np.sum(w))  # coherent gain of the window
-    amplitude[..., 0] *= 0.5  # DC has no negative-frequency twin
-    if n % 2 == 0:
-        amplitude[..., -1] *= 0.5  # nor has the Nyquist bin
-    return _fft.rfftfreq(n, 1.0 / fs), np.moveaxis(amplitude, -1, axis)
 
 
 def _kurtosis_bands(
@@ -493,8 +318,23 @@ def kurtosis_band(
     -------
     (lo, hi) : (float, float)
         The selected band [Hz].
+
+    Examples
+    --------
+    Impacts ringing at 6 kHz in white noise: the kurtogram picks a band around 6 kHz.
+
+    >>> fs = 20_000.0
+    >>> rng = np.random.default_rng(0)
+    >>> t = np.arange(20_000) / fs
+    >>> ring = np.exp(-t[:200] * 2000) * np.sin(2 * np.pi * 6000 * t[:200])
+    >>> x = 0.1 * rng.normal(size=t.size)
+    >>> for start in range(0, t.size - 200, 1000):
+    ...     x[start : start + 200] += ring
+    >>> lo, hi = kurtosis_band(x, fs)
+    >>> bool(lo <= 6000 <= hi)
+    True
     """
-    x = _as_record(x)
+    x = as_record(x)
     if f_max is None:
         f_max = min(0.45 * fs, 20000.0)
     bands = _kurtosis_bands(fs, widths_hz, f_min, f_max)
@@ -534,8 +374,19 @@ def envelope_spectrum(
         Envelope amplitude per bin [u].
     band_hz : (float, float)
         The band used [Hz].
+
+    Examples
+    --------
+    A 3 kHz carrier modulated at 97 Hz: the envelope spectrum shows 97 Hz.
+
+    >>> fs = 20_000.0
+    >>> t = np.arange(20_000) / fs
+    >>> x = (1 + 0.5 * np.cos(2 * np.pi * 97 * t)) * np.sin(2 * np.pi * 3000 * t)
+    >>> freq, amp, band = envelope_spectrum(x, fs, (2000.0, 4000.0))
+    >>> float(freq[np.argmax(amp)]), round(float(amp.max()), 2), band
+    (97.0, 0.5, (2000.0, 4000.0))
     """
-    x = _as_record(x)
+    x = as_record(x)
     band = kurtosis_band(x, fs) if band_hz is None else (float(band_hz[0]), float(band_hz[1]))
     filtered = bandpass(x - x.mean(), fs, band)
     # No padding: the envelope spectrum is of the whole record, resolution fs / N,
@@ -564,8 +415,17 @@ def recording_features(samples_m_s2: np.ndarray, sample_rate_hz: float) -> dict[
         ``rms_m_s2``, ``peak_m_s2`` (mean removed), ``crest_factor``,
         ``kurtosis`` (excess), ``band_velocity_rms_mm_s`` ({"low", "medium",
         "high"} [mm/s], None where a band is above Nyquist). Plain floats.
+
+    Examples
+    --------
+    >>> t = np.arange(51_200) / 51_200.0
+    >>> f = recording_features(9.81 + 2.0 * np.sin(2 * np.pi * 1000 * t), 51_200.0)
+    >>> round(f["rms_m_s2"], 4), round(f["crest_factor"], 4), round(f["kurtosis"], 4)
+    (1.4142, 1.4142, -1.5)
+    >>> {k: round(v, 4) for k, v in f["band_velocity_rms_mm_s"].items()}
+    {'low': 0.0, 'medium': 0.2251, 'high': 0.0}
     """
-    a = _as_record(samples_m_s2)
+    a = as_record(samples_m_s2)
     n = a.size
     # Ingest is hot: one centred copy serves every feature and the FFT, the moments
     # are sums of products (einsum: no temporaries, and no BLAS call: a threaded
@@ -583,5 +443,5 @@ def recording_features(samples_m_s2: np.ndarray, sample_rate_hz: float) -> dict[
         "peak_m_s2": pk,
         "crest_factor": pk / r if r > 0 else math.nan,
         "kurtosis": m4 / (m2 * m2) - 3.0 if m2 > 0 else math.nan,
-        "band_velocity_rms_mm_s": _band_velocity_rms_centred(c, sample_rate_hz),
+        "band_velocity_rms_mm_s": band_velocity_rms_centred(c, sample_rate_hz),
     }
