@@ -1,6 +1,6 @@
 """Ingest parse rate: the service's parser next to the fastest plain readers.
 
-- CSV: ``app.recordings.parsers.parse_recording`` on a one-column CSV of
+- CSV: ``app.recordings.formats.parse_recording`` on a one-column CSV of
   float samples, next to ``pyarrow.csv.read_csv`` of the same bytes (to a
   float64 numpy array);
 - binary: ``parse_recording`` on raw float32 LE (application/octet-stream),

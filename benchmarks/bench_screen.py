@@ -9,14 +9,14 @@ Run from the repository root::
    ``recording_features`` (the ingest features), ``amplitude_spectrum`` and
    ``envelope_spectrum``; best and median of repeats.
 2. Parsing one recording of the lot's size in each file format
-   (``app.recordings.parsers.parse_recording``).
+   (``app.recordings.formats.parse_recording``).
 3. A lot of 1000 bearings x 12 speeds x 3 repeats = 36 000 recordings, made once by
-   ``tests/lotgen.simulate_lot`` from the model itself (no noise-only shortcut was
+   ``app.simulation.write_test_lot`` from the model itself (no noise-only shortcut was
    needed: the stiffness scatter is quantised to 3 levels per group, so the whole
    lot is ONE batch of 2 x 3 x 12 = 72 scenarios at MODEL.md's default settings;
    the recordings differ by re-mounting gain and white noise), written as a zip in
    every file format in turn, then screened like ``bearing-screen screen LOT.zip``
-   does: read + parse + rms of every recording (``app.cli.screen.read_lot``), the
+   does: read + parse + rms of every recording (``app.lots.offline.read_lot``), the
    criterion from the references, the verdicts, the JSON. Time per recording.
 """
 
@@ -206,13 +206,13 @@ def section(features, parsers, lot, quick: bool) -> str:
         "",
         f"The lot ({lot['n_recordings']} recordings of {lot['samples_per_recording']} samples at "
         f"{lot['rate_hz']:g} Hz, every file format in turn, {lot['zip_mib']:.0f} MiB stored zip) was "
-        "made by `tests/lotgen.simulate_lot` from the model at MODEL.md's default settings: one batch of "
+        "made by `app.simulation.write_test_lot` from the model at MODEL.md's default settings: one batch of "
         "72 scenarios (2 groups x 3 stiffness levels x 12 speeds), then per-recording gain and noise; "
         f"{lot['make_s']:.0f} s including writing the zip (not part of the screening time).",
         "",
         "| step | time |",
         "|---|---|",
-        f"| read + parse + rms of every recording (`app.cli.screen.read_lot`) | {lot['read_s']:.1f} s |",
+        f"| read + parse + rms of every recording (`app.lots.offline.read_lot`) | {lot['read_s']:.1f} s |",
         f"| criterion from the references | {lot['criterion_s'] * 1e3:.0f} ms |",
         f"| verdicts + summary + ROC (`engine.screening.screen`) | {lot['screen_s'] * 1e3:.0f} ms |",
         f"| JSON ({lot['json_kib']:.0f} KiB) | {lot['json_s'] * 1e3:.0f} ms |",
