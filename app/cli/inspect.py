@@ -4,8 +4,8 @@ Prints the ingest features (rms, peak, crest factor, kurtosis, ISO velocity
 bands), then the envelope spectrum (kurtosis-selected band unless ``--band``
 is given): the kinematic fault lines scored as the shared data README does,
 and the strongest peaks named by the characteristic frequency they match.
-The file is read by :mod:`app.recordings.parsers`, exactly as the service
-reads an upload.
+The work is :func:`app.recordings.inspect.inspect_recording`; this module
+reads the file, maps the options to its parameters and prints.
 """
 
 from __future__ import annotations
@@ -16,19 +16,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from app.core.errors import output_file_problem
-from app.recordings.parsers import RecordingError, parse_recording
-from engine import finite_json, signals
-from engine.design import (
-    BearingDesign,
-    ParameterError,
-    characteristic_frequencies,
-    design_from_json,
-)
+from app.recordings.formats import RecordingError
+from app.recordings.inspect import inspect_recording
+from engine import signals
+from engine.design import BearingDesign, ParameterError, design_from_json
 
-__all__ = ["add_parser", "inspect_command", "inspect_recording", "main_for_test"]
+__all__ = ["add_parser", "inspect_command", "main_for_test"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -78,10 +72,6 @@ class _UsageError(Exception):
     """A problem with the command's input; printed as 'error: ...', exit code 2."""
 
 
-MAX_SPEED_RPM = 100_000.0
-"""Largest shaft speed `inspect` takes: the REST API's speed_rpm range is (0, 100000]."""
-
-
 def _parse_band(text: str | None) -> tuple[float, float] | None:
     if text is None:
         return None
@@ -103,122 +93,6 @@ def _load_design(path: Path | None) -> BearingDesign:
         raise _UsageError(f"--design: {path} is not valid JSON ({exc})") from None
     except ParameterError as exc:
         raise _UsageError(f"--design {path}: {exc}") from None
-
-
-def inspect_recording(
-    data: bytes,
-    *,
-    filename: str | None = None,
-    sample_rate_hz: float | None = None,
-    speed_rpm: float | None = None,
-    units: str = "m/s^2",
-    variable: str | None = None,
-    design: BearingDesign | None = None,
-    band_hz: tuple[float, float] | None = None,
-    n_peaks: int = 10,
-) -> dict[str, Any]:
-    """Features and envelope lines of one recording, as the ``--json`` output.
-
-    Parameters
-    ----------
-    data : bytes
-        The recording file's bytes.
-    filename : str, optional
-        For the format (extension).
-    sample_rate_hz : float, optional
-        [Hz], for formats that do not store it.
-    speed_rpm : float, optional
-        Shaft speed [rpm]; default the file's own (CWRU ``X###RPM``).
-    units : str
-        ``m/s^2`` or ``g``.
-    variable : str, optional
-        .mat variable / TDMS channel.
-    design : BearingDesign, optional
-        Default: the Table 1 design.
-    band_hz : (float, float), optional
-        Envelope band [Hz]; default kurtosis-selected.
-    n_peaks : int
-        Envelope peaks to report.
-
-    Returns
-    -------
-    dict
-        ``rms_m_s2``, ``band_velocity_rms_mm_s``, ``crest_factor``, ``kurtosis``,
-        ``envelope_band_hz``, ``envelope_peaks`` (strongest first) and, besides,
-        ``peak_m_s2``, ``sample_rate_hz``, ``speed_rpm``, ``n_samples``,
-        ``channel``, ``characteristic_frequencies_hz``, ``fault_lines``,
-        ``fault_line`` (the README's verdict).
-
-    Raises
-    ------
-    RecordingError
-        The file cannot be read.
-    ValueError
-        No shaft speed, or a band that does not fit the sample rate.
-    """
-    design = BearingDesign() if design is None else design
-    rec = parse_recording(
-        data, filename=filename, sample_rate_hz=sample_rate_hz, units=units, variable=variable
-    )
-    speed = speed_rpm if speed_rpm is not None else rec.speed_rpm
-    if speed is None or not 0 < speed <= MAX_SPEED_RPM:
-        # inf used to pass `> 0` and then exhaust memory naming envelope lines.
-        raise ValueError(
-            "the shaft speed is needed to name the envelope lines: give --speed-rpm "
-            "(the file stores no X###RPM variable)"
-            if speed is None
-            else f"the shaft speed must be > 0 and <= {MAX_SPEED_RPM:g} rpm (as the REST API's "
-            f"speed_rpm), got {speed}; give --speed-rpm"
-        )
-    if n_peaks < 1:
-        raise ValueError(f"--peaks must be a whole number >= 1, got {n_peaks}")
-    fs = rec.sample_rate_hz
-    x = rec.samples_m_s2
-    if float(np.ptp(x)) == 0.0:
-        raise ValueError(
-            f"every one of the {x.size} samples is {float(x[0]):g}: the recording holds no "
-            "vibration (a disconnected sensor or the wrong channel); nothing to analyse"
-        )
-    if band_hz is not None and not 0 < band_hz[0] < band_hz[1] < fs / 2:
-        raise ValueError(
-            f"--band {band_hz[0]:g}:{band_hz[1]:g}: the envelope band needs 0 < LO < HI < "
-            f"{fs / 2:g} Hz (half the sample rate of {fs:g} Hz)"
-        )
-    features = signals.recording_features(rec.samples_m_s2, fs)
-    freq, amp, band = signals.envelope_spectrum(rec.samples_m_s2, fs, band_hz)
-    lines = signals.characteristic_amplitudes(freq, amp, design, speed, harmonics=3)
-    verdict = signals.fault_line_verdict(lines)
-    peaks = signals.envelope_peaks(freq, amp, design, speed, n=n_peaks)
-    cf = {k: float(v) for k, v in characteristic_frequencies(design, speed).items()}
-    out = {
-        "rms_m_s2": features["rms_m_s2"],
-        "band_velocity_rms_mm_s": features["band_velocity_rms_mm_s"],
-        "crest_factor": features["crest_factor"],
-        "kurtosis": features["kurtosis"],
-        "envelope_band_hz": [band[0], band[1]],
-        "envelope_peaks": [
-            {
-                "frequency_hz": p["frequency_hz"],
-                "amplitude": p["amplitude"],
-                "match": p["match"],
-                "prominence_db": p["prominence_db"],
-            }
-            for p in peaks
-        ],
-        "peak_m_s2": features["peak_m_s2"],
-        "sample_rate_hz": fs,
-        "speed_rpm": float(speed),
-        "n_samples": int(rec.samples_m_s2.size),
-        "source_format": rec.source_format,
-        "channel": rec.channel,
-        "characteristic_frequencies_hz": {**cf, "2xbsf": 2 * cf["bsf"], "shaft": speed / 60.0},
-        "fault_lines": {
-            k: {x: v[x] for x in ("target_hz", "frequency_hz", "amplitude", "prominence_db")}
-            for k, v in lines.items()
-        },
-        "fault_line": verdict,
-    }
-    return finite_json(out)
 
 
 def _fmt(v: float | None, spec: str) -> str:
