@@ -6,11 +6,10 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter
 from fastapi import Path as PathParam
 from fastapi.responses import HTMLResponse, PlainTextResponse
 from pydantic import BaseModel, Field
-from sqlalchemy.orm import Session
 
 from app.auth.deps import QAWriter, Reader
 from app.core.db import SessionDep
@@ -59,26 +58,16 @@ class CalibrationIn(BaseModel):
     lot: str = Field(description="code of a lot measured at 3 or more speeds")
 
 
-def _start(session: Session, design_id: int, lot: str, actor: str) -> JobOut:
-    job = calibration.start_calibration_job(session, design_id, lot, actor=actor)
-    session.commit()  # the dispatcher only sees committed jobs
-    return JobOut.of(job)
-
-
 @router.post(
     "/designs/{design_id}/calibrate", status_code=202, response_model=JobOut, responses=ERRORS
 )
 def calibrate(
     design_id: Annotated[int, PathParam(ge=1, le=MAX_ID)],
     body: CalibrationIn,
-    request: Request,
     session: SessionDep,
     principal: QAWriter,
 ) -> JobOut:
     """Calibrate the design's contact stiffness per speed and reference group on a lot
     (a job; the paper's Figs. 8-9 on the design page)."""
-    out = _start(session, design_id, body.lot, principal.actor)
-    dispatcher = getattr(request.app.state, "dispatcher", None)
-    if dispatcher is not None:
-        dispatcher.wake()
-    return out
+    job = calibration.start_calibration_job(session, design_id, body.lot, actor=principal.actor)
+    return JobOut.of(job)  # committed by SessionDep before the 202; the commit wakes the dispatcher
