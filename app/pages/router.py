@@ -13,7 +13,6 @@ from typing import Annotated, Any
 from urllib.parse import quote
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request
-from fastapi import Path as PathParam
 from fastapi.responses import (
     FileResponse,
     HTMLResponse,
@@ -25,7 +24,7 @@ from fastapi.templating import Jinja2Templates
 
 from app.auth.deps import get_current_user
 from app.auth.service import Principal
-from app.core.db import SessionDep
+from app.core.deps import IdPath, SessionDep
 from app.core.errors import MAX_ID, ServiceError
 from app.core.resources import plotly_js_path, templates_dir
 from app.pages import bearing, design, service
@@ -143,7 +142,7 @@ def lot_csv(code: str, request: Request, session: SessionDep, user: PageUser) ->
 @router.get("/lots/{code}/jobs/{job_id}/recordings", response_model=list[JobRecordingOut])
 def job_recordings(
     code: str,
-    job_id: Annotated[int, PathParam(ge=1, le=MAX_ID)],
+    job_id: IdPath,
     request: Request,
     session: SessionDep,
     user: PageUser,
@@ -190,7 +189,7 @@ def upload_page(
 
 @router.get("/designs/{design_id}", response_class=HTMLResponse)
 def design_page(
-    design_id: Annotated[int, PathParam(ge=1, le=MAX_ID)],
+    design_id: IdPath,
     request: Request,
     session: SessionDep,
     user: PageUser,

@@ -26,6 +26,7 @@ from engine.sweep import refine_peak
 
 __all__ = [
     "NOMINAL_REFERENCE_COLOUR",
+    "Pools",
     "UNDER_REFERENCE_COLOURS",
     "bearing_group",
     "group_colours",

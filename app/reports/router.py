@@ -4,16 +4,12 @@ the calibration job behind the design page's Figs. 8-9. Thin: the builders are i
 
 from __future__ import annotations
 
-from typing import Annotated
-
 from fastapi import APIRouter
-from fastapi import Path as PathParam
 from fastapi.responses import HTMLResponse, PlainTextResponse
 from pydantic import BaseModel, Field
 
 from app.auth.deps import QAWriter, Reader
-from app.core.db import SessionDep
-from app.core.errors import MAX_ID
+from app.core.deps import IdPath, SessionDep
 from app.jobs.schemas import JobOut
 from app.reports import calibration
 from app.reports import service as reports
@@ -62,7 +58,7 @@ class CalibrationIn(BaseModel):
     "/designs/{design_id}/calibrate", status_code=202, response_model=JobOut, responses=ERRORS
 )
 def calibrate(
-    design_id: Annotated[int, PathParam(ge=1, le=MAX_ID)],
+    design_id: IdPath,
     body: CalibrationIn,
     session: SessionDep,
     principal: QAWriter,

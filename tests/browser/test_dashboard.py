@@ -10,6 +10,9 @@ from pathlib import Path
 
 import pytest
 
+import app.simulation as lotsim
+from engine.design import design_from_json
+from engine.dynamics import params_from_json
 from tests.browser.conftest import LiveServer
 
 pytestmark = pytest.mark.browser
@@ -115,10 +118,6 @@ def upload_zip(
     live_server: LiveServer, tmp_path_factory: pytest.TempPathFactory
 ) -> tuple[Path, list[str]]:
     """A small lot zip with two new bearings (simulated by the model)."""
-    import app.simulation as lotsim
-    from engine.design import design_from_json
-    from engine.dynamics import params_from_json
-
     design = design_from_json(None)
     lot = lotsim.simulate_lot(
         design,
