@@ -43,13 +43,13 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from app.auth import service as auth  # noqa: E402
-from app.cli.demo import _run_job_here  # noqa: E402
 from app.core.db import make_engine, make_sessionmaker, session_scope  # noqa: E402
 from app.core.migrate import upgrade  # noqa: E402
 from app.core.models import Bearing, Blob, Recording, utcnow  # noqa: E402
 from app.core.settings import Settings  # noqa: E402
 from app.lots import service as lots  # noqa: E402
 from app.main import create_app  # noqa: E402
+from app.simulation.demo import run_job_here as _run_job_here  # noqa: E402
 from benchmarks.perfdoc import replace_section  # noqa: E402
 
 DOC = ROOT / "docs" / "PERFORMANCE.md"

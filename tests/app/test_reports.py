@@ -12,7 +12,6 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.auth.service import create_token
-from app.cli.demo import prepare_data_dir, set_up_demo
 from app.core.db import make_engine, make_sessionmaker, session_scope
 from app.core.resources import plotly_js_path
 from app.core.settings import Settings
@@ -21,6 +20,7 @@ from app.reports import service as reports
 from app.reports.aggregates import group_labels, lot_box_stats
 from app.reports.table import build_results_csv
 from app.reports.wording import VERDICT_ORDER
+from app.simulation.demo import prepare_data_dir, set_up_demo
 
 PASSWORD = "report-test-pw"
 

@@ -1,7 +1,7 @@
 """Browser tests: Debian's chromium driven by Playwright against a live uvicorn of the app.
 
 The server runs in a subprocess on a free 127.0.0.1 port with a demo-like lot in a
-temporary data directory (built by ``app.cli.demo.set_up_demo``, the code of
+temporary data directory (built by ``app.simulation.demo.set_up_demo``, the code of
 ``bearing-screen demo``). Screenshots go to ``$BEARING_SCREEN_ARTIFACTS``
 (default ``./test-artifacts``).
 
@@ -24,6 +24,9 @@ from pathlib import Path
 
 import httpx
 import pytest
+from playwright.sync_api import sync_playwright
+
+from app.simulation.demo import prepare_data_dir, set_up_demo
 
 ROOT = Path(__file__).resolve().parents[2]
 PASSWORD = "browser-test-pw"
@@ -82,8 +85,6 @@ class LiveServer:
 def live_server(
     tmp_path_factory: pytest.TempPathFactory, chromium_executable: str
 ) -> Iterator[LiveServer]:
-    from app.cli.demo import prepare_data_dir, set_up_demo
-
     data_dir = prepare_data_dir(tmp_path_factory.mktemp("browser") / "data")
     setup = set_up_demo(
         data_dir,
@@ -171,8 +172,6 @@ def _results(url: str, setup: object) -> dict:
 
 @pytest.fixture(scope="session")
 def browser(chromium_executable: str) -> Iterator[object]:
-    from playwright.sync_api import sync_playwright
-
     with sync_playwright() as p:
         b = p.chromium.launch(executable_path=chromium_executable, args=CHROMIUM_ARGS)
         yield b
