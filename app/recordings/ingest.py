@@ -163,7 +163,8 @@ def store_recording(
 
     The raw file was linked into the store before (outside the write lock,
     :meth:`BlobStore.link_file`); here, under the lock, it is checked to be
-    still there. If no row ends up referring to it, :func:`discard_new_blob`
+    still there. If no row ends up referring to it,
+    :func:`app.recordings.service.discard_new_blob`
     removes it again.
 
     "The same bytes at the same bearing and speed" is the table's unique key

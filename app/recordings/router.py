@@ -13,13 +13,11 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Header, Query, Request
-from fastapi import Path as PathParam
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, JSONResponse
 
 from app.auth.deps import Reader, RigWriter
-from app.core.db import SessionDep
-from app.core.errors import MAX_ID
+from app.core.deps import IdPath, SessionDep
 from app.jobs.schemas import JobOut
 from app.recordings import ingest, service
 from app.recordings.formats import MAX_REPEAT
@@ -244,9 +242,7 @@ async def post_lot_zip(
 
 
 @router.get("/recordings/{recording_id}", response_model=RecordingOut, responses=ERRORS)
-def get_recording(
-    recording_id: Annotated[int, PathParam(ge=1, le=MAX_ID)], session: SessionDep, principal: Reader
-) -> RecordingOut:
+def get_recording(recording_id: IdPath, session: SessionDep, principal: Reader) -> RecordingOut:
     """One recording's metadata and features."""
     return service.recording_view(session, recording_id)
 
@@ -265,7 +261,7 @@ def get_recording(
     },
 )
 def get_raw(
-    recording_id: Annotated[int, PathParam(ge=1, le=MAX_ID)],
+    recording_id: IdPath,
     request: Request,
     session: SessionDep,
     principal: Reader,
