@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from app.cli._common import JsonFileError, load_json_file
 from app.core.errors import output_file_problem
 from app.recordings.formats import RecordingError
 from app.recordings.inspect import inspect_recording
@@ -86,11 +87,9 @@ def _load_design(path: Path | None) -> BearingDesign:
     if path is None:
         return BearingDesign()
     try:
-        return design_from_json(json.loads(path.read_text()))
-    except FileNotFoundError:
-        raise _UsageError(f"--design: file {path} not found") from None
-    except json.JSONDecodeError as exc:
-        raise _UsageError(f"--design: {path} is not valid JSON ({exc})") from None
+        return design_from_json(load_json_file(path, "design"))
+    except JsonFileError as exc:
+        raise _UsageError(f"--{exc.what}: {exc.problem}") from None
     except ParameterError as exc:
         raise _UsageError(f"--design {path}: {exc}") from None
 

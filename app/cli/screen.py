@@ -31,6 +31,7 @@ from typing import Any
 
 from tqdm import tqdm
 
+from app.cli._common import JsonFileError, load_json_file
 from app.core.errors import output_file_problem
 from app.lots.offline import (
     LotReading,
@@ -93,23 +94,6 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 # --- The options ----------------------------------------------------------------------------
-def _load_json(path: Path | None, what: str) -> dict[str, Any] | None:
-    """A JSON object from a file, or None without a path."""
-    if path is None:
-        return None
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise _UsageError(f"--{what}: file {path} not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise _UsageError(f"--{what}: cannot read {path} ({exc})") from None
-    except json.JSONDecodeError as exc:
-        raise _UsageError(f"--{what}: {path} is not valid JSON ({exc})") from None
-    if not isinstance(data, dict):
-        raise _UsageError(f"--{what}: {path} must hold a JSON object")
-    return data
-
-
 def _check_criterion_options(args: argparse.Namespace) -> None:
     """Refuse contradictory or incomplete criterion options."""
     manual = (args.reference_speed, args.fault_speed)
@@ -358,7 +342,7 @@ def screen_command(args: argparse.Namespace) -> int:
         if args.criterion == "model":
             try:
                 design, params = model_from_json(
-                    _load_json(args.design, "design"), _load_json(args.params, "params")
+                    load_json_file(args.design, "design"), load_json_file(args.params, "params")
                 )
             except ParameterError as exc:
                 raise _UsageError(f"model: {exc}") from None
@@ -366,6 +350,9 @@ def screen_command(args: argparse.Namespace) -> int:
         result = screen(reading.measurements, _criterion(args, reading, design, params))
     except LotZipError as exc:
         print(f"error: {args.lot}: {exc}", file=sys.stderr)
+        return 2
+    except JsonFileError as exc:
+        print(f"error: --{exc.what}: {exc.problem}", file=sys.stderr)
         return 2
     except (CriterionError, ScreeningInputError, _UsageError) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -9,10 +9,10 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
-from typing import Any
 
 from tqdm import tqdm
 
+from app.cli._common import JsonFileError, load_json_file
 from app.core.errors import output_file_problem
 from engine.design import ParameterError, characteristic_multiples, design_from_json
 from engine.dynamics import KERNELS, default_process_count, params_from_json, resolve_kernel
@@ -54,17 +54,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=simulate_command)
 
 
-def _load_json(path: Path | None, what: str) -> dict[str, Any] | None:
-    if path is None:
-        return None
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ParameterError(what, f"file {path} not found") from None
-    except json.JSONDecodeError as exc:
-        raise ParameterError(what, f"{path} is not valid JSON ({exc})") from None
-
-
 def _check_output(path: Path | None, option: str) -> None:
     """Refuse an output path that cannot be written before the sweep runs, not after."""
     problem = path and output_file_problem(path, option)
@@ -75,14 +64,14 @@ def _check_output(path: Path | None, option: str) -> None:
 def simulate_command(args: argparse.Namespace) -> int:
     """Run the sweep, print k_b, frequencies and peaks, write the JSON and plot."""
     try:
-        design = design_from_json(_load_json(args.design, "design"))
-        params = params_from_json(_load_json(args.params, "params"), design)
+        design = design_from_json(load_json_file(args.design, "design"))
+        params = params_from_json(load_json_file(args.params, "params"), design)
         speeds = parse_speeds(args.speeds)  # finite, > 0, at most engine.sweep.MAX_SPEEDS
         factors = parse_factors(args.factors)
         kernel = resolve_kernel(args.kernel)
         _check_output(args.json_out, "--json")
         _check_output(args.plot, "--plot")
-    except ParameterError as exc:
+    except (JsonFileError, ParameterError) as exc:  # both "key: message"
         print(f"error: {exc}", file=sys.stderr)
         return 2
 
