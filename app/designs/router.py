@@ -26,18 +26,18 @@ router = APIRouter(prefix="/api/v1", tags=["designs"])
 
 
 @router.post("/designs", status_code=201, response_model=DesignOut, responses=ERRORS)
-def create_design(body: DesignCreate, session: SessionDep, principal: QAWriter) -> dict[str, Any]:
+def create_design(body: DesignCreate, session: SessionDep, principal: QAWriter) -> DesignOut:
     """A design and model parameters (the JSON of ``bearing-screen simulate --design/--params``)."""
     row = service.create_design(
         session, name=body.name, design=body.design, params=body.params, actor=principal.actor
     )
-    return service.design_json(session, row)
+    return service.design_out(session, row)
 
 
 @router.get("/designs/{design_id}", response_model=DesignOut, responses=ERRORS)
-def get_design(design_id: IdPath, session: SessionDep, principal: Reader) -> dict[str, Any]:
+def get_design(design_id: IdPath, session: SessionDep, principal: Reader) -> DesignOut:
     """A design with k_b, characteristic frequencies, impact tests and simulations."""
-    return service.design_json(session, service.get_design(session, design_id))
+    return service.design_out(session, service.get_design(session, design_id))
 
 
 @router.post(
@@ -55,7 +55,9 @@ def simulate(
     job = service.start_simulation(
         session, design_id, speeds=body.speeds, factors=body.factors, actor=principal.actor
     )
-    return JobOut.of(job)  # committed by SessionDep before the 202; the commit wakes the dispatcher
+    return JobOut.model_validate(
+        job
+    )  # committed by SessionDep before the 202; the commit wakes the dispatcher
 
 
 @router.post(

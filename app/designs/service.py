@@ -13,17 +13,27 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.core import audit
+from app.core.deps import RowWith
 from app.core.errors import Invalid, NotFound
 from app.core.models import Design, ImpactTest, Job
-from engine import finite_json
+from app.designs.schemas import DesignOut
+from app.jobs.service import enqueue
+from engine import finite_json, impact
+from engine.design import (
+    BearingDesign,
+    ParameterError,
+    characteristic_multiples,
+    design_from_json,
+    design_to_json,
+)
+from engine.dynamics import ModelParams, params_from_json, params_to_json
+from engine.hertz import contact_stiffness
+from engine.sweep import check_speeds, parse_speeds
 
 
 def _engine_objects(
     design_json: dict[str, Any] | None, params_json: dict[str, Any] | None
-) -> tuple[Any, Any]:
-    from engine.design import ParameterError, design_from_json
-    from engine.dynamics import params_from_json
-
+) -> tuple[BearingDesign, ModelParams]:
     try:
         design = design_from_json(design_json)
     except ParameterError as exc:
@@ -35,7 +45,7 @@ def _engine_objects(
     return design, params
 
 
-def design_objects(row: Design) -> tuple[Any, Any]:
+def design_objects(row: Design) -> tuple[BearingDesign, ModelParams]:
     """A stored design's engine objects: ``(BearingDesign, ModelParams)``.
 
     Parameters
@@ -53,38 +63,6 @@ def design_objects(row: Design) -> tuple[Any, Any]:
 
 MAX_JOB_SPEEDS = 2000
 """Most speeds one simulate job takes (the default sweep has 111)."""
-SWEEP_OUTPUT_KEYS = frozenset({"speeds_rpm", "factors", "rms_m_s2", "peak_speed_rpm"})
-"""Keys that mark a body as the output of ``bearing-screen simulate --json``."""
-
-
-def wrap_bare_design(body: Any) -> Any:
-    """``POST /designs`` with the design JSON itself as the body (what ``simulate --design``
-    reads): ``{"name", "design", "params"}``, its params keys moved to ``params``. The
-    output of ``simulate --json`` gives its ``design`` and ``params`` (the rest is results).
-
-    A body with ``design`` or ``params``, or without any design or params key, is left as
-    sent (the schema then names what is wrong). Unknown keys of a bare design stay in
-    ``design``, so the engine refuses them by name with the list of known keys.
-    """
-    from engine.design import DESIGN_JSON_KEYS
-    from engine.dynamics import PARAMS_JSON_KEYS
-
-    if not isinstance(body, dict):
-        return body
-    if set(body) >= SWEEP_OUTPUT_KEYS and "design" in body and "params" in body:
-        # The output of `simulate --json` holds the design and params that made it.
-        design = body["design"] if isinstance(body["design"], dict) else {}
-        name = body.get("name") or design.get("name") or "design"
-        return {"name": name, "design": body["design"], "params": body["params"]}
-    if "design" in body or "params" in body:
-        return body
-    known = (set(DESIGN_JSON_KEYS) | set(PARAMS_JSON_KEYS)) - {"name"}
-    if not known & set(body):
-        return body
-    params = {k: v for k, v in body.items() if k in PARAMS_JSON_KEYS}
-    design = {k: v for k, v in body.items() if k not in PARAMS_JSON_KEYS}
-    name = body.get("name") if isinstance(body.get("name"), str) and body.get("name") else "design"
-    return {"name": name, "design": design, "params": params or None}
 
 
 def create_design(
@@ -96,9 +74,6 @@ def create_design(
     actor: str,
 ) -> Design:
     """Validate with the engine (422 naming the key) and store the normalised JSON."""
-    from engine.design import design_to_json
-    from engine.dynamics import params_to_json
-
     d, p = _engine_objects(design, params)
     row = Design(
         name=name or "design",
@@ -120,52 +95,48 @@ def get_design(session: Session, design_id: int) -> Design:
     return row
 
 
-def design_json(session: Session, row: Design) -> dict[str, Any]:
-    """The API view: the JSON forms, k_b, characteristic multiples, impact tests, simulations."""
-    from engine.design import characteristic_multiples
-    from engine.hertz import contact_stiffness
+def design_out(session: Session, row: Design) -> DesignOut:
+    """The API view of a design: its row, k_b, characteristic multiples, impact tests, simulations.
 
-    d, _p = _engine_objects(row.design_json, row.params_json)
+    Parameters
+    ----------
+    session
+        The session the design was read in (its impact tests and simulate jobs are queried).
+    row
+        The design's row.
+
+    Returns
+    -------
+    DesignOut
+        What ``GET /designs/{id}`` sends.
+    """
+    d, _p = design_objects(row)
     impacts = session.scalars(
         select(ImpactTest).where(ImpactTest.design_id == row.id).order_by(ImpactTest.id)
     )
     sims = session.scalars(
         select(Job).where(Job.design_id == row.id, Job.kind == "simulate").order_by(Job.id)
     )
-    return finite_json(
-        {
-            "id": row.id,
-            "name": row.name,
-            "design": row.design_json,
-            "params": row.params_json,
-            "contact_stiffness_n_per_m1_5": d.contact_stiffness or contact_stiffness(d),
-            "characteristic_multiples": characteristic_multiples(d),
-            "impact_tests": [
-                {
-                    "id": i.id,
-                    "sha256": i.sha256,
-                    "created_at": i.created_at.isoformat(),
-                    **i.result_json,
-                }
-                for i in impacts
-            ],
-            "simulations": [
-                {"job_id": j.id, "status": j.status, "url": f"/api/v1/jobs/{j.id}"} for j in sims
-            ],
-            "created_at": row.created_at.isoformat(),
-            "created_by": row.created_by,
-        }
+    return DesignOut.model_validate(
+        RowWith(
+            row,
+            contact_stiffness_n_per_m1_5=d.contact_stiffness or contact_stiffness(d),
+            characteristic_multiples=characteristic_multiples(d),
+            impact_tests=list(impacts),
+            simulations=list(sims),
+        )
     )
+
+
+def design_json(session: Session, row: Design) -> dict[str, Any]:
+    """:func:`design_out` as a plain dict, NaN as None (what the dashboard pages read)."""
+    return finite_json(design_out(session, row).model_dump())
 
 
 def start_simulation(
     session: Session, design_id: int, *, speeds: str | list[float], factors: list[float], actor: str
 ) -> Job:
     """Queue a speed sweep of a design (checked here, so a bad grid is a 422, not a failed job)."""
-    from app.jobs.service import enqueue
-    from engine.design import ParameterError
-    from engine.sweep import check_speeds, parse_speeds
-
     get_design(session, design_id)
     try:  # finite, > 0, at most 2000 (a job, not an interactive sweep); a grid is not built past it
         if isinstance(speeds, str):
@@ -205,10 +176,7 @@ def analyse_impact(
     actor: str,
 ) -> dict[str, Any]:
     """Identify f_n, zeta, k_h and c_h from a tap recording (MODEL.md section 5) and keep it."""
-    from engine import impact
-
-    row = get_design(session, design_id)
-    design, params = _engine_objects(row.design_json, row.params_json)
+    design, params = design_objects(get_design(session, design_id))
     if mass_g is None:
         housing = getattr(params, "housing", None)
         if housing is None:

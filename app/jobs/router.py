@@ -22,4 +22,4 @@ ERRORS: dict[int | str, dict[str, str]] = {
 @router.get("/jobs/{job_id}", response_model=JobOut, responses=ERRORS)
 def get_job(job_id: IdPath, session: SessionDep, principal: Reader) -> JobOut:
     """A job's status, progress (0-1), error and result."""
-    return JobOut.of(service.get_job(session, job_id))
+    return JobOut.model_validate(service.get_job(session, job_id))

@@ -53,30 +53,28 @@ def wants_csv(accept: str) -> bool:
 
 
 @router.post("/lots", status_code=201, response_model=LotOut, responses=ERRORS)
-def create_lot(body: LotCreate, session: SessionDep, principal: QAWriter) -> dict[str, Any]:
+def create_lot(body: LotCreate, session: SessionDep, principal: QAWriter) -> LotOut:
     """A new lot."""
     lot = service.create_lot(
         session, code=body.code, design_id=body.design_id, notes=body.notes, actor=principal.actor
     )
-    return service.lot_json(session, lot)
+    return service.lot_out(session, lot)
 
 
 @router.get("/lots", response_model=list[LotOut], responses=ERRORS)
-def list_lots(session: SessionDep, principal: Reader) -> list[dict[str, Any]]:
+def list_lots(session: SessionDep, principal: Reader) -> list[LotOut]:
     """Every lot, newest first."""
     return service.list_lots(session)
 
 
 @router.get("/lots/{code}", response_model=LotOut, responses=ERRORS)
-def get_lot(code: str, session: SessionDep, principal: Reader) -> dict[str, Any]:
+def get_lot(code: str, session: SessionDep, principal: Reader) -> LotOut:
     """One lot: criterion, counts, latest summary."""
-    return service.lot_json(session, service.get_lot(session, code))
+    return service.lot_out(session, service.get_lot(session, code))
 
 
 @router.patch("/lots/{code}", response_model=LotOut, responses=ERRORS)
-def update_lot(
-    code: str, body: LotUpdate, session: SessionDep, principal: QAWriter
-) -> dict[str, Any]:
+def update_lot(code: str, body: LotUpdate, session: SessionDep, principal: QAWriter) -> LotOut:
     """Change the lot's design and/or notes (the fields sent; the others are kept).
 
     ``{"design_id": N}`` gives a lot made without a design the one ``{"source": "model"}``
@@ -88,13 +86,13 @@ def update_lot(
     lot = service.update_lot(
         session, code, changes, clear_criterion=body.clear_criterion, actor=principal.actor
     )
-    return service.lot_json(session, lot)
+    return service.lot_out(session, lot)
 
 
 @router.post("/lots/{code}/bearings", status_code=201, response_model=BearingOut, responses=ERRORS)
 def create_bearing(
     code: str, body: BearingCreate, session: SessionDep, principal: RigWriter
-) -> dict[str, Any]:
+) -> BearingOut:
     """A bearing in an existing lot."""
     bearing = service.create_bearing(
         session,
@@ -104,13 +102,13 @@ def create_bearing(
         grease_fraction=body.grease_fraction,
         actor=principal.actor,
     )
-    return service.bearing_json(session, bearing, code)
+    return service.bearing_out(session, bearing, code)
 
 
 @router.get("/lots/{code}/bearings/{serial}", response_model=BearingOut, responses=ERRORS)
-def get_bearing(code: str, serial: str, session: SessionDep, principal: Reader) -> dict[str, Any]:
+def get_bearing(code: str, serial: str, session: SessionDep, principal: Reader) -> BearingOut:
     """A bearing, its recordings (with features) and its latest result."""
-    return service.bearing_json(session, service.get_bearing(session, code, serial), code)
+    return service.bearing_out(session, service.get_bearing(session, code, serial), code)
 
 
 @router.put(
@@ -118,14 +116,18 @@ def get_bearing(code: str, serial: str, session: SessionDep, principal: Reader) 
     response_model=LotOut | JobOut,
     responses={**ERRORS, 202: {"model": JobOut, "description": "derivation started (a job)"}},
 )
-def put_criterion(code: str, body: CriterionIn, session: SessionDep, principal: QAWriter) -> Any:
+def put_criterion(
+    code: str, body: CriterionIn, response: Response, session: SessionDep, principal: QAWriter
+) -> LotOut | JobOut:
     """Set the criterion by hand (200, the lot), or derive it from references or the model (202, a job)."""
     if body.source is not None:
         job = service.start_criterion_job(
             session, code, source=body.source, threshold=body.threshold, actor=principal.actor
         )
-        # Committed by SessionDep before the 202 goes out; the commit wakes the dispatcher.
-        return JSONResponse(JobOut.of(job).model_dump(mode="json"), status_code=202)
+        response.status_code = (
+            202  # committed by SessionDep before it goes out; the commit wakes the dispatcher
+        )
+        return JobOut.model_validate(job)
     lot = service.set_criterion(
         session,
         code,
@@ -136,14 +138,16 @@ def put_criterion(code: str, body: CriterionIn, session: SessionDep, principal: 
         details=None,
         actor=principal.actor,
     )
-    return service.lot_json(session, lot)
+    return service.lot_out(session, lot)
 
 
 @router.post("/lots/{code}/screen", status_code=202, response_model=JobOut, responses=ERRORS)
 def screen(code: str, session: SessionDep, principal: QAWriter) -> JobOut:
     """Screen the lot with its criterion (a job; poll GET /jobs/{id})."""
     job = service.start_screen_job(session, code, actor=principal.actor)
-    return JobOut.of(job)  # committed by SessionDep before the 202; the commit wakes the dispatcher
+    return JobOut.model_validate(
+        job
+    )  # committed by SessionDep before the 202; the commit wakes the dispatcher
 
 
 @router.get(

@@ -6,6 +6,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from app.core.deps import IsoTime
 from app.core.errors import MAX_ID
 
 
@@ -70,6 +71,9 @@ class Criterion(BaseModel):
 class LotOut(BaseModel):
     """A lot with its criterion, counts and latest screening summary."""
 
+    # Built from the lot's row by lots.service.lot_out, the counts, the criterion in
+    # force and the latest screening's summary and time given beside it (RowWith).
+    model_config = ConfigDict(from_attributes=True)
     code: str
     design_id: int | None
     notes: str
@@ -78,9 +82,9 @@ class LotOut(BaseModel):
     bearings: int
     recordings: int
     summary: dict[str, Any] | None
-    screened_at: str | None
-    created_at: str
-    updated_at: str
+    screened_at: IsoTime | None
+    created_at: IsoTime
+    updated_at: IsoTime
     created_by: str
 
 
@@ -101,11 +105,14 @@ class BearingCreate(BaseModel):
 class BearingOut(BaseModel):
     """A bearing with its recordings and latest result."""
 
+    # Built from the bearing's row by lots.service.bearing_out, the lot's code, the
+    # recordings and the latest verdict given beside it (RowWith).
+    model_config = ConfigDict(from_attributes=True)
     lot: str
     serial: str
     role: str
     grease_fraction: float | None
-    created_at: str
+    created_at: IsoTime
     created_by: str
     recordings: list[dict[str, Any]]
     result: dict[str, Any] | None

@@ -16,8 +16,10 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app.core import audit
+from app.core.deps import RowWith
 from app.core.errors import Conflict, Invalid, NotFound
 from app.core.models import Bearing, Design, Job, Lot, Recording, Screening
+from app.lots.schemas import BearingOut, LotOut
 from app.recordings.schemas import check_speed, recording_json
 
 CODE_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
@@ -164,30 +166,39 @@ def lot_counts(session: Session, lot: Lot) -> tuple[int, int]:
     return n_bearings, n_recordings
 
 
-def lot_json(session: Session, lot: Lot) -> dict[str, Any]:
-    """The API view of a lot: criterion, counts and the latest screening's summary."""
+def lot_out(session: Session, lot: Lot) -> LotOut:
+    """The API view of a lot: its row, criterion, counts and the latest screening's summary.
+
+    Parameters
+    ----------
+    session
+        The session the lot was read in (the counts and the screening are queried).
+    lot
+        The lot's row.
+
+    Returns
+    -------
+    LotOut
+        What ``GET /lots/{code}`` sends.
+    """
     n_bearings, n_recordings = lot_counts(session, lot)
     screening = _latest_screening(session, lot)
-    return {
-        "code": lot.code,
-        "design_id": lot.design_id,
-        "notes": lot.notes,
-        "status": lot.status,
-        "criterion": criterion_json(lot),
-        "bearings": n_bearings,
-        "recordings": n_recordings,
-        "summary": screening.summary_json if screening else None,
-        "screened_at": screening.created_at.isoformat() if screening else None,
-        "created_at": lot.created_at.isoformat(),
-        "updated_at": lot.updated_at.isoformat(),
-        "created_by": lot.created_by,
-    }
+    return LotOut.model_validate(
+        RowWith(
+            lot,
+            criterion=criterion_json(lot),
+            bearings=n_bearings,
+            recordings=n_recordings,
+            summary=screening.summary_json if screening else None,
+            screened_at=screening.created_at if screening else None,
+        )
+    )
 
 
-def list_lots(session: Session) -> list[dict[str, Any]]:
+def list_lots(session: Session) -> list[LotOut]:
     """Every lot, newest first."""
     lots = session.scalars(select(Lot).order_by(Lot.id.desc()))
-    return [lot_json(session, lot) for lot in lots]
+    return [lot_out(session, lot) for lot in lots]
 
 
 def create_bearing(
@@ -222,35 +233,51 @@ def create_bearing(
     return bearing
 
 
-def bearing_json(session: Session, bearing: Bearing, code: str) -> dict[str, Any]:
-    """The API view of a bearing, with its recordings and latest verdict."""
-    lot = bearing.lot
-    screening = _latest_screening(session, lot)
-    verdict = None
-    if screening is not None:
-        verdict = next(
-            (
-                b
-                for b in screening.result_json.get("bearings", [])
-                if b.get("serial") == bearing.serial
-            ),
-            None,
-        )
+def _verdict(screening: Screening | None, serial: str) -> dict[str, Any] | None:
+    """The bearing's entry in a screening's result, or None."""
+    if screening is None:
+        return None
+    bearings = screening.result_json.get("bearings", [])
+    return next((b for b in bearings if b.get("serial") == serial), None)
+
+
+def bearing_out(session: Session, bearing: Bearing, code: str) -> BearingOut:
+    """The API view of a bearing: its row, its recordings and the latest verdict.
+
+    Parameters
+    ----------
+    session
+        The session the bearing was read in.
+    bearing
+        The bearing's row.
+    code
+        Its lot's code.
+
+    Returns
+    -------
+    BearingOut
+        What ``GET /lots/{code}/bearings/{serial}`` sends.
+    """
     recordings = session.scalars(
         select(Recording)
         .where(Recording.bearing_id == bearing.id)
         .order_by(Recording.speed_rpm, Recording.repeat)
     )
-    return {
-        "lot": code,
-        "serial": bearing.serial,
-        "role": bearing.role,
-        "grease_fraction": bearing.grease_fraction,
-        "created_at": bearing.created_at.isoformat(),
-        "created_by": bearing.created_by,
-        "recordings": [recording_json(r, lot_code=code, serial=bearing.serial) for r in recordings],
-        "result": verdict,
-    }
+    return BearingOut.model_validate(
+        RowWith(
+            bearing,
+            lot=code,
+            recordings=[
+                recording_json(r, lot_code=code, serial=bearing.serial) for r in recordings
+            ],
+            result=_verdict(_latest_screening(session, bearing.lot), bearing.serial),
+        )
+    )
+
+
+def bearing_json(session: Session, bearing: Bearing, code: str) -> dict[str, Any]:
+    """:func:`bearing_out` as a plain dict (what the dashboard pages read)."""
+    return bearing_out(session, bearing, code).model_dump()
 
 
 def set_criterion(
