@@ -110,6 +110,12 @@ def characteristic_multiples(design: BearingDesign) -> dict[str, float]:
     -------
     dict
         ``ftf``, ``bpfo``, ``bpfi``, ``bsf`` (dimensionless, per unit f_s).
+
+    Examples
+    --------
+    >>> m = characteristic_multiples(BearingDesign())
+    >>> {k: round(v, 4) for k, v in m.items()}
+    {'ftf': 0.358, 'bpfo': 2.148, 'bpfi': 3.852, 'bsf': 1.5921}
     """
     g = design.gamma
     n = design.ball_count
@@ -137,6 +143,14 @@ def characteristic_frequencies(
     -------
     dict of ndarray
         ``ftf``, ``bpfo``, ``bpfi``, ``bsf`` [Hz], each shaped like ``speed_rpm``.
+
+    Examples
+    --------
+    At the paper's 3815 rpm (f_s = 63.58 Hz) and at 3000 rpm:
+
+    >>> f = characteristic_frequencies(BearingDesign(), [3000.0, 3815.0])
+    >>> f["bpfo"].round(2)
+    array([107.4 , 136.58])
     """
     f_s = np.asarray(speed_rpm, dtype=float) / 60.0
     return {k: m * f_s for k, m in characteristic_multiples(design).items()}
@@ -184,6 +198,15 @@ def json_value(key: str, value: Any, kind: str) -> Any:
     ------
     ParameterError
         Wrong type, NaN or infinity, or a fraction where a whole number is needed.
+
+    Examples
+    --------
+    >>> json_value("ball_count", 9.0, "int"), json_value("load_n", 2, "float")
+    (9, 2.0)
+    >>> json_value("load_n", True, "float")
+    Traceback (most recent call last):
+    ...
+    engine.design.ParameterError: load_n: expected a number, got bool True
     """
     if kind == "str":
         if not isinstance(value, str):
@@ -203,7 +226,15 @@ def json_value(key: str, value: Any, kind: str) -> Any:
 
 
 def validate_design(design: BearingDesign) -> BearingDesign:
-    """Refuse physically impossible designs, naming the JSON key at fault."""
+    """Refuse physically impossible designs, naming the JSON key at fault.
+
+    Examples
+    --------
+    >>> validate_design(BearingDesign(ball_count=2))
+    Traceback (most recent call last):
+    ...
+    engine.design.ParameterError: ball_count: needs at least 3 balls
+    """
     checks = [
         ("ball_count", design.ball_count >= 3, "needs at least 3 balls"),
         ("ball_diameter_mm", design.ball_diameter > 0, "must be > 0"),
@@ -244,6 +275,20 @@ def design_from_json(data: dict[str, Any] | None) -> BearingDesign:
     ------
     ParameterError
         Unknown key, wrong type or impossible value; the message names the key.
+
+    Examples
+    --------
+    The CWRU drive-end bearing (SKF 6205), the rest from Table 1:
+
+    >>> design = design_from_json(
+    ...     {"ball_count": 9, "ball_diameter_mm": 7.94, "pitch_diameter_mm": 39.04}
+    ... )
+    >>> design.ball_count, round(design.ball_diameter, 8)
+    (9, 0.00794)
+    >>> design_from_json({"balls": 9})  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    engine.design.ParameterError: balls: unknown key; known keys: ball_count, ...
     """
     data = {} if data is None else data
     if not isinstance(data, dict):
@@ -259,7 +304,16 @@ def design_from_json(data: dict[str, Any] | None) -> BearingDesign:
 
 
 def design_to_json(design: BearingDesign) -> dict[str, Any]:
-    """The JSON form of a design (inverse of :func:`design_from_json`)."""
+    """The JSON form of a design (inverse of :func:`design_from_json`).
+
+    Examples
+    --------
+    >>> data = design_to_json(BearingDesign())
+    >>> data["ball_diameter_mm"], data["contact_angle_deg"]
+    (1.588, 10.4)
+    >>> design_to_json(design_from_json(data)) == data
+    True
+    """
     out: dict[str, Any] = {}
     for key, (attr, factor, kind) in _JSON_FIELDS.items():
         value = getattr(design, attr)

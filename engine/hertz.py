@@ -89,6 +89,13 @@ def ellipticity(curvature_difference: float) -> float:
     -------
     float
         kappa; exactly 1 for the circular case F = 0.
+
+    Examples
+    --------
+    >>> ellipticity(0.0)
+    1.0
+    >>> round(ellipticity(0.9), 3)
+    6.713
     """
     f = float(curvature_difference)
     if not 0.0 <= f < 1.0:
@@ -145,12 +152,30 @@ def series_stiffness(k_inner: float, k_outer: float) -> float:
     """Ball between two races: k_b = (K_i^(-2/3) + K_o^(-2/3))^(-3/2) (MODEL.md section 2).
 
     Deflections of the two contacts in series add: delta = (Q/K_i)^(2/3) + (Q/K_o)^(2/3).
+
+    Examples
+    --------
+    Two equal contacts in series: each deflects as much, so k_b = K / 2^1.5.
+
+    >>> round(series_stiffness(1.0, 1.0), 6)
+    0.353553
     """
     return (k_inner ** (-2.0 / 3.0) + k_outer ** (-2.0 / 3.0)) ** -1.5
 
 
 def contact_stiffness(design: BearingDesign) -> float:
-    """k_b of the design [N/m^1.5]: the given value, or the exact Hertz value from geometry."""
+    """k_b of the design [N/m^1.5]: the given value, or the exact Hertz value from geometry.
+
+    Examples
+    --------
+    The paper's bearing (Table 1), from geometry, and given directly:
+
+    >>> from engine.design import BearingDesign
+    >>> f"{contact_stiffness(BearingDesign()):.4e}"
+    '4.1894e+09'
+    >>> contact_stiffness(BearingDesign(contact_stiffness=5e9))
+    5000000000.0
+    """
     if design.contact_stiffness is not None:
         return float(design.contact_stiffness)
     e_star = _reduced_modulus(design)
@@ -159,7 +184,16 @@ def contact_stiffness(design: BearingDesign) -> float:
 
 
 def contact_stiffness_hamrock_brewe(design: BearingDesign) -> float:
-    """k_b from geometry by the Hamrock-Brewe closed forms [N/m^1.5] (cross-check)."""
+    """k_b from geometry by the Hamrock-Brewe closed forms [N/m^1.5] (cross-check).
+
+    Examples
+    --------
+    Within about 1.2 % of the exact value for the paper's bearing:
+
+    >>> from engine.design import BearingDesign
+    >>> f"{contact_stiffness_hamrock_brewe(BearingDesign()):.4e}"
+    '4.2411e+09'
+    """
     e_star = _reduced_modulus(design)
     inner, outer = race_contacts(design)
     return series_stiffness(

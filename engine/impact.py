@@ -391,6 +391,18 @@ def identify_modal(
     Returns
     -------
     ModalEstimate
+
+    Examples
+    --------
+    A synthetic free decay at 500 Hz with zeta = 0.02:
+
+    >>> fs, f_n, zeta = 10_000.0, 500.0, 0.02
+    >>> t = np.arange(4096) / fs
+    >>> w = 2 * np.pi * f_n
+    >>> x = np.exp(-zeta * w * t) * np.sin(w * np.sqrt(1 - zeta**2) * t)
+    >>> modal = identify_modal(x, fs)
+    >>> round(modal.natural_frequency_hz, 1), round(modal.damping_ratio, 4)
+    (500.1, 0.02)
     """
     x = _as_record(samples, sample_rate_hz)
     onset = decay_onset(x)
@@ -434,6 +446,12 @@ def rigid_housing_stiffness(
         m_h [kg].
     natural_frequency_hz : float
         f_n [Hz].
+
+    Examples
+    --------
+    >>> from engine.design import BearingDesign
+    >>> round(rigid_housing_stiffness(BearingDesign(), 10e-3, 546.27) / 1e6, 3)
+    2.766
     """
     return (mass + 2.0 * design.moving_mass) * (2.0 * math.pi * natural_frequency_hz) ** 2
 
@@ -501,6 +519,19 @@ def analyse_impact(
     Returns
     -------
     ImpactResult
+
+    Examples
+    --------
+    The housing of the same 500 Hz decay as :func:`identify_modal`'s example, for a 10 g fixture:
+
+    >>> from engine.design import BearingDesign
+    >>> from engine.dynamics import DEFAULT_PARAMS
+    >>> fs, w = 10_000.0, 2 * np.pi * 500.0
+    >>> t = np.arange(4096) / fs
+    >>> x = np.exp(-0.02 * w * t) * np.sin(w * np.sqrt(1 - 0.02**2) * t)
+    >>> result = analyse_impact(x, fs, BearingDesign(), DEFAULT_PARAMS, 10e-3)
+    >>> round(result.model_frequency_hz, 1), round(result.stiffness / 1e6, 2)
+    (500.1, 3.1)
     """
     return housing_from_impact(
         design, params, identify_modal(samples, sample_rate_hz, band_hz), mass

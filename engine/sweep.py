@@ -81,6 +81,13 @@ def refine_peak(x: np.ndarray, y: np.ndarray) -> tuple[float, float, bool]:
         The vertex of the parabola through the maximum and its two neighbours;
         at the edge of the grid (or with fewer than 3 points) the grid point
         itself, with ``at_edge`` True.
+
+    Examples
+    --------
+    >>> refine_peak([1.0, 2.0, 3.0], [0.0, 1.0, 0.5])
+    (2.1666666666666665, 1.020833333333333, False)
+    >>> refine_peak([1.0, 2.0, 3.0], [0.0, 1.0, 2.0])  # the maximum at the edge
+    (3.0, 2.0, True)
     """
     x = np.asarray(x, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -126,6 +133,18 @@ def sweep(
     Returns
     -------
     SweepResult
+
+    Examples
+    --------
+    Three speeds at k_b x 1 and x 1.5, with a short settle and record:
+
+    >>> from dataclasses import replace
+    >>> from engine.design import BearingDesign
+    >>> from engine.dynamics import DEFAULT_PARAMS
+    >>> short = replace(DEFAULT_PARAMS, settle=0.01, record=0.004)
+    >>> result = sweep(BearingDesign(), short, [3600.0, 3800.0, 4000.0], kernel="numpy")
+    >>> result.rms.shape, result.peak_speed_rpm.shape
+    ((2, 3), (2,))
     """
     speeds = np.asarray(speeds_rpm, dtype=float).ravel()
     facs = np.asarray(factors, dtype=float).ravel()
@@ -180,6 +199,15 @@ def check_speeds(
     ------
     ParameterError
         Named ``speeds``, saying what to change.
+
+    Examples
+    --------
+    >>> check_speeds([3960, 3815])
+    array([3815., 3960.])
+    >>> check_speeds([3815, -1])
+    Traceback (most recent call last):
+    ...
+    engine.design.ParameterError: speeds: every speed must be > 0 rpm
     """
     speeds = np.asarray(speeds_rpm, dtype=float).ravel()
     if speeds.size == 0:
@@ -202,6 +230,17 @@ def parse_speeds(text: str, max_count: int = MAX_SPEEDS) -> np.ndarray:
     ------
     ParameterError
         Malformed text, NaN or infinity, a speed <= 0, or more than ``max_count`` speeds.
+
+    Examples
+    --------
+    >>> parse_speeds("2160:2400:120")
+    array([2160., 2280., 2400.])
+    >>> parse_speeds("3815, 3960")
+    array([3815., 3960.])
+    >>> parse_speeds("3000:inf:10")
+    Traceback (most recent call last):
+    ...
+    engine.design.ParameterError: speeds: 'inf' is not a finite number; give e.g. 2160:4800:24 or 3815,3960
     """
     text = text.strip()
     example = "2160:4800:24 or 3815,3960"
@@ -232,7 +271,13 @@ def parse_speeds(text: str, max_count: int = MAX_SPEEDS) -> np.ndarray:
 
 
 def parse_factors(text: str) -> np.ndarray:
-    """Stiffness factors from a comma list, each finite and > 0."""
+    """Stiffness factors from a comma list, each finite and > 0.
+
+    Examples
+    --------
+    >>> parse_factors("1,1.5")
+    array([1. , 1.5])
+    """
     try:
         facs = np.array([_finite(p, "factors", "1,1.5") for p in text.split(",") if p.strip()])
     except ValueError as exc:
@@ -248,6 +293,16 @@ def sweep_to_json(result: SweepResult, design: BearingDesign, params: ModelParam
     """The JSON form of a sweep (``bearing-screen simulate --json``; the REST API's too).
 
     Units are in the key names; ``design`` and ``params`` are the ones actually used.
+
+    Examples
+    --------
+    >>> from dataclasses import replace
+    >>> from engine.design import BearingDesign
+    >>> from engine.dynamics import DEFAULT_PARAMS
+    >>> short = replace(DEFAULT_PARAMS, settle=0.004, record=0.002)
+    >>> data = sweep_to_json(sweep(BearingDesign(), short, [3815.0], kernel="numpy"), BearingDesign(), short)
+    >>> data["speeds_rpm"], data["factors"], len(data["rms_m_s2"])
+    ([3815.0], [1.0, 1.5], 2)
     """
 
     return {

@@ -172,6 +172,15 @@ def build_batch(
     Returns
     -------
     BatchModel
+
+    Examples
+    --------
+    Two speeds x two stiffness factors, broadcast into four scenarios:
+
+    >>> from engine.design import BearingDesign
+    >>> model = build_batch(BearingDesign(), DEFAULT_PARAMS, [[3000.0, 3815.0]], [[1.0], [1.5]])
+    >>> model.size, model.n_body, model.speed_rpm.tolist()
+    (4, 3, [3000.0, 3815.0, 3000.0, 3815.0])
     """
     speed, kfac, dfac = np.broadcast_arrays(
         np.atleast_1d(np.asarray(speed_rpm, dtype=float)),
@@ -215,6 +224,17 @@ def accelerations(
     -------
     ndarray, complex, shape (n_body, B)
         d^2 z / dt^2 [m/s^2].
+
+    Examples
+    --------
+    At static equilibrium every body is at rest:
+
+    >>> from engine.design import BearingDesign
+    >>> model = build_batch(BearingDesign(), DEFAULT_PARAMS, 3815.0)
+    >>> z0 = static_equilibrium(model)
+    >>> acc = accelerations(model, z0, np.zeros_like(z0), np.ones(1, dtype=complex))
+    >>> bool(np.abs(acc).max() < 1e-9 * model.load / model.moving_mass)
+    True
     """
     ball = model.ball_phasors * rotation  # E_kj = exp(i phi_kj(t)), (2, n_b, B)
     if model.housing is None:
@@ -283,6 +303,18 @@ def static_equilibrium(model: BatchModel, tol: float = 1e-13) -> np.ndarray:
     -------
     ndarray, complex, shape (n_body, B)
         Equilibrium positions z [m].
+
+    Examples
+    --------
+    Both bearings sit ~0.59 um below the centre at 3000 rpm, the housing ~0.35 um:
+
+    >>> from engine.design import BearingDesign
+    >>> model = build_batch(BearingDesign(), DEFAULT_PARAMS, [3000.0, 3815.0], [1.0, 1.5])
+    >>> z = static_equilibrium(model)
+    >>> (z.imag * 1e6).round(3)
+    array([[0.589, 0.532],
+           [0.594, 0.536],
+           [0.348, 0.348]])
     """
     n = 2 * model.n_body
     size = model.size

@@ -31,6 +31,14 @@ def linearised_modes(
         Mode shapes as columns, dofs ordered x1, y1, x2, y2 (, xh, yh).
     effective_mass_y : ndarray, (n,)
         Effective modal mass in y [kg]: (phi^T M r_y)^2 / (phi^T M phi).
+
+    Examples
+    --------
+    >>> from engine.design import BearingDesign
+    >>> from engine.dynamics import DEFAULT_PARAMS
+    >>> freqs, shapes, mass_y = linearised_modes(BearingDesign(), DEFAULT_PARAMS)
+    >>> freqs.shape, shapes.shape, bool(np.all(np.diff(freqs) >= 0))
+    ((6,), (6, 6), True)
     """
     elastic = replace(params, contact_damping_factor=0.0)
     model = build_batch(design, elastic, 0.0)
@@ -62,6 +70,15 @@ def in_phase_mode_frequency_hz(design: BearingDesign, params: ModelParams) -> fl
     """Frequency of the in-phase y mode: the mode with the largest effective mass in y [Hz].
 
     This is the mode an impact on the fixture excites most (MODEL.md section 5).
+
+    Examples
+    --------
+    The default housing puts it at 4 x BPFO(3815 rpm) = 546.3 Hz (MODEL.md section 3):
+
+    >>> from engine.design import BearingDesign
+    >>> from engine.dynamics import DEFAULT_PARAMS
+    >>> round(in_phase_mode_frequency_hz(BearingDesign(), DEFAULT_PARAMS), 1)
+    546.3
     """
     freqs, _, eff = linearised_modes(design, params)
     return float(freqs[int(np.argmax(eff))])
@@ -92,6 +109,16 @@ def housing_from_modal(
     ------
     ParameterError
         When no k_h puts the mode at f_n (f_n above what the contacts allow).
+
+    Examples
+    --------
+    The default housing found again from its mode (10 g, 546.27 Hz, zeta 0.02):
+
+    >>> from engine.design import BearingDesign
+    >>> from engine.dynamics import DEFAULT_PARAMS
+    >>> h = housing_from_modal(BearingDesign(), DEFAULT_PARAMS, 10e-3, 546.27, 0.02)
+    >>> round(h.stiffness / 1e6, 3), round(h.damping, 2)
+    (3.961, 7.96)
     """
     if mass <= 0:
         raise ParameterError("housing.mass_g", "must be > 0")

@@ -76,6 +76,17 @@ def params_from_json(data: dict[str, Any] | None, design: BearingDesign) -> Mode
     ------
     ParameterError
         Unknown key, wrong type or impossible value; the message names the key.
+
+    Examples
+    --------
+    >>> from engine.design import BearingDesign
+    >>> params = params_from_json({"fs_sim_hz": 100e3, "housing": None}, BearingDesign())
+    >>> params.fs_sim, params.housing
+    (100000.0, None)
+    >>> params_from_json({"fs_sim_hz": 0}, BearingDesign())
+    Traceback (most recent call last):
+    ...
+    engine.design.ParameterError: fs_sim_hz: must be > 0
     """
     data = {} if data is None else data
     if not isinstance(data, dict):
@@ -118,7 +129,18 @@ def params_from_json(data: dict[str, Any] | None, design: BearingDesign) -> Mode
 
 
 def params_to_json(params: ModelParams) -> dict[str, Any]:
-    """The JSON form of the parameters actually used (housing as mass/stiffness/damping)."""
+    """The JSON form of the parameters actually used (housing as mass/stiffness/damping).
+
+    Examples
+    --------
+    >>> from engine.design import BearingDesign
+    >>> from engine.dynamics import DEFAULT_PARAMS
+    >>> data = params_to_json(DEFAULT_PARAMS)
+    >>> data["fs_sim_hz"], data["housing"]["mass_g"]
+    (50000.0, 10.0)
+    >>> params_from_json(data, BearingDesign()) == DEFAULT_PARAMS
+    True
+    """
     out: dict[str, Any] = {key: getattr(params, attr) for key, (attr, _) in _PARAM_FIELDS.items()}
     h = params.housing
     out["housing"] = (

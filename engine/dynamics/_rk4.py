@@ -131,6 +131,12 @@ def default_process_count(kernel: str = "auto") -> int:
     starting a spawn pool whose workers import numpy, scipy and numba (3-8 s measured
     here), so a pool pays off only for much larger batches. Every core with the numpy
     kernel (~12 s CPU for the same sweep). docs/PERFORMANCE.md has both figures.
+
+    Examples
+    --------
+    >>> import os
+    >>> default_process_count("numpy") == (os.cpu_count() or 1)
+    True
     """
     return 1 if resolve_kernel(kernel) == "compiled" else (os.cpu_count() or 1)
 
@@ -212,6 +218,19 @@ def advance(
     -------
     (part, record)
         The advanced part and the recorded samples, shape (B, n_recorded) [m/s^2].
+
+    Examples
+    --------
+    Ten steps from static equilibrium, the last four recorded:
+
+    >>> from engine.design import BearingDesign
+    >>> from engine.dynamics import DEFAULT_PARAMS, build_batch, static_equilibrium
+    >>> model = build_batch(BearingDesign(), DEFAULT_PARAMS, [3000.0, 3815.0])
+    >>> z0 = static_equilibrium(model)
+    >>> part = SubBatch(model, np.stack((z0, np.zeros_like(z0))), 0, 2e-5, 2)
+    >>> part, record = advance(part, 10, 6, kernel="numpy")
+    >>> part.step, record.shape
+    (10, (2, 4))
     """
     step = _advance_compiled if resolve_kernel(kernel) == "compiled" else advance_numpy
     state, record = step(
@@ -237,6 +256,18 @@ def integrate(
     -------
     ndarray, complex, (2, n_body, B)
         The state at t = n_steps dt.
+
+    Examples
+    --------
+    At rest at static equilibrium, the state stays there:
+
+    >>> from engine.design import BearingDesign
+    >>> from engine.dynamics import DEFAULT_PARAMS, build_batch, static_equilibrium
+    >>> model = build_batch(BearingDesign(), DEFAULT_PARAMS, 0.0)
+    >>> z0 = static_equilibrium(model)
+    >>> end = integrate(model, np.stack((z0, np.zeros_like(z0))), 2e-5, 50, kernel="numpy")
+    >>> bool(np.allclose(end[0], z0, rtol=0, atol=1e-12))  # 1 pm
+    True
     """
     part = SubBatch(model, np.asarray(state, dtype=complex), 0, dt, 0)
     advanced, _ = advance(part, n_steps, record_from=n_steps, kernel=kernel)

@@ -263,6 +263,12 @@ def decimate(x: np.ndarray, rate_hz: float, output_rate_hz: float) -> tuple[np.n
     (ndarray, float)
         The resampled signal and its exact rate [Hz] (the ratio is rounded to a
         fraction with denominator <= 1000).
+
+    Examples
+    --------
+    >>> y, rate = decimate(np.zeros((2, 5000)), 50e3, 20e3)
+    >>> y.shape, rate
+    ((2, 2000), 20000.0)
     """
     ratio = Fraction(output_rate_hz / rate_hz).limit_denominator(1000)
     if ratio <= 0:

@@ -137,7 +137,13 @@ class Criterion:
 def manual_criterion(
     reference_speed_rpm: float, fault_speed_rpm: float, threshold: float = 1.0
 ) -> Criterion:
-    """A criterion given by hand (source ``"manual"``)."""
+    """A criterion given by hand (source ``"manual"``).
+
+    Examples
+    --------
+    >>> manual_criterion(3815, 3960).describe()
+    's_ref 3815 rpm, s_fault 3960 rpm, threshold 1 (given by hand)'
+    """
     return Criterion(float(reference_speed_rpm), float(fault_speed_rpm), float(threshold), "manual")
 
 
@@ -180,6 +186,20 @@ def criterion_from_references(
     ------
     CriterionError
         No nominal or no under-lubricated references, or both peak at the same set point.
+
+    Examples
+    --------
+    A nominal reference peaks at 3815 rpm, an under-lubricated one at 3960 rpm:
+
+    >>> rms = {"N1": (1.0, [0.8, 1.2, 0.9]), "U1": (0.5, [0.7, 0.9, 1.3])}
+    >>> ms = [
+    ...     Measurement(serial, "reference", gf, speed, 1, value)
+    ...     for serial, (gf, values) in rms.items()
+    ...     for speed, value in zip((3600.0, 3815.0, 3960.0), values, strict=True)
+    ... ]
+    >>> criterion = criterion_from_references(ms)
+    >>> criterion.reference_speed_rpm, criterion.fault_speed_rpm, criterion.source
+    (3815.0, 3960.0, 'references')
     """
     ms = list(measurements)
     n_nom, n_under = _counts(ms, _is_nominal), _counts(ms, _is_under)

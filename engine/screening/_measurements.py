@@ -38,7 +38,13 @@ def _speed(x: float) -> float:
 
 
 def speed_key(speed_rpm: float) -> str:
-    """The JSON key of a speed: ``"3815"`` when whole, else the shortest repr (``"3815.5"``)."""
+    """The JSON key of a speed: ``"3815"`` when whole, else the shortest repr (``"3815.5"``).
+
+    Examples
+    --------
+    >>> speed_key(3815.0), speed_key(3815.5), speed_key(3815.0000000001)
+    ('3815', '3815.5', '3815')
+    """
     s = _speed(speed_rpm)
     return str(int(s)) if s == int(s) else repr(s)
 
@@ -119,6 +125,13 @@ def measurement_rms(
     ValueError
         The band's upper edge is not below the recording's Nyquist frequency (the
         message names the band and the rate), or the recording is unusable.
+
+    Examples
+    --------
+    >>> t = np.arange(10_000) / 10_000.0
+    >>> x = 9.81 + np.sin(2 * np.pi * 1000 * t)
+    >>> round(measurement_rms(x, 10_000.0), 6), round(measurement_rms(x, 10_000.0, (500, 2000)), 3)
+    (0.707107, 0.707)
     """
     band = _band(band_hz)
     check_band(sample_rate_hz, band)
@@ -127,7 +140,16 @@ def measurement_rms(
 
 def check_band(sample_rate_hz: float, band_hz: tuple[float, float] | None) -> None:
     """ValueError (naming the band and the rate) when a recording at ``sample_rate_hz``
-    cannot be measured in ``band_hz``: its upper edge must be below Nyquist."""
+    cannot be measured in ``band_hz``: its upper edge must be below Nyquist.
+
+    Examples
+    --------
+    >>> check_band(51_200.0, (500.0, 10_000.0))
+    >>> check_band(12_000.0, (500.0, 10_000.0))
+    Traceback (most recent call last):
+    ...
+    ValueError: the measurement band 500-10000 Hz needs a sample rate above 20000 Hz, the recording has 12000 Hz
+    """
     band = _band(band_hz)
     if band is not None and band[1] >= 0.5 * float(sample_rate_hz):
         raise ValueError(
@@ -149,7 +171,15 @@ def _measured_band(ms: Sequence[Measurement]) -> tuple[float, float] | None:
 
 
 def group_of(m: Measurement) -> str:
-    """Group label: ``"unknown"``, or the reference's grease fraction formatted ``"1"``, ``"0.5"``."""
+    """Group label: ``"unknown"``, or the reference's grease fraction formatted ``"1"``, ``"0.5"``.
+
+    Examples
+    --------
+    >>> group_of(Measurement("A7", "reference", 0.5, 3815.0, 1, 0.9))
+    '0.5'
+    >>> group_of(Measurement("B2", "unknown", None, 3815.0, 1, 0.9))
+    'unknown'
+    """
     if m.role != "reference" or m.grease_fraction is None:
         return UNKNOWN_GROUP
     return f"{float(m.grease_fraction):g}"
@@ -212,6 +242,12 @@ def box_stats(values: Iterable[float]) -> BoxStats:
     Returns
     -------
     BoxStats
+
+    Examples
+    --------
+    >>> stats = box_stats([1.0, 2.0, 3.0, 4.0, 100.0])
+    >>> stats.median, stats.q1, stats.q3, stats.whisker_high, stats.outliers
+    (3.0, 2.0, 4.0, 4.0, (100.0,))
     """
     x = np.sort(np.asarray(list(values), dtype=float))
     if x.size == 0:
@@ -263,6 +299,13 @@ def group_medians(
     -------
     dict
         ``{speed_rpm: median rms [m/s^2]}``, speeds ascending.
+
+    Examples
+    --------
+    >>> ms = [Measurement("A", "unknown", None, 3815.0, r, v) for r, v in enumerate((0.9, 1.4, 1.0))]
+    >>> ms.append(Measurement("B", "unknown", None, 3960.0, 1, 0.5))
+    >>> group_medians(ms)
+    {3815.0: 1.0, 3960.0: 0.5}
     """
     pools: dict[float, list[float]] = {}
     for m in measurements:

@@ -72,6 +72,14 @@ def roc_curve(
     Returns
     -------
     Roc
+
+    Examples
+    --------
+    Nominal R all above the under-lubricated ones: a perfect separation.
+
+    >>> roc = roc_curve([1.2, 1.3, 1.1], [0.8, 0.9])
+    >>> roc.auc, roc.best_j, round(roc.best_threshold, 3)
+    (1.0, 1.0, 0.995)
     """
     neg = np.asarray(nominal_r, dtype=float)
     pos = np.asarray(under_r, dtype=float)

@@ -250,6 +250,23 @@ def screen(
         (fraction of decided references whose verdict matches their grease),
         ``marginal_rule``, ``criterion`` (one line), ``groups`` (box statistics)
         and ``roc`` (or null).
+
+    Examples
+    --------
+    Two references and one bearing to screen, one repeat per speed:
+
+    >>> from engine.screening import Measurement, manual_criterion
+    >>> rms = {"N1": (1.0, [1.2, 0.9]), "U1": (0.5, [0.9, 1.3]), "X": (None, [1.0, 0.7])}
+    >>> ms = [
+    ...     Measurement(serial, "unknown" if gf is None else "reference", gf, speed, 1, value)
+    ...     for serial, (gf, values) in rms.items()
+    ...     for speed, value in zip((3815.0, 3960.0), values, strict=True)
+    ... ]
+    >>> result = screen(ms, manual_criterion(3815, 3960))
+    >>> [(b.serial, round(b.ratio, 3), b.verdict) for b in result.bearings]
+    [('N1', 1.333, 'pass'), ('U1', 0.692, 'fail'), ('X', 1.429, 'pass')]
+    >>> result.summary["counts"]
+    {'pass': 2, 'fail': 1, 'marginal': 0, 'incomplete': 0}
     """
     ms = list(measurements)
     if not ms:
