@@ -1,0 +1,12 @@
+"""The reports room: figures and the lot report, drawn from plain engine results.
+
+- ``figures``: every Plotly figure (pages, the report and the CLI draw the same ones);
+- ``aggregates``: a screened lot as groups, box statistics and medians, and its figures;
+- ``table``: the per-bearing table and the results CSV;
+- ``wording``: how verdicts, numbers, times and the criterion's provenance are written;
+- ``service``: the self-contained HTML report, for a screening JSON or a stored lot;
+- ``calibration`` / ``tasks``: the calibration job (queue it; its body);
+- ``router``: ``/api/v1`` routes of the report, the CSV and the calibration.
+
+Nothing here imports ``app.pages``: the reports draw without the pages.
+"""

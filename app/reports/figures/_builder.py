@@ -130,12 +130,34 @@ def _line_label(
 
 
 def scatter(**kwargs: Any) -> dict[str, Any]:
-    """A plotly.js scatter trace of these keys."""
+    """A plotly.js scatter trace of these keys.
+
+    Parameters
+    ----------
+    **kwargs
+        The trace's plotly.js keys (``x``, ``y``, ``mode``, ``name`` ...).
+
+    Returns
+    -------
+    dict
+        The trace.
+    """
     return {"type": "scatter", **kwargs}
 
 
 def box(**kwargs: Any) -> dict[str, Any]:
-    """A plotly.js box trace of these keys."""
+    """A plotly.js box trace of these keys.
+
+    Parameters
+    ----------
+    **kwargs
+        The trace's plotly.js keys (``q1``, ``median``, ``q3``, ``lowerfence`` ...).
+
+    Returns
+    -------
+    dict
+        The trace.
+    """
     return {"type": "box", **kwargs}
 
 

@@ -73,6 +73,16 @@ def calibration_ratio_figure(
     Uses ``ratio_to_nominal`` per group when the calibration carries it,
     else divides by the group named ``nominal_group`` (or the first group).
 
+    Parameters
+    ----------
+    calibration : dict
+        As :func:`calibration_factor_figure` takes it, optionally with
+        ``nominal_group`` and per group ``ratio_to_nominal``.
+    nominal_group : str, optional
+        The group the others are divided by.
+    title : str
+        The figure's title.
+
     Returns
     -------
     go.Figure

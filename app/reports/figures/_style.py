@@ -108,7 +108,20 @@ def group_colour(
 
 
 def tint(hex_colour: str, alpha: float = 0.25) -> str:
-    """``#rrggbb`` as a translucent ``rgba(r,g,b,alpha)`` (a box's fill)."""
+    """``#rrggbb`` as a translucent ``rgba(r,g,b,alpha)`` (a box's fill).
+
+    Parameters
+    ----------
+    hex_colour : str
+        ``#rrggbb``.
+    alpha : float
+        Opacity, 0-1.
+
+    Returns
+    -------
+    str
+        The CSS colour.
+    """
     r, g, b = (int(hex_colour[i : i + 2], 16) for i in (1, 3, 5))
     return f"rgba({r},{g},{b},{alpha})"
 
