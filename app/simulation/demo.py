@@ -285,17 +285,45 @@ def _progress_printer(verbose: bool) -> Callable[[float], None]:
     return progress
 
 
-def _simulate(demo: _Demo, workers: int, **lot_options: Any) -> SimulatedLot:
+def _simulate(
+    demo: _Demo,
+    *,
+    n_unknown: int,
+    n_references: int,
+    repeats: int,
+    speeds_rpm: tuple[float, ...],
+    seed: int,
+    workers: int,
+) -> SimulatedLot:
     """The demo lot by the model, in one batch split over ``workers`` processes."""
-    options = {
-        **lot_options,
+    n_bearings = 2 * n_references + n_unknown + 2
+    demo.say(
+        f"[demo] simulating {n_bearings} bearings at {len(speeds_rpm)} speeds: one batch of at most "
+        f"{3 * SCATTER_LEVELS * len(speeds_rpm)} scenarios ({SCATTER_LEVELS} stiffness levels per "
+        "grease group) ..."
+    )
+    options: dict[str, Any] = {
+        "speeds_rpm": speeds_rpm,
+        "n_nominal_refs": n_references,
+        "n_under_refs": n_references,
+        "n_unknown": n_unknown,
+        "n_borderline": 2,
+        "repeats": repeats,
+        "seed": seed,
         "scatter": Scatter(levels=SCATTER_LEVELS),
+        "missing": [("B0003", 4000.0)] if n_unknown >= 3 else [],
         "progress": _progress_printer(demo.verbose),
     }
     if workers > 1:
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            return simulate_lot(demo.design, demo.params, executor=pool, **options)
-    return simulate_lot(demo.design, demo.params, **options)
+            lot = simulate_lot(demo.design, demo.params, executor=pool, **options)
+    else:
+        lot = simulate_lot(demo.design, demo.params, **options)
+    demo.say(
+        f"[demo] {len(lot.recordings)} recordings of {len(lot.bearings)} bearings simulated "
+        f"({demo.elapsed()})"
+    )
+    return lot
 
 
 def _ingest(demo: _Demo, lot: SimulatedLot) -> dict[str, Any]:
@@ -425,27 +453,14 @@ def set_up_demo(
         t0=t0,
     )
     demo.say(f"[demo] database {url}")
-    n_bearings = 2 * n_references + n_unknown + 2
-    demo.say(
-        f"[demo] simulating {n_bearings} bearings at {len(speeds_rpm)} speeds: one batch of at most "
-        f"{3 * SCATTER_LEVELS * len(speeds_rpm)} scenarios ({SCATTER_LEVELS} stiffness levels per "
-        "grease group) ..."
-    )
     lot = _simulate(
         demo,
-        workers or default_process_count(),
-        speeds_rpm=speeds_rpm,
-        n_nominal_refs=n_references,
-        n_under_refs=n_references,
         n_unknown=n_unknown,
-        n_borderline=2,
+        n_references=n_references,
         repeats=repeats,
+        speeds_rpm=speeds_rpm,
         seed=seed,
-        missing=[("B0003", 4000.0)] if n_unknown >= 3 else [],
-    )
-    demo.say(
-        f"[demo] {len(lot.recordings)} recordings of {len(lot.bearings)} bearings simulated "
-        f"({demo.elapsed()})"
+        workers=workers or default_process_count(),
     )
     ingested = _ingest(demo, lot)
     demo.say(f"[demo] ingested {ingested.get('recordings_created')} recordings ({demo.elapsed()})")
