@@ -12,8 +12,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from app.cli.service import ConfigError, load_settings
-
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register `demo`."""
@@ -63,6 +61,7 @@ def demo_command(args: argparse.Namespace) -> int:
     # lazy: --help must not import numpy/scipy
     import uvicorn
 
+    from app.cli._config import ConfigError, load_settings
     from app.core.settings import Settings
     from app.main import create_app
     from app.reports.wording import summary_line

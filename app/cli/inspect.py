@@ -14,14 +14,12 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from app.cli._common import JsonFileError, load_json_file
 from app.core.errors import output_file_problem
-from app.recordings.formats import RecordingError
-from app.recordings.inspect import inspect_recording
-from engine import signals
-from engine.design import BearingDesign, ParameterError, design_from_json
+
+if TYPE_CHECKING:
+    from engine.design import BearingDesign
 
 __all__ = ["add_parser", "inspect_command", "main_for_test"]
 
@@ -84,6 +82,11 @@ def _parse_band(text: str | None) -> tuple[float, float] | None:
 
 
 def _load_design(path: Path | None) -> BearingDesign:
+    """The design of ``--design`` (default: Table 1), refused by the option's name."""
+    # lazy: --help must not import numpy/scipy
+    from app.cli._common import JsonFileError, load_json_file
+    from engine.design import BearingDesign, ParameterError, design_from_json
+
     if path is None:
         return BearingDesign()
     try:
@@ -98,7 +101,8 @@ def _fmt(v: float | None, spec: str) -> str:
     return "n/a" if v is None else format(v, spec)
 
 
-def _print_report(path: Path, r: dict[str, Any]) -> None:
+def _print_report(path: Path, r: dict[str, Any], fault_lines: tuple[str, ...]) -> None:
+    """The features, the envelope band, the fault lines (in ``fault_lines`` order) and peaks."""
     n, fs = r["n_samples"], r["sample_rate_hz"]
     channel = f", {r['channel']}" if r["channel"] else ""
     print(
@@ -117,7 +121,7 @@ def _print_report(path: Path, r: dict[str, Any]) -> None:
     lo, hi = r["envelope_band_hz"]
     print(f"  envelope band {lo:g}-{hi:g} Hz")
     print("  fault lines (largest line within 3 %; dB over the median in [0.75 f, 1.25 f]):")
-    for name in signals.FAULT_LINES:
+    for name in fault_lines:
         ln = r["fault_lines"][name]
         print(
             f"    {name:6s} {ln['target_hz']:8.2f} Hz: found {_fmt(ln['frequency_hz'], '8.2f')} Hz"
@@ -144,6 +148,11 @@ def _print_report(path: Path, r: dict[str, Any]) -> None:
 
 def inspect_command(args: argparse.Namespace) -> int:
     """Run ``inspect``: print the report, write ``--json``; exit code 0, or 2 on bad input."""
+    # lazy: --help must not import numpy/scipy
+    from app.recordings.formats import RecordingError
+    from app.recordings.inspect import inspect_recording
+    from engine.signals import FAULT_LINES
+
     try:
         path: Path = args.file
         problem = args.json_out and output_file_problem(args.json_out, "--json")
@@ -174,7 +183,7 @@ def inspect_command(args: argparse.Namespace) -> int:
     except (_UsageError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    _print_report(args.file, result)
+    _print_report(args.file, result, FAULT_LINES)
     if args.json_out is not None:
         args.json_out.write_text(json.dumps(result, indent=2) + "\n")
         print(f"wrote {args.json_out}")

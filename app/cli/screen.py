@@ -27,25 +27,14 @@ import os
 import sys
 import zipfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from tqdm import tqdm
-
-from app.cli._common import JsonFileError, load_json_file
 from app.core.errors import output_file_problem
-from app.lots.offline import (
-    LotReading,
-    ScreeningInputError,
-    choose_criterion,
-    count_rows,
-    model_from_json,
-    read_lot,
-    result_json,
-    write_report,
-)
-from app.recordings.formats import LotError, LotZipError
-from engine.design import ParameterError
-from engine.screening import Criterion, CriterionError, ScreeningResult, screen
+
+if TYPE_CHECKING:
+    from app.lots.offline import LotReading
+    from app.recordings.formats import LotError
+    from engine.screening import Criterion, ScreeningResult
 
 __all__ = ["add_parser", "main_for_test", "print_result", "screen_command"]
 
@@ -137,14 +126,18 @@ def _check_numbers_and_outputs(args: argparse.Namespace) -> None:
 # --- The work -------------------------------------------------------------------------------
 def _read(args: argparse.Namespace, band_hz: tuple[float, float] | None) -> LotReading:
     """The lot read with a progress bar; refused when no recording of it can be used."""
+    # lazy: --help must not import numpy/scipy
+    from app.cli._common import count_bar
+    from app.lots.offline import count_rows, read_lot
+
     if not args.lot.is_file():
         raise _UsageError(f"{args.lot}: no such file")
     try:
         n_rows = count_rows(args.lot)[0]
     except (zipfile.BadZipFile, OSError):
         n_rows = 0  # iter_lot_zip says what is wrong
-    with tqdm(total=n_rows, desc="recordings", unit="rec", disable=args.quiet) as bar:
-        reading = read_lot(args.lot, band_hz=band_hz, progress=bar.update)
+    with count_bar(n_rows, "recordings", "rec", disable=args.quiet) as advance:
+        reading = read_lot(args.lot, band_hz=band_hz, progress=advance)
     reason = reading.unusable_reason()
     if reason is not None:
         _print_problems_to_stderr(reading.problems, warnings=True)
@@ -156,6 +149,11 @@ def _criterion(
     args: argparse.Namespace, reading: LotReading, design: Any, params: Any
 ) -> Criterion:
     """The criterion the options ask for; what was left out is listed when there is none."""
+    # lazy: --help must not import numpy/scipy
+    from app.cli._common import fraction_bar
+    from app.lots.offline import ScreeningInputError, choose_criterion
+    from engine.screening import CriterionError
+
     options: dict[str, Any] = {
         "reference_speed_rpm": args.reference_speed,
         "fault_speed_rpm": args.fault_speed,
@@ -169,18 +167,7 @@ def _criterion(
     try:
         if args.criterion != "model":
             return choose_criterion(reading.measurements, **options)
-        with tqdm(
-            total=100,
-            desc="model",
-            unit="%",
-            disable=args.quiet,
-            bar_format="{l_bar}{bar}| {elapsed}<{remaining}",
-        ) as bar:
-
-            def progress(fraction: float) -> None:
-                bar.n = round(100 * fraction)
-                bar.refresh()
-
+        with fraction_bar("model", disable=args.quiet) as progress:
             return choose_criterion(reading.measurements, progress=progress, **options)
     except (CriterionError, ScreeningInputError):
         # What was left out may be why there is no criterion.
@@ -319,6 +306,10 @@ def print_result(
 
 
 def _write_outputs(args: argparse.Namespace, result: ScreeningResult, reading: LotReading) -> None:
+    """``--json``, ``--csv`` and ``--report``, each said when written."""
+    # lazy: --help must not import numpy/scipy
+    from app.lots.offline import result_json, write_report
+
     if args.json_out is not None:
         args.json_out.write_text(
             json.dumps(result_json(result, reading.problems), indent=1, allow_nan=False)
@@ -335,6 +326,13 @@ def _write_outputs(args: argparse.Namespace, result: ScreeningResult, reading: L
 # --- The command ----------------------------------------------------------------------------
 def screen_command(args: argparse.Namespace) -> int:
     """Run ``screen``; exit code 0, or 2 on bad input."""
+    # lazy: --help must not import numpy/scipy
+    from app.cli._common import JsonFileError, load_json_file
+    from app.lots.offline import ScreeningInputError, model_from_json
+    from app.recordings.formats import LotZipError
+    from engine.design import ParameterError
+    from engine.screening import CriterionError, screen
+
     try:
         _check_criterion_options(args)
         _check_numbers_and_outputs(args)

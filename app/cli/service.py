@@ -1,17 +1,19 @@
 """`bearing-screen serve | token create | user create`: the service's commands.
 
 They call the same functions as the REST routes (``app.auth.service``), on the
-database the settings name (``BEARING_SCREEN_DATABASE_URL`` / ``_DATA_DIR``).
+database the settings name (``BEARING_SCREEN_DATABASE_URL`` / ``_DATA_DIR``;
+:mod:`app.cli._config` turns a bad one into an ``error:`` line naming it).
 """
 
 from __future__ import annotations
 
 import argparse
 import getpass
-import os
 import sys
 
-from app.core.models import ROLES
+ROLES = ("rig", "qa", "viewer", "admin")
+"""The roles of tokens and users: ``app.core.models.ROLES`` (a test checks they agree), written
+out so that ``bearing-screen --help`` does not import the ORM."""
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -58,102 +60,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ucreate.set_defaults(func=user_create_command)
 
 
-class ConfigError(Exception):
-    """The settings or the database they name cannot be used; the message says how to fix it."""
-
-
-def load_settings(**overrides: object):  # type: ignore[no-untyped-def]
-    """``Settings(**overrides)``, a bad ``BEARING_SCREEN_*`` variable raised as a ConfigError naming it."""
-    from pydantic import ValidationError
-
-    from app.core.settings import Settings
-
-    try:
-        return Settings(**overrides)  # type: ignore[arg-type]
-    except ValidationError as exc:
-        problems = []
-        for err in exc.errors():
-            field = ".".join(str(part) for part in err.get("loc", ())) or "settings"
-            var = f"BEARING_SCREEN_{field.upper()}"
-            value = os.environ.get(var)
-            got = f" (it is {value!r})" if value is not None else ""
-            problems.append(f"{var}: {err.get('msg', 'invalid')}{got}")
-        raise ConfigError(
-            "; ".join(problems) + ". Fix or unset the environment variable (README: Service)"
-        ) from None
-
-
-def describe_database_error(exc: BaseException, url: str) -> str:
-    """What went wrong opening or migrating the database, and which setting to change."""
-    from sqlalchemy.exc import ArgumentError, OperationalError
-
-    shown = url.split("@")[-1] if "@" in url else url  # never echo a password
-    if isinstance(exc, ArgumentError):
-        return (
-            f"BEARING_SCREEN_DATABASE_URL: {shown!r} is not a database URL this install can use "
-            f"({exc}); give sqlite:///path/to/file.sqlite3 or postgresql+psycopg://..., or leave "
-            "it empty for SQLite in the data directory"
-        )
-    if isinstance(exc, ModuleNotFoundError):
-        return (
-            f"BEARING_SCREEN_DATABASE_URL: {shown!r} needs the Python package {exc.name!r}, "
-            f"which is not installed; install it (pip install {exc.name}) or use SQLite"
-        )
-    if isinstance(exc, OperationalError):
-        return (
-            f"cannot open the database {shown!r} ({exc.orig}); check BEARING_SCREEN_DATABASE_URL "
-            "(or BEARING_SCREEN_DATA_DIR for the default SQLite file): the folder must exist and "
-            "be writable, the server must answer"
-        )
-    return f"cannot open the database {shown!r}: {exc}"
-
-
-def _database_errors() -> tuple[type[BaseException], ...]:
-    from sqlalchemy.exc import ArgumentError, OperationalError
-
-    return (ArgumentError, OperationalError, ModuleNotFoundError)
-
-
-def _settings(args: argparse.Namespace):  # type: ignore[no-untyped-def]
-    if getattr(args, "data_dir", None):
-        os.environ["BEARING_SCREEN_DATA_DIR"] = args.data_dir
-    settings = load_settings()
-    try:
-        settings.resolved_data_dir  # noqa: B018 -- creates the folder
-    except OSError as exc:
-        raise ConfigError(
-            f"BEARING_SCREEN_DATA_DIR (or --data-dir): cannot create {settings.data_dir} "
-            f"({exc.strerror}); give a folder you can write to"
-        ) from None
-    return settings
-
-
-def _factory(settings):  # type: ignore[no-untyped-def]
-    from app.core.db import make_engine, make_sessionmaker
-
-    _upgrade(settings)
-    return make_sessionmaker(make_engine(settings.resolved_database_url))
-
-
-def _upgrade(settings) -> None:  # type: ignore[no-untyped-def]
-    from app.core.migrate import upgrade
-
-    url = settings.resolved_database_url
-    try:
-        upgrade(url)
-    except _database_errors() as exc:
-        raise ConfigError(describe_database_error(exc, url)) from None
-
-
 def serve_command(args: argparse.Namespace) -> int:
     """Migrate, then run uvicorn in this process (one process: the dispatcher lives here)."""
+    # lazy: --help must not import numpy/scipy
     import uvicorn
 
+    from app.cli._config import ConfigError, settings_of, upgrade_database
     from app.main import create_app
 
     try:
-        settings = _settings(args)
-        _upgrade(settings)
+        settings = settings_of(args)
+        upgrade_database(settings)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -169,13 +86,15 @@ def serve_command(args: argparse.Namespace) -> int:
 
 def token_create_command(args: argparse.Namespace) -> int:
     """Create a token; the token is the last line of stdout, printed this once."""
+    # lazy: --help must not import numpy/scipy
     from app.auth.service import CLI, create_token
+    from app.cli._config import ConfigError, migrated_sessions, settings_of
     from app.core.db import session_scope
     from app.core.errors import ServiceError
 
     try:
-        settings = _settings(args)
-        with session_scope(_factory(settings)) as session:
+        settings = settings_of(args)
+        with session_scope(migrated_sessions(settings)) as session:
             row, plaintext = create_token(session, role=args.role, name=args.name, actor=CLI.actor)
             token_id = row.id
     except ConfigError as exc:
@@ -193,7 +112,9 @@ def token_create_command(args: argparse.Namespace) -> int:
 
 def user_create_command(args: argparse.Namespace) -> int:
     """Create a browser user; the password comes from stdin or an interactive prompt."""
+    # lazy: --help must not import numpy/scipy
     from app.auth.service import CLI, create_user
+    from app.cli._config import ConfigError, migrated_sessions, settings_of
     from app.core.db import session_scope
     from app.core.errors import ServiceError
 
@@ -205,8 +126,8 @@ def user_create_command(args: argparse.Namespace) -> int:
             print("error: the passwords differ", file=sys.stderr)
             return 2
     try:
-        settings = _settings(args)
-        with session_scope(_factory(settings)) as session:
+        settings = settings_of(args)
+        with session_scope(migrated_sessions(settings)) as session:
             create_user(session, name=args.name, role=args.role, password=password, actor=CLI.actor)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -9,14 +9,13 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import Any
 
-from tqdm import tqdm
-
-from app.cli._common import JsonFileError, load_json_file
 from app.core.errors import output_file_problem
-from engine.design import ParameterError, characteristic_multiples, design_from_json
-from engine.dynamics import KERNELS, default_process_count, params_from_json, resolve_kernel
-from engine.sweep import parse_factors, parse_speeds, sweep, sweep_to_json
+
+KERNELS = ("auto", "numpy", "compiled")
+"""``engine.dynamics.KERNELS`` (a test checks they agree), written out so that
+``bearing-screen --help`` does not import the engine."""
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -54,73 +53,29 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=simulate_command)
 
 
-def _check_output(path: Path | None, option: str) -> None:
-    """Refuse an output path that cannot be written before the sweep runs, not after."""
+def _output_problem(path: Path | None, option: str) -> str | None:
+    """Why an output path cannot be written (checked before the sweep runs, not after)."""
     problem = path and output_file_problem(path, option)
-    if problem:
-        raise ParameterError(option, problem.removeprefix(f"{option} "))
+    return f"{option}: {problem.removeprefix(f'{option} ')}" if problem else None
 
 
-def simulate_command(args: argparse.Namespace) -> int:
-    """Run the sweep, print k_b, frequencies and peaks, write the JSON and plot."""
-    try:
-        design = design_from_json(load_json_file(args.design, "design"))
-        params = params_from_json(load_json_file(args.params, "params"), design)
-        speeds = parse_speeds(args.speeds)  # finite, > 0, at most engine.sweep.MAX_SPEEDS
-        factors = parse_factors(args.factors)
-        kernel = resolve_kernel(args.kernel)
-        _check_output(args.json_out, "--json")
-        _check_output(args.plot, "--plot")
-    except (JsonFileError, ParameterError) as exc:  # both "key: message"
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-
-    workers = args.workers if args.workers is not None else default_process_count(kernel)
-    if workers < 1:
-        print("error: --workers must be at least 1", file=sys.stderr)
-        return 2
-    started = time.perf_counter()
-    with tqdm(
-        total=100, desc="RK4 steps", unit="%", bar_format="{l_bar}{bar}| {elapsed}<{remaining}"
-    ) as bar:
-
-        def progress(fraction: float) -> None:
-            bar.n = round(100 * fraction)
-            bar.refresh()
-
-        try:
-            if workers > 1 and speeds.size * factors.size > 1:
-                ctx = multiprocessing.get_context("spawn")
-                with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-                    result = sweep(
-                        design,
-                        params,
-                        speeds,
-                        factors,
-                        progress=progress,
-                        executor=pool,
-                        kernel=kernel,
-                    )
-            else:
-                workers = 1
-                result = sweep(design, params, speeds, factors, progress=progress, kernel=kernel)
-        except ParameterError as exc:
-            # e.g. the integration diverged: the message names the key and the fix.
-            bar.close()
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
-    elapsed_s = time.perf_counter() - started
-
-    out = sweep_to_json(result, design, params)
-    mult = characteristic_multiples(design)
+def _print_sweep(
+    result: Any,
+    multiples: dict[str, float],
+    n_scenarios: int,
+    elapsed_s: float,
+    kernel: str,
+    workers: int,
+) -> None:
+    """k_b, the characteristic frequencies and each factor's peak, for people."""
     print(
-        f"{speeds.size * factors.size} scenarios in {elapsed_s:.1f} s ({kernel} kernel, "
+        f"{n_scenarios} scenarios in {elapsed_s:.1f} s ({kernel} kernel, "
         f"{workers} process{'es' if workers > 1 else ''})"
     )
     print(f"contact stiffness k_b = {result.contact_stiffness:.4e} N/m^1.5")
     print(
         "characteristic frequencies (x shaft speed): "
-        + ", ".join(f"{k.upper()} {v:.5f}" for k, v in mult.items())
+        + ", ".join(f"{k.upper()} {v:.5f}" for k, v in multiples.items())
     )
     for f, peak, edge, stat in zip(
         result.factors, result.peak_speed_rpm, result.peak_at_edge, result.stationary, strict=True
@@ -129,10 +84,60 @@ def simulate_command(args: argparse.Namespace) -> int:
         if not stat.all():
             note += f" ({int((~stat).sum())} non-stationary speeds)"
         print(f"factor {f:g}: peak rms at {peak:.1f} rpm{note}")
+
+
+def simulate_command(args: argparse.Namespace) -> int:
+    """Run the sweep, print k_b, frequencies and peaks, write the JSON and plot."""
+    # lazy: --help must not import numpy/scipy
+    from app.cli._common import JsonFileError, fraction_bar, load_json_file
+    from engine.design import ParameterError, characteristic_multiples, design_from_json
+    from engine.dynamics import default_process_count, params_from_json, resolve_kernel
+    from engine.sweep import parse_factors, parse_speeds, sweep, sweep_to_json
+
+    try:
+        design = design_from_json(load_json_file(args.design, "design"))
+        params = params_from_json(load_json_file(args.params, "params"), design)
+        speeds = parse_speeds(args.speeds)  # finite, > 0, at most engine.sweep.MAX_SPEEDS
+        factors = parse_factors(args.factors)
+        kernel = resolve_kernel(args.kernel)
+    except (JsonFileError, ParameterError) as exc:  # both "key: message"
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    problem = _output_problem(args.json_out, "--json") or _output_problem(args.plot, "--plot")
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
+    workers = args.workers if args.workers is not None else default_process_count(kernel)
+    if workers < 1:
+        print("error: --workers must be at least 1", file=sys.stderr)
+        return 2
+    started = time.perf_counter()
+    try:
+        with fraction_bar("RK4 steps") as progress:
+            if workers > 1 and speeds.size * factors.size > 1:
+                ctx = multiprocessing.get_context("spawn")
+                with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+                    result = sweep(
+                        design, params, speeds, factors,
+                        progress=progress, executor=pool, kernel=kernel,
+                    )  # fmt: skip
+            else:
+                workers = 1
+                result = sweep(design, params, speeds, factors, progress=progress, kernel=kernel)
+    except ParameterError as exc:  # e.g. the integration diverged: it names the key and the fix
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    elapsed_s = time.perf_counter() - started
+    out = sweep_to_json(result, design, params)
+    _print_sweep(
+        result, characteristic_multiples(design), speeds.size * factors.size, elapsed_s, kernel,
+        workers,
+    )  # fmt: skip
     if args.json_out:
         args.json_out.write_text(json.dumps(out, indent=1))
         print(f"wrote {args.json_out}")
     if args.plot:
+        # lazy: --help must not import numpy/scipy
         from app.reports.figures import sweep_figure
 
         sweep_figure(out).write_html(str(args.plot), include_plotlyjs=True)

@@ -1,0 +1,34 @@
+"""`bearing-screen --help` stays light: the parser imports no engine, ORM or progress bar."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+from app.cli import service, simulate
+from app.core.models import ROLES
+from engine.dynamics import KERNELS
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_the_parser_imports_nothing_heavy() -> None:
+    code = (
+        "import sys\n"
+        "from app.cli import build_parser\n"
+        "build_parser().format_help()\n"
+        "heavy = {'numpy', 'scipy', 'sqlalchemy', 'pydantic', 'tqdm', 'fastapi', 'engine'}\n"
+        "print(sorted(heavy & {m.split('.')[0] for m in sys.modules}))\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"
+
+
+def test_the_parser_choices_are_the_ones_of_the_code_they_name() -> None:
+    # Written out in app.cli so that --help imports neither the engine nor the ORM.
+    assert simulate.KERNELS == KERNELS
+    assert service.ROLES == ROLES
