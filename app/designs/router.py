@@ -13,13 +13,12 @@ from app.auth.deps import QAWriter, Reader
 from app.core.db import session_scope
 from app.core.deps import IdPath, SessionDep
 from app.core.errors import Invalid
-from app.core.models import Blob
 from app.designs import service
 from app.designs.schemas import DesignCreate, DesignOut, SimulateIn
 from app.jobs.schemas import JobOut
 from app.recordings import formats
 from app.recordings.router import BODY_DOC, ERRORS, Units
-from app.recordings.service import check_content_type, discard_new_blob
+from app.recordings.service import check_content_type, discard_new_blob, ensure_blob_row
 from app.recordings.store import BlobStore, Upload, receive_upload
 
 router = APIRouter(prefix="/api/v1", tags=["designs"])
@@ -141,15 +140,7 @@ def _impact(
     service.get_design(session, design_id)
     try:
         store.put_file(upload.path, upload.sha256)
-        if session.get(Blob, upload.sha256) is None:
-            session.add(
-                Blob(
-                    sha256=upload.sha256,
-                    size_bytes=upload.size,
-                    path=store.relative_path(upload.sha256),
-                )
-            )
-            session.flush()
+        ensure_blob_row(session, store, upload.sha256, upload.size)
         body = service.analyse_impact(
             session,
             design_id,
@@ -160,6 +151,7 @@ def _impact(
             band_hz=band,
             actor=actor,
         )
+        # Committed here, not by SessionDep: a commit that fails must also remove the file.
         session.commit()
     except BaseException:
         session.rollback()

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from sqlalchemy.orm import Session, sessionmaker
+from starlette.concurrency import run_in_threadpool
 
 from app.core.db import session_scope
 from app.core.settings import Settings
@@ -64,6 +65,7 @@ def _job_worker_init() -> None:
     here in the background instead of by the first simulation or calibration job.
     A worker without numba runs the numpy kernel: nothing to load.
     """
+    # Here, not at the top: the ingest workers import this module too and need no model.
     from engine.dynamics import compiled_kernel_available, warm_up_compiled_kernel
 
     if compiled_kernel_available():
@@ -238,6 +240,7 @@ def _ingest_worker_init() -> None:
 
 def _warm_up() -> None:
     """Import what ingest needs, so the first upload does not pay for it."""
+    # The imports are the work: done in each ingest worker as it starts.
     import app.recordings.formats  # noqa: F401
     import engine.signals  # noqa: F401
 
@@ -277,8 +280,6 @@ class IngestPool:
         """``fn(*args, **kwargs)`` in a worker process (fn and arguments picklable)."""
         call = functools.partial(fn, *args, **kwargs)
         if self._pool is None:
-            from starlette.concurrency import run_in_threadpool
-
             return await run_in_threadpool(call)
         for attempt in (1, 2):
             pool = self._pool

@@ -72,9 +72,6 @@ def enqueue(
     return job
 
 
-create_job = enqueue  # the old name, until cli/demo, reports/calibration and recordings/router move
-
-
 @contextmanager
 def wake_on_commit(factory: sessionmaker[Session], wake: Callable[[], None]) -> Iterator[None]:
     """Within the block, ``wake()`` after each commit of a ``factory`` session that queued a job.

@@ -19,8 +19,10 @@ from app.core import audit
 from app.core.deps import RowWith
 from app.core.errors import Conflict, Invalid, NotFound
 from app.core.models import Bearing, Design, Job, Lot, Recording, Screening
+from app.jobs.service import enqueue
 from app.lots.schemas import BearingOut, LotOut
 from app.recordings.schemas import check_speed, recording_json
+from engine.screening import Measurement, check_band, measurement_rms
 
 CODE_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
 CRITERION_SOURCES = ("references", "model")
@@ -361,8 +363,6 @@ def start_criterion_job(
     session: Session, code: str, *, source: str, threshold: float | None, actor: str
 ) -> Job:
     """Queue the derivation of the criterion from the lot's references or from the model."""
-    from app.jobs.service import enqueue
-
     lot = get_lot(session, code)
     if source == "model" and lot.design_id is None:
         raise Invalid(
@@ -383,8 +383,6 @@ def start_criterion_job(
 
 def start_screen_job(session: Session, code: str, *, actor: str) -> Job:
     """Queue the screening of a lot with its criterion (409 when there is none yet)."""
-    from app.jobs.service import enqueue
-
     lot = get_lot(session, code)
     if lot.reference_speed_rpm is None:
         raise Conflict(
@@ -415,7 +413,7 @@ def lot_measurements(
     band_hz: tuple[float, float] | None = None,
     data_dir: Any = None,
     problems: list[dict[str, Any]] | None = None,
-) -> list[Any]:
+) -> list[Measurement]:
     """The lot's measured rms as ``engine.screening.Measurement`` objects.
 
     Without ``band_hz``: the plain rms stored at ingest (``engine.screening.measurement_rms``
@@ -426,8 +424,6 @@ def lot_measurements(
     below the band's, its raw file unreadable) is left out and described in ``problems``
     (file, row, column, message), as the offline screen lists it.
     """
-    from engine.screening import Measurement
-
     rows = session.execute(
         select(
             Bearing.serial,
@@ -510,7 +506,6 @@ def _band_rms(
 ) -> float:
     """A stored recording's rms in the band, from its raw file (ValueError saying why not)."""
     from app.recordings import formats as parsers
-    from engine.screening import check_band, measurement_rms
 
     check_band(rate, band_hz)  # before reading the file
     try:

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import re
 import sqlite3
+from pathlib import Path
 
 import httpx
 import pytest
 
-from app.auth.service import hash_password, verify_password
+from app.auth.service import create_user, hash_password, verify_password
+from app.core.db import make_engine, make_sessionmaker, session_scope
+from app.core.errors import Invalid
 from tests.app.conftest import cli, running_service
 
 
@@ -69,10 +72,6 @@ def test_user_create_from_stdin_and_password_hash(tmp_path) -> None:  # noqa: AN
     )
     assert dup.returncode == 2 and "already exists" in dup.stderr
     # The same checks behind the CLI, without another interpreter start-up.
-    from app.auth.service import create_user
-    from app.core.db import make_engine, make_sessionmaker, session_scope
-    from app.core.errors import Invalid
-
     factory = make_sessionmaker(make_engine(f"sqlite:///{data / 'bearing-screen.sqlite3'}"))
     with pytest.raises(Invalid, match="at least 8"), session_scope(factory) as s:
         create_user(s, name="eve", role="qa", password="short", actor="test")
@@ -261,7 +260,6 @@ def test_malformed_authorization(service, header: str) -> None:  # noqa: ANN001
 def test_every_posting_html_form_carries_the_csrf_token() -> None:
     """A form that posts with the session cookie (or logs in) must carry csrf_token; forms the
     pages' script sends (data-api-form) send the X-CSRF-Token header instead."""
-    from pathlib import Path
 
     root = Path(__file__).resolve().parents[2] / "app"
     forms = []

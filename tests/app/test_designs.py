@@ -6,12 +6,19 @@ import json
 
 import numpy as np
 import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import select
 
 from app.cli import screen as screen_cli
+from app.core.db import session_scope
+from app.core.models import Job
+from app.main import create_app
 from app.simulation import FAST_PARAMS, NOMINAL
 from app.simulation import write_test_lot as simulate_lot
-from engine.design import design_from_json
+from engine.design import design_from_json, design_to_json
 from engine.dynamics import in_phase_mode_frequency_hz, params_from_json, params_to_json
+from engine.sweep import sweep, sweep_to_json
+from tests.app.conftest import make_settings, tokens_for
 
 FAST = params_to_json(FAST_PARAMS)
 
@@ -106,7 +113,6 @@ def test_simulate_job_matches_engine_json(service) -> None:  # noqa: ANN001
     assert r.status_code == 202 and r.json()["kind"] == "simulate"
     done = service.wait_job(r.json(), timeout=120)
     assert done["status"] == "done", done
-    from engine.sweep import sweep, sweep_to_json
 
     design = design_from_json({})
     p = params_from_json(params, design)
@@ -297,16 +303,6 @@ def test_design_json_file_as_the_whole_body(service) -> None:  # noqa: ANN001
 def test_sweep_output_as_body_and_simulate_without_body(tmp_path) -> None:  # noqa: ANN001
     """The `simulate --json` output holds its design and params: POST /designs takes it. A
     simulate without a body is the CLI's default sweep (no workers here: the job only queues)."""
-    from fastapi.testclient import TestClient
-    from sqlalchemy import select
-
-    from app.core.db import session_scope
-    from app.core.models import Job
-    from app.main import create_app
-    from engine.design import design_from_json, design_to_json
-    from engine.dynamics import params_from_json
-    from engine.sweep import sweep, sweep_to_json
-    from tests.app.conftest import make_settings, tokens_for
 
     design = design_from_json({"ball_count": 7, "name": "seven"})
     params = params_from_json({**FAST, "settle_s": 0.01, "record_s": 0.01}, design)

@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from sqlalchemy import select
 
+from app.core.db import session_scope
+from app.core.models import AuditEntry, Job
+from app.jobs.service import enqueue
+from app.lots import service as lots
 from app.lots.router import wants_csv
 
 
@@ -93,11 +98,6 @@ def test_criterion_from_references_without_references_is_422_not_a_failed_job(se
 
 
 def _audit(service, action: str) -> list[tuple[str, str, dict]]:  # noqa: ANN001
-    from sqlalchemy import select
-
-    from app.core.db import session_scope
-    from app.core.models import AuditEntry
-
     with session_scope(service.factory, read_only=True) as s:
         rows = s.execute(
             select(AuditEntry.actor, AuditEntry.target, AuditEntry.detail_json)
@@ -183,9 +183,6 @@ def test_numbers_the_database_cannot_hold_are_422_and_change_nothing(service) ->
 
 
 def test_patch_design_under_a_model_criterion_is_409_unless_cleared(service) -> None:  # noqa: ANN001
-    from app.core.db import session_scope
-    from app.lots import service as lots
-
     c, qa = service.client, service.headers["qa"]
     d1 = c.post("/api/v1/designs", json={"name": "d1"}, headers=qa).json()["id"]
     d2 = c.post("/api/v1/designs", json={"name": "d2"}, headers=qa).json()["id"]
@@ -235,18 +232,12 @@ def test_patch_design_under_a_model_criterion_is_409_unless_cleared(service) -> 
 
 
 def test_patch_design_while_a_criterion_job_is_queued_is_409(service) -> None:  # noqa: ANN001
-    from app.core.db import session_scope
-    from app.core.models import Job
-    from app.jobs.service import enqueue
-
     c, qa = service.client, service.headers["qa"]
     d1 = c.post("/api/v1/designs", json={"name": "d1"}, headers=qa).json()["id"]
     assert c.post("/api/v1/lots", json={"code": "PATCH-4"}, headers=qa).status_code == 201
     lot_id = None
     with session_scope(service.factory) as s:
-        from app.lots.service import get_lot
-
-        lot_id = get_lot(s, "PATCH-4").id
+        lot_id = lots.get_lot(s, "PATCH-4").id
         job = enqueue(
             s, "criterion", {"lot": "PATCH-4", "source": "model"}, actor="test", lot_id=lot_id
         )

@@ -2,10 +2,16 @@
 
 from __future__ import annotations
 
+import io
 import itertools
+import zipfile
 
 import numpy as np
 import pytest
+from sqlalchemy import select
+
+from app.core.db import session_scope
+from app.core.models import AuditEntry
 
 READ = ("viewer", "rig", "qa", "admin")
 RIG = ("rig", "qa", "admin")
@@ -16,9 +22,6 @@ _counter = itertools.count()
 
 
 def _zip() -> bytes:
-    import io
-    import zipfile
-
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w") as zf:
         zf.writestr("manifest.csv", "serial,speed_rpm,file,sample_rate_hz\nZ1,3815,a.f32,10000\n")
@@ -206,11 +209,6 @@ def test_healthz_needs_no_token(service) -> None:  # noqa: ANN001
 
 
 def test_every_write_is_audited(prepared) -> None:  # noqa: ANN001
-    from sqlalchemy import select
-
-    from app.core.db import session_scope
-    from app.core.models import AuditEntry
-
     with session_scope(prepared.factory, read_only=True) as s:
         rows = s.execute(select(AuditEntry.actor, AuditEntry.action, AuditEntry.target)).all()
     actions = {a for _, a, _ in rows}

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import statistics
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -11,7 +12,16 @@ import pytest
 from app.cli import screen as screen_cli
 from app.simulation import FAST_PARAMS, NOMINAL
 from app.simulation import write_test_lot as simulate_lot
+from engine.design import BearingDesign
 from engine.dynamics import params_to_json
+from engine.screening import (
+    CriterionError,
+    Measurement,
+    criterion_from_model,
+    criterion_from_references,
+    manual_criterion,
+    screen,
+)
 
 
 @pytest.fixture(scope="module")
@@ -259,7 +269,6 @@ def test_model_band_measured_rms_service_equals_offline(service, lot, tmp_path) 
 def test_screening_refuses_rms_taken_in_another_band() -> None:
     """The band travels with the rms and the criterion: mixing plain and band rms is refused
     by name, not screened into verdicts that compare unlike with like."""
-    from engine.screening import Measurement, criterion_from_references, manual_criterion, screen
 
     plain = [Measurement("A", "unknown", None, v, 1, r) for v, r in ((3815.0, 2.0), (3960.0, 1.0))]
     banded = [
@@ -281,10 +290,6 @@ def test_screening_refuses_rms_taken_in_another_band() -> None:
     crit = criterion_from_references(refs)
     assert crit.band_hz == (400.0, 3000.0) and crit.to_json()["band_hz"] == [400.0, 3000.0]
     assert {b.verdict for b in screen(refs, crit).bearings} == {"pass", "fail"}
-    from dataclasses import replace
-
-    from engine.design import BearingDesign
-    from engine.screening import CriterionError, criterion_from_model
 
     with pytest.raises(
         CriterionError, match=r"model's rms is in 400-3000 Hz .* but measured rms plain"
