@@ -1,6 +1,6 @@
 """(a) of the sweep benchmark: scipy's solve_ivp (RK45) one scenario at a time.
 
-The right-hand side is MODEL.md section 3 written out in plain Python floats
+The right-hand side is docs/MODEL.md section 3 written out in plain Python floats
 (:func:`scalar_rhs`), checked against ``engine.dynamics.accelerations``
 (:func:`rhs_difference`); :func:`engine_rhs` wraps the engine's own accelerations
 for the comparison of the two as solve_ivp's rhs.
@@ -26,7 +26,7 @@ IVP_ATOL_VELOCITY = IVP_ATOL_POSITION * 2 * math.pi * 3e3  # [m/s]
 
 
 def scalar_rhs(model: BatchModel, b: int):
-    """f(t, y) of MODEL.md section 3 for scenario b, real state of 12 values.
+    """f(t, y) of docs/MODEL.md section 3 for scenario b, real state of 12 values.
 
     y = (x1, y1, x2, y2, xh, yh, vx1, vy1, vx2, vy2, vxh, vyh). Plain Python floats
     and ``math``: for 12 balls this is ~6x faster per call than numpy on tiny arrays,

@@ -92,7 +92,7 @@ def header(r: SweepReport) -> list[str]:
         "Two implementations of the engine's RK4 are measured. The **compiled kernel** "
         f'(`{COMPILED_SOURCE}`, numba, the product\'s default: `kernel="auto"` takes it '
         f"whenever numba can be imported) and the **numpy kernel** (`{NUMPY_KERNEL_NAME}`, "
-        'kept as the reference and the fallback; `kernel="numpy"`). DESIGN.md says `engine/` '
+        'kept as the reference and the fallback; `kernel="numpy"`). docs/ARCHITECTURE.md says `engine/` '
         "is numpy/scipy only; numba is the one exception, confined to "
         f"`{COMPILED_SOURCE}`, because numpy cannot reach the issue's targets (the fixed "
         "cost of ~110 small array operations per step, see *What limits ours*). Both give the "
@@ -296,7 +296,7 @@ def agreement_list(r: SweepReport) -> list[str]:
     c_worst = max(a.c_diff.max(), a.c_diff_numpy.max())
     L = ["### Agreement (same physics)\n"]
     L.append(
-        f"- `engine.dynamics.accelerations` vs the scalar MODEL.md right-hand side used by (a), "
+        f"- `engine.dynamics.accelerations` vs the scalar docs/MODEL.md right-hand side used by (a), "
         f"at 25 random states near equilibrium: max relative difference {r.rhs_diff:.1e}."
     )
     L.append(
@@ -324,7 +324,7 @@ def agreement_list(r: SweepReport) -> list[str]:
     worst_ivp = max(abs(v) for v in a.ivp_diff.values())
     L.append(
         f"- (a) solve_ivp vs ours (rms ratio - 1): {ivp_rows}; worst {100 * worst_ivp:.3f} % "
-        f"(goal < 1 %: {GOAL[worst_ivp < 0.01]}). ours has dt error (MODEL.md: <= 0.37 %), "
+        f"(goal < 1 %: {GOAL[worst_ivp < 0.01]}). ours has dt error (docs/MODEL.md: <= 0.37 %), "
         "solve_ivp its tolerance."
     )
     L.append(
@@ -383,7 +383,7 @@ def compiled_limits(r: SweepReport) -> list[str]:
         f"compiled kernel takes {cb * 1e9 / c_ns:.2f}x C's time per scenario-step. The work is "
         f"the same (4 right-hand sides of {2 * w.model.ball_phasors.shape[1]} balls, 2 cos/sin "
         "pairs per scenario-step, no fastmath) in the other loop order (time steps outer, "
-        "scenarios inner: one step advances every scenario, as MODEL.md section 4 says of a "
+        "scenarios inner: one step advances every scenario, as docs/MODEL.md section 4 says of a "
         f"batch). {'That it is faster than' if cb * 1e9 < c_ns else 'How far it is from'} "
         "the C file is not investigated further (the C is plain `gcc -O2`, untuned; the "
         "ratio varied by about 0.2 between our runs on this shared machine): what matters is "

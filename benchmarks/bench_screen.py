@@ -13,7 +13,7 @@ Run from the repository root::
 3. A lot of 1000 bearings x 12 speeds x 3 repeats = 36 000 recordings, made once by
    ``app.simulation.write_test_lot`` from the model itself (no noise-only shortcut was
    needed: the stiffness scatter is quantised to 3 levels per group, so the whole
-   lot is ONE batch of 2 x 3 x 12 = 72 scenarios at MODEL.md's default settings;
+   lot is ONE batch of 2 x 3 x 12 = 72 scenarios at docs/MODEL.md's default settings;
    the recordings differ by re-mounting gain and white noise), written as a zip in
    every file format in turn, then screened like ``bearing-screen screen LOT.zip``
    does: read + parse + rms of every recording (``app.lots.offline.read_lot``), the
@@ -206,7 +206,7 @@ def section(features, parsers, lot, quick: bool) -> str:
         "",
         f"The lot ({lot['n_recordings']} recordings of {lot['samples_per_recording']} samples at "
         f"{lot['rate_hz']:g} Hz, every file format in turn, {lot['zip_mib']:.0f} MiB stored zip) was "
-        "made by `app.simulation.write_test_lot` from the model at MODEL.md's default settings: one batch of "
+        "made by `app.simulation.write_test_lot` from the model at docs/MODEL.md's default settings: one batch of "
         "72 scenarios (2 groups x 3 stiffness levels x 12 speeds), then per-recording gain and noise; "
         f"{lot['make_s']:.0f} s including writing the zip (not part of the screening time).",
         "",

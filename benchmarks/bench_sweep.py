@@ -11,7 +11,7 @@ In one run, side by side:
    (1, 1.5) at the default settings, (i) in this process and (ii) with a spawn
    ``ProcessPoolExecutor`` of one process per core passed as ``executor``.
 2. (a) ``scipy.integrate.solve_ivp`` (RK45), one scenario at a time, on a
-   real-valued scalar right-hand side of MODEL.md section 3, from the engine's
+   real-valued scalar right-hand side of docs/MODEL.md section 3, from the engine's
    static equilibrium, rms of the housing y acceleration at t_n = settle + n dt
    (``t_eval``, the accelerations evaluated at those states). A subset of
    scenarios spread over the sweep is timed and scaled to the whole sweep.
@@ -104,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{work.eq_seconds:.2f} s"
     )
     rhs_diff = rhs_max_difference(work.model, work.eq, work.picks)
-    log(f"engine accelerations vs scalar MODEL.md rhs: max rel diff {rhs_diff:.2e}")
+    log(f"engine accelerations vs scalar docs/MODEL.md rhs: max rel diff {rhs_diff:.2e}")
     exe, gcc_cmd, stdin = prepare_c(work)
     log("first use of the compiled kernel in fresh processes (compile, then cache loads)")
     first_use = first_use_costs()

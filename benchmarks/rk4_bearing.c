@@ -1,5 +1,5 @@
 /*
- * Reference single-core RK4 of the bearing model of MODEL.md sections 3-4,
+ * Reference single-core RK4 of the bearing model of docs/MODEL.md sections 3-4,
  * for benchmarks/bench_sweep.py (built there with `gcc -O2 ... -lm`).
  *
  * The same equations as engine.dynamics.accelerations, in real arithmetic,

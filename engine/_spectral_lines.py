@@ -1,4 +1,4 @@
-"""Lines in a spectrum: picking, naming and scoring the kinematic fault lines (MODEL.md s. 4).
+"""Lines in a spectrum: picking, naming and scoring the kinematic fault lines (docs/MODEL.md s. 4).
 
 Part of :mod:`engine.signals`, which re-exports every public name here. The method
 and its tolerances are the shared data README's (``shared/data/README.md``): a
@@ -136,7 +136,7 @@ def characteristic_amplitudes(
     freq, amp : ndarray
         A spectrum, usually the envelope spectrum [Hz], [u].
     design : BearingDesign
-        Geometry for the kinematic frequencies (MODEL.md section 1).
+        Geometry for the kinematic frequencies (docs/MODEL.md section 1).
     speed_rpm : float
         Shaft speed [rpm].
     harmonics : int

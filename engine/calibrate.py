@@ -1,4 +1,4 @@
-"""Contact-stiffness calibration against measured rms (MODEL.md section 5; paper Figs. 8-9).
+"""Contact-stiffness calibration against measured rms (docs/MODEL.md section 5; paper Figs. 8-9).
 
 For each bearing group (e.g. the grease fraction of reference bearings) and each
 measured speed, find the stiffness factor s (k_b -> s k_b) whose simulated rms
@@ -57,7 +57,7 @@ __all__ = [
 ]
 
 DEFAULT_FACTOR_GRID = np.round(np.arange(0.5, 2.5 + 1e-9, 0.05), 10)
-"""Stiffness factors scanned by default (MODEL.md section 5: 'scan a grid of s')."""
+"""Stiffness factors scanned by default (docs/MODEL.md section 5: 'scan a grid of s')."""
 
 
 @dataclass(frozen=True)
@@ -124,7 +124,7 @@ class GroupCalibration:
 
 @dataclass(frozen=True)
 class CalibrationResult:
-    """Calibration of every group (MODEL.md section 5).
+    """Calibration of every group (docs/MODEL.md section 5).
 
     Attributes
     ----------

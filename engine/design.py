@@ -1,4 +1,4 @@
-"""Bearing geometry, material and kinematics (MODEL.md section 1).
+"""Bearing geometry, material and kinematics (docs/MODEL.md section 1).
 
 Everything here is SI (m, kg, N, Pa, rad). The JSON form of a design, the one
 ``bearing-screen simulate --design`` and ``POST /api/v1/designs`` take, carries
@@ -40,8 +40,8 @@ class ParameterError(ValueError):
 class BearingDesign:
     """A deep-groove / angular-contact ball bearing and the rotor it carries.
 
-    Defaults are MODEL.md section 1 (the paper's Table 1, plus the groove
-    conformities and rotor mass MODEL.md adds).
+    Defaults are docs/MODEL.md section 1 (the paper's Table 1, plus the groove
+    conformities and rotor mass docs/MODEL.md adds).
 
     Attributes
     ----------
@@ -88,12 +88,12 @@ class BearingDesign:
 
     @property
     def gamma(self) -> float:
-        """gamma = D_b cos(alpha) / D_p (MODEL.md section 1)."""
+        """gamma = D_b cos(alpha) / D_p (docs/MODEL.md section 1)."""
         return self.ball_diameter * math.cos(self.contact_angle) / self.pitch_diameter
 
     @property
     def moving_mass(self) -> float:
-        """m_b = m_bearing + m_rotor / 2 [kg], the mass of eqs. 3-6 (MODEL.md section 1)."""
+        """m_b = m_bearing + m_rotor / 2 [kg], the mass of eqs. 3-6 (docs/MODEL.md section 1)."""
         return self.bearing_mass + 0.5 * self.rotor_mass
 
     def with_contact_stiffness(self, k_b: float | None) -> BearingDesign:
@@ -104,7 +104,7 @@ class BearingDesign:
 def characteristic_multiples(design: BearingDesign) -> dict[str, float]:
     """Characteristic frequencies as multiples of the shaft frequency f_s.
 
-    Outer race fixed, inner race turning (MODEL.md section 1; Harris ch. 1).
+    Outer race fixed, inner race turning (docs/MODEL.md section 1; Harris ch. 1).
 
     Returns
     -------

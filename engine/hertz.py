@@ -1,4 +1,4 @@
-"""Hertzian point-contact stiffness of a ball between two races (MODEL.md section 2).
+"""Hertzian point-contact stiffness of a ball between two races (docs/MODEL.md section 2).
 
 The load-deflection law of one contact is Q = K delta^1.5 (paper eqs. 1-2).
 The exact solution uses the complete elliptic integrals; the Hamrock-Brewe
@@ -31,7 +31,7 @@ __all__ = [
 
 @dataclass(frozen=True)
 class RaceContact:
-    """Curvatures of one ball-race contact (Harris; MODEL.md section 2).
+    """Curvatures of one ball-race contact (Harris; docs/MODEL.md section 2).
 
     Attributes
     ----------
@@ -57,7 +57,7 @@ class RaceContact:
 
 
 def race_contacts(design: BearingDesign) -> tuple[RaceContact, RaceContact]:
-    """Inner- and outer-race contact curvatures (MODEL.md section 2, after Harris)."""
+    """Inner- and outer-race contact curvatures (docs/MODEL.md section 2, after Harris)."""
     d = design.ball_diameter
     g = design.gamma
     ball = 2.0 / d  # rho_I1 = rho_II1 = 2 / D_b
@@ -71,7 +71,7 @@ def race_contacts(design: BearingDesign) -> tuple[RaceContact, RaceContact]:
 
 
 def _f_of_kappa(kappa: float) -> float:
-    """F(kappa) = ((kappa^2 + 1) E - 2 K) / ((kappa^2 - 1) E), m = 1 - 1/kappa^2 (MODEL.md section 2)."""
+    """F(kappa) = ((kappa^2 + 1) E - 2 K) / ((kappa^2 - 1) E), m = 1 - 1/kappa^2 (docs/MODEL.md section 2)."""
     m = 1.0 - 1.0 / kappa**2
     kk, ee = ellipk(m), ellipe(m)
     return ((kappa**2 + 1.0) * ee - 2.0 * kk) / ((kappa**2 - 1.0) * ee)
@@ -112,7 +112,7 @@ def ellipticity(curvature_difference: float) -> float:
 
 
 def dimensionless_deflection(kappa: float) -> float:
-    """delta* = (2 K / pi) (pi / (2 kappa^2 E))^(1/3) (MODEL.md section 2; Harris)."""
+    """delta* = (2 K / pi) (pi / (2 kappa^2 E))^(1/3) (docs/MODEL.md section 2; Harris)."""
     m = 1.0 - 1.0 / kappa**2
     kk, ee = ellipk(m), ellipe(m)
     return (2.0 * kk / math.pi) * (math.pi / (2.0 * kappa**2 * ee)) ** (1.0 / 3.0)
@@ -124,7 +124,7 @@ def _reduced_modulus(design: BearingDesign) -> float:
 
 
 def race_stiffness(contact: RaceContact, reduced_modulus: float) -> float:
-    """K = (2^(5/2) / 3) E* S^(-1/2) delta*^(-3/2) [N/m^1.5] (MODEL.md section 2; Harris)."""
+    """K = (2^(5/2) / 3) E* S^(-1/2) delta*^(-3/2) [N/m^1.5] (docs/MODEL.md section 2; Harris)."""
     kappa = ellipticity(contact.curvature_difference)
     delta_star = dimensionless_deflection(kappa)
     return (2.0**2.5 / 3.0) * reduced_modulus * contact.curvature_sum**-0.5 * delta_star**-1.5
@@ -149,7 +149,7 @@ def race_stiffness_hamrock_brewe(contact: RaceContact, reduced_modulus: float) -
 
 
 def series_stiffness(k_inner: float, k_outer: float) -> float:
-    """Ball between two races: k_b = (K_i^(-2/3) + K_o^(-2/3))^(-3/2) (MODEL.md section 2).
+    """Ball between two races: k_b = (K_i^(-2/3) + K_o^(-2/3))^(-3/2) (docs/MODEL.md section 2).
 
     Deflections of the two contacts in series add: delta = (Q/K_i)^(2/3) + (Q/K_o)^(2/3).
 

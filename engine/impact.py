@@ -1,4 +1,4 @@
-"""Impact-test identification of the test fixture (MODEL.md section 5; paper section 5).
+"""Impact-test identification of the test fixture (docs/MODEL.md section 5; paper section 5).
 
 A hammer tap on the fixture (bearings and rotor mounted) gives a free decay
 that is treated as one degree of freedom:
@@ -99,7 +99,7 @@ class ModalEstimate:
 
 @dataclass(frozen=True)
 class ImpactResult:
-    """The fixture identified from an impact test (MODEL.md section 5).
+    """The fixture identified from an impact test (docs/MODEL.md section 5).
 
     Attributes
     ----------
@@ -371,7 +371,7 @@ def damping_log_decrement(
 def identify_modal(
     samples: np.ndarray, sample_rate_hz: float, band_hz: tuple[float, float] | None = None
 ) -> ModalEstimate:
-    """f_n and zeta of a tap recording as one degree of freedom (MODEL.md section 5).
+    """f_n and zeta of a tap recording as one degree of freedom (docs/MODEL.md section 5).
 
     Steps: (1) a rough peak f_0 from the spectrum of the whole decay; (2) zeta and
     the decay rate sigma by :func:`damping_log_decrement` around f_0; (3) the
@@ -436,7 +436,7 @@ def identify_modal(
 def rigid_housing_stiffness(
     design: BearingDesign, mass: float, natural_frequency_hz: float
 ) -> float:
-    """k_h = (m_h + 2 m_b) (2 pi f_n)^2 [N/m]: housing, bearings and rotor as one rigid mass (MODEL.md section 5).
+    """k_h = (m_h + 2 m_b) (2 pi f_n)^2 [N/m]: housing, bearings and rotor as one rigid mass (docs/MODEL.md section 5).
 
     Parameters
     ----------
@@ -459,7 +459,7 @@ def rigid_housing_stiffness(
 def housing_from_impact(
     design: BearingDesign, params: ModelParams, modal: ModalEstimate, mass: float
 ) -> ImpactResult:
-    """k_h and c_h of the fixture from its modal estimate and mass (MODEL.md section 5).
+    """k_h and c_h of the fixture from its modal estimate and mass (docs/MODEL.md section 5).
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""Signal features of acceleration records: rms, band-pass, spectra, envelope (MODEL.md section 4).
+"""Signal features of acceleration records: rms, band-pass, spectra, envelope (docs/MODEL.md section 4).
 
 Pure functions on arrays; the sample rate is always a parameter. The same
 band-pass serves the model's rms and the measurement pipeline, so simulated
@@ -121,7 +121,7 @@ def rms(
     band_hz: tuple[float, float] | None = None,
     axis: int = -1,
 ) -> np.ndarray:
-    """rms = sqrt(mean((a - mean(a))^2)) with 1/N (MODEL.md section 4).
+    """rms = sqrt(mean((a - mean(a))^2)) with 1/N (docs/MODEL.md section 4).
 
     With ``band_hz`` the mean-removed signal is band-passed first (:func:`bandpass`).
 

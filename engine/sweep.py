@@ -1,4 +1,4 @@
-"""Speed sweeps and peak speeds (MODEL.md sections 4 and 6).
+"""Speed sweeps and peak speeds (docs/MODEL.md sections 4 and 6).
 
 A sweep is one batch: every (stiffness factor, speed) pair is a scenario of a
 single :func:`engine.dynamics.simulate` call.
@@ -66,7 +66,7 @@ class SweepResult:
 
 
 def refine_peak(x: np.ndarray, y: np.ndarray) -> tuple[float, float, bool]:
-    """Global maximum of y(x), refined by a parabola through three neighbours (MODEL.md s. 6).
+    """Global maximum of y(x), refined by a parabola through three neighbours (docs/MODEL.md s. 6).
 
     Parameters
     ----------

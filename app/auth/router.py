@@ -10,7 +10,7 @@ both, or with two that differ, or from another site's page, is a 403 that says s
 page of another site can neither read the token nor set the cookie, nor hide its
 Origin, so it cannot log a victim's browser into the attacker's account). A client
 that is not a browser (no Origin, no Sec-Fetch-Site, no form token: curl, a script,
-with or without the cookie of an earlier try) may post just ``username`` and ``password``, the fields of DESIGN.md's
+with or without the cookie of an earlier try) may post just ``username`` and ``password``, the fields of docs/ARCHITECTURE.md's
 contract: login CSRF needs a victim's browser. REST with a bearer token is unaffected.
 """
 

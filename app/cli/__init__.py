@@ -1,7 +1,7 @@
 """`bearing-screen` command line: one dispatcher, each command's code in its own module.
 
 Every command is a thin layer over functions that the service calls too
-(DESIGN.md: business logic in plain functions that routers and the CLI share).
+(docs/ARCHITECTURE.md: business logic in plain functions that routers and the CLI share).
 """
 
 from __future__ import annotations

@@ -23,7 +23,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "simulate",
         help="sweep the bearing model over shaft speeds",
-        description="Simulate the bearing model (MODEL.md) over a speed grid "
+        description="Simulate the bearing model (docs/MODEL.md) over a speed grid "
         "for each stiffness factor and report the speed of maximum rms.",
     )
     p.add_argument("--design", type=Path, help="design JSON (missing keys: Table 1 defaults)")

@@ -1,4 +1,4 @@
-"""ORM tables (SQLAlchemy 2 typed style). DESIGN.md "Data" describes what each holds.
+"""ORM tables (SQLAlchemy 2 typed style). docs/ARCHITECTURE.md "Data" describes what each holds.
 
 Times are timezone-aware UTC. Units are in the column names where not SI.
 Migrations in ``migrations/`` create exactly this schema; a test checks that

@@ -69,7 +69,7 @@ class DesignCreate(BaseModel):
         default=None, description="as `simulate --design`; missing keys: Table 1 defaults"
     )
     params: dict[str, Any] | None = Field(
-        default=None, description="as `simulate --params`; missing keys: MODEL.md defaults"
+        default=None, description="as `simulate --params`; missing keys: docs/MODEL.md defaults"
     )
 
 

@@ -175,7 +175,7 @@ def analyse_impact(
     band_hz: tuple[float, float] | None,
     actor: str,
 ) -> dict[str, Any]:
-    """Identify f_n, zeta, k_h and c_h from a tap recording (MODEL.md section 5) and keep it."""
+    """Identify f_n, zeta, k_h and c_h from a tap recording (docs/MODEL.md section 5) and keep it."""
     design, params = design_objects(get_design(session, design_id))
     if mass_g is None:
         housing = getattr(params, "housing", None)

@@ -1,4 +1,4 @@
-"""Routes of lots, bearings, criterion, screening and results (DESIGN.md's REST contract)."""
+"""Routes of lots, bearings, criterion, screening and results (docs/ARCHITECTURE.md's REST contract)."""
 
 from __future__ import annotations
 

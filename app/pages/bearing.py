@@ -91,7 +91,7 @@ def _design_for(session: Session, lot: Lot) -> tuple[BearingDesign, str]:
         row = session.get(Design, lot.design_id)
         if row is not None:
             return design_from_json(row.design_json), row.name
-    return design_from_json(None), "the default design (MODEL.md Table 1): the lot names none"
+    return design_from_json(None), "the default design (docs/MODEL.md Table 1): the lot names none"
 
 
 def _stored_samples(data_dir: Path, rec: dict[str, Any]) -> tuple[np.ndarray, float]:

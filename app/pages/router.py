@@ -1,4 +1,4 @@
-"""The dashboard: server-rendered pages at DESIGN.md's paths, and plotly.js from the plotly package.
+"""The dashboard: server-rendered pages at docs/ARCHITECTURE.md's paths, and plotly.js from the plotly package.
 
 Thin: who is asking (a browser session; else a redirect to /login), what to
 show (``app.pages.service``, ``app.pages.bearing``, ``app.pages.design``), and a

@@ -175,7 +175,7 @@ def lot_box_stats(result: Mapping[str, Any], pools: Pools | None = None) -> list
 def lot_group_medians(
     result: Mapping[str, Any], pools: Pools | None = None
 ) -> dict[str, dict[str, Any]]:
-    """Median rms per speed of each group, and its peak refined by a parabola (MODEL.md s. 6).
+    """Median rms per speed of each group, and its peak refined by a parabola (docs/MODEL.md s. 6).
 
     Parameters
     ----------

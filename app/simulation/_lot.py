@@ -8,7 +8,7 @@ measurement noise and a small re-mounting gain, as repeated runs on a rig do.
 Scatter model (all multiplicative, per bearing unless stated; :class:`Scatter`):
 
 - contact stiffness factor: 1 for nominal grease, ``under_factor`` (default
-  1.5, MODEL.md section 6) for under-lubricated, times ``1 + stiffness z``
+  1.5, docs/MODEL.md section 6) for under-lubricated, times ``1 + stiffness z``
   with z ~ N(0, 1) (or, with ``levels``, one of ``levels`` scores evenly over
   +-2): moves each bearing's resonance a little;
 - contact damping factor ``1 + N(0, damping)`` (with ``levels``: one per level);
@@ -338,7 +338,7 @@ def simulate_lot(
     repeats
         Recordings per bearing and speed.
     under_factor
-        Contact stiffness factor of an under-lubricated bearing (MODEL.md section 6).
+        Contact stiffness factor of an under-lubricated bearing (docs/MODEL.md section 6).
     scatter
         How bearings and recordings differ (:class:`Scatter`).
     output_rate_hz

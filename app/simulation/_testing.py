@@ -1,7 +1,7 @@
 """Lots for the tests and the benchmarks: :func:`simulate_lot` with a test lot's settings.
 
 Every lot here shares ONE cached batch per (design, params, speeds, rate): each
-group's stiffness factor (1.0 nominal, 1.5 under-lubricated; MODEL.md section 6)
+group's stiffness factor (1.0 nominal, 1.5 under-lubricated; docs/MODEL.md section 6)
 is scattered by up to +-3 % in 3 levels, with no damping or per-bearing gain
 scatter (:data:`TEST_SCATTER`), so the batch holds ``2 x 3 x speeds`` scenarios
 however many bearings the lot has and a test session pays for it once. Each
@@ -38,7 +38,7 @@ LOT_SPEEDS_RPM = (3480.0, 3650.0, 3815.0, 3960.0, 4100.0, 4300.0)
 """Speeds around the default model's peaks (3815 rpm nominal, 3960 rpm at 1.5 k_b)."""
 FAST_PARAMS = replace(DEFAULT_PARAMS, fs_sim=25e3, settle=0.15, record=0.1)
 """Short settle/record and fs_sim 25 kHz: ~4x cheaper; same peak speeds as the defaults
-(3815 / 3961 rpm on a 24 rpm sweep), but not MODEL.md's converged values: for tests only."""
+(3815 / 3961 rpm on a 24 rpm sweep), but not docs/MODEL.md's converged values: for tests only."""
 TEST_SCATTER = Scatter(stiffness=0.015, damping=0.0, levels=3, gain=0.0, repeat=0.05)
 """Stiffness levels over +-3 % (2 sigma = 0.03), a re-mounting gain of 0.05 per recording."""
 TEST_SERIALS = SerialNames(

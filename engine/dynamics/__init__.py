@@ -1,6 +1,6 @@
 """Equations of motion of two ball bearings on a shaft, and a batched RK4 solver.
 
-MODEL.md sections 3 and 4 (the paper's eqs. 3-9). SI throughout.
+docs/MODEL.md sections 3 and 4 (the paper's eqs. 3-9). SI throughout.
 
 Complex notation, used for speed and brevity: a planar position is
 z = x + i y, and ball j of bearing k sits at angle phi_kj with
@@ -20,9 +20,9 @@ with array operations.
 
 Two implementations of the RK4 loop (``kernel``): "numpy" is
 :func:`advance_numpy` with :class:`NumpyKernel`, the reference, in numpy only as
-DESIGN.md asks of ``engine/``; "compiled" is the same equations compiled with
+docs/ARCHITECTURE.md asks of ``engine/``; "compiled" is the same equations compiled with
 numba (``_rk4_numba.py``), several times faster (docs/PERFORMANCE.md, sweep
-section). numba is the one exception to DESIGN.md's numpy/scipy rule, confined to
+section). numba is the one exception to docs/ARCHITECTURE.md's numpy/scipy rule, confined to
 that module; "auto" (the default) takes the compiled kernel when numba can be
 imported and the numpy one otherwise.
 

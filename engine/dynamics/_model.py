@@ -1,6 +1,6 @@
 """The model of engine.dynamics: parameters, the batch, accelerations, static equilibrium.
 
-MODEL.md sections 3 and 4 (the paper's eqs. 3-9). SI throughout. The complex
+docs/MODEL.md sections 3 and 4 (the paper's eqs. 3-9). SI throughout. The complex
 notation is the package docstring's (:mod:`engine.dynamics`).
 """
 
@@ -31,7 +31,7 @@ __all__ = [
 
 # --- Numerical defaults, in one place, each with its reason ------------------
 FS_SIM_HZ = 50e3
-"""RK4 rate: halving dt (100 kHz) changes rms by < 0.5 % over 2160-4800 rpm (MODEL.md
+"""RK4 rate: halving dt (100 kHz) changes rms by < 0.5 % over 2160-4800 rpm (docs/MODEL.md
 section 3; tests/engine/test_convergence.py); 25 kHz is off by several percent."""
 SETTLE_S = 0.3
 """Settling time before the record: the housing mode (zeta = 0.02 at ~550 Hz) builds up to
@@ -43,7 +43,7 @@ halves used for the stationarity check each hold > 15 of them."""
 
 @dataclass(frozen=True)
 class Housing:
-    """The test fixture as a single-degree-of-freedom mass (MODEL.md section 3).
+    """The test fixture as a single-degree-of-freedom mass (docs/MODEL.md section 3).
 
     Attributes
     ----------
@@ -60,14 +60,14 @@ class Housing:
     damping: float
 
 
-# MODEL.md section 3: m_h = 10 g, k_h puts the in-phase mode at 4 x BPFO(3815 rpm),
+# docs/MODEL.md section 3: m_h = 10 g, k_h puts the in-phase mode at 4 x BPFO(3815 rpm),
 # c_h = 2 zeta sqrt(k_h m_h) with zeta = 0.02.
 DEFAULT_HOUSING = Housing(mass=10e-3, stiffness=3.9613e6, damping=7.96)
 
 
 @dataclass(frozen=True)
 class ModelParams:
-    """Parameters of the dynamic model other than the bearing design (MODEL.md section 3).
+    """Parameters of the dynamic model other than the bearing design (docs/MODEL.md section 3).
 
     Attributes
     ----------
@@ -98,7 +98,7 @@ class ModelParams:
     band: tuple[float, float] | None = None
 
     def phase_of_second_bearing(self, design: BearingDesign) -> float:
-        """theta_2 [rad]: the given value, or pi / n_b (MODEL.md section 1)."""
+        """theta_2 [rad]: the given value, or pi / n_b (docs/MODEL.md section 1)."""
         if self.second_bearing_phase is None:
             return math.pi / design.ball_count
         return self.second_bearing_phase
@@ -188,7 +188,7 @@ def build_batch(
         np.atleast_1d(np.asarray(damping_factor, dtype=float)),
     )
     speed, kfac, dfac = (np.ascontiguousarray(a.ravel()) for a in (speed, kfac, dfac))
-    omega_s = 2.0 * math.pi * speed / 60.0  # f_s = N/60 (MODEL.md section 1)
+    omega_s = 2.0 * math.pi * speed / 60.0  # f_s = N/60 (docs/MODEL.md section 1)
     n_b = design.ball_count
     theta = np.array([0.0, params.phase_of_second_bearing(design)])
     base = theta[:, None] + 2.0 * math.pi * np.arange(n_b)[None, :] / n_b  # eq. 8 at t = 0
@@ -210,7 +210,7 @@ def build_batch(
 def accelerations(
     model: BatchModel, positions: np.ndarray, velocities: np.ndarray, rotation: np.ndarray
 ) -> np.ndarray:
-    """Accelerations of every body, eqs. 3-6 and the housing equations (MODEL.md section 3).
+    """Accelerations of every body, eqs. 3-6 and the housing equations (docs/MODEL.md section 3).
 
     Parameters
     ----------
@@ -284,7 +284,7 @@ def _residual(model: BatchModel, real_positions: np.ndarray) -> np.ndarray:
 
 
 def static_equilibrium(model: BatchModel, tol: float = 1e-13) -> np.ndarray:
-    """Positions at which every acceleration is zero at t = 0, velocities zero (MODEL.md s. 3).
+    """Positions at which every acceleration is zero at t = 0, velocities zero (docs/MODEL.md s. 3).
 
     The residual is the full right-hand side at t = 0, the rotation term of
     d(delta)/dt included. All scenarios are solved together by a damped Newton

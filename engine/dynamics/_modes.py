@@ -1,4 +1,4 @@
-"""Linearised modes of the model and the housing that puts its in-phase mode at f_n (MODEL.md s. 5)."""
+"""Linearised modes of the model and the housing that puts its in-phase mode at f_n (docs/MODEL.md s. 5)."""
 
 from __future__ import annotations
 
@@ -69,11 +69,11 @@ def linearised_modes(
 def in_phase_mode_frequency_hz(design: BearingDesign, params: ModelParams) -> float:
     """Frequency of the in-phase y mode: the mode with the largest effective mass in y [Hz].
 
-    This is the mode an impact on the fixture excites most (MODEL.md section 5).
+    This is the mode an impact on the fixture excites most (docs/MODEL.md section 5).
 
     Examples
     --------
-    The default housing puts it at 4 x BPFO(3815 rpm) = 546.3 Hz (MODEL.md section 3):
+    The default housing puts it at 4 x BPFO(3815 rpm) = 546.3 Hz (docs/MODEL.md section 3):
 
     >>> from engine.design import BearingDesign
     >>> from engine.dynamics import DEFAULT_PARAMS
@@ -91,7 +91,7 @@ def housing_from_modal(
     natural_frequency_hz: float,
     damping_ratio: float,
 ) -> Housing:
-    """The housing whose in-phase y mode lies at the measured f_n (MODEL.md section 5).
+    """The housing whose in-phase y mode lies at the measured f_n (docs/MODEL.md section 5).
 
     k_h by a one-dimensional root find (brentq) on the linearised modes at the
     nominal k_b; c_h = 2 zeta sqrt(k_h m_h).

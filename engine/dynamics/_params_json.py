@@ -68,9 +68,9 @@ def params_from_json(data: dict[str, Any] | None, design: BearingDesign) -> Mode
     """Build model parameters from their JSON form; missing keys take the defaults.
 
     ``housing`` may be ``{"mass_g", "natural_frequency_hz", "damping_ratio"}``
-    (k_h found as MODEL.md section 5 says, for ``design``),
+    (k_h found as docs/MODEL.md section 5 says, for ``design``),
     ``{"mass_g", "stiffness_n_per_m", "damping_n_s_per_m"}``, or null (fixed
-    outer races); missing, it is MODEL.md's default housing.
+    outer races); missing, it is docs/MODEL.md's default housing.
 
     Raises
     ------

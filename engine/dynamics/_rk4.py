@@ -1,4 +1,4 @@
-"""Which RK4 kernel runs, and advancing a sub-batch with it (MODEL.md section 4).
+"""Which RK4 kernel runs, and advancing a sub-batch with it (docs/MODEL.md section 4).
 
 Two implementations of the same RK4 loop: "numpy", :func:`advance_numpy` (the
 reference), and "compiled", ``engine.dynamics._rk4_numba`` (numba, imported on
@@ -200,7 +200,7 @@ def _advance_compiled(
 def advance(
     part: SubBatch, n_steps: int, record_from: int, kernel: str = "auto"
 ) -> tuple[SubBatch, np.ndarray]:
-    """Advance a sub-batch by ``n_steps`` classical RK4 steps (MODEL.md section 4).
+    """Advance a sub-batch by ``n_steps`` classical RK4 steps (docs/MODEL.md section 4).
 
     The paper's ode4: stages at t, t + dt/2, t + dt. The measured acceleration
     (y of ``output_body``) is taken from the first stage of each step whose

@@ -1,6 +1,6 @@
 """The RK4 of engine.dynamics compiled with numba: the same equations, in real arithmetic.
 
-DESIGN.md keeps ``engine/`` to numpy and scipy. numba is the one exception,
+docs/ARCHITECTURE.md keeps ``engine/`` to numpy and scipy. numba is the one exception,
 confined to this module: numpy cannot advance a batch fast enough (about 110
 array operations per RK4 step, 90-170 us of fixed call overhead whatever the
 batch size; docs/PERFORMANCE.md, sweep section). :class:`engine.dynamics.NumpyKernel`
@@ -21,7 +21,7 @@ results match the numpy path to rounding.
 
 State layout, per scenario b, a row of 12 reals:
 ``(x1, y1, x2, y2, xh, yh, x1', y1', x2', y2', xh', yh')``; the housing entries
-stay 0 when there is no housing (outer races fixed, MODEL.md section 3).
+stay 0 when there is no housing (outer races fixed, docs/MODEL.md section 3).
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ N_STATE = 12
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
 def _contact(bc, bs, cr, sr, u, v, du, dv, c_r, wc, k_b, chi):
-    """Contact force (f_x, f_y) = sum_j f_j E_j of one bearing (MODEL.md s. 3, eqs. 7-9).
+    """Contact force (f_x, f_y) = sum_j f_j E_j of one bearing (docs/MODEL.md s. 3, eqs. 7-9).
 
     ``bc``, ``bs``: cos and sin of the balls' angles at t = 0 (eq. 8 without
     omega_c t); ``cr``, ``sr``: cos and sin of omega_c t; (u, v), (du, dv): the
@@ -70,7 +70,7 @@ def _contact(bc, bs, cr, sr, u, v, du, dv, c_r, wc, k_b, chi):
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
 def _rhs(y, dy, cr, sr, bc, bs, wc, k_b, chi, const, housing):
-    """dy/dt of one scenario's 12-vector ``y`` into ``dy`` (MODEL.md s. 3, eqs. 3-6, 9).
+    """dy/dt of one scenario's 12-vector ``y`` into ``dy`` (docs/MODEL.md s. 3, eqs. 3-6, 9).
 
     ``const`` = (m_b, k_s, q_s, l, c_r, m_h, k_h, c_h), shared by the batch.
     """
@@ -95,7 +95,7 @@ def _rhs(y, dy, cr, sr, bc, bs, wc, k_b, chi, const, housing):
     dy[7] = (load - cy - f1y) * inv_m  # eq. 5: l in +y
     dy[8] = (cx - f2x) * inv_m  # eq. 4
     dy[9] = (load + cy - f2y) * inv_m  # eq. 6
-    if housing:  # m_h zh'' + c_h zh' + k_h zh = f_1 + f_2 (MODEL.md s. 3)
+    if housing:  # m_h zh'' + c_h zh' + k_h zh = f_1 + f_2 (docs/MODEL.md s. 3)
         dy[10] = (f1x + f2x - c_h * y[10] - k_h * y[4]) / m_h
         dy[11] = (f1y + f2y - c_h * y[11] - k_h * y[5]) / m_h
     else:
@@ -108,7 +108,7 @@ def advance_real(
     state, record, first, n_steps, record_from, out_index, dt, cage_speed, k_b, chi,
     bc, bs, const, housing,
 ):  # fmt: skip
-    """Advance ``state`` in place by ``n_steps`` classical RK4 steps (MODEL.md section 4).
+    """Advance ``state`` in place by ``n_steps`` classical RK4 steps (docs/MODEL.md section 4).
 
     Parameters
     ----------
@@ -144,7 +144,7 @@ def advance_real(
     h2 = 0.5 * dt
     h6 = dt / 6.0
     r = 0
-    for i in range(n_steps):  # one step advances every scenario (MODEL.md s. 4)
+    for i in range(n_steps):  # one step advances every scenario (docs/MODEL.md s. 4)
         step = first + i
         t_half = (step + 0.5) * dt  # stages 2 and 3
         t_end = (step + 1.0) * dt  # stage 4, and the next step's stage 1
@@ -155,7 +155,7 @@ def advance_real(
             y = state[b]
             kb, cb = k_b[b], chi[b]
             _rhs(y, k1, c0[b], s0[b], bc, bs, wc, kb, cb, const, housing)
-            if step >= record_from:  # the measured acceleration from stage 1 (MODEL.md s. 4)
+            if step >= record_from:  # the measured acceleration from stage 1 (docs/MODEL.md s. 4)
                 record[b, r] = k1[out_index]
             for j in range(N_STATE):
                 s[j] = y[j] + h2 * k1[j]

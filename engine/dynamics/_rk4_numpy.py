@@ -1,6 +1,6 @@
-"""The numpy RK4 of engine.dynamics: the reference kernel (MODEL.md section 4).
+"""The numpy RK4 of engine.dynamics: the reference kernel (docs/MODEL.md section 4).
 
-In numpy only, as DESIGN.md asks of ``engine/``; the compiled kernel
+In numpy only, as docs/ARCHITECTURE.md asks of ``engine/``; the compiled kernel
 (``engine.dynamics._rk4_numba``) is tested equal to it
 (tests/engine/test_compiled_kernel.py).
 """
@@ -85,7 +85,7 @@ def advance_numpy(
     """Advance a batch by ``n_steps`` classical RK4 steps with :class:`NumpyKernel`.
 
     The paper's ode4: stages at t, t + dt/2, t + dt with t = (first + i) dt
-    (MODEL.md section 4). The measured acceleration (y of ``output_body``) is
+    (docs/MODEL.md section 4). The measured acceleration (y of ``output_body``) is
     taken from the first stage of each step whose index is >= ``record_from``.
 
     Parameters

@@ -1,4 +1,4 @@
-"""Simulating a batch of scenarios: settle, record, rms (MODEL.md section 4)."""
+"""Simulating a batch of scenarios: settle, record, rms (docs/MODEL.md section 4)."""
 
 from __future__ import annotations
 
@@ -27,14 +27,14 @@ __all__ = [
 ]
 
 STATIONARITY_TOLERANCE = 0.05
-"""A scenario whose record halves differ in rms by more than this is flagged (MODEL.md s. 4)."""
+"""A scenario whose record halves differ in rms by more than this is flagged (docs/MODEL.md s. 4)."""
 SEGMENT_STEPS = 2500
 """Steps per work unit: sets how often progress is reported and parts are exchanged."""
 
 
 @dataclass(frozen=True)
 class SimulationResult:
-    """Steady-state response of a batch of scenarios (MODEL.md section 4).
+    """Steady-state response of a batch of scenarios (docs/MODEL.md section 4).
 
     Attributes
     ----------
@@ -93,7 +93,7 @@ def simulate(
     Settle for ``params.settle`` s, then record ``round(params.record fs_sim)``
     samples of the measured acceleration (housing y, or bearing 1 y without a
     housing) at t_n = settle + n dt, from the first RK4 stage of step n
-    (MODEL.md section 4).
+    (docs/MODEL.md section 4).
 
     Parameters
     ----------
@@ -222,7 +222,7 @@ def _result(
     keep_record: bool,
     output_rate_hz: float | None,
 ) -> SimulationResult:
-    """rms, rms of the record's halves and stationarity of a finished run (MODEL.md s. 4)."""
+    """rms, rms of the record's halves and stationarity of a finished run (docs/MODEL.md s. 4)."""
     fs = params.fs_sim
     half = record.shape[1] // 2
     rms = signal_rms(record, fs, params.band)

@@ -1,6 +1,6 @@
 """Screening a lot: the criterion, the fault feature R, verdicts and lot statistics.
 
-MODEL.md section 6 and the paper's method: the rms of a nominal bearing peaks at
+docs/MODEL.md section 6 and the paper's method: the rms of a nominal bearing peaks at
 the reference speed s_ref, that of an under-lubricated (stiffer) bearing at the
 higher fault speed s_fault; the feature R = rms(s_ref) / rms(s_fault) is > 1 for a
 nominal bearing and < 1 for an under-lubricated one.
@@ -26,7 +26,7 @@ propagation for a ratio, GUM eq. 12). A speed with a single repeat has no
 scatter, so such a bearing is never marginal.
 
 The measurement band: the model's rms is band-passed when its params set
-``band_hz`` (MODEL.md section 4), "the same filter the measurement pipeline
+``band_hz`` (docs/MODEL.md section 4), "the same filter the measurement pipeline
 applies, so that simulated and measured rms compare like with like". So the
 measured rms of a lot screened with a criterion from the model are taken in that
 band too (:func:`measurement_rms`), whoever computes them (``bearing-screen screen``

@@ -1,4 +1,4 @@
-"""The screening criterion: by hand, from the lot's references, or from the model (MODEL.md s. 6).
+"""The screening criterion: by hand, from the lot's references, or from the model (docs/MODEL.md s. 6).
 
 Its two speeds are always set points at which the lot was measured; the refined
 (parabola) peak speeds are reported beside them for the charts.
@@ -43,7 +43,7 @@ __all__ = [
 
 CRITERION_SOURCES = ("manual", "references", "model")
 UNDER_LUBRICATION_FACTOR = 1.5
-"""k_b multiplier of an under-lubricated bearing (MODEL.md section 6; Stachowiak & Batchelor)."""
+"""k_b multiplier of an under-lubricated bearing (docs/MODEL.md section 6; Stachowiak & Batchelor)."""
 
 
 class CriterionError(ValueError):
@@ -52,7 +52,7 @@ class CriterionError(ValueError):
 
 @dataclass(frozen=True)
 class Criterion:
-    """The speeds and threshold of the screening (MODEL.md section 6).
+    """The speeds and threshold of the screening (docs/MODEL.md section 6).
 
     Attributes
     ----------
@@ -164,7 +164,7 @@ def _counts(measurements: Sequence[Measurement], select: Callable[[Measurement],
 def criterion_from_references(
     measurements: Iterable[Measurement], threshold: float = 1.0
 ) -> Criterion:
-    """s_ref and s_fault from the lot's reference bearings (MODEL.md section 6).
+    """s_ref and s_fault from the lot's reference bearings (docs/MODEL.md section 6).
 
     s_ref is the measured set point where the nominal references' median rms (over
     bearings and repeats) is highest, s_fault the same for the under-lubricated
@@ -257,7 +257,7 @@ def criterion_from_model(
     progress: Callable[[float], None] | None = None,
     executor: Executor | None = None,
 ) -> Criterion:
-    """s_fault from the model: the paper's three-step method (MODEL.md section 6).
+    """s_fault from the model: the paper's three-step method (docs/MODEL.md section 6).
 
     1. Calibrate k_b (:func:`engine.calibrate.calibrate`) on the nominal references'
        median rms per speed; when the lot has no nominal references, on all bearings
@@ -265,7 +265,7 @@ def criterion_from_model(
        says which). The overall factor s* (all speeds at once) is used.
     2. Multiply it by the under-lubrication factor (default 1.5).
     3. Sweep the measured speed range on a grid no coarser than ``sweep_step_rpm``
-       (MODEL.md section 6: 24 rpm) at s* and at factor x s*; the refined global
+       (docs/MODEL.md section 6: 24 rpm) at s* and at factor x s*; the refined global
        maxima are the model's peak speeds.
 
     s_ref is the measured set point where the calibration group's median rms is

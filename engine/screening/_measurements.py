@@ -1,4 +1,4 @@
-"""Measurements, groups and their statistics: the screening's input (MODEL.md section 6).
+"""Measurements, groups and their statistics: the screening's input (docs/MODEL.md section 6).
 
 The groups, the measurement band and why every rms of a lot is taken the same
 way are the package docstring's (:mod:`engine.screening`).

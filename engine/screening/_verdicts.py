@@ -1,4 +1,4 @@
-"""Verdicts: R, its uncertainty u_R and pass / fail / marginal / incomplete per bearing (MODEL.md s. 6).
+"""Verdicts: R, its uncertainty u_R and pass / fail / marginal / incomplete per bearing (docs/MODEL.md s. 6).
 
 The rule and its sources (the standard error of a median, GUM eq. 12) are the
 package docstring's (:mod:`engine.screening`).
@@ -231,7 +231,7 @@ def _counts_of(results: Sequence[BearingResult]) -> dict[str, object]:
 def screen(
     measurements: Iterable[Measurement], criterion: Criterion, *, k: float = MARGINAL_K
 ) -> ScreeningResult:
-    """Verdict per bearing and the lot summary (MODEL.md section 6).
+    """Verdict per bearing and the lot summary (docs/MODEL.md section 6).
 
     Parameters
     ----------

@@ -266,7 +266,7 @@ def test_criterion_from_the_model_equals_offline(service, lot_without_references
 
 
 def test_design_json_file_as_the_whole_body(service) -> None:  # noqa: ANN001
-    """DESIGN.md: POST /designs takes "the design and params JSON of bearing-screen simulate";
+    """docs/ARCHITECTURE.md: POST /designs takes "the design and params JSON of bearing-screen simulate";
     a user posting the --design file itself (params keys beside it) gets the same design."""
     c, qa = service.client, service.headers["qa"]
     wrapped = c.post(

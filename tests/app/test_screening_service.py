@@ -160,7 +160,7 @@ BAND_HZ = [400.0, 3000.0]
 
 def test_model_band_measured_rms_service_equals_offline(service, lot, tmp_path) -> None:  # noqa: ANN001
     """issue 4: with a model whose params set band_hz, the measured rms are taken in that band
-    (MODEL.md section 4: simulated and measured rms compare like with like) by the offline
+    (docs/MODEL.md section 4: simulated and measured rms compare like with like) by the offline
     screen and by the service alike (the one engine.screening.measurement_rms), so the
     criterion, every rms, ratio and verdict agree."""
     c, qa, rig = service.client, service.headers["qa"], service.headers["rig"]

@@ -1,4 +1,4 @@
-"""Stiffness calibration (engine/calibrate.py; MODEL.md section 5, paper Figs. 8-9)."""
+"""Stiffness calibration (engine/calibrate.py; docs/MODEL.md section 5, paper Figs. 8-9)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The compiled RK4 (engine/dynamics/_rk4_numba.py, numba) against the numpy reference (MODEL.md s. 3-4).
+"""The compiled RK4 (engine/dynamics/_rk4_numba.py, numba) against the numpy reference (docs/MODEL.md s. 3-4).
 
 numba is a required dependency, so these run in CI; where it cannot be imported
 the compiled tests are skipped with the reason shown (pytest -ra), and the

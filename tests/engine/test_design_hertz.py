@@ -49,7 +49,7 @@ def test_frequencies_in_hz_at_the_readme_speed():
 
 
 def test_paper_bpfo_and_the_default_housing_mode_frequency():
-    # MODEL.md section 3: 4 x BPFO(3815 rpm) = 546.3 Hz
+    # docs/MODEL.md section 3: 4 x BPFO(3815 rpm) = 546.3 Hz
     assert 4 * float(characteristic_frequencies(BearingDesign(), 3815.0)["bpfo"]) == pytest.approx(
         546.3, abs=0.05
     )
@@ -101,7 +101,7 @@ def test_exact_and_hamrock_brewe_agree_within_three_percent():
 
 
 def test_default_contact_stiffness_matches_model_md():
-    # MODEL.md section 3: an independent implementation gives 4.189e9 (Hamrock-Brewe 4.241e9)
+    # docs/MODEL.md section 3: an independent implementation gives 4.189e9 (Hamrock-Brewe 4.241e9)
     assert contact_stiffness(BearingDesign()) == pytest.approx(4.189e9, rel=5e-4)
     assert contact_stiffness_hamrock_brewe(BearingDesign()) == pytest.approx(4.241e9, rel=5e-4)
 

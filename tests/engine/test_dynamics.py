@@ -1,4 +1,4 @@
-"""The equations of motion and the RK4 solver against physics (MODEL.md sections 3-5)."""
+"""The equations of motion and the RK4 solver against physics (docs/MODEL.md sections 3-5)."""
 
 import math
 from dataclasses import replace
@@ -175,7 +175,7 @@ def test_decimation_filters_before_dropping_rate():
 
 
 def test_default_housing_puts_the_in_phase_mode_at_4_bpfo():
-    # MODEL.md section 3: 4 x BPFO(3815 rpm) = 546.3 Hz
+    # docs/MODEL.md section 3: 4 x BPFO(3815 rpm) = 546.3 Hz
     assert in_phase_mode_frequency_hz(DESIGN, DEFAULT_PARAMS) == pytest.approx(546.3, abs=0.5)
 
 

@@ -1,4 +1,4 @@
-"""Impact-test identification (engine/impact.py; MODEL.md section 5)."""
+"""Impact-test identification (engine/impact.py; docs/MODEL.md section 5)."""
 
 from __future__ import annotations
 
@@ -67,7 +67,7 @@ def test_rigid_estimate_is_total_mass_times_omega_squared() -> None:
 
 
 def test_housing_from_a_tap_at_the_default_mode_is_the_default_housing() -> None:
-    """MODEL.md section 3: m_h = 10 g, k_h = 3.9613e6 N/m, c_h = 7.96 N s/m puts the mode at 546.3 Hz."""
+    """docs/MODEL.md section 3: m_h = 10 g, k_h = 3.9613e6 N/m, c_h = 7.96 N s/m puts the mode at 546.3 Hz."""
 
     d = BearingDesign()
     r = analyse_impact(tap(546.3, 0.02, seed=11), FS, d, DEFAULT_PARAMS, 0.010)

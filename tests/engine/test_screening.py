@@ -1,4 +1,4 @@
-"""Screening: criterion, R, verdicts, ROC (engine/screening/; MODEL.md section 6)."""
+"""Screening: criterion, R, verdicts, ROC (engine/screening/; docs/MODEL.md section 6)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The default sweep reproduces the paper; its numerical defaults are converged (MODEL.md s. 3-4, 6)."""
+"""The default sweep reproduces the paper; its numerical defaults are converged (docs/MODEL.md s. 3-4, 6)."""
 
 import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
@@ -27,7 +27,7 @@ def default_sweep(pool):
 
 
 def test_default_sweep_peaks_where_the_paper_measured(default_sweep):
-    # Paper: 3815 rpm nominal, 3960 rpm at 1.5 k_b; MODEL.md's independent implementation
+    # Paper: 3815 rpm nominal, 3960 rpm at 1.5 k_b; docs/MODEL.md's independent implementation
     # puts them at 3815 and 3961 rpm on this 24 rpm grid.
     nominal, greaseless = default_sweep.peak_speed_rpm
     assert nominal == pytest.approx(3815, abs=5)

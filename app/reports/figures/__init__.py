@@ -1,6 +1,6 @@
 """Every Plotly figure of the product, built once from plain engine results.
 
-The pages, the HTML report and the CLI draw the same figures (DESIGN.md).
+The pages, the HTML report and the CLI draw the same figures (docs/ARCHITECTURE.md).
 Functions take JSON-like dicts (the forms the engine's ``*_to_json`` give and
 the service stores), so they work the same on fresh and stored results.
 
