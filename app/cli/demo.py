@@ -40,7 +40,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="bearings to screen in the demo lot (default 24; plus 2 borderline ones and "
         "12 references: 38 bearings in all)",
     )
-    p.add_argument("--seed", type=int, default=2026, help="random seed of the simulated lot")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="random seed of the simulated lot (default: app.simulation.demo.DEMO_SEED, "
+        "the seed whose lot shows every verdict)",
+    )
     p.set_defaults(func=demo_command)
 
 
@@ -65,7 +71,7 @@ def demo_command(args: argparse.Namespace) -> int:
     from app.core.settings import Settings
     from app.main import create_app
     from app.reports.wording import summary_line
-    from app.simulation.demo import DemoError, prepare_data_dir, set_up_demo
+    from app.simulation.demo import DEMO_SEED, DemoError, prepare_data_dir, set_up_demo
 
     if args.bearings < 0:
         print(
@@ -80,7 +86,8 @@ def demo_command(args: argparse.Namespace) -> int:
         return 2
     try:
         data_dir = prepare_data_dir(args.data_dir)
-        setup = set_up_demo(data_dir, n_unknown=args.bearings, seed=args.seed)
+        seed = DEMO_SEED if args.seed is None else args.seed
+        setup = set_up_demo(data_dir, n_unknown=args.bearings, seed=seed)
     except DemoError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -66,6 +66,7 @@ from engine.dynamics import (
 __all__ = [
     "DEMO_DESIGN",
     "DEMO_LOT",
+    "DEMO_SEED",
     "DEMO_SPEEDS_RPM",
     "DEMO_USER",
     "MARKER",
@@ -87,6 +88,15 @@ DEMO_SPEEDS_RPM = (3600.0, 3700.0, 3800.0, 3900.0, 4000.0, 4100.0, 4200.0)
 SCATTER_LEVELS = 6
 """Stiffness levels per grease group (:attr:`app.simulation.Scatter.levels`): the batch stays
 small whatever the lot size, while bearings still peak at different speeds."""
+DEMO_SEED = 2033
+"""The demo lot's default random seed (``bearing-screen demo --seed``, :func:`set_up_demo`).
+
+Chosen so that the default demo shows every verdict a QA engineer can meet: with the
+criterion from the references (s_ref 3800 rpm, s_fault 4000 rpm) its 38 bearings are
+22 pass, 2 marginal (the borderline X001 and X002), 13 fail, 1 incomplete (B0003).
+It was 2026 until the simulator drew its random numbers in another order, after
+which 2026 gave no marginal bearing; 2033 is the first seed after 2026 that gives
+these verdicts again."""
 _ACTOR = "cli:demo"
 
 
@@ -400,7 +410,7 @@ def set_up_demo(
     n_references: int = 6,
     repeats: int = 2,
     speeds_rpm: tuple[float, ...] = DEMO_SPEEDS_RPM,
-    seed: int = 2026,
+    seed: int = DEMO_SEED,
     workers: int | None = None,
     queue_background_jobs: bool = True,
     password: str | None = None,
@@ -422,7 +432,7 @@ def set_up_demo(
     speeds_rpm : tuple of float
         The speeds measured [rpm].
     seed : int
-        Random seed of the simulated lot.
+        Random seed of the simulated lot (default :data:`DEMO_SEED`).
     workers : int, optional
         Processes for the simulation (default :func:`engine.dynamics.default_process_count`).
     queue_background_jobs : bool
