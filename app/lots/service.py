@@ -21,7 +21,9 @@ from app.core.errors import Conflict, Invalid, NotFound
 from app.core.models import Bearing, Design, Job, Lot, Recording, Screening
 from app.jobs.service import enqueue
 from app.lots.schemas import BearingOut, LotOut
+from app.recordings import formats
 from app.recordings.schemas import check_speed, recording_json
+from app.recordings.store import BlobStore
 from engine.screening import Measurement, check_band, measurement_rms
 
 CODE_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
@@ -395,17 +397,6 @@ def start_screen_job(session: Session, code: str, *, actor: str) -> Job:
 # --- the measured rms (the jobs of app.lots.tasks, and calibration) ---------------------
 
 
-RAW_CONTENT_TYPES = {
-    "csv": "text/csv",
-    "wav": "audio/wav",
-    "npy": "application/x-npy",
-    "f32": "application/octet-stream",
-    "tdms": "application/x-tdms",
-    "mat": "application/x-matlab-data",
-}
-"""A stored recording's source format -> the content type that parses its raw file again."""
-
-
 def lot_measurements(
     session: Session,
     lot: Lot,
@@ -445,8 +436,6 @@ def lot_measurements(
     ).all()
     store = None
     if band_hz is not None:
-        from app.recordings.store import BlobStore
-
         if data_dir is None:
             raise ValueError("lot_measurements: a band needs the data dir of the raw files")
         store = BlobStore(data_dir)
@@ -505,22 +494,20 @@ def _band_rms(
     band_hz: tuple[float, float],
 ) -> float:
     """A stored recording's rms in the band, from its raw file (ValueError saying why not)."""
-    from app.recordings import formats as parsers
-
     check_band(rate, band_hz)  # before reading the file
     try:
         data = store.read(sha256)
     except OSError as exc:
         raise ValueError(f"its raw file {sha256[:12]}... cannot be read ({exc})") from None
     try:
-        parsed = parsers.parse_recording(
+        parsed = formats.parse_recording(
             data,
             filename=filename,
-            content_type=RAW_CONTENT_TYPES.get(fmt),
+            content_type=formats.FORMAT_CONTENT_TYPES.get(fmt),
             sample_rate_hz=rate,
             units=units or "m/s^2",
         )
-    except parsers.RecordingError as exc:
+    except formats.RecordingError as exc:
         raise ValueError(f"its raw file cannot be parsed again ({exc.message})") from None
     return measurement_rms(parsed.samples_m_s2, parsed.sample_rate_hz, band_hz)
 

@@ -36,12 +36,14 @@ from app.recordings.formats.manifest import (
 from app.recordings.formats.recording import (
     CONTENT_TYPES,
     EXTENSIONS,
+    FORMAT_CONTENT_TYPES,
     detect_format,
     parse_recording,
 )
 
 __all__ = [
     "CONTENT_TYPES",
+    "FORMAT_CONTENT_TYPES",
     "DEFAULT_MAX_MEMBER_BYTES",
     "EXTENSIONS",
     "G_M_S2",

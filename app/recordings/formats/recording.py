@@ -45,7 +45,10 @@ CONTENT_TYPES: dict[str, str] = {
     "application/x-tdms": "tdms",
     "application/x-matlab-data": "mat",
 }
-"""Content type -> format (DESIGN.md's REST contract)."""
+"""Content type -> format (docs/ARCHITECTURE.md's REST contract)."""
+
+FORMAT_CONTENT_TYPES: dict[str, str] = {fmt: ct for ct, fmt in reversed(CONTENT_TYPES.items())}
+"""Format -> the first content type above that names it (to parse a stored file again)."""
 
 EXTENSIONS: dict[str, str] = {
     ".csv": "csv",
