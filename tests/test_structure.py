@@ -23,15 +23,12 @@ from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("app", "engine")
 MAX_MODULE_LINES = 600
 MAX_FUNCTION_LINES = 80
 LONG_REASON = re.compile(r"#\s*long:\s*\S")
 DATABASE = ("sqlalchemy", "app.core.db", "app.core.models")
-IN_PROGRESS = pytest.mark.xfail(strict=False, reason="issue 9 restructure in progress")
 
 
 @dataclass(frozen=True)
@@ -301,7 +298,6 @@ def _report(problems: list[str], what: str) -> str:
     return f"{len(problems)} {what}:\n  " + "\n  ".join(problems)
 
 
-@IN_PROGRESS
 def test_no_import_circle_in_app_or_engine() -> None:
     cycles = import_cycles()
     assert not cycles, _report(cycles, "import circles")
@@ -312,13 +308,11 @@ def test_engine_imports_nothing_of_app() -> None:
     assert not problems, _report(problems, "imports of app/ by engine/")
 
 
-@IN_PROGRESS
 def test_no_module_over_600_lines() -> None:
     problems = long_modules()
     assert not problems, _report(problems, f"modules over {MAX_MODULE_LINES} lines")
 
 
-@IN_PROGRESS
 def test_no_function_over_80_lines_of_code() -> None:
     problems = long_functions()
     assert not problems, _report(problems, f"functions over {MAX_FUNCTION_LINES} lines of code")
