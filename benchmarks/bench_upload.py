@@ -57,7 +57,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from app.core.db import make_engine, make_sessionmaker, session_scope  # noqa: E402
 from app.core.models import Recording  # noqa: E402
-from app.jobs.pool import _ingest_worker_init  # noqa: E402
+from app.jobs.pool import ingest_worker_init  # noqa: E402
 from app.lots import service as lots  # noqa: E402
 from app.recordings.formats import parse_recording  # noqa: E402
 from benchmarks._procstat import cpu_seconds, descendants, load_text, minor_faults  # noqa: E402
@@ -311,7 +311,7 @@ def median_ms(fn: Callable[[], object], n: int = 15) -> float:
 
 def cost_floor(body: bytes) -> dict[str, float]:
     """CPU time of the steps every accepted upload must take, in this process [ms]."""
-    _ingest_worker_init()  # as in an ingest worker (freed arrays stay mapped)
+    ingest_worker_init()  # as in an ingest worker (freed arrays stay mapped)
     parsed = parse_recording(body, content_type="application/octet-stream", sample_rate_hz=51200)
     centred = parsed.samples_m_s2 - parsed.samples_m_s2.mean()
     recording_features(parsed.samples_m_s2, 51200)

@@ -220,7 +220,7 @@ INGEST_MMAP_THRESHOLD = 32 << 20
 INGEST_TRIM_THRESHOLD = 128 << 20
 
 
-def _ingest_worker_init() -> None:
+def ingest_worker_init() -> None:
     """Keep freed memory in the worker for the next upload (glibc only).
 
     Each upload allocates some 10 MB of short-lived arrays (the samples as
@@ -264,13 +264,13 @@ class IngestPool:
         return ProcessPoolExecutor(
             max_workers=self._workers,
             mp_context=multiprocessing.get_context("spawn"),
-            initializer=_ingest_worker_init,
+            initializer=ingest_worker_init,
         )
 
     def warm_up(self) -> None:
         """Start the workers now (in the background)."""
         if self._pool is None:
-            _ingest_worker_init()  # the analyses run in this process's threads
+            ingest_worker_init()  # the analyses run in this process's threads
             _warm_up()
             return
         for _ in range(self._workers):
