@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated
 
 from fastapi import APIRouter, Query, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
-from sqlalchemy.orm import Session
 
 from app.auth.deps import QAWriter, Reader
 from app.core.db import session_scope
@@ -16,10 +15,9 @@ from app.core.errors import Invalid
 from app.designs import service
 from app.designs.schemas import DesignCreate, DesignOut, SimulateIn
 from app.jobs.schemas import JobOut
-from app.recordings import formats
 from app.recordings.router import BODY_DOC, ERRORS, Units
-from app.recordings.service import check_content_type, discard_new_blob, ensure_blob_row
-from app.recordings.store import BlobStore, Upload, receive_upload
+from app.recordings.service import check_content_type
+from app.recordings.store import BlobStore, receive_upload
 
 router = APIRouter(prefix="/api/v1", tags=["designs"])
 
@@ -87,17 +85,17 @@ async def impact(
     try:
         check_content_type(upload.content_type, upload.filename)
         body = await run_in_threadpool(
-            _impact,
+            service.store_impact_test,
             session,
             store,
             upload,
             design_id,
-            sample_rate_hz,
-            units,
-            mass_g,
-            band,
-            principal.actor,
-            request.app.state.sessionmaker,
+            sample_rate_hz=sample_rate_hz,
+            units=units,
+            mass_g=mass_g,
+            band_hz=band,
+            actor=principal.actor,
+            factory=request.app.state.sessionmaker,
         )
     except BaseException:
         upload.discard()
@@ -110,51 +108,3 @@ def _check_design(request: Request, design_id: int) -> None:
     # request's session must not hold SQLite's write lock while the body streams.
     with session_scope(request.app.state.sessionmaker, read_only=True) as session:
         service.get_design(session, design_id)
-
-
-def _impact(
-    session: Session,
-    store: BlobStore,
-    upload: Upload,
-    design_id: int,
-    sample_rate_hz: float | None,
-    units: str,
-    mass_g: float | None,
-    band: tuple[float, float] | None,
-    actor: str,
-    factory: Any,
-) -> dict[str, Any]:
-    data = upload.path.read_bytes()
-    if not data:
-        raise Invalid("file: the body is empty (0 bytes); send the tap recording as the body")
-    try:
-        parsed = formats.parse_recording(
-            data,
-            filename=upload.filename,
-            content_type=upload.content_type,
-            sample_rate_hz=sample_rate_hz,
-            units=units,
-        )
-    except formats.RecordingError as exc:
-        raise Invalid(f"{exc.field or 'file'}: {exc.message}") from None
-    service.get_design(session, design_id)
-    try:
-        store.put_file(upload.path, upload.sha256)
-        ensure_blob_row(session, store, upload.sha256, upload.size)
-        body = service.analyse_impact(
-            session,
-            design_id,
-            samples_m_s2=parsed.samples_m_s2,
-            sample_rate_hz=parsed.sample_rate_hz,
-            sha256=upload.sha256,
-            mass_g=mass_g,
-            band_hz=band,
-            actor=actor,
-        )
-        # Committed here, not by SessionDep: a commit that fails must also remove the file.
-        session.commit()
-    except BaseException:
-        session.rollback()
-        discard_new_blob(factory, store, upload.sha256)  # no row: no file
-        raise
-    return body

@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import Any
 
 from sqlalchemy import select
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, sessionmaker
 
 from app.core import audit
 from app.core.deps import RowWith
@@ -18,6 +18,9 @@ from app.core.errors import Invalid, NotFound
 from app.core.models import Design, ImpactTest, Job
 from app.designs.schemas import DesignOut
 from app.jobs.service import enqueue
+from app.recordings import formats
+from app.recordings.service import discard_new_blob, ensure_blob_row
+from app.recordings.store import BlobStore, Upload
 from engine import finite_json, impact
 from engine.design import (
     BearingDesign,
@@ -205,3 +208,62 @@ def analyse_impact(
         session, actor, "design.impact", f"design:{design_id}/impact:{test.id}", sha256=sha256
     )
     return {"id": test.id, "design_id": design_id, "sha256": sha256, **data}
+
+
+def store_impact_test(
+    session: Session,
+    store: BlobStore,
+    upload: Upload,
+    design_id: int,
+    *,
+    sample_rate_hz: float | None,
+    units: str,
+    mass_g: float | None,
+    band_hz: tuple[float, float] | None,
+    actor: str,
+    factory: sessionmaker[Session],
+) -> dict[str, Any]:
+    """Parse a received tap recording, store it once by sha256 and analyse it, committed.
+
+    ``POST /designs/{id}/impact``: the raw file goes into the blob store and its row,
+    the analysis and the audit entry into one transaction, committed here, not by the
+    session dependency, because a commit that fails must also remove the placed file.
+
+    Returns
+    -------
+    dict
+        The answer of the route (:func:`analyse_impact`).
+    """
+    data = upload.path.read_bytes()
+    if not data:
+        raise Invalid("file: the body is empty (0 bytes); send the tap recording as the body")
+    try:
+        parsed = formats.parse_recording(
+            data,
+            filename=upload.filename,
+            content_type=upload.content_type,
+            sample_rate_hz=sample_rate_hz,
+            units=units,
+        )
+    except formats.RecordingError as exc:
+        raise Invalid(f"{exc.field or 'file'}: {exc.message}") from None
+    get_design(session, design_id)
+    try:
+        store.put_file(upload.path, upload.sha256)
+        ensure_blob_row(session, store, upload.sha256, upload.size)
+        body = analyse_impact(
+            session,
+            design_id,
+            samples_m_s2=parsed.samples_m_s2,
+            sample_rate_hz=parsed.sample_rate_hz,
+            sha256=upload.sha256,
+            mass_g=mass_g,
+            band_hz=band_hz,
+            actor=actor,
+        )
+        session.commit()
+    except BaseException:
+        session.rollback()
+        discard_new_blob(factory, store, upload.sha256)  # no row: no file
+        raise
+    return body
