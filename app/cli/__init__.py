@@ -9,11 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from app.cli import demo as demo_cli
-from app.cli import inspect as inspect_cli
-from app.cli import screen as screen_cli
-from app.cli import service as service_cli
-from app.cli import simulate as simulate_cli
+from app.cli import demo, inspect, screen, service, simulate
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -24,11 +20,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     # Each module registers its own subcommand(s) and sets `func`.
-    simulate_cli.add_parser(sub)
-    service_cli.add_parser(sub)
-    screen_cli.add_parser(sub)
-    inspect_cli.add_parser(sub)
-    demo_cli.add_parser(sub)
+    simulate.add_parser(sub)
+    service.add_parser(sub)
+    screen.add_parser(sub)
+    inspect.add_parser(sub)
+    demo.add_parser(sub)
     return parser
 
 

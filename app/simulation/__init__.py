@@ -3,7 +3,7 @@
 :func:`simulate_lot` draws a lot's bearings (references of known grease,
 bearings to screen, borderline ones) and measures them by the model in one
 batch; :func:`write_lot_zip` / :func:`lot_zip_bytes` write it in the lot format
-(``manifest.csv`` + recordings, read by ``app.recordings.parsers``).
+(``manifest.csv`` + recordings, read by ``app.recordings.formats``).
 :func:`write_test_lot`, :func:`make_test_lot` and :func:`lot_measurements` are
 the same with the tests' settings (:data:`FAST_PARAMS`, :data:`TEST_SCATTER`).
 

@@ -1,6 +1,6 @@
 """A simulated lot as a zip in the lot format: ``manifest.csv`` + one file per recording.
 
-The zip is read by ``app.recordings.parsers`` (``iter_lot_zip``), so the demo,
+The zip is read by ``app.recordings.formats`` (``iter_lot_zip``), so the demo,
 the tests and the benchmarks feed the same code path the QA staff use.
 """
 
