@@ -41,8 +41,7 @@ sys.path.insert(0, str(ROOT))
 from app.lots.offline import read_lot  # noqa: E402
 from app.recordings.formats import parse_recording  # noqa: E402
 from app.simulation import FORMATS as ALL_FORMATS  # noqa: E402
-from app.simulation import NOMINAL, encode_recording  # noqa: E402
-from app.simulation import write_test_lot as simulate_lot  # noqa: E402
+from app.simulation import NOMINAL, encode_recording, write_test_lot  # noqa: E402
 from benchmarks.perfdoc import replace_section  # noqa: E402
 from engine.dynamics import DEFAULT_PARAMS  # noqa: E402
 from engine.screening import criterion_from_references, screen  # noqa: E402
@@ -125,7 +124,7 @@ def bench_lot(workdir: Path, n_bearings: int, repeats: int) -> dict[str, float |
     n_unknown = n_bearings - 2 * n_ref
     n_fault = n_unknown // 10  # 10% of the production lot under-lubricated
     t0 = time.perf_counter()
-    lot = simulate_lot(
+    lot = write_test_lot(
         workdir / "lot.zip", n_ref, n_ref, n_unknown - n_fault, n_fault,
         speeds_rpm=SPEEDS_12, repeats=repeats, seed=7, params=DEFAULT_PARAMS,
     )  # fmt: skip

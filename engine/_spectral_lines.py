@@ -1,4 +1,6 @@
-"""Lines in a spectrum: picking, naming and scoring the kinematic fault lines (docs/MODEL.md s. 4).
+"""Lines in a spectrum: picking, naming and scoring the kinematic fault lines.
+
+docs/MODEL.md, Signals; the kinematic frequencies are those of its section 1.
 
 Part of :mod:`engine.signals`, which re-exports every public name here. The method
 and its tolerances are the shared data README's (``shared/data/README.md``): a

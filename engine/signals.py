@@ -1,4 +1,4 @@
-"""Signal features of acceleration records: rms, band-pass, spectra, envelope (docs/MODEL.md section 4).
+"""Signal features of acceleration records: rms, band-pass, spectra, envelope (docs/MODEL.md, Signals).
 
 Pure functions on arrays; the sample rate is always a parameter. The same
 band-pass serves the model's rms and the measurement pipeline, so simulated

@@ -7,8 +7,7 @@
 - no function there over 80 lines of code (non-blank, non-comment, docstring excluded),
   except where a comment ``# long: <why>`` on its ``def`` line (or a decorator line, or
   the line just above) says why;
-- the parsers need no database: app/recordings/formats/ (and app/recordings/parsers.py
-  while it exists), with everything of app/ and engine/ they import, import neither
+- the parsers need no database: app/recordings/formats/, with everything of app/ and engine/ they import, import neither
   sqlalchemy nor app.core.db / app.core.models;
 - the reports draw without the pages: app/reports/, with everything it imports, imports
   nothing of app/pages.
@@ -319,7 +318,7 @@ def test_no_function_over_80_lines_of_code() -> None:
 
 
 def test_parsers_need_no_database() -> None:
-    parsers = [*_under("app.recordings.formats"), *_under("app.recordings.parsers")]
+    parsers = _under("app.recordings.formats")
     assert parsers, "no parser modules found"
     problems = forbidden_imports(parsers, DATABASE)
     assert not problems, _report(problems, "database imports of the parsers")

@@ -32,7 +32,7 @@ __all__ = [
 # --- Numerical defaults, in one place, each with its reason ------------------
 FS_SIM_HZ = 50e3
 """RK4 rate: halving dt (100 kHz) changes rms by < 0.5 % over 2160-4800 rpm (docs/MODEL.md
-section 3; tests/engine/test_convergence.py); 25 kHz is off by several percent."""
+section 4; tests/engine/test_sweep.py::test_halving_dt_changes_rms_by_less_than_half_a_percent); 25 kHz is off by several percent."""
 SETTLE_S = 0.3
 """Settling time before the record: the housing mode (zeta = 0.02 at ~550 Hz) builds up to
 within 0.3 % of steady state by 0.2 s; a longer settle changes rms < 0.5 % (tested)."""

@@ -60,8 +60,8 @@ class SubBatch:
 def _compiled_module() -> ModuleType | None:
     """``engine.dynamics._rk4_numba``, or None when numba cannot be imported."""
     try:
-        # Imported on first use, not with this module: numba is optional and its import
-        # takes ~0.3 s (``bearing-screen --help`` imports the engine).
+        # Imported on first use, not with this module: a numba that fails to import must not
+        # break the numpy kernel, and the import takes ~0.3 s (``bearing-screen --help`` imports the engine).
         from engine.dynamics import _rk4_numba
     except ImportError:
         return None

@@ -9,9 +9,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from app.cli import screen as screen_cli
-from app.simulation import FAST_PARAMS, NOMINAL
-from app.simulation import write_test_lot as simulate_lot
+from app.cli import screen as screen_cli  # engine.screening.screen is imported too
+from app.simulation import FAST_PARAMS, NOMINAL, write_test_lot
 from engine.design import BearingDesign
 from engine.dynamics import params_to_json
 from engine.screening import (
@@ -27,7 +26,9 @@ from engine.screening import (
 @pytest.fixture(scope="module")
 def lot(tmp_path_factory):  # noqa: ANN001, ANN201
     """4 + 4 references and 16 bearings to screen, 6 speeds x 2 repeats, in every file format."""
-    return simulate_lot(tmp_path_factory.mktemp("lot") / "lot.zip", 4, 4, 10, 6, repeats=2, seed=3)
+    return write_test_lot(
+        tmp_path_factory.mktemp("lot") / "lot.zip", 4, 4, 10, 6, repeats=2, seed=3
+    )
 
 
 def _offline(lot, tmp_path, *args: str) -> dict:  # noqa: ANN001

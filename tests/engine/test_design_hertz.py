@@ -101,7 +101,7 @@ def test_exact_and_hamrock_brewe_agree_within_three_percent():
 
 
 def test_default_contact_stiffness_matches_model_md():
-    # docs/MODEL.md section 3: an independent implementation gives 4.189e9 (Hamrock-Brewe 4.241e9)
+    # docs/MODEL.md section 2: an independent implementation gives 4.189e9 (Hamrock-Brewe 4.241e9)
     assert contact_stiffness(BearingDesign()) == pytest.approx(4.189e9, rel=5e-4)
     assert contact_stiffness_hamrock_brewe(BearingDesign()) == pytest.approx(4.241e9, rel=5e-4)
 
