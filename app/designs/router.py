@@ -1,4 +1,5 @@
-"""Routes of designs: create, read, simulate (a job), impact test (a recording)."""
+"""Routes of designs: create, read, simulate (a job), impact test (a recording), and the
+calibration job behind the design page's Figs. 8-9."""
 
 from __future__ import annotations
 
@@ -12,17 +13,31 @@ from app.auth.deps import QAWriter, Reader
 from app.core.db import session_scope
 from app.core.deps import IdPath, SessionDep
 from app.core.errors import Invalid
-from app.designs import service
-from app.designs.schemas import DesignCreate, DesignOut, SimulateIn
+from app.designs import calibration, service
+from app.designs.schemas import CalibrationIn, DesignCreate, DesignOut, SimulateIn
 from app.jobs.schemas import JobOut
 from app.recordings.router import BODY_DOC, ERRORS, Units
 from app.recordings.service import check_content_type
 from app.recordings.store import BlobStore, receive_upload
 
-router = APIRouter(prefix="/api/v1", tags=["designs"])
+router = APIRouter(prefix="/api/v1")
+
+TAGS = ["designs"]
+"""The OpenAPI tag of the design routes (set per route: the calibration keeps ``reports``)."""
+
+CALIBRATION_TAGS = ["reports"]
+"""The calibration's OpenAPI tag, as when the route lived in the reports room."""
+
+CALIBRATION_ERRORS: dict[int | str, dict] = {
+    401: {"description": "no or bad credentials"},
+    403: {"description": "the caller's role may not do this"},
+    404: {"description": "no such lot or design"},
+    409: {"description": "the lot has not been screened yet"},
+}
+"""The calibration's documented errors (as documented before it moved here)."""
 
 
-@router.post("/designs", status_code=201, response_model=DesignOut, responses=ERRORS)
+@router.post("/designs", status_code=201, response_model=DesignOut, responses=ERRORS, tags=TAGS)
 def create_design(body: DesignCreate, session: SessionDep, principal: QAWriter) -> DesignOut:
     """A design and model parameters (the JSON of ``bearing-screen simulate --design/--params``)."""
     row = service.create_design(
@@ -31,14 +46,18 @@ def create_design(body: DesignCreate, session: SessionDep, principal: QAWriter) 
     return service.design_out(session, row)
 
 
-@router.get("/designs/{design_id}", response_model=DesignOut, responses=ERRORS)
+@router.get("/designs/{design_id}", response_model=DesignOut, responses=ERRORS, tags=TAGS)
 def get_design(design_id: IdPath, session: SessionDep, principal: Reader) -> DesignOut:
     """A design with k_b, characteristic frequencies, impact tests and simulations."""
     return service.design_out(session, service.get_design(session, design_id))
 
 
 @router.post(
-    "/designs/{design_id}/simulate", status_code=202, response_model=JobOut, responses=ERRORS
+    "/designs/{design_id}/simulate",
+    status_code=202,
+    response_model=JobOut,
+    responses=ERRORS,
+    tags=TAGS,
 )
 def simulate(
     design_id: IdPath,
@@ -58,7 +77,30 @@ def simulate(
 
 
 @router.post(
-    "/designs/{design_id}/impact", status_code=201, responses=ERRORS, openapi_extra=BODY_DOC
+    "/designs/{design_id}/calibrate",
+    status_code=202,
+    response_model=JobOut,
+    responses=CALIBRATION_ERRORS,
+    tags=CALIBRATION_TAGS,
+)
+def calibrate(
+    design_id: IdPath,
+    body: CalibrationIn,
+    session: SessionDep,
+    principal: QAWriter,
+) -> JobOut:
+    """Calibrate the design's contact stiffness per speed and reference group on a lot
+    (a job; the paper's Figs. 8-9 on the design page)."""
+    job = calibration.start_calibration_job(session, design_id, body.lot, actor=principal.actor)
+    return JobOut.of(job)  # committed by SessionDep before the 202; the commit wakes the dispatcher
+
+
+@router.post(
+    "/designs/{design_id}/impact",
+    status_code=201,
+    responses=ERRORS,
+    openapi_extra=BODY_DOC,
+    tags=TAGS,
 )
 async def impact(
     design_id: IdPath,

@@ -136,3 +136,9 @@ class DesignOut(BaseModel):
     simulations: list[SimulationOut]
     created_at: IsoTime
     created_by: str
+
+
+class CalibrationIn(BaseModel):
+    """Which lot's measurements to calibrate the design on."""
+
+    lot: str = Field(description="code of a lot measured at 3 or more speeds")

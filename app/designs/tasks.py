@@ -1,7 +1,8 @@
-"""Job bodies of designs: ``simulate``, a speed sweep of the model.
+"""Job bodies of designs: ``simulate``, a speed sweep of the model (queued by
+:func:`app.designs.service.start_simulation`), and ``calibrate``, the calibration behind
+the design page's Figs. 8-9 (queued by :func:`app.designs.calibration.start_calibration_job`).
 
-Run in a job worker (``app.jobs.tasks.TASKS``); queued by
-:func:`app.designs.service.start_simulation`.
+Run in a job worker (``app.jobs.tasks.TASKS``).
 """
 
 from __future__ import annotations
@@ -11,10 +12,15 @@ from typing import Any
 import numpy as np
 
 from app.core.db import session_scope
+from app.designs.calibration import calibration_targets
 from app.designs.service import design_objects, get_design
 from app.jobs.tasks import TaskContext
+from app.lots.service import get_lot, lot_measurements
 from engine import finite_json
+from engine.calibrate import calibrate as calibrate_stiffness
 from engine.sweep import sweep, sweep_to_json
+
+__all__ = ["calibrate", "simulate"]
 
 
 def simulate(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
@@ -42,3 +48,32 @@ def simulate(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
         progress=ctx.progress,
     )
     return finite_json(sweep_to_json(result, design, params))
+
+
+def calibrate(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
+    """Job ``calibrate``: the design's stiffness factor per group and speed, on a lot.
+
+    Parameters
+    ----------
+    ctx : TaskContext
+        The worker's context (database, data directory, progress).
+    payload : dict
+        ``{"design_id", "lot"}``.
+
+    Returns
+    -------
+    dict
+        ``{"lot", "calibration": CalibrationResult.to_json()}`` (NaN as None).
+    """
+    with session_scope(ctx.factory, read_only=True) as session:
+        design, params = design_objects(get_design(session, int(payload["design_id"])))
+        # The model's rms is taken in its measurement band: the measured rms are too.
+        measurements = lot_measurements(
+            session, get_lot(session, payload["lot"]), band_hz=params.band, data_dir=ctx.data_dir
+        )
+    targets = calibration_targets(measurements)
+    nominal = "1" if "1" in targets else None
+    result = calibrate_stiffness(
+        design, params, targets, nominal_group=nominal, progress=ctx.progress
+    )
+    return {"lot": payload["lot"], "calibration": finite_json(result.to_json())}

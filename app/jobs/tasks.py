@@ -30,7 +30,7 @@ TASKS: dict[str, str] = {
     "screen": "app.lots.tasks:screen",
     "criterion": "app.lots.tasks:criterion",
     "simulate": "app.designs.tasks:simulate",
-    "calibrate": "app.reports.tasks:calibrate",
+    "calibrate": "app.designs.tasks:calibrate",
 }
 """Job kind -> ``module:function`` (imported in the worker on first use)."""
 

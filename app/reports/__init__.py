@@ -5,8 +5,9 @@
 - ``table``: the per-bearing table and the results CSV;
 - ``wording``: how verdicts, numbers, times and the criterion's provenance are written;
 - ``service``: the self-contained HTML report, for a screening JSON or a stored lot;
-- ``calibration`` / ``tasks``: the calibration job (queue it; its body);
-- ``router``: ``/api/v1`` routes of the report, the CSV and the calibration.
+- ``router``: ``/api/v1`` routes of the report and the CSV.
+
+The calibration job (its route, queueing and body) is in ``app.designs``.
 
 Nothing here imports ``app.pages``: the reports draw without the pages.
 """

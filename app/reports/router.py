@@ -1,17 +1,13 @@
-"""``/api/v1`` routes of the reports: the lot report (HTML), the results CSV beside it, and
-the calibration job behind the design page's Figs. 8-9. Thin: the builders are in
-``app.reports.service``, ``app.reports.table`` and ``app.reports.calibration``."""
+"""``/api/v1`` routes of the reports: the lot report (HTML) and the results CSV beside it.
+Thin: the builders are in ``app.reports.service`` and ``app.reports.table``."""
 
 from __future__ import annotations
 
 from fastapi import APIRouter
 from fastapi.responses import HTMLResponse, PlainTextResponse
-from pydantic import BaseModel, Field
 
-from app.auth.deps import QAWriter, Reader
-from app.core.deps import IdPath, SessionDep
-from app.jobs.schemas import JobOut
-from app.reports import calibration
+from app.auth.deps import Reader
+from app.core.deps import SessionDep
 from app.reports import service as reports
 from app.reports.table import build_results_csv
 from app.reports.wording import report_filename
@@ -46,24 +42,3 @@ def lot_report_csv(code: str, session: SessionDep, principal: Reader) -> PlainTe
         media_type="text/csv",
         headers={"Content-Disposition": f'attachment; filename="{report_filename(code, "csv")}"'},
     )
-
-
-class CalibrationIn(BaseModel):
-    """Which lot's measurements to calibrate the design on."""
-
-    lot: str = Field(description="code of a lot measured at 3 or more speeds")
-
-
-@router.post(
-    "/designs/{design_id}/calibrate", status_code=202, response_model=JobOut, responses=ERRORS
-)
-def calibrate(
-    design_id: IdPath,
-    body: CalibrationIn,
-    session: SessionDep,
-    principal: QAWriter,
-) -> JobOut:
-    """Calibrate the design's contact stiffness per speed and reference group on a lot
-    (a job; the paper's Figs. 8-9 on the design page)."""
-    job = calibration.start_calibration_job(session, design_id, body.lot, actor=principal.actor)
-    return JobOut.of(job)  # committed by SessionDep before the 202; the commit wakes the dispatcher

@@ -47,12 +47,12 @@ from app.core.migrate import upgrade
 from app.core.models import Job
 from app.core.settings import Settings
 from app.designs import service as designs
+from app.designs.calibration import start_calibration_job
 from app.jobs.service import claim
 from app.jobs.tasks import run_job
 from app.lots import service as lots
 from app.recordings.service import check_lot_zip, ensure_blob_row, queue_lot_zip
 from app.recordings.store import BlobStore
-from app.reports.calibration import start_calibration_job
 from app.simulation._lot import Scatter, SimulatedLot, simulate_lot
 from app.simulation._zip import lot_zip_bytes
 from engine.design import BearingDesign, design_from_json

@@ -5,7 +5,7 @@ Groups are the lot's reference groups by grease fraction (``"1"`` nominal,
 ``"0.5"`` ...), as ``engine.screening.group_of`` names them; a lot without
 references is calibrated as one group of all its bearings. The numerics are
 ``engine.calibrate.calibrate``; this module queues the job and gathers the
-medians; the job's body is :func:`app.reports.tasks.calibrate`, which stores the
+medians; the job's body is :func:`app.designs.tasks.calibrate`, which stores the
 result on the job, where the design page reads it.
 """
 
