@@ -11,18 +11,27 @@ bearing and speed are stored once (200 with the existing id), and an
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
+from fastapi.concurrency import run_in_threadpool
 from sqlalchemy import Connection, bindparam, func, insert, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.errors import Conflict, Invalid
 from app.core.models import AuditEntry, Blob, IdempotencyKey, Recording, utcnow
+from app.jobs.pool import IngestPool
 from app.lots.service import get_bearing
 from app.recordings import store as _store_module
 from app.recordings.schemas import RecordingOut
-from app.recordings.service import Analysis, bearing_id_of
+from app.recordings.service import (
+    Analysis,
+    analyse,
+    bearing_id_of,
+    check_content_type,
+    discard_new_blob,
+)
 from app.recordings.store import BlobStore, Upload, fsync_path
 
 
@@ -355,3 +364,99 @@ def store_upload(
         return store_recording_retrying(session, store, upload, analysis, **kwargs)
     finally:
         session.close()
+
+
+async def analyse_in_pool(pool: IngestPool | None, path: Path, **kwargs: Any) -> Analysis:
+    """Parse and measure in the ingest process pool (other cores, and the event loop's
+    GIL stays free); in a worker thread when there is no pool (the app runs without its
+    lifespan).
+
+    Parameters
+    ----------
+    pool : IngestPool or None
+        The app's ingest pool (``app.state.ingest_pool``), if it has one.
+    path : Path
+        The received file.
+    **kwargs
+        The other arguments of :func:`app.recordings.service.analyse`.
+
+    Returns
+    -------
+    Analysis
+        What :func:`app.recordings.service.analyse` found in the file.
+    """
+    if pool is None:
+        return await run_in_threadpool(analyse, path, **kwargs)
+    return await pool.run(analyse, path, **kwargs)
+
+
+async def analyse_and_store(
+    session_factory: sessionmaker[Session],
+    store: BlobStore,
+    pool: IngestPool | None,
+    upload: Upload,
+    *,
+    request_path: str,
+    sample_rate_hz: float | None,
+    variable: str | None,
+    **store_kwargs: Any,
+) -> tuple[int, dict[str, Any]]:
+    """Parse and measure the received body (:func:`analyse_in_pool`), then store it
+    (:func:`store_upload`, in a worker thread); the temp file is always removed, and a raw
+    file placed for no row is removed again (:func:`app.recordings.service.discard_new_blob`).
+
+    Parameters
+    ----------
+    session_factory : sessionmaker
+        The app's sessions.
+    store : BlobStore
+        The raw files.
+    pool : IngestPool or None
+        The app's ingest pool, if it has one.
+    upload : Upload
+        The received body; its temp file is removed here.
+    request_path : str
+        The request's path and query (the Idempotency-Key's scope).
+    sample_rate_hz : float or None
+        [Hz]; needed when the file has none.
+    variable : str or None
+        The .mat variable / TDMS channel.
+    **store_kwargs
+        ``lot_code``, ``serial``, ``meta``, ``actor``, ``idempotency_key`` of
+        :func:`store_recording`.
+
+    Returns
+    -------
+    (int, dict)
+        The status and the recording's JSON, as :func:`store_upload`.
+    """
+    placed: dict[str, bool] = {}  # set in the worker thread once the raw file is linked
+    referenced = False
+    try:
+        check_content_type(upload.content_type, upload.filename)
+        analysis = await analyse_in_pool(
+            pool,
+            upload.path,
+            filename=upload.filename,
+            content_type=upload.content_type,
+            sample_rate_hz=sample_rate_hz,
+            units=store_kwargs["meta"].units,
+            variable=variable,
+        )
+        status, body = await run_in_threadpool(
+            store_upload,
+            session_factory,
+            store,
+            upload,
+            analysis,
+            placed=placed,
+            request_path=request_path,
+            **store_kwargs,
+        )
+        referenced = body.get("sha256") == upload.sha256
+    finally:
+        upload.discard()
+        if placed.get("new") and not referenced:
+            # Refused, or an idempotent replay of other bytes: no row, no file.
+            await run_in_threadpool(discard_new_blob, session_factory, store, upload.sha256)
+    return status, body

@@ -9,7 +9,6 @@ holds the database's write lock.
 from __future__ import annotations
 
 import datetime as dt
-from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Header, Query, Request
@@ -22,7 +21,7 @@ from app.jobs.schemas import JobOut
 from app.recordings import ingest, service
 from app.recordings.formats import MAX_REPEAT
 from app.recordings.schemas import RecordingOut
-from app.recordings.store import BlobStore, Upload, receive_upload
+from app.recordings.store import BlobStore, receive_upload
 
 router = APIRouter(prefix="/api/v1", tags=["recordings"])
 
@@ -147,9 +146,12 @@ async def post_recording(
         measured_at=measured_at,
         filename=upload.filename,
     )
-    status, body = await _analyse_and_store(
-        request,
+    status, body = await ingest.analyse_and_store(
+        request.app.state.sessionmaker,
+        _store(request),
+        getattr(request.app.state, "ingest_pool", None),
         upload,
+        request_path=f"{request.url.path}?{request.url.query}",
         sample_rate_hz=sample_rate_hz,
         variable=variable,
         lot_code=code,
@@ -159,60 +161,6 @@ async def post_recording(
         idempotency_key=idempotency_key,
     )
     return JSONResponse(body, status_code=status)
-
-
-async def _analyse_and_store(
-    request: Request,
-    upload: Upload,
-    *,
-    sample_rate_hz: float | None,
-    variable: str | None,
-    **store_kwargs: Any,
-) -> tuple[int, dict[str, Any]]:
-    """Parse and measure the received body (ingest pool), then store it (a worker thread);
-    the temp file is always removed, and a raw file placed for no row is removed again."""
-    store = _store(request)
-    placed: dict[str, bool] = {}  # set in the worker thread once the raw file is linked
-    referenced = False
-    try:
-        service.check_content_type(upload.content_type, upload.filename)
-        analysis = await analyse_in_pool(
-            request,
-            upload.path,
-            filename=upload.filename,
-            content_type=upload.content_type,
-            sample_rate_hz=sample_rate_hz,
-            units=store_kwargs["meta"].units,
-            variable=variable,
-        )
-        status, body = await run_in_threadpool(
-            ingest.store_upload,
-            request.app.state.sessionmaker,
-            store,
-            upload,
-            analysis,
-            placed=placed,
-            request_path=f"{request.url.path}?{request.url.query}",
-            **store_kwargs,
-        )
-        referenced = body.get("sha256") == upload.sha256
-    finally:
-        upload.discard()
-        if placed.get("new") and not referenced:
-            # Refused, or an idempotent replay of other bytes: no row, no file.
-            await run_in_threadpool(
-                service.discard_new_blob, request.app.state.sessionmaker, store, upload.sha256
-            )
-    return status, body
-
-
-async def analyse_in_pool(request: Request, path: Path, **kwargs: Any) -> service.Analysis:
-    """Parse and measure in the ingest process pool (other cores, and the event loop's
-    GIL stays free); in a thread when the app runs without its lifespan."""
-    pool = getattr(request.app.state, "ingest_pool", None)
-    if pool is None:
-        return await run_in_threadpool(service.analyse, path, **kwargs)
-    return await pool.run(service.analyse, path, **kwargs)
 
 
 @router.post(
