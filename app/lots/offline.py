@@ -375,7 +375,7 @@ def write_report(
 ) -> Path:
     """A self-contained HTML report of a screening (plotly.js inlined once; opens offline).
 
-    The shared lot report of :func:`app.reports.service.build_lot_report_html`
+    The shared lot report of :func:`app.reports.html.build_lot_report_html`
     (summary, criterion, the lot figures, the bearings) plus the problems.
 
     Parameters
@@ -390,8 +390,8 @@ def write_report(
     -------
     Path
     """
-    # lazy: only a report needs the report builder (plotly and the service's modules)
-    from app.reports.service import LotReportData, build_lot_report_html
+    # lazy: only a report needs the report builder (plotly, jinja2)
+    from app.reports.html import LotReportData, build_lot_report_html
 
     path = Path(path)
     # The report lists its problems under "Recordings not used": warnings left nothing out.

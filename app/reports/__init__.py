@@ -4,7 +4,8 @@
 - ``aggregates``: a screened lot as groups, box statistics and medians, and its figures;
 - ``table``: the per-bearing table and the results CSV;
 - ``wording``: how verdicts, numbers, times and the criterion's provenance are written;
-- ``service``: the self-contained HTML report, for a screening JSON or a stored lot;
+- ``html``: the self-contained HTML report, from a screening JSON (no database);
+- ``service``: a stored lot's report: its screening and facts from the database;
 - ``router``: ``/api/v1`` routes of the report and the CSV.
 
 The calibration job (its route, queueing and body) is in ``app.designs``.

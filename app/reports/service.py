@@ -1,171 +1,23 @@
-"""The lot report: one self-contained HTML file, for a screening JSON or a stored lot.
+"""The lot report of a stored lot: its screening and facts gathered from the database.
 
-Everything starts from the JSON of ``bearing-screen screen --json``
-(``criterion``, ``bearings``, ``summary``), so the service and the offline CLI
-write the same report from the same data:
-
-- :func:`build_lot_report_html` writes the report: summary, criterion and its
-  provenance, who measured when with which rig, the figures
-  (:func:`app.reports.aggregates.lot_figures`), the per-bearing table
-  (:mod:`app.reports.table`); plotly.js and the CSS are inlined, so it opens
-  offline and prints on A4;
-- :func:`lot_report_data` / :func:`lot_report_html` gather a stored lot's
-  facts from the database for ``GET /api/v1/lots/{code}/report``.
+:func:`lot_report_data` / :func:`lot_report_html` serve ``GET /api/v1/lots/{code}/report``;
+the HTML itself is written by :func:`app.reports.html.build_lot_report_html`, which needs
+no database (the offline CLI writes the same report).
 """
 
 from __future__ import annotations
 
-import datetime as dt
-from collections.abc import Mapping
-from dataclasses import dataclass, field
-from functools import lru_cache
 from typing import Any
 
-from jinja2 import Environment, FileSystemLoader, select_autoescape
-from markupsafe import Markup
-from plotly.offline import get_plotlyjs
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app.core.models import AuditEntry, Bearing, Design, Lot, Recording, Screening
-from app.core.resources import static_dir, templates_dir
 from app.lots import service as lots
-from app.reports import figures
-from app.reports.aggregates import lot_figures
-from app.reports.table import bearing_rows
-from app.reports.wording import (
-    BOX_RULE,
-    VERDICT_WORDS,
-    criterion_facts,
-    format_number,
-    format_time,
-    iso_time,
-    verdict_counts,
-)
+from app.reports.html import LotReportData, build_lot_report_html
+from app.reports.wording import iso_time
 
-__all__ = [
-    "LotReportData",
-    "build_lot_report_html",
-    "lot_facts",
-    "lot_report_data",
-    "lot_report_html",
-    "plotly_js",
-]
-
-_TEMPLATES = templates_dir("app.reports")
-
-
-@lru_cache(maxsize=1)
-def plotly_js() -> str:
-    """The plotly.js bundle that ships inside the plotly package (never a CDN).
-
-    Returns
-    -------
-    str
-        The minified JavaScript (read once, then cached).
-    """
-    return get_plotlyjs()
-
-
-def _script_safe(js: str) -> str:
-    """JS text that cannot end the inline <script> element it is put in."""
-    return js.replace("</script", "<\\/script").replace("</SCRIPT", "<\\/SCRIPT")
-
-
-@dataclass
-class LotReportData:
-    """What the report says beyond the screening JSON (all optional, all plain data).
-
-    Attributes
-    ----------
-    code : str
-        The lot code (or the zip's name for an offline report).
-    design : str or None
-        The design's name.
-    notes : str
-    criterion_set_by, criterion_set_at : str or None
-        Who put the criterion in force, and when (ISO time).
-    screened_by, screened_at : str or None
-    measurements : list of dict
-        Who measured what: ``{"who", "rig", "operator", "recordings", "bearings",
-        "first", "last"}`` (times ISO).
-    source_note : str or None
-        Where the data came from (e.g. ``LOT.zip``, offline).
-    """
-
-    code: str
-    design: str | None = None
-    notes: str = ""
-    criterion_set_by: str | None = None
-    criterion_set_at: str | None = None
-    screened_by: str | None = None
-    screened_at: str | None = None
-    measurements: list[dict[str, Any]] = field(default_factory=list)
-    source_note: str | None = None
-
-
-@lru_cache(maxsize=1)
-def _environment() -> Environment:
-    env = Environment(
-        loader=FileSystemLoader(str(_TEMPLATES)),
-        autoescape=select_autoescape(["html"]),
-        trim_blocks=True,
-        lstrip_blocks=True,
-    )
-    env.filters["num"] = format_number
-    env.filters["when"] = format_time
-    return env
-
-
-def build_lot_report_html(
-    result: Mapping[str, Any],
-    data: LotReportData | None = None,
-    *,
-    generated_at: dt.datetime | None = None,
-) -> str:
-    """The lot report: one self-contained HTML file (plotly.js and CSS inlined) for A4.
-
-    Parameters
-    ----------
-    result : dict
-        The JSON of ``bearing-screen screen --json`` (``criterion``, ``bearings``, ``summary``).
-    data : LotReportData, optional
-        Lot facts beyond the screening (code, design, who measured what).
-    generated_at : datetime, optional
-        The report's time stamp (default now, UTC).
-
-    Returns
-    -------
-    str
-        The HTML document.
-    """
-    data = data or LotReportData(code="lot")
-    summary = result.get("summary") or {}
-    criterion = result.get("criterion") or {}
-    figs = lot_figures(result)
-    fig_html = {
-        name: Markup(figures.figure_div(fig, f"report-{name}", height_px=380))
-        for name, fig in figs.items()
-    }
-    template = _environment().get_template("report.html")
-    return template.render(
-        data=data,
-        criterion=criterion,
-        criterion_facts=criterion_facts(criterion),
-        summary=summary,
-        counts=verdict_counts(summary.get("counts")),
-        verdict_words=VERDICT_WORDS,
-        verdict_colours=figures.VERDICT_COLOURS,
-        rows=bearing_rows(result),
-        figures=fig_html,
-        box_rule=BOX_RULE,
-        generated_at=format_time((generated_at or dt.datetime.now(dt.UTC)).isoformat()),
-        css=Markup(_script_safe((static_dir() / "report.css").read_text())),
-        plotly_js=Markup(_script_safe(plotly_js())),
-    )
-
-
-# --- a stored lot ----------------------------------------------------------------------
+__all__ = ["lot_facts", "lot_report_data", "lot_report_html"]
 
 
 def lot_report_data(session: Session, code: str) -> tuple[dict[str, Any], LotReportData]:

@@ -16,7 +16,7 @@ from app.core.db import make_engine, make_sessionmaker, session_scope
 from app.core.resources import plotly_js_path
 from app.core.settings import Settings
 from app.main import create_app
-from app.reports import service as reports
+from app.reports import html as report_html
 from app.reports.aggregates import group_labels, lot_box_stats
 from app.reports.table import build_results_csv
 from app.reports.wording import VERDICT_ORDER
@@ -94,8 +94,8 @@ def test_box_statistics_are_the_bearings_percentiles() -> None:
 def test_report_is_self_contained_and_escapes_text() -> None:
     result = _result({"pass": 3, "fail": 2})
     result["bearings"][0]["serial"] = "<script>alert(1)</script>"
-    data = reports.LotReportData(code="L<1>", notes="<b>bold</b>")
-    html = reports.build_lot_report_html(result, data)
+    data = report_html.LotReportData(code="L<1>", notes="<b>bold</b>")
+    html = report_html.build_lot_report_html(result, data)
     assert "<script src=" not in html and "Plotly.newPlot" in html
     assert "<script>alert(1)</script>" not in html and "&lt;script&gt;alert(1)" in html
     assert "&lt;b&gt;bold&lt;/b&gt;" in html
