@@ -328,7 +328,8 @@ def screen_command(args: argparse.Namespace) -> int:
     """Run ``screen``; exit code 0, or 2 on bad input."""
     # lazy: --help must not import numpy/scipy
     from app.cli._common import JsonFileError, load_json_file
-    from app.lots.offline import ScreeningInputError, model_from_json
+    from app.designs.model import model_from_json
+    from app.lots.offline import ScreeningInputError
     from app.recordings.formats import LotZipError
     from engine.design import ParameterError
     from engine.screening import CriterionError, screen

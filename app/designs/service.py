@@ -16,20 +16,15 @@ from app.core import audit
 from app.core.deps import RowWith
 from app.core.errors import Invalid, NotFound
 from app.core.models import Design, ImpactTest, Job
+from app.designs.model import ModelJsonError, model_from_json
 from app.designs.schemas import DesignOut
 from app.jobs.service import enqueue
 from app.recordings import formats
 from app.recordings.service import discard_new_blob, ensure_blob_row
 from app.recordings.store import BlobStore, Upload
 from engine import finite_json, impact
-from engine.design import (
-    BearingDesign,
-    ParameterError,
-    characteristic_multiples,
-    design_from_json,
-    design_to_json,
-)
-from engine.dynamics import ModelParams, params_from_json, params_to_json
+from engine.design import BearingDesign, ParameterError, characteristic_multiples, design_to_json
+from engine.dynamics import ModelParams, params_to_json
 from engine.hertz import contact_stiffness
 from engine.sweep import check_speeds, parse_speeds
 
@@ -37,15 +32,11 @@ from engine.sweep import check_speeds, parse_speeds
 def _engine_objects(
     design_json: dict[str, Any] | None, params_json: dict[str, Any] | None
 ) -> tuple[BearingDesign, ModelParams]:
+    """:func:`app.designs.model.model_from_json`, a bad key a 422 naming its form."""
     try:
-        design = design_from_json(design_json)
-    except ParameterError as exc:
-        raise Invalid(f"design.{exc.key}: {exc.message}") from None
-    try:
-        params = params_from_json(params_json, design)
-    except ParameterError as exc:
-        raise Invalid(f"params.{exc.key}: {exc.message}") from None
-    return design, params
+        return model_from_json(design_json, params_json)
+    except ModelJsonError as exc:
+        raise Invalid(f"{exc.part}.{exc.key}: {exc.message}") from None
 
 
 def design_objects(row: Design) -> tuple[BearingDesign, ModelParams]:

@@ -25,8 +25,8 @@ from pathlib import Path
 from typing import Any
 
 from app.recordings.formats import LotEntry, LotError, iter_lot_zip, read_lot_manifest
-from engine.design import BearingDesign, design_from_json
-from engine.dynamics import ModelParams, params_from_json
+from engine.design import BearingDesign
+from engine.dynamics import ModelParams
 from engine.screening import (
     Criterion,
     CriterionError,
@@ -44,7 +44,6 @@ __all__ = [
     "ScreeningInputError",
     "choose_criterion",
     "count_rows",
-    "model_from_json",
     "read_lot",
     "result_json",
     "write_report",
@@ -216,20 +215,6 @@ def read_lot(
 
 
 # --- The criterion --------------------------------------------------------------------------
-def model_from_json(
-    design_json: dict[str, Any] | None, params_json: dict[str, Any] | None
-) -> tuple[BearingDesign, ModelParams]:
-    """The design and model params of a criterion from the model, from their JSON forms.
-
-    Raises
-    ------
-    ParameterError
-        A key or value that cannot be used; the message names it.
-    """
-    design = design_from_json(design_json)
-    return design, params_from_json(params_json, design)
-
-
 def _reference_counts(measurements: list[Measurement]) -> tuple[int, int]:
     """(nominal references, under-lubricated references) by distinct serial."""
     nominal = {
@@ -319,7 +304,7 @@ def choose_criterion(
     under_factor : float
         k_b multiplier of an under-lubricated bearing (model only).
     design, params : optional
-        The model (:func:`model_from_json`), for ``mode="model"``.
+        The model (:func:`app.designs.model.model_from_json`), for ``mode="model"``.
     workers : int
         Processes for the model.
     progress : callable, optional

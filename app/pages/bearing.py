@@ -12,6 +12,7 @@ from markupsafe import Markup
 from sqlalchemy.orm import Session
 
 from app.core.models import Design, Lot
+from app.designs.service import design_objects
 from app.lots import service as lots
 from app.pages._parts import figure_card
 from app.recordings import formats
@@ -90,7 +91,7 @@ def _design_for(session: Session, lot: Lot) -> tuple[BearingDesign, str]:
     if lot.design_id is not None:
         row = session.get(Design, lot.design_id)
         if row is not None:
-            return design_from_json(row.design_json), row.name
+            return design_objects(row)[0], row.name
     return design_from_json(None), "the default design (docs/MODEL.md Table 1): the lot names none"
 
 

@@ -12,7 +12,7 @@ from app.core.models import ImpactTest, Job, Lot
 from app.designs import service as designs
 from app.pages._parts import ACTIVE_JOB_STATUSES, figure_card, job_view
 from app.reports import figures
-from engine.design import characteristic_frequencies, design_from_json
+from engine.design import characteristic_frequencies
 
 __all__ = ["DEFAULT_LINE_SPEED_RPM", "GEOMETRY_LABELS", "design_page"]
 
@@ -128,7 +128,7 @@ def design_page(session: Session, design_id: int, speed_rpm: float | None = None
     """
     row = designs.get_design(session, design_id)
     info = designs.design_json(session, row)
-    design = design_from_json(row.design_json)
+    design, _params = designs.design_objects(row)
     speed = speed_rpm if speed_rpm and speed_rpm > 0 else DEFAULT_LINE_SPEED_RPM
     freqs = {k: float(v) for k, v in characteristic_frequencies(design, speed).items()}
     lot_codes = list(

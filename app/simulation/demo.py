@@ -55,12 +55,11 @@ from app.recordings.service import check_lot_zip, ensure_blob_row, queue_lot_zip
 from app.recordings.store import BlobStore
 from app.simulation._lot import Scatter, SimulatedLot, simulate_lot
 from app.simulation._zip import lot_zip_bytes
-from engine.design import BearingDesign, design_from_json
+from engine.design import BearingDesign
 from engine.dynamics import (
     ModelParams,
     default_process_count,
     in_phase_mode_frequency_hz,
-    params_from_json,
 )
 
 __all__ = [
@@ -265,7 +264,7 @@ def _create_user_design_lot(
             session, name=DEMO_DESIGN, design=None, params=None, actor=_ACTOR
         )
         design_id = row.id
-        design_json, params_json = row.design_json, row.params_json
+        design, params = designs.design_objects(row)
         lots.create_lot(
             session,
             code=DEMO_LOT,
@@ -274,8 +273,7 @@ def _create_user_design_lot(
             notes="Simulated by the model: 6 nominal and 6 under-lubricated (grease 0.5) "
             "references, bearings to screen with 30 % under-lubricated, two borderline.",
         )
-    design = design_from_json(design_json)
-    return actor, design_id, design, params_from_json(params_json, design)
+    return actor, design_id, design, params
 
 
 def _progress_printer(verbose: bool) -> Callable[[float], None]:
