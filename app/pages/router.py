@@ -16,7 +16,6 @@ from fastapi import APIRouter, Depends, HTTPException, Query, Request
 from fastapi.responses import (
     FileResponse,
     HTMLResponse,
-    PlainTextResponse,
     RedirectResponse,
     Response,
 )
@@ -30,8 +29,7 @@ from app.core.resources import plotly_js_path, templates_dir
 from app.pages import bearing, design, service
 from app.pages.schemas import JobRecordingOut
 from app.reports import service as reports
-from app.reports.table import build_results_csv
-from app.reports.wording import VERDICT_ORDER, format_number, format_time, report_filename
+from app.reports.wording import VERDICT_ORDER, format_number, format_time
 
 router = APIRouter(include_in_schema=False)
 templates = Jinja2Templates(directory=str(templates_dir("app.pages")))
@@ -129,14 +127,9 @@ def lot_csv(code: str, request: Request, session: SessionDep, user: PageUser) ->
     if user is None:
         return _login_redirect(request)
     try:
-        result, _facts = reports.lot_report_data(session, code)
+        return reports.lot_csv_response(session, code)
     except ServiceError as exc:
         return _error(request, user, exc)
-    return PlainTextResponse(
-        build_results_csv(result),
-        media_type="text/csv",
-        headers={"Content-Disposition": f'attachment; filename="{report_filename(code, "csv")}"'},
-    )
 
 
 @router.get("/lots/{code}/jobs/{job_id}/recordings", response_model=list[JobRecordingOut])

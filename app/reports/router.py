@@ -1,5 +1,5 @@
 """``/api/v1`` routes of the reports: the lot report (HTML) and the results CSV beside it.
-Thin: the builders are in ``app.reports.service`` and ``app.reports.table``."""
+Thin: the builders are in ``app.reports.service``."""
 
 from __future__ import annotations
 
@@ -9,7 +9,6 @@ from fastapi.responses import HTMLResponse, PlainTextResponse
 from app.auth.deps import Reader
 from app.core.deps import SessionDep
 from app.reports import service as reports
-from app.reports.table import build_results_csv
 from app.reports.wording import report_filename
 
 router = APIRouter(prefix="/api/v1", tags=["reports"])
@@ -36,9 +35,4 @@ def lot_report(code: str, session: SessionDep, principal: Reader) -> HTMLRespons
 @router.get("/lots/{code}/report.csv", response_class=PlainTextResponse, responses=ERRORS)
 def lot_report_csv(code: str, session: SessionDep, principal: Reader) -> PlainTextResponse:
     """The results beside the report: one row per bearing (R, u_R, verdict, rms per speed)."""
-    result, _facts = reports.lot_report_data(session, code)
-    return PlainTextResponse(
-        build_results_csv(result),
-        media_type="text/csv",
-        headers={"Content-Disposition": f'attachment; filename="{report_filename(code, "csv")}"'},
-    )
+    return reports.lot_csv_response(session, code)

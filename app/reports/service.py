@@ -1,6 +1,7 @@
 """The lot report of a stored lot: its screening and facts gathered from the database.
 
-:func:`lot_report_data` / :func:`lot_report_html` serve ``GET /api/v1/lots/{code}/report``;
+:func:`lot_report_data` / :func:`lot_report_html` serve ``GET /api/v1/lots/{code}/report``,
+:func:`lot_csv_response` the results CSV (the API's ``report.csv``, the pages' ``results.csv``);
 the HTML itself is written by :func:`app.reports.html.build_lot_report_html`, which needs
 no database (the offline CLI writes the same report).
 """
@@ -9,15 +10,17 @@ from __future__ import annotations
 
 from typing import Any
 
+from fastapi.responses import PlainTextResponse
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app.core.models import AuditEntry, Bearing, Design, Lot, Recording, Screening
 from app.lots import service as lots
 from app.reports.html import LotReportData, build_lot_report_html
-from app.reports.wording import iso_time
+from app.reports.table import build_results_csv
+from app.reports.wording import iso_time, report_filename
 
-__all__ = ["lot_facts", "lot_report_data", "lot_report_html"]
+__all__ = ["lot_csv_response", "lot_facts", "lot_report_data", "lot_report_html"]
 
 
 def lot_report_data(session: Session, code: str) -> tuple[dict[str, Any], LotReportData]:
@@ -141,3 +144,27 @@ def lot_report_html(session: Session, code: str) -> str:
     """
     result, data = lot_report_data(session, code)
     return build_lot_report_html(result, data)
+
+
+def lot_csv_response(session: Session, code: str) -> PlainTextResponse:
+    """The results CSV of a stored lot as a download (one row per bearing).
+
+    Parameters
+    ----------
+    session : Session
+        A database session.
+    code : str
+        The lot code (404 / 409 as :func:`lot_report_data`).
+
+    Returns
+    -------
+    PlainTextResponse
+        ``text/csv`` (:func:`app.reports.table.build_results_csv`), as an attachment
+        named by :func:`app.reports.wording.report_filename`.
+    """
+    result, _facts = lot_report_data(session, code)
+    return PlainTextResponse(
+        build_results_csv(result),
+        media_type="text/csv",
+        headers={"Content-Disposition": f'attachment; filename="{report_filename(code, "csv")}"'},
+    )
