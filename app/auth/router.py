@@ -30,6 +30,7 @@ from app.auth import service
 from app.auth.deps import SESSION_COOKIE, AdminOnly, CurrentUser, cookie_signer
 from app.auth.schemas import Me, TokenCreate, TokenCreated, TokenOut, UserCreate, UserOut
 from app.core.deps import IdPath, SessionDep
+from app.core.openapi import COOKIE_AUTH_ERRORS
 from app.core.resources import templates_dir
 
 templates = Jinja2Templates(directory=str(templates_dir("app.auth")))
@@ -38,12 +39,7 @@ pages = APIRouter(tags=["auth"])
 api = APIRouter(
     prefix="/api/v1",
     tags=["auth"],
-    responses={
-        401: {"description": "no or bad credentials"},
-        403: {
-            "description": "the caller's role may not do this, or a cookie request without its CSRF token"
-        },
-    },
+    responses=COOKIE_AUTH_ERRORS,
 )
 
 

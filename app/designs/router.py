@@ -13,10 +13,11 @@ from app.auth.deps import QAWriter, Reader
 from app.core.db import session_scope
 from app.core.deps import IdPath, SessionDep
 from app.core.errors import Invalid
+from app.core.openapi import UPLOAD_ERRORS as ERRORS
 from app.designs import calibration, service
 from app.designs.schemas import CalibrationIn, DesignCreate, DesignOut, SimulateIn
 from app.jobs.schemas import JobOut
-from app.recordings.router import BODY_DOC, ERRORS, Units
+from app.recordings.schemas import BODY_DOC, Units
 from app.recordings.service import check_content_type
 from app.recordings.store import BlobStore, receive_upload
 

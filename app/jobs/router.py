@@ -6,15 +6,15 @@ from fastapi import APIRouter
 
 from app.auth.deps import Reader
 from app.core.deps import IdPath, SessionDep
+from app.core.openapi import AUTH_ERRORS, Responses
 from app.jobs import service
 from app.jobs.schemas import JobOut
 
 router = APIRouter(prefix="/api/v1", tags=["jobs"])
 
 
-ERRORS: dict[int | str, dict[str, str]] = {
-    401: {"description": "no or bad credentials"},
-    403: {"description": "the caller's role may not do this"},
+ERRORS: Responses = {
+    **AUTH_ERRORS,
     404: {"description": "no such job"},
 }
 

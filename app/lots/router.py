@@ -2,22 +2,20 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 from fastapi import APIRouter, Request, Response
 from fastapi.responses import JSONResponse, PlainTextResponse
 
 from app.auth.deps import QAWriter, Reader, RigWriter
 from app.core.deps import SessionDep
+from app.core.openapi import AUTH_ERRORS, Responses
 from app.jobs.schemas import JobOut
 from app.lots import service
 from app.lots.schemas import BearingCreate, BearingOut, CriterionIn, LotCreate, LotOut, LotUpdate
 
 router = APIRouter(prefix="/api/v1", tags=["lots"])
 
-ERRORS: dict[int | str, dict[str, Any]] = {
-    401: {"description": "no or bad credentials"},
-    403: {"description": "the caller's role may not do this"},
+ERRORS: Responses = {
+    **AUTH_ERRORS,
     404: {"description": "unknown lot, bearing or design"},
     409: {"description": "duplicate, or a state that forbids it"},
     422: {"description": "a field is wrong; `detail` names it"},

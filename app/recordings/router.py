@@ -9,7 +9,7 @@ holds the database's write lock.
 from __future__ import annotations
 
 import datetime as dt
-from typing import Annotated, Any, Literal
+from typing import Annotated
 
 from fastapi import APIRouter, Header, Query, Request
 from fastapi.concurrency import run_in_threadpool
@@ -17,67 +17,19 @@ from fastapi.responses import FileResponse, JSONResponse
 
 from app.auth.deps import Reader, RigWriter
 from app.core.deps import IdPath, SessionDep
+from app.core.openapi import UPLOAD_ERRORS, file_body_doc
 from app.jobs.schemas import JobOut
 from app.recordings import ingest, service
 from app.recordings.formats import MAX_REPEAT
-from app.recordings.schemas import RecordingOut
+from app.recordings.schemas import BODY_DOC, RecordingOut, Units
 from app.recordings.store import BlobStore, receive_upload
 
 router = APIRouter(prefix="/api/v1", tags=["recordings"])
 
-Units = Literal["m/s^2", "m/s2", "m/s²", "g"]
-"""The units of the samples (the parsers' names); g is scaled by standard gravity."""
-
-BODY_DOC = {
-    "requestBody": {
-        "description": (
-            "The recording: the raw body with its Content-Type (text/csv, audio/wav, "
-            "application/x-npy, application/octet-stream = float32 LE, application/x-tdms, "
-            "application/x-matlab-data), or multipart/form-data with the file in the part `file`."
-        ),
-        "required": True,
-        "content": {
-            ct: {"schema": {"type": "string", "format": "binary"}}
-            for ct in (*service.RAW_CONTENT_TYPES,)
-        }
-        | {
-            "multipart/form-data": {
-                "schema": {
-                    "type": "object",
-                    "properties": {"file": {"type": "string", "format": "binary"}},
-                    "required": ["file"],
-                }
-            }
-        },
-    }
-}
-ZIP_DOC = {
-    "requestBody": {
-        "description": "A lot zip (manifest.csv + recordings): raw application/zip, or multipart `file`.",
-        "required": True,
-        "content": {
-            "application/zip": {"schema": {"type": "string", "format": "binary"}},
-            "multipart/form-data": {
-                "schema": {
-                    "type": "object",
-                    "properties": {"file": {"type": "string", "format": "binary"}},
-                    "required": ["file"],
-                }
-            },
-        },
-    }
-}
-ERRORS: dict[int | str, dict[str, Any]] = {
-    401: {"description": "no or bad credentials"},
-    403: {"description": "the caller's role may not do this"},
-    404: {"description": "unknown lot or bearing"},
-    409: {
-        "description": "Idempotency-Key reused for another request, or the repeat number is taken"
-    },
-    413: {"description": "body over BEARING_SCREEN_MAX_UPLOAD_MB"},
-    415: {"description": "unsupported Content-Type"},
-    422: {"description": "bad parameter or unreadable file; `detail` says which and why"},
-}
+ZIP_DOC = file_body_doc(
+    "A lot zip (manifest.csv + recordings): raw application/zip, or multipart `file`.",
+    ["application/zip"],
+)
 
 
 def _store(request: Request) -> BlobStore:
@@ -89,7 +41,7 @@ def _store(request: Request) -> BlobStore:
     status_code=201,
     response_model=RecordingOut,
     responses={
-        **ERRORS,
+        **UPLOAD_ERRORS,
         200: {"model": RecordingOut, "description": "the same bytes were stored already"},
     },
     openapi_extra=BODY_DOC,
@@ -167,7 +119,7 @@ async def post_recording(
     "/lots/{code}/uploads",
     status_code=202,
     response_model=JobOut,
-    responses=ERRORS,
+    responses=UPLOAD_ERRORS,
     openapi_extra=ZIP_DOC,
 )
 async def post_lot_zip(
@@ -189,7 +141,7 @@ async def post_lot_zip(
     return JSONResponse(JobOut.of(job).model_dump(mode="json"), status_code=202)
 
 
-@router.get("/recordings/{recording_id}", response_model=RecordingOut, responses=ERRORS)
+@router.get("/recordings/{recording_id}", response_model=RecordingOut, responses=UPLOAD_ERRORS)
 def get_recording(recording_id: IdPath, session: SessionDep, principal: Reader) -> RecordingOut:
     """One recording's metadata and features."""
     return service.recording_view(session, recording_id)
@@ -199,7 +151,7 @@ def get_recording(recording_id: IdPath, session: SessionDep, principal: Reader) 
     "/recordings/{recording_id}/raw",
     response_class=FileResponse,
     responses={
-        **ERRORS,
+        **UPLOAD_ERRORS,
         200: {
             "description": "the raw bytes exactly as uploaded",
             "content": {

@@ -10,13 +10,25 @@ from __future__ import annotations
 import datetime as dt
 import math
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import AliasChoices, BaseModel, ConfigDict, Field, field_validator
 
 from app.core.errors import Invalid
 from app.core.models import Recording
-from app.recordings.formats import MAX_SPEED_RPM
+from app.core.openapi import file_body_doc
+from app.recordings.formats import CONTENT_TYPES, MAX_SPEED_RPM
+
+Units = Literal["m/s^2", "m/s2", "m/s²", "g"]
+"""The units of the samples (the parsers' names); g is scaled by standard gravity."""
+
+BODY_DOC = file_body_doc(
+    "The recording: the raw body with its Content-Type (text/csv, audio/wav, "
+    "application/x-npy, application/octet-stream = float32 LE, application/x-tdms, "
+    "application/x-matlab-data), or multipart/form-data with the file in the part `file`.",
+    CONTENT_TYPES,
+)
+"""The ``openapi_extra`` of a route that receives one recording."""
 
 
 class RecordingOut(BaseModel):

@@ -8,14 +8,14 @@ from fastapi.responses import HTMLResponse, PlainTextResponse
 
 from app.auth.deps import Reader
 from app.core.deps import SessionDep
+from app.core.openapi import AUTH_ERRORS, Responses
 from app.reports import service as reports
 from app.reports.wording import report_filename
 
 router = APIRouter(prefix="/api/v1", tags=["reports"])
 
-ERRORS: dict[int | str, dict] = {
-    401: {"description": "no or bad credentials"},
-    403: {"description": "the caller's role may not do this"},
+ERRORS: Responses = {
+    **AUTH_ERRORS,
     404: {"description": "no such lot or design"},
     409: {"description": "the lot has not been screened yet"},
 }
