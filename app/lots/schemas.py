@@ -8,6 +8,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from app.core.deps import IsoTime
 from app.core.errors import MAX_ID
+from app.recordings.formats import MAX_SPEED_RPM
 
 
 class LotCreate(BaseModel):
@@ -122,8 +123,8 @@ class CriterionIn(BaseModel):
     """``PUT /lots/{code}/criterion``: by hand (both speeds), or ``{"source": ...}`` to derive it."""
 
     model_config = ConfigDict(extra="forbid")
-    reference_speed_rpm: float | None = Field(default=None, gt=0, le=100_000)
-    fault_speed_rpm: float | None = Field(default=None, gt=0, le=100_000)
+    reference_speed_rpm: float | None = Field(default=None, gt=0, le=MAX_SPEED_RPM)
+    fault_speed_rpm: float | None = Field(default=None, gt=0, le=MAX_SPEED_RPM)
     threshold: float | None = Field(default=None, gt=0, allow_inf_nan=False)
     source: Literal["references", "model"] | None = None
 

@@ -20,7 +20,7 @@ from app.core.deps import IdPath, SessionDep
 from app.core.openapi import UPLOAD_ERRORS, file_body_doc
 from app.jobs.schemas import JobOut
 from app.recordings import ingest, service
-from app.recordings.formats import MAX_REPEAT
+from app.recordings.formats import MAX_REPEAT, MAX_SPEED_RPM
 from app.recordings.schemas import BODY_DOC, RecordingOut, Units
 from app.recordings.store import BlobStore, receive_upload
 
@@ -52,7 +52,8 @@ async def post_recording(
     request: Request,
     principal: RigWriter,
     speed_rpm: Annotated[
-        float, Query(gt=0, le=100_000, allow_inf_nan=False, description="speed set point [rpm]")
+        float,
+        Query(gt=0, le=MAX_SPEED_RPM, allow_inf_nan=False, description="speed set point [rpm]"),
     ],
     sample_rate_hz: Annotated[
         float | None,
@@ -68,7 +69,7 @@ async def post_recording(
         int | None, Query(ge=1, le=MAX_REPEAT, description="1, 2 ...; default: the next one")
     ] = None,
     measured_speed_rpm: Annotated[
-        float | None, Query(gt=0, le=100_000, allow_inf_nan=False)
+        float | None, Query(gt=0, le=MAX_SPEED_RPM, allow_inf_nan=False)
     ] = None,
     axis: Annotated[str | None, Query(max_length=20)] = None,
     rig: Annotated[str | None, Query(max_length=100)] = None,

@@ -26,7 +26,7 @@ REQUIRED_COLUMNS = ("serial", "speed_rpm", "file")
 OPTIONAL_COLUMNS = ("sample_rate_hz", "units", "repeat", "role", "grease_fraction", "variable")
 KNOWN_COLUMNS = REQUIRED_COLUMNS + OPTIONAL_COLUMNS
 ROLES = ("reference", "unknown")
-MAX_SPEED_RPM = 100_000.0
+MAX_SPEED_RPM = 100_000
 """Fastest shaft speed set point accepted [rpm] (manifest, upload and screening)."""
 MAX_REPEAT = 1_000_000
 """Largest repeat number (query or manifest): the next one is max + 1, kept far from the
