@@ -1,7 +1,8 @@
-"""What the command modules share: a JSON file that an option names, a progress bar.
+"""What the command modules share: their usage error, an output file's check, a JSON file
+that an option names, a number or a placeholder, a progress bar.
 
-Imported by the commands' run functions, not at the top of the command modules:
-``bearing-screen --help`` needs neither (tqdm is imported here).
+Light enough for the top of the command modules: ``bearing-screen --help`` imports it,
+and tqdm is imported only when a bar is drawn.
 """
 
 from __future__ import annotations
@@ -12,9 +13,64 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
+__all__ = [
+    "JsonFileError",
+    "UsageError",
+    "count_bar",
+    "format_optional",
+    "fraction_bar",
+    "load_json_file",
+    "output_file_problem",
+]
 
-__all__ = ["JsonFileError", "count_bar", "fraction_bar", "load_json_file"]
+
+class UsageError(Exception):
+    """Bad input on the command line or in a file it names; printed as 'error: ...', exit code 2."""
+
+
+def output_file_problem(path: Path, option: str) -> str | None:
+    """Why a command's output file ``path`` (given as ``option``) cannot be written, or None.
+
+    The commands check it before their work, so that a long run does not end in
+    a traceback at the last step.
+
+    Parameters
+    ----------
+    path : Path
+        The output file.
+    option : str
+        The option that names it (``--json``), for the message.
+
+    Returns
+    -------
+    str or None
+        The problem, naming the option and the path; None when the file can be written.
+    """
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        return f"{option} {path}: the folder {folder} does not exist; create it first"
+    if path.is_dir():
+        return f"{option} {path} is a folder; give a file name"
+    return None
+
+
+def format_optional(value: float | None, spec: str, missing: str = "-") -> str:
+    """``format(value, spec)``, or ``missing`` for a value that is not there.
+
+    Parameters
+    ----------
+    value : float or None
+        The number.
+    spec : str
+        Its format spec (``".3f"``).
+    missing : str
+        What a None is written as.
+
+    Returns
+    -------
+    str
+    """
+    return missing if value is None else format(value, spec)
 
 
 class JsonFileError(Exception):
@@ -79,6 +135,9 @@ def fraction_bar(desc: str, *, disable: bool = False) -> Iterator[Callable[[floa
     callable
         ``progress(fraction)`` with fraction in [0, 1], as the engine calls it.
     """
+    # lazy: tqdm (bearing-screen --help imports this module and draws no bar)
+    from tqdm import tqdm
+
     with tqdm(
         total=100,
         desc=desc,
@@ -114,5 +173,8 @@ def count_bar(
     callable
         ``advance(n)``: n more items done (tqdm's ``update``).
     """
+    # lazy: tqdm (bearing-screen --help imports this module and draws no bar)
+    from tqdm import tqdm
+
     with tqdm(total=total, desc=desc, unit=unit, disable=disable) as bar:
         yield bar.update

@@ -64,9 +64,10 @@ def _print_login(setup: Any, summary: str, url: str) -> None:
 
 def demo_command(args: argparse.Namespace) -> int:
     """Set up the demo, print the login and URL, serve."""
-    # lazy: --help must not import numpy/scipy
+    # lazy: uvicorn (only this command and serve run a server)
     import uvicorn
 
+    # lazy: SQLAlchemy/pydantic (the app, its settings) and numpy/scipy (the simulated lot)
     from app.cli._config import ConfigError, load_settings
     from app.core.settings import Settings
     from app.main import create_app

@@ -13,15 +13,25 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from app.core.errors import output_file_problem
+from app.cli._common import (
+    JsonFileError,
+    UsageError,
+    format_optional,
+    load_json_file,
+    output_file_problem,
+)
 
 if TYPE_CHECKING:
     from engine.design import BearingDesign
 
-__all__ = ["add_parser", "inspect_command", "main_for_test"]
+__all__ = ["add_parser", "inspect_command"]
+
+_or_na = partial(format_optional, missing="n/a")
+"""A number of the report, or "n/a" when it could not be measured."""
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -67,24 +77,19 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     return p
 
 
-class _UsageError(Exception):
-    """A problem with the command's input; printed as 'error: ...', exit code 2."""
-
-
 def _parse_band(text: str | None) -> tuple[float, float] | None:
     if text is None:
         return None
     try:
         lo, hi = (float(v) for v in text.split(":"))
     except ValueError:
-        raise _UsageError(f"--band {text!r}: expected LO:HI in Hz, e.g. 2000:5000") from None
+        raise UsageError(f"--band {text!r}: expected LO:HI in Hz, e.g. 2000:5000") from None
     return lo, hi
 
 
 def _load_design(path: Path | None) -> BearingDesign:
     """The design of ``--design`` (default: Table 1), refused by the option's name."""
-    # lazy: --help must not import numpy/scipy
-    from app.cli._common import JsonFileError, load_json_file
+    # lazy: numpy (engine.design)
     from engine.design import BearingDesign, ParameterError, design_from_json
 
     if path is None:
@@ -92,13 +97,9 @@ def _load_design(path: Path | None) -> BearingDesign:
     try:
         return design_from_json(load_json_file(path, "design"))
     except JsonFileError as exc:
-        raise _UsageError(f"--{exc.what}: {exc.problem}") from None
+        raise UsageError(f"--{exc.what}: {exc.problem}") from None
     except ParameterError as exc:
-        raise _UsageError(f"--design {path}: {exc}") from None
-
-
-def _fmt(v: float | None, spec: str) -> str:
-    return "n/a" if v is None else format(v, spec)
+        raise UsageError(f"--design {path}: {exc}") from None
 
 
 def _print_report(path: Path, r: dict[str, Any], fault_lines: tuple[str, ...]) -> None:
@@ -112,11 +113,11 @@ def _print_report(path: Path, r: dict[str, Any], fault_lines: tuple[str, ...]) -
     v = r["band_velocity_rms_mm_s"]
     print(
         f"  rms {r['rms_m_s2']:.4g} m/s^2, peak {r['peak_m_s2']:.4g} m/s^2, crest factor "
-        f"{_fmt(r['crest_factor'], '.2f')}, kurtosis (excess) {_fmt(r['kurtosis'], '.2f')}"
+        f"{_or_na(r['crest_factor'], '.2f')}, kurtosis (excess) {_or_na(r['kurtosis'], '.2f')}"
     )
     print(
-        f"  velocity rms [mm/s]: low 50-300 Hz {_fmt(v['low'], '.4g')}, medium 300-1800 Hz "
-        f"{_fmt(v['medium'], '.4g')}, high 1800-10000 Hz {_fmt(v['high'], '.4g')}"
+        f"  velocity rms [mm/s]: low 50-300 Hz {_or_na(v['low'], '.4g')}, medium 300-1800 Hz "
+        f"{_or_na(v['medium'], '.4g')}, high 1800-10000 Hz {_or_na(v['high'], '.4g')}"
     )
     lo, hi = r["envelope_band_hz"]
     print(f"  envelope band {lo:g}-{hi:g} Hz")
@@ -124,8 +125,8 @@ def _print_report(path: Path, r: dict[str, Any], fault_lines: tuple[str, ...]) -
     for name in fault_lines:
         ln = r["fault_lines"][name]
         print(
-            f"    {name:6s} {ln['target_hz']:8.2f} Hz: found {_fmt(ln['frequency_hz'], '8.2f')} Hz"
-            f"  {_fmt(ln['prominence_db'], '5.1f')} dB"
+            f"    {name:6s} {ln['target_hz']:8.2f} Hz: found {_or_na(ln['frequency_hz'], '8.2f')} Hz"
+            f"  {_or_na(ln['prominence_db'], '5.1f')} dB"
         )
     verdict = r["fault_line"]
     if verdict["line"]:
@@ -136,19 +137,19 @@ def _print_report(path: Path, r: dict[str, Any], fault_lines: tuple[str, ...]) -
     else:
         print(
             f"  no fault line stands 10 dB over its floor (most prominent: "
-            f"{verdict['most_prominent']}, {_fmt(verdict['prominence_db'], '.1f')} dB)"
+            f"{verdict['most_prominent']}, {_or_na(verdict['prominence_db'], '.1f')} dB)"
         )
     print("  strongest envelope peaks:")
     for p in r["envelope_peaks"]:
         print(
             f"    {p['frequency_hz']:8.2f} Hz  {p['amplitude']:.3e} m/s^2  "
-            f"{_fmt(p['prominence_db'], '5.1f')} dB  {p['match'] or '-'}"
+            f"{_or_na(p['prominence_db'], '5.1f')} dB  {p['match'] or '-'}"
         )
 
 
 def inspect_command(args: argparse.Namespace) -> int:
     """Run ``inspect``: print the report, write ``--json``; exit code 0, or 2 on bad input."""
-    # lazy: --help must not import numpy/scipy
+    # lazy: numpy/scipy (the parsers, the signal features)
     from app.recordings.formats import RecordingError
     from app.recordings.inspect import inspect_recording
     from engine.signals import FAULT_LINES
@@ -157,11 +158,11 @@ def inspect_command(args: argparse.Namespace) -> int:
         path: Path = args.file
         problem = args.json_out and output_file_problem(args.json_out, "--json")
         if problem:
-            raise _UsageError(problem)
+            raise UsageError(problem)
         try:
             data = path.read_bytes()
         except OSError as exc:
-            raise _UsageError(f"cannot read {path}: {exc.strerror or exc}") from None
+            raise UsageError(f"cannot read {path}: {exc.strerror or exc}") from None
         result = inspect_recording(
             data,
             filename=path.name,
@@ -180,7 +181,7 @@ def inspect_command(args: argparse.Namespace) -> int:
         }.get(exc.field or "", "")
         print(f"error: {args.file}: {exc}{hint}", file=sys.stderr)
         return 2
-    except (_UsageError, ValueError) as exc:
+    except (UsageError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     _print_report(args.file, result, FAULT_LINES)
@@ -188,11 +189,3 @@ def inspect_command(args: argparse.Namespace) -> int:
         args.json_out.write_text(json.dumps(result, indent=2) + "\n")
         print(f"wrote {args.json_out}")
     return 0
-
-
-def main_for_test(argv: list[str]) -> int:
-    """Parse ``argv`` (without the leading 'inspect') and run; for tests without app.cli."""
-    parser = argparse.ArgumentParser(prog="bearing-screen")
-    add_parser(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["inspect", *argv])
-    return int(args.func(args))

@@ -29,7 +29,15 @@ import zipfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from app.core.errors import output_file_problem
+from app.cli._common import (
+    JsonFileError,
+    UsageError,
+    count_bar,
+    format_optional,
+    fraction_bar,
+    load_json_file,
+    output_file_problem,
+)
 
 if TYPE_CHECKING:
     from app.lots.offline import LotReading
@@ -37,10 +45,6 @@ if TYPE_CHECKING:
     from engine.screening import Criterion, ScreeningResult
 
 __all__ = ["add_parser", "main_for_test", "print_result", "screen_command"]
-
-
-class _UsageError(Exception):
-    """Bad input on the command line or in a file it names; printed, exit code 2."""
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -87,32 +91,32 @@ def _check_criterion_options(args: argparse.Namespace) -> None:
     """Refuse contradictory or incomplete criterion options."""
     manual = (args.reference_speed, args.fault_speed)
     if (manual[0] is None) != (manual[1] is None):
-        raise _UsageError("give both --reference-speed and --fault-speed, or neither")
+        raise UsageError("give both --reference-speed and --fault-speed, or neither")
     if manual[0] is not None and args.criterion is not None:
-        raise _UsageError("give either the speeds by hand or --criterion, not both")
+        raise UsageError("give either the speeds by hand or --criterion, not both")
     if args.criterion == "model" and args.design is None:
-        raise _UsageError("--criterion model needs --design design.json (the lot's bearing design)")
+        raise UsageError("--criterion model needs --design design.json (the lot's bearing design)")
     if args.criterion != "model" and (args.design is not None or args.params is not None):
-        raise _UsageError("--design and --params are used only with --criterion model")
+        raise UsageError("--design and --params are used only with --criterion model")
 
 
 def _check_numbers_and_outputs(args: argparse.Namespace) -> None:
     """Refuse a number out of range, named by its option, and an output that cannot be written."""
     if not (math.isfinite(args.threshold) and args.threshold > 0):
-        raise _UsageError(f"--threshold must be > 0 and finite, got {args.threshold}")
+        raise UsageError(f"--threshold must be > 0 and finite, got {args.threshold}")
     for option, value in (
         ("--reference-speed", args.reference_speed),
         ("--fault-speed", args.fault_speed),
     ):
         # Named by the option here; the engine's message would name its field.
         if value is not None and not (math.isfinite(value) and 0 < value <= 100_000):
-            raise _UsageError(f"{option} must be a speed > 0 and <= 100000 rpm, got {value}")
+            raise UsageError(f"{option} must be a speed > 0 and <= 100000 rpm, got {value}")
     if args.under_factor is not None and not (
         math.isfinite(args.under_factor) and args.under_factor > 0
     ):
-        raise _UsageError(f"--under-factor must be > 0 and finite, got {args.under_factor}")
+        raise UsageError(f"--under-factor must be > 0 and finite, got {args.under_factor}")
     if args.workers < 1:
-        raise _UsageError(f"--workers must be >= 1, got {args.workers}")
+        raise UsageError(f"--workers must be >= 1, got {args.workers}")
     for option, out in (
         ("--json", args.json_out),
         ("--csv", args.csv_out),
@@ -120,18 +124,17 @@ def _check_numbers_and_outputs(args: argparse.Namespace) -> None:
     ):
         problem = out and output_file_problem(out, option)  # before the work, not after
         if problem:
-            raise _UsageError(problem)
+            raise UsageError(problem)
 
 
 # --- The work -------------------------------------------------------------------------------
 def _read(args: argparse.Namespace, band_hz: tuple[float, float] | None) -> LotReading:
     """The lot read with a progress bar; refused when no recording of it can be used."""
-    # lazy: --help must not import numpy/scipy
-    from app.cli._common import count_bar
+    # lazy: numpy/scipy (the parsers, engine.screening)
     from app.lots.offline import count_rows, read_lot
 
     if not args.lot.is_file():
-        raise _UsageError(f"{args.lot}: no such file")
+        raise UsageError(f"{args.lot}: no such file")
     try:
         n_rows = count_rows(args.lot)[0]
     except (zipfile.BadZipFile, OSError):
@@ -141,7 +144,7 @@ def _read(args: argparse.Namespace, band_hz: tuple[float, float] | None) -> LotR
     reason = reading.unusable_reason()
     if reason is not None:
         _print_problems_to_stderr(reading.problems, warnings=True)
-        raise _UsageError(f"{args.lot}: {reason}")
+        raise UsageError(f"{args.lot}: {reason}")
     return reading
 
 
@@ -149,8 +152,7 @@ def _criterion(
     args: argparse.Namespace, reading: LotReading, design: Any, params: Any
 ) -> Criterion:
     """The criterion the options ask for; what was left out is listed when there is none."""
-    # lazy: --help must not import numpy/scipy
-    from app.cli._common import fraction_bar
+    # lazy: numpy/scipy (engine.screening, the model)
     from app.lots.offline import ScreeningInputError, choose_criterion
     from engine.screening import CriterionError
 
@@ -182,10 +184,6 @@ def _print_problems_to_stderr(problems: list[LotError], *, warnings: bool) -> No
 
 
 # --- Output ---------------------------------------------------------------------------------
-def _fmt(x: float | None, spec: str = ".3f") -> str:
-    return "-" if x is None else format(x, spec)
-
-
 def _percent(x: float | None, spec: str = ".0f") -> str:
     return "-" if x is None else f"{100 * x:{spec}}%"
 
@@ -196,9 +194,12 @@ def _print_bearings(result: ScreeningResult, file: Any) -> None:
     print(f"{'serial':<{width}}  {'role':<9}  {'R':>8}  {'u_R':>7}  verdict", file=file)
     for b in result.bearings:
         note = f"  ({b.note})" if b.note else ""
+        ratio, u_ratio = (
+            format_optional(b.ratio, ".3f"),
+            format_optional(b.ratio_uncertainty, ".3f"),
+        )
         print(
-            f"{b.serial:<{width}}  {b.role:<9}  {_fmt(b.ratio):>8}  {_fmt(b.ratio_uncertainty):>7}  "
-            f"{b.verdict}{note}",
+            f"{b.serial:<{width}}  {b.role:<9}  {ratio:>8}  {u_ratio:>7}  {b.verdict}{note}",
             file=file,
         )
 
@@ -307,7 +308,7 @@ def print_result(
 
 def _write_outputs(args: argparse.Namespace, result: ScreeningResult, reading: LotReading) -> None:
     """``--json``, ``--csv`` and ``--report``, each said when written."""
-    # lazy: --help must not import numpy/scipy
+    # lazy: numpy/scipy (app.lots.offline, engine.screening)
     from app.lots.offline import result_json, write_report
 
     if args.json_out is not None:
@@ -326,8 +327,7 @@ def _write_outputs(args: argparse.Namespace, result: ScreeningResult, reading: L
 # --- The command ----------------------------------------------------------------------------
 def screen_command(args: argparse.Namespace) -> int:
     """Run ``screen``; exit code 0, or 2 on bad input."""
-    # lazy: --help must not import numpy/scipy
-    from app.cli._common import JsonFileError, load_json_file
+    # lazy: numpy/scipy (the engine, the parsers)
     from app.designs.model import model_from_json
     from app.lots.offline import ScreeningInputError
     from app.recordings.formats import LotZipError
@@ -344,7 +344,7 @@ def screen_command(args: argparse.Namespace) -> int:
                     load_json_file(args.design, "design"), load_json_file(args.params, "params")
                 )
             except ParameterError as exc:
-                raise _UsageError(f"model: {exc}") from None
+                raise UsageError(f"model: {exc}") from None
         reading = _read(args, getattr(params, "band", None))
         result = screen(reading.measurements, _criterion(args, reading, design, params))
     except LotZipError as exc:
@@ -353,7 +353,7 @@ def screen_command(args: argparse.Namespace) -> int:
     except JsonFileError as exc:
         print(f"error: --{exc.what}: {exc.problem}", file=sys.stderr)
         return 2
-    except (CriterionError, ScreeningInputError, _UsageError) as exc:
+    except (CriterionError, ScreeningInputError, UsageError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except ValueError as exc:  # e.g. one serial with two roles in the manifest
@@ -365,7 +365,10 @@ def screen_command(args: argparse.Namespace) -> int:
 
 
 def main_for_test(argv: list[str]) -> int:
-    """Parse ``argv`` (without the leading 'screen') and run; for tests without app.cli."""
+    """Parse ``argv`` (without the leading 'screen') and run.
+
+    Left for tests/app/test_screening_service.py; other tests call
+    ``app.cli.main(["screen", ...])``, and so should it (then this goes)."""
     parser = argparse.ArgumentParser(prog="bearing-screen")
     add_parser(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(["screen", *argv])

@@ -62,9 +62,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def serve_command(args: argparse.Namespace) -> int:
     """Migrate, then run uvicorn in this process (one process: the dispatcher lives here)."""
-    # lazy: --help must not import numpy/scipy
+    # lazy: uvicorn (only serve and demo run a server)
     import uvicorn
 
+    # lazy: SQLAlchemy/pydantic (the app, its settings)
     from app.cli._config import ConfigError, settings_of, upgrade_database
     from app.main import create_app
 
@@ -86,7 +87,7 @@ def serve_command(args: argparse.Namespace) -> int:
 
 def token_create_command(args: argparse.Namespace) -> int:
     """Create a token; the token is the last line of stdout, printed this once."""
-    # lazy: --help must not import numpy/scipy
+    # lazy: SQLAlchemy/pydantic (the ORM, the settings)
     from app.auth.service import CLI, create_token
     from app.cli._config import ConfigError, migrated_sessions, settings_of
     from app.core.db import session_scope
@@ -112,7 +113,7 @@ def token_create_command(args: argparse.Namespace) -> int:
 
 def user_create_command(args: argparse.Namespace) -> int:
     """Create a browser user; the password comes from stdin or an interactive prompt."""
-    # lazy: --help must not import numpy/scipy
+    # lazy: SQLAlchemy/pydantic (the ORM, the settings)
     from app.auth.service import CLI, create_user
     from app.cli._config import ConfigError, migrated_sessions, settings_of
     from app.core.db import session_scope

@@ -11,7 +11,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from app.core.errors import output_file_problem
+from app.cli._common import JsonFileError, fraction_bar, load_json_file, output_file_problem
 
 KERNELS = ("auto", "numpy", "compiled")
 """``engine.dynamics.KERNELS`` (a test checks they agree), written out so that
@@ -88,8 +88,7 @@ def _print_sweep(
 
 def simulate_command(args: argparse.Namespace) -> int:
     """Run the sweep, print k_b, frequencies and peaks, write the JSON and plot."""
-    # lazy: --help must not import numpy/scipy
-    from app.cli._common import JsonFileError, fraction_bar, load_json_file
+    # lazy: numpy/scipy (the engine)
     from engine.design import ParameterError, characteristic_multiples, design_from_json
     from engine.dynamics import default_process_count, params_from_json, resolve_kernel
     from engine.sweep import parse_factors, parse_speeds, sweep, sweep_to_json
@@ -137,7 +136,7 @@ def simulate_command(args: argparse.Namespace) -> int:
         args.json_out.write_text(json.dumps(out, indent=1))
         print(f"wrote {args.json_out}")
     if args.plot:
-        # lazy: --help must not import numpy/scipy
+        # lazy: plotly (only --plot draws a figure)
         from app.reports.figures import sweep_figure
 
         sweep_figure(out).write_html(str(args.plot), include_plotlyjs=True)

@@ -9,7 +9,7 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import select
 
-from app.cli import screen as screen_cli
+from app.cli import main
 from app.core.db import session_scope
 from app.core.models import Job
 from app.main import create_app
@@ -236,8 +236,9 @@ def test_criterion_from_the_model_equals_offline(service, lot_without_references
     design_file.write_text("{}")
     params_file.write_text(json.dumps(FAST))
     assert (
-        screen_cli.main_for_test(
+        main(
             [
+                "screen",
                 str(lot.path),
                 "--criterion",
                 "model",

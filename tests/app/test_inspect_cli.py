@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.cli.inspect import main_for_test
+from app.cli import main
 from engine.design import BearingDesign, characteristic_frequencies
 
 CWRU_DIR = Path(__file__).parents[2].parent / "shared" / "data" / "cwru"
@@ -31,7 +31,7 @@ def test_inspect_names_bpfo_in_the_real_outer_race_recording(tmp_path, capsys):
     design.write_text(json.dumps(CWRU_DESIGN_JSON))
     out = tmp_path / "out.json"
     argv = [str(mat), "--sample-rate-hz", "12000", "--design", str(design), "--json", str(out)]
-    assert main_for_test(argv) == 0
+    assert main(["inspect", *argv]) == 0
     result = json.loads(out.read_text())
     assert result["envelope_peaks"][0]["match"] == "bpfo"
     assert result["envelope_peaks"][0]["frequency_hz"] == pytest.approx(107.6, abs=0.3)
@@ -69,7 +69,7 @@ def test_inspect_simulated_inner_race_defect_with_the_default_design(tmp_path):
     path.write_bytes(buf.getvalue())
     out = tmp_path / "out.json"
     argv = [str(path), "--sample-rate-hz", str(fs), "--speed-rpm", str(speed), "--json", str(out)]
-    assert main_for_test(argv) == 0
+    assert main(["inspect", *argv]) == 0
     result = json.loads(out.read_text())
     assert result["envelope_peaks"][0]["match"] == "bpfi"
     lo, hi = result["envelope_band_hz"]
@@ -82,17 +82,26 @@ def test_inspect_without_speed_or_rate_says_what_to_give(tmp_path, capsys):
     buf = io.BytesIO()
     np.save(buf, np.random.default_rng(0).normal(size=4096))
     path.write_bytes(buf.getvalue())
-    assert main_for_test([str(path)]) == 2
+    assert main(["inspect", str(path)]) == 2
     assert "--sample-rate-hz" in capsys.readouterr().err
-    assert main_for_test([str(path), "--sample-rate-hz", "10000"]) == 2
+    assert main(["inspect", str(path), "--sample-rate-hz", "10000"]) == 2
     assert "--speed-rpm" in capsys.readouterr().err
-    assert main_for_test([str(tmp_path / "missing.wav"), "--speed-rpm", "3000"]) == 2
+    assert main(["inspect", str(tmp_path / "missing.wav"), "--speed-rpm", "3000"]) == 2
     assert "cannot read" in capsys.readouterr().err
     bad = tmp_path / "bad.json"
     bad.write_text('{"ball_count": 2}')
     assert (
-        main_for_test(
-            [str(path), "--sample-rate-hz", "1e4", "--speed-rpm", "1", "--design", str(bad)]
+        main(
+            [
+                "inspect",
+                str(path),
+                "--sample-rate-hz",
+                "1e4",
+                "--speed-rpm",
+                "1",
+                "--design",
+                str(bad),
+            ]
         )
         == 2
     )
@@ -105,14 +114,14 @@ def test_inspect_refuses_a_constant_recording_and_bad_peaks(tmp_path, capsys):
     np.save(buf, np.zeros(5000))
     path.write_bytes(buf.getvalue())
     argv = [str(path), "--sample-rate-hz", "51200", "--speed-rpm", "3815"]
-    assert main_for_test(argv) == 2
+    assert main(["inspect", *argv]) == 2
     err = capsys.readouterr().err
     assert "no vibration" in err and "NaN" not in err
     np.save(buf := io.BytesIO(), np.random.default_rng(1).normal(size=5000))
     path.write_bytes(buf.getvalue())
-    assert main_for_test([*argv, "--peaks", "-1"]) == 2
+    assert main(["inspect", *argv, "--peaks", "-1"]) == 2
     assert "--peaks must be a whole number >= 1" in capsys.readouterr().err
-    assert main_for_test([*argv, "--peaks", "2"]) == 0
+    assert main(["inspect", *argv, "--peaks", "2"]) == 0
 
 
 def test_inspect_json_in_a_missing_folder_is_refused(tmp_path, capsys):
@@ -121,7 +130,7 @@ def test_inspect_json_in_a_missing_folder_is_refused(tmp_path, capsys):
     path.write_bytes(buf.getvalue())
     out = tmp_path / "no" / "out.json"
     argv = [str(path), "--sample-rate-hz", "51200", "--speed-rpm", "3815", "--json", str(out)]
-    assert main_for_test(argv) == 2
+    assert main(["inspect", *argv]) == 2
     assert "does not exist" in capsys.readouterr().err
 
 
@@ -131,7 +140,7 @@ def test_inspect_band_beyond_nyquist_names_the_option(tmp_path, capsys):
     path.write_bytes(buf.getvalue())
     argv = [str(path), "--sample-rate-hz", "12000", "--speed-rpm", "1800"]
     for band in ("5000:7000", "3000:2000"):
-        assert main_for_test([*argv, "--band", band]) == 2
+        assert main(["inspect", *argv, "--band", band]) == 2
         err = capsys.readouterr().err
         assert f"--band {band}" in err and "6000 Hz (half the sample rate" in err
-    assert main_for_test([*argv, "--band", "2000:5000", "--peaks", "3"]) == 0
+    assert main(["inspect", *argv, "--band", "2000:5000", "--peaks", "3"]) == 0

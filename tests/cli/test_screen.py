@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.cli.screen import main_for_test
+from app.cli import main
 from app.lots.offline import read_lot
 from app.simulation import FAST_PARAMS, FORMATS, NOMINAL, lot_measurements, write_test_lot
 
@@ -41,7 +41,7 @@ def lot_without_references(tmp_path_factory):
 
 
 def run(argv: list[str], capsys) -> tuple[int, str, str]:
-    code = main_for_test([*argv, "--quiet"])
+    code = main(["screen", *argv, "--quiet"])
     out, err = capsys.readouterr()
     return code, out, err
 
