@@ -7,13 +7,14 @@ the recordings service, which depends on lots.
 
 from __future__ import annotations
 
-import datetime as dt
 import math
 from collections.abc import Mapping
+from types import SimpleNamespace
 from typing import Any, Literal
 
-from pydantic import AliasChoices, BaseModel, ConfigDict, Field, field_validator
+from pydantic import AliasChoices, BaseModel, ConfigDict, Field
 
+from app.core.deps import IsoTime, RowWith
 from app.core.errors import Invalid
 from app.core.models import Recording
 from app.core.openapi import file_body_doc
@@ -47,7 +48,7 @@ class RecordingOut(BaseModel):
     axis: str | None = None
     rig: str | None = None
     operator: str | None = None
-    measured_at: str | None = None
+    measured_at: IsoTime | None = None
     sha256: str = Field(description="sha256 of the raw bytes, as stored")
     filename: str | None = None
     source_format: str
@@ -57,15 +58,9 @@ class RecordingOut(BaseModel):
         description="engine.signals.recording_features at ingest",
         validation_alias=AliasChoices("features", "features_json"),  # the row's column
     )
-    created_at: str
+    created_at: IsoTime
     created_by: str
     duplicate: bool | None = Field(default=None, description="true: these bytes were stored before")
-
-    @field_validator("measured_at", "created_at", mode="before")
-    @classmethod
-    def _iso_8601(cls, value: Any) -> Any:
-        """A row's datetime as ISO 8601 text (``datetime.isoformat``)."""
-        return value.isoformat() if isinstance(value, dt.datetime) else value
 
     @classmethod
     def of(
@@ -91,26 +86,9 @@ class RecordingOut(BaseModel):
         -------
         RecordingOut
         """
-        return cls.model_validate(_Placed(row, lot, serial, duplicate))
-
-
-class _Placed:
-    """A recording row seen with its lot and bearing: the attributes :class:`RecordingOut` reads."""
-
-    __slots__ = ("_row", "duplicate", "lot", "serial")
-
-    def __init__(
-        self, row: Recording | Mapping[str, Any], lot: str, serial: str, duplicate: bool | None
-    ) -> None:
-        self._row, self.lot, self.serial, self.duplicate = row, lot, serial, duplicate
-
-    def __getattr__(self, name: str) -> Any:
-        if isinstance(self._row, Mapping):
-            try:
-                return self._row[name]
-            except KeyError:
-                raise AttributeError(name) from None
-        return getattr(self._row, name)
+        if isinstance(row, Mapping):
+            row = SimpleNamespace(**row)
+        return cls.model_validate(RowWith(row, lot=lot, serial=serial, duplicate=duplicate))
 
 
 def recording_json(rec: Recording, *, lot_code: str, serial: str) -> dict[str, Any]:
