@@ -139,7 +139,7 @@ async def post_lot_zip(
         upload.discard()
         raise
     # SessionDep commits before the 202 is sent; the commit wakes the dispatcher.
-    return JSONResponse(JobOut.of(job).model_dump(mode="json"), status_code=202)
+    return JSONResponse(JobOut.model_validate(job).model_dump(mode="json"), status_code=202)
 
 
 @router.get("/recordings/{recording_id}", response_model=RecordingOut, responses=UPLOAD_ERRORS)
