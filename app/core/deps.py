@@ -19,9 +19,13 @@ from fastapi import Path
 from pydantic import BeforeValidator
 
 from app.core.db import SessionDep
-from app.core.errors import MAX_ID
 
-__all__ = ["IdPath", "IsoTime", "RowWith", "SessionDep"]
+__all__ = ["MAX_ID", "IdPath", "IsoTime", "RowWith", "SessionDep"]
+
+MAX_ID = 2**63 - 1
+"""SQLite's largest INTEGER: an id, repeat or design_id outside [1, MAX_ID] cannot be looked up
+or stored (nor exist: ids start at 1), so the routes refuse it (422 naming the field and the
+limit) before it reaches the database."""
 
 IdPath = Annotated[int, Path(ge=1, le=MAX_ID)]
 """A row id in the path: 1 to ``MAX_ID`` (SQLite's largest INTEGER)."""

@@ -51,12 +51,6 @@ class UnsupportedMediaType(ServiceError):
     status_code = 415
 
 
-MAX_ID = 2**63 - 1
-"""SQLite's largest INTEGER: an id, repeat or design_id outside [1, MAX_ID] cannot be looked up
-or stored (nor exist: ids start at 1), so the routes refuse it (422 naming the field and the
-limit) before it reaches the database."""
-
-
 def output_file_problem(path: Path, option: str) -> str | None:
     """Why a command's output file ``path`` (given as ``option``) cannot be written, or None.
 

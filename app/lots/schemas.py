@@ -6,8 +6,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from app.core.deps import IsoTime
-from app.core.errors import MAX_ID
+from app.core.deps import MAX_ID, IsoTime
 from app.recordings.formats import MAX_SPEED_RPM
 
 

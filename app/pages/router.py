@@ -23,8 +23,8 @@ from fastapi.templating import Jinja2Templates
 
 from app.auth.deps import get_current_user
 from app.auth.service import Principal
-from app.core.deps import IdPath, SessionDep
-from app.core.errors import MAX_ID, ServiceError
+from app.core.deps import MAX_ID, IdPath, SessionDep
+from app.core.errors import ServiceError
 from app.core.resources import plotly_js_path, templates_dir
 from app.pages import bearing, design, service
 from app.pages.schemas import JobRecordingOut
