@@ -21,11 +21,11 @@ from itsdangerous import BadSignature, URLSafeTimedSerializer
 from app.auth import service
 from app.auth.service import Principal
 from app.core.db import read_connection, session_scope
+from app.core.models import ROLES
 
 SESSION_COOKIE = "bearing_screen_session"
 CSRF_HEADER = "X-CSRF-Token"
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
-ALL_ROLES = ("viewer", "rig", "qa", "admin")
 
 
 def cookie_signer(request: Request) -> URLSafeTimedSerializer:
@@ -128,7 +128,7 @@ def require_roles(*roles: str) -> Callable[..., Coroutine[Any, Any, Principal]]:
     return guard
 
 
-Reader = Annotated[Principal, Depends(require_roles(*ALL_ROLES))]
+Reader = Annotated[Principal, Depends(require_roles(*ROLES))]
 """Anyone authenticated: read access."""
 RigWriter = Annotated[Principal, Depends(require_roles("rig", "qa"))]
 """Posts bearings and recordings to existing lots."""

@@ -7,7 +7,10 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-Role = Literal["rig", "qa", "viewer", "admin"]
+from app.core.models import ROLES
+
+Role = Literal[ROLES]  # type: ignore[valid-type]
+"""A role name: one of ``app.core.models.ROLES``."""
 
 
 class TokenCreate(BaseModel):
