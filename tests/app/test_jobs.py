@@ -13,6 +13,7 @@ from app.core.db import make_engine, make_sessionmaker, session_scope
 from app.core.migrate import upgrade
 from app.core.models import Job
 from app.jobs import service as jobs
+from app.jobs.tasks import TASKS, resolve
 from tests.app.conftest import running_service
 
 FS = 10_000.0
@@ -186,3 +187,10 @@ def test_failed_task_reports_its_error(service) -> None:  # noqa: ANN001
     assert failed["status"] == "failed" and "no recordings" in failed["error"]
     r = c.get("/api/v1/lots/EMPTY/results", headers=qa)
     assert r.status_code == 409 and "not been screened" in r.json()["detail"]
+
+
+@pytest.mark.parametrize("kind", sorted(TASKS))
+def test_every_registered_task_resolves(kind: str) -> None:
+    # TASKS names job bodies as "module:function" strings: a moved or renamed task
+    # would otherwise fail only when a job of its kind runs.
+    assert callable(resolve(kind))
