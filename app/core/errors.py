@@ -6,8 +6,6 @@ column, which limit), because a rig operator reads it, not a developer.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 
 class ServiceError(Exception):
     """A request that cannot be served as sent; ``status_code`` is the HTTP answer."""
@@ -49,17 +47,3 @@ class UnsupportedMediaType(ServiceError):
     """A Content-Type no parser reads (415)."""
 
     status_code = 415
-
-
-def output_file_problem(path: Path, option: str) -> str | None:
-    """Why a command's output file ``path`` (given as ``option``) cannot be written, or None.
-
-    The CLI commands check it before their work, so that a long run does not end in
-    a traceback at the last step.
-    """
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        return f"{option} {path}: the folder {folder} does not exist; create it first"
-    if path.is_dir():
-        return f"{option} {path} is a folder; give a file name"
-    return None
