@@ -44,7 +44,7 @@ if TYPE_CHECKING:
     from app.recordings.formats import LotError
     from engine.screening import Criterion, ScreeningResult
 
-__all__ = ["add_parser", "main_for_test", "print_result", "screen_command"]
+__all__ = ["add_parser", "print_result", "screen_command"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -362,14 +362,3 @@ def screen_command(args: argparse.Namespace) -> int:
     print_result(result, reading.problems, reading.n_rows)
     _write_outputs(args, result, reading)
     return 0
-
-
-def main_for_test(argv: list[str]) -> int:
-    """Parse ``argv`` (without the leading 'screen') and run.
-
-    Left for tests/app/test_screening_service.py; other tests call
-    ``app.cli.main(["screen", ...])``, and so should it (then this goes)."""
-    parser = argparse.ArgumentParser(prog="bearing-screen")
-    add_parser(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["screen", *argv])
-    return int(args.func(args))

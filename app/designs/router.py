@@ -13,6 +13,7 @@ from app.auth.deps import QAWriter, Reader
 from app.core.db import session_scope
 from app.core.deps import IdPath, SessionDep
 from app.core.errors import Invalid
+from app.core.openapi import AUTH_ERRORS
 from app.core.openapi import UPLOAD_ERRORS as ERRORS
 from app.designs import calibration, service
 from app.designs.schemas import CalibrationIn, DesignCreate, DesignOut, SimulateIn
@@ -30,8 +31,7 @@ CALIBRATION_TAGS = ["reports"]
 """The calibration's OpenAPI tag, as when the route lived in the reports room."""
 
 CALIBRATION_ERRORS: dict[int | str, dict] = {
-    401: {"description": "no or bad credentials"},
-    403: {"description": "the caller's role may not do this"},
+    **AUTH_ERRORS,
     404: {"description": "no such lot or design"},
     409: {"description": "the lot has not been screened yet"},
 }
@@ -93,7 +93,9 @@ def calibrate(
     """Calibrate the design's contact stiffness per speed and reference group on a lot
     (a job; the paper's Figs. 8-9 on the design page)."""
     job = calibration.start_calibration_job(session, design_id, body.lot, actor=principal.actor)
-    return JobOut.of(job)  # committed by SessionDep before the 202; the commit wakes the dispatcher
+    return JobOut.model_validate(
+        job
+    )  # committed by SessionDep before the 202; the commit wakes the dispatcher
 
 
 @router.post(

@@ -7,8 +7,6 @@ from typing import Any, Literal
 
 from pydantic import AliasChoices, BaseModel, ConfigDict, Field, computed_field
 
-from app.core.models import Job
-
 
 class JobOut(BaseModel):
     """A job: what, how far, and its result or error."""
@@ -35,8 +33,3 @@ class JobOut(BaseModel):
     def url(self) -> str:
         """``/api/v1/jobs/{id}``."""
         return f"/api/v1/jobs/{self.id}"
-
-    @classmethod
-    def of(cls, job: Job) -> JobOut:
-        """The API view of a job row: ``model_validate(job)`` (the name other rooms call)."""
-        return cls.model_validate(job)

@@ -28,6 +28,7 @@ from app.core.errors import ServiceError
 from app.core.resources import plotly_js_path, templates_dir
 from app.pages import bearing, design, service
 from app.pages.schemas import JobRecordingOut
+from app.recordings.formats import MAX_SPEED_RPM
 from app.reports import service as reports
 from app.reports.wording import VERDICT_ORDER, format_number, format_time
 
@@ -186,7 +187,7 @@ def design_page(
     request: Request,
     session: SessionDep,
     user: PageUser,
-    speed: Annotated[float | None, Query(gt=0, le=100_000)] = None,
+    speed: Annotated[float | None, Query(gt=0, le=MAX_SPEED_RPM)] = None,
 ) -> Response:
     """A design: geometry, k_b, frequencies, simulated sweep, impact test, calibration."""
     if user is None:

@@ -9,7 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from app.cli import screen as screen_cli  # engine.screening.screen is imported too
+from app.cli import main as cli_main
 from app.simulation import FAST_PARAMS, NOMINAL, write_test_lot
 from engine.design import BearingDesign
 from engine.dynamics import params_to_json
@@ -33,7 +33,7 @@ def lot(tmp_path_factory):  # noqa: ANN001, ANN201
 
 def _offline(lot, tmp_path, *args: str) -> dict:  # noqa: ANN001
     out = tmp_path / "offline.json"
-    assert screen_cli.main_for_test([str(lot.path), *args, "--json", str(out), "--quiet"]) == 0
+    assert cli_main(["screen", str(lot.path), *args, "--json", str(out), "--quiet"]) == 0
     return json.loads(out.read_text())
 
 
@@ -108,8 +108,16 @@ def test_service_verdicts_equal_offline_screen(service, lot, tmp_path) -> None: 
     assert csv.status_code == 200 and csv.headers["content-type"].startswith("text/csv")
     offline_csv = tmp_path / "offline.csv"
     assert (
-        screen_cli.main_for_test(
-            [str(lot.path), "--criterion", "references", "--csv", str(offline_csv), "--quiet"]
+        cli_main(
+            [
+                "screen",
+                str(lot.path),
+                "--criterion",
+                "references",
+                "--csv",
+                str(offline_csv),
+                "--quiet",
+            ]
         )
         == 0
     )
