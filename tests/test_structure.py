@@ -3,8 +3,8 @@
 - no import circle among the modules of app/ and engine/ (every import: at module level,
   inside functions, and under ``if TYPE_CHECKING:`` too, since a type is a dependency);
 - engine/ imports nothing of app/;
-- no module of app/, engine/ or benchmarks/ over 600 lines;
-- no function there over 80 lines of code (non-blank, non-comment, docstring excluded),
+- no module of app/, engine/, benchmarks/ or tests/ over 600 lines;
+- no function in them over 80 lines of code (non-blank, non-comment, docstring excluded),
   except where a comment ``# long: <why>`` on its ``def`` line (or a decorator line, or
   the line just above) says why;
 - the parsers need no database: app/recordings/formats/, with everything of app/ and engine/ they import, import neither
@@ -244,9 +244,9 @@ def _path_all(edges: dict[str, set[str]], start: str) -> list[str]:
 
 
 def long_modules() -> list[str]:
-    """Modules of app/, engine/ and benchmarks/ over MAX_MODULE_LINES lines."""
+    """Modules of app/, engine/, benchmarks/ and tests/ over MAX_MODULE_LINES lines."""
     out = []
-    for path in _source_files(*PACKAGES, "benchmarks"):
+    for path in _source_files(*PACKAGES, "benchmarks", "tests"):
         lines = len(path.read_text(encoding="utf-8").splitlines())
         if lines > MAX_MODULE_LINES:
             out.append(f"{path.relative_to(ROOT)}: {lines} lines")
@@ -276,7 +276,7 @@ def _says_why(lines: list[str], node: ast.FunctionDef | ast.AsyncFunctionDef) ->
 def long_functions() -> list[str]:
     """Functions over MAX_FUNCTION_LINES lines of code without a ``# long:`` reason."""
     out = []
-    for path in _source_files(*PACKAGES, "benchmarks"):
+    for path in _source_files(*PACKAGES, "benchmarks", "tests"):
         source = path.read_text(encoding="utf-8")
         lines = source.splitlines()
         for node in ast.walk(ast.parse(source, filename=str(path))):

@@ -66,16 +66,44 @@ def _compare(service_json: dict, offline: dict) -> None:
     assert ss["problems"] == os_["problems"] == []
 
 
-def test_service_verdicts_equal_offline_screen(service, lot, tmp_path) -> None:  # noqa: ANN001
+def _upload_lot(service, lot, code: str) -> dict:  # noqa: ANN001
+    """Lot ``code`` made by QA, the simulated zip posted by the rig; the finished ingest job."""
     c, qa, rig = service.client, service.headers["qa"], service.headers["rig"]
-    assert c.post("/api/v1/lots", json={"code": "SIM-1"}, headers=qa).status_code == 201
+    assert c.post("/api/v1/lots", json={"code": code}, headers=qa).status_code == 201
     r = c.post(
-        "/api/v1/lots/SIM-1/uploads",
+        f"/api/v1/lots/{code}/uploads",
         content=lot.path.read_bytes(),
         headers=rig | {"Content-Type": "application/zip"},
     )
     assert r.status_code == 202, r.text
-    ingest = service.wait_job(r.json(), timeout=120)
+    return service.wait_job(r.json(), timeout=120)
+
+
+def _screened(service, code: str) -> None:  # noqa: ANN001
+    """Screen lot ``code`` (a job) and wait until it is done."""
+    r = service.client.post(f"/api/v1/lots/{code}/screen", headers=service.headers["qa"])
+    assert service.wait_job(r.json())["status"] == "done"
+
+
+def _csv_equals_offline(service, lot, tmp_path, code: str) -> None:  # noqa: ANN001
+    """The results CSV of the service has the rows of `bearing-screen screen --csv`."""
+    rig = service.headers["rig"]
+    csv = service.client.get(f"/api/v1/lots/{code}/results", headers=rig | {"Accept": "text/csv"})
+    assert csv.status_code == 200 and csv.headers["content-type"].startswith("text/csv")
+    offline_csv = tmp_path / "offline.csv"
+    argv = ["screen", str(lot.path), "--criterion", "references", "--csv", str(offline_csv)]
+    assert cli_main([*argv, "--quiet"]) == 0
+    s_rows = sorted(csv.text.strip().splitlines()[1:])
+    o_rows = sorted(offline_csv.read_text().strip().splitlines()[1:])
+    assert csv.text.splitlines()[0] == offline_csv.read_text().splitlines()[0]
+    # Every cell, rms included: ingest's features and the offline rms are one summation
+    # (engine.signals._mean_square), so they agree to the last digit.
+    assert s_rows == o_rows
+
+
+def test_service_verdicts_equal_offline_screen(service, lot, tmp_path) -> None:  # noqa: ANN001
+    c, qa, rig = service.client, service.headers["qa"], service.headers["rig"]
+    ingest = _upload_lot(service, lot, "SIM-1")
     assert ingest["status"] == "done", ingest
     assert (
         ingest["result"]["recordings_created"] == lot.n_recordings
@@ -103,30 +131,7 @@ def test_service_verdicts_equal_offline_screen(service, lot, tmp_path) -> None: 
     verdicts = {b["serial"]: b["verdict"] for b in got.json()["bearings"]}
     assert verdicts == {s: "pass" if t == NOMINAL else "fail" for s, t in lot.truth.items()}
 
-    # CSV: the same rows as `bearing-screen screen --csv`.
-    csv = c.get("/api/v1/lots/SIM-1/results", headers=rig | {"Accept": "text/csv"})
-    assert csv.status_code == 200 and csv.headers["content-type"].startswith("text/csv")
-    offline_csv = tmp_path / "offline.csv"
-    assert (
-        cli_main(
-            [
-                "screen",
-                str(lot.path),
-                "--criterion",
-                "references",
-                "--csv",
-                str(offline_csv),
-                "--quiet",
-            ]
-        )
-        == 0
-    )
-    s_rows = sorted(csv.text.strip().splitlines()[1:])
-    o_rows = sorted(offline_csv.read_text().strip().splitlines()[1:])
-    assert csv.text.splitlines()[0] == offline_csv.read_text().splitlines()[0]
-    # Every cell, rms included: ingest's features and the offline rms are one summation
-    # (engine.signals._mean_square), so they agree to the last digit.
-    assert s_rows == o_rows
+    _csv_equals_offline(service, lot, tmp_path, "SIM-1")
 
     lot_view = c.get("/api/v1/lots/SIM-1", headers=rig).json()
     assert lot_view["status"] == "screened" and lot_view["criterion"]["source"] == "references"
@@ -145,9 +150,7 @@ def test_service_verdicts_equal_offline_screen(service, lot, tmp_path) -> None: 
         headers=qa,
     )
     assert r.status_code == 200 and r.json()["criterion"]["source"] == "manual"
-    assert (
-        service.wait_job(c.post("/api/v1/lots/SIM-1/screen", headers=qa).json())["status"] == "done"
-    )
+    _screened(service, "SIM-1")
     _compare(
         c.get("/api/v1/lots/SIM-1/results", headers=rig).json(),
         _offline(
@@ -167,6 +170,34 @@ BAND_HZ = [400.0, 3000.0]
 """A measurement band inside the lot's 10 kHz recordings (Nyquist 5 kHz)."""
 
 
+def _plain_rms_by_speed(service, code: str, serial: str) -> dict[str, list[float]]:  # noqa: ANN001
+    """speed -> the plain rms stored at ingest of each of the bearing's recordings."""
+    bearing = service.client.get(
+        f"/api/v1/lots/{code}/bearings/{serial}", headers=service.headers["rig"]
+    ).json()
+    plain: dict[str, list[float]] = {}
+    for rec in bearing["recordings"]:
+        plain.setdefault(f"{rec['speed_rpm']:g}", []).append(rec["rms_m_s2"])
+    return plain
+
+
+def _add_slow_bearing(service, code: str, ref: float, fault: float) -> None:  # noqa: ANN001
+    """Bearing SLOW1 with a recording at s_ref too slow for the band and one at s_fault fine."""
+    c, rig = service.client, service.headers["rig"]
+    assert (
+        c.post(f"/api/v1/lots/{code}/bearings", json={"serial": "SLOW1"}, headers=rig).status_code
+        == 201
+    )
+    samples = np.random.default_rng(5).normal(size=4000).astype("<f4").tobytes()
+    for speed, rate in ((ref, 4000), (fault, 10000)):  # s_ref too slow, s_fault fine
+        r = c.post(
+            f"/api/v1/lots/{code}/bearings/SLOW1/recordings?speed_rpm={speed:g}&sample_rate_hz={rate}",
+            content=samples,
+            headers=rig | {"Content-Type": "application/octet-stream"},
+        )
+        assert r.status_code == 201, r.text
+
+
 def test_model_band_measured_rms_service_equals_offline(service, lot, tmp_path) -> None:  # noqa: ANN001
     """issue 4: with a model whose params set band_hz, the measured rms are taken in that band
     (docs/MODEL.md section 4: simulated and measured rms compare like with like) by the offline
@@ -175,13 +206,7 @@ def test_model_band_measured_rms_service_equals_offline(service, lot, tmp_path) 
     c, qa, rig = service.client, service.headers["qa"], service.headers["rig"]
     params = {**params_to_json(FAST_PARAMS), "band_hz": BAND_HZ}
     design_id = c.post("/api/v1/designs", json={"params": params}, headers=qa).json()["id"]
-    assert c.post("/api/v1/lots", json={"code": "BAND-1"}, headers=qa).status_code == 201
-    r = c.post(
-        "/api/v1/lots/BAND-1/uploads",
-        content=lot.path.read_bytes(),
-        headers=rig | {"Content-Type": "application/zip"},
-    )
-    assert service.wait_job(r.json(), timeout=120)["status"] == "done"
+    assert _upload_lot(service, lot, "BAND-1")["status"] == "done"
     assert (
         c.patch("/api/v1/lots/BAND-1", json={"design_id": design_id}, headers=qa).status_code == 200
     )
@@ -190,10 +215,7 @@ def test_model_band_measured_rms_service_equals_offline(service, lot, tmp_path) 
     crit = service.wait_job(r.json(), timeout=240)
     assert crit["status"] == "done", crit
     assert crit["result"]["criterion"]["band_hz"] == BAND_HZ
-    assert (
-        service.wait_job(c.post("/api/v1/lots/BAND-1/screen", headers=qa).json())["status"]
-        == "done"
-    )
+    _screened(service, "BAND-1")
     got = c.get("/api/v1/lots/BAND-1/results", headers=rig).json()
     assert got["criterion"]["source"] == "model" and got["criterion"]["band_hz"] == BAND_HZ
     assert "rms in 400-3000 Hz" in got["criterion"]["description"]
@@ -217,12 +239,7 @@ def test_model_band_measured_rms_service_equals_offline(service, lot, tmp_path) 
 
     # The band is really applied: each median rms is below that of the plain rms stored at ingest.
     serial = next(iter(lot.truth))
-    plain = {
-        f"{rec['speed_rpm']:g}": []
-        for rec in c.get(f"/api/v1/lots/BAND-1/bearings/{serial}", headers=rig).json()["recordings"]
-    }
-    for rec in c.get(f"/api/v1/lots/BAND-1/bearings/{serial}", headers=rig).json()["recordings"]:
-        plain[f"{rec['speed_rpm']:g}"].append(rec["rms_m_s2"])
+    plain = _plain_rms_by_speed(service, "BAND-1", serial)
     banded = next(b for b in got["bearings"] if b["serial"] == serial)["rms_by_speed_rpm"]
     assert set(banded) == set(plain)
     assert all(banded[v] < statistics.median(plain[v]) for v in banded), (banded, plain)  # medians
@@ -235,10 +252,7 @@ def test_model_band_measured_rms_service_equals_offline(service, lot, tmp_path) 
         headers=qa,
     )
     assert r.status_code == 200 and r.json()["criterion"]["band_hz"] is None
-    assert (
-        service.wait_job(c.post("/api/v1/lots/BAND-1/screen", headers=qa).json())["status"]
-        == "done"
-    )
+    _screened(service, "BAND-1")
     _compare(
         c.get("/api/v1/lots/BAND-1/results", headers=rig).json(),
         _offline(lot, tmp_path, "--reference-speed", f"{ref:g}", "--fault-speed", f"{fault:g}"),
@@ -246,24 +260,10 @@ def test_model_band_measured_rms_service_equals_offline(service, lot, tmp_path) 
 
     # A recording too slow for the band cannot be measured in it: left out and listed (as offline
     # lists it), its bearing incomplete; the rest of the lot is screened.
-    assert (
-        c.post("/api/v1/lots/BAND-1/bearings", json={"serial": "SLOW1"}, headers=rig).status_code
-        == 201
-    )
-    samples = np.random.default_rng(5).normal(size=4000).astype("<f4").tobytes()
-    for speed, rate in ((ref, 4000), (fault, 10000)):  # s_ref too slow, s_fault fine
-        r = c.post(
-            f"/api/v1/lots/BAND-1/bearings/SLOW1/recordings?speed_rpm={speed:g}&sample_rate_hz={rate}",
-            content=samples,
-            headers=rig | {"Content-Type": "application/octet-stream"},
-        )
-        assert r.status_code == 201, r.text
+    _add_slow_bearing(service, "BAND-1", ref, fault)
     r = c.put("/api/v1/lots/BAND-1/criterion", json={"source": "model"}, headers=qa)
     assert service.wait_job(r.json(), timeout=240)["status"] == "done"
-    assert (
-        service.wait_job(c.post("/api/v1/lots/BAND-1/screen", headers=qa).json())["status"]
-        == "done"
-    )
+    _screened(service, "BAND-1")
     again = c.get("/api/v1/lots/BAND-1/results", headers=rig).json()
     slow = next(b for b in again["bearings"] if b["serial"] == "SLOW1")
     assert slow["verdict"] == "incomplete"
