@@ -7,7 +7,6 @@ Every command is a thin layer over functions that the service calls too
 from __future__ import annotations
 
 import argparse
-import sys
 
 from app.cli import demo, inspect, screen, service, simulate
 
@@ -33,7 +32,3 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     return int(args.func(args) or 0)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
