@@ -5,6 +5,9 @@ the design page's Figs. 8-9 (queued by :func:`app.designs.calibration.start_cali
 Run in a job worker (``app.jobs.tasks.TASKS``). On a Dask worker the batch is split into
 one part per thread of the cluster (``app.jobs.cluster.task_executor``); in a local pool
 worker it runs in that process. The result is the same either way.
+
+Neither writes rows of its own: the result is the job's outcome, which ``run_job``
+writes only while the run's attempt still holds the job (a superseded run writes none).
 """
 
 from __future__ import annotations

@@ -4,7 +4,9 @@ A claim is held by a lease: the claiming process (``jobs.owner``) renews
 ``lease_expires_at`` while the job runs, and recovery (at start-up and periodically,
 in any process) re-queues only jobs whose lease expired, so a process starting up
 never takes over another live one's work. Every claim is a new attempt number, and
-progress and the outcome are written only by the attempt that still holds the job.
+progress and the outcome are written only by the attempt that still holds the job; a
+job body's own writes (a screening, a criterion) take the job's row first (:func:`hold`,
+``app.jobs.tasks.TaskContext.write``), so they too are made by that attempt only.
 
 A job is a row; the dispatcher (``app.jobs.pool``) only ever sees committed
 rows, so a job is never run before the transaction that created it commits,
@@ -221,6 +223,31 @@ def release_leases(session: Session, owner: str) -> None:
 def _this_attempt(job_id: int, attempt: int | None) -> list[Any]:
     where = [Job.id == job_id, Job.status == "running"]
     return where if attempt is None else [*where, Job.attempts == attempt]
+
+
+def hold(session: Session, job_id: int, attempt: int | None) -> bool:
+    """Lock the job's row for the rest of the transaction; whether ``attempt`` still holds it
+    (the job ``running`` in that attempt; any attempt when None).
+
+    The check and the lock are one statement, so no claim, recovery or other run of the
+    job can change the row until this transaction ends: the writes that follow in it
+    (a job's results, its outcome) are this attempt's, or none are made. PostgreSQL:
+    ``SELECT ... FOR UPDATE``. SQLite: a no-op UPDATE of the row, which takes the
+    database's writer lock if the transaction's BEGIN did not already.
+    """
+    if session.get_bind().dialect.name == "postgresql":
+        row = session.execute(
+            select(Job.status, Job.attempts).where(Job.id == job_id).with_for_update()
+        ).first()
+        return (
+            row is not None
+            and row.status == "running"
+            and (attempt is None or row.attempts == attempt)
+        )
+    held = session.execute(
+        update(Job).where(*_this_attempt(job_id, attempt)).values(attempts=Job.attempts)
+    )
+    return held.rowcount == 1
 
 
 def set_progress(

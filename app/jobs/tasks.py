@@ -5,6 +5,13 @@ its domain's own ``tasks.py`` (``app.lots.tasks``, ``app.designs.tasks``, ...),
 named by a string so this module imports no domain. The worker opens its own
 database engine (one per process), so only the job id and two strings cross the
 process boundary.
+
+Exactly once: a run whose claim was superseded (its lease expired while it ran and
+another process claimed the job again) must write nothing. A task makes every write of
+its results in :meth:`TaskContext.write`, which first locks the job's row and checks
+that this attempt still holds it (else :class:`Superseded`); its last write can mark the
+job done in the same transaction (``write(done=result)``), so there are never results
+without a done job nor a done job without its results.
 """
 
 from __future__ import annotations
@@ -13,7 +20,8 @@ import importlib
 import os
 import time
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,7 +31,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.db import make_engine, make_sessionmaker, session_scope
 from app.core.models import Job
-from app.jobs import service
+from app.jobs import cluster, service  # cluster imports distributed only when it connects
 
 TASKS: dict[str, str] = {
     "ingest_zip": "app.recordings.tasks:ingest_zip",
@@ -46,6 +54,12 @@ class UserError(Exception):
     """A task failure caused by the input (shown to the user as is, without a traceback)."""
 
 
+class Superseded(Exception):  # noqa: N818 -- an event, like WorkerLost
+    """This run's attempt no longer holds its job (its lease expired and the job was
+    re-queued or claimed again): it writes nothing more, and :func:`run_job` records no
+    outcome."""
+
+
 @dataclass
 class TaskContext:
     """What a task gets besides its payload."""
@@ -54,9 +68,39 @@ class TaskContext:
     factory: sessionmaker[Session]
     data_dir: Path
     actor: str
-    attempt: int | None = None  # progress is written only while this attempt holds the job
+    attempt: int | None = None  # writes are made only while this attempt holds the job
+    finished: bool = False  # the job was marked done by :meth:`write` (``done=``)
     _last_write: float = 0.0
     _last_value: float = 0.0
+
+    @contextmanager
+    def write(self, *, done: dict[str, Any] | None = None) -> Iterator[Session]:
+        """A write transaction of this attempt: every write of a task's results goes here.
+
+        The job's row is locked first and the attempt checked
+        (:func:`app.jobs.service.hold`), so the block's writes commit only if this run
+        still holds the job, and no claim or recovery changes the job meanwhile. Keep the
+        block to writes (no :meth:`progress` in it: that is another transaction, which on
+        SQLite would wait for this one).
+
+        Parameters
+        ----------
+        done
+            The task's result, when this is its last write: the job is marked done with
+            it in the same transaction (the task then returns the same dict).
+
+        Raises
+        ------
+        Superseded
+            The attempt no longer holds the job; nothing was written.
+        """
+        with session_scope(self.factory) as session:
+            if not service.hold(session, self.job_id, self.attempt):
+                raise Superseded(f"job {self.job_id}: attempt {self.attempt} no longer holds it")
+            yield session
+            if done is not None:
+                service.finish(session, self.job_id, result=done, attempt=self.attempt)
+        self.finished = self.finished or done is not None
 
     def progress(self, fraction: float) -> None:
         """Record progress 0-1, at most a few times a second (each is a write)."""
@@ -92,8 +136,14 @@ def run_job(job_id: int, database_url: str, data_dir: str, attempt: int = 1) -> 
 
     ``attempt`` is the claim's attempt number: a run whose claim was superseded (its
     lease expired and the job was claimed again) does not start, and writes neither
-    progress nor an outcome (``"superseded"``). It also makes every submission distinct
-    (a Dask executor must never merge a retry with the run that crashed).
+    results, progress nor an outcome (``"superseded"``). It also makes every submission
+    distinct (a Dask executor must never merge a retry with the run that crashed).
+
+    Raises
+    ------
+    app.jobs.cluster.WorkerLost
+        A Dask worker running a part of the job was lost: the job did not fail, and the
+        dispatcher re-queues it by the job table's rules (``requeue_or_fail``).
     """
     factory = _factory(database_url)
     with session_scope(factory, read_only=True) as session:
@@ -106,20 +156,34 @@ def run_job(job_id: int, database_url: str, data_dir: str, attempt: int = 1) -> 
     ctx = TaskContext(
         job_id=job_id, factory=factory, data_dir=Path(data_dir), actor=actor, attempt=attempt
     )
+    return run_task(ctx, kind, payload)
+
+
+def run_task(ctx: TaskContext, kind: str, payload: dict[str, Any]) -> str:
+    """Run a job's task in ``ctx`` and record its outcome (if the attempt still holds the
+    job); ``"done"``, ``"failed"`` or ``"superseded"``. A lost Dask worker is raised."""
     try:
         if kind not in TASKS:
             raise UserError(f"unknown job kind {kind!r}")
         result = resolve(kind)(ctx, payload)
+    except Superseded:
+        return "superseded"
     except (UserError, ValueError) as exc:
         error = str(exc)
     except Exception as exc:
+        if cluster.is_worker_lost(exc):
+            raise  # not the job's failure: the dispatcher re-queues it
         error = f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=8)}"
     else:
-        with session_scope(factory) as session:
-            written = service.finish(session, job_id, result=result, attempt=attempt)
+        if ctx.finished:  # the task's last write marked it done
+            return "done"
+        with session_scope(ctx.factory) as session:
+            written = service.finish(session, ctx.job_id, result=result, attempt=ctx.attempt)
         return "done" if written else "superseded"
-    with session_scope(factory) as session:
-        written = service.finish(session, job_id, error=error, attempt=attempt)
+    if ctx.finished:  # failed after its outcome was committed: the job stays done
+        return "done"
+    with session_scope(ctx.factory) as session:
+        written = service.finish(session, ctx.job_id, error=error, attempt=ctx.attempt)
     return "failed" if written else "superseded"
 
 

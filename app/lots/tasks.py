@@ -79,7 +79,9 @@ def criterion(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
             measurements, design, params, threshold=threshold, progress=ctx.progress
         )
     details = finite_json(derived.to_json())
-    with session_scope(ctx.factory) as session:
+    outcome = {"lot": code, "criterion": details}
+    # The criterion and the job's outcome in one transaction of this attempt only.
+    with ctx.write(done=outcome) as session:
         set_criterion(
             session,
             code,
@@ -90,7 +92,7 @@ def criterion(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
             details=details,
             actor=ctx.actor,
         )
-    return {"lot": code, "criterion": details}
+    return outcome
 
 
 def _lot_criterion(lot: Lot) -> Criterion:
@@ -196,46 +198,47 @@ def lot_family(
 
 
 def _store_screening(
+    session: Session,
     ctx: TaskContext,
     code: str,
     result: dict[str, Any],
     outcome: ScreeningResult,
     bearing_ids: dict[str, int],
 ) -> None:
-    """The lot's latest screening, one Result row per known bearing, and the audit entry."""
-    with session_scope(ctx.factory) as session:
-        lot = get_lot(session, code)
-        row = Screening(
-            lot_id=lot.id,
-            job_id=ctx.job_id,
-            criterion_json=result.get("criterion", {}),
-            summary_json=result.get("summary", {}),
-            result_json=result,
-            result_csv=outcome.to_csv(),
-            created_by=ctx.actor,
-        )
-        session.add(row)
-        session.flush()
-        for b in result.get("bearings", []):
-            bearing_id = bearing_ids.get(b["serial"])
-            if bearing_id is not None:
-                session.add(
-                    Result(
-                        screening_id=row.id,
-                        bearing_id=bearing_id,
-                        ratio=b.get("ratio"),
-                        verdict=b.get("verdict") or "incomplete",
-                    )
+    """The lot's latest screening, one Result row per known bearing, and the audit entry,
+    in ``session`` (the job's :meth:`~app.jobs.tasks.TaskContext.write`)."""
+    lot = get_lot(session, code)
+    row = Screening(
+        lot_id=lot.id,
+        job_id=ctx.job_id,
+        criterion_json=result.get("criterion", {}),
+        summary_json=result.get("summary", {}),
+        result_json=result,
+        result_csv=outcome.to_csv(),
+        created_by=ctx.actor,
+    )
+    session.add(row)
+    session.flush()
+    for b in result.get("bearings", []):
+        bearing_id = bearing_ids.get(b["serial"])
+        if bearing_id is not None:
+            session.add(
+                Result(
+                    screening_id=row.id,
+                    bearing_id=bearing_id,
+                    ratio=b.get("ratio"),
+                    verdict=b.get("verdict") or "incomplete",
                 )
-        lot.status = "screened"
-        audit.record(
-            session,
-            ctx.actor,
-            "lot.screen",
-            f"lot:{code}",
-            job_id=ctx.job_id,
-            summary=result.get("summary", {}),
-        )
+            )
+    lot.status = "screened"
+    audit.record(
+        session,
+        ctx.actor,
+        "lot.screen",
+        f"lot:{code}",
+        job_id=ctx.job_id,
+        summary=result.get("summary", {}),
+    )
 
 
 def _unmeasured_bearings(
@@ -282,9 +285,13 @@ def screen(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
     # As `bearing-screen screen --json`: the recordings that could not be used.
     result["summary"] = {**result["summary"], "problems": problems}
     ctx.progress(0.8)
-    _store_screening(ctx, code, result, outcome, bearing_ids)
-    return {
+    done = {
         "lot": code,
         "summary": result.get("summary", {}),
         "results": f"/api/v1/lots/{code}/results",
     }
+    # The screening and the job's outcome in one transaction, made only while this attempt
+    # holds the job: a superseded run (its lease expired, the job claimed again) adds none.
+    with ctx.write(done=done) as session:
+        _store_screening(session, ctx, code, result, outcome, bearing_ids)
+    return done

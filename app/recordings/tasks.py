@@ -18,7 +18,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from app.core import audit
-from app.core.db import insert_or_ignore, session_scope
+from app.core.db import insert_or_ignore
 from app.core.models import Bearing, Lot, Recording, utcnow
 from app.jobs.tasks import TaskContext
 from app.lots.service import get_lot
@@ -87,7 +87,8 @@ def ingest_zip(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
     """Job ``ingest_zip``: every recording of a stored lot zip, in short transactions.
 
     Idempotent (a re-run after a crash skips what is stored already): rows are
-    deduplicated by bearing, speed and sha256.
+    deduplicated by bearing, speed and sha256. Each batch is written only while this
+    attempt holds the job; the counts are the outcome, written by ``run_job``.
 
     Parameters
     ----------
@@ -156,7 +157,10 @@ def _write_batch(
 
     The transaction is tried again (up to :data:`BATCH_ATTEMPTS` times) when a unique
     key was taken by a concurrent transaction (the same zip uploaded twice at once): the
-    retry finds the other's rows and counts them as duplicates.
+    retry finds the other's rows and counts them as duplicates. It is the job's
+    (:meth:`~app.jobs.tasks.TaskContext.write`): a superseded run stops at its next
+    batch (``Superseded``), and the run that holds the job counts what that one stored
+    as duplicates.
     """
     list(writers.map(lambda item: store.put_bytes(item.entry.data), batch))
     if not batch:
@@ -164,7 +168,7 @@ def _write_batch(
     for attempt in range(1, BATCH_ATTEMPTS + 1):
         tried = IngestCounts()
         try:
-            with session_scope(ctx.factory) as session:
+            with ctx.write() as session:  # only while this attempt holds the job
                 _store_batch(session, store, lot_code, batch, ctx.actor, tried)
                 audit.record(
                     session,
