@@ -11,7 +11,8 @@ What a cluster needs beyond ``Client.get_executor()``:
   nobody holds is never recomputed), and a task whose worker died (or whose result was
   lost with it) raises :class:`WorkerLost`, which the dispatcher hands to the job table's
   rules (``app.jobs.service.requeue_or_fail``: the attempt counts). A job whose part was
-  lost on another worker is lost the same way.
+  lost on another worker is lost the same way: ``app.jobs.tasks.run_job`` raises the
+  part's WorkerLost instead of recording it as the job's failure.
 - :class:`WarmUpKernel`'s setup: each worker loads the compiled RK4 kernel when it joins
   (``engine.dynamics.warm_up_compiled_kernel``), not the first job.
 - :func:`task_executor`: inside a job running on a Dask worker, the cluster itself, so a
@@ -71,27 +72,10 @@ class WorkerLost(Exception):  # noqa: N818 -- an event, like KilledWorker
     """
 
 
-class _PartLost(BaseException):
-    """Inside a job on a Dask worker: one of its parts was lost (a :class:`WorkerLost`).
-
-    A ``BaseException``, like ``asyncio.CancelledError``, so that the job bodies' ``except
-    Exception`` (``app.jobs.tasks.run_job`` records those as the job's failure) lets it
-    through; :func:`_run_task` turns it back into a WorkerLost at the task's edge, so Dask
-    (whose event loop handles only ``Exception``) carries it to the dispatcher.
-    """
-
-
 def is_worker_lost(exc: BaseException) -> bool:
-    """Whether a job's future raised because a Dask worker was lost (re-queue, don't fail)."""
+    """Whether a job's future (or one of its parts) raised because a Dask worker was lost
+    (re-queue, don't fail)."""
     return isinstance(exc, WorkerLost)
-
-
-def _run_task(fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Any:
-    """On a worker: ``fn(*args, **kwargs)``, a lost part of it raised as :class:`WorkerLost`."""
-    try:
-        return fn(*args, **kwargs)
-    except _PartLost as exc:
-        raise WorkerLost(str(exc)) from None
 
 
 def _distributed() -> Any:
@@ -243,15 +227,11 @@ class ClusterExecutor(Executor):
     client : distributed.Client
     owns_client : bool
         ``shutdown`` closes the client (False for a worker's own client).
-    in_task : bool
-        Used inside a task (:func:`task_executor`): a lost part raises ``_PartLost``,
-        which the task's own error handling lets through.
     """
 
-    def __init__(self, client: Any, *, owns_client: bool = False, in_task: bool = False) -> None:
+    def __init__(self, client: Any, *, owns_client: bool = False) -> None:
         self.client = client
         self._owns_client = owns_client
-        self._in_task = in_task
         self._lock = threading.Lock()
         self._pending: dict[str, tuple[Future[Any], Any]] = {}  # key -> ours, Dask's
         self._shutdown = False
@@ -264,9 +244,7 @@ class ClusterExecutor(Executor):
             if self._shutdown:
                 raise RuntimeError("cannot schedule new futures after shutdown")
             key = f"{getattr(fn, '__name__', 'task')}-{uuid.uuid4().hex}"  # unique: run once
-            dask_future = self.client.submit(
-                _run_task, fn, *args, key=key, pure=False, retries=0, **kwargs
-            )
+            dask_future = self.client.submit(fn, *args, key=key, pure=False, retries=0, **kwargs)
             ours: Future[Any] = Future()
             ours.set_running_or_notify_cancel()
             self._pending[str(dask_future.key)] = (ours, dask_future)
@@ -278,7 +256,7 @@ class ClusterExecutor(Executor):
         try:
             value = dask_future.result()
         except BaseException as exc:  # the task's own error, or its worker lost
-            outcome: tuple[bool, Any] = (False, self._raised(_lost(exc)))
+            outcome: tuple[bool, Any] = (False, _lost(exc))
         else:
             outcome = (True, value)
         finally:
@@ -291,19 +269,13 @@ class ClusterExecutor(Executor):
             else:
                 ours.set_exception(outcome[1])
 
-    def _raised(self, exc: BaseException) -> BaseException:
-        """What our future raises for ``exc``: inside a task a lost part is ``_PartLost``."""
-        if self._in_task and isinstance(exc, WorkerLost):
-            return _PartLost(str(exc))
-        return exc
-
     def lose(self, keys: Iterable[str], reason: str) -> None:
         """Fail our futures of these Dask keys with :class:`WorkerLost` and cancel them."""
         with self._lock:
             hit = [self._pending[k] for k in keys if k in self._pending]
         for ours, dask_future in hit:
             with contextlib.suppress(InvalidStateError):  # settled meanwhile
-                ours.set_exception(self._raised(WorkerLost(reason)))
+                ours.set_exception(WorkerLost(reason))
             # In a thread: this runs on the client's event loop, and cancel() waits for it.
             threading.Thread(target=dask_future.cancel, daemon=True).start()
 
@@ -386,7 +358,7 @@ def task_executor() -> Iterator[tuple[Executor | None, int | None]]:
         yield None, None
         return
     with _distributed().worker_client() as client:
-        executor = ClusterExecutor(client, in_task=True)
+        executor = ClusterExecutor(client)
         try:
             yield executor, max(1, executor.total_threads())
         finally:
