@@ -98,8 +98,10 @@ class TaskContext:
             if not service.hold(session, self.job_id, self.attempt):
                 raise Superseded(f"job {self.job_id}: attempt {self.attempt} no longer holds it")
             yield session
-            if done is not None:
-                service.finish(session, self.job_id, result=done, attempt=self.attempt)
+            if done is not None and not service.finish(
+                session, self.job_id, result=done, attempt=self.attempt
+            ):  # cannot happen while the row is held; never commit results without it
+                raise Superseded(f"job {self.job_id}: attempt {self.attempt} lost it")
         self.finished = self.finished or done is not None
 
     def progress(self, fraction: float) -> None:
