@@ -23,25 +23,33 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.db import make_engine, make_sessionmaker, session_scope
-from app.core.models import AuditEntry, Job, Result, Screening
+from app.core.models import AuditEntry, Bearing, Job, Lot, Recording, Result, Screening
 from app.jobs import service as jobs
 from app.jobs.tasks import Superseded, TaskContext, run_job, run_task
 from app.lots import tasks as lot_tasks
+from app.recordings import tasks as recording_tasks
+from app.recordings.store import BlobStore
+from app.simulation import write_test_lot
 from tests.app.conftest import running_service
 from tests.pg import database_url_for
 
 LOT = "W"
+REFS = "C"  # a simulated lot with reference bearings, ingested by the app
+EMPTY = "D"  # a lot with no bearings yet, for the ingest job of these tests
 SERIALS = ("B1", "B2", "B3")
 RUNS_AT_ONCE = 6
 
 
 @dataclass
 class LotDb:
-    """A database with lot ``W`` (three bearings, two speeds, a criterion by hand)."""
+    """A database with lot ``W`` (three bearings, two speeds, a criterion by hand), lot
+    ``C`` (a simulated lot zip with references, no criterion) and lot ``D`` (empty)."""
 
     url: str
     data_dir: Path
     factory: sessionmaker[Session]
+    zip_sha256: str  # lot C's zip, in the blob store
+    zip_recordings: int
 
 
 @pytest.fixture(scope="module")
@@ -70,16 +78,28 @@ def lot_db(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LotDb]:
             headers=qa,
         )
         assert r.status_code == 200, r.text
+        lot = write_test_lot(data.parent / "lot.zip", 2, 2, 1, 1, repeats=1, seed=3)
+        for code in (REFS, EMPTY):
+            assert c.post("/api/v1/lots", json={"code": code}, headers=qa).status_code == 201
+        r = c.post(
+            f"/api/v1/lots/{REFS}/uploads",
+            content=lot.path.read_bytes(),
+            headers=qa | {"Content-Type": "application/zip"},
+        )
+        assert svc.wait_job(r.json(), timeout=120)["status"] == "done"
+    sha, _ = BlobStore(data).put_bytes(lot.path.read_bytes())  # kept, or placed again
     url = database_url_for(data)
     engine = make_engine(url)
-    yield LotDb(url, data, make_sessionmaker(engine))
+    yield LotDb(url, data, make_sessionmaker(engine), sha, lot.n_recordings)
     engine.dispose()
 
 
-def _claimed_screen_job(factory: sessionmaker[Session]) -> int:
-    """A screen job of lot W, queued and claimed (attempt 1) in one transaction."""
+def _claimed_job(
+    factory: sessionmaker[Session], kind: str = "screen", payload: dict | None = None
+) -> int:
+    """A job (default: screen lot W), queued and claimed (attempt 1) in one transaction."""
     with session_scope(factory) as s:
-        job_id = jobs.enqueue(s, "screen", {"lot": LOT}, actor="test").id
+        job_id = jobs.enqueue(s, kind, payload or {"lot": LOT}, actor="test").id
         assert jobs.claim(s, job_id, owner="first-process", lease_s=60) == 1
     return job_id
 
@@ -120,7 +140,7 @@ def _job(factory: sessionmaker[Session], job_id: int) -> Job:
 def test_a_run_superseded_in_the_middle_writes_no_screening_and_no_outcome(
     lot_db: LotDb, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    job_id = _claimed_screen_job(lot_db.factory)
+    job_id = _claimed_job(lot_db.factory)
     before = _counts(lot_db.factory, job_id)
     unmeasured = lot_tasks._unmeasured_bearings
 
@@ -160,7 +180,7 @@ def test_a_run_superseded_in_the_middle_writes_no_screening_and_no_outcome(
 
 
 def test_write_refuses_an_attempt_that_no_longer_holds_the_job(lot_db: LotDb) -> None:
-    job_id = _claimed_screen_job(lot_db.factory)
+    job_id = _claimed_job(lot_db.factory)
     first = TaskContext(job_id, lot_db.factory, lot_db.data_dir, "test", attempt=1)
     with first.write() as s:  # held: the block runs and commits
         s.add(AuditEntry(actor="test", action="test.write", target=f"job:{job_id}", detail_json={}))
@@ -190,7 +210,7 @@ def _run_at_once(url: str, data_dir: str, job_id: int, attempt: int, start: Any,
 def test_several_processes_running_one_job_store_one_screening(lot_db: LotDb) -> None:
     """Runs of attempts 1, 2 and 3 (twice each) at once, in six processes: one screening,
     written by an attempt-3 run, which alone marks the job done."""
-    job_id = _claimed_screen_job(lot_db.factory)
+    job_id = _claimed_job(lot_db.factory)
     current = _claim_again(lot_db.factory, job_id, _claim_again(lot_db.factory, job_id, 1))
     before = _counts(lot_db.factory, job_id)
     mp = multiprocessing.get_context("spawn")
@@ -228,3 +248,75 @@ def test_several_processes_running_one_job_store_one_screening(lot_db: LotDb) ->
     }
     job = _job(lot_db.factory, job_id)
     assert (job.status, job.attempts, job.owner) == ("done", current, "process-3")
+
+
+def _lot(factory: sessionmaker[Session], code: str) -> tuple[Lot, int]:
+    """The lot's row and how many recordings it has."""
+    with session_scope(factory, read_only=True) as s:
+        lot = s.scalar(select(Lot).where(Lot.code == code))
+        assert lot is not None
+        n = s.scalar(
+            select(func.count())
+            .select_from(Recording)
+            .join(Bearing)
+            .where(Bearing.lot_id == lot.id)
+        )
+        return lot, n or 0
+
+
+def test_a_superseded_criterion_run_leaves_the_lot_as_it_was(
+    lot_db: LotDb, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    payload = {"lot": REFS, "source": "references", "threshold": None}
+    job_id = _claimed_job(lot_db.factory, "criterion", payload)
+    measurements = lot_tasks.lot_measurements
+
+    def claimed_again_meanwhile(*args: Any, **kwargs: Any) -> Any:
+        _claim_again(lot_db.factory, job_id, 1)
+        return measurements(*args, **kwargs)
+
+    monkeypatch.setattr(lot_tasks, "lot_measurements", claimed_again_meanwhile)
+    assert run_job(job_id, lot_db.url, str(lot_db.data_dir), attempt=1) == "superseded"
+    lot, _ = _lot(lot_db.factory, REFS)
+    assert (lot.criterion_source, lot.reference_speed_rpm) == (None, None)
+    assert _job(lot_db.factory, job_id).result_json is None
+    monkeypatch.undo()
+    assert run_job(job_id, lot_db.url, str(lot_db.data_dir), attempt=2) == "done"
+    lot, _ = _lot(lot_db.factory, REFS)
+    job = _job(lot_db.factory, job_id)
+    assert lot.criterion_source == "references" and job.status == "done"
+    assert job.result_json["criterion"]["reference_speed_rpm"] == lot.reference_speed_rpm
+
+
+def test_a_superseded_ingest_stops_at_its_next_batch_and_the_next_run_completes_it(
+    lot_db: LotDb, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The ingest stays idempotent: what the superseded run stored is a duplicate for the
+    run that holds the job, which stores the rest."""
+    batch = 10
+    assert lot_db.zip_recordings > 2 * batch
+    monkeypatch.setattr(recording_tasks, "BATCH", batch)
+    payload = {"lot": EMPTY, "zip_sha256": lot_db.zip_sha256}
+    job_id = _claimed_job(lot_db.factory, "ingest_zip", payload)
+    write_batch = recording_tasks._write_batch
+    batches = []
+
+    def claimed_again_after_the_first_batch(*args: Any) -> Any:
+        if len(batches) == 1:
+            _claim_again(lot_db.factory, job_id, 1)
+        batches.append(len(args[4]))
+        return write_batch(*args)
+
+    monkeypatch.setattr(recording_tasks, "_write_batch", claimed_again_after_the_first_batch)
+    assert run_job(job_id, lot_db.url, str(lot_db.data_dir), attempt=1) == "superseded"
+    assert batches == [batch, batch]  # the second batch was refused: the run stopped
+    assert _lot(lot_db.factory, EMPTY)[1] == batch
+    assert _job(lot_db.factory, job_id).result_json is None
+    monkeypatch.setattr(recording_tasks, "_write_batch", write_batch)
+    assert run_job(job_id, lot_db.url, str(lot_db.data_dir), attempt=2) == "done"
+    assert _lot(lot_db.factory, EMPTY)[1] == lot_db.zip_recordings
+    result = _job(lot_db.factory, job_id).result_json
+    assert (result["recordings_created"], result["duplicates"]) == (
+        lot_db.zip_recordings - batch,
+        batch,
+    )
