@@ -25,7 +25,8 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.core.db import make_engine, make_sessionmaker, session_scope
 from app.core.models import AuditEntry, Bearing, Job, Lot, Recording, Result, Screening
 from app.jobs import service as jobs
-from app.jobs.tasks import Superseded, TaskContext, run_job, run_task
+from app.jobs.cluster import WorkerLost
+from app.jobs.tasks import TASKS, Superseded, TaskContext, run_job, run_task
 from app.lots import tasks as lot_tasks
 from app.recordings import tasks as recording_tasks
 from app.recordings.store import BlobStore
@@ -320,3 +321,24 @@ def test_a_superseded_ingest_stops_at_its_next_batch_and_the_next_run_completes_
         lot_db.zip_recordings - batch,
         batch,
     )
+
+
+def _part_lost(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
+    """A job body whose part was lost with its Dask worker (as ``ClusterExecutor`` says)."""
+    raise WorkerLost("the Dask worker running a part was lost under it")
+
+
+def test_a_lost_worker_is_raised_for_the_dispatcher_not_recorded_as_a_failure(
+    lot_db: LotDb, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setitem(TASKS, "test.part_lost", f"{__name__}:_part_lost")
+    job_id = _claimed_job(lot_db.factory, "test.part_lost", {})
+    with pytest.raises(WorkerLost):
+        run_job(job_id, lot_db.url, str(lot_db.data_dir), attempt=1)
+    job = _job(lot_db.factory, job_id)
+    assert (job.status, job.error, job.attempts) == ("running", None, 1)
+    with session_scope(lot_db.factory) as s:  # what the dispatcher then does with it
+        status = jobs.requeue_or_fail(
+            s, job_id, max_attempts=3, reason="the Dask worker was lost", attempt=1
+        )
+    assert status == "queued"
