@@ -13,8 +13,8 @@ record):
 2. cluster: the same call with ``executor`` a ``app.jobs.cluster.ClusterExecutor`` on a
    ``distributed.LocalCluster(n_workers=2, threads_per_worker=1)`` on 127.0.0.1 and
    ``n_parts=2`` (the cluster's threads), the path a simulate job takes on a cluster.
-   This process keeps the serial parts (the batch's static equilibrium, the rms of the
-   records) and gathers the records.
+   This process keeps the batch's static equilibrium; each task settles, records and
+   takes the rms of its part on its worker and sends back only the rms.
 
 The cluster is started and its workers warmed (the warm-up plugin) before timing; the
 rounds alternate (one process, cluster, one process, ...) because the machine may be
@@ -147,8 +147,9 @@ def section(work: Workload, times: dict[str, list], command: str) -> str:
         f"Workload: {work.label}; compiled kernel. One process: `engine.sweep.sweep` here. "
         "Cluster: the same call with `executor=app.jobs.cluster.ClusterExecutor` on a "
         "`distributed.LocalCluster` of 2 worker processes x 1 thread on 127.0.0.1 and "
-        "`n_parts=2`, as a simulate job on a cluster runs (the static equilibrium and the "
-        "rms stay in the calling process, the records come back to it).",
+        "`n_parts=2` (sent as 2 x `engine.dynamics.TASKS_PER_PART` tasks), as a simulate "
+        "job on a cluster runs: the static equilibrium stays in the calling process, each "
+        "task settles, records and takes the rms on its worker and returns only the rms.",
         "",
         "| round | one process [s] | load before | cluster [s] | load before |",
         "|---|---|---|---|---|",

@@ -62,6 +62,7 @@ from engine.dynamics._rk4_numpy import NumpyKernel, advance_numpy
 from engine.dynamics._simulate import (
     SEGMENT_STEPS,
     STATIONARITY_TOLERANCE,
+    TASKS_PER_PART,
     SimulationResult,
     decimate,
     simulate,
@@ -77,6 +78,7 @@ __all__ = [
     "RECORD_S",
     "STATIONARITY_TOLERANCE",
     "SEGMENT_STEPS",
+    "TASKS_PER_PART",
     "BatchModel",
     "SimulationResult",
     "build_batch",

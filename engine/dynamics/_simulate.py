@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from concurrent.futures import Executor
+from concurrent.futures import Executor, as_completed
 from dataclasses import dataclass
 from fractions import Fraction
 
@@ -20,6 +20,7 @@ from engine.signals import rms as signal_rms
 
 __all__ = [
     "SEGMENT_STEPS",
+    "TASKS_PER_PART",
     "STATIONARITY_TOLERANCE",
     "SimulationResult",
     "decimate",
@@ -29,7 +30,10 @@ __all__ = [
 STATIONARITY_TOLERANCE = 0.05
 """A scenario whose record halves differ in rms by more than this is flagged (docs/MODEL.md s. 4)."""
 SEGMENT_STEPS = 2500
-"""Steps per work unit: sets how often progress is reported and parts are exchanged."""
+"""RK4 steps between two progress reports of a run in this process."""
+TASKS_PER_PART = 4
+"""With an executor, the batch goes out as ``n_parts`` x this many tasks: progress moves
+as each finishes, and a worker done early takes the next one."""
 
 
 @dataclass(frozen=True)
@@ -107,12 +111,16 @@ def simulate(
         Rate of the returned record; decimated from fs_sim with an anti-alias
         filter (``scipy.signal.resample_poly``), never by dropping samples.
     progress : callable, optional
-        Called with the fraction of RK4 steps done.
+        Called with the fraction done: of the RK4 steps here, of the scenarios
+        finished with an executor.
     executor : concurrent.futures.Executor, optional
-        Runs the parts of the batch (e.g. a process per core); None runs here.
+        Runs the parts of the batch (e.g. a process per core, a Dask cluster), each
+        part's whole settle, record and rms as one task, so that only its rms (and
+        its record, when kept) comes back; None runs here.
     n_parts : int, optional
-        How many parts to split the batch into (default: the CPU count with an
-        executor, else 1).
+        How many parts run side by side (default: the CPU count with an executor,
+        else 1). With an executor the batch goes out as ``n_parts`` x
+        :data:`TASKS_PER_PART` tasks. The split never changes a number.
     kernel : {"auto", "numpy", "compiled"}
         The RK4 implementation (:mod:`engine.dynamics`): "compiled" needs numba,
         "auto" uses it when it can be imported. Both give the same results to
@@ -148,6 +156,8 @@ def simulate(
     output_body = 0 if model.housing is None else 2
     if n_parts is None:
         n_parts = (os.cpu_count() or 1) if executor is not None else 1
+    if executor is not None:
+        n_parts *= TASKS_PER_PART
     dt = 1.0 / params.fs_sim
     parts = [
         SubBatch(model.take(s), np.ascontiguousarray(state[:, :, s]), 0, dt, output_body)
@@ -157,10 +167,15 @@ def simulate(
         # Compile (or load from the disk cache) here first, so that the workers find
         # the cache written and only load it, instead of each compiling at once.
         warm_up_compiled_kernel()
-    record = _run(parts, n_settle, n_settle + n_rec, kernel, executor, progress)
-    if not np.isfinite(record).all():
+    run = _PartRun(n_settle, n_settle + n_rec, kernel, params.fs_sim, params.band,
+                   keep_record, output_rate_hz)  # fmt: skip
+    if executor is None:
+        measured = _run_here(parts, run, progress)
+    else:
+        measured = _run_on(executor, parts, run, progress)
+    if not all(m.finite for m in measured):
         raise _diverged(design, params)
-    return _result(design, params, model, record, equilibrium, keep_record, output_rate_hz)
+    return _result(design, params, model, measured, equilibrium)
 
 
 def _step_counts(params: ModelParams) -> tuple[int, int]:
@@ -172,34 +187,116 @@ def _step_counts(params: ModelParams) -> tuple[int, int]:
     return n_settle, n_rec
 
 
-def _run(
-    parts: list[SubBatch],
-    n_settle: int,
-    n_total: int,
-    kernel: str,
-    executor: Executor | None,
-    progress: Callable[[float], None] | None,
-) -> np.ndarray:
-    """Advance every part by ``n_total`` steps in segments of :data:`SEGMENT_STEPS`.
+@dataclass(frozen=True)
+class _PartRun:
+    """What every part of a run does (picklable: it travels with each part's task)."""
 
-    Returns the record of the whole batch from step ``n_settle`` on, (B, n_total - n_settle).
+    n_settle: int  # steps before the record starts
+    n_total: int  # steps in all
+    kernel: str
+    fs_sim_hz: float
+    band_hz: tuple[float, float] | None
+    keep_record: bool
+    output_rate_hz: float | None
+
+
+@dataclass(frozen=True)
+class _Measured:
+    """A finished part: its rms, its halves' rms and, when kept, its record."""
+
+    rms: np.ndarray  # (b,) [m/s^2]
+    rms_halves: np.ndarray  # (b, 2) [m/s^2]
+    finite: bool  # the record is finite (else the integration diverged)
+    record: np.ndarray | None  # (b, n) at record_rate_hz
+    record_rate_hz: float | None
+
+
+def _run_part(
+    part: SubBatch, run: _PartRun, progress: Callable[[int], None] | None = None
+) -> _Measured:
+    """Settle, record and measure one part, where it runs (a worker, or here).
+
+    A whole part in one call, so that a worker sends back only its rms (its record too
+    when kept), not its state and record after every segment. With ``progress``, the
+    steps go in segments of :data:`SEGMENT_STEPS` and ``progress(n)`` follows each; the
+    segments give the same numbers to the last bit (each step starts from the state and
+    the step index alone).
     """
-    records: list[list[np.ndarray]] = [[] for _ in parts]
-    done = 0
-    while done < n_total:
-        n = min(SEGMENT_STEPS, n_total - done)
-        if executor is None:
-            results = [advance(p, n, n_settle, kernel) for p in parts]
-        else:
-            futures = [executor.submit(advance, p, n, n_settle, kernel) for p in parts]
-            results = [f.result() for f in futures]
-        parts = [p for p, _ in results]
-        for chunks, (_, rec) in zip(records, results, strict=True):
-            chunks.append(rec)
+    segment = SEGMENT_STEPS if progress is not None else run.n_total
+    chunks, done = [], 0
+    while done < run.n_total:
+        n = min(segment, run.n_total - done)
+        part, chunk = advance(part, n, run.n_settle, run.kernel)
+        chunks.append(chunk)
         done += n
         if progress is not None:
-            progress(done / n_total)
-    return np.concatenate([np.concatenate(c, axis=1) for c in records], axis=0)
+            progress(n)
+    record = chunks[0] if len(chunks) == 1 else np.concatenate(chunks, axis=1)
+    return _measure(record, run)
+
+
+def _measure(record: np.ndarray, run: _PartRun) -> _Measured:
+    """rms of a part's record and of its halves (docs/MODEL.md s. 4), row by row."""
+    fs, band = run.fs_sim_hz, run.band_hz
+    half = record.shape[1] // 2
+    halves = np.stack(
+        (signal_rms(record[:, :half], fs, band), signal_rms(record[:, half:], fs, band)), axis=1
+    )
+    kept, rate = None, None
+    if run.keep_record:
+        kept, rate = record, fs
+        if run.output_rate_hz is not None and run.output_rate_hz != fs:
+            kept, rate = decimate(record, fs, run.output_rate_hz)
+    return _Measured(
+        rms=signal_rms(record, fs, band),
+        rms_halves=halves,
+        finite=bool(np.isfinite(record).all()),
+        record=kept,
+        record_rate_hz=rate,
+    )
+
+
+def _run_here(
+    parts: list[SubBatch], run: _PartRun, progress: Callable[[float], None] | None
+) -> list[_Measured]:
+    """Every part in this process, one after the other; progress: the RK4 steps done."""
+    if progress is None:
+        return [_run_part(p, run) for p in parts]
+    total = run.n_total * sum(p.model.size for p in parts)
+    done = 0
+
+    def measured(p: SubBatch) -> _Measured:
+        def steps(n: int) -> None:
+            nonlocal done
+            done += n * p.model.size
+            progress(done / total)
+
+        return _run_part(p, run, steps)
+
+    return [measured(p) for p in parts]
+
+
+def _run_on(
+    executor: Executor,
+    parts: list[SubBatch],
+    run: _PartRun,
+    progress: Callable[[float], None] | None,
+) -> list[_Measured]:
+    """Every part as one task of ``executor``; progress: the scenarios finished."""
+    futures = {executor.submit(_run_part, p, run): i for i, p in enumerate(parts)}
+    measured: list[_Measured | None] = [None] * len(parts)
+    total, done = sum(p.model.size for p in parts), 0
+    try:
+        for future in as_completed(futures):
+            i = futures[future]
+            measured[i] = future.result()
+            done += parts[i].model.size
+            if progress is not None:
+                progress(done / total)
+    finally:
+        for future in futures:  # a part failed: the others are not waited for
+            future.cancel()
+    return measured  # type: ignore[return-value]
 
 
 def _diverged(design: BearingDesign, params: ModelParams) -> ParameterError:
@@ -217,28 +314,14 @@ def _result(
     design: BearingDesign,
     params: ModelParams,
     model: BatchModel,
-    record: np.ndarray,
+    measured: list[_Measured],
     equilibrium: np.ndarray,
-    keep_record: bool,
-    output_rate_hz: float | None,
 ) -> SimulationResult:
-    """rms, rms of the record's halves and stationarity of a finished run (docs/MODEL.md s. 4)."""
-    fs = params.fs_sim
-    half = record.shape[1] // 2
-    rms = signal_rms(record, fs, params.band)
-    halves = np.stack(
-        (
-            signal_rms(record[:, :half], fs, params.band),
-            signal_rms(record[:, half:], fs, params.band),
-        ),
-        axis=1,
-    )
+    """The batch's result from its parts' (in batch order), with stationarity (docs/MODEL.md s. 4)."""
+    rms = np.concatenate([m.rms for m in measured])
+    halves = np.concatenate([m.rms_halves for m in measured], axis=0)
     spread = np.abs(halves[:, 0] - halves[:, 1]) / np.maximum(halves.max(axis=1), 1e-300)
-    out_record, out_rate = None, None
-    if keep_record:
-        out_record, out_rate = record, fs
-        if output_rate_hz is not None and output_rate_hz != fs:
-            out_record, out_rate = decimate(record, fs, output_rate_hz)
+    kept = measured[0].record is not None
     return SimulationResult(
         speed_rpm=model.speed_rpm,
         stiffness_factor=model.k_b / contact_stiffness(design),
@@ -249,8 +332,8 @@ def _result(
         rms=rms,
         rms_halves=halves,
         stationary=spread <= STATIONARITY_TOLERANCE,
-        record=out_record,
-        record_rate_hz=out_rate,
+        record=np.concatenate([m.record for m in measured], axis=0) if kept else None,
+        record_rate_hz=measured[0].record_rate_hz if kept else None,
         equilibrium=equilibrium,
     )
 

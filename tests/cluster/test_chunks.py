@@ -13,7 +13,7 @@ from app.jobs import cluster
 from app.simulation import FAST_PARAMS
 from engine.calibrate import calibrate
 from engine.design import BearingDesign
-from engine.dynamics import simulate
+from engine.dynamics import TASKS_PER_PART, simulate
 from engine.sweep import sweep
 
 DESIGN = BearingDesign()
@@ -38,7 +38,8 @@ def test_chunked_sweep_equals_one_process(executor: Any, dask_client: Any) -> No
     np.testing.assert_array_equal(split.rms, local.rms)
     np.testing.assert_array_equal(split.rms_halves, local.rms_halves)
     np.testing.assert_array_equal(split.peak_speed_rpm, local.peak_speed_rpm)
-    assert seen[-1] == 1.0 and len(seen) == 2  # progress per segment, as in one process
+    # Progress as each task finishes: 5 parts x TASKS_PER_PART tasks of 4 scenarios.
+    assert len(seen) == 5 * TASKS_PER_PART and seen == sorted(seen) and seen[-1] == 1.0
     # Each part ran once and was released: the scheduler keeps nothing to recompute.
     assert _scheduler_forgets_every_task(dask_client)
 

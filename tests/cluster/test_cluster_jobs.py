@@ -71,7 +71,7 @@ def test_sweep_job_split_over_the_cluster_equals_one_process(
     done = cluster_service.wait_job(r.json(), timeout=180)
     assert done["status"] == "done" and done["attempts"] == 1, done
     # The job ran on a worker, and its batch as parts on the cluster's threads.
-    assert {"run_job", "advance"} <= _prefixes_run(dask_client)
+    assert {"run_job", "run_part"} <= _prefixes_run(dask_client)  # Dask drops the "_"
     payload = {
         "design_id": design_id,
         "speeds_rpm": done["result"]["speeds_rpm"],

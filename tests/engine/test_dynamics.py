@@ -140,6 +140,24 @@ def test_batch_split_across_parts_is_the_same():
     np.testing.assert_allclose(split.rms, whole.rms, rtol=1e-12)
 
 
+def test_segments_parts_and_progress_change_no_number():
+    """Progress in segments, parts run in turn here, or in a pool: the same bits."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    speeds = np.linspace(2160, 4800, 7)
+    whole = simulate(DESIGN, SHORT, speeds, keep_record=True)  # 1500 steps in one call
+    seen: list[float] = []
+    segmented = simulate(DESIGN, SHORT, speeds, keep_record=True, progress=seen.append, n_parts=3)
+    with ThreadPoolExecutor(2) as pool:
+        pooled = simulate(DESIGN, SHORT, speeds, keep_record=True, executor=pool, n_parts=2)
+    for other in (segmented, pooled):
+        np.testing.assert_array_equal(other.rms, whole.rms)
+        np.testing.assert_array_equal(other.rms_halves, whole.rms_halves)
+        np.testing.assert_array_equal(other.record, whole.record)
+    # 1500 steps = one segment per part here: a report after each of the 3 parts.
+    assert seen == sorted(seen) and len(seen) == 3 and seen[-1] == 1.0
+
+
 def test_record_and_rms_follow_model_md_section_4():
     params = replace(DEFAULT_PARAMS, settle=0.004, record=0.002)
     res = simulate(DESIGN, params, 3815.0, keep_record=True)
