@@ -22,6 +22,7 @@ from app.core.db import session_scope
 from app.core.models import Job, Lot, Result, Screening
 from app.designs.model import model_from_json
 from app.designs.service import design_objects, get_design
+from app.jobs.cluster import task_executor
 from app.jobs.tasks import TaskContext
 from app.lots.service import get_lot, lot_measurements, set_criterion
 from engine import finite_json, screening
@@ -75,9 +76,11 @@ def criterion(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
     if source == "references":
         derived = screening.criterion_from_references(measurements, threshold=threshold)
     else:
-        derived = screening.criterion_from_model(
-            measurements, design, params, threshold=threshold, progress=ctx.progress
-        )
+        with task_executor() as (executor, n_parts):  # on a Dask worker: the cluster
+            derived = screening.criterion_from_model(
+                measurements, design, params, threshold=threshold, progress=ctx.progress,
+                executor=executor, n_parts=n_parts,
+            )  # fmt: skip
     details = finite_json(derived.to_json())
     with session_scope(ctx.factory) as session:
         set_criterion(
@@ -180,14 +183,17 @@ def lot_family(
             _FAMILIES.move_to_end(key)
             return _FAMILIES[key]
     design_obj, params = model_from_json(*design)
-    family = family_from_model(
-        design_obj,
-        params,
-        speeds,
-        band_hz=band,
-        under_lubrication_factor=under,
-        progress=lambda f: ctx.progress(0.2 + 0.5 * f),
-    )
+    with task_executor() as (executor, n_parts):  # on a Dask worker: the cluster
+        family = family_from_model(
+            design_obj,
+            params,
+            speeds,
+            band_hz=band,
+            under_lubrication_factor=under,
+            progress=lambda f: ctx.progress(0.2 + 0.5 * f),
+            executor=executor,
+            n_parts=n_parts,
+        )
     with _FAMILIES_LOCK:
         _FAMILIES[key] = family
         while len(_FAMILIES) > _FAMILIES_KEPT:

@@ -256,6 +256,7 @@ def criterion_from_model(
     sweep_step_rpm: float = 24.0,
     progress: Callable[[float], None] | None = None,
     executor: Executor | None = None,
+    n_parts: int | None = None,
 ) -> Criterion:
     """s_fault from the model: the paper's three-step method (docs/MODEL.md section 6).
 
@@ -286,6 +287,9 @@ def criterion_from_model(
     progress : callable, optional
         Fraction done, 0-1 (calibration 0-0.6, sweep 0.6-1).
     executor : concurrent.futures.Executor, optional
+    n_parts : int, optional
+        How many parts of each batch run side by side on ``executor``
+        (:func:`engine.dynamics.simulate`).
 
     Returns
     -------
@@ -312,6 +316,7 @@ def criterion_from_model(
         nominal_group=None,
         progress=sub_progress(progress, 0.0, 0.6),
         executor=executor,
+        n_parts=n_parts,
     )
     gc = calib.groups["calibration"]
     s_nominal = gc.overall_factor
@@ -325,6 +330,7 @@ def criterion_from_model(
         [s_nominal, s_nominal * under_lubrication_factor],
         progress=sub_progress(progress, 0.6, 1.0),
         executor=executor,
+        n_parts=n_parts,
     )
     p_fault = float(sw.peak_speed_rpm[1])
     s_ref, p_ref, edge_ref = _peak(medians)

@@ -196,6 +196,7 @@ def family_from_model(
     under_lubrication_factor: float = 1.5,
     progress: Callable[[float], None] | None = None,
     executor: Executor | None = None,
+    n_parts: int | None = None,
     kernel: str = "auto",
 ) -> CurveFamily:
     """The model's family for a design: ONE batched sweep of every factor x every speed.
@@ -215,7 +216,7 @@ def family_from_model(
         The band the measured rms were taken in: the family's rms is taken in the same
         band so that the shapes compare like with like ("params": the params' own band).
     under_lubrication_factor : float
-    progress, executor, kernel
+    progress, executor, n_parts, kernel
         As :func:`engine.sweep.sweep`.
 
     Returns
@@ -234,6 +235,7 @@ def family_from_model(
         np.sort(np.asarray(factors, dtype=float)),
         progress=progress,
         executor=executor,
+        n_parts=n_parts,
         kernel=kernel,
     )
     fam = family_from_sweep(result, under_lubrication_factor=under_lubrication_factor)

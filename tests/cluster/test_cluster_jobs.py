@@ -20,8 +20,9 @@ import pytest
 from app.designs import tasks as design_tasks
 from app.jobs.pool import inflight_limit
 from app.jobs.tasks import TaskContext
+from app.lots import tasks as lot_tasks
 from app.simulation import FAST_PARAMS, write_test_lot
-from engine.dynamics import params_to_json
+from engine.dynamics import TASKS_PER_PART, params_to_json
 from tests.app.conftest import Service, running_service
 
 FAST = params_to_json(FAST_PARAMS)
@@ -101,6 +102,53 @@ def test_calibration_job_split_over_the_cluster_equals_one_process(
     payload = {"design_id": design_id, "lot": "CAL-1"}
     assert done["result"] == _in_one_process(cluster_service, done, "calibrate", payload)
     assert done["result"]["calibration"]["groups"]["1"]["overall_factor"] > 0
+
+
+def _parts_finished(client: Any) -> int:
+    """How many batch parts (``engine.dynamics`` tasks) the cluster has finished so far."""
+
+    def count(dask_scheduler: Any) -> int:
+        prefix = dask_scheduler.task_prefixes.get("run_part")
+        return 0 if prefix is None else int(prefix.state_counts["memory"])
+
+    return int(client.run_on_scheduler(count))
+
+
+def test_criterion_and_screen_jobs_split_the_model_over_the_cluster(
+    cluster_service: Service, dask_client: Any, tmp_path: Path
+) -> None:
+    """The criterion from the model (calibration and sweep) and the screening's curve
+    family run as parts on the cluster's threads, with one process's numbers."""
+    c, qa = cluster_service.client, cluster_service.headers["qa"]
+    design_id = c.post("/api/v1/designs", json={"params": FAST}, headers=qa).json()["id"]
+    lot = write_test_lot(tmp_path / "lot.zip", 2, 2, 2, 2, repeats=1, seed=4)
+    r = c.post("/api/v1/lots", json={"code": "MOD-1", "design_id": design_id}, headers=qa)
+    assert r.status_code == 201, r.text
+    r = c.post(
+        "/api/v1/lots/MOD-1/uploads",
+        content=lot.path.read_bytes(),
+        headers=qa | {"Content-Type": "application/zip"},
+    )
+    assert cluster_service.wait_job(r.json(), timeout=180)["status"] == "done"
+    before = _parts_finished(dask_client)
+    r = c.put("/api/v1/lots/MOD-1/criterion", json={"source": "model"}, headers=qa)
+    assert r.status_code == 202, r.text
+    done = cluster_service.wait_job(r.json(), timeout=300)
+    assert done["status"] == "done" and done["attempts"] == 1, done
+    # Calibration and sweep: each batch as 2 threads x TASKS_PER_PART tasks.
+    after_criterion = _parts_finished(dask_client)
+    assert after_criterion - before >= 2 * 2 * TASKS_PER_PART
+    ctx = TaskContext(
+        job_id=done["id"], factory=cluster_service.factory,
+        data_dir=cluster_service.settings.resolved_data_dir, actor="cli:test",
+    )  # fmt: skip
+    here = lot_tasks.criterion(ctx, {"lot": "MOD-1", "source": "model"})
+    assert here == done["result"]
+    r = c.post("/api/v1/lots/MOD-1/screen", headers=qa)
+    assert r.status_code == 202, r.text
+    screened = cluster_service.wait_job(r.json(), timeout=300)
+    assert screened["status"] == "done" and screened["attempts"] == 1, screened
+    assert _parts_finished(dask_client) - after_criterion >= 2 * TASKS_PER_PART  # the family
 
 
 def _worker_running(client: Any, prefix: str) -> str | None:
