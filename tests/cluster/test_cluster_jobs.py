@@ -81,20 +81,29 @@ def test_sweep_job_split_over_the_cluster_equals_one_process(
     assert done["result"] == _in_one_process(cluster_service, done, "simulate", payload)
 
 
+def _lot_with_design(
+    svc: Service, code: str, tmp_path: Path, counts: tuple[int, int, int, int], seed: int
+) -> int:
+    """A design and lot ``code`` of it, its simulated zip ingested; the design's id."""
+    c, qa = svc.client, svc.headers["qa"]
+    design_id = c.post("/api/v1/designs", json={"params": FAST}, headers=qa).json()["id"]
+    lot = write_test_lot(tmp_path / "lot.zip", *counts, repeats=1, seed=seed)
+    r = c.post("/api/v1/lots", json={"code": code, "design_id": design_id}, headers=qa)
+    assert r.status_code == 201, r.text
+    r = c.post(
+        f"/api/v1/lots/{code}/uploads",
+        content=lot.path.read_bytes(),
+        headers=qa | {"Content-Type": "application/zip"},
+    )
+    assert svc.wait_job(r.json(), timeout=180)["status"] == "done"
+    return int(design_id)
+
+
 def test_calibration_job_split_over_the_cluster_equals_one_process(
     cluster_service: Service, tmp_path: Path
 ) -> None:
     c, qa = cluster_service.client, cluster_service.headers["qa"]
-    design_id = c.post("/api/v1/designs", json={"params": FAST}, headers=qa).json()["id"]
-    lot = write_test_lot(tmp_path / "lot.zip", 2, 2, 1, 1, repeats=1, seed=3)
-    r = c.post("/api/v1/lots", json={"code": "CAL-1", "design_id": design_id}, headers=qa)
-    assert r.status_code == 201, r.text
-    r = c.post(
-        "/api/v1/lots/CAL-1/uploads",
-        content=lot.path.read_bytes(),
-        headers=qa | {"Content-Type": "application/zip"},
-    )
-    assert cluster_service.wait_job(r.json(), timeout=180)["status"] == "done"
+    design_id = _lot_with_design(cluster_service, "CAL-1", tmp_path, (2, 2, 1, 1), seed=3)
     r = c.post(f"/api/v1/designs/{design_id}/calibrate", json={"lot": "CAL-1"}, headers=qa)
     assert r.status_code == 202, r.text
     done = cluster_service.wait_job(r.json(), timeout=300)
@@ -120,16 +129,7 @@ def test_criterion_and_screen_jobs_split_the_model_over_the_cluster(
     """The criterion from the model (calibration and sweep) and the screening's curve
     family run as parts on the cluster's threads, with one process's numbers."""
     c, qa = cluster_service.client, cluster_service.headers["qa"]
-    design_id = c.post("/api/v1/designs", json={"params": FAST}, headers=qa).json()["id"]
-    lot = write_test_lot(tmp_path / "lot.zip", 2, 2, 2, 2, repeats=1, seed=4)
-    r = c.post("/api/v1/lots", json={"code": "MOD-1", "design_id": design_id}, headers=qa)
-    assert r.status_code == 201, r.text
-    r = c.post(
-        "/api/v1/lots/MOD-1/uploads",
-        content=lot.path.read_bytes(),
-        headers=qa | {"Content-Type": "application/zip"},
-    )
-    assert cluster_service.wait_job(r.json(), timeout=180)["status"] == "done"
+    _lot_with_design(cluster_service, "MOD-1", tmp_path, (2, 2, 2, 2), seed=4)
     before = _parts_finished(dask_client)
     r = c.put("/api/v1/lots/MOD-1/criterion", json={"source": "model"}, headers=qa)
     assert r.status_code == 202, r.text
