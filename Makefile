@@ -27,8 +27,8 @@ demo: $(STAMP)
 test: $(TEST_STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	$(BIN)/python -m pytest -q
-	$(BIN)/python -m pytest -q --postgres tests/app tests/concurrency
+	$(BIN)/python -m pytest -q --durations=15
+	$(BIN)/python -m pytest -q --durations=10 --postgres tests/app tests/concurrency
 
 lint: $(TEST_STAMP)
 	$(BIN)/ruff check .
