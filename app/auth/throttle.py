@@ -10,36 +10,38 @@ server nothing. A success clears its account's count (not its address's: one
 address may be guessing many accounts). Counts fade: a key whose last failure is older
 than ``max_s`` starts again.
 
-The counts live in the web process's memory (the service runs as one process,
-docs/RELIABILITY.md); a restart clears them. Keys are kept for at most
-``MAX_KEYS`` (oldest dropped), so a flood of made-up names cannot grow memory.
+The counts live in the database (table ``login_failures``, one row per key), so every
+web process on it (``serve --workers N``, several ``serve`` on one PostgreSQL) shares
+them and a restart keeps them. A failure is one ``INSERT ... ON CONFLICT DO UPDATE SET
+failures = failures + 1`` per key, so two processes failing at once both count (no
+read-modify-write in Python); its lock-out is set in the same transaction, which
+holds the row. Keys are taken account first, then address, so two failures never wait
+for each other in a cycle. Each failure also prunes the rows whose last failure is
+older than ``max_s`` (skipping rows another transaction holds), so a flood of made-up
+names leaves at most the rows of the last ``max_s``, and a locked address adds none.
+Times are the web processes' UTC clocks: keep the machines' clocks in sync (NTP).
 """
 
 from __future__ import annotations
 
+import datetime as dt
 import math
 import threading
-import time
-from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from fastapi import Request
+from sqlalchemy import Connection, Insert, case, delete, func, select, update
+from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
 from app.auth import service
 from app.core import audit
-from app.core.models import User
+from app.core.db import read_only_bind
+from app.core.models import LoginFailure, User, utcnow
 
-MAX_KEYS = 100_000
-"""Most accounts and addresses remembered at once."""
+_TABLE = LoginFailure.__table__
 _MAKING = threading.Lock()
-
-
-@dataclass
-class _Count:
-    failures: int = 0
-    locked_until: float = 0.0
-    last_failure: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -52,8 +54,31 @@ class Lockout:
     seconds: float
 
 
+def _count_failure(
+    dialect_name: str, key: str, now: dt.datetime, stale_before: dt.datetime
+) -> Insert:
+    """The upsert that counts one failure of ``key`` and answers its new ``failures``: a
+    new key starts at 1, a faded one (last failure before ``stale_before``) again at 1
+    and unlocked. The database adds, so concurrent failures of one key all count."""
+    dialect_insert = postgresql.insert if dialect_name == "postgresql" else sqlite.insert
+    faded = _TABLE.c.last_failure < stale_before
+    return (
+        dialect_insert(_TABLE)
+        .values(key=key, failures=1, locked_until=None, last_failure=now)
+        .on_conflict_do_update(
+            index_elements=[_TABLE.c.key],
+            set_={
+                "failures": case((faded, 1), else_=_TABLE.c.failures + 1),
+                "locked_until": case((faded, None), else_=_TABLE.c.locked_until),
+                "last_failure": now,
+            },
+        )
+        .returning(_TABLE.c.failures)
+    )
+
+
 class LoginThrottle:
-    """Failed-login counts per account and per address (thread-safe).
+    """Failed-login counts per account and per address, kept in ``login_failures``.
 
     Parameters
     ----------
@@ -64,7 +89,7 @@ class LoginThrottle:
     max_s
         Longest lock-out [s]; also how long a count is remembered after its last failure.
     clock
-        Monotonic time [s] (tests pass a fake one).
+        Now, timezone-aware UTC (tests pass a fake one).
     """
 
     def __init__(
@@ -74,60 +99,74 @@ class LoginThrottle:
         free_per_address: int = 20,
         base_s: float = 1.0,
         max_s: float = 900.0,
-        clock=time.monotonic,  # noqa: ANN001
+        clock: Callable[[], dt.datetime] = utcnow,
     ) -> None:
         self._free = {"account": free_per_account, "address": free_per_address}
         self._base_s, self._max_s, self._clock = base_s, max_s, clock
-        self._counts: OrderedDict[str, _Count] = OrderedDict()
-        self._lock = threading.Lock()
 
     @staticmethod
     def keys(name: str, address: str | None) -> list[str]:
-        """The keys a login counts against: its account, and its address when known."""
+        """The keys a login counts against: its account, and its address when known (in
+        this order, the order failures take their rows in)."""
         keys = [f"account:{name.strip().casefold()[:200]}"]
         if address:
-            keys.append(f"address:{address}")
+            keys.append(f"address:{address[:200]}")
         return keys
 
-    def _count(self, key: str, now: float) -> _Count:
-        count = self._counts.get(key)
-        if count is None or now - count.last_failure > self._max_s:
-            count = _Count()
-        self._counts[key] = count
-        self._counts.move_to_end(key)
-        while len(self._counts) > MAX_KEYS:
-            self._counts.popitem(last=False)
-        return count
+    def lockout_s(self, kind: str, failures: int) -> float:
+        """The lock-out [s] after ``failures`` failures of a key of ``kind`` (0: none)."""
+        over = failures - self._free[kind]
+        return min(self._max_s, self._base_s * 2 ** min(over - 1, 40)) if over > 0 else 0.0
 
-    def retry_after(self, name: str, address: str | None) -> float:
+    def retry_after(self, conn: Connection, name: str, address: str | None) -> float:
         """Seconds until a login for ``name`` from ``address`` may be tried (0: now)."""
         now = self._clock()
-        with self._lock:
-            waits = [
-                c.locked_until - now for k in self.keys(name, address) if (c := self._counts.get(k))
-            ]
-        return max([0.0, *waits])
+        until = conn.scalar(
+            select(func.max(_TABLE.c.locked_until)).where(
+                _TABLE.c.key.in_(self.keys(name, address)), _TABLE.c.locked_until > now
+            )
+        )
+        if until is None:  # max() keeps the column's type: an aware datetime
+            return 0.0
+        return max(0.0, (until - now).total_seconds())
 
-    def failed(self, name: str, address: str | None) -> list[Lockout]:
-        """Count a failed login; the lock-outs it starts (for the audit trail)."""
+    def failed(self, session: Session, name: str, address: str | None) -> list[Lockout]:
+        """Count a failed login in ``session``'s transaction; the lock-outs it starts (for
+        the audit trail)."""
         now = self._clock()
+        stale_before = now - dt.timedelta(seconds=self._max_s)
+        dialect_name = session.get_bind().dialect.name
         started = []
-        with self._lock:
-            for key in self.keys(name, address):
-                count = self._count(key, now)
-                count.failures += 1
-                count.last_failure = now
-                over = count.failures - self._free[key.split(":", 1)[0]]
-                if over > 0:
-                    seconds = min(self._max_s, self._base_s * 2 ** min(over - 1, 40))
-                    count.locked_until = now + seconds
-                    started.append(Lockout(key, count.failures, seconds))
+        for key in self.keys(name, address):
+            failures = session.execute(
+                _count_failure(dialect_name, key, now, stale_before)
+            ).scalar_one()
+            seconds = self.lockout_s(key.split(":", 1)[0], failures)
+            if seconds > 0:  # this transaction holds the row: no one counts in between
+                session.execute(
+                    update(_TABLE)
+                    .where(_TABLE.c.key == key)
+                    .values(locked_until=now + dt.timedelta(seconds=seconds))
+                )
+                started.append(Lockout(key, failures, seconds))
+        self.prune(session, stale_before)
         return started
 
-    def succeeded(self, name: str) -> None:
+    @staticmethod
+    def prune(session: Session, stale_before: dt.datetime) -> None:
+        """Delete the rows whose last failure is before ``stale_before``. Rows another
+        transaction holds are skipped (PostgreSQL ``SKIP LOCKED``; SQLite has one writer),
+        so pruning never waits and never deadlocks."""
+        stale = (
+            select(_TABLE.c.key)
+            .where(_TABLE.c.last_failure < stale_before)
+            .with_for_update(skip_locked=True)
+        )
+        session.execute(delete(_TABLE).where(_TABLE.c.key.in_(stale)))
+
+    def succeeded(self, session: Session, name: str) -> None:
         """A good login: its account starts again (its address keeps its count)."""
-        with self._lock:
-            self._counts.pop(self.keys(name, None)[0], None)
+        session.execute(delete(_TABLE).where(_TABLE.c.key == self.keys(name, None)[0]))
 
 
 @dataclass(frozen=True)
@@ -159,17 +198,19 @@ def attempt_login(
     -------
     LoginAttempt
     """
-    wait = throttle.retry_after(name, address)
+    # A read of its own (on SQLite it begins DEFERRED): a locked login takes no write lock.
+    with read_only_bind(session.get_bind()).connect() as conn:
+        wait = throttle.retry_after(conn, name, address)
     if wait > 0:  # refused before any hashing: a locked key costs the server nothing
         return LoginAttempt(None, max(1, math.ceil(wait)))
     user = service.authenticate(session, name, password)
     if user is not None:
-        throttle.succeeded(name)
+        throttle.succeeded(session, name)
         return LoginAttempt(user)
     who = f"address:{address or 'unknown'}"
     target = f"user:{name[:100]}"
     audit.record(session, who, "login_failed", target)
-    for lock in throttle.failed(name, address):
+    for lock in throttle.failed(session, name, address):
         audit.record(
             session,
             who,

@@ -383,6 +383,18 @@ class AuditEntry(Base):
     detail_json: Mapped[dict[str, Any]]
 
 
+class LoginFailure(Base):
+    """Failed logins of one account (``account:NAME``) or address (``address:IP``), shared
+    by every web process (app.auth.throttle); a row is pruned once its last failure is
+    older than the longest lock-out."""
+
+    __tablename__ = "login_failures"
+    key: Mapped[str] = mapped_column(String(300), primary_key=True)
+    failures: Mapped[int] = mapped_column(Integer)
+    locked_until: Mapped[dt.datetime | None]
+    last_failure: Mapped[dt.datetime] = mapped_column(index=True)
+
+
 class IdempotencyKey(Base):
     """The answer given to a request with an ``Idempotency-Key``, replayed on a retry."""
 

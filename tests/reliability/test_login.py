@@ -3,15 +3,17 @@ unknown name costs what a known one costs."""
 
 from __future__ import annotations
 
-import sqlite3
 import statistics
 import time
 
 import httpx
+from sqlalchemy import func, select
 
 from app.auth import service
-from app.core.db import session_scope
+from app.core.db import make_engine, session_scope
+from app.core.models import AuditEntry
 from tests.app.conftest import cli, running_service, start_server, stop_server
+from tests.pg import database_url_for
 
 PASSWORD = "correct horse battery"
 
@@ -21,11 +23,15 @@ def _login(client: httpx.Client, name: str, password: str) -> httpx.Response:
 
 
 def _audit_counts(data_dir) -> dict[str, int]:  # noqa: ANN001
-    con = sqlite3.connect(data_dir / "bearing-screen.sqlite3")
+    """Audit rows per action, in the data dir's database (SQLite or PostgreSQL)."""
+    engine = make_engine(database_url_for(data_dir))
     try:
-        rows = con.execute("SELECT action, count(*) FROM audit GROUP BY action").fetchall()
+        with engine.connect() as conn:
+            rows = conn.execute(
+                select(AuditEntry.action, func.count()).group_by(AuditEntry.action)
+            ).all()
     finally:
-        con.close()
+        engine.dispose()
     return dict(rows)
 
 
