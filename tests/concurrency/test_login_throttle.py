@@ -4,13 +4,16 @@
   the account for both, and a restart keeps the lock (before: each process counted only
   its own, so two processes gave twice the free tries, and a restart cleared them).
 - Failures counted at once by several processes all count: the upsert adds in the
-  database, no read-modify-write in Python loses one.
+  database, no read-modify-write in Python loses one (one that read, added and wrote
+  back counted 49 of these 100 on PostgreSQL). Their prunes of stale rows, at the same
+  time, neither wait for each other nor deadlock.
 
 On the run's database (PostgreSQL with ``pytest --postgres``).
 """
 
 from __future__ import annotations
 
+import datetime as dt
 import multiprocessing
 from multiprocessing.synchronize import Barrier
 
@@ -20,13 +23,14 @@ from sqlalchemy import select
 from app.auth.throttle import LoginThrottle
 from app.core.db import make_engine, make_sessionmaker, session_scope
 from app.core.migrate import upgrade
-from app.core.models import LoginFailure
+from app.core.models import LoginFailure, utcnow
 from tests.pg import database_url_for
 
 PASSWORD = "correct horse battery"
 FREE = 5  # BEARING_SCREEN_LOGIN_FREE_FAILURES' default
 LOCKOUT_S = 30  # long enough that the lock outlasts the test's checks
 PROCESSES, FAILURES_EACH = 4, 25
+STALE_ROWS = 300
 
 
 def _login(url: str, name: str, password: str) -> httpx.Response:
@@ -76,6 +80,20 @@ def test_failures_over_two_servers_lock_the_account_on_both(tmp_path) -> None:  
             stop_server(server)
 
 
+def _add_stale_rows(url: str, rows: int) -> None:
+    """``rows`` keys whose last failure is two hours old (past the 900 s default)."""
+    engine = make_engine(url)
+    old = utcnow() - dt.timedelta(hours=2)
+    try:
+        with session_scope(make_sessionmaker(engine)) as s:
+            s.add_all(
+                LoginFailure(key=f"account:stale{i}", failures=3, last_failure=old)
+                for i in range(rows)
+            )
+    finally:
+        engine.dispose()
+
+
 def _fail_many(url: str, start: Barrier, worker: int) -> None:
     """One process: ``FAILURES_EACH`` failed logins of ``bob``, each its own transaction,
     from one shared address and one address of its own."""
@@ -93,6 +111,7 @@ def test_simultaneous_failures_in_several_processes_all_count(tmp_path) -> None:
     url = database_url_for(tmp_path / "data")
     (tmp_path / "data").mkdir()
     upgrade(url)
+    _add_stale_rows(url, STALE_ROWS)  # for the processes' prunes to contend over
     ctx = multiprocessing.get_context("spawn")
     start = ctx.Barrier(PROCESSES)
     procs = [ctx.Process(target=_fail_many, args=(url, start, w)) for w in range(PROCESSES)]
@@ -102,8 +121,11 @@ def test_simultaneous_failures_in_several_processes_all_count(tmp_path) -> None:
         p.join(timeout=120)
     assert [p.exitcode for p in procs] == [0] * PROCESSES
     counts = _failures(url)
-    print(f"\n{PROCESSES} processes x {FAILURES_EACH} failures at once: {counts}")
+    print(
+        f"\n{PROCESSES} processes x {FAILURES_EACH} failures at once, {STALE_ROWS} stale rows before: {counts}"
+    )
     assert counts["account:bob"] == PROCESSES * FAILURES_EACH  # no lost update
     assert counts["address:10.0.0.1"] == PROCESSES * (FAILURES_EACH // 2)
     for w in range(PROCESSES):
         assert counts[f"address:10.0.1.{w}"] == FAILURES_EACH - FAILURES_EACH // 2
+    assert len(counts) == 2 + PROCESSES  # the stale rows were pruned, none deadlocked

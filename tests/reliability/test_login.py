@@ -3,6 +3,7 @@ unknown name costs what a known one costs."""
 
 from __future__ import annotations
 
+import datetime as dt
 import statistics
 import time
 
@@ -10,8 +11,10 @@ import httpx
 from sqlalchemy import func, select
 
 from app.auth import service
-from app.core.db import make_engine, session_scope
-from app.core.models import AuditEntry
+from app.auth.throttle import Lockout, LoginThrottle
+from app.core.db import make_engine, make_sessionmaker, session_scope
+from app.core.migrate import upgrade
+from app.core.models import AuditEntry, LoginFailure
 from tests.app.conftest import cli, running_service, start_server, stop_server
 from tests.pg import database_url_for
 
@@ -106,3 +109,58 @@ def test_an_unknown_name_costs_what_a_known_one_costs(tmp_path) -> None:  # noqa
             f"\nCPU per failed login: known name {known * 1e3:.1f} ms, unknown {unknown * 1e3:.1f} ms"
         )
         assert 0.7 < unknown / known < 1.4
+
+
+class _Clock:
+    """A settable UTC clock for the throttle."""
+
+    def __init__(self) -> None:
+        self.now = dt.datetime(2026, 12, 16, 12, 0, tzinfo=dt.UTC)
+
+    def __call__(self) -> dt.datetime:
+        return self.now
+
+
+def test_counts_fade_are_pruned_and_a_success_clears_its_account(tmp_path) -> None:  # noqa: ANN001
+    url = database_url_for(tmp_path / "data")
+    (tmp_path / "data").mkdir()
+    upgrade(url)
+    engine = make_engine(url)
+    factory, clock = make_sessionmaker(engine), _Clock()
+    throttle = LoginThrottle(free_per_account=2, base_s=10, max_s=60, clock=clock)
+
+    def fail(name: str, address: str | None = "10.0.0.9") -> list:
+        with session_scope(factory) as s:
+            return throttle.failed(s, name, address)
+
+    def wait_s(name: str, address: str | None = "10.0.0.9") -> float:
+        with engine.connect() as conn:
+            return throttle.retry_after(conn, name, address)
+
+    try:
+        assert [fail("bob"), fail("bob")] == [[], []]  # two free
+        assert fail("bob") == [Lockout("account:bob", 3, 10.0)]
+        assert wait_s("Bob ") == 10.0 and wait_s("carol") == 0.0  # the address is not locked
+        clock.now += dt.timedelta(seconds=4)
+        assert fail("bob") == [Lockout("account:bob", 4, 20.0)]  # doubles
+        assert wait_s("bob", None) == 20.0
+        fail("old", "10.0.0.8")
+        # 61 s later: bob's count has faded (starts again, unlocked) and old's rows are gone.
+        clock.now += dt.timedelta(seconds=61)
+        assert wait_s("bob") == 0.0
+        assert fail("bob") == []
+        assert _failures(url) == {"account:bob": 1, "address:10.0.0.9": 1}
+        with session_scope(factory) as s:
+            throttle.succeeded(s, "BOB")
+        assert _failures(url) == {"address:10.0.0.9": 1}  # the address keeps its count
+    finally:
+        engine.dispose()
+
+
+def _failures(url: str) -> dict[str, int]:
+    engine = make_engine(url)
+    try:
+        with engine.connect() as conn:
+            return dict(conn.execute(select(LoginFailure.key, LoginFailure.failures)).all())
+    finally:
+        engine.dispose()
