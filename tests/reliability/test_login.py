@@ -121,7 +121,7 @@ class _Clock:
         return self.now
 
 
-def test_counts_fade_are_pruned_and_a_success_clears_its_account(tmp_path) -> None:  # noqa: ANN001
+def test_faded_counts_are_pruned_and_a_success_clears_its_account(tmp_path) -> None:  # noqa: ANN001
     url = database_url_for(tmp_path / "data")
     (tmp_path / "data").mkdir()
     upgrade(url)
