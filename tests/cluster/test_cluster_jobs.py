@@ -17,11 +17,14 @@ from typing import Any
 
 import pytest
 
+from app.core.db import session_scope
 from app.designs import tasks as design_tasks
+from app.designs.service import design_objects, get_design
 from app.jobs.pool import inflight_limit
 from app.jobs.tasks import TaskContext
-from app.lots import tasks as lot_tasks
+from app.lots.service import get_lot, lot_measurements
 from app.simulation import FAST_PARAMS, write_test_lot
+from engine import finite_json, screening
 from engine.dynamics import TASKS_PER_PART, params_to_json
 from tests.app.conftest import Service, running_service
 
@@ -123,6 +126,17 @@ def _parts_finished(client: Any) -> int:
     return int(client.run_on_scheduler(count))
 
 
+def _model_criterion_here(svc: Service, code: str) -> dict:
+    """The criterion from the model of lot ``code``, derived in this process (no cluster)."""
+    with session_scope(svc.factory, read_only=True) as session:
+        lot = get_lot(session, code)
+        design, params = design_objects(get_design(session, lot.design_id))
+        data_dir = svc.settings.resolved_data_dir
+        measurements = lot_measurements(session, lot, band_hz=params.band, data_dir=data_dir)
+    derived = screening.criterion_from_model(measurements, design, params, threshold=1.0)
+    return finite_json(derived.to_json())
+
+
 def test_criterion_and_screen_jobs_split_the_model_over_the_cluster(
     cluster_service: Service, dask_client: Any, tmp_path: Path
 ) -> None:
@@ -138,12 +152,7 @@ def test_criterion_and_screen_jobs_split_the_model_over_the_cluster(
     # Calibration and sweep: each batch as 2 threads x TASKS_PER_PART tasks.
     after_criterion = _parts_finished(dask_client)
     assert after_criterion - before >= 2 * 2 * TASKS_PER_PART
-    ctx = TaskContext(
-        job_id=done["id"], factory=cluster_service.factory,
-        data_dir=cluster_service.settings.resolved_data_dir, actor="cli:test",
-    )  # fmt: skip
-    here = lot_tasks.criterion(ctx, {"lot": "MOD-1", "source": "model"})
-    assert here == done["result"]
+    assert done["result"]["criterion"] == _model_criterion_here(cluster_service, "MOD-1")
     r = c.post("/api/v1/lots/MOD-1/screen", headers=qa)
     assert r.status_code == 202, r.text
     screened = cluster_service.wait_job(r.json(), timeout=300)
