@@ -30,7 +30,7 @@ from tests.app.conftest import Service, running_service
 
 FAST = params_to_json(FAST_PARAMS)
 LONG = {**FAST, "settle_s": 1.2, "record_s": 0.05}
-"""A sweep of some 10 s of CPU on two workers: long enough to kill a worker under it."""
+"""With 160 speeds x 2 factors, a sweep of some 10 s of CPU: long enough to kill a worker under it."""
 
 
 @pytest.fixture(scope="module")
@@ -160,28 +160,30 @@ def test_criterion_and_screen_jobs_split_the_model_over_the_cluster(
     assert _parts_finished(dask_client) - after_criterion >= 2 * TASKS_PER_PART  # the family
 
 
-def _worker_running(client: Any, prefix: str) -> str | None:
-    """The address of a worker running a task of ``prefix`` now, if any."""
+def _worker_running(client: Any, prefix: str, besides: str | None = None) -> str | None:
+    """The address of a worker (other than ``besides``) running a task of ``prefix`` now."""
     for address, keys in client.processing().items():
-        if any(str(key).startswith(prefix) for key in keys):
+        if address != besides and any(str(key).startswith(prefix) for key in keys):
             return address
     return None
 
 
 def _kill_worker_under(svc: Service, client: Any, job: dict, which: str) -> None:
-    """SIGKILL the worker running the job's task itself (``job``), or the other one
-    (``part``: it runs one of the job's parts), once the job is under way."""
+    """SIGKILL the worker running the job's task itself (``job``), or another one while it
+    runs one of the job's parts (``part``), once the job is under way and at most half done
+    (the kill must land inside the job, however loaded the machine)."""
+    pids = client.run(os.getpid)  # before: asking takes time the job goes on meanwhile
     deadline = time.monotonic() + 120
     while True:
         body = svc.client.get(job["url"], headers=svc.headers["viewer"]).json()
-        host = _worker_running(client, "run_job")
-        if body["status"] == "running" and body["progress"] >= 0.1 and host:
-            break
         assert body["status"] in ("queued", "running"), body
+        assert body["progress"] < 0.5, f"the job ran past half-way before a kill: {body}"
+        host = _worker_running(client, "run_job")
+        victim = host if which == "job" else _worker_running(client, "_run_part", besides=host)
+        if body["status"] == "running" and body["progress"] >= 0.1 and host and victim:
+            break
         assert time.monotonic() < deadline, f"the job never got under way: {body}"
-        time.sleep(0.05)
-    pids = client.run(os.getpid)
-    victim = host if which == "job" else next(a for a in pids if a != host)
+        time.sleep(0.02)
     os.kill(pids[victim], signal.SIGKILL)
 
 
@@ -195,7 +197,7 @@ def test_a_killed_worker_is_one_attempt_and_the_job_ends_done(
     design_id = c.post("/api/v1/designs", json={"params": LONG}, headers=qa).json()["id"]
     r = c.post(
         f"/api/v1/designs/{design_id}/simulate",
-        json={"speeds": "3500:4300:10", "factors": [1.0, 1.5]},
+        json={"speeds": "3500:4300:5", "factors": [1.0, 1.5]},
         headers=qa,
     )
     assert r.status_code == 202, r.text
