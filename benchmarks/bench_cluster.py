@@ -182,6 +182,7 @@ def main(argv: list[str] | None = None) -> int:
         executor.shutdown()
         cluster.close()
     command = "python benchmarks/bench_cluster.py" + (" --quick" if args.quick else "")
+    command += f" --rounds {args.rounds}" if args.rounds else ""
     text = section(work, times, command)
     print(text)
     if write:

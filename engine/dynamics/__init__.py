@@ -60,6 +60,7 @@ from engine.dynamics._rk4 import (
 )
 from engine.dynamics._rk4_numpy import NumpyKernel, advance_numpy
 from engine.dynamics._simulate import (
+    BLOCK_SCENARIOS,
     SEGMENT_STEPS,
     STATIONARITY_TOLERANCE,
     TASKS_PER_PART,
@@ -77,6 +78,7 @@ __all__ = [
     "SETTLE_S",
     "RECORD_S",
     "STATIONARITY_TOLERANCE",
+    "BLOCK_SCENARIOS",
     "SEGMENT_STEPS",
     "TASKS_PER_PART",
     "BatchModel",

@@ -19,6 +19,7 @@ from engine.hertz import contact_stiffness
 from engine.signals import rms as signal_rms
 
 __all__ = [
+    "BLOCK_SCENARIOS",
     "SEGMENT_STEPS",
     "TASKS_PER_PART",
     "STATIONARITY_TOLERANCE",
@@ -31,6 +32,10 @@ STATIONARITY_TOLERANCE = 0.05
 """A scenario whose record halves differ in rms by more than this is flagged (docs/MODEL.md s. 4)."""
 SEGMENT_STEPS = 2500
 """RK4 steps between two progress reports of a run in this process."""
+BLOCK_SCENARIOS = 500
+"""Scenarios the RK4 advances together at most: a larger part is advanced in blocks of
+this many, one after the other, so that a step's state rows and record lines stay in
+the CPU's caches (benchmarks/bench_block.py, docs/PERFORMANCE.md)."""
 TASKS_PER_PART = 4
 """With an executor, the batch goes out as ``n_parts`` x this many tasks: progress moves
 as each finishes, and a worker done early takes the next one."""
@@ -159,10 +164,8 @@ def simulate(
     if executor is not None:
         n_parts *= TASKS_PER_PART
     dt = 1.0 / params.fs_sim
-    parts = [
-        SubBatch(model.take(s), np.ascontiguousarray(state[:, :, s]), 0, dt, output_body)
-        for s in _split(model.size, n_parts)
-    ]
+    whole = SubBatch(model, state, 0, dt, output_body)
+    parts = [_take(whole, s) for s in _split(model.size, n_parts)]
     if kernel == "compiled" and executor is not None:
         # Compile (or load from the disk cache) here first, so that the workers find
         # the cache written and only load it, instead of each compiling at once.
@@ -173,9 +176,10 @@ def simulate(
         measured = _run_here(parts, run, progress)
     else:
         measured = _run_on(executor, parts, run, progress)
-    if not all(m.finite for m in measured):
+    joined = _joined(measured)
+    if not joined.finite:
         raise _diverged(design, params)
-    return _result(design, params, model, measured, equilibrium)
+    return _result(design, params, model, joined, equilibrium)
 
 
 def _step_counts(params: ModelParams) -> tuple[int, int]:
@@ -218,10 +222,16 @@ def _run_part(
 
     A whole part in one call, so that a worker sends back only its rms (its record too
     when kept), not its state and record after every segment. With ``progress``, the
-    steps go in segments of :data:`SEGMENT_STEPS` and ``progress(n)`` follows each; the
+    steps go in segments of :data:`SEGMENT_STEPS`, each followed by ``progress(n)``, n its
+    scenario-steps; the
     segments give the same numbers to the last bit (each step starts from the state and
-    the step index alone).
+    the step index alone). A part of more than :data:`BLOCK_SCENARIOS` scenarios goes in
+    blocks of at most that many, one after the other (each scenario's numbers are its own).
     """
+    size = part.model.size
+    if size > BLOCK_SCENARIOS:
+        blocks = _split(size, -(-size // BLOCK_SCENARIOS))
+        return _joined([_run_part(_take(part, b), run, progress) for b in blocks])
     segment = SEGMENT_STEPS if progress is not None else run.n_total
     chunks, done = [], 0
     while done < run.n_total:
@@ -230,9 +240,27 @@ def _run_part(
         chunks.append(chunk)
         done += n
         if progress is not None:
-            progress(n)
+            progress(n * size)
     record = chunks[0] if len(chunks) == 1 else np.concatenate(chunks, axis=1)
     return _measure(record, run)
+
+
+def _take(part: SubBatch, index: slice) -> SubBatch:
+    """The scenarios ``index`` of a sub-batch, with their state."""
+    state = np.ascontiguousarray(part.state[:, :, index])
+    return SubBatch(part.model.take(index), state, part.step, part.dt, part.output_body)
+
+
+def _joined(parts: list[_Measured]) -> _Measured:
+    """Parts' measurements as one, in their order."""
+    kept = parts[0].record is not None
+    return _Measured(
+        rms=np.concatenate([m.rms for m in parts]),
+        rms_halves=np.concatenate([m.rms_halves for m in parts], axis=0),
+        finite=all(m.finite for m in parts),
+        record=np.concatenate([m.record for m in parts], axis=0) if kept else None,
+        record_rate_hz=parts[0].record_rate_hz,
+    )
 
 
 def _measure(record: np.ndarray, run: _PartRun) -> _Measured:
@@ -265,15 +293,12 @@ def _run_here(
     total = run.n_total * sum(p.model.size for p in parts)
     done = 0
 
-    def measured(p: SubBatch) -> _Measured:
-        def steps(n: int) -> None:
-            nonlocal done
-            done += n * p.model.size
-            progress(done / total)
+    def steps(scenario_steps: int) -> None:
+        nonlocal done
+        done += scenario_steps
+        progress(done / total)
 
-        return _run_part(p, run, steps)
-
-    return [measured(p) for p in parts]
+    return [_run_part(p, run, steps) for p in parts]
 
 
 def _run_on(
@@ -314,14 +339,12 @@ def _result(
     design: BearingDesign,
     params: ModelParams,
     model: BatchModel,
-    measured: list[_Measured],
+    measured: _Measured,
     equilibrium: np.ndarray,
 ) -> SimulationResult:
-    """The batch's result from its parts' (in batch order), with stationarity (docs/MODEL.md s. 4)."""
-    rms = np.concatenate([m.rms for m in measured])
-    halves = np.concatenate([m.rms_halves for m in measured], axis=0)
+    """The batch's result from its measurement, with stationarity (docs/MODEL.md s. 4)."""
+    halves = measured.rms_halves
     spread = np.abs(halves[:, 0] - halves[:, 1]) / np.maximum(halves.max(axis=1), 1e-300)
-    kept = measured[0].record is not None
     return SimulationResult(
         speed_rpm=model.speed_rpm,
         stiffness_factor=model.k_b / contact_stiffness(design),
@@ -329,11 +352,11 @@ def _result(
         if params.contact_damping_factor
         else np.ones(model.size),
         contact_stiffness=contact_stiffness(design),
-        rms=rms,
+        rms=measured.rms,
         rms_halves=halves,
         stationary=spread <= STATIONARITY_TOLERANCE,
-        record=np.concatenate([m.record for m in measured], axis=0) if kept else None,
-        record_rate_hz=measured[0].record_rate_hz if kept else None,
+        record=measured.record,
+        record_rate_hz=measured.record_rate_hz,
         equilibrium=equilibrium,
     )
 

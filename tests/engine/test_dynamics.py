@@ -8,6 +8,7 @@ import pytest
 
 from engine.design import BearingDesign, ParameterError
 from engine.dynamics import (
+    BLOCK_SCENARIOS,
     DEFAULT_HOUSING,
     DEFAULT_PARAMS,
     Housing,
@@ -156,6 +157,19 @@ def test_segments_parts_and_progress_change_no_number():
         np.testing.assert_array_equal(other.record, whole.record)
     # 1500 steps = one segment per part here: a report after each of the 3 parts.
     assert seen == sorted(seen) and len(seen) == 3 and seen[-1] == 1.0
+
+
+def test_a_part_larger_than_a_block_goes_in_blocks_with_the_same_bits(monkeypatch):
+    from engine.dynamics import _simulate
+
+    speeds = np.linspace(2000.0, 6000.0, BLOCK_SCENARIOS + 100)
+    seen: list[float] = []
+    blocks = simulate(DESIGN, SHORT, speeds, 1.5, progress=seen.append)  # two blocks
+    monkeypatch.setattr(_simulate, "BLOCK_SCENARIOS", speeds.size)
+    whole = simulate(DESIGN, SHORT, speeds, 1.5)  # one block
+    np.testing.assert_array_equal(blocks.rms, whole.rms)
+    np.testing.assert_array_equal(blocks.rms_halves, whole.rms_halves)
+    assert seen == sorted(seen) and len(seen) == 2 and seen[-1] == 1.0
 
 
 def test_record_and_rms_follow_model_md_section_4():
