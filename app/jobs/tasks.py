@@ -30,6 +30,7 @@ from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.db import make_engine, make_sessionmaker, session_scope
+from app.core.errors import ServiceError
 from app.core.models import Job
 from app.jobs import cluster, service  # cluster imports distributed only when it connects
 
@@ -170,7 +171,7 @@ def run_task(ctx: TaskContext, kind: str, payload: dict[str, Any]) -> str:
         result = resolve(kind)(ctx, payload)
     except Superseded:
         return "superseded"
-    except (UserError, ValueError) as exc:
+    except (UserError, ValueError, ServiceError) as exc:  # the input's fault: its message
         error = str(exc)
     except Exception as exc:
         if cluster.is_worker_lost(exc):

@@ -4,16 +4,18 @@ from __future__ import annotations
 
 import io
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
 from sqlalchemy import select
 
 from app.core.db import make_engine, make_sessionmaker, session_scope
+from app.core.errors import Invalid
 from app.core.migrate import upgrade
 from app.core.models import Job
 from app.jobs import service as jobs
-from app.jobs.tasks import TASKS, resolve
+from app.jobs.tasks import TASKS, TaskContext, resolve, run_task
 from tests.app.conftest import running_service
 from tests.pg import database_url_for
 
@@ -252,3 +254,20 @@ def test_a_superseded_attempt_writes_neither_progress_nor_outcome(job_db) -> Non
     with session_scope(job_db, read_only=True) as s:
         job = s.get(Job, job_id)
         assert (job.status, job.attempts, job.result_json) == ("done", 2, {"run": 2})
+
+
+def _refused_by_a_service(ctx: TaskContext, payload: dict) -> dict:
+    """A job body whose service refuses its input (as set_criterion can)."""
+    raise Invalid("fault_speed_rpm must differ from reference_speed_rpm; measure another speed")
+
+
+def test_a_service_refusal_fails_the_job_with_its_message_alone(job_db, monkeypatch) -> None:  # noqa: ANN001
+    monkeypatch.setitem(TASKS, "test.refused", f"{__name__}:_refused_by_a_service")
+    job_id = _new_job(job_db)
+    with session_scope(job_db) as s:
+        assert jobs.claim(s, job_id, owner="here", lease_s=60) == 1
+    ctx = TaskContext(job_id=job_id, factory=job_db, data_dir=Path("."), actor="test", attempt=1)
+    assert run_task(ctx, "test.refused", {}) == "failed"
+    with session_scope(job_db, read_only=True) as s:
+        error = s.get(Job, job_id).error
+    assert error == "fault_speed_rpm must differ from reference_speed_rpm; measure another speed"
