@@ -75,6 +75,7 @@ def demo_command(args: argparse.Namespace) -> int:
 
     # lazy: SQLAlchemy/pydantic (the app, its settings) and numpy/scipy (the simulated lot)
     from app.cli._config import ConfigError, load_settings
+    from app.core.limits import uvicorn_options
     from app.core.settings import Settings
     from app.main import create_app
     from app.reports.wording import summary_line
@@ -107,6 +108,7 @@ def demo_command(args: argparse.Namespace) -> int:
         return 0
     settings = Settings(data_dir=setup.data_dir, database_url="")
     uvicorn.run(
-        create_app(settings, migrate=False), host=args.host, port=args.port, log_level="warning"
-    )
+        create_app(settings, migrate=False), host=args.host, port=args.port,
+        log_level="warning", **uvicorn_options(settings),  # the bounds serve has
+    )  # fmt: skip
     return 0

@@ -166,12 +166,20 @@ def uvicorn_options(settings: Any) -> dict[str, Any]:
     Parameters
     ----------
     settings
-        ``app.core.settings.Settings`` (``max_connections``, ``keep_alive_s``).
+        ``app.core.settings.Settings`` (``max_connections``, ``keep_alive_s``,
+        ``trusted_proxies``).
     """
+    # The client's address keys the login throttle and the audit trail: X-Forwarded-For is
+    # believed only from the proxies named (uvicorn alone believes any on 127.0.0.1, so a
+    # local client could pose as any address), and behind a proxy it must be, or every
+    # login would count against the proxy's one address.
+    proxies = settings.trusted_proxies.strip()
     return {
         "http": "h11",
         "h11_max_incomplete_event_size": 16 * 1024,
         "timeout_keep_alive": settings.keep_alive_s,
         "limit_concurrency": settings.max_connections,
         "timeout_graceful_shutdown": 10,
+        "proxy_headers": bool(proxies),
+        **({"forwarded_allow_ips": proxies} if proxies else {}),
     }

@@ -14,6 +14,7 @@
 ``BEARING_SCREEN_QUALITY_*``     lot disposition (app.quality): the default inspection plan (100 %
                                  or ISO 2859-1 sampling: level, AQL), plans per supplier or design
                                  (``QUALITY_PLANS``, JSON), how a marginal verdict counts
+``BEARING_SCREEN_TRUSTED_PROXIES`` reverse proxies whose X-Forwarded-For is believed (default none)
 ``BEARING_SCREEN_JOB_LEASE_S``   a running job's lease [s]: another process re-queues it only after
                                  its owner stopped renewing it that long (default 30)
 """
@@ -66,6 +67,11 @@ class Settings(BaseSettings):
     body_idle_s: float = Field(default=30.0, gt=0, description="a stalled body's 408 [s]")
     max_connections: int = Field(default=1000, ge=10, description="uvicorn limit_concurrency")
     keep_alive_s: int = Field(default=5, ge=1, description="idle keep-alive connection [s]")
+    trusted_proxies: str = Field(
+        default="",
+        description="reverse proxies whose X-Forwarded-For names the client (comma-separated "
+        "IPs or networks, e.g. 10.0.0.2 or 10.0.0.0/24; empty: none, the peer is the client)",
+    )
     # Login throttle (app.auth.throttle).
     login_free_failures: int = Field(default=5, ge=1, description="failures per account")
     login_free_failures_per_address: int = Field(default=20, ge=1, description="per address")

@@ -129,3 +129,25 @@ def test_simultaneous_failures_in_several_processes_all_count(tmp_path) -> None:
     for w in range(PROCESSES):
         assert counts[f"address:10.0.1.{w}"] == FAILURES_EACH - FAILURES_EACH // 2
     assert len(counts) == 2 + PROCESSES  # the stale rows were pruned, none deadlocked
+
+
+def test_a_failure_counts_against_the_forwarded_address_only_behind_a_trusted_proxy(
+    tmp_path,  # noqa: ANN001
+) -> None:
+    """Behind a proxy every login comes from the proxy's address: X-Forwarded-For must name
+    the client there (else one address's free failures lock everyone out), and must be
+    ignored from anyone else (else a client poses as any address)."""
+    from tests.app.conftest import start_server, stop_server
+
+    forwarded = {"X-Forwarded-For": "203.0.113.7"}
+    for trusted, counted in (("", "127.0.0.1"), ("127.0.0.1", "203.0.113.7")):
+        data = tmp_path / f"data-{trusted or 'none'}"
+        server = start_server(data, env={"BEARING_SCREEN_TRUSTED_PROXIES": trusted})
+        try:
+            with httpx.Client(base_url=server.url, timeout=30) as c:
+                r = c.post("/login", data={"username": "eve", "password": "x"}, headers=forwarded)
+            assert r.status_code == 401, r.text
+            keys = set(_failures(database_url_for(data)))
+            assert keys == {"account:eve", f"address:{counted}"}, (trusted, keys)
+        finally:
+            stop_server(server)
