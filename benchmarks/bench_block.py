@@ -30,7 +30,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 from benchmarks._sweep_host import git_state, log  # noqa: E402
-from benchmarks.perfdoc import machine, replace_section  # noqa: E402
+from benchmarks.perfdoc import bench_arguments, command_of, machine, replace_section  # noqa: E402
 from engine.design import BearingDesign  # noqa: E402
 from engine.dynamics import (  # noqa: E402
     BLOCK_SCENARIOS,
@@ -47,13 +47,10 @@ WAYS = ("blocks", "one block")
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    """The command line; ``--quick`` is a smoke run that writes nothing by default."""
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--quick", action="store_true", help="1200 scenarios, short run, 1 round")
-    ap.add_argument("--rounds", type=int, default=None, help="alternating rounds (default 2)")
-    ap.add_argument("--write", action=argparse.BooleanOptionalAction, default=None,
-                    help="write docs/PERFORMANCE.md's section (default: yes unless --quick)")  # fmt: skip
-    return ap.parse_args(argv)
+    """The command line (``benchmarks.perfdoc.bench_arguments``)."""
+    return bench_arguments(
+        __doc__.split("\n\n")[0], "1200 scenarios, short run, 1 round"
+    ).parse_args(argv)
 
 
 def timed(
@@ -132,8 +129,7 @@ def main(argv: list[str] | None = None) -> int:
             log(f"round {i + 1} {way}: {seconds:.1f} s, peak {peak_mb:.0f} MB")
     a, b = results["blocks"], results["one block"]
     equal = bool(np.array_equal(a.rms, b.rms) and np.array_equal(a.rms_halves, b.rms_halves))
-    command = "python benchmarks/bench_block.py" + (" --quick" if args.quick else "")
-    command += f" --rounds {args.rounds}" if args.rounds else ""
+    command = command_of("bench_block.py", args)
     text = section(label, times, equal, command)
     print(text)
     if write:

@@ -39,7 +39,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 from app.jobs.cluster import connect  # noqa: E402
 from benchmarks._sweep_host import git_state, log  # noqa: E402
-from benchmarks.perfdoc import machine, replace_section  # noqa: E402
+from benchmarks.perfdoc import bench_arguments, command_of, machine, replace_section  # noqa: E402
 from engine.design import BearingDesign  # noqa: E402
 from engine.dynamics import DEFAULT_PARAMS, ModelParams, warm_up_compiled_kernel  # noqa: E402
 from engine.sweep import SweepResult, sweep  # noqa: E402
@@ -62,13 +62,10 @@ class Workload:
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    """The command line; ``--quick`` is a smoke run that writes nothing by default."""
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--quick", action="store_true", help="200 speeds, short records, 1 round")
-    ap.add_argument("--rounds", type=int, default=None, help="alternating rounds (default 2)")
-    ap.add_argument("--write", action=argparse.BooleanOptionalAction, default=None,
-                    help="write docs/PERFORMANCE.md's section (default: yes unless --quick)")  # fmt: skip
-    return ap.parse_args(argv)
+    """The command line (``benchmarks.perfdoc.bench_arguments``)."""
+    return bench_arguments(
+        __doc__.split("\n\n")[0], "200 speeds, short records, 1 round"
+    ).parse_args(argv)
 
 
 def workload(quick: bool) -> Workload:
@@ -181,8 +178,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         executor.shutdown()
         cluster.close()
-    command = "python benchmarks/bench_cluster.py" + (" --quick" if args.quick else "")
-    command += f" --rounds {args.rounds}" if args.rounds else ""
+    command = command_of("bench_cluster.py", args)
     text = section(work, times, command)
     print(text)
     if write:

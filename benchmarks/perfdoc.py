@@ -6,6 +6,7 @@ benchmark replaces only its own, so they can run in any order.
 
 from __future__ import annotations
 
+import argparse
 import os
 import platform
 import tempfile
@@ -46,3 +47,20 @@ def machine() -> str:
     except OSError:
         pass
     return f"{os.cpu_count()} cores (nproc), {cpu}, {platform.system()} {platform.machine()}, Python {platform.python_version()}"
+
+
+def bench_arguments(description: str, quick_help: str) -> argparse.ArgumentParser:
+    """The options the side-by-side benchmarks share: ``--quick`` (a smoke run that writes
+    nothing unless ``--write``), ``--rounds`` (alternating rounds) and ``--write``."""
+    ap = argparse.ArgumentParser(description=description)
+    ap.add_argument("--quick", action="store_true", help=quick_help)
+    ap.add_argument("--rounds", type=int, default=None, help="alternating rounds (default 2)")
+    ap.add_argument("--write", action=argparse.BooleanOptionalAction, default=None,
+                    help="write docs/PERFORMANCE.md's section (default: yes unless --quick)")  # fmt: skip
+    return ap
+
+
+def command_of(script: str, args: argparse.Namespace) -> str:
+    """The command that reproduces a run of ``bench_arguments``, as the section gives it."""
+    command = f"python benchmarks/{script}" + (" --quick" if args.quick else "")
+    return command + (f" --rounds {args.rounds}" if args.rounds else "")
