@@ -45,6 +45,11 @@ print(json.dumps({"import": [t1 - t0, c1 - c0], "first_call": [t2 - t1, c2 - c1]
 """
 
 
+def tasks_per_part() -> int:
+    """Tasks ``engine.dynamics.simulate`` sends each part of a split batch out as."""
+    return dynamics.TASKS_PER_PART
+
+
 def segment_steps() -> int:
     """RK4 steps ``engine.dynamics.simulate`` advances between two hand-overs of its parts."""
     return dynamics.SEGMENT_STEPS

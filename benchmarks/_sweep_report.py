@@ -6,7 +6,6 @@ writes one part of the section from it, in the order the section has them.
 
 from __future__ import annotations
 
-import math
 import statistics
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,6 +18,7 @@ from benchmarks._sweep_engine import (
     NUMPY_KERNEL_NAME,
     RK4_FUNCTION,
     segment_steps,
+    tasks_per_part,
 )
 from benchmarks._sweep_ivp import IVP_ATOL_POSITION, IVP_ATOL_VELOCITY, IVP_RTOL
 from benchmarks._sweep_lines import LINE_RUNS, LineProfile
@@ -369,7 +369,6 @@ def compiled_limits(r: SweepReport) -> list[str]:
     w, best = r.work, r.best
     c_ns = 1e9 / r.rate["c_cpu"]
     ca, cb = r.profile.fit["compiled"]
-    segments = math.ceil(w.n_steps / segment_steps())
     sweep_cpu, rk4_cpu = r.rk4_share
     rk4_ns = rk4_cpu / w.scenario_steps * 1e9
     half_b = w.n_scen // r.n_workers
@@ -377,7 +376,7 @@ def compiled_limits(r: SweepReport) -> list[str]:
     worker_ns = busiest / (half_b * w.n_steps) * 1e9
     return [
         f"Compiled kernel: a straight-line fit t(B) = a + b B gives a = {ca * 1e6:.1f} us per "
-        f"step of fixed cost (none to speak of: the kernel is one call per segment of "
+        f"step of fixed cost (none to speak of: one kernel call runs at least "
         f"{segment_steps()} steps) and b = {cb * 1e9:.0f} ns per scenario-step (the RK4 "
         f"alone, nothing recorded); the C loop spends {c_ns:.0f} ns per scenario-step, so the "
         f"compiled kernel takes {cb * 1e9 / c_ns:.2f}x C's time per scenario-step. The work is "
@@ -395,10 +394,11 @@ def compiled_limits(r: SweepReport) -> list[str]:
         f"recorded): {fixed(sweep_cpu)} s CPU, of which {fixed(rk4_cpu)} s "
         f"({100 * rk4_cpu / sweep_cpu:.0f} %) is the RK4 ({rk4_ns:.0f} ns per scenario-step) "
         f"and {fixed(sweep_cpu - rk4_cpu)} s the rest (static equilibrium "
-        f"{fixed(w.eq_seconds)} s, the recording and the bookkeeping of {segments} segments, the "
+        f"{fixed(w.eq_seconds)} s, the recording, the "
         f"rms, assembling the result). Split over {r.n_workers} processes, the parent's serial part is "
-        f"{fixed(min(r.rounds.m['compiled_parent_cpu']))} s (equilibrium, rms, sending the "
-        f"parts out and the records back at {segments} segment boundaries) and the busiest "
+        f"{fixed(min(r.rounds.m['compiled_parent_cpu']))} s (equilibrium, sending each "
+        f"part out once as {tasks_per_part()} tasks, each settled, recorded and measured in its "
+        "worker, and taking back their rms) and the busiest "
         f"worker's CPU {fixed(busiest)} s, {worker_ns:.0f} ns per scenario-step against "
         f"{rk4_ns:.0f} ns for the RK4 alone in one process; so the split is "
         f"{best['compiled_single_cpu'] / best['compiled_split_cpu']:.2f}x faster than one "
