@@ -33,12 +33,14 @@ STATIONARITY_TOLERANCE = 0.05
 SEGMENT_STEPS = 2500
 """RK4 steps between two progress reports of a run in this process."""
 BLOCK_SCENARIOS = 500
-"""Scenarios the RK4 advances together at most: a larger part is advanced in blocks of
-this many, one after the other, so that a step's state rows and record lines stay in
-the CPU's caches (benchmarks/bench_block.py, docs/PERFORMANCE.md)."""
+"""Scenarios the compiled RK4 advances together at most: a larger part is advanced and
+measured in blocks of this many, one after the other, so that only one block's record is
+held (benchmarks/bench_block.py, docs/PERFORMANCE.md). Not the numpy kernel: its cost
+per step is mostly fixed whatever the batch's size, so it takes a part as one block."""
 TASKS_PER_PART = 4
-"""With an executor, the batch goes out as ``n_parts`` x this many tasks: progress moves
-as each finishes, and a worker done early takes the next one."""
+"""With an executor and the compiled kernel, the batch goes out as ``n_parts`` x this
+many tasks: progress moves as each finishes, and a worker done early takes the next one
+(the numpy kernel sends one task per part, for the reason of :data:`BLOCK_SCENARIOS`)."""
 
 
 @dataclass(frozen=True)
@@ -124,8 +126,8 @@ def simulate(
         its record, when kept) comes back; None runs here.
     n_parts : int, optional
         How many parts run side by side (default: the CPU count with an executor,
-        else 1). With an executor the batch goes out as ``n_parts`` x
-        :data:`TASKS_PER_PART` tasks. The split never changes a number.
+        else 1). With an executor and the compiled kernel the batch goes out as
+        ``n_parts`` x :data:`TASKS_PER_PART` tasks. The split never changes a number.
     kernel : {"auto", "numpy", "compiled"}
         The RK4 implementation (:mod:`engine.dynamics`): "compiled" needs numba,
         "auto" uses it when it can be imported. Both give the same results to
@@ -161,7 +163,8 @@ def simulate(
     output_body = 0 if model.housing is None else 2
     if n_parts is None:
         n_parts = (os.cpu_count() or 1) if executor is not None else 1
-    if executor is not None:
+    compiled = kernel == "compiled"  # cheap per step: smaller tasks and blocks cost nothing
+    if executor is not None and compiled:
         n_parts *= TASKS_PER_PART
     dt = 1.0 / params.fs_sim
     whole = SubBatch(model, state, 0, dt, output_body)
@@ -170,8 +173,8 @@ def simulate(
         # Compile (or load from the disk cache) here first, so that the workers find
         # the cache written and only load it, instead of each compiling at once.
         warm_up_compiled_kernel()
-    run = _PartRun(n_settle, n_settle + n_rec, kernel, params.fs_sim, params.band,
-                   keep_record, output_rate_hz)  # fmt: skip
+    run = _PartRun(n_settle, n_settle + n_rec, kernel, BLOCK_SCENARIOS if compiled else None,
+                   params.fs_sim, params.band, keep_record, output_rate_hz)  # fmt: skip
     if executor is None:
         measured = _run_here(parts, run, progress)
     else:
@@ -198,6 +201,7 @@ class _PartRun:
     n_settle: int  # steps before the record starts
     n_total: int  # steps in all
     kernel: str
+    block_scenarios: int | None  # the most advanced together (None: the whole part)
     fs_sim_hz: float
     band_hz: tuple[float, float] | None
     keep_record: bool
@@ -225,12 +229,13 @@ def _run_part(
     steps go in segments of :data:`SEGMENT_STEPS`, each followed by ``progress(n)``, n its
     scenario-steps; the
     segments give the same numbers to the last bit (each step starts from the state and
-    the step index alone). A part of more than :data:`BLOCK_SCENARIOS` scenarios goes in
+    the step index alone). A part of more than ``run.block_scenarios`` scenarios goes in
     blocks of at most that many, one after the other (each scenario's numbers are its own).
     """
     size = part.model.size
-    if size > BLOCK_SCENARIOS:
-        blocks = _split(size, -(-size // BLOCK_SCENARIOS))
+    block = run.block_scenarios
+    if block is not None and size > block:
+        blocks = _split(size, -(-size // block))
         return _joined([_run_part(_take(part, b), run, progress) for b in blocks])
     segment = SEGMENT_STEPS if progress is not None else run.n_total
     chunks, done = [], 0

@@ -172,6 +172,21 @@ def test_a_part_larger_than_a_block_goes_in_blocks_with_the_same_bits(monkeypatc
     assert seen == sorted(seen) and len(seen) == 2 and seen[-1] == 1.0
 
 
+def test_the_numpy_kernel_takes_a_part_as_one_block_and_one_task():
+    """Its cost per step is mostly fixed: blocks and more tasks would multiply it."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    speeds = np.linspace(2000.0, 6000.0, BLOCK_SCENARIOS + 100)
+    here: list[float] = []
+    simulate(DESIGN, SHORT, speeds, progress=here.append, kernel="numpy")
+    assert here == [1.0]  # one block, one segment of 1500 steps
+    pooled: list[float] = []
+    with ThreadPoolExecutor(2) as pool:
+        simulate(DESIGN, SHORT, speeds[:40], progress=pooled.append, executor=pool,
+                 n_parts=2, kernel="numpy")  # fmt: skip
+    assert len(pooled) == 2 and pooled[-1] == 1.0  # one task per part
+
+
 def test_record_and_rms_follow_model_md_section_4():
     params = replace(DEFAULT_PARAMS, settle=0.004, record=0.002)
     res = simulate(DESIGN, params, 3815.0, keep_record=True)
