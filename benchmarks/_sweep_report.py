@@ -374,6 +374,7 @@ def compiled_limits(r: SweepReport) -> list[str]:
     half_b = w.n_scen // r.n_workers
     busiest = min(max(ws) for ws in r.rounds.worker_cpu["compiled"])
     worker_ns = busiest / (half_b * w.n_steps) * 1e9
+    split_x = best["compiled_single_cpu"] / best["compiled_split_cpu"]
     return [
         f"Compiled kernel: a straight-line fit t(B) = a + b B gives a = {ca * 1e6:.1f} us per "
         f"step of fixed cost (none to speak of: one kernel call runs at least "
@@ -401,8 +402,8 @@ def compiled_limits(r: SweepReport) -> list[str]:
         "worker, and taking back their rms) and the busiest "
         f"worker's CPU {fixed(busiest)} s, {worker_ns:.0f} ns per scenario-step against "
         f"{rk4_ns:.0f} ns for the RK4 alone in one process; so the split is "
-        f"{best['compiled_single_cpu'] / best['compiled_split_cpu']:.2f}x faster than one "
-        f"process on CPU, not {r.n_workers}x.\n",
+        f"{split_x:.2f}x faster than one process on CPU"
+        f"{f', not {r.n_workers}x' if split_x < r.n_workers else ''}.\n",
     ]
 
 
