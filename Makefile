@@ -23,12 +23,14 @@ demo: $(STAMP)
 	$(BIN)/bearing-screen demo --data-dir demo-data
 
 # The whole suite on SQLite, then the service and concurrency tests again on a throwaway
-# PostgreSQL server (tests/pg.py; skipped without PostgreSQL's binaries, a failure in CI).
+# PostgreSQL server (tests/pg.py; skipped without PostgreSQL's binaries, a failure in CI),
+# with the Dask worker killed under a job (the job table's rules on PostgreSQL too).
 test: $(TEST_STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/python -m pytest -q --durations=15
-	$(BIN)/python -m pytest -q --durations=10 --postgres tests/app tests/concurrency
+	$(BIN)/python -m pytest -q --durations=10 --postgres tests/app tests/concurrency \
+		tests/cluster/test_cluster_jobs.py::test_a_killed_worker_is_one_attempt_and_the_job_ends_done
 
 lint: $(TEST_STAMP)
 	$(BIN)/ruff check .
