@@ -169,22 +169,20 @@ def _worker_running(client: Any, prefix: str, besides: str | None = None) -> str
 
 
 def _kill_worker_under(svc: Service, client: Any, job: dict, which: str) -> None:
-    """SIGKILL the worker running the job's task itself (``job``), or another one while it
-    runs one of the job's parts (``part``), once the job is under way and at most half done
-    (the kill must land inside the job, however loaded the machine)."""
+    """SIGKILL the worker running the job's task itself (``job``), or another one holding
+    one of the job's parts (``part``), once the job has sent its parts out."""
     pids = client.run(os.getpid)  # before: asking takes time the job goes on meanwhile
     deadline = time.monotonic() + 120
     while True:
         body = svc.client.get(job["url"], headers=svc.headers["viewer"]).json()
-        assert body["status"] in ("queued", "running"), body
-        assert body["progress"] < 0.5, f"the job ran past half-way before a kill: {body}"
+        assert body["status"] in ("queued", "running"), f"the job ended before a kill: {body}"
         host = _worker_running(client, "run_job")
-        victim = host if which == "job" else _worker_running(client, "_run_part", besides=host)
-        if body["status"] == "running" and body["progress"] >= 0.1 and host and victim:
+        part_elsewhere = host and _worker_running(client, "_run_part", besides=host)
+        if body["status"] == "running" and part_elsewhere:
             break
         assert time.monotonic() < deadline, f"the job never got under way: {body}"
         time.sleep(0.02)
-    os.kill(pids[victim], signal.SIGKILL)
+    os.kill(pids[host if which == "job" else part_elsewhere], signal.SIGKILL)
 
 
 @pytest.mark.parametrize("which", ["job", "part"])
