@@ -24,6 +24,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from app.auth import router as auth_router
 from app.core.allow import OptionsMiddleware, allowed_methods
+from app.core.capacity import RETRY_AFTER_S
 from app.core.db import make_engine, make_sessionmaker, session_scope
 from app.core.errors import ServiceError
 from app.core.headers import SecurityHeadersMiddleware, with_nonce
@@ -100,6 +101,12 @@ def validation_detail(exc: RequestValidationError) -> str:
     return "; ".join(_one_problem(err) for err in exc.errors()) or "the request is not valid"
 
 
+def _busy_response(detail: str) -> JSONResponse:
+    """A 503 asking the client to retry in ``capacity.RETRY_AFTER_S`` (nothing was done)."""
+    headers = {"Retry-After": str(RETRY_AFTER_S)}
+    return JSONResponse({"detail": detail}, status_code=503, headers=headers)
+
+
 def _install_handlers(app: FastAPI) -> None:
     @app.exception_handler(ServiceError)
     async def _service_error(_request: Request, exc: ServiceError) -> JSONResponse:
@@ -154,20 +161,12 @@ def _install_handlers(app: FastAPI) -> None:
     @app.exception_handler(PoolTimeout)
     async def _pool_timeout(_request: Request, exc: PoolTimeout) -> Response:
         log.warning("database pool exhausted: %s", exc)
-        return JSONResponse(
-            {"detail": "the service is busy (no database connection was free); retry in 2 s"},
-            status_code=503,
-            headers={"Retry-After": "2"},
-        )
+        return _busy_response("the service is busy (no database connection was free); retry in 2 s")
 
     @app.exception_handler(OperationalError)
     async def _operational(_request: Request, exc: OperationalError) -> JSONResponse:
         log.error("database error: %s", exc)
-        return JSONResponse(
-            {"detail": "the database is busy or unavailable; retry in a few seconds"},
-            status_code=503,
-            headers={"Retry-After": "2"},
-        )
+        return _busy_response("the database is busy or unavailable; retry in a few seconds")
 
 
 def _recover(app: FastAPI, settings: Settings, *, migrate: bool) -> None:
