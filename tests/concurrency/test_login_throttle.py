@@ -4,8 +4,7 @@
   the account for both, and a restart keeps the lock (before: each process counted only
   its own, so two processes gave twice the free tries, and a restart cleared them).
 - Failures counted at once by several processes all count: the upsert adds in the
-  database, no read-modify-write in Python loses one (one that read, added and wrote
-  back counted 49 of these 100 on PostgreSQL). Their prunes of stale rows, at the same
+  database, no read-modify-write in Python loses one. Their prunes of stale rows, at the same
   time, neither wait for each other nor deadlock.
 
 On the run's database (PostgreSQL with ``pytest --postgres``).
