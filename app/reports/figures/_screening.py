@@ -17,6 +17,7 @@ import plotly.graph_objects as go
 from app.reports.figures._builder import FigureBuilder, box, scatter
 from app.reports.figures._style import (
     VERDICT_COLOURS,
+    add_threshold,
     criterion_speeds,
     group_colour,
     house_style,
@@ -246,12 +247,7 @@ def fault_feature_figure(
                     hovertemplate="%{text}<br>R = %{y:.3f}<extra></extra>",
                 )
             )
-    fig.add_hline(
-        y=threshold,
-        line={"dash": "dash", "color": "#1d2330", "width": 1.2},
-        annotation_text=f"threshold {threshold:g}",
-        annotation_position="top right",
-    )
+    add_threshold(fig, threshold, f"threshold {threshold:g}")
     house_style(fig, title, "bearing (in lot order; ◆ reference, ● to screen)", "R")
     return fig.build()
 

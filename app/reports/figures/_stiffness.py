@@ -14,7 +14,7 @@ from typing import Any
 import plotly.graph_objects as go
 
 from app.reports.figures._builder import FigureBuilder, scatter
-from app.reports.figures._style import VERDICT_COLOURS, house_style
+from app.reports.figures._style import VERDICT_COLOURS, add_threshold, house_style
 from engine import finite_or_none
 
 __all__ = ["stiffness_factor_figure"]
@@ -105,11 +105,6 @@ def stiffness_factor_figure(
                 )
             )
     if threshold is not None:
-        fig.add_hline(
-            y=threshold,
-            line={"dash": "dash", "color": "#1d2330", "width": 1.2},
-            annotation_text=f"threshold {threshold:.3g}",
-            annotation_position="top right",
-        )
+        add_threshold(fig, threshold, f"threshold {threshold:.3g}")
     house_style(fig, title, "bearing (in lot order; ◆ reference, ● to screen)", "k/k_b")
     return fig.build()

@@ -48,6 +48,12 @@ _AXIS = {
 }
 
 
+def add_threshold(fig: FigureBuilder, y: float, label: str) -> None:
+    """The dashed line of a verdict threshold at ``y``, labelled ``label`` at its right end."""
+    line = {"dash": "dash", "color": "#1d2330", "width": 1.2}
+    fig.add_hline(y=y, line=line, annotation_text=label, annotation_position="top right")
+
+
 def house_style(
     fig: FigureBuilder, title: str, x_title: str, y_title: str, **extra: Any
 ) -> FigureBuilder:
