@@ -27,7 +27,7 @@ from app.core.db import make_engine, make_sessionmaker, session_scope
 from app.core.models import Bearing, Job, Recording
 from app.jobs import service as jobs
 from tests.app.conftest import LiveServer, start_server, stop_server
-from tests.app.test_jobs import _lot_zip
+from tests.app.jobs.test_jobs import _lot_zip
 from tests.cluster.local import executor_env
 from tests.concurrency.test_repeats import F32, signal, token
 from tests.concurrency.test_zips import ZIP, wait_jobs

@@ -14,7 +14,7 @@ import time
 import httpx
 
 from tests.app.conftest import start_server, stop_server
-from tests.app.test_jobs import _lot_zip
+from tests.app.jobs.test_jobs import _lot_zip
 from tests.concurrency.test_repeats import token
 
 ZIP = {"Content-Type": "application/zip"}

@@ -263,7 +263,7 @@ def test_every_posting_html_form_carries_the_csrf_token() -> None:
     """A form that posts with the session cookie (or logs in) must carry csrf_token; forms the
     pages' script sends (data-api-form) send the X-CSRF-Token header instead."""
 
-    root = Path(__file__).resolve().parents[2] / "app"
+    root = Path(__file__).resolve().parents[3] / "app"
     forms = []
     for template in sorted(root.glob("**/templates/*.html")):
         text = template.read_text()

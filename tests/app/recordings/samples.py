@@ -1,7 +1,7 @@
 """Recordings the ingest tests post: a test signal in every format, and the lot they go to.
 
-Shared by tests/app/test_recordings.py (what is stored) and
-tests/app/test_recording_refusals.py (what is refused).
+Shared by tests/app/recordings/test_recordings.py (what is stored) and
+tests/app/recordings/test_recording_refusals.py (what is refused).
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ import pytest
 from tests.app.conftest import Service, running_service
 from tests.reliability import bombs
 
-HOSTILE = Path(__file__).resolve().parents[1] / "data" / "hostile"
+HOSTILE = Path(__file__).resolve().parents[2] / "data" / "hostile"
 CASES = json.loads((HOSTILE / "cases.json").read_text())["cases"]
 
 

@@ -12,7 +12,7 @@ import pytest
 
 from app.recordings.formats import G_M_S2
 from engine.signals import recording_features
-from tests.app.recording_samples import FORMATS, FS, REC, make_lot, sample_signal
+from tests.app.recordings.samples import FORMATS, FS, REC, make_lot, sample_signal
 
 
 @pytest.fixture(scope="module")

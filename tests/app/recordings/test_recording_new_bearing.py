@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.app.recording_samples import FS, csv_bytes, make_lot, sample_signal
+from tests.app.recordings.samples import FS, csv_bytes, make_lot, sample_signal
 
 CSV = {"Content-Type": "text/csv"}
 BASE = "/api/v1/lots/R1/bearings"

@@ -19,7 +19,7 @@ from app.lots import service as lots
 from app.lots.router import wants_csv
 from app.simulation import FAST_PARAMS, NOMINAL, write_test_lot
 from engine.dynamics import params_to_json
-from tests.app.test_screening_service import _upload_lot
+from tests.app.lots.test_screening_service import _upload_lot
 
 
 @pytest.mark.parametrize(

@@ -9,7 +9,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from tests.app.recording_samples import (
+from tests.app.recordings.samples import (
     FS,
     REC,
     csv_bytes,
