@@ -1,6 +1,6 @@
 """`bearing-screen plan`: which speeds, repeats and recording length, at what error rates.
 
-The test-plan advisor (:mod:`engine.plan`): the design's family of rms-speed curves
+The test-plan advisor (:mod:`engine.advisor`): the design's family of rms-speed curves
 (one batched sweep of ``--factors`` x ``--speeds``, or a ``bearing-screen simulate
 --json`` file given as ``--sweep``), a noise model (``--noise`` JSON, or fitted from a
 screened lot with ``--lot-dir``, else the defaults) and, for each plan, its false-accept
@@ -52,7 +52,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    "(no sweep is run)")  # fmt: skip
     p.add_argument(
         "--speeds",
-        default="2160:4800:20",  # engine.plan.ADVISOR_SPEED_STEP_RPM (no engine import for --help)
+        default="2160:4800:20",  # engine.advisor.ADVISOR_SPEED_STEP_RPM (no engine import for --help)
         help="the family's speed grid [rpm] (default 2160:4800:20)",
     )
     p.add_argument("--factors", default=None, help="the family's stiffness factors, comma list "
@@ -123,7 +123,7 @@ def _check(args: argparse.Namespace) -> dict[str, Any]:
 def _noise(args: argparse.Namespace) -> tuple[Any, Any, str]:
     """(NoiseModel, Population, where the noise model came from)."""
     # lazy: numpy/scipy (the engine)
-    from engine.plan import noise_model_from_json, population_from_json
+    from engine.advisor import noise_model_from_json, population_from_json
 
     try:
         data = load_json_file(args.noise, "noise")
@@ -146,7 +146,7 @@ def _fitted_noise(lot: Path) -> Any:
     # lazy: numpy/scipy (the parsers, the engine)
     from app.lots.offline import read_lot
     from app.recordings.formats import LotEntry, LotZipError, iter_lot_zip
-    from engine.plan import fit_noise_model
+    from engine.advisor import fit_noise_model
 
     with tempfile.TemporaryDirectory() as tmp:
         if lot.is_dir():
@@ -176,8 +176,8 @@ def _family(args: argparse.Namespace, population: Any) -> tuple[Any, str]:
     """(the family, how it was made): from ``--sweep``, else one batched sweep."""
     # lazy: numpy/scipy (the engine)
     from app.designs.model import ModelJsonError, model_from_json
+    from engine.advisor import advisor_family, family_from_sweep_json
     from engine.design import ParameterError
-    from engine.plan import advisor_family, family_from_sweep_json
     from engine.screening import DEFAULT_FAMILY_FACTORS
     from engine.sweep import parse_factors, parse_speeds
 
@@ -256,7 +256,7 @@ def plan_command(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     # lazy: numpy/scipy (the engine)
-    from engine.plan import RigTimes, advise, candidate_plans
+    from engine.advisor import RigTimes, advise, candidate_plans
 
     plans = candidate_plans(family, population, **grid)
     with fraction_bar("plans", disable=args.quiet) as progress:

@@ -1,6 +1,6 @@
 """What the design page shows (``/designs/{id}``): geometry, k_b, the characteristic
 frequencies, the simulated sweep, impact tests, the calibration (Figs. 8-9) and the
-test-plan advice (:mod:`app.designs.plan`)."""
+test-plan advice (:mod:`app.designs.advisor`)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.core.models import ImpactTest, Job, Lot
-from app.designs import plan as plans
+from app.designs import advisor
 from app.designs import service as designs
 from app.pages._parts import ACTIVE_JOB_STATUSES, figure_card, job_view
 from app.reports import figures
@@ -143,8 +143,8 @@ def _plan_figure(advice: dict[str, Any]) -> go.Figure:
 
 
 def _plan_view(session: Session, design_id: int) -> dict[str, Any]:
-    """The test-plan advice (:func:`app.designs.plan.design_plan`) and its figure."""
-    plan = plans.design_plan(session, design_id)
+    """The test-plan advice (:func:`app.designs.advisor.design_advice`) and its figure."""
+    plan = advisor.design_advice(session, design_id)
     advice = plan["advice"]
     figure = figure_card(_plan_figure(advice), "fig-plan", 380) if advice else None
     return {"plan": plan, "plan_figure": figure}

@@ -7,7 +7,7 @@ import re
 from pathlib import Path
 
 from app.cli import main
-from app.designs.plan import PAGE_BEARINGS, PAGE_RECORD_S, PAGE_REPEATS, PAGE_SPEED_COUNTS
+from app.designs.advisor import PAGE_BEARINGS, PAGE_RECORD_S, PAGE_REPEATS, PAGE_SPEED_COUNTS
 from tests.browser.conftest import LiveServer
 
 

@@ -11,9 +11,9 @@ import pytest
 
 from app.cli import main
 from app.simulation import TEST_SCATTER, write_test_lot
+from engine.advisor import NoiseModel, Population, advise, candidate_plans, family_from_sweep_json
 from engine.design import BearingDesign, design_to_json
 from engine.dynamics import DEFAULT_PARAMS, params_to_json
-from engine.plan import NoiseModel, Population, advise, candidate_plans, family_from_sweep_json
 from engine.sweep import sweep, sweep_to_json
 
 FAST = replace(DEFAULT_PARAMS, fs_sim=25e3, settle=0.15, record=0.1)
@@ -41,7 +41,7 @@ def _run(files, *extra, capsys):
 
 
 def test_table_and_json_equal_the_engines_advice(files, tmp_path, capsys):
-    """The printed table lists every plan fewest speeds first; --json is engine.plan.advise's."""
+    """The printed table lists every plan fewest speeds first; --json is engine.advisor.advise's."""
     out_json = tmp_path / "advice.json"
     code, out, _ = _run(files, "--sweep", str(files / "sweep.json"), *SMALL, "--json",
                         str(out_json), capsys=capsys)  # fmt: skip

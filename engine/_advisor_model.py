@@ -1,6 +1,6 @@
 """The advisor's model of a lot: the family of curves (the screening's), the noise and the population.
 
-:mod:`engine.plan` re-exports every name here; its docstring says how a bearing is drawn
+:mod:`engine.advisor` re-exports every name here; its docstring says how a bearing is drawn
 from them. Pure numerics; no I/O, no global state.
 """
 
@@ -234,7 +234,7 @@ ADVISOR_SPEED_STEP_RPM = 20.0
 The draws interpolate ln rms linearly in speed at jittered speeds; the error of linear
 interpolation is at most h^2 / 8 max|y''| (Burden & Faires, "Numerical Analysis", thm. 3.3),
 and near a resonance peak of half-power half-width w (100-150 rpm here) y'' is about 2 / w^2:
-0.4-1 % of rms at h = 20 rpm, 0.1-0.25 % at 10 rpm (tests/engine/test_plan.py holds a 10 rpm
+0.4-1 % of rms at h = 20 rpm, 0.1-0.25 % at 10 rpm (tests/engine/test_advisor.py holds a 10 rpm
 family within 2 % of the model between its grid points)."""
 
 
@@ -251,7 +251,7 @@ def advisor_family(
     """The design's family of rms-speed curves on a speed grid: ONE batched sweep.
 
     :func:`engine.screening.family_from_model` (the family the screening fits) over a
-    grid of speeds (every plan's set points and their jitter lie on or between them)
+    grid of speeds (every rig plan's set points and their jitter lie on or between them)
     instead of a lot's set points.
 
     Parameters

@@ -1,8 +1,9 @@
-"""Test-plan advisor: which speeds, how many repeats, how long each recording, at what error rates.
+"""Rig-plan advisor: which speeds, how many repeats, how long each recording, at what error rates.
 
-A plan (:class:`Plan`) is a set of speed set points, a number of repeats (one
-mounting each, run through the speeds) and a recording length. For each plan the
-advisor estimates, by simulation from the model's family of rms-speed curves
+A rig plan (:class:`RigPlan`: how a bearing is tested on the rig, not the ISO 2859-1
+inspection plan of :mod:`engine.sampling`) is a set of speed set points, a number of
+repeats (one mounting each, run through the speeds) and a recording length. For each
+rig plan the advisor estimates, by simulation from the model's family of rms-speed curves
 (:class:`engine.screening.CurveFamily` from :func:`advisor_family`: ONE batched
 sweep over a grid of stiffness factors and a grid of speeds), the two error rates
 of the screening's verdict (:func:`engine.screening.screen` given that family: the
@@ -13,7 +14,7 @@ is reported beside it):
 - false accept: an under-lubricated bearing passed;
 - false reject: a nominal bearing failed;
 
-and the share called marginal (neither: a re-test), beside the time the plan
+and the share called marginal (neither: a re-test), beside the time the rig plan
 costs on the rig (:class:`RigTimes`).
 
 How a bearing is drawn (docs/VALIDITY.md, "the advisor"):
@@ -44,8 +45,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from engine._json import finite_json
-from engine._plan_model import (
+from engine._advisor_model import (
     NoiseModel,
     Population,
     advisor_family,
@@ -56,6 +56,7 @@ from engine._plan_model import (
     noise_model_from_json,
     population_from_json,
 )
+from engine._json import finite_json
 from engine.screening import (
     Criterion,
     CurveFamily,
@@ -67,8 +68,8 @@ from engine.screening import (
 __all__ = [
     "Advice",
     "NoiseModel",
-    "Plan",
-    "PlanRates",
+    "RigPlan",
+    "RigPlanRates",
     "Population",
     "RigTimes",
     "advise",
@@ -81,16 +82,16 @@ __all__ = [
     "evaluate_plan",
     "fit_noise_model",
     "noise_model_from_json",
-    "plan_criterion",
-    "plan_measurements",
-    "plan_speeds",
+    "rig_plan_criterion",
+    "rig_plan_measurements",
+    "rig_plan_speeds",
     "population_from_json",
 ]
 
 
 @dataclass(frozen=True)
 class RigTimes:
-    """What a plan costs on the rig besides the recordings themselves.
+    """What a rig plan costs on the rig besides the recordings themselves.
 
     Attributes
     ----------
@@ -105,8 +106,8 @@ class RigTimes:
 
 
 @dataclass(frozen=True)
-class Plan:
-    """A test plan: set points, repeats (one mounting each) and recording length.
+class RigPlan:
+    """A rig plan: set points, repeats (one mounting each) and recording length.
 
     Attributes
     ----------
@@ -126,7 +127,7 @@ class Plan:
 
         Examples
         --------
-        >>> Plan((3815.0, 3960.0), 2, 1.0).rig_time_s(RigTimes(60.0, 10.0))
+        >>> RigPlan((3815.0, 3960.0), 2, 1.0).rig_time_s(RigTimes(60.0, 10.0))
         164.0
         """
         per_speed = rig.speed_change_s + self.record_s
@@ -142,12 +143,12 @@ class Plan:
 
 
 @dataclass(frozen=True)
-class PlanRates:
-    """A plan's error rates by simulation: the screening's verdict, and R's own beside it.
+class RigPlanRates:
+    """A rig plan's error rates by simulation: the screening's verdict, and R's own beside it.
 
     Attributes
     ----------
-    plan : Plan
+    plan : RigPlan
     rule : str
         What rules the screening's verdict: ``"stiffness_factor"`` (the curve fit's, when
         valid) or ``"ratio"`` (R's).
@@ -162,12 +163,12 @@ class PlanRates:
     n_nominal, n_under : int
         Simulated bearings of each kind.
     rig_time_s : float
-        Rig time per bearing [s] (:meth:`Plan.rig_time_s`).
+        Rig time per bearing [s] (:meth:`RigPlan.rig_time_s`).
     reference_speed_rpm, fault_speed_rpm : float
-        The criterion's two set points (:func:`plan_criterion`).
+        The criterion's two set points (:func:`rig_plan_criterion`).
     """
 
-    plan: Plan
+    plan: RigPlan
     rule: str
     false_accept_rate: float
     false_reject_rate: float
@@ -202,10 +203,10 @@ class PlanRates:
         )
 
 
-def plan_criterion(
+def rig_plan_criterion(
     family: CurveFamily, population: Population, speeds_rpm: Sequence[float]
 ) -> Criterion:
-    """The R criterion a plan's lot would be screened with: the model's, at the plan's set points.
+    """The R criterion a rig plan's lot would be screened with: the model's, at its set points.
 
     s_ref is the set point where the nominal curve (factor 1) is highest; s_fault the
     set point nearest the peak of the curve at ``population.under_factor``, the next
@@ -231,12 +232,12 @@ def draw_bearings(
     family: CurveFamily,
     population: Population,
     noise: NoiseModel,
-    plan: Plan,
+    plan: RigPlan,
     n_nominal: int,
     n_under: int,
     rng: np.random.Generator,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Simulated bearings measured by a plan (module docstring).
+    """Simulated bearings measured by a rig plan (module docstring).
 
     Returns
     -------
@@ -260,7 +261,7 @@ def draw_bearings(
     return under, factor, clean * gain * scatter
 
 
-def plan_measurements(rms: np.ndarray, speeds_rpm: Sequence[float]) -> list[Measurement]:
+def rig_plan_measurements(rms: np.ndarray, speeds_rpm: Sequence[float]) -> list[Measurement]:
     """The Measurements of simulated bearings ``rms`` (N, repeats, speeds): serials ``P00000`` ..."""
     return [
         Measurement(f"P{i:05d}", "unknown", None, float(v), r + 1, float(rms[i, r, j]))
@@ -272,32 +273,32 @@ def plan_measurements(rms: np.ndarray, speeds_rpm: Sequence[float]) -> list[Meas
 
 def evaluate_plan(
     family: CurveFamily,
-    plan: Plan,
+    plan: RigPlan,
     noise: NoiseModel,
     population: Population,
     *,
     n_per_group: int = 500,
     seed: int = 0,
     rig: RigTimes = RigTimes(),
-) -> PlanRates:
-    """A plan's false-accept, false-reject and marginal rates by simulation (module docstring).
+) -> RigPlanRates:
+    """A rig plan's false-accept, false-reject and marginal rates by simulation (module docstring).
 
     ``n_per_group`` nominal and as many under-lubricated bearings are drawn
     (:func:`draw_bearings`, ``default_rng(seed)``: every plan sees the same factors'
     random numbers) and screened by :func:`engine.screening.screen` with
-    :func:`plan_criterion`.
+    :func:`rig_plan_criterion`.
 
     Returns
     -------
-    PlanRates
+    RigPlanRates
     """
     rng = np.random.default_rng(seed)
     under, _factor, rms = draw_bearings(
         family, population, noise, plan, n_per_group, n_per_group, rng
     )
-    criterion = plan_criterion(family, population, plan.speeds_rpm)
+    criterion = rig_plan_criterion(family, population, plan.speeds_rpm)
     result = screen(
-        plan_measurements(rms, plan.speeds_rpm),
+        rig_plan_measurements(rms, plan.speeds_rpm),
         criterion,
         family=family,
         under_lubrication_factor=population.under_factor,
@@ -305,7 +306,7 @@ def evaluate_plan(
     ruling = np.array([b.verdict for b in result.bearings])
     ratio = np.array([b.ratio_verdict or b.verdict for b in result.bearings])
     rule = "stiffness_factor" if any(b.stiffness_verdict for b in result.bearings) else "ratio"
-    return PlanRates(
+    return RigPlanRates(
         plan=plan,
         rule=rule,
         false_accept_rate=float(np.mean(ruling[under] == "pass")),
@@ -328,7 +329,9 @@ def _round_to(x: np.ndarray | float, step: float) -> np.ndarray:
     return np.round(np.asarray(x, dtype=float) / step) * step
 
 
-def plan_speeds(family: CurveFamily, population: Population, n_speeds: int) -> tuple[float, ...]:
+def rig_plan_speeds(
+    family: CurveFamily, population: Population, n_speeds: int
+) -> tuple[float, ...]:
     """``n_speeds`` set points (5 rpm grid): the two peaks, then evenly around and between them.
 
     The nominal peak and the under-lubricated one (:func:`family_peak_speed_rpm`)
@@ -358,10 +361,10 @@ def candidate_plans(
     speed_counts: Sequence[int] = (2, 4, 6, 8, 12),
     repeats: Sequence[int] = (1, 2, 3),
     record_s: Sequence[float] = (1.0, 4.0),
-) -> list[Plan]:
-    """The plans the advisor compares: every speed count x repeats x recording length.
+) -> list[RigPlan]:
+    """The rig plans the advisor compares: every speed count x repeats x recording length.
 
-    Speeds from :func:`plan_speeds`; fewest speeds first, then fewest repeats, shortest records.
+    Speeds from :func:`rig_plan_speeds`; fewest speeds first, then fewest repeats, shortest records.
 
     Examples
     --------
@@ -371,24 +374,24 @@ def candidate_plans(
     >>> family = CurveFamily([1.0, 2.0], speeds, log_rms)
     >>> candidate_plans(family, Population(under_factor=2.0), speed_counts=(2,), repeats=(2,),
     ...                 record_s=(1.0,))
-    [Plan(speeds_rpm=(3815.0, 4100.0), repeats=2, record_s=1.0)]
+    [RigPlan(speeds_rpm=(3815.0, 4100.0), repeats=2, record_s=1.0)]
     """
     out = []
     for k in sorted(speed_counts):
-        speeds = plan_speeds(family, population, k)
+        speeds = rig_plan_speeds(family, population, k)
         for r in sorted(repeats):
             for t in sorted(record_s):
-                out.append(Plan(speeds, int(r), float(t)))
+                out.append(RigPlan(speeds, int(r), float(t)))
     return list(dict.fromkeys(out))  # a speed count the span cannot hold twice is listed once
 
 
 @dataclass(frozen=True)
 class Advice:
-    """The advisor's answer: every plan's rates and the cheapest plan that meets the targets.
+    """The advisor's answer: every rig plan's rates and the cheapest that meets the targets.
 
     Attributes
     ----------
-    rates : tuple of PlanRates
+    rates : tuple of RigPlanRates
         Fewest speeds first, then fewest repeats, shortest records.
     recommended : int or None
         Index in ``rates`` of the plan of least rig time whose false-accept and
@@ -399,7 +402,7 @@ class Advice:
     n_per_group, seed : int
     """
 
-    rates: tuple[PlanRates, ...]
+    rates: tuple[RigPlanRates, ...]
     recommended: int | None
     noise: NoiseModel
     population: Population
@@ -433,7 +436,7 @@ def advise(
     noise: NoiseModel,
     population: Population = Population(),
     *,
-    plans: Sequence[Plan] | None = None,
+    plans: Sequence[RigPlan] | None = None,
     rig: RigTimes = RigTimes(),
     n_per_group: int = 500,
     seed: int = 0,
@@ -441,7 +444,7 @@ def advise(
     target_false_reject: float = 0.01,
     progress: Callable[[float], None] | None = None,
 ) -> Advice:
-    """Every plan's error rates (:func:`evaluate_plan`) and the cheapest one that meets the targets.
+    """Every rig plan's error rates (:func:`evaluate_plan`) and the cheapest that meets the targets.
 
     Parameters
     ----------
@@ -449,7 +452,7 @@ def advise(
         The design's curves (:func:`advisor_family`).
     noise : NoiseModel
     population : Population
-    plans : sequence of Plan, optional
+    plans : sequence of RigPlan, optional
         Default :func:`candidate_plans`.
     rig : RigTimes
     n_per_group : int

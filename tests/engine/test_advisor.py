@@ -1,4 +1,4 @@
-"""The test-plan advisor (engine.plan): its rates against a brute-force simulation, and its parts."""
+"""The rig-plan advisor (engine.advisor): its rates against a brute-force simulation, and its parts."""
 
 from __future__ import annotations
 
@@ -8,12 +8,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from engine.design import BearingDesign
-from engine.dynamics import DEFAULT_PARAMS, simulate
-from engine.plan import (
+from engine.advisor import (
     NoiseModel,
-    Plan,
     Population,
+    RigPlan,
     RigTimes,
     advise,
     advisor_family,
@@ -23,10 +21,12 @@ from engine.plan import (
     family_rms,
     fit_noise_model,
     noise_model_from_json,
-    plan_criterion,
-    plan_measurements,
-    plan_speeds,
+    rig_plan_criterion,
+    rig_plan_measurements,
+    rig_plan_speeds,
 )
+from engine.design import BearingDesign
+from engine.dynamics import DEFAULT_PARAMS, simulate
 from engine.screening import Measurement, screen
 
 FAST = replace(DEFAULT_PARAMS, fs_sim=25e3, settle=0.15, record=0.1)
@@ -49,7 +49,7 @@ def family():
     )  # fmt: skip
 
 
-def _brute_force(plan: Plan, n_per_group: int, seed: int, family) -> tuple[float, float, float]:
+def _brute_force(plan: RigPlan, n_per_group: int, seed: int, family) -> tuple[float, float, float]:
     """The rates by brute force: every recording its own RK4 run at the bearing's true factor and
     the speed the rig really ran, times its mounting's gain and its own scatter; screened as the
     advisor screens (the same criterion and family)."""
@@ -70,7 +70,7 @@ def _brute_force(plan: Plan, n_per_group: int, seed: int, family) -> tuple[float
     gain = np.exp(NOISE.gain_scatter * rng.standard_normal(shape[:2]))[:, :, None]
     rms = clean * gain * np.exp(NOISE.rms_noise * rng.standard_normal(shape))
     result = screen(
-        plan_measurements(rms, plan.speeds_rpm), plan_criterion(family, POPULATION, plan.speeds_rpm),
+        rig_plan_measurements(rms, plan.speeds_rpm), rig_plan_criterion(family, POPULATION, plan.speeds_rpm),
         family=family, under_lubrication_factor=POPULATION.under_factor,
     )  # fmt: skip
     v = np.array([b.verdict for b in result.bearings])
@@ -92,7 +92,7 @@ def _agree(p_adv: float, n_adv: int, p_brute: float, n_brute: int) -> bool:
 def test_advice_matches_a_brute_force_simulation(family, n_speeds):
     """R's rule (2 speeds) and the curve fit's (5 speeds): the advisor's false-accept, false-reject
     and marginal rates equal those of running the model for every recording of every bearing."""
-    plan = Plan(plan_speeds(family, POPULATION, n_speeds), 2, 1.0)
+    plan = RigPlan(rig_plan_speeds(family, POPULATION, n_speeds), 2, 1.0)
     adv = evaluate_plan(family, plan, NOISE, POPULATION, n_per_group=400, seed=1)
     assert adv.rule == ("ratio" if n_speeds == 2 else "stiffness_factor")
     brute = _brute_force(plan, N_BRUTE, seed=2, family=family)
@@ -111,13 +111,13 @@ def test_the_family_interpolation_equals_the_model_between_its_grid_points(famil
     np.testing.assert_allclose(approx, exact, rtol=0.02)
 
 
-def test_plan_speeds_hold_both_peaks_and_the_criterion_uses_them(family):
+def test_rig_plan_speeds_hold_both_peaks_and_the_criterion_uses_them(family):
     s_ref, s_fault = family_peak_speed_rpm(family, 1.0), family_peak_speed_rpm(family, 1.1)
     assert 3790 < s_ref < 3840 and s_ref < s_fault
     for k in (2, 4, 8):
-        speeds = plan_speeds(family, POPULATION, k)
+        speeds = rig_plan_speeds(family, POPULATION, k)
         assert len(speeds) == k and list(speeds) == sorted(speeds)
-        crit = plan_criterion(family, POPULATION, speeds)
+        crit = rig_plan_criterion(family, POPULATION, speeds)
         assert round(s_ref / 5) * 5 in speeds and crit.reference_speed_rpm == round(s_ref / 5) * 5
         assert crit.fault_speed_rpm == round(s_fault / 5) * 5
 

@@ -1,13 +1,13 @@
 """A design's test-plan advice (the design page's section).
 
-The advisor (:mod:`engine.plan`, what ``bearing-screen plan`` runs) on what the
+The advisor (:mod:`engine.advisor`, what ``bearing-screen plan`` runs) on what the
 service already holds, so that a page view runs no sweep:
 
 - the family of curves: the design's newest finished simulation whose sweep has at
   least 2 stiffness factors and 4 speeds (``bearing-screen plan --sweep`` with that
   sweep's JSON gives the same numbers);
 - the noise model: fitted to the design's newest lot with 2 or more repeats at 2 or
-  more speeds (:func:`engine.plan.fit_noise_model`), else the defaults;
+  more speeds (:func:`engine.advisor.fit_noise_model`), else the defaults;
 - the page's plans: :data:`PAGE_SPEED_COUNTS` x :data:`PAGE_REPEATS` x
   :data:`PAGE_RECORD_S`, :data:`PAGE_BEARINGS` simulated bearings of each kind.
 
@@ -29,7 +29,7 @@ from sqlalchemy.orm import Session
 from app.core.models import Bearing, Job, Lot, Recording
 from app.designs.service import get_design
 from app.lots.service import lot_measurements
-from engine.plan import (
+from engine.advisor import (
     NoiseModel,
     Population,
     advise,
@@ -38,7 +38,7 @@ from engine.plan import (
     fit_noise_model,
 )
 
-__all__ = ["PAGE_BEARINGS", "PAGE_RECORD_S", "PAGE_REPEATS", "PAGE_SPEED_COUNTS", "design_plan"]
+__all__ = ["PAGE_BEARINGS", "PAGE_RECORD_S", "PAGE_REPEATS", "PAGE_SPEED_COUNTS", "design_advice"]
 
 PAGE_SPEED_COUNTS = (2, 4, 8)
 PAGE_REPEATS = (1, 2, 3)
@@ -96,7 +96,7 @@ def _none(reason: str) -> dict[str, Any]:
     }
 
 
-def design_plan(session: Session, design_id: int) -> dict[str, Any]:
+def design_advice(session: Session, design_id: int) -> dict[str, Any]:
     """The design's test-plan advice, or why there is none yet.
 
     Parameters
@@ -110,7 +110,7 @@ def design_plan(session: Session, design_id: int) -> dict[str, Any]:
     dict
         ``available`` (bool), ``reason`` (when not), ``sweep_job_id``, ``noise_source``
         (``"lot CODE"`` or ``"defaults"``) and ``advice``
-        (:meth:`engine.plan.Advice.to_json`, or None).
+        (:meth:`engine.advisor.Advice.to_json`, or None).
     """
     get_design(session, design_id)
     job = _family_job(session, design_id)
