@@ -6,16 +6,22 @@ modules are imported on first access (PEP 562): ``import engine`` stays cheap
 (``bearing-screen --help`` imports it), and the first ``engine.signals`` imports
 :mod:`engine.signals`.
 
-==========================  ==================================================
-:mod:`engine.design`        bearing geometry and kinematics, the design's JSON
-:mod:`engine.hertz`         Hertzian contact stiffness k_b
-:mod:`engine.dynamics`      the equations of motion and the batched RK4 solver
-:mod:`engine.signals`       rms, band-pass, spectra, envelope, fault lines
-:mod:`engine.sweep`         speed sweeps and peak speeds
-:mod:`engine.impact`        the fixture from an impact test
-:mod:`engine.calibrate`     k_b against measured rms
-:mod:`engine.screening`     the criterion, R, verdicts and lot statistics
-==========================  ==================================================
+==============================  ==============================================
+:mod:`engine.design`            bearing geometry and kinematics, the design's JSON
+:mod:`engine.hertz`             Hertzian contact stiffness k_b
+:mod:`engine.dynamics`          the equations of motion and the batched RK4 solver
+:mod:`engine.signals`           rms, band-pass, spectra, envelope, fault lines
+:mod:`engine.sweep`             speed sweeps and peak speeds
+:mod:`engine.impact`            the fixture from an impact test
+:mod:`engine.calibrate`         k_b against measured rms
+:mod:`engine.screening`         the criterion, R, verdicts and lot statistics
+:mod:`engine.advisor`           the rig-plan advisor: speeds, repeats, recording
+                                length and their error rates
+:mod:`engine.sampling`          ISO 2859-1 single sampling plans (Tables 1, 2-A/B/C)
+:mod:`engine.switching`         ISO 2859-1 switching rules (clause 9)
+:mod:`engine.control_charts`    Shewhart p and individuals charts, Western
+                                Electric rules
+==============================  ==============================================
 
 ``finite_json`` and ``finite_or_none`` (results to JSON-safe values) are loaded
 with the package.
@@ -37,17 +43,34 @@ from typing import TYPE_CHECKING
 from engine._json import finite_json, finite_or_none
 
 if TYPE_CHECKING:
-    from engine import calibrate, design, dynamics, hertz, impact, screening, signals, sweep
+    from engine import (
+        advisor,
+        calibrate,
+        control_charts,
+        design,
+        dynamics,
+        hertz,
+        impact,
+        sampling,
+        screening,
+        signals,
+        sweep,
+        switching,
+    )
 
 __all__ = [
+    "advisor",
     "calibrate",
+    "control_charts",
     "design",
     "dynamics",
     "hertz",
     "impact",
+    "sampling",
     "screening",
     "signals",
     "sweep",
+    "switching",
     "finite_json",
     "finite_or_none",
 ]
