@@ -16,7 +16,7 @@ import statistics
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from engine.screening._measurements import Measurement, _speed, speed_key
+from engine.screening._measurements import Measurement, rounded_speed, speed_key
 from engine.screening._ratio import PooledVariance, RatioInterval, log_ratios, ratio_interval
 from engine.screening._stiffness import StiffnessFit
 
@@ -73,7 +73,7 @@ def bearing_tables(measurements: Iterable[Measurement]) -> dict[str, BearingData
                 f"{b.grease_fraction!r}) and as role {m.role!r} (grease_fraction {gf!r}); one "
                 "bearing has one role"
             )
-        v = _speed(m.speed_rpm)
+        v = rounded_speed(m.speed_rpm)
         b.by_speed.setdefault(v, []).append(m.rms_m_s2)
         b.by_repeat.setdefault(int(m.repeat), {}).setdefault(v, []).append(m.rms_m_s2)
     return out

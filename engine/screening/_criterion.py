@@ -20,13 +20,13 @@ from engine.design import BearingDesign
 from engine.dynamics import ModelParams
 from engine.screening._measurements import (
     Measurement,
-    _band,
-    _band_text,
-    _is_nominal,
-    _is_under,
-    _measured_band,
-    _speed,
+    as_band,
+    band_text,
     group_medians,
+    is_nominal_reference,
+    is_under_reference,
+    measured_band,
+    rounded_speed,
     speed_key,
 )
 from engine.sweep import SweepResult, refine_peak, sweep
@@ -83,7 +83,7 @@ class Criterion:
     band_hz: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "band_hz", _band(self.band_hz))
+        object.__setattr__(self, "band_hz", as_band(self.band_hz))
         for name in ("reference_speed_rpm", "fault_speed_rpm", "threshold"):
             v = getattr(self, name)
             try:
@@ -94,7 +94,7 @@ class Criterion:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a speed > 0 rpm, got {v!r}")
-        if _speed(self.reference_speed_rpm) == _speed(self.fault_speed_rpm):
+        if rounded_speed(self.reference_speed_rpm) == rounded_speed(self.fault_speed_rpm):
             raise ValueError(
                 f"reference and fault speed are both {self.reference_speed_rpm:g} rpm: R would be 1 "
                 "for every bearing; the two speeds must differ"
@@ -111,7 +111,7 @@ class Criterion:
             "references": "from the lot's reference bearings",
             "model": "from the model: calibrate, x under-lubrication factor, sweep",
         }[self.source]
-        band = "" if self.band_hz is None else f", rms {_band_text(self.band_hz)}"
+        band = "" if self.band_hz is None else f", rms {band_text(self.band_hz)}"
         return (
             f"s_ref {speed_key(self.reference_speed_rpm)} rpm, s_fault {speed_key(self.fault_speed_rpm)} rpm, "
             f"threshold {self.threshold:g} ({where}){band}"
@@ -202,7 +202,7 @@ def criterion_from_references(
     (3815.0, 3960.0, 'references')
     """
     ms = list(measurements)
-    n_nom, n_under = _counts(ms, _is_nominal), _counts(ms, _is_under)
+    n_nom, n_under = _counts(ms, is_nominal_reference), _counts(ms, is_under_reference)
     missing = []
     if n_nom == 0:
         missing.append("nominal reference bearings (role reference, grease_fraction 1.0)")
@@ -216,8 +216,8 @@ def criterion_from_references(
             f"{n_nom} nominal and {n_under} under-lubricated references. Give the speeds by hand "
             "(--reference-speed/--fault-speed) or derive them from the model (--criterion model)"
         )
-    nom = group_medians(ms, _is_nominal)
-    under = group_medians(ms, _is_under)
+    nom = group_medians(ms, is_nominal_reference)
+    under = group_medians(ms, is_under_reference)
     s_ref, p_ref, edge_ref = _peak(nom)
     s_fault, p_fault, edge_fault = _peak(under)
     if s_ref == s_fault:
@@ -241,7 +241,7 @@ def criterion_from_references(
         p_ref,
         p_fault,
         finite_json(details),
-        band_hz=_measured_band(ms),
+        band_hz=measured_band(ms),
     )
 
 
@@ -365,12 +365,12 @@ def _model_band(ms: Sequence[Measurement], params: ModelParams) -> tuple[float, 
     """The model's measurement band, which every measured rms must have been taken in."""
     if not ms:
         raise CriterionError("a criterion from the model needs measured bearings to calibrate on")
-    band = _band(params.band)
+    band = as_band(params.band)
     off = {m.band_hz for m in ms} - {band}
     if off:
         raise CriterionError(
-            f"the model's rms is {_band_text(band)} (params band_hz), but measured rms "
-            f"{', '.join(sorted(_band_text(b) for b in off))} were given: take the measured rms "
+            f"the model's rms is {band_text(band)} (params band_hz), but measured rms "
+            f"{', '.join(sorted(band_text(b) for b in off))} were given: take the measured rms "
             "in the model's band (engine.screening.measurement_rms) so they compare like with like"
         )
     return band
@@ -378,8 +378,8 @@ def _model_band(ms: Sequence[Measurement], params: ModelParams) -> tuple[float, 
 
 def _calibration_medians(ms: Sequence[Measurement]) -> tuple[dict[float, float], str]:
     """(median rms per speed of the group calibrated on, which group that is): step 1."""
-    if _counts(ms, _is_nominal):
-        select, calibrated_on = _is_nominal, "nominal reference bearings"
+    if _counts(ms, is_nominal_reference):
+        select, calibrated_on = is_nominal_reference, "nominal reference bearings"
     else:
         select = None
         calibrated_on = "all bearings (the lot has no nominal reference bearings)"

@@ -28,7 +28,12 @@ from scipy.interpolate import CubicSpline
 
 from engine.design import BearingDesign
 from engine.dynamics import ModelParams
-from engine.screening._measurements import Measurement, _is_nominal, _is_under, _speed
+from engine.screening._measurements import (
+    Measurement,
+    is_nominal_reference,
+    is_under_reference,
+    rounded_speed,
+)
 from engine.sweep import SweepResult, refine_peak, sweep
 
 __all__ = [
@@ -225,7 +230,7 @@ def family_from_model(
         ``source = "model"``.
     """
     run_params = params if band_hz == "params" else replace(params, band=band_hz)
-    speeds = np.array(sorted({_speed(v) for v in speeds_rpm}), dtype=float)
+    speeds = np.array(sorted({rounded_speed(v) for v in speeds_rpm}), dtype=float)
     if speeds.size < 1:
         raise ValueError("a family from the model needs the lot's speeds")
     result = sweep(
@@ -250,9 +255,9 @@ def _group_shape(ms: Sequence[Measurement], speeds: np.ndarray) -> tuple[np.ndar
     curves: dict[tuple[str, int], dict[float, list[float]]] = {}
     for m in ms:
         if m.rms_m_s2 > 0:
-            curves.setdefault((m.serial, m.repeat), {}).setdefault(_speed(m.speed_rpm), []).append(
-                math.log(m.rms_m_s2)
-            )
+            curves.setdefault((m.serial, m.repeat), {}).setdefault(
+                rounded_speed(m.speed_rpm), []
+            ).append(math.log(m.rms_m_s2))
     complete = [
         np.array([np.mean(c[v]) for v in speeds]) for c in curves.values() if set(c) >= set(speeds)
     ]
@@ -299,8 +304,8 @@ def family_from_references(
     if not u > 1:
         raise ValueError(f"the under-lubrication factor must be > 1, got {u!r}")
     ms = list(measurements)
-    nom = [m for m in ms if _is_nominal(m)]
-    under = [m for m in ms if _is_under(m)]
+    nom = [m for m in ms if is_nominal_reference(m)]
+    under = [m for m in ms if is_under_reference(m)]
     if not nom or not under:
         raise ValueError("a family from references needs nominal and under-lubricated references")
     speeds = _common_speeds(nom, under)
@@ -355,7 +360,7 @@ def _common_speeds(nom: Sequence[Measurement], under: Sequence[Measurement]) -> 
     def frequent(ms: Sequence[Measurement]) -> set[float]:
         by_speed: dict[float, set[tuple[str, int]]] = {}
         for m in ms:
-            by_speed.setdefault(_speed(m.speed_rpm), set()).add((m.serial, m.repeat))
+            by_speed.setdefault(rounded_speed(m.speed_rpm), set()).add((m.serial, m.repeat))
         n = len({(m.serial, m.repeat) for m in ms})
         return {v for v, who in by_speed.items() if len(who) >= 0.5 * n}
 

@@ -2,6 +2,11 @@
 
 The groups, the measurement band and why every rms of a lot is taken the same
 way are the package docstring's (:mod:`engine.screening`).
+
+``__all__`` is what :mod:`engine.screening` re-exports. The other public names here
+(:func:`rounded_speed`, :func:`as_band`, :func:`band_text`, :func:`measured_band`,
+:func:`is_nominal_reference`, :func:`is_under_reference`) are shared by the package's
+modules and stay inside it (this module is private to :mod:`engine.screening`).
 """
 
 from __future__ import annotations
@@ -32,7 +37,7 @@ UNKNOWN_GROUP = "unknown"
 NOMINAL_GROUP = "1"
 
 
-def _speed(x: float) -> float:
+def rounded_speed(x: float) -> float:
     """A speed set point as a dict key: rounded to 1e-6 rpm so that 3815 and 3815.0000000001 meet."""
     return round(float(x), 6)
 
@@ -45,7 +50,7 @@ def speed_key(speed_rpm: float) -> str:
     >>> speed_key(3815.0), speed_key(3815.5), speed_key(3815.0000000001)
     ('3815', '3815.5', '3815')
     """
-    s = _speed(speed_rpm)
+    s = rounded_speed(speed_rpm)
     return str(int(s)) if s == int(s) else repr(s)
 
 
@@ -80,7 +85,7 @@ class Measurement:
     band_hz: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "band_hz", _band(self.band_hz))
+        object.__setattr__(self, "band_hz", as_band(self.band_hz))
         if not self.serial:
             raise ValueError("a measurement needs a serial")
         if self.role not in ("reference", "unknown"):
@@ -99,7 +104,7 @@ class Measurement:
             raise ValueError(f"{self.serial}: rms must be finite and >= 0, got {self.rms_m_s2!r}")
 
 
-def _band(band_hz: object) -> tuple[float, float] | None:
+def as_band(band_hz: object) -> tuple[float, float] | None:
     """A band as a (lo, hi) tuple of floats, or None."""
     if band_hz is None:
         return None
@@ -107,7 +112,8 @@ def _band(band_hz: object) -> tuple[float, float] | None:
     return (float(lo), float(hi))
 
 
-def _band_text(band_hz: tuple[float, float] | None) -> str:
+def band_text(band_hz: tuple[float, float] | None) -> str:
+    """How a band reads in a message: ``"plain (no band)"`` or ``"in 500-5000 Hz"``."""
     return "plain (no band)" if band_hz is None else f"in {band_hz[0]:g}-{band_hz[1]:g} Hz"
 
 
@@ -133,7 +139,7 @@ def measurement_rms(
     >>> round(measurement_rms(x, 10_000.0), 6), round(measurement_rms(x, 10_000.0, (500, 2000)), 3)
     (0.707107, 0.707)
     """
-    band = _band(band_hz)
+    band = as_band(band_hz)
     check_band(sample_rate_hz, band)
     return float(rms(samples_m_s2, sample_rate_hz, band))
 
@@ -150,7 +156,7 @@ def check_band(sample_rate_hz: float, band_hz: tuple[float, float] | None) -> No
     ...
     ValueError: the measurement band 500-10000 Hz needs a sample rate above 20000 Hz, the recording has 12000 Hz
     """
-    band = _band(band_hz)
+    band = as_band(band_hz)
     if band is not None and band[1] >= 0.5 * float(sample_rate_hz):
         raise ValueError(
             f"the measurement band {band[0]:g}-{band[1]:g} Hz needs a sample rate above "
@@ -158,13 +164,13 @@ def check_band(sample_rate_hz: float, band_hz: tuple[float, float] | None) -> No
         )
 
 
-def _measured_band(ms: Sequence[Measurement]) -> tuple[float, float] | None:
+def measured_band(ms: Sequence[Measurement]) -> tuple[float, float] | None:
     """The one band all measurements were taken in (ValueError when they differ)."""
     bands = {m.band_hz for m in ms}
     if len(bands) > 1:
         raise ValueError(
             "the measurements were taken in different bands ("
-            + ", ".join(sorted(_band_text(b) for b in bands))
+            + ", ".join(sorted(band_text(b) for b in bands))
             + "); take every rms of a lot the same way"
         )
     return next(iter(bands), None)
@@ -185,12 +191,12 @@ def group_of(m: Measurement) -> str:
     return f"{float(m.grease_fraction):g}"
 
 
-def _is_nominal(m: Measurement) -> bool:
+def is_nominal_reference(m: Measurement) -> bool:
     """A nominal reference: grease fraction >= 1."""
     return m.role == "reference" and m.grease_fraction is not None and m.grease_fraction >= 1.0
 
 
-def _is_under(m: Measurement) -> bool:
+def is_under_reference(m: Measurement) -> bool:
     """An under-lubricated reference: grease fraction < 1."""
     return m.role == "reference" and m.grease_fraction is not None and m.grease_fraction < 1.0
 
@@ -271,7 +277,9 @@ def group_box_stats(measurements: Iterable[Measurement]) -> dict[str, dict[float
     """
     pools: dict[str, dict[float, list[float]]] = {}
     for m in measurements:
-        pools.setdefault(group_of(m), {}).setdefault(_speed(m.speed_rpm), []).append(m.rms_m_s2)
+        pools.setdefault(group_of(m), {}).setdefault(rounded_speed(m.speed_rpm), []).append(
+            m.rms_m_s2
+        )
     return {
         g: {v: box_stats(vals) for v, vals in sorted(by.items())}
         for g, by in sorted(pools.items(), key=_group_order)
@@ -310,5 +318,5 @@ def group_medians(
     pools: dict[float, list[float]] = {}
     for m in measurements:
         if select is None or select(m):
-            pools.setdefault(_speed(m.speed_rpm), []).append(m.rms_m_s2)
+            pools.setdefault(rounded_speed(m.speed_rpm), []).append(m.rms_m_s2)
     return {v: float(np.median(vals)) for v, vals in sorted(pools.items())}

@@ -23,9 +23,9 @@ from engine.screening._criterion import UNDER_LUBRICATION_FACTOR, Criterion
 from engine.screening._family import CurveFamily, family_from_references
 from engine.screening._measurements import (
     Measurement,
-    _band_text,
-    _speed,
+    band_text,
     group_box_stats,
+    rounded_speed,
     speed_key,
 )
 from engine.screening._ratio import PooledVariance
@@ -309,7 +309,7 @@ def _bearing_result(
     no_fit_why: str,
 ) -> BearingResult:
     """R and its verdict, the factor and its verdict, and the one that rules (``_bearing``)."""
-    s_ref, s_fault = _speed(crit.reference_speed_rpm), _speed(crit.fault_speed_rpm)
+    s_ref, s_fault = rounded_speed(crit.reference_speed_rpm), rounded_speed(crit.fault_speed_rpm)
     r = ratio_outcome(data, s_ref, s_fault, crit.threshold, others, coverage)
     f_verdict = None if fit is None or threshold is None else factor_verdict(fit, threshold.value)
     verdict, basis = which_rules(r, fit, f_verdict, no_fit_why)
@@ -374,8 +374,8 @@ def _check_bands(ms: Sequence[Measurement], criterion: Criterion) -> None:
     off = {m.band_hz for m in ms} - {criterion.band_hz}
     if off:
         raise ValueError(
-            f"the criterion takes the measured rms {_band_text(criterion.band_hz)}, but rms "
-            f"{', '.join(sorted(_band_text(b) for b in off))} were given; take them as the "
+            f"the criterion takes the measured rms {band_text(criterion.band_hz)}, but rms "
+            f"{', '.join(sorted(band_text(b) for b in off))} were given; take them as the "
             "criterion says (engine.screening.measurement_rms with its band_hz)"
         )
 
@@ -454,7 +454,10 @@ def screen(
     fam, no_fit_why = _lot_family(ms, family, under_lubrication_factor, criterion)
     fits = _fits(tables, fam, coverage)
     thr = None if fam is None else _threshold(tables, fits, fam, factor_threshold)
-    s_ref, s_fault = _speed(criterion.reference_speed_rpm), _speed(criterion.fault_speed_rpm)
+    s_ref, s_fault = (
+        rounded_speed(criterion.reference_speed_rpm),
+        rounded_speed(criterion.fault_speed_rpm),
+    )
     logs = {s: bearing_log_ratios(d, s_ref, s_fault) for s, d in tables.items()}
     pool = PooledVariance.of(list(logs.values()))
     results = [
@@ -497,7 +500,7 @@ def _result(
             "threshold": None if thr is None else thr.to_json(),
         },
         "criterion": criterion.describe(),
-        "speeds_rpm": [v for v in sorted({_speed(m.speed_rpm) for m in ms})],
+        "speeds_rpm": [v for v in sorted({rounded_speed(m.speed_rpm) for m in ms})],
         "groups": {g: {speed_key(v): s.to_json() for v, s in by.items()} for g, by in box.items()},
         "roc": None if roc is None else roc.to_json(),
     }
