@@ -272,8 +272,12 @@ def accelerations(
     return out
 
 
-def _residual(model: BatchModel, real_positions: np.ndarray) -> np.ndarray:
-    """Accelerations at t = 0 with zero velocities, as real (B, 2 n_body)."""
+def static_residual(model: BatchModel, real_positions: np.ndarray) -> np.ndarray:
+    """Accelerations at t = 0 with zero velocities, as real (B, 2 n_body): zero at equilibrium.
+
+    Shared with :mod:`engine.dynamics._modes` (the linearised modes probe it); not part of
+    :mod:`engine.dynamics`' public face.
+    """
     z = real_positions[:, 0::2] + 1j * real_positions[:, 1::2]  # (B, n_body)
     z = z.T.copy()
     acc = accelerations(model, z, np.zeros_like(z), np.ones(model.size, dtype=complex))
@@ -331,7 +335,7 @@ def static_equilibrium(model: BatchModel, tol: float = 1e-13) -> np.ndarray:
     acc_unit = max(model.load, 1e-12) / model.moving_mass  # residual in units of l / m_b
 
     def residual(x: np.ndarray, batch: BatchModel) -> np.ndarray:
-        return _residual(batch, x) / acc_unit
+        return static_residual(batch, x) / acc_unit
 
     x = guess / scale
     probes_model = model.take(np.repeat(np.arange(size), n))

@@ -9,7 +9,13 @@ import numpy as np
 from scipy import linalg, optimize
 
 from engine.design import BearingDesign, ParameterError
-from engine.dynamics._model import Housing, ModelParams, _residual, build_batch, static_equilibrium
+from engine.dynamics._model import (
+    Housing,
+    ModelParams,
+    build_batch,
+    static_equilibrium,
+    static_residual,
+)
 
 __all__ = ["housing_from_modal", "in_phase_mode_frequency_hz", "linearised_modes"]
 
@@ -52,7 +58,7 @@ def linearised_modes(
     probes[np.arange(n), np.arange(n)] += h
     probes[n + np.arange(n), np.arange(n)] -= h
     batch = model.take(np.zeros(2 * n, dtype=int))
-    acc = _residual(batch, probes)
+    acc = static_residual(batch, probes)
     jac = (acc[:n] - acc[n:]).T / (2 * h)  # d acc_i / d x_j
     stiffness = -(masses[:, None] * jac)
     stiffness = 0.5 * (stiffness + stiffness.T)
