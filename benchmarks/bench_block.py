@@ -9,8 +9,8 @@ Run from the repository root::
 blocks of at most that many, one after the other, each block measured (its rms) as soon as
 it is done, so only one block's record is held at a time. This runs the same sweep (full:
 4000 speeds at the default model, settle and record included, the compiled kernel, one
-process) with the blocks and with the whole batch as one block (``BLOCK_SCENARIOS`` set
-past the batch's size), in alternating rounds, and gives the wall time and the peak of
+process) with the blocks and with the whole batch as one block (``block_scenarios``
+set to the batch's size), in alternating rounds, and gives the wall time and the peak of
 memory numpy allocated (``tracemalloc``, which counts numpy's arrays), and checks the two
 give the same rms to the last bit.
 """
@@ -37,7 +37,6 @@ from engine.dynamics import (  # noqa: E402
     DEFAULT_PARAMS,
     ModelParams,
     SimulationResult,
-    _simulate,  # noqa: E402  (to run the batch as one block)
     simulate,
     warm_up_compiled_kernel,
 )
@@ -58,16 +57,14 @@ def timed(
 ) -> tuple[float, float, SimulationResult]:
     """(wall seconds, peak MB numpy allocated, result) of the sweep run ``way``."""
     block = BLOCK_SCENARIOS if way == "blocks" else speeds.size
-    _simulate.BLOCK_SCENARIOS = block
     try:
         tracemalloc.start()
         started = time.perf_counter()
-        result = simulate(BearingDesign(), params, speeds, kernel="compiled")
+        result = simulate(BearingDesign(), params, speeds, kernel="compiled", block_scenarios=block)
         seconds = time.perf_counter() - started
         peak_mb = tracemalloc.get_traced_memory()[1] / 1e6
     finally:
         tracemalloc.stop()
-        _simulate.BLOCK_SCENARIOS = BLOCK_SCENARIOS
     return seconds, peak_mb, result
 
 

@@ -98,6 +98,7 @@ def simulate(
     executor: Executor | None = None,
     n_parts: int | None = None,
     kernel: str = "auto",
+    block_scenarios: int | None = None,
 ) -> SimulationResult:
     """Simulate a batch of scenarios from static equilibrium and take the rms.
 
@@ -132,6 +133,10 @@ def simulate(
         The RK4 implementation (:mod:`engine.dynamics`): "compiled" needs numba,
         "auto" uses it when it can be imported. Both give the same results to
         rounding (~1e-12 relative).
+    block_scenarios : int, optional
+        Scenarios the compiled kernel advances together at most (default
+        :data:`BLOCK_SCENARIOS`); the block size never changes a number. The numpy
+        kernel takes a part as one block whatever this is.
 
     Returns
     -------
@@ -173,7 +178,10 @@ def simulate(
         # Compile (or load from the disk cache) here first, so that the workers find
         # the cache written and only load it, instead of each compiling at once.
         warm_up_compiled_kernel()
-    run = _PartRun(n_settle, n_settle + n_rec, kernel, BLOCK_SCENARIOS if compiled else None,
+    block = BLOCK_SCENARIOS if block_scenarios is None else int(block_scenarios)
+    if block < 1:
+        raise ParameterError(f"block_scenarios must be at least 1, got {block_scenarios!r}")
+    run = _PartRun(n_settle, n_settle + n_rec, kernel, block if compiled else None,
                    params.fs_sim, params.band, keep_record, output_rate_hz)  # fmt: skip
     if executor is None:
         measured = _run_here(parts, run, progress)

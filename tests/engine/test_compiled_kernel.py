@@ -7,8 +7,11 @@ fallback tests still run.
 
 import multiprocessing
 import os
+import subprocess
+import sys
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,7 +22,6 @@ from engine.dynamics import (
     DEFAULT_HOUSING,
     DEFAULT_PARAMS,
     SubBatch,
-    _rk4,  # its import of numba is replaced by a failing one below
     advance,
     build_batch,
     compiled_kernel_available,
@@ -29,6 +31,7 @@ from engine.dynamics import (
 )
 from engine.sweep import sweep
 
+ROOT = Path(__file__).resolve().parents[2]
 DESIGN = BearingDesign()
 SHORT = replace(DEFAULT_PARAMS, settle=0.02, record=0.01)
 needs_numba = pytest.mark.skipif(
@@ -148,16 +151,44 @@ def test_both_kernels_find_the_papers_peak_speeds():
     np.testing.assert_allclose(results["compiled"].rms, results["numpy"].rms, rtol=1e-9)
 
 
-def test_kernel_names_are_checked(monkeypatch):
+WITHOUT_NUMBA = """
+import os, sys
+sys.modules["numba"] = None  # numba cannot be imported in this process
+from dataclasses import replace
+import numpy as np
+from engine import dynamics
+from engine.design import BearingDesign, ParameterError
+short = replace(dynamics.DEFAULT_PARAMS, settle=0.02, record=0.01)
+assert not dynamics.compiled_kernel_available()
+assert dynamics.resolve_kernel("auto") == "numpy"
+assert dynamics.default_process_count() == (os.cpu_count() or 1)  # numpy: every core
+try:
+    dynamics.simulate(BearingDesign(), short, 3815.0, kernel="compiled")
+except ParameterError as exc:
+    assert "the compiled kernel needs numba" in str(exc), exc
+else:
+    raise AssertionError("kernel='compiled' ran without numba")
+assert np.isfinite(dynamics.simulate(BearingDesign(), short, 3815.0).rms).all()
+print("ok")
+"""
+"""Run in a process of its own, where ``import numba`` fails, as on a machine without it."""
+
+
+def test_kernel_names_are_checked():
     with pytest.raises(ParameterError, match="kernel: expected one of auto, numpy, compiled"):
         simulate(DESIGN, SHORT, 3815.0, kernel="fortran")
-    # Without numba: "auto" falls back to numpy, "compiled" says what is missing.
-    monkeypatch.setattr(_rk4, "_compiled_module", lambda: None)
-    assert dynamics.resolve_kernel("auto") == "numpy"
-    assert dynamics.default_process_count() == (os.cpu_count() or 1)  # numpy: every core
-    with pytest.raises(ParameterError, match="the compiled kernel needs numba"):
-        simulate(DESIGN, SHORT, 3815.0, kernel="compiled")
-    assert np.isfinite(simulate(DESIGN, SHORT, 3815.0).rms).all()
+
+
+def test_without_numba_auto_falls_back_to_numpy_and_compiled_says_what_is_missing():
+    out = subprocess.run(
+        [sys.executable, "-c", WITHOUT_NUMBA],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok"
 
 
 @needs_numba

@@ -159,14 +159,11 @@ def test_segments_parts_and_progress_change_no_number():
     assert seen == sorted(seen) and len(seen) == 3 and seen[-1] == 1.0
 
 
-def test_a_part_larger_than_a_block_goes_in_blocks_with_the_same_bits(monkeypatch):
-    from engine.dynamics import _simulate
-
+def test_a_part_larger_than_a_block_goes_in_blocks_with_the_same_bits():
     speeds = np.linspace(2000.0, 6000.0, BLOCK_SCENARIOS + 100)
     seen: list[float] = []
     blocks = simulate(DESIGN, SHORT, speeds, 1.5, progress=seen.append)  # two blocks
-    monkeypatch.setattr(_simulate, "BLOCK_SCENARIOS", speeds.size)
-    whole = simulate(DESIGN, SHORT, speeds, 1.5)  # one block
+    whole = simulate(DESIGN, SHORT, speeds, 1.5, block_scenarios=speeds.size)  # one block
     np.testing.assert_array_equal(blocks.rms, whole.rms)
     np.testing.assert_array_equal(blocks.rms_halves, whole.rms_halves)
     assert seen == sorted(seen) and len(seen) == 2 and seen[-1] == 1.0

@@ -4,15 +4,18 @@ docstring's table and reachable as ``engine.<name>`` (imported on first access).
 from __future__ import annotations
 
 import importlib
+import os
 import pkgutil
 import subprocess
 import sys
+from pathlib import Path
 from types import ModuleType
 
 import pytest
 
 import engine
 
+ROOT = Path(__file__).resolve().parents[2]
 PUBLIC_MODULES = sorted(
     m.name for m in pkgutil.iter_modules(engine.__path__) if not m.name.startswith("_")
 )
@@ -45,5 +48,8 @@ def test_import_engine_imports_no_submodule_until_asked() -> None:
         f"print(sorted(m for m in {PUBLIC_MODULES!r} if 'engine.' + m in sys.modules)); "
         "engine.control_charts; print('engine.control_charts' in sys.modules)"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env
+    )
     assert out.stdout.split("\n")[:2] == ["[]", "True"]
