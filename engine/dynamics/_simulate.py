@@ -180,7 +180,7 @@ def simulate(
         warm_up_compiled_kernel()
     block = BLOCK_SCENARIOS if block_scenarios is None else int(block_scenarios)
     if block < 1:
-        raise ParameterError(f"block_scenarios must be at least 1, got {block_scenarios!r}")
+        raise ParameterError("block_scenarios", f"must be at least 1, got {block_scenarios!r}")
     run = _PartRun(n_settle, n_settle + n_rec, kernel, block if compiled else None,
                    params.fs_sim, params.band, keep_record, output_rate_hz)  # fmt: skip
     if executor is None:
