@@ -74,7 +74,7 @@ def _f_of_kappa(kappa: float) -> float:
     """F(kappa) = ((kappa^2 + 1) E - 2 K) / ((kappa^2 - 1) E), m = 1 - 1/kappa^2 (docs/MODEL.md section 2)."""
     m = 1.0 - 1.0 / kappa**2
     kk, ee = ellipk(m), ellipe(m)
-    return ((kappa**2 + 1.0) * ee - 2.0 * kk) / ((kappa**2 - 1.0) * ee)
+    return float(((kappa**2 + 1.0) * ee - 2.0 * kk) / ((kappa**2 - 1.0) * ee))
 
 
 def ellipticity(curvature_difference: float) -> float:
@@ -108,14 +108,14 @@ def ellipticity(curvature_difference: float) -> float:
         hi *= 2.0
         if hi > 1e6:
             raise ValueError(f"no ellipticity found for F = {f}")
-    return brentq(lambda k: _f_of_kappa(k) - f, lo, hi, xtol=1e-14, rtol=1e-14)
+    return float(brentq(lambda k: _f_of_kappa(k) - f, lo, hi, xtol=1e-14, rtol=1e-14))
 
 
 def dimensionless_deflection(kappa: float) -> float:
     """delta* = (2 K / pi) (pi / (2 kappa^2 E))^(1/3) (docs/MODEL.md section 2; Harris)."""
     m = 1.0 - 1.0 / kappa**2
     kk, ee = ellipk(m), ellipe(m)
-    return (2.0 * kk / math.pi) * (math.pi / (2.0 * kappa**2 * ee)) ** (1.0 / 3.0)
+    return float((2.0 * kk / math.pi) * (math.pi / (2.0 * kappa**2 * ee)) ** (1.0 / 3.0))
 
 
 def _reduced_modulus(design: BearingDesign) -> float:
@@ -127,7 +127,9 @@ def race_stiffness(contact: RaceContact, reduced_modulus: float) -> float:
     """K = (2^(5/2) / 3) E* S^(-1/2) delta*^(-3/2) [N/m^1.5] (docs/MODEL.md section 2; Harris)."""
     kappa = ellipticity(contact.curvature_difference)
     delta_star = dimensionless_deflection(kappa)
-    return (2.0**2.5 / 3.0) * reduced_modulus * contact.curvature_sum**-0.5 * delta_star**-1.5
+    return float(
+        (2.0**2.5 / 3.0) * reduced_modulus * contact.curvature_sum**-0.5 * delta_star**-1.5
+    )
 
 
 def race_stiffness_hamrock_brewe(contact: RaceContact, reduced_modulus: float) -> float:
@@ -145,7 +147,7 @@ def race_stiffness_hamrock_brewe(contact: RaceContact, reduced_modulus: float) -
     kk = 1.5277 + 0.6023 * math.log(ratio)
     r = 1.0 / contact.curvature_sum
     e_prime = 2.0 * reduced_modulus
-    return math.pi * kappa * e_prime * math.sqrt(2.0 * ee * r / 9.0) / kk**1.5
+    return float(math.pi * kappa * e_prime * math.sqrt(2.0 * ee * r / 9.0) / kk**1.5)
 
 
 def series_stiffness(k_inner: float, k_outer: float) -> float:
@@ -160,7 +162,7 @@ def series_stiffness(k_inner: float, k_outer: float) -> float:
     >>> round(series_stiffness(1.0, 1.0), 6)
     0.353553
     """
-    return (k_inner ** (-2.0 / 3.0) + k_outer ** (-2.0 / 3.0)) ** -1.5
+    return float((k_inner ** (-2.0 / 3.0) + k_outer ** (-2.0 / 3.0)) ** -1.5)
 
 
 def contact_stiffness(design: BearingDesign) -> float:

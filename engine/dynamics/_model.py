@@ -10,6 +10,7 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy import optimize
 
 from engine.design import BearingDesign
@@ -272,7 +273,7 @@ def accelerations(
     return out
 
 
-def static_residual(model: BatchModel, real_positions: np.ndarray) -> np.ndarray:
+def static_residual(model: BatchModel, real_positions: NDArray[np.float64]) -> NDArray[np.float64]:
     """Accelerations at t = 0 with zero velocities, as real (B, 2 n_body): zero at equilibrium.
 
     Shared with :mod:`engine.dynamics._modes` (the linearised modes probe it); not part of
@@ -287,7 +288,7 @@ def static_residual(model: BatchModel, real_positions: np.ndarray) -> np.ndarray
     return out
 
 
-def static_equilibrium(model: BatchModel, tol: float = 1e-13) -> np.ndarray:
+def static_equilibrium(model: BatchModel, tol: float = 1e-13) -> NDArray[np.complex128]:
     """Positions at which every acceleration is zero at t = 0, velocities zero (docs/MODEL.md s. 3).
 
     The residual is the full right-hand side at t = 0, the rotation term of
@@ -334,7 +335,7 @@ def static_equilibrium(model: BatchModel, tol: float = 1e-13) -> np.ndarray:
     scale = np.maximum(deflection, 1e-12)[:, None]  # solve in units of the deflection
     acc_unit = max(model.load, 1e-12) / model.moving_mass  # residual in units of l / m_b
 
-    def residual(x: np.ndarray, batch: BatchModel) -> np.ndarray:
+    def residual(x: NDArray[np.float64], batch: BatchModel) -> NDArray[np.float64]:
         return static_residual(batch, x) / acc_unit
 
     x = guess / scale
@@ -367,10 +368,12 @@ def static_equilibrium(model: BatchModel, tol: float = 1e-13) -> np.ndarray:
     for b in np.flatnonzero(~converged):  # rare: fall back to hybrid Powell
         single = model.take(slice(b, b + 1))
 
-        def f(y: np.ndarray, single: BatchModel = single, s: float = scale[b, 0]) -> np.ndarray:
-            return residual((y * s)[None, :], single)[0]
+        def f(
+            y: NDArray[np.float64], single: BatchModel = single, s: float = scale[b, 0]
+        ) -> NDArray[np.float64]:
+            return residual((y * s)[None, :], single)[0, :]
 
         x[b] = optimize.root(f, guess[b] / scale[b, 0], method="hybr", tol=tol).x
-    solution = x * scale
-    z = solution[:, 0::2] + 1j * solution[:, 1::2]
+    solution: NDArray[np.float64] = x * scale
+    z: NDArray[np.complex128] = solution[:, 0::2] + 1j * solution[:, 1::2]
     return np.ascontiguousarray(z.T)

@@ -68,6 +68,15 @@ def _compiled_module() -> ModuleType | None:
     return _rk4_numba
 
 
+def _compiled_kernel() -> ModuleType:
+    """``engine.dynamics._rk4_numba``; ParameterError, as ``resolve_kernel("compiled")``, without numba."""
+    resolve_kernel("compiled")
+    rk4 = _compiled_module()
+    if rk4 is None:  # numba went between the two calls: cannot happen in one process
+        raise ParameterError("kernel", "the compiled kernel needs numba")
+    return rk4
+
+
 def compiled_kernel_available() -> bool:
     """Whether the compiled RK4 kernel (numba) can run here.
 
@@ -90,8 +99,7 @@ def warm_up_compiled_kernel() -> None:
     ParameterError
         When numba cannot be imported (as ``resolve_kernel("compiled")``).
     """
-    resolve_kernel("compiled")
-    _compiled_module().warm_up()
+    _compiled_kernel().warm_up()
 
 
 def resolve_kernel(kernel: str) -> str:
@@ -156,7 +164,7 @@ def _advance_compiled(
     ``engine.dynamics._rk4_numba``) and back; the arguments and results are those
     of :func:`advance_numpy`.
     """
-    rk4 = _compiled_module()
+    rk4 = _compiled_kernel()
     n_body, size = state.shape[1], state.shape[2]
     real = np.zeros((size, rk4.N_STATE))
     for half in range(2):  # positions, velocities

@@ -30,6 +30,10 @@ import math
 
 import numba
 import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+"""The kernel's arrays: float64 (numba compiles from the values; these hints are for mypy)."""
 
 __all__ = ["N_STATE", "advance_real", "warm_up"]
 
@@ -45,7 +49,10 @@ N_STATE = 12
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
-def _contact(bc, bs, cr, sr, u, v, du, dv, c_r, wc, k_b, chi):
+def _contact(
+    bc: FloatArray, bs: FloatArray, cr: float, sr: float, u: float, v: float, du: float,
+    dv: float, c_r: float, wc: float, k_b: float, chi: float,
+) -> tuple[float, float]:  # fmt: skip
     """Contact force (f_x, f_y) = sum_j f_j E_j of one bearing (docs/MODEL.md s. 3, eqs. 7-9).
 
     ``bc``, ``bs``: cos and sin of the balls' angles at t = 0 (eq. 8 without
@@ -69,7 +76,10 @@ def _contact(bc, bs, cr, sr, u, v, du, dv, c_r, wc, k_b, chi):
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
-def _rhs(y, dy, cr, sr, bc, bs, wc, k_b, chi, const, housing):
+def _rhs(
+    y: FloatArray, dy: FloatArray, cr: float, sr: float, bc: FloatArray, bs: FloatArray,
+    wc: float, k_b: float, chi: float, const: tuple[float, ...], housing: bool,
+) -> None:  # fmt: skip
     """dy/dt of one scenario's 12-vector ``y`` into ``dy`` (docs/MODEL.md s. 3, eqs. 3-6, 9).
 
     ``const`` = (m_b, k_s, q_s, l, c_r, m_h, k_h, c_h), shared by the batch.
@@ -105,9 +115,10 @@ def _rhs(y, dy, cr, sr, bc, bs, wc, k_b, chi, const, housing):
 
 @numba.njit(cache=True, error_model="numpy")
 def advance_real(
-    state, record, first, n_steps, record_from, out_index, dt, cage_speed, k_b, chi,
-    bc, bs, const, housing,
-):  # fmt: skip
+    state: FloatArray, record: FloatArray, first: int, n_steps: int, record_from: int,
+    out_index: int, dt: float, cage_speed: FloatArray, k_b: FloatArray, chi: FloatArray,
+    bc: FloatArray, bs: FloatArray, const: tuple[float, ...], housing: bool,
+) -> None:  # fmt: skip
     """Advance ``state`` in place by ``n_steps`` classical RK4 steps (docs/MODEL.md section 4).
 
     Parameters

@@ -8,6 +8,7 @@ In numpy only, as docs/ARCHITECTURE.md asks of ``engine/``; the compiled kernel
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 
 from engine.dynamics._model import BatchModel
 
@@ -51,9 +52,9 @@ class NumpyKernel:
         self.load = np.zeros((n, 1), dtype=complex)
         self.load[:2] = 1j * model.load / m_b  # l in +y on each bearing
         self.rotation_term = (-1j * model.cage_speed)[None, :]  # d(delta)/dt's -i omega_c
-        self.ball_bar = model.ball_phasors.conj()
+        self.ball_bar: NDArray[np.complex128] = model.ball_phasors.conj()
 
-    def balls(self, rotation_bar: np.ndarray) -> np.ndarray:
+    def balls(self, rotation_bar: NDArray[np.complex128]) -> NDArray[np.complex128]:
         """conj(E_kj), shape (2, n_b, B), at the cage turn exp(-i omega_c t) = ``rotation_bar``."""
         return self.ball_bar * rotation_bar
 
