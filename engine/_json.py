@@ -7,7 +7,7 @@ value missing for lack of data is ``null`` everywhere.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, overload
 
 import numpy as np
 
@@ -25,6 +25,14 @@ def finite_or_none(value: Any) -> float | None:
     except (TypeError, ValueError):
         return None
     return number if math.isfinite(number) else None
+
+
+@overload
+def finite_json(value: dict[Any, Any]) -> dict[str, Any]: ...
+@overload
+def finite_json(value: list[Any] | tuple[Any, ...] | np.ndarray) -> list[Any]: ...
+@overload
+def finite_json(value: float | str | np.generic | None) -> float | int | str | bool | None: ...
 
 
 def finite_json(value: Any) -> Any:

@@ -39,7 +39,7 @@ import math
 from collections.abc import Callable, Mapping
 from concurrent.futures import Executor
 from dataclasses import dataclass, replace
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -160,7 +160,7 @@ class CalibrationResult:
         }
 
 
-def _floats(a: np.ndarray) -> list:
+def _floats(a: np.ndarray) -> list[Any]:
     """An array as (nested) lists of finite floats, NaN/inf as None."""
     return finite_json(np.asarray(a, dtype=float))
 

@@ -29,6 +29,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = [
     "D2_N2",
@@ -59,7 +60,7 @@ WE_RULES = {
 """The Western Electric rules ([M] section 5.3.6, [N] 6.3.2), by number."""
 
 
-def western_electric_rules(z: Sequence[float]) -> tuple[tuple[int, ...], ...]:
+def western_electric_rules(z: ArrayLike) -> tuple[tuple[int, ...], ...]:
     """The Western Electric rules 1-4 on standardized points ([M] 5.3.6, [N] 6.3.2).
 
     A point is flagged with a rule when it completes that rule's pattern and is itself part
@@ -70,7 +71,7 @@ def western_electric_rules(z: Sequence[float]) -> tuple[tuple[int, ...], ...]:
 
     Parameters
     ----------
-    z : sequence of float
+    z : array_like of float
         Each point's distance from the centre line in sigmas, in time order.
 
     Returns

@@ -27,6 +27,7 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numpy.typing import NDArray
 
 from engine.design import BearingDesign
 from engine.dynamics import ModelParams, housing_from_modal, in_phase_mode_frequency_hz
@@ -140,16 +141,17 @@ class ImpactResult:
         }
 
 
-def _as_record(samples: np.ndarray, sample_rate_hz: float) -> np.ndarray:
+def _as_record(samples: np.ndarray, sample_rate_hz: float) -> NDArray[np.float64]:
     """Check a tap recording: a finite 1-D array of at least 64 samples and fs > 0."""
-    x = np.asarray(samples, dtype=float)
+    x = np.asarray(samples, dtype=np.float64)
     if x.ndim != 1 or x.size < 64:
         raise ValueError(f"an impact recording must be 1-D with >= 64 samples, got shape {x.shape}")
     if not np.all(np.isfinite(x)):
         raise ValueError("the impact recording contains NaN or infinite samples")
     if not sample_rate_hz > 0:
         raise ValueError(f"sample_rate_hz must be > 0, got {sample_rate_hz}")
-    return x - x.mean()
+    centred: NDArray[np.float64] = x - x.mean()
+    return centred
 
 
 def decay_onset(samples: np.ndarray) -> int:

@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 from scipy.stats import binom
 
 __all__ = [
@@ -376,7 +377,9 @@ def tighter_accept_number(letter: str, aql: float) -> int | None:
     return None if token in ("v", "^") else int(token)
 
 
-def oc_curve(sample_size: int, accept: int, fraction_nonconforming: object) -> np.ndarray:
+def oc_curve(
+    sample_size: int, accept: int, fraction_nonconforming: ArrayLike
+) -> NDArray[np.float64]:
     """Probability of acceptance of a single sampling plan (its OC curve).
 
     Pa(p) = P(D <= Ac), D ~ Binomial(n, p): the type B OC curve for percent
@@ -400,4 +403,5 @@ def oc_curve(sample_size: int, accept: int, fraction_nonconforming: object) -> n
     p = np.asarray(fraction_nonconforming, dtype=float)
     if np.any((p < 0) | (p > 1)):
         raise ValueError("fraction_nonconforming: give fractions in [0, 1]")
-    return binom.cdf(accept, sample_size, p)
+    pa: NDArray[np.float64] = binom.cdf(accept, sample_size, p)
+    return pa

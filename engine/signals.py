@@ -33,6 +33,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy import signal as _signal
 
 from engine._records import as_record, as_records, float_or_array
@@ -112,7 +113,8 @@ def bandpass(
     sos = _signal.butter(
         BANDPASS_ORDER, [lo, hi], btype="bandpass", fs=sample_rate_hz, output="sos"
     )
-    return _signal.sosfiltfilt(sos, x, axis=axis)
+    filtered: NDArray[np.float64] = _signal.sosfiltfilt(sos, x, axis=axis)
+    return filtered
 
 
 def rms(
@@ -120,7 +122,7 @@ def rms(
     sample_rate_hz: float | None = None,
     band_hz: tuple[float, float] | None = None,
     axis: int = -1,
-) -> np.ndarray:
+) -> float | NDArray[np.float64]:
     """rms = sqrt(mean((a - mean(a))^2)) with 1/N (docs/MODEL.md section 4).
 
     With ``band_hz`` the mean-removed signal is band-passed first (:func:`bandpass`).
@@ -154,16 +156,17 @@ def rms(
     >>> rms(np.stack((x, 2 * x), axis=1), axis=0).round(6)
     array([0.707107, 1.414214])
     """
-    x = np.asarray(x, dtype=float)
+    x = np.asarray(x, dtype=np.float64)
     centred = x - x.mean(axis=axis, keepdims=True)
     if band_hz is not None:
         if sample_rate_hz is None:
             raise ValueError("a band needs the sample rate")
         centred = bandpass(centred, sample_rate_hz, band_hz, axis=axis)
-    return np.sqrt(_mean_square(centred, axis))
+    root: float | NDArray[np.float64] = np.sqrt(_mean_square(centred, axis))  # a float for 1-D
+    return root
 
 
-def _mean_square(centred: np.ndarray, axis: int = -1) -> np.ndarray:
+def _mean_square(centred: NDArray[np.float64], axis: int = -1) -> NDArray[np.float64]:
     """mean(c^2) along ``axis``: the one summation :func:`rms` and ingest both use.
 
     A sum of products (einsum: no temporary, and no BLAS call, which is slow on a
@@ -171,7 +174,8 @@ def _mean_square(centred: np.ndarray, axis: int = -1) -> np.ndarray:
     and one computed offline from the same samples are equal to the last bit.
     """
     moved = np.moveaxis(centred, axis, -1)
-    return np.einsum("...i,...i->...", moved, moved) / moved.shape[-1]
+    mean_square: NDArray[np.float64] = np.einsum("...i,...i->...", moved, moved) / moved.shape[-1]
+    return mean_square
 
 
 # --- time-domain shape features ---------------------------------------------
@@ -344,7 +348,7 @@ def kurtosis_band(
             f"at a sample rate of {fs} Hz"
         )
     centred = x - x.mean()
-    scores = [kurtosis(bandpass(centred, fs, band)) for band in bands]
+    scores = [float(kurtosis(bandpass(centred, fs, band))) for band in bands]
     return bands[int(np.nanargmax(scores))]
 
 

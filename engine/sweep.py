@@ -9,8 +9,10 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from engine.design import BearingDesign, ParameterError, characteristic_frequencies, design_to_json
 from engine.dynamics import ModelParams, params_to_json, simulate
@@ -110,8 +112,8 @@ def refine_peak(x: np.ndarray, y: np.ndarray) -> tuple[float, float, bool]:
 def sweep(
     design: BearingDesign,
     params: ModelParams,
-    speeds_rpm: np.ndarray,
-    factors: np.ndarray = (1.0, 1.5),
+    speeds_rpm: ArrayLike,
+    factors: ArrayLike = (1.0, 1.5),
     progress: Callable[[float], None] | None = None,
     executor: Executor | None = None,
     kernel: str = "auto",
@@ -293,7 +295,9 @@ def parse_factors(text: str) -> np.ndarray:
     return facs
 
 
-def sweep_to_json(result: SweepResult, design: BearingDesign, params: ModelParams) -> dict:
+def sweep_to_json(
+    result: SweepResult, design: BearingDesign, params: ModelParams
+) -> dict[str, Any]:
     """The JSON form of a sweep (``bearing-screen simulate --json``; the REST API's too).
 
     Units are in the key names; ``design`` and ``params`` are the ones actually used.

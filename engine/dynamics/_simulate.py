@@ -289,7 +289,7 @@ def _measure(record: np.ndarray, run: _PartRun) -> _Measured:
         if run.output_rate_hz is not None and run.output_rate_hz != fs:
             kept, rate = decimate(record, fs, run.output_rate_hz)
     return _Measured(
-        rms=signal_rms(record, fs, band),
+        rms=np.asarray(signal_rms(record, fs, band)),  # (b,): an array for a 2-D record
         rms_halves=halves,
         finite=bool(np.isfinite(record).all()),
         record=kept,
