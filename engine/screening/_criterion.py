@@ -10,6 +10,7 @@ import math
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -79,7 +80,7 @@ class Criterion:
     source: str = "manual"
     reference_peak_rpm: float | None = None
     fault_peak_rpm: float | None = None
-    details: dict = field(default_factory=dict, compare=False, hash=False)
+    details: dict[str, Any] = field(default_factory=dict, compare=False, hash=False)
     band_hz: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:

@@ -22,8 +22,10 @@ import math
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass, field, replace
+from typing import Any, Literal
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline
 
 from engine.design import BearingDesign
@@ -86,7 +88,7 @@ class CurveFamily:
     source: str = "model"
     nominal_factor: float = 1.0
     under_lubrication_factor: float = 1.5
-    details: dict = field(default_factory=dict, compare=False, hash=False)
+    details: dict[str, Any] = field(default_factory=dict, compare=False, hash=False)
 
     def __post_init__(self) -> None:
         f = np.asarray(self.factors, dtype=float).ravel()
@@ -110,15 +112,15 @@ class CurveFamily:
         return np.exp(np.linspace(math.log(self.factors[0]), math.log(self.factors[-1]), n))
 
     def log_rms_at(
-        self, speeds_rpm: Sequence[float], factors: np.ndarray | None = None
-    ) -> np.ndarray:
+        self, speeds_rpm: ArrayLike, factors: ArrayLike | None = None
+    ) -> NDArray[np.float64]:
         """ln rms at some speeds for some factors: cubic in log s, linear in speed.
 
         Parameters
         ----------
-        speeds_rpm : sequence of float
+        speeds_rpm : array_like of float
             Inside the family's speed range [rpm] (outside: the end value, np.interp).
-        factors : ndarray, optional
+        factors : array_like, optional
             Default: :meth:`fine_factors`.
 
         Returns
@@ -133,7 +135,8 @@ class CurveFamily:
                 [np.interp(np.log(s), np.log(self.factors), col) for col in by_speed.T], axis=1
             )
         spline = CubicSpline(np.log(self.factors), by_speed, axis=0)  # not-a-knot ends
-        return spline(np.log(np.clip(s, self.factors[0], self.factors[-1])))
+        log_rms: NDArray[np.float64] = spline(np.log(np.clip(s, self.factors[0], self.factors[-1])))
+        return log_rms
 
     def covers(self, speed_rpm: float) -> bool:
         """The speed is within the family's range (it can be interpolated, not extrapolated)."""
@@ -197,7 +200,7 @@ def family_from_model(
     speeds_rpm: Iterable[float],
     *,
     factors: np.ndarray | Sequence[float] = DEFAULT_FAMILY_FACTORS,
-    band_hz: tuple[float, float] | None | str = "params",
+    band_hz: tuple[float, float] | Literal["params"] | None = "params",
     under_lubrication_factor: float = 1.5,
     progress: Callable[[float], None] | None = None,
     executor: Executor | None = None,
@@ -351,7 +354,8 @@ def _moved_shape(
     from_nom = np.interp(speeds * s**-beta, speeds, l_nom)
     from_under = np.interp(speeds * (s / u) ** -beta, speeds, l_under)
     w = min(max(t, 0.0), 1.0)
-    return (1.0 - w) * from_nom + w * from_under
+    moved: NDArray[np.float64] = (1.0 - w) * from_nom + w * from_under
+    return moved
 
 
 def _common_speeds(nom: Sequence[Measurement], under: Sequence[Measurement]) -> np.ndarray:

@@ -104,11 +104,11 @@ class Measurement:
             raise ValueError(f"{self.serial}: rms must be finite and >= 0, got {self.rms_m_s2!r}")
 
 
-def as_band(band_hz: object) -> tuple[float, float] | None:
+def as_band(band_hz: Iterable[float] | None) -> tuple[float, float] | None:
     """A band as a (lo, hi) tuple of floats, or None."""
     if band_hz is None:
         return None
-    lo, hi = band_hz  # type: ignore[misc]
+    lo, hi = band_hz
     return (float(lo), float(hi))
 
 

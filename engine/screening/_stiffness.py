@@ -52,6 +52,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
+from typing import TypedDict
 
 import numpy as np
 from scipy import special
@@ -243,6 +244,15 @@ def _interval(
     return (lo, hi), i == 0, j == fine.size - 1
 
 
+class _FitCounts(TypedDict):
+    """What every :class:`StiffnessFit` reports, valid or not."""
+
+    coverage: float
+    n_speeds: int
+    n_repeats: int
+    n_recordings: int
+
+
 def fit_stiffness(
     rms_by_repeat: Mapping[int, Mapping[float, float]],
     family: CurveFamily,
@@ -297,7 +307,7 @@ def fit_stiffness(
         rep = np.unique(rep, return_inverse=True)[1]
     col = np.unique(speed, return_inverse=True)[1] if speed.size else speed.astype(int)
     dof = n_speeds - 2  # speed means less their level and s
-    base = {
+    base: _FitCounts = {
         "coverage": coverage,
         "n_speeds": n_speeds,
         "n_repeats": n_rep,

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 from engine._json import finite_json
 from engine.screening._bearing import (
@@ -22,6 +23,7 @@ from engine.screening._bearing import (
 from engine.screening._criterion import UNDER_LUBRICATION_FACTOR, Criterion
 from engine.screening._family import CurveFamily, family_from_references
 from engine.screening._measurements import (
+    BoxStats,
     Measurement,
     band_text,
     group_box_stats,
@@ -171,9 +173,9 @@ class ScreeningResult:
 
     criterion: Criterion
     bearings: tuple[BearingResult, ...]
-    summary: dict
+    summary: dict[str, Any]
     roc: Roc | None = None
-    box: dict = field(default_factory=dict, compare=False, hash=False)
+    box: dict[str, dict[float, BoxStats]] = field(default_factory=dict, compare=False, hash=False)
 
     @property
     def speeds_rpm(self) -> list[float]:
@@ -284,10 +286,13 @@ def _threshold(
     """The factor threshold: given, else from the references' valid fits, else the midpoint."""
     if given is not None:
         return StiffnessThreshold(float(given), "manual")
-    nominal, under = [], []
+    nominal: list[float] = []
+    under: list[float] = []
     for serial, data in tables.items():
         fit = fits.get(serial)
-        if data.role != "reference" or fit is None or not fit.valid or data.grease_fraction is None:
+        if data.role != "reference" or data.grease_fraction is None:
+            continue
+        if fit is None or not fit.valid or fit.factor is None:  # a valid fit has its factor
             continue
         (nominal if data.grease_fraction >= 1.0 else under).append(fit.factor)
     return stiffness_threshold(
@@ -313,7 +318,7 @@ def _bearing_result(
     r = ratio_outcome(data, s_ref, s_fault, crit.threshold, others, coverage)
     f_verdict = None if fit is None or threshold is None else factor_verdict(fit, threshold.value)
     verdict, basis = which_rules(r, fit, f_verdict, no_fit_why)
-    valid = fit is not None and fit.valid
+    valid = fit if fit is not None and fit.valid else None
     return BearingResult(
         serial=serial,
         role=data.role,
@@ -326,8 +331,8 @@ def _bearing_result(
         note=r.note,
         ratio_interval=None if r.interval is None else (r.interval.lo, r.interval.hi),
         ratio_verdict=r.verdict,
-        stiffness_factor=fit.factor if valid else None,
-        stiffness_factor_interval=fit.interval if valid else None,
+        stiffness_factor=None if valid is None else valid.factor,
+        stiffness_factor_interval=None if valid is None else valid.interval,
         stiffness_verdict=f_verdict,
         verdict_basis=basis,
         stiffness_fit=fit,
@@ -364,9 +369,9 @@ def _reference_agreement(results: Sequence[BearingResult]) -> float | None:
 
 def _ratio_roc(results: Sequence[BearingResult], threshold: float) -> Roc | None:
     """ROC of R on the references with an R, when there are both kinds."""
-    refs = [b for b in results if b.role == "reference" and b.ratio is not None]
-    nom_r = [b.ratio for b in refs if b.grease_fraction is not None and b.grease_fraction >= 1]
-    under_r = [b.ratio for b in refs if b.grease_fraction is not None and b.grease_fraction < 1]
+    refs = [(b.ratio, b.grease_fraction) for b in results if b.role == "reference"]
+    nom_r = [r for r, gf in refs if r is not None and gf is not None and gf >= 1]
+    under_r = [r for r, gf in refs if r is not None and gf is not None and gf < 1]
     return roc_curve(nom_r, under_r, threshold) if nom_r and under_r else None
 
 
