@@ -7,11 +7,13 @@ from them. Pure numerics; no I/O, no global state.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping
 from concurrent.futures import Executor
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from engine.design import BearingDesign
 from engine.dynamics import ModelParams
@@ -116,9 +118,9 @@ class Population:
         }
 
 
-def _known_keys(data: dict, keys: Iterable[str], what: str) -> dict[str, float]:
+def _known_keys(data: Mapping[str, object], keys: Iterable[str], what: str) -> dict[str, float]:
     """The numeric values of ``keys`` in ``data`` (ValueError naming a key that is not a number)."""
-    out = {}
+    out: dict[str, float] = {}
     for key in keys:
         if key in data:
             value = data[key]
@@ -132,7 +134,7 @@ _NOISE_KEYS = ("gain_scatter", "rms_noise", "speed_jitter_rpm", "record_s")
 _POPULATION_KEYS = ("nominal_scatter", "under_factor", "under_scatter")
 
 
-def noise_model_from_json(data: dict | None) -> NoiseModel:
+def noise_model_from_json(data: Mapping[str, object] | None) -> NoiseModel:
     """A noise model from its JSON (missing keys: the defaults; unknown keys refused).
 
     Examples
@@ -150,7 +152,7 @@ def noise_model_from_json(data: dict | None) -> NoiseModel:
     return NoiseModel(**_known_keys(data, _NOISE_KEYS, "noise"))
 
 
-def population_from_json(data: dict | None) -> Population:
+def population_from_json(data: Mapping[str, object] | None) -> Population:
     """The population keys of a noise-model JSON (missing keys: the defaults)."""
     return Population(**_known_keys(dict(data or {}), _POPULATION_KEYS, "noise"))
 
@@ -241,9 +243,9 @@ family within 2 % of the model between its grid points)."""
 def advisor_family(
     design: BearingDesign,
     params: ModelParams,
-    speeds_rpm: Sequence[float],
+    speeds_rpm: Iterable[float],
     *,
-    factors: Sequence[float] = DEFAULT_FAMILY_FACTORS,
+    factors: ArrayLike = DEFAULT_FAMILY_FACTORS,
     under_lubrication_factor: float = 1.5,
     progress: Callable[[float], None] | None = None,
     executor: Executor | None = None,
@@ -258,9 +260,9 @@ def advisor_family(
     ----------
     design, params
         The design and its model parameters.
-    speeds_rpm : sequence of float
+    speeds_rpm : iterable of float
         The speed grid [rpm], at least 4 speeds, ideally :data:`ADVISOR_SPEED_STEP_RPM` apart.
-    factors : sequence of float
+    factors : array_like of float
         Stiffness factors (default :data:`engine.screening.DEFAULT_FAMILY_FACTORS`).
     under_lubrication_factor : float
     progress, executor
@@ -311,14 +313,14 @@ def family_peak_speed_rpm(family: CurveFamily, factor: float) -> float:
 
 
 def family_from_sweep_json(
-    data: dict, *, under_lubrication_factor: float = UNDER_LUBRICATION_FACTOR
+    data: Mapping[str, Any] | None, *, under_lubrication_factor: float = UNDER_LUBRICATION_FACTOR
 ) -> CurveFamily:
     """The family of a sweep's JSON (``bearing-screen simulate --json``, a simulate job's result).
 
     Parameters
     ----------
-    data : dict
-        With ``speeds_rpm`` (S,), ``factors`` (F,) and ``rms_m_s2`` (F, S).
+    data : dict or None
+        With ``speeds_rpm`` (S,), ``factors`` (F,) and ``rms_m_s2`` (F, S) (None: ValueError).
     under_lubrication_factor : float
 
     Returns
@@ -337,10 +339,11 @@ def family_from_sweep_json(
     >>> family_from_sweep_json(data).log_rms.shape
     (2, 4)
     """
+    sweep: Mapping[str, Any] = {} if data is None else data  # None: the keys are missing
     try:
-        speeds = np.asarray(data["speeds_rpm"], dtype=float)
-        factors = np.asarray(data["factors"], dtype=float)
-        rms = np.asarray(data["rms_m_s2"], dtype=float)
+        speeds = np.asarray(sweep["speeds_rpm"], dtype=np.float64)
+        factors = np.asarray(sweep["factors"], dtype=np.float64)
+        rms = np.asarray(sweep["rms_m_s2"], dtype=np.float64)
     except (KeyError, TypeError, ValueError):
         raise ValueError(
             "a sweep needs speeds_rpm, factors and rms_m_s2 (bearing-screen simulate --json)"

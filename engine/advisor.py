@@ -44,6 +44,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from engine._advisor_model import (
     NoiseModel,
@@ -325,8 +326,10 @@ def evaluate_plan(
     )
 
 
-def _round_to(x: np.ndarray | float, step: float) -> np.ndarray:
-    return np.round(np.asarray(x, dtype=float) / step) * step
+def _round_to(x: ArrayLike, step: float) -> NDArray[np.float64]:
+    """``x`` to the nearest multiple of ``step``."""
+    rounded: NDArray[np.float64] = np.round(np.asarray(x, dtype=np.float64) / step) * step
+    return rounded
 
 
 def rig_plan_speeds(

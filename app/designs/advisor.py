@@ -46,7 +46,7 @@ PAGE_RECORD_S = (1.0,)
 PAGE_BEARINGS = 100
 """Simulated bearings of each kind per plan on the page (``bearing-screen plan --bearings``)."""
 PAGE_SEED = 0
-_CACHE: OrderedDict[tuple, dict[str, Any]] = OrderedDict()
+_CACHE: OrderedDict[tuple[int, NoiseModel, Population], dict[str, Any]] = OrderedDict()
 """(sweep job id, noise model, population) -> the advice's JSON; the newest 16."""
 _CACHE_SIZE = 16
 
@@ -70,16 +70,19 @@ def _lot_noise(session: Session, design_id: int) -> tuple[NoiseModel | None, str
     lots = session.scalars(select(Lot).where(Lot.design_id == design_id).order_by(Lot.id.desc()))
     for lot in lots:
         ms = lot_measurements(session, lot)
-        durations = session.scalars(
-            select(Recording.n_samples / Recording.sample_rate_hz)
-            .join(Bearing, Recording.bearing_id == Bearing.id)
-            .where(Bearing.lot_id == lot.id)
-            .limit(200)
-        ).all()
+        durations = [
+            float(d)
+            for d in session.scalars(
+                select(Recording.n_samples / Recording.sample_rate_hz)
+                .join(Bearing, Recording.bearing_id == Bearing.id)
+                .where(Bearing.lot_id == lot.id)
+                .limit(200)
+            )
+        ]
         if not ms or not durations:
             continue
         try:
-            return fit_noise_model(ms, record_s=float(statistics.median(durations))), lot.code
+            return fit_noise_model(ms, record_s=statistics.median(durations)), lot.code
         except ValueError:  # no bearing with 2 repeats at 2 speeds
             continue
     return None, None
