@@ -322,7 +322,7 @@ def _run_on(
 ) -> list[_Measured]:
     """Every part as one task of ``executor``; progress: the scenarios finished."""
     futures = {executor.submit(_run_part, p, run): i for i, p in enumerate(parts)}
-    measured: list[_Measured | None] = [None] * len(parts)
+    measured: dict[int, _Measured] = {}  # part index -> its result, in finishing order
     total, done = sum(p.model.size for p in parts), 0
     try:
         for future in as_completed(futures):
@@ -334,7 +334,7 @@ def _run_on(
     finally:
         for future in futures:  # a part failed: the others are not waited for
             future.cancel()
-    return measured  # type: ignore[return-value]
+    return [measured[i] for i in range(len(parts))]
 
 
 def _diverged(design: BearingDesign, params: ModelParams) -> ParameterError:
