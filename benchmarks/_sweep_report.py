@@ -94,8 +94,9 @@ def header(r: SweepReport) -> list[str]:
         f"whenever numba can be imported) and the **numpy kernel** (`{NUMPY_KERNEL_NAME}`, "
         'kept as the reference and the fallback; `kernel="numpy"`). docs/ARCHITECTURE.md says `engine/` '
         "is numpy/scipy only; numba is the one exception, confined to "
-        f"`{COMPILED_SOURCE}`, because numpy cannot reach the issue's targets (the fixed "
-        "cost of ~110 small array operations per step, see *What limits ours*). Both give the "
+        f"`{COMPILED_SOURCE}`, because the numpy kernel is several times slower (the tables "
+        "below; the fixed cost of ~110 small array operations per step, see *What limits ours*). "
+        "Both give the "
         "same rms to rounding (below), and tests/engine/test_compiled_kernel.py holds them to "
         "1e-10.\n"
     )

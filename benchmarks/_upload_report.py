@@ -129,7 +129,7 @@ core to itself, against {b["rec_per_s"]:.0f}/s for a body that is only read. Hal
 pipeline on {cores} cores, {versus}. The steps no honest ingest can skip (sha256, parse, features
 once: {steps:.1f} ms) plus what the bare endpoint itself spends on HTTP ({b["server_cpu_ms"]:.1f} ms) come to
 {steps + b["server_cpu_ms"]:.1f} ms{over}, before any disk, database or process hand-over work.
-The features are computed once at ingest, as the issue asks; cheaper only by computing less
+The features are computed once at ingest and stored for every later reader; cheaper only by computing less
 (a float32 FFT would save ~1 ms but moves the band values by up to 4e-6 relative on a tonal
 record, outside the 1e-6 kept here). With more cores the rate should grow (the ingest pool,
 `BEARING_SCREEN_INGEST_WORKERS`, takes parse and features off the web process; the web process's

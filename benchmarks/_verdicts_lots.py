@@ -79,7 +79,7 @@ def truth_family(
 
 @dataclass(frozen=True)
 class Condition:
-    """One lot recipe of the study. "+-x" in the issue is read as 2 standard deviations.
+    """One lot recipe of the study. A spread given as "+-x" is read as 2 standard deviations.
 
     Attributes
     ----------

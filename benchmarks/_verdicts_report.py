@@ -62,7 +62,7 @@ def results_table(results: list[dict]) -> str:
 
 
 def hard_lot_lines(results: list[dict]) -> list[str]:
-    """The hard lot's figures against the issue's targets, in words."""
+    """The hard lot's figures against the study's targets, in words."""
     out = []
     for res in results[:2]:
         rows = res["rows"]
@@ -163,7 +163,8 @@ def write_doc(doc: Path, fig_dir: Path, results: list[dict], meta: dict) -> None
         f"**Each lot**: {N_NOMINAL_REFS} nominal and {N_UNDER_REFS} under-lubricated references "
         f"(the criterion and the factor threshold come from them), {N_UNKNOWN} bearings to screen, "
         f"{UNDER_SHARE:.0%} of them under-lubricated; the figures count the {N_UNKNOWN} only. "
-        'The issue\'s "+-x" is read as 2 standard deviations; the second row reads it as 1 sd.',
+        'A spread given as "+-x" (e.g. under-lubricated 1.45 x +-10 %) is read as 2 standard '
+        "deviations; the second row reads it as 1 sd.",
         "",
         "### The hard lot",
         "",

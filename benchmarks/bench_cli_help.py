@@ -1,4 +1,4 @@
-"""Wall time of `bearing-screen --help`: the CLI's first impression (issue 11: under 0.3 s).
+"""Wall time of `bearing-screen --help`: the CLI's first impression (target: under 0.3 s).
 
 Run from the repository root on a quiet machine::
 

@@ -19,7 +19,7 @@ microseconds of in-process transport):
 - ``GET /api/v1/lots/{code}/report`` (the self-contained HTML, plotly.js inlined),
 
 each ``--repeats`` times after one warm-up; the best and the median are
-reported, with the response sizes. Target (issue 5): under one second each.
+reported, with the response sizes. Target: under one second each.
 """
 
 from __future__ import annotations

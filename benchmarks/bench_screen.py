@@ -1,4 +1,4 @@
-"""Benchmark of recording features and of screening a big lot from a zip (issue 3).
+"""Benchmark of recording features and of screening a big lot from a zip.
 
 Run from the repository root::
 

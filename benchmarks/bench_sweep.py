@@ -1,4 +1,4 @@
-"""Benchmark of the default speed sweep against solve_ivp and a compiled RK4 (issue 2).
+"""Benchmark of the default speed sweep against solve_ivp and a compiled RK4.
 
 Run from the repository root::
 

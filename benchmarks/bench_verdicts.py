@@ -1,4 +1,4 @@
-"""Validation study of the verdicts (issue 12): R alone and the curve fit, on simulated lots.
+"""Validation study of the verdicts: R alone and the curve fit, on simulated lots.
 
 Run from the repository root::
 
@@ -10,7 +10,7 @@ stiffness factor and grease); the code under test is :func:`engine.screening.scr
 with the references' criterion (R) and, given the model's family of curves
 (:func:`engine.screening.family_from_model`), the per-bearing curve fit. Every
 condition is a lot recipe (:class:`Condition`) changed one knob at a time from the
-issue's hard lot; each is drawn ``--lots`` times with its own seed.
+hard lot (:data:`HARD`); each is drawn ``--lots`` times with its own seed.
 
 Per condition and rule, over the bearings to screen (24 per lot):
 
@@ -56,7 +56,7 @@ from engine.screening import (  # noqa: E402
     screen,
 )
 
-try:  # the curve fit (issue 12, items 1-2)
+try:  # the curve fit and its factor threshold
     from engine.screening import family_from_model  # noqa: E402
 except ImportError:  # pragma: no cover - before the fit existed
     family_from_model = None
@@ -64,7 +64,7 @@ except ImportError:  # pragma: no cover - before the fit existed
 DOC = ROOT / "docs" / "VALIDITY.md"
 FIG_DIR = ROOT / "docs" / "validity"
 SPEEDS_12 = (3300.0, 3480.0, 3560.0, 3650.0, 3740.0, 3815.0, 3890.0, 3960.0, 4030.0, 4100.0, 4200.0, 4300.0)  # fmt: skip
-"""The issue's 12 speeds (those of benchmarks/bench_screen.py): dense around both peaks."""
+"""The hard lot's 12 speeds (those of benchmarks/bench_screen.py): dense around both peaks."""
 SPEED_SETS = {
     "12 around the peaks": SPEEDS_12,
     "4 at the peaks": (3740.0, 3815.0, 3890.0, 3960.0),
@@ -72,8 +72,8 @@ SPEED_SETS = {
     "12 even 3000-4600": tuple(float(v) for v in np.linspace(3000.0, 4600.0, 12).round()),
     "24 even 3400-4400": tuple(float(v) for v in np.linspace(3400.0, 4400.0, 24).round()),
 }
-HARD = Condition("hard lot (issue)", speeds_rpm=SPEEDS_12, speeds_label="12 around the peaks")
-"""The issue's lot: nominal 8 % (2 of 24 at 1.20-1.25), under-lubricated 1.45 x +-10 %,
+HARD = Condition("hard lot", speeds_rpm=SPEEDS_12, speeds_label="12 around the peaks")
+"""The hard lot: nominal 8 % (2 of 24 at 1.20-1.25), under-lubricated 1.45 x +-10 %,
 speed +-10 rpm, gain +-20 %, 2 repeats at 12 speeds; "+-x" read as 2 sd."""
 HARD_1SD = replace(
     HARD, name="hard lot, +-x as 1 sd", under_scatter=0.10, jitter_rpm=10.0, gain_scatter=0.20

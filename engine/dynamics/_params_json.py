@@ -24,7 +24,7 @@ PARAMS_JSON_KEYS: tuple[str, ...] = (*_PARAM_FIELDS, "housing", "band_hz")
 
 
 def _housing_from_json(data: Any, design: BearingDesign, params: ModelParams) -> Housing | None:
-    """The three housing forms of the params JSON (issue 2)."""
+    """The three housing forms of the params JSON."""
     if data is None:
         return None
     if not isinstance(data, dict):

@@ -37,7 +37,8 @@ is, and the interval came out too narrow (coverage 71 % at 10 rpm jitter). So ea
 repeat is also fitted alone (ln s_r); their scatter, moderated toward the lot's
 other bearings' pooled one as R's is (:mod:`engine.screening._ratio`), gives
 ln s_hat +- t s~ / sqrt(n), and the interval reported is the hull of the two
-(:func:`widen_by_repeats`; coverage 97 % on the issue's hard lot).
+(:func:`widen_by_repeats`; coverage 97 % on the hard lot of tests/engine/test_stiffness.py:
+ln-rms noise 0.03, speed jitter 10 rpm, gain 0.2 per repeat, resonance widths scattering 5 %).
 
 The verdict on the factor: fail (under-lubricated, stiffer) when the whole interval
 lies above the threshold, pass when it lies below, marginal when it straddles it.

@@ -69,7 +69,12 @@ def lot(
     under: float = 1.45,
     under_scatter: float = 0.10,
 ) -> tuple[list[Measurement], dict[str, float], dict[str, bool]]:
-    """A lot like issue 12's hard one: (measurements, true factor, truly under-lubricated)."""
+    """The hard lot: (measurements, true factor, truly under-lubricated).
+
+    By default: nominal factors 1 scattering 8 % (sd), under-lubricated 1.45 x scattering
+    10 %, each at least 0.75; 6 + 6 references and 24 bearings to screen (each
+    under-lubricated with probability 0.3), 2 repeats.
+    """
     factors, labels, ms = {}, {}, []
     plan = [(f"RN{i}", "reference", 1.0, False) for i in range(n_refs)]
     plan += [(f"RU{i}", "reference", 0.5, True) for i in range(n_refs)]

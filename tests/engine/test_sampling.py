@@ -37,7 +37,7 @@ def _tokens(row: str) -> list[str]:
 @pytest.mark.parametrize(
     ("lot_size", "level", "letter"),
     [
-        (1201, "II", "K"),  # the example: 1201-3200 at level II
+        (1201, "II", "K"),  # the range 1201-3200 at general level II
         (3200, "II", "K"),
         (3201, "II", "L"),
         (1200, "II", "J"),
@@ -170,7 +170,7 @@ def test_sample_sizes() -> None:
     ("letter", "aql", "severity", "expected"),
     [
         # Table 2-A, normal
-        ("K", 1.0, "normal", ("K", 125, 3, 4)),  # the example
+        ("K", 1.0, "normal", ("K", 125, 3, 4)),  # K at AQL 1.0: n 125, Ac 3, Re 4
         ("K", 0.65, "normal", ("K", 125, 2, 3)),
         ("K", 0.40, "normal", ("K", 125, 1, 2)),
         ("K", 2.5, "normal", ("K", 125, 7, 8)),

@@ -1,5 +1,5 @@
-"""The stiffness factor from the whole rms-speed curve and the honest uncertainty (issue 12;
-docs/MODEL.md section 7): coverage measured over many simulated bearings, gain invariance,
+"""The stiffness factor from the whole rms-speed curve and the honest uncertainty
+(docs/MODEL.md section 7): coverage measured over many simulated bearings, gain invariance,
 paired repeats, the marginal calibration, and which verdict rules.
 
 The bearings come from an analytic family of resonance curves (tests/engine/stiffness_lots.py),
@@ -28,7 +28,7 @@ from tests.engine.stiffness_lots import SPEEDS_RPM, Noise, bearing_rms, family, 
 
 NOISE_LEVELS = {
     "quiet": Noise(sigma=0.01, jitter_rpm=0.0, repeat_gain=0.2, width=0.0),
-    "issue 12's hard lot": Noise(sigma=0.03, jitter_rpm=10.0, repeat_gain=0.2, width=0.05),
+    "hard lot": Noise(sigma=0.03, jitter_rpm=10.0, repeat_gain=0.2, width=0.05),
     "noisy": Noise(sigma=0.08, jitter_rpm=15.0, repeat_gain=0.25, width=0.05),
 }
 S_REF, S_FAULT = float(SPEEDS_RPM[5]), float(SPEEDS_RPM[6])  # 3859 and 3941 rpm, set points
@@ -64,7 +64,7 @@ def _bearings(runs):
 
 def test_the_interval_covers_the_true_factor_at_its_stated_coverage(screened) -> None:
     """Coverage measured: 95 % intervals hold the true factor of 93-100 % of 144 bearings per
-    noise level (measured: 99.3, 96.5 and 100 % for quiet, issue 12's and noisy), and of at
+    noise level (measured: 99.3, 96.5 and 100 % for quiet, the hard lot and noisy), and of at
     least 94 % of all 432."""
     inside_all = []
     for name, runs in screened.items():
@@ -100,7 +100,7 @@ def test_marginal_calibration(screened) -> None:
 
 
 def test_multiplying_a_bearings_recordings_by_3_changes_nothing(fam) -> None:
-    ms, _, _ = lot(np.random.default_rng(7), NOISE_LEVELS["issue 12's hard lot"])
+    ms, _, _ = lot(np.random.default_rng(7), NOISE_LEVELS["hard lot"])
     scaled = [replace(m, rms_m_s2=3.0 * m.rms_m_s2) if m.serial == "B003" else m for m in ms]
     before = {b.serial: b for b in screen(ms, CRITERION, family=fam).bearings}
     after = {b.serial: b for b in screen(scaled, CRITERION, family=fam).bearings}
@@ -151,10 +151,11 @@ def test_repeats_are_paired(fam) -> None:
 
 
 def test_the_curve_tells_a_stiff_nominal_bearing_from_an_under_lubricated_one(fam) -> None:
-    """Issue 12: 1.24x and 1.34x bearings; their factor intervals are apart, and against the
-    midpoint threshold of 1.29 one passes and one fails, by the factor."""
+    """A stiff nominal bearing (1.24x) and an under-lubricated one (1.34x): their factor
+    intervals are apart, and against the midpoint threshold of 1.29 one passes and one fails,
+    by the factor."""
     rng = np.random.default_rng(11)
-    noise = NOISE_LEVELS["issue 12's hard lot"]
+    noise = NOISE_LEVELS["hard lot"]
     ms = []
     for serial, s in (("STIFF", 1.24), ("UNDER", 1.34)):
         for r, by_speed in bearing_rms(rng, s, 2, noise).items():
@@ -205,7 +206,7 @@ def test_which_rules_and_why(fam) -> None:
 
 
 def test_threshold_from_the_references_or_the_midpoint(fam) -> None:
-    ms, _, _ = lot(np.random.default_rng(2), NOISE_LEVELS["issue 12's hard lot"])
+    ms, _, _ = lot(np.random.default_rng(2), NOISE_LEVELS["hard lot"])
     with_refs = screen(ms, CRITERION, family=fam).summary["stiffness"]["threshold"]
     assert with_refs["source"] == "references" and 1.0 < with_refs["value"] < 1.45
     assert with_refs["roc"]["n_nominal"] == 6 and with_refs["roc"]["n_under_lubricated"] == 6
