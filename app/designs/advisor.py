@@ -1,4 +1,4 @@
-"""A design's test-plan advice (the design page's section).
+"""A design's rig-plan advice (the design page's section): speeds, repeats, recording length.
 
 The advisor (:mod:`engine.advisor`, what ``bearing-screen plan`` runs) on what the
 service already holds, so that a page view runs no sweep:
@@ -8,7 +8,7 @@ service already holds, so that a page view runs no sweep:
   sweep's JSON gives the same numbers);
 - the noise model: fitted to the design's newest lot with 2 or more repeats at 2 or
   more speeds (:func:`engine.advisor.fit_noise_model`), else the defaults;
-- the page's plans: :data:`PAGE_SPEED_COUNTS` x :data:`PAGE_REPEATS` x
+- the page's rig plans: :data:`PAGE_SPEED_COUNTS` x :data:`PAGE_REPEATS` x
   :data:`PAGE_RECORD_S`, :data:`PAGE_BEARINGS` simulated bearings of each kind.
 
 The advice of one (sweep, noise model) is kept in memory (:data:`_CACHE`), so a second
@@ -100,7 +100,7 @@ def _none(reason: str) -> dict[str, Any]:
 
 
 def design_advice(session: Session, design_id: int) -> dict[str, Any]:
-    """The design's test-plan advice, or why there is none yet.
+    """The design's rig-plan advice, or why there is none yet.
 
     Parameters
     ----------
