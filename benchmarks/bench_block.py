@@ -68,7 +68,9 @@ def timed(
     return seconds, peak_mb, result
 
 
-def section(label: str, times: dict, equal: bool, command: str) -> str:
+def section(
+    label: str, times: dict[str, list[tuple[float, float]]], equal: bool, command: str
+) -> str:
     """The Markdown section of docs/PERFORMANCE.md."""
     smoke = (
         ["", "A smoke run (`--quick`): not the figures of record."] if "--quick" in command else []
@@ -87,13 +89,11 @@ def section(label: str, times: dict, equal: bool, command: str) -> str:
         "| way | wall per round [s] | best [s] | peak memory [MB] |",
         "|---|---|---|---|",
     ]
-    for way in WAYS:
-        walls = ", ".join(f"{t:.1f}" for t, _ in times[way])
-        best = min(t for t, _ in times[way])
-        peak = max(m for _, m in times[way])
-        lines.append(f"| {way} | {walls} | {best:.1f} | {peak:.0f} |")
     best = {w: min(t for t, _ in times[w]) for w in WAYS}
     peak = {w: max(m for _, m in times[w]) for w in WAYS}
+    for way in WAYS:
+        walls = ", ".join(f"{t:.1f}" for t, _ in times[way])
+        lines.append(f"| {way} | {walls} | {best[way]:.1f} | {peak[way]:.0f} |")
     lines += [
         "",
         f"Blocks against one block: {best['one block'] / best['blocks']:.2f}x the speed "
@@ -117,8 +117,8 @@ def main(argv: list[str] | None = None) -> int:
         f"{params.fs_sim:g} Hz, settle {params.settle:g} s, record {params.record:g} s)"
     )
     log(f"workload: {label}; load {os.getloadavg()[0]:.1f}")
-    times: dict = {w: [] for w in WAYS}
-    results = {}
+    times: dict[str, list[tuple[float, float]]] = {w: [] for w in WAYS}
+    results: dict[str, SimulationResult] = {}
     for i in range(n_rounds):
         for way in WAYS:
             seconds, peak_mb, results[way] = timed(way, speeds, params)
