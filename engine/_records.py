@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 
 __all__ = ["as_record", "as_records", "float_or_array"]
 
 
-def as_record(x: np.ndarray) -> np.ndarray:
+def as_record(x: NDArray[np.float64]) -> NDArray[np.float64]:
     """One record as a 1-D float array with at least two samples."""
     x = np.asarray(x, dtype=float)
     if x.ndim != 1:
@@ -17,7 +18,7 @@ def as_record(x: np.ndarray) -> np.ndarray:
     return x
 
 
-def as_records(x: np.ndarray, axis: int) -> np.ndarray:
+def as_records(x: NDArray[np.float64], axis: int) -> NDArray[np.float64]:
     """Records along ``axis`` as a float array with that axis last, at least 2 samples each.
 
     C-contiguous (a copy only when ``axis`` is not already last), so that every
@@ -32,7 +33,7 @@ def as_records(x: np.ndarray, axis: int) -> np.ndarray:
     return x
 
 
-def float_or_array(value: np.ndarray) -> float | np.ndarray:
+def float_or_array(value: NDArray[np.float64]) -> float | NDArray[np.float64]:
     """A Python float for the value of one 1-D record, else the array of values."""
     value = np.asarray(value)
     return float(value) if value.ndim == 0 else value

@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy import fft as _fft
 from scipy import signal as _signal
 
@@ -29,11 +30,11 @@ ISO_VELOCITY_BANDS_HZ: dict[str, tuple[float, float]] = {
 
 
 def band_velocity_rms(
-    samples_m_s2: np.ndarray,
+    samples_m_s2: NDArray[np.float64],
     sample_rate_hz: float,
     bands_hz: dict[str, tuple[float, float]] | None = None,
     axis: int = -1,
-) -> dict[str, float | np.ndarray | None]:
+) -> dict[str, float | NDArray[np.float64] | None]:
     """Velocity rms in the ISO 15242-style bands, from acceleration [mm/s].
 
     The acceleration spectrum is integrated in the frequency domain,
@@ -87,10 +88,10 @@ def _bin_at_or_above(f_hz: float, step_hz: float, size: int) -> int:
 
 
 def band_velocity_rms_centred(
-    centred: np.ndarray,
+    centred: NDArray[np.float64],
     sample_rate_hz: float,
     bands_hz: dict[str, tuple[float, float]] | None = None,
-) -> dict[str, float | np.ndarray | None]:
+) -> dict[str, float | NDArray[np.float64] | None]:
     """:func:`band_velocity_rms` of records whose mean is removed already (float64, samples last).
 
     Only the bins inside a band are squared and weighted (the default bands
@@ -105,7 +106,7 @@ def band_velocity_rms_centred(
     size = n // 2 + 1  # bins of the one-sided spectrum
     step = fs / n  # freq[k] = k * step, as rfftfreq(n, 1/fs)
     spectrum = None
-    out: dict[str, float | np.ndarray | None] = {}
+    out: dict[str, float | NDArray[np.float64] | None] = {}
     for name, (lo, hi) in bands.items():
         if hi > nyquist:
             out[name] = None  # not measurable: do not pretend it is zero
@@ -129,8 +130,8 @@ def band_velocity_rms_centred(
 
 
 def amplitude_spectrum(
-    x: np.ndarray, fs: float, window: str | None = "hann", axis: int = -1
-) -> tuple[np.ndarray, np.ndarray]:
+    x: NDArray[np.float64], fs: float, window: str | None = "hann", axis: int = -1
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Single-sided amplitude spectrum, amplitude-correct for a sine.
 
     amplitude_k = 2 |X_k| / sum(w) for 0 < f < Nyquist (DC and Nyquist not

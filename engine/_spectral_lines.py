@@ -15,6 +15,7 @@ import math
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy import signal as _signal
 
 from engine.design import BearingDesign, characteristic_frequencies
@@ -31,7 +32,7 @@ FAULT_LINES: tuple[str, ...] = ("ftf", "bpfo", "bpfi", "bsf", "2xbsf")
 """The kinematic fault lines scored by :func:`fault_line_verdict` (shared data README)."""
 
 
-def _local_floor(freq: np.ndarray, amp: np.ndarray, f: float) -> float:
+def _local_floor(freq: NDArray[np.float64], amp: NDArray[np.float64], f: float) -> float:
     """Median of the spectrum in [0.75 f, 1.25 f], the local floor of a line at f."""
     i0 = int(np.searchsorted(freq, 0.75 * f, side="left"))
     i1 = int(np.searchsorted(freq, 1.25 * f, side="right"))
@@ -46,7 +47,7 @@ def _prominence_db(amplitude: float, floor: float) -> float:
 
 
 def pick_line(
-    freq: np.ndarray, amp: np.ndarray, target_hz: float, tolerance: float = 0.03
+    freq: NDArray[np.float64], amp: NDArray[np.float64], target_hz: float, tolerance: float = 0.03
 ) -> dict[str, float]:
     """The largest line within +-tolerance of an expected frequency.
 
@@ -124,8 +125,8 @@ def _harmonic_name(line: str, harmonic: int) -> str:
 
 
 def characteristic_amplitudes(
-    freq: np.ndarray,
-    amp: np.ndarray,
+    freq: NDArray[np.float64],
+    amp: NDArray[np.float64],
     design: BearingDesign,
     speed_rpm: float,
     harmonics: int = 2,
@@ -249,8 +250,8 @@ def _match_candidates(
 
 
 def envelope_peaks(
-    freq: np.ndarray,
-    amp: np.ndarray,
+    freq: NDArray[np.float64],
+    amp: NDArray[np.float64],
     design: BearingDesign,
     speed_rpm: float,
     n: int = 10,

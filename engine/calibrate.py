@@ -42,6 +42,7 @@ from dataclasses import dataclass, replace
 from typing import Any, NamedTuple
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from engine._json import finite_json, finite_or_none
 from engine._progress import sub_progress
@@ -92,15 +93,15 @@ class GroupCalibration:
     """
 
     group: str
-    speeds_rpm: np.ndarray
-    measured_rms: np.ndarray
-    factor: np.ndarray
-    simulated_rms: np.ndarray
-    residual: np.ndarray
-    bracketed: np.ndarray
+    speeds_rpm: NDArray[np.float64]
+    measured_rms: NDArray[np.float64]
+    factor: NDArray[np.float64]
+    simulated_rms: NDArray[np.float64]
+    residual: NDArray[np.float64]
+    bracketed: NDArray[np.bool_]
     overall_factor: float
     overall_residual: float
-    ratio_to_nominal: np.ndarray | None = None
+    ratio_to_nominal: NDArray[np.float64] | None = None
     overall_ratio_to_nominal: float | None = None
 
     def to_json(self) -> dict[str, object]:
@@ -143,9 +144,9 @@ class CalibrationResult:
 
     groups: dict[str, GroupCalibration]
     nominal_group: str | None
-    speeds_rpm: np.ndarray
-    factor_grid: np.ndarray
-    grid_rms: np.ndarray
+    speeds_rpm: NDArray[np.float64]
+    factor_grid: NDArray[np.float64]
+    grid_rms: NDArray[np.float64]
     contact_stiffness: float
 
     def to_json(self) -> dict[str, object]:
@@ -160,7 +161,7 @@ class CalibrationResult:
         }
 
 
-def _floats(a: np.ndarray) -> list[Any]:
+def _floats(a: ArrayLike) -> list[Any]:
     """An array as (nested) lists of finite floats, NaN/inf as None."""
     return finite_json(np.asarray(a, dtype=float))
 
@@ -187,7 +188,7 @@ def _check_targets(targets: Mapping[str, Mapping[float, float]]) -> dict[str, di
     return out
 
 
-def _overall_factor(grid: np.ndarray, residuals: np.ndarray) -> float:
+def _overall_factor(grid: NDArray[np.float64], residuals: NDArray[np.float64]) -> float:
     """s* minimising mean_v r_v(s)^2 on the grid, parabola-refined (step 2 of the module doc)."""
     cost = np.mean(residuals**2, axis=0)
     s, _, _ = refine_peak(grid, -cost)
@@ -195,7 +196,7 @@ def _overall_factor(grid: np.ndarray, residuals: np.ndarray) -> float:
 
 
 def _initial_estimate(
-    grid: np.ndarray, r: np.ndarray, prior: float
+    grid: NDArray[np.float64], r: NDArray[np.float64], prior: float
 ) -> tuple[float, float, float, bool]:
     """(estimate, bracket lo, bracket hi, bracketed) from residuals r on the grid (step 3).
 
@@ -228,19 +229,19 @@ class _GroupState:
     The arrays have one entry per speed the group was measured at.
     """
 
-    rows: np.ndarray  # index of each speed in the grid batch's speeds
-    measured: np.ndarray  # measured rms [m/s^2]
-    factor: np.ndarray  # the current estimate of s
-    lo: np.ndarray  # the bracket [lo, hi] of the root ...
-    hi: np.ndarray
-    r_lo: np.ndarray  # ... and the residuals at its ends
-    r_hi: np.ndarray
-    bracketed: np.ndarray  # bool: a sign change was found
-    simulated: np.ndarray  # rms at the last evaluated factor [m/s^2] (NaN before)
+    rows: NDArray[np.intp]  # index of each speed in the grid batch's speeds
+    measured: NDArray[np.float64]  # measured rms [m/s^2]
+    factor: NDArray[np.float64]  # the current estimate of s
+    lo: NDArray[np.float64]  # the bracket [lo, hi] of the root ...
+    hi: NDArray[np.float64]
+    r_lo: NDArray[np.float64]  # ... and the residuals at its ends
+    r_hi: NDArray[np.float64]
+    bracketed: NDArray[np.bool_]  # a sign change was found
+    simulated: NDArray[np.float64]  # rms at the last evaluated factor [m/s^2] (NaN before)
     overall: float  # s*, then s** after the first refinement batch
-    triple: np.ndarray  # s* - h, s*, s* + h, evaluated in the first batch
-    overall_rms: np.ndarray  # (3, S): rms at the triple
-    final_rms: np.ndarray  # rms at s**, evaluated in the second batch
+    triple: NDArray[np.float64]  # s* - h, s*, s* + h, evaluated in the first batch
+    overall_rms: NDArray[np.float64]  # (3, S): rms at the triple
+    final_rms: NDArray[np.float64]  # rms at s**, evaluated in the second batch
 
     def take_rms(self, i: int, value: float, narrow_again: bool) -> None:
         """Narrow speed i's bracket with the rms at its estimate; regula falsi for the next."""
@@ -276,7 +277,10 @@ class _Slot(NamedTuple):
 
 
 def _initial_state(
-    grid: np.ndarray, log_grid: np.ndarray, rows: np.ndarray, measured: np.ndarray
+    grid: NDArray[np.float64],
+    log_grid: NDArray[np.float64],
+    rows: NDArray[np.intp],
+    measured: NDArray[np.float64],
 ) -> _GroupState:
     """Steps 2-3 for one group: s* and each speed's first estimate and bracket."""
     r = log_grid[rows] - np.log(measured)[:, None]
@@ -323,7 +327,7 @@ def _batch_slots(states: Mapping[str, _GroupState], step: int, n_fit: int) -> li
 def _refine(
     design: BearingDesign,
     params: ModelParams,
-    speeds: np.ndarray,
+    speeds: NDArray[np.float64],
     states: Mapping[str, _GroupState],
     refine_steps: int,
     progress: Callable[[float], None] | None,
@@ -367,7 +371,7 @@ def _refine(
 
 
 def _group_calibrations(
-    states: Mapping[str, _GroupState], speeds: np.ndarray, nominal: str | None
+    states: Mapping[str, _GroupState], speeds: NDArray[np.float64], nominal: str | None
 ) -> dict[str, GroupCalibration]:
     """The result per group, with ratios to the nominal group when there is one."""
     groups: dict[str, GroupCalibration] = {}
@@ -405,7 +409,7 @@ def calibrate(
     params: ModelParams,
     targets: Mapping[str, Mapping[float, float]],
     *,
-    factors: np.ndarray | None = None,
+    factors: ArrayLike | None = None,
     nominal_group: str | None = "1",
     refine_steps: int = 2,
     progress: Callable[[float], None] | None = None,

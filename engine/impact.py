@@ -141,7 +141,7 @@ class ImpactResult:
         }
 
 
-def _as_record(samples: np.ndarray, sample_rate_hz: float) -> NDArray[np.float64]:
+def _as_record(samples: NDArray[np.float64], sample_rate_hz: float) -> NDArray[np.float64]:
     """Check a tap recording: a finite 1-D array of at least 64 samples and fs > 0."""
     x = np.asarray(samples, dtype=np.float64)
     if x.ndim != 1 or x.size < 64:
@@ -154,7 +154,7 @@ def _as_record(samples: np.ndarray, sample_rate_hz: float) -> NDArray[np.float64
     return centred
 
 
-def decay_onset(samples: np.ndarray) -> int:
+def decay_onset(samples: NDArray[np.float64]) -> int:
     """Index of the tap: the largest absolute sample (the free decay starts there).
 
     Parameters
@@ -176,16 +176,18 @@ def _parabola_vertex(y0: float, y1: float, y2: float) -> float:
     return 0.0 if denom == 0 else 0.5 * (y0 - y2) / denom
 
 
-def _spectrum(decay: np.ndarray, sample_rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
+def _spectrum(
+    decay: NDArray[np.float64], sample_rate_hz: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Zero-padded one-sided FFT magnitude of the decay (no window: the decay is its own)."""
     n_fft = 1 << int(math.ceil(math.log2(decay.size * _ZERO_PAD)))
     mag = np.abs(np.fft.rfft(decay, n_fft))
-    freq = np.fft.rfftfreq(n_fft, 1.0 / sample_rate_hz)
+    freq = np.asarray(np.fft.rfftfreq(n_fft, 1.0 / sample_rate_hz), dtype=np.float64)
     return freq, mag
 
 
 def peak_frequency(
-    samples: np.ndarray, sample_rate_hz: float, band_hz: tuple[float, float] | None = None
+    samples: NDArray[np.float64], sample_rate_hz: float, band_hz: tuple[float, float] | None = None
 ) -> float:
     """The refined FFT magnitude peak of a free decay [Hz].
 
@@ -213,7 +215,7 @@ def peak_frequency(
 
 
 def _refined_peak(
-    freq: np.ndarray, mag: np.ndarray, band_hz: tuple[float, float] | None
+    freq: NDArray[np.float64], mag: NDArray[np.float64], band_hz: tuple[float, float] | None
 ) -> tuple[float, int]:
     """(refined peak frequency, peak bin) of a magnitude spectrum within a band."""
     lo, hi = band_hz if band_hz is not None else (1.0, freq[-1])
@@ -228,7 +230,7 @@ def _refined_peak(
 
 
 def damping_half_power(
-    freq: np.ndarray, mag: np.ndarray, peak_bin: int, natural_frequency_hz: float
+    freq: NDArray[np.float64], mag: NDArray[np.float64], peak_bin: int, natural_frequency_hz: float
 ) -> float | None:
     """zeta = (f_2 - f_1) / (2 f_n) at the half-power points |X| = |X|_max / sqrt(2).
 
@@ -258,7 +260,7 @@ def damping_half_power(
     return float((f2 - f1) / (2.0 * natural_frequency_hz))
 
 
-def _peak_heights(y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _peak_heights(y: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Positive local maxima of y, refined by a parabola: (fractional indices, heights)."""
     mid = y[1:-1]
     idx = np.flatnonzero((mid > y[:-2]) & (mid >= y[2:]) & (mid > 0)) + 1
@@ -267,7 +269,7 @@ def _peak_heights(y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     with np.errstate(divide="ignore", invalid="ignore"):
         off = np.where(denom != 0, 0.5 * (y0 - y2) / denom, 0.0)
     heights = y1 - 0.25 * (y0 - y2) * off  # parabola vertex value
-    return idx + off, heights
+    return idx.astype(np.float64) + off, heights
 
 
 @dataclass(frozen=True)
@@ -283,7 +285,7 @@ class _Decay:
 
 
 def _fit_decay(
-    x: np.ndarray,
+    x: NDArray[np.float64],
     sample_rate_hz: float,
     frequency_hz: float,
     skip_cycles: int,
@@ -322,7 +324,7 @@ def _fit_decay(
 
 
 def damping_log_decrement(
-    samples: np.ndarray,
+    samples: NDArray[np.float64],
     sample_rate_hz: float,
     frequency_hz: float,
     *,
@@ -371,7 +373,7 @@ def damping_log_decrement(
 
 
 def identify_modal(
-    samples: np.ndarray, sample_rate_hz: float, band_hz: tuple[float, float] | None = None
+    samples: NDArray[np.float64], sample_rate_hz: float, band_hz: tuple[float, float] | None = None
 ) -> ModalEstimate:
     """f_n and zeta of a tap recording as one degree of freedom (docs/MODEL.md section 5).
 
@@ -496,7 +498,7 @@ def housing_from_impact(
 
 
 def analyse_impact(
-    samples: np.ndarray,
+    samples: NDArray[np.float64],
     sample_rate_hz: float,
     design: BearingDesign,
     params: ModelParams,

@@ -76,8 +76,8 @@ BANDPASS_ORDER = 4
 
 
 def bandpass(
-    x: np.ndarray, sample_rate_hz: float, band_hz: tuple[float, float], axis: int = -1
-) -> np.ndarray:
+    x: NDArray[np.float64], sample_rate_hz: float, band_hz: tuple[float, float], axis: int = -1
+) -> NDArray[np.float64]:
     """Zero-phase Butterworth band-pass (``butter(..., output='sos')`` + ``sosfiltfilt``).
 
     Parameters
@@ -118,7 +118,7 @@ def bandpass(
 
 
 def rms(
-    x: np.ndarray,
+    x: NDArray[np.float64],
     sample_rate_hz: float | None = None,
     band_hz: tuple[float, float] | None = None,
     axis: int = -1,
@@ -181,7 +181,7 @@ def _mean_square(centred: NDArray[np.float64], axis: int = -1) -> NDArray[np.flo
 # --- time-domain shape features ---------------------------------------------
 
 
-def peak(x: np.ndarray, axis: int = -1) -> float | np.ndarray:
+def peak(x: NDArray[np.float64], axis: int = -1) -> float | NDArray[np.float64]:
     """Peak value max |a - mean(a)|, in the unit of ``x``.
 
     The mean is removed first, as for :func:`rms`, so that a sensor offset
@@ -211,7 +211,7 @@ def peak(x: np.ndarray, axis: int = -1) -> float | np.ndarray:
     return float_or_array(np.max(np.abs(r - r.mean(axis=-1, keepdims=True)), axis=-1))
 
 
-def crest_factor(x: np.ndarray, axis: int = -1) -> float | np.ndarray:
+def crest_factor(x: NDArray[np.float64], axis: int = -1) -> float | NDArray[np.float64]:
     """Crest factor = peak / rms of the mean-removed record (dimensionless).
 
     A sine gives sqrt(2); impacts from a local defect raise it.
@@ -242,7 +242,7 @@ def crest_factor(x: np.ndarray, axis: int = -1) -> float | np.ndarray:
         return float_or_array(np.where(rm > 0, peak(r) / rm, math.nan))
 
 
-def kurtosis(x: np.ndarray, axis: int = -1) -> float | np.ndarray:
+def kurtosis(x: NDArray[np.float64], axis: int = -1) -> float | NDArray[np.float64]:
     """Excess kurtosis m4 / m2^2 - 3 with 1/N moments (dimensionless).
 
     The biased (population) estimator, as ``scipy.stats.kurtosis(x)`` with its
@@ -293,7 +293,7 @@ def _kurtosis_bands(
 
 
 def kurtosis_band(
-    x: np.ndarray,
+    x: NDArray[np.float64],
     fs: float,
     widths_hz: Sequence[float] = (1000.0, 2000.0, 4000.0),
     f_min: float = 1000.0,
@@ -353,8 +353,8 @@ def kurtosis_band(
 
 
 def envelope_spectrum(
-    x: np.ndarray, fs: float, band_hz: tuple[float, float] | None = None
-) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
+    x: NDArray[np.float64], fs: float, band_hz: tuple[float, float] | None = None
+) -> tuple[NDArray[np.float64], NDArray[np.float64], tuple[float, float]]:
     """Envelope (demodulation) spectrum by the shared data README's method.
 
     Mean removed; 4th-order zero-phase Butterworth band-pass (:func:`bandpass`)
@@ -403,7 +403,7 @@ def envelope_spectrum(
 # --- ingest ---------------------------------------------------------------------
 
 
-def recording_features(samples_m_s2: np.ndarray, sample_rate_hz: float) -> dict[str, Any]:
+def recording_features(samples_m_s2: NDArray[np.float64], sample_rate_hz: float) -> dict[str, Any]:
     """The features the service stores with every recording at ingest.
 
     Parameters

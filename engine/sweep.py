@@ -6,13 +6,13 @@ single :func:`engine.dynamics.simulate` call.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from concurrent.futures import Executor
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from engine.design import BearingDesign, ParameterError, characteristic_frequencies, design_to_json
 from engine.dynamics import ModelParams, params_to_json, simulate
@@ -55,26 +55,26 @@ class SweepResult:
         FTF, BPFO, BPFI, BSF at each speed [Hz].
     """
 
-    speeds_rpm: np.ndarray
-    factors: np.ndarray
-    rms: np.ndarray
-    rms_halves: np.ndarray
-    stationary: np.ndarray
-    peak_speed_rpm: np.ndarray
-    peak_rms: np.ndarray
-    peak_at_edge: np.ndarray
+    speeds_rpm: NDArray[np.float64]
+    factors: NDArray[np.float64]
+    rms: NDArray[np.float64]
+    rms_halves: NDArray[np.float64]
+    stationary: NDArray[np.bool_]
+    peak_speed_rpm: NDArray[np.float64]
+    peak_rms: NDArray[np.float64]
+    peak_at_edge: NDArray[np.bool_]
     contact_stiffness: float
-    characteristic_frequencies_hz: dict[str, np.ndarray]
+    characteristic_frequencies_hz: dict[str, NDArray[np.float64]]
 
 
-def refine_peak(x: np.ndarray, y: np.ndarray) -> tuple[float, float, bool]:
+def refine_peak(x: ArrayLike, y: ArrayLike) -> tuple[float, float, bool]:
     """Global maximum of y(x), refined by a parabola through three neighbours (docs/MODEL.md s. 6).
 
     Parameters
     ----------
-    x : ndarray
+    x : array_like
         Ascending abscissae (e.g. speeds [rpm]); need not be evenly spaced.
-    y : ndarray
+    y : array_like
         Values at x.
 
     Returns
@@ -196,9 +196,7 @@ def _finite(text: str, key: str, example: str) -> float:
     return value
 
 
-def check_speeds(
-    speeds_rpm: Sequence[float] | np.ndarray, max_count: int = MAX_SPEEDS
-) -> np.ndarray:
+def check_speeds(speeds_rpm: ArrayLike, max_count: int = MAX_SPEEDS) -> NDArray[np.float64]:
     """Sorted speeds [rpm] after checking them: 1 to ``max_count`` of them, each finite and > 0.
 
     Raises
@@ -229,7 +227,7 @@ def check_speeds(
     return np.sort(speeds)
 
 
-def parse_speeds(text: str, max_count: int = MAX_SPEEDS) -> np.ndarray:
+def parse_speeds(text: str, max_count: int = MAX_SPEEDS) -> NDArray[np.float64]:
     """Speeds from ``start:stop:step`` (stop included when on the grid) or a comma list [rpm].
 
     Raises
@@ -276,7 +274,7 @@ def parse_speeds(text: str, max_count: int = MAX_SPEEDS) -> np.ndarray:
     return check_speeds(speeds, max_count)
 
 
-def parse_factors(text: str) -> np.ndarray:
+def parse_factors(text: str) -> NDArray[np.float64]:
     """Stiffness factors from a comma list, each finite and > 0.
 
     Examples
