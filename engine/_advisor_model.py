@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from engine.design import BearingDesign
 from engine.dynamics import ModelParams
@@ -281,7 +281,9 @@ def advisor_family(
     )  # fmt: skip
 
 
-def family_rms(family: CurveFamily, factor: np.ndarray, speeds_rpm: np.ndarray) -> np.ndarray:
+def family_rms(
+    family: CurveFamily, factor: NDArray[np.float64], speeds_rpm: NDArray[np.float64]
+) -> NDArray[np.float64]:
     """rms [m/s^2] of bearings of factor ``factor`` (N,) at speeds ``speeds_rpm`` (N, ...).
 
     The family's own interpolation (:meth:`engine.screening.CurveFamily.log_rms_at`: cubic in

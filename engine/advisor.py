@@ -237,7 +237,7 @@ def draw_bearings(
     n_nominal: int,
     n_under: int,
     rng: np.random.Generator,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.float64]]:
     """Simulated bearings measured by a rig plan (module docstring).
 
     Returns
@@ -262,7 +262,9 @@ def draw_bearings(
     return under, factor, clean * gain * scatter
 
 
-def rig_plan_measurements(rms: np.ndarray, speeds_rpm: Sequence[float]) -> list[Measurement]:
+def rig_plan_measurements(
+    rms: NDArray[np.float64], speeds_rpm: Sequence[float]
+) -> list[Measurement]:
     """The Measurements of simulated bearings ``rms`` (N, repeats, speeds): serials ``P00000`` ..."""
     return [
         Measurement(f"P{i:05d}", "unknown", None, float(v), r + 1, float(rms[i, r, j]))

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from engine._json import finite_json
 from engine._progress import sub_progress
@@ -253,7 +254,7 @@ def criterion_from_model(
     *,
     threshold: float = 1.0,
     under_lubrication_factor: float = UNDER_LUBRICATION_FACTOR,
-    factors: np.ndarray | None = None,
+    factors: ArrayLike | None = None,
     sweep_step_rpm: float = 24.0,
     progress: Callable[[float], None] | None = None,
     executor: Executor | None = None,
@@ -393,7 +394,10 @@ def _calibration_medians(ms: Sequence[Measurement]) -> tuple[dict[float, float],
 
 
 def _model_details(
-    gc: GroupCalibration, under_lubrication_factor: float, sw: SweepResult, grid: np.ndarray
+    gc: GroupCalibration,
+    under_lubrication_factor: float,
+    sw: SweepResult,
+    grid: NDArray[np.float64],
 ) -> dict[str, object]:
     """The calibration and sweep facts of a criterion from the model (``details``)."""
     p_nominal, p_fault = (float(p) for p in sw.peak_speed_rpm)

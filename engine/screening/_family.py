@@ -82,9 +82,9 @@ class CurveFamily:
         JSON-safe facts of how it was made (counts of references, sweep size ...).
     """
 
-    factors: np.ndarray
-    speeds_rpm: np.ndarray
-    log_rms: np.ndarray
+    factors: NDArray[np.float64]
+    speeds_rpm: NDArray[np.float64]
+    log_rms: NDArray[np.float64]
     source: str = "model"
     nominal_factor: float = 1.0
     under_lubrication_factor: float = 1.5
@@ -106,7 +106,7 @@ class CurveFamily:
         object.__setattr__(self, "speeds_rpm", v)
         object.__setattr__(self, "log_rms", y)
 
-    def fine_factors(self) -> np.ndarray:
+    def fine_factors(self) -> NDArray[np.float64]:
         """The fine grid the fit scans: :data:`_FINE_PER_STEP` points per family step, in log s."""
         n = (self.factors.size - 1) * _FINE_PER_STEP + 1
         return np.exp(np.linspace(math.log(self.factors[0]), math.log(self.factors[-1]), n))
@@ -199,7 +199,7 @@ def family_from_model(
     params: ModelParams,
     speeds_rpm: Iterable[float],
     *,
-    factors: np.ndarray | Sequence[float] = DEFAULT_FAMILY_FACTORS,
+    factors: ArrayLike = DEFAULT_FAMILY_FACTORS,
     band_hz: tuple[float, float] | Literal["params"] | None = "params",
     under_lubrication_factor: float = 1.5,
     progress: Callable[[float], None] | None = None,
@@ -251,7 +251,9 @@ def family_from_model(
     return replace(fam, details=details)
 
 
-def _group_shape(ms: Sequence[Measurement], speeds: np.ndarray) -> tuple[np.ndarray, int]:
+def _group_shape(
+    ms: Sequence[Measurement], speeds: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], int]:
     """(the group's median centred ln rms at each speed, repeats used): each repeat's ln rms
     minus its mean over the speeds (its gain), pooled by speed, median over (bearing, repeat).
     Only repeats measured at every speed are used, so that every centring is over the same speeds."""
@@ -337,7 +339,9 @@ def family_from_references(
     )
 
 
-def _peak_exponent(speeds: np.ndarray, l_nom: np.ndarray, l_under: np.ndarray, u: float) -> float:
+def _peak_exponent(
+    speeds: NDArray[np.float64], l_nom: NDArray[np.float64], l_under: NDArray[np.float64], u: float
+) -> float:
     """beta in v_peak(s) = v_peak(1) s^beta, from the two groups' refined peaks (0 when the
     under-lubricated group does not peak higher: no shift to follow)."""
     p_nom, _, _ = refine_peak(speeds, l_nom)
@@ -346,8 +350,13 @@ def _peak_exponent(speeds: np.ndarray, l_nom: np.ndarray, l_under: np.ndarray, u
 
 
 def _moved_shape(
-    speeds: np.ndarray, l_nom: np.ndarray, l_under: np.ndarray, u: float, beta: float, t: float
-) -> np.ndarray:
+    speeds: NDArray[np.float64],
+    l_nom: NDArray[np.float64],
+    l_under: NDArray[np.float64],
+    u: float,
+    beta: float,
+    t: float,
+) -> NDArray[np.float64]:
     """ln rms at s = u^t: each group's shape moved along speed to where its peak would be at s
     (v -> v s^-beta, the resonance following the stiffness), blended by w = clip(t, 0, 1)."""
     s = u**t
@@ -358,7 +367,7 @@ def _moved_shape(
     return moved
 
 
-def _common_speeds(nom: Sequence[Measurement], under: Sequence[Measurement]) -> np.ndarray:
+def _common_speeds(nom: Sequence[Measurement], under: Sequence[Measurement]) -> NDArray[np.float64]:
     """The speeds measured in at least half the repeats of each group, ascending."""
 
     def frequent(ms: Sequence[Measurement]) -> set[float]:

@@ -16,6 +16,7 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from engine.signals import rms
 
@@ -118,7 +119,9 @@ def band_text(band_hz: tuple[float, float] | None) -> str:
 
 
 def measurement_rms(
-    samples_m_s2: np.ndarray, sample_rate_hz: float, band_hz: tuple[float, float] | None = None
+    samples_m_s2: NDArray[np.float64],
+    sample_rate_hz: float,
+    band_hz: tuple[float, float] | None = None,
 ) -> float:
     """The rms of a measured recording as the screening takes it [m/s^2].
 

@@ -56,6 +56,7 @@ from dataclasses import dataclass, replace
 from typing import TypedDict
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 from scipy import special
 
 from engine._json import finite_json
@@ -166,18 +167,18 @@ class FineCurves:
     """
 
     family: CurveFamily
-    factors: np.ndarray
-    speeds_rpm: np.ndarray
-    log_rms: np.ndarray
+    factors: NDArray[np.float64]
+    speeds_rpm: NDArray[np.float64]
+    log_rms: NDArray[np.float64]
 
     @classmethod
-    def of(cls, family: CurveFamily, speeds_rpm: np.ndarray | Sequence[float]) -> FineCurves:
+    def of(cls, family: CurveFamily, speeds_rpm: ArrayLike) -> FineCurves:
         """The family's fine curves at these speeds (duplicates merged)."""
         speeds = np.unique(np.asarray(speeds_rpm, dtype=float))
         fine = family.fine_factors()
         return cls(family, fine, speeds, family.log_rms_at(speeds, fine))
 
-    def at(self, speeds_rpm: np.ndarray) -> np.ndarray:
+    def at(self, speeds_rpm: NDArray[np.float64]) -> NDArray[np.float64]:
         """(M, len(speeds_rpm)) columns for these speeds; interpolated when one is not kept."""
         idx = np.clip(np.searchsorted(self.speeds_rpm, speeds_rpm), 0, self.speeds_rpm.size - 1)
         if np.allclose(self.speeds_rpm[idx], speeds_rpm, rtol=0.0, atol=1e-6):
@@ -187,7 +188,7 @@ class FineCurves:
 
 def _observations(
     rms_by_repeat: Mapping[int, Mapping[float, float]], family: CurveFamily
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
+) -> tuple[NDArray[np.float64], NDArray[np.intp], NDArray[np.float64], list[str]]:
     """(ln rms, repeat index, speed) of every usable recording, and what was left out."""
     y, rep, speed, left_out = [], [], [], []
     for i, (_, by_speed) in enumerate(sorted(rms_by_repeat.items())):
@@ -203,7 +204,7 @@ def _observations(
     return np.array(y), np.array(rep, dtype=int), np.array(speed), left_out
 
 
-def _one_hot(index: np.ndarray, n: int) -> np.ndarray:
+def _one_hot(index: NDArray[np.intp], n: int) -> NDArray[np.float64]:
     """(N, n) indicator matrix of ``index``: sums by group are one matrix product."""
     out = np.zeros((index.size, n))
     out[np.arange(index.size), index] = 1.0
@@ -211,8 +212,11 @@ def _one_hot(index: np.ndarray, n: int) -> np.ndarray:
 
 
 def _profiled_rss(
-    y: np.ndarray, rep: np.ndarray, col: np.ndarray, curves: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    y: NDArray[np.float64],
+    rep: NDArray[np.intp],
+    col: NDArray[np.intp],
+    curves: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """(RSS(s), RSS_v(s), RSS of each repeat (M, n_r)) with each repeat's ln gain profiled out,
     one row per row of ``curves`` (module docstring)."""
     d = y[None, :] - curves  # (M, N)
@@ -225,7 +229,7 @@ def _profiled_rss(
     return sq.sum(axis=1), speed_means_sq.sum(axis=1), sq @ by_rep
 
 
-def _crossing(x: np.ndarray, f: np.ndarray, i: int, j: int) -> float:
+def _crossing(x: NDArray[np.float64], f: NDArray[np.float64], i: int, j: int) -> float:
     """Where f - 0 changes sign between grid points i (inside, f <= 0) and j (outside), in log x."""
     if f[j] == f[i]:
         return float(x[i])
@@ -234,7 +238,7 @@ def _crossing(x: np.ndarray, f: np.ndarray, i: int, j: int) -> float:
 
 
 def _interval(
-    fine: np.ndarray, rss: np.ndarray, limit: float
+    fine: NDArray[np.float64], rss: NDArray[np.float64], limit: float
 ) -> tuple[tuple[float, float], bool, bool]:
     """The hull of {s : RSS(s) <= limit} on the fine grid, its ends interpolated; open ends flagged."""
     inside = np.flatnonzero(rss <= limit)
@@ -355,7 +359,7 @@ def fit_stiffness(
     )
 
 
-def _argmin(fine: np.ndarray, rss: np.ndarray) -> float:
+def _argmin(fine: NDArray[np.float64], rss: NDArray[np.float64]) -> float:
     """The factor minimising rss on the fine grid, refined by a parabola in log s."""
     best = int(np.argmin(rss))
     if 0 < best < fine.size - 1:
