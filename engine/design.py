@@ -13,6 +13,7 @@ from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "BearingDesign",
@@ -129,8 +130,8 @@ def characteristic_multiples(design: BearingDesign) -> dict[str, float]:
 
 
 def characteristic_frequencies(
-    design: BearingDesign, speed_rpm: float | np.ndarray
-) -> dict[str, np.ndarray]:
+    design: BearingDesign, speed_rpm: ArrayLike
+) -> dict[str, NDArray[np.float64]]:
     """FTF, BPFO, BPFI and BSF in Hz at the given shaft speeds.
 
     Parameters
@@ -152,7 +153,7 @@ def characteristic_frequencies(
     >>> f["bpfo"].round(2)
     array([107.4 , 136.58])
     """
-    f_s = np.asarray(speed_rpm, dtype=float) / 60.0
+    f_s: NDArray[np.float64] = np.asarray(speed_rpm, dtype=np.float64) / 60.0
     return {k: m * f_s for k, m in characteristic_multiples(design).items()}
 
 

@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from scipy import optimize
 
 from engine.design import BearingDesign
@@ -117,11 +117,11 @@ class BatchModel:
     ``ball_phasors`` is exp(i (theta_k + 2 pi (j-1)/n_b)), shape (2, n_b, 1).
     """
 
-    speed_rpm: np.ndarray
-    cage_speed: np.ndarray  # omega_c [rad/s], (B,)
-    k_b: np.ndarray  # [N/m^1.5], (B,)
-    chi: np.ndarray  # [N s/m^2.5], (B,)
-    ball_phasors: np.ndarray
+    speed_rpm: NDArray[np.float64]
+    cage_speed: NDArray[np.float64]  # omega_c [rad/s], (B,)
+    k_b: NDArray[np.float64]  # [N/m^1.5], (B,)
+    chi: NDArray[np.float64]  # [N s/m^2.5], (B,)
+    ball_phasors: NDArray[np.complex128]
     moving_mass: float
     shaft_stiffness: float
     shaft_damping: float
@@ -139,7 +139,7 @@ class BatchModel:
         """Bodies with a planar position: 2 bearings, plus the housing when present."""
         return 2 if self.housing is None else 3
 
-    def take(self, index: slice | np.ndarray) -> BatchModel:
+    def take(self, index: slice | NDArray[np.intp]) -> BatchModel:
         """The sub-batch of the scenarios ``index``."""
         return replace(
             self,
@@ -153,9 +153,9 @@ class BatchModel:
 def build_batch(
     design: BearingDesign,
     params: ModelParams,
-    speed_rpm: np.ndarray | float,
-    stiffness_factor: np.ndarray | float = 1.0,
-    damping_factor: np.ndarray | float = 1.0,
+    speed_rpm: ArrayLike,
+    stiffness_factor: ArrayLike = 1.0,
+    damping_factor: ArrayLike = 1.0,
 ) -> BatchModel:
     """Broadcast speeds and factors into one batch of scenarios.
 
@@ -209,8 +209,11 @@ def build_batch(
 
 
 def accelerations(
-    model: BatchModel, positions: np.ndarray, velocities: np.ndarray, rotation: np.ndarray
-) -> np.ndarray:
+    model: BatchModel,
+    positions: NDArray[np.complex128],
+    velocities: NDArray[np.complex128],
+    rotation: NDArray[np.complex128],
+) -> NDArray[np.complex128]:
     """Accelerations of every body, eqs. 3-6 and the housing equations (docs/MODEL.md section 3).
 
     Parameters

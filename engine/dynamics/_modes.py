@@ -6,6 +6,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy import linalg, optimize
 
 from engine.design import BearingDesign, ParameterError
@@ -22,7 +23,7 @@ __all__ = ["housing_from_modal", "in_phase_mode_frequency_hz", "linearised_modes
 
 def linearised_modes(
     design: BearingDesign, params: ModelParams
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Undamped modes of the system linearised at static equilibrium (nominal k_b).
 
     The stiffness matrix is the Jacobian of the elastic forces (chi = 0, so the

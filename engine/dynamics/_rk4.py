@@ -13,6 +13,7 @@ from dataclasses import dataclass, replace
 from types import ModuleType
 
 import numpy as np
+from numpy.typing import NDArray
 
 from engine.design import ParameterError
 from engine.dynamics._model import BatchModel
@@ -51,7 +52,7 @@ class SubBatch:
     """
 
     model: BatchModel
-    state: np.ndarray  # (2, n_body, B) complex: positions, velocities
+    state: NDArray[np.complex128]  # (2, n_body, B): positions, velocities
     step: int
     dt: float
     output_body: int
@@ -151,13 +152,13 @@ def default_process_count(kernel: str = "auto") -> int:
 
 def _advance_compiled(
     model: BatchModel,
-    state: np.ndarray,
+    state: NDArray[np.complex128],
     first: int,
     n_steps: int,
     record_from: int,
     dt: float,
     output_body: int,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[NDArray[np.complex128], NDArray[np.float64]]:
     """:func:`advance_numpy` by the numba kernel: the batch unpacked into arrays and floats.
 
     The state goes to one row of 12 reals per scenario (the layout of
@@ -207,7 +208,7 @@ def _advance_compiled(
 
 def advance(
     part: SubBatch, n_steps: int, record_from: int, kernel: str = "auto"
-) -> tuple[SubBatch, np.ndarray]:
+) -> tuple[SubBatch, NDArray[np.float64]]:
     """Advance a sub-batch by ``n_steps`` classical RK4 steps (docs/MODEL.md section 4).
 
     The paper's ode4: stages at t, t + dt/2, t + dt. The measured acceleration
@@ -248,8 +249,8 @@ def advance(
 
 
 def integrate(
-    model: BatchModel, state: np.ndarray, dt: float, n_steps: int, kernel: str = "auto"
-) -> np.ndarray:
+    model: BatchModel, state: NDArray[np.complex128], dt: float, n_steps: int, kernel: str = "auto"
+) -> NDArray[np.complex128]:
     """Advance a batch by ``n_steps`` classical RK4 steps of size ``dt`` from t = 0.
 
     Parameters

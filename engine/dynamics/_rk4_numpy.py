@@ -58,7 +58,9 @@ class NumpyKernel:
         """conj(E_kj), shape (2, n_b, B), at the cage turn exp(-i omega_c t) = ``rotation_bar``."""
         return self.ball_bar * rotation_bar
 
-    def __call__(self, state: np.ndarray, ball_bar: np.ndarray) -> np.ndarray:
+    def __call__(
+        self, state: NDArray[np.complex128], ball_bar: NDArray[np.complex128]
+    ) -> NDArray[np.complex128]:
         """dS/dt for state S (2 n_body, B) with the balls at conj(E) = ``ball_bar``."""
         model, n = self.model, self.n
         pair = (self.relative @ state).reshape(2, 2, -1)  # [u, du]
@@ -76,13 +78,13 @@ class NumpyKernel:
 
 def advance_numpy(
     model: BatchModel,
-    state: np.ndarray,
+    state: NDArray[np.complex128],
     first: int,
     n_steps: int,
     record_from: int,
     dt: float,
     output_body: int,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[NDArray[np.complex128], NDArray[np.float64]]:
     """Advance a batch by ``n_steps`` classical RK4 steps with :class:`NumpyKernel`.
 
     The paper's ode4: stages at t, t + dt/2, t + dt with t = (first + i) dt

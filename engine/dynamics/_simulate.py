@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 from scipy import signal as _signal
 
 from engine.design import BearingDesign, ParameterError
@@ -67,16 +68,16 @@ class SimulationResult:
         Static-equilibrium positions z = x + i y [m] the run started from.
     """
 
-    speed_rpm: np.ndarray
-    stiffness_factor: np.ndarray
-    damping_factor: np.ndarray
+    speed_rpm: NDArray[np.float64]
+    stiffness_factor: NDArray[np.float64]
+    damping_factor: NDArray[np.float64]
     contact_stiffness: float
-    rms: np.ndarray
-    rms_halves: np.ndarray
-    stationary: np.ndarray
-    record: np.ndarray | None
+    rms: NDArray[np.float64]
+    rms_halves: NDArray[np.float64]
+    stationary: NDArray[np.bool_]
+    record: NDArray[np.float64] | None
     record_rate_hz: float | None
-    equilibrium: np.ndarray
+    equilibrium: NDArray[np.complex128]
 
 
 def _split(n: int, parts: int) -> list[slice]:
@@ -88,9 +89,9 @@ def _split(n: int, parts: int) -> list[slice]:
 def simulate(
     design: BearingDesign,
     params: ModelParams,
-    speed_rpm: np.ndarray | float,
-    stiffness_factor: np.ndarray | float = 1.0,
-    damping_factor: np.ndarray | float = 1.0,
+    speed_rpm: ArrayLike,
+    stiffness_factor: ArrayLike = 1.0,
+    damping_factor: ArrayLike = 1.0,
     *,
     keep_record: bool = False,
     output_rate_hz: float | None = None,
@@ -220,10 +221,10 @@ class _PartRun:
 class _Measured:
     """A finished part: its rms, its halves' rms and, when kept, its record."""
 
-    rms: np.ndarray  # (b,) [m/s^2]
-    rms_halves: np.ndarray  # (b, 2) [m/s^2]
+    rms: NDArray[np.float64]  # (b,) [m/s^2]
+    rms_halves: NDArray[np.float64]  # (b, 2) [m/s^2]
     finite: bool  # the record is finite (else the integration diverged)
-    record: np.ndarray | None  # (b, n) at record_rate_hz
+    record: NDArray[np.float64] | None  # (b, n) at record_rate_hz
     record_rate_hz: float | None
 
 
@@ -276,7 +277,7 @@ def _joined(parts: list[_Measured]) -> _Measured:
     )
 
 
-def _measure(record: np.ndarray, run: _PartRun) -> _Measured:
+def _measure(record: NDArray[np.float64], run: _PartRun) -> _Measured:
     """rms of a part's record and of its halves (docs/MODEL.md s. 4), row by row."""
     fs, band = run.fs_sim_hz, run.band_hz
     half = record.shape[1] // 2
@@ -353,7 +354,7 @@ def _result(
     params: ModelParams,
     model: BatchModel,
     measured: _Measured,
-    equilibrium: np.ndarray,
+    equilibrium: NDArray[np.complex128],
 ) -> SimulationResult:
     """The batch's result from its measurement, with stationarity (docs/MODEL.md s. 4)."""
     halves = measured.rms_halves
@@ -374,7 +375,9 @@ def _result(
     )
 
 
-def decimate(x: np.ndarray, rate_hz: float, output_rate_hz: float) -> tuple[np.ndarray, float]:
+def decimate(
+    x: NDArray[np.float64], rate_hz: float, output_rate_hz: float
+) -> tuple[NDArray[np.float64], float]:
     """Resample along the last axis with an anti-alias FIR (``scipy.signal.resample_poly``).
 
     Returns
