@@ -33,6 +33,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Literal, TypedDict
 
 import numpy as np
 from fastapi.testclient import TestClient
@@ -71,7 +72,9 @@ def lot_roles(n_bearings: int) -> tuple[list[str], list[float | None]]:
     return roles, grease
 
 
-def add_bearings(session: Session, lot_id: int, roles: list[str], grease: list) -> list[int]:
+def add_bearings(
+    session: Session, lot_id: int, roles: list[str], grease: list[float | None]
+) -> list[int]:
     """Insert bearings S00000, S00001, ... of the lot in one statement; their ids in order."""
     now = utcnow()
     session.execute(
@@ -93,7 +96,7 @@ def add_bearings(session: Session, lot_id: int, roles: list[str], grease: list) 
     ]
 
 
-def rms_curves(grease: list, rng: np.random.Generator) -> np.ndarray:
+def rms_curves(grease: list[float | None], rng: np.random.Generator) -> np.ndarray:
     """Per bearing, the rms at each of SPEEDS before scatter [m/s^2], shape (n, len(SPEEDS)).
 
     A peak near 3800 rpm (nominal) or 4000 rpm (under-lubricated: the references with
@@ -160,7 +163,7 @@ def add_recordings(
     session.execute(insert(Recording), recs)
 
 
-def screen_lot(factory: sessionmaker, settings: Settings) -> None:
+def screen_lot(factory: sessionmaker[Session], settings: Settings) -> None:
     """The criterion from the references, then the screening, by the jobs' own code."""
     with session_scope(factory) as session:
         crit = lots.start_criterion_job(
@@ -196,7 +199,24 @@ def build_lot(
     return settings, "bench", "bench-password"
 
 
-def time_get(client, url: str, repeats: int) -> tuple[float, float, int]:  # type: ignore[no-untyped-def]
+Timing = tuple[float, float, int]
+"""(best s, median s, response bytes) of one URL."""
+
+
+class PagesRun(TypedDict):
+    """What :func:`run` measured, and of what."""
+
+    n: int
+    recordings: int
+    page: Timing
+    report: Timing
+    lots: Timing
+    csv: Timing
+    repeats: int
+    load: float
+
+
+def time_get(client: TestClient, url: str, repeats: int) -> Timing:
     """(best, median) seconds of GET url, and the response size in bytes."""
     r = client.get(url)
     assert r.status_code == 200, (url, r.status_code, r.text[:300])
@@ -209,7 +229,7 @@ def time_get(client, url: str, repeats: int) -> tuple[float, float, int]:  # typ
     return min(times), statistics.median(times), len(r.content)
 
 
-def run(n_bearings: int, repeats: int) -> dict[str, object]:
+def run(n_bearings: int, repeats: int) -> PagesRun:
     """Store and screen the lot, then time the pages; the timings and the run's facts."""
     load = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
@@ -241,11 +261,11 @@ def run(n_bearings: int, repeats: int) -> dict[str, object]:
     }
 
 
-def section(res: dict[str, object]) -> str:
+def section(res: PagesRun) -> str:
     """The Markdown of this benchmark's section."""
 
-    def row(name: str, key: str) -> str:
-        best, med, size = res[key]  # type: ignore[misc]
+    def row(name: str, key: Literal["page", "report", "lots", "csv"]) -> str:
+        best, med, size = res[key]
         verdict = "yes" if med < 1.0 else "**no**"
         return f"| {name} | {1000 * best:.0f} | {1000 * med:.0f} | {size / 1e6:.2f} | {verdict} |"
 
@@ -304,7 +324,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.write if args.write is not None else not args.quick:
         write_section(text)
         log(f"wrote {DOC}")
-    page_med, report_med = res["page"][1], res["report"][1]  # type: ignore[index]
+    page_med, report_med = res["page"][1], res["report"][1]
     return 0 if page_med < 1.0 and report_med < 1.0 else 1
 
 
