@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 
-from app.cli import demo, inspect, plan, sampling_plan, screen, service, simulate
+from app.cli import demo, inspect_file, plan, sampling_plan, screen, service, simulate
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -22,7 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_parser(sub)
     service.add_parser(sub)
     screen.add_parser(sub)
-    inspect.add_parser(sub)
+    inspect_file.add_parser(sub)
     demo.add_parser(sub)
     plan.add_parser(sub)
     sampling_plan.add_parser(sub)

@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from app.cli._common import port_in_use
+from app.cli._console import port_in_use
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

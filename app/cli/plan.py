@@ -20,7 +20,7 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
-from app.cli._common import (
+from app.cli._console import (
     JsonFileError,
     UsageError,
     fraction_bar,

@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from app.cli._common import UsageError, output_file_problem
+from app.cli._console import UsageError, output_file_problem
 
 __all__ = ["LEVELS", "SEVERITIES", "add_parser", "sampling_plan_command"]
 

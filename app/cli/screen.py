@@ -38,7 +38,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from app.cli._common import (
+from app.cli._console import (
     JsonFileError,
     UsageError,
     count_bar,

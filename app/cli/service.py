@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from fastapi import FastAPI
 
-from app.cli._common import UsageError, port_in_use, read_new_password, subcommands_or_help
+from app.cli._console import UsageError, port_in_use, read_new_password, subcommands_or_help
 
 ROLES = ("rig", "qa", "viewer", "admin")
 """The roles of tokens and users: ``app.core.models.ROLES`` (a test checks they agree), written

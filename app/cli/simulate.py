@@ -12,7 +12,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from app.cli._common import JsonFileError, fraction_bar, load_json_file, output_file_problem
+from app.cli._console import JsonFileError, fraction_bar, load_json_file, output_file_problem
 
 if TYPE_CHECKING:
     from collections.abc import Iterator

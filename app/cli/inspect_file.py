@@ -17,7 +17,7 @@ from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from app.cli._common import (
+from app.cli._console import (
     JsonFileError,
     UsageError,
     format_optional,
