@@ -1,5 +1,7 @@
 """Who is calling, and may they: the ``CurrentUser`` dependency and the role guards.
 
+The guards let through the user roles that :mod:`app.auth.roles` names for each right.
+
 A request authenticates with ``Authorization: Bearer <token>`` or with the
 session cookie set by ``POST /login``. A cookie is sent by the browser on its
 own, so an unsafe request (POST, PUT, PATCH, DELETE) that authenticates by
@@ -19,9 +21,9 @@ from fastapi.concurrency import run_in_threadpool
 from itsdangerous import BadSignature, URLSafeTimedSerializer
 
 from app.auth import service
+from app.auth.roles import ADMIN_ROLES, QA_ROLES, RECORDING_ROLES, USER_ROLES
 from app.auth.service import Principal
 from app.core.db import read_connection, session_scope
-from app.core.models import ROLES
 
 SESSION_COOKIE = "bearing_screen_session"
 CSRF_HEADER = "X-CSRF-Token"
@@ -110,9 +112,9 @@ async def get_current_user(request: Request) -> Principal:
 CurrentUser = Annotated[Principal, Depends(get_current_user)]
 
 
-def require_roles(*roles: str) -> Callable[..., Coroutine[Any, Any, Principal]]:
-    """A dependency that lets through only ``roles`` (admin always passes)."""
-    allowed = tuple(dict.fromkeys((*roles, "admin")))
+def require_roles(*allowed: str) -> Callable[..., Coroutine[Any, Any, Principal]]:
+    """A dependency that lets through only the user roles ``allowed`` (a set of
+    :mod:`app.auth.roles`, listed in this order in the 403)."""
 
     async def guard(principal: CurrentUser) -> Principal:
         if principal.role not in allowed:
@@ -128,11 +130,11 @@ def require_roles(*roles: str) -> Callable[..., Coroutine[Any, Any, Principal]]:
     return guard
 
 
-Reader = Annotated[Principal, Depends(require_roles(*ROLES))]
+Reader = Annotated[Principal, Depends(require_roles(*USER_ROLES))]
 """Anyone authenticated: read access."""
-RigWriter = Annotated[Principal, Depends(require_roles("rig", "qa"))]
-"""Posts bearings and recordings to existing lots."""
-QAWriter = Annotated[Principal, Depends(require_roles("qa"))]
-"""Everything on lots and designs."""
-AdminOnly = Annotated[Principal, Depends(require_roles("admin"))]
-"""Tokens and users."""
+RigWriter = Annotated[Principal, Depends(require_roles(*RECORDING_ROLES))]
+"""Posts bearings and recordings to existing lots (``roles.may_record``)."""
+QAWriter = Annotated[Principal, Depends(require_roles(*QA_ROLES))]
+"""Everything on lots and designs (``roles.may_write``)."""
+AdminOnly = Annotated[Principal, Depends(require_roles(*ADMIN_ROLES))]
+"""Tokens and users (``roles.may_administer``)."""

@@ -3,14 +3,10 @@
 from __future__ import annotations
 
 import datetime as dt
-from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.core.models import ROLES
-
-Role = Literal[ROLES]  # type: ignore[valid-type]
-"""A role name: one of ``app.core.models.ROLES``."""
+from app.auth.roles import UserRole
 
 
 class TokenCreate(BaseModel):
@@ -18,7 +14,7 @@ class TokenCreate(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     name: str = Field(min_length=1, max_length=100, examples=["rig-07"])
-    role: Role
+    role: UserRole
 
 
 class TokenOut(BaseModel):
@@ -45,7 +41,7 @@ class UserCreate(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     name: str = Field(min_length=1, max_length=100)
-    role: Role
+    role: UserRole
     password: str = Field(min_length=8)
 
 

@@ -19,9 +19,10 @@ from typing import Literal
 from sqlalchemy import Connection, bindparam, select
 from sqlalchemy.orm import Session
 
+from app.auth.roles import ADMIN, USER_ROLES
 from app.core import audit
 from app.core.errors import Conflict, Invalid, NotFound
-from app.core.models import ROLES, ApiToken, User, WebSession, utcnow
+from app.core.models import ApiToken, User, WebSession, utcnow
 
 TOKEN_PREFIX = "bst_"
 _SCRYPT = {"n": 2**14, "r": 8, "p": 1}
@@ -44,14 +45,14 @@ class Principal:
         return f"{self.kind}:{self.name}"
 
 
-CLI = Principal(kind="cli", id=0, name="local", role="admin", via="cli")
+CLI = Principal(kind="cli", id=0, name="local", role=ADMIN, via="cli")
 """The operator at the server's own shell (``bearing-screen token create`` ...)."""
 
 
-def _check_role(role: str) -> str:
-    if role not in ROLES:
-        raise Invalid(f"role: '{role}' is not a role; use one of {', '.join(ROLES)}")
-    return role
+def _check_user_role(user_role: str) -> str:
+    if user_role not in USER_ROLES:
+        raise Invalid(f"role: '{user_role}' is not a role; use one of {', '.join(USER_ROLES)}")
+    return user_role
 
 
 def _check_name(name: str, what: str) -> str:
@@ -68,7 +69,7 @@ def hash_token(token: str) -> str:
 
 def create_token(session: Session, *, role: str, name: str, actor: str) -> tuple[ApiToken, str]:
     """A new token; returns the row and the plaintext, which is never stored nor shown again."""
-    _check_role(role)
+    _check_user_role(role)
     name = _check_name(name, "token")
     plaintext = TOKEN_PREFIX + secrets.token_urlsafe(32)
     row = ApiToken(
@@ -147,7 +148,7 @@ def verify_password(password: str, stored: str) -> bool:
 
 def create_user(session: Session, *, name: str, role: str, password: str, actor: str) -> User:
     """A user who logs in at /login; 409 when the name is taken."""
-    _check_role(role)
+    _check_user_role(role)
     name = _check_name(name, "user")
     if len(password) < 8:
         raise Invalid("password: use at least 8 characters")

@@ -38,7 +38,6 @@ NAMING = {
 }
 
 JOB_STATUSES = ("queued", "running", "done", "failed")
-ROLES = ("rig", "qa", "viewer", "admin")
 BEARING_ROLES = ("unknown", "reference")
 INSPECTION_MODES = ("100%", "sampling")
 SEVERITIES = ("normal", "tightened", "reduced")

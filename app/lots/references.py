@@ -7,10 +7,8 @@ lot zip's ``role`` column): a 403 that says which token to use instead.
 
 from __future__ import annotations
 
+from app.auth.roles import may_add_reference
 from app.core.errors import ServiceError
-
-REFERENCE_ROLES = frozenset({"qa", "admin"})
-"""The token and user roles that may add reference bearings."""
 
 
 def reference_refusal(principal_role: str, where: str) -> ServiceError:
@@ -38,5 +36,5 @@ def require_reference_right(principal_role: str, bearing_role: str | None) -> No
     ServiceError
         403 when ``bearing_role`` is ``reference`` and the caller is neither qa nor admin.
     """
-    if bearing_role == "reference" and principal_role not in REFERENCE_ROLES:
+    if bearing_role == "reference" and not may_add_reference(principal_role):
         raise reference_refusal(principal_role, "role (body)")

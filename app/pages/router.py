@@ -21,6 +21,7 @@ from fastapi.responses import (
 )
 from fastapi.templating import Jinja2Templates
 
+from app.auth import roles
 from app.auth.deps import get_current_user
 from app.auth.service import Principal
 from app.core.deps import MAX_ID, IdPath, SessionDep
@@ -51,8 +52,6 @@ templates.env.globals["verdict_k"] = MARGINAL_K
 templates.env.filters["role"] = role_word
 templates.env.globals["verdict_explanation"] = VERDICT_EXPLANATION
 
-ROLE_WRITES = {"qa": True, "admin": True, "rig": False, "viewer": False}
-
 
 async def optional_user(request: Request) -> Principal | None:
     """The logged-in user, or None when the request carries no valid credentials."""
@@ -78,8 +77,10 @@ def _render(
     context = {
         **context,
         "user": user,
-        "can_write": ROLE_WRITES.get(user.role, False),
-        "can_upload": user.role in ("qa", "admin", "rig"),
+        "can_write": roles.may_write(user.role),
+        "can_upload": roles.may_record(user.role),
+        "can_decide": roles.may_decide_disposition(user.role),
+        "can_override": roles.may_override_disposition(user.role),
         "csrf_token": user.csrf_token or "",
     }
     return templates.TemplateResponse(request, name, context, status_code=status_code)

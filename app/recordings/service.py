@@ -19,12 +19,13 @@ import numpy as np
 from sqlalchemy import Connection, bindparam, func, select
 from sqlalchemy.orm import Session, sessionmaker
 
+from app.auth.roles import may_add_reference
 from app.core.db import insert_or_ignore, read_connection, session_scope
 from app.core.errors import Conflict, Invalid, NotFound, TooLarge, UnsupportedMediaType
 from app.core.models import Bearing, Blob, Job, Lot, Recording, utcnow
 from app.core.settings import Settings
 from app.jobs.service import enqueue
-from app.lots.references import REFERENCE_ROLES, reference_refusal
+from app.lots.references import reference_refusal
 from app.lots.service import CODE_RE, get_bearing, get_lot
 from app.recordings import formats
 from app.recordings.schemas import RecordingOut
@@ -360,7 +361,7 @@ def check_lot_zip(
             )
             raise Invalid(f"{where or 'zip'}: {exc.message}") from None
     references = [row for row in rows if row.role == "reference"]
-    if references and uploader_role is not None and uploader_role not in REFERENCE_ROLES:
+    if references and uploader_role is not None and not may_add_reference(uploader_role):
         raise reference_refusal(uploader_role, f"manifest.csv line {references[0].row}")
     warnings = [e for e in errors if e.warning]
     fatal = [e for e in errors if e not in warnings]

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from app.cli import service, simulate
-from app.core.models import ROLES
+from app.auth.roles import USER_ROLES
 from engine.dynamics import KERNELS
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -31,4 +31,4 @@ def test_the_parser_imports_nothing_heavy() -> None:
 def test_the_parser_choices_are_the_ones_of_the_code_they_name() -> None:
     # Written out in app.cli so that --help imports neither the engine nor the ORM.
     assert simulate.KERNELS == KERNELS
-    assert service.ROLES == ROLES
+    assert service.ROLES == USER_ROLES
