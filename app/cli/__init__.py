@@ -8,7 +8,17 @@ from __future__ import annotations
 
 import argparse
 
-from app.cli import demo, inspect_file, plan, sampling_plan, screen, service, simulate
+from app.cli import (
+    demo,
+    inspect_file,
+    plan,
+    sampling_plan,
+    screen,
+    serve,
+    simulate,
+    tokens,
+    users,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -20,7 +30,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     # Each module registers its own subcommand(s) and sets `func`.
     simulate.add_parser(sub)
-    service.add_parser(sub)
+    serve.add_parser(sub)
+    tokens.add_parser(sub)
+    users.add_parser(sub)
     screen.add_parser(sub)
     inspect_file.add_parser(sub)
     demo.add_parser(sub)

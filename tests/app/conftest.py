@@ -168,7 +168,7 @@ def server_env(data_dir: Path, env: dict[str, str] | None = None) -> dict[str, s
 def start_server(
     data_dir: Path, port: int | None = None, env: dict[str, str] | None = None
 ) -> LiveServer:
-    """Start ``python -m app.cli.service serve`` on ``data_dir`` (:func:`server_env` with
+    """Start ``python -m app.cli serve`` on ``data_dir`` (:func:`server_env` with
     the overrides ``env``) and wait for /healthz."""
     port = port or free_port()
     data_dir.mkdir(parents=True, exist_ok=True)
@@ -179,7 +179,7 @@ def start_server(
             [
                 sys.executable,
                 "-m",
-                "app.cli.service",
+                "app.cli",
                 "serve",
                 "--port",
                 str(port),
@@ -216,14 +216,14 @@ def stop_server(server: LiveServer) -> None:
 
 
 def cli(data_dir: Path, *args: str, stdin: str | None = None) -> subprocess.CompletedProcess:
-    """Run the service commands as a user would (``python -m app.cli.service``)."""
+    """Run the service commands as a user would (``python -m app.cli``)."""
     env = {
         **os.environ,
         "BEARING_SCREEN_DATA_DIR": str(data_dir),
         "BEARING_SCREEN_DATABASE_URL": database_url_for(data_dir),
     }
     return subprocess.run(
-        [sys.executable, "-m", "app.cli.service", *args],
+        [sys.executable, "-m", "app.cli", *args],
         cwd=ROOT,
         env=env,
         input=stdin,

@@ -6,8 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from app.cli import service, simulate
-from app.auth.roles import USER_ROLES
+from app.cli import simulate
 from engine.dynamics import KERNELS
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -31,4 +30,3 @@ def test_the_parser_imports_nothing_heavy() -> None:
 def test_the_parser_choices_are_the_ones_of_the_code_they_name() -> None:
     # Written out in app.cli so that --help imports neither the engine nor the ORM.
     assert simulate.KERNELS == KERNELS
-    assert service.ROLES == USER_ROLES
