@@ -7,6 +7,7 @@ Every command is a thin layer over functions that the service calls too
 from __future__ import annotations
 
 import argparse
+import sys
 
 from app.cli import (
     demo,
@@ -19,6 +20,7 @@ from app.cli import (
     tokens,
     users,
 )
+from app.cli._console import CommandError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -42,7 +44,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the console script; returns the exit code."""
+    """Entry point of the console script; returns the exit code.
+
+    A command that cannot go on raises :class:`~app.cli._console.CommandError` (a
+    :class:`~app.cli._console.UsageError` for bad input): its message is printed here as
+    one ``error: ...`` line on stderr, and its status (2 for bad input) is the exit code.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
-    return int(args.func(args) or 0)
+    try:
+        return int(args.func(args) or 0)
+    except CommandError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.status

@@ -2,8 +2,9 @@
 
 ``serve``, ``token create``, ``user create`` and ``demo`` read the settings
 (``BEARING_SCREEN_*`` environment variables) and open the database they name;
-a bad variable or an unusable database is a :class:`ConfigError` whose message
-names the variable, printed as one ``error:`` line with exit status 2.
+a bad variable or an unusable database is a :class:`ConfigError` (a usage error) whose
+message names the variable, printed by :func:`app.cli.main` as one ``error:`` line with
+exit status 2.
 
 Imported by the commands' run functions (pydantic, SQLAlchemy and Alembic are
 not needed by ``bearing-screen --help``).
@@ -18,6 +19,7 @@ from pydantic import ValidationError
 from sqlalchemy.exc import ArgumentError, OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
+from app.cli._console import UsageError
 from app.core.db import make_engine, make_sessionmaker
 from app.core.migrate import upgrade
 from app.core.settings import Settings
@@ -32,7 +34,7 @@ __all__ = [
 ]
 
 
-class ConfigError(Exception):
+class ConfigError(UsageError):
     """The settings or the database they name cannot be used; the message says how to fix it."""
 
 

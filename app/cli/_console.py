@@ -1,4 +1,4 @@
-"""What the command modules share: their usage error, an output file's check, a JSON file
+"""What the command modules share: their usage error (the one way a command reports one), an output file's check, a JSON file
 that an option names, a number or a placeholder, a progress bar.
 
 Light enough for the top of the command modules: ``bearing-screen --help`` imports it,
@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 __all__ = [
+    "CommandError",
     "JsonFileError",
     "UsageError",
     "count_bar",
@@ -32,8 +33,20 @@ __all__ = [
 ]
 
 
-class UsageError(Exception):
-    """Bad input on the command line or in a file it names; printed as 'error: ...', exit code 2."""
+class CommandError(Exception):
+    """A command cannot go on: :func:`app.cli.main` prints ``error: <message>`` on stderr and
+    exits with ``status``; the command raises it instead of printing and returning."""
+
+    def __init__(self, message: str, status: int = 2) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+class UsageError(CommandError):
+    """Bad input on the command line, in a file it names or in the settings: exit code 2."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message, 2)
 
 
 def output_file_problem(path: Path, option: str) -> str | None:

@@ -8,11 +8,10 @@ serves the app with uvicorn.
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 from typing import Any
 
-from app.cli._console import port_in_use
+from app.cli._console import UsageError, port_in_use
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -68,13 +67,12 @@ def demo_command(args: argparse.Namespace) -> int:
     """Set up the demo, print the login and URL, serve."""
     busy = None if args.no_serve else port_in_use(args.host, args.port)
     if busy:  # before the minute of set-up (and before an earlier demo's data is wiped)
-        print(f"error: {busy}", file=sys.stderr)
-        return 2
+        raise UsageError(busy)
     # lazy: uvicorn (only this command and serve run a server)
     import uvicorn
 
     # lazy: SQLAlchemy/pydantic (the app, its settings) and numpy/scipy (the simulated lot)
-    from app.cli._config import ConfigError, load_settings
+    from app.cli._config import load_settings
     from app.core.limits import uvicorn_options
     from app.core.settings import Settings
     from app.main import create_app
@@ -82,23 +80,15 @@ def demo_command(args: argparse.Namespace) -> int:
     from app.simulation.demo import DEMO_SEED, DemoError, prepare_data_dir, set_up_demo
 
     if args.bearings < 0:
-        print(
-            f"error: --bearings {args.bearings}: give 0 or more bearings to screen", file=sys.stderr
-        )
-        return 2
-    try:
-        # A bad BEARING_SCREEN_* variable is named before anything is made or wiped.
-        load_settings(data_dir=args.data_dir or Path("."), database_url="")
-    except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(f"--bearings {args.bearings}: give 0 or more bearings to screen")
+    # A bad BEARING_SCREEN_* variable is named before anything is made or wiped.
+    load_settings(data_dir=args.data_dir or Path("."), database_url="")
     try:
         data_dir = prepare_data_dir(args.data_dir)
         seed = DEMO_SEED if args.seed is None else args.seed
         setup = set_up_demo(data_dir, n_unknown=args.bearings, seed=seed)
     except DemoError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(str(exc)) from None
     _print_login(setup, summary_line(setup.summary), f"http://{args.host}:{args.port}")
     if args.no_serve:
         print(

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -179,11 +178,9 @@ def inspect_command(args: argparse.Namespace) -> int:
             "sample_rate_hz": " (on the command line: --sample-rate-hz N)",
             "variable": " (on the command line: --variable NAME)",
         }.get(exc.field or "", "")
-        print(f"error: {args.file}: {exc}{hint}", file=sys.stderr)
-        return 2
-    except (UsageError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(f"{args.file}: {exc}{hint}") from None
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     _print_report(args.file, result, FAULT_LINES)
     if args.json_out is not None:
         args.json_out.write_text(json.dumps(result, indent=2) + "\n")

@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import tempfile
 import zipfile
 from pathlib import Path
@@ -248,13 +247,9 @@ def print_advice(advice: Any, family_text: str, noise_text: str) -> None:
 
 def plan_command(args: argparse.Namespace) -> int:
     """Check the options, build the family and the noise model, advise, print, write."""
-    try:
-        grid = _check(args)
-        noise, population, noise_text = _noise(args)
-        family, family_text = _family(args, population)
-    except UsageError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    grid = _check(args)
+    noise, population, noise_text = _noise(args)
+    family, family_text = _family(args, population)
     # lazy: numpy/scipy (the engine)
     from engine.plan import RigTimes, advise, candidate_plans
 

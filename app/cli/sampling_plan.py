@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -104,9 +103,8 @@ def sampling_plan_command(args: argparse.Namespace) -> int:
                 f"--aql {args.aql}: not a column of ISO 2859-1 Table 2-A; use one of {allowed}"
             )
         plan = sampling_plan(lot_size, args.level, aql, args.severity)
-    except (UsageError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     _print_plan(plan)
     if args.json_out is not None:
         args.json_out.write_text(json.dumps(plan.to_json(), indent=2) + "\n")

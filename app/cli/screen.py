@@ -481,17 +481,13 @@ def screen_command(args: argparse.Namespace) -> int:
             unmeasured=reading.unmeasured,
         )
     except LotZipError as exc:
-        print(f"error: {args.lot}: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(f"{args.lot}: {exc}") from None
     except JsonFileError as exc:
-        print(f"error: --{exc.what}: {exc.problem}", file=sys.stderr)
-        return 2
-    except (CriterionError, ScreeningInputError, UsageError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(f"--{exc.what}: {exc.problem}") from None
+    except (CriterionError, ScreeningInputError) as exc:
+        raise UsageError(str(exc)) from None
     except ValueError as exc:  # e.g. one serial with two roles in the manifest
-        print(f"error: {args.lot}: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(f"{args.lot}: {exc}") from None
     print_result(result, reading.problems, reading.n_rows)
     _write_outputs(args, result, reading)
     return 0

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from fastapi import FastAPI
 
-from app.cli._console import port_in_use
+from app.cli._console import UsageError, port_in_use
 
 WORKER_HEALTHCHECK_S = 60
 """How long ``serve --workers N``'s supervisor waits for a web process to answer its ping."""
@@ -57,28 +57,25 @@ def serve_command(args: argparse.Namespace) -> int:
     """
     busy = port_in_use(args.host, args.port)  # before the imports and the migration
     if busy:
-        print(f"error: {busy}", file=sys.stderr)
-        return 2
+        raise UsageError(busy)
     # lazy: uvicorn (only serve and demo run a server)
     import uvicorn
 
     # lazy: SQLAlchemy/pydantic (the app, its settings); distributed only with a cluster
-    from app.cli._config import ConfigError, settings_of, upgrade_database
+    from app.cli._config import settings_of, upgrade_database
     from app.core.limits import uvicorn_options
     from app.jobs.cluster import ClusterError, check_scheduler
     from app.main import create_app
 
     if args.workers < 1:
-        print(f"error: --workers must be at least 1, got {args.workers}", file=sys.stderr)
-        return 2
-    try:
-        settings = settings_of(args)
-        upgrade_database(settings)
-        if settings.executor:
+        raise UsageError(f"--workers must be at least 1, got {args.workers}")
+    settings = settings_of(args)
+    upgrade_database(settings)
+    if settings.executor:
+        try:
             check_scheduler(settings.executor, settings.executor_timeout_s)
-    except (ConfigError, ClusterError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        except ClusterError as exc:
+            raise UsageError(str(exc)) from None
     print(f"bearing-screen: data in {settings.resolved_data_dir}", file=sys.stderr)
     served = dict(
         host=args.host,

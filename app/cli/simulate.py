@@ -5,14 +5,20 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing
-import sys
 import time
 from concurrent.futures import Executor, ProcessPoolExecutor
 from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from app.cli._console import JsonFileError, fraction_bar, load_json_file, output_file_problem
+from app.cli._console import (
+    CommandError,
+    JsonFileError,
+    UsageError,
+    fraction_bar,
+    load_json_file,
+    output_file_problem,
+)
 
 if TYPE_CHECKING:
     from collections.abc import Iterator
@@ -108,16 +114,13 @@ def simulate_command(args: argparse.Namespace) -> int:
         factors = parse_factors(args.factors)
         kernel = resolve_kernel(args.kernel)
     except (JsonFileError, ParameterError) as exc:  # both "key: message"
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(str(exc)) from None
     problem = _output_problem(args.json_out, "--json") or _output_problem(args.plot, "--plot")
     if problem:
-        print(f"error: {problem}", file=sys.stderr)
-        return 2
+        raise UsageError(problem)
     workers = args.workers if args.workers is not None else default_process_count(kernel)
     if workers < 1:
-        print("error: --workers must be at least 1", file=sys.stderr)
-        return 2
+        raise UsageError("--workers must be at least 1")
     started = time.perf_counter()
     try:
         where_to_run = _where_to_run(args.executor, workers, speeds.size * factors.size)
@@ -127,11 +130,7 @@ def simulate_command(args: argparse.Namespace) -> int:
                 executor=executor, n_parts=n_parts, kernel=kernel,
             )  # fmt: skip
     except ParameterError as exc:  # e.g. the integration diverged: it names the key and the fix
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except ClusterUnusable as exc:  # no scheduler, no distributed, or a worker lost
-        print(f"error: {exc}", file=sys.stderr)
-        return exc.status
+        raise UsageError(str(exc)) from None
     elapsed_s = time.perf_counter() - started
     out = sweep_to_json(result, design, params)
     _print_sweep(
@@ -150,12 +149,8 @@ def simulate_command(args: argparse.Namespace) -> int:
     return 0
 
 
-class ClusterUnusable(Exception):
+class ClusterUnusable(CommandError):
     """``--executor`` could not be used; the message is one line, ``status`` the exit code."""
-
-    def __init__(self, message: str, status: int) -> None:
-        super().__init__(message)
-        self.status = status
 
 
 @contextmanager

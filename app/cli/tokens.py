@@ -8,10 +8,9 @@ on the database the settings name (:mod:`app.cli._config` turns a bad one into a
 from __future__ import annotations
 
 import argparse
-import sys
 
 from app.auth.roles import USER_ROLES
-from app.cli._console import subcommands_or_help
+from app.cli._console import UsageError, subcommands_or_help
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -36,21 +35,17 @@ def token_create_command(args: argparse.Namespace) -> int:
     """Create a token; the token is the last line of stdout, printed this once."""
     # lazy: SQLAlchemy/pydantic (the ORM, the settings)
     from app.auth.service import CLI, create_token
-    from app.cli._config import ConfigError, migrated_sessions, settings_of
+    from app.cli._config import migrated_sessions, settings_of
     from app.core.db import session_scope
     from app.core.errors import ServiceError
 
+    settings = settings_of(args)
     try:
-        settings = settings_of(args)
         with session_scope(migrated_sessions(settings)) as session:
             row, plaintext = create_token(session, role=args.role, name=args.name, actor=CLI.actor)
             token_id = row.id
-    except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
     except ServiceError as exc:
-        print(f"error: {exc.detail}", file=sys.stderr)
-        return 2
+        raise UsageError(exc.detail) from None
     print(
         f"token {token_id} for {args.name!r}, role {args.role}; only its hash is stored, copy it now:"
     )

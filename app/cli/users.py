@@ -8,7 +8,6 @@ on the database the settings name (:mod:`app.cli._config` turns a bad one into a
 from __future__ import annotations
 
 import argparse
-import sys
 
 from app.auth.roles import USER_ROLES
 from app.cli._console import UsageError, read_new_password, subcommands_or_help
@@ -37,24 +36,16 @@ def user_create_command(args: argparse.Namespace) -> int:
     """Create a browser user; the password comes from stdin or an interactive prompt."""
     # lazy: SQLAlchemy/pydantic (the ORM, the settings)
     from app.auth.service import CLI, create_user
-    from app.cli._config import ConfigError, migrated_sessions, settings_of
+    from app.cli._config import migrated_sessions, settings_of
     from app.core.db import session_scope
     from app.core.errors import ServiceError
 
+    password = read_new_password(args.password_stdin)
+    settings = settings_of(args)
     try:
-        password = read_new_password(args.password_stdin)
-    except UsageError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    try:
-        settings = settings_of(args)
         with session_scope(migrated_sessions(settings)) as session:
             create_user(session, name=args.name, role=args.role, password=password, actor=CLI.actor)
-    except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
     except ServiceError as exc:
-        print(f"error: {exc.detail}", file=sys.stderr)
-        return 2
+        raise UsageError(exc.detail) from None
     print(f"user {args.name!r} ({args.role}) created; log in at /login")
     return 0
