@@ -31,6 +31,7 @@ from app.core.headers import SecurityHeadersMiddleware, with_nonce
 from app.core.health import close_healthz, install_healthz
 from app.core.limits import BodyLimitMiddleware
 from app.core.migrate import upgrade
+from app.core.openapi import API_PREFIX
 from app.core.resources import static_dir
 from app.core.settings import Settings, get_settings
 from app.designs.router import router as designs_router
@@ -254,15 +255,12 @@ def create_app(
     install_healthz(app, settings)
 
     app.include_router(auth_router.pages)
-    app.include_router(auth_router.api)
-    app.include_router(lots_router)
-    app.include_router(recordings_router)
-    app.include_router(designs_router)
-    app.include_router(jobs_router)
-    app.include_router(quality_router)
-    app.include_router(reports_router)
-    app.include_router(trends_router)
-    app.include_router(period_router)
+    rest_routers = (
+        auth_router.api, lots_router, recordings_router, designs_router, jobs_router,
+        quality_router, reports_router, trends_router, period_router,
+    )  # fmt: skip
+    for rest_router in rest_routers:  # their paths start after the prefix
+        app.include_router(rest_router, prefix=API_PREFIX)
     app.include_router(pages_router)
     app.include_router(trends_page_router)
     app.mount("/static", StaticFiles(directory=static_dir()), name="static")

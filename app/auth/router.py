@@ -37,11 +37,7 @@ from app.core.resources import templates_dir
 templates = Jinja2Templates(directory=str(templates_dir("app.auth")))
 
 pages = APIRouter(tags=["auth"])
-api = APIRouter(
-    prefix="/api/v1",
-    tags=["auth"],
-    responses=COOKIE_AUTH_ERRORS,
-)
+api = APIRouter(tags=["auth"], responses=COOKIE_AUTH_ERRORS)
 
 
 LOGIN_CSRF_COOKIE = "bearing_screen_login_csrf"

@@ -16,6 +16,7 @@ from sqlalchemy import Engine, text
 
 from app.core.capacity import RETRY_AFTER_S
 from app.core.db import make_engine, read_only_bind
+from app.core.openapi import API_PREFIX
 from app.core.settings import Settings
 
 HEALTH_TIMEOUT_S = 2.0
@@ -45,7 +46,7 @@ def install_healthz(app: FastAPI, settings: Settings) -> None:
     app.state.health_threads = ThreadPoolExecutor(max_workers=2, thread_name_prefix="healthz")
 
     @app.get("/healthz", tags=["health"])
-    @app.get("/api/v1/healthz", tags=["health"], include_in_schema=False)
+    @app.get(f"{API_PREFIX}/healthz", tags=["health"], include_in_schema=False)
     async def healthz() -> JSONResponse:
         """200 when the database answers (no token needed); 503 when it does not in 2 s."""
         loop = asyncio.get_running_loop()

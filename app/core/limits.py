@@ -32,8 +32,10 @@ from fastapi import HTTPException
 from fastapi.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from app.core.openapi import API_PREFIX
+
 UPLOAD_PATHS = re.compile(
-    r"^/api/v1/(lots/[^/]+/bearings/[^/]+/recordings|lots/[^/]+/uploads|designs/[^/]+/impact)/?$"
+    rf"^{API_PREFIX}/(lots/[^/]+/bearings/[^/]+/recordings|lots/[^/]+/uploads|designs/[^/]+/impact)/?$"
 )
 """The routes that stream their body to a temp file after authentication."""
 SESSION_COOKIE = "bearing_screen_session"

@@ -1,4 +1,8 @@
-"""OpenAPI fragments the routers share: the documented auth errors and a file body.
+"""OpenAPI fragments the routers share: where the REST API lives, the documented auth errors
+and a file body.
+
+``API_PREFIX`` is the path every REST route is under; ``app.main`` mounts the routers
+there (their own paths start after it).
 
 ``AUTH_ERRORS`` is the 401/403 every authenticated route documents; a router adds
 its own 404/409/422 to it (``{**AUTH_ERRORS, 404: ...}``). :func:`file_body_doc`
@@ -11,7 +15,17 @@ from __future__ import annotations
 from collections.abc import Iterable
 from typing import Any
 
-__all__ = ["AUTH_ERRORS", "COOKIE_AUTH_ERRORS", "UPLOAD_ERRORS", "Responses", "file_body_doc"]
+__all__ = [
+    "API_PREFIX",
+    "AUTH_ERRORS",
+    "COOKIE_AUTH_ERRORS",
+    "UPLOAD_ERRORS",
+    "Responses",
+    "file_body_doc",
+]
+
+API_PREFIX = "/api/v1"
+"""The path of the REST API, version 1: every router of a room is included under it."""
 
 Responses = dict[int | str, dict[str, Any]]
 """A route's ``responses``: status code to its OpenAPI response object."""

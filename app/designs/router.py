@@ -22,7 +22,7 @@ from app.recordings.schemas import BODY_DOC, Units
 from app.recordings.service import check_content_type
 from app.recordings.store import BlobStore, receive_upload
 
-router = APIRouter(prefix="/api/v1")
+router = APIRouter()
 
 TAGS = ["designs"]
 """The OpenAPI tag of the design routes (set per route: the calibration keeps ``reports``)."""

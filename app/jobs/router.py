@@ -10,7 +10,7 @@ from app.core.openapi import AUTH_ERRORS, Responses
 from app.jobs import service
 from app.jobs.schemas import JobOut
 
-router = APIRouter(prefix="/api/v1", tags=["jobs"])
+router = APIRouter(tags=["jobs"])
 
 
 ERRORS: Responses = {

@@ -14,7 +14,7 @@ from app.lots import service
 from app.lots.references import require_reference_right
 from app.lots.schemas import BearingCreate, BearingOut, CriterionIn, LotCreate, LotOut, LotUpdate
 
-router = APIRouter(prefix="/api/v1", tags=["lots"])
+router = APIRouter(tags=["lots"])
 
 ERRORS: Responses = {
     **AUTH_ERRORS,

@@ -10,7 +10,7 @@ from app.core.openapi import AUTH_ERRORS, Responses
 from app.quality import service
 from app.quality.schemas import DispositionOut, DispositionView, OverrideIn, PlanIn, PlanOut
 
-router = APIRouter(prefix="/api/v1", tags=["quality"])
+router = APIRouter(tags=["quality"])
 
 ERRORS: Responses = {
     **AUTH_ERRORS,

@@ -24,7 +24,7 @@ from app.recordings.formats import MAX_REPEAT, MAX_SPEED_RPM
 from app.recordings.schemas import BODY_DOC, RecordingOut, Units
 from app.recordings.store import BlobStore, receive_upload
 
-router = APIRouter(prefix="/api/v1", tags=["recordings"])
+router = APIRouter(tags=["recordings"])
 
 ZIP_DOC = file_body_doc(
     "A lot zip (manifest.csv + recordings): raw application/zip, or multipart `file`.",

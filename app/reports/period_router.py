@@ -15,7 +15,7 @@ from app.core.negotiation import prefers
 from app.core.openapi import AUTH_ERRORS, Responses
 from app.reports import period
 
-router = APIRouter(prefix="/api/v1", tags=["reports"])
+router = APIRouter(tags=["reports"])
 
 ERRORS: Responses = {
     **AUTH_ERRORS,

@@ -12,7 +12,7 @@ from app.core.openapi import AUTH_ERRORS, Responses
 from app.reports import service as reports
 from app.reports.wording import report_filename
 
-router = APIRouter(prefix="/api/v1", tags=["reports"])
+router = APIRouter(tags=["reports"])
 
 ERRORS: Responses = {
     **AUTH_ERRORS,

@@ -16,7 +16,7 @@ from app.core.openapi import AUTH_ERRORS, Responses
 from app.trends import service
 from app.trends.schemas import TrendsOut
 
-router = APIRouter(prefix="/api/v1", tags=["trends"])
+router = APIRouter(tags=["trends"])
 
 ERRORS: Responses = {**AUTH_ERRORS, 422: {"description": "a query parameter is wrong"}}
 
