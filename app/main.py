@@ -209,6 +209,7 @@ def create_app(
 ) -> FastAPI:
     """The application for ``settings`` (default: from the environment)."""
     settings = settings or get_settings()
+    settings.make_data_dir()  # the SQLite file, the recordings and the secret key live there
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:

@@ -104,11 +104,10 @@ def settings_of(args: argparse.Namespace) -> Settings:
     ConfigError
         A bad variable, or a data directory that cannot be created.
     """
-    if getattr(args, "data_dir", None):
-        os.environ["BEARING_SCREEN_DATA_DIR"] = args.data_dir
-    settings = load_settings()
+    data_dir = getattr(args, "data_dir", None)
+    settings = load_settings(data_dir=data_dir) if data_dir else load_settings()
     try:
-        settings.resolved_data_dir  # noqa: B018 -- creates the folder
+        settings.make_data_dir()
     except OSError as exc:
         raise ConfigError(
             f"BEARING_SCREEN_DATA_DIR (or --data-dir): cannot create {settings.data_dir} "

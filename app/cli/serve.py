@@ -7,6 +7,7 @@ On the database the settings name (``BEARING_SCREEN_DATABASE_URL`` / ``_DATA_DIR
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from typing import TYPE_CHECKING
 
@@ -85,7 +86,9 @@ def serve_command(args: argparse.Namespace) -> int:
     )
     if args.workers == 1:
         uvicorn.run(create_app(settings, migrate=False), **served)
-    else:  # each process reads the same BEARING_SCREEN_* environment (settings_of set it)
+    else:  # each process reads its settings from the same BEARING_SCREEN_* environment
+        if args.data_dir:
+            os.environ["BEARING_SCREEN_DATA_DIR"] = args.data_dir  # inherited by the processes
         uvicorn.run(
             "app.cli.serve:served_app",
             factory=True,

@@ -27,7 +27,7 @@ def private_dir(path: Path) -> Path:
 
 def precreate_sqlite(url: str) -> None:
     """Create an SQLite URL's database file empty and 0600 if it does not exist yet (in a
-    folder that exists: the data directory is made by the settings).
+    folder that exists: the data directory is made by ``Settings.make_data_dir``).
 
     Parameters
     ----------

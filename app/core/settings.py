@@ -128,8 +128,27 @@ class Settings(BaseSettings):
 
     @cached_property
     def resolved_data_dir(self) -> Path:
-        """The data directory as an absolute path, created (0700) if missing."""
-        return private_dir(self.data_dir.expanduser().resolve())  # 0700 when made
+        """The data directory as an absolute path (resolved once; not created: that is
+        :meth:`make_data_dir`, called where the data directory is needed)."""
+        return self.data_dir.expanduser().resolve()
+
+    def make_data_dir(self) -> Path:
+        """Create the data directory (0700, with its missing parents) if it is missing.
+
+        Called by the app's start-up and the CLI commands that use the data directory,
+        before the database (SQLite's default file is in it) or the stored recordings.
+
+        Returns
+        -------
+        Path
+            :attr:`resolved_data_dir`.
+
+        Raises
+        ------
+        OSError
+            The folder cannot be created (a file in the way, no permission).
+        """
+        return private_dir(self.resolved_data_dir)  # 0700 when made
 
     @property
     def resolved_database_url(self) -> str:
