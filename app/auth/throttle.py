@@ -1,7 +1,7 @@
-"""Login throttling: per account and per address, with exponential back-off (issue 14).
+"""Login throttling: per account and per address, with exponential back-off.
 
-Before, 440 wrong passwords were tried in a row and the right one still logged in, and
-each try cost some 48 ms of CPU. Now each account (the user name as typed, case-folded)
+Without it, 440 wrong passwords can be tried in a row and the right one still logs in,
+each try costing some 48 ms of CPU. Here each account (the user name as typed, case-folded)
 and each client address counts its failed logins. Past ``free`` failures, every further
 failure locks the key for ``base_s * 2**(failures - free - 1)`` seconds, up to
 ``max_s``. A login while its account or address is locked is refused at once (429 with

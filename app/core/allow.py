@@ -1,8 +1,8 @@
 """``OPTIONS`` answered with every method of a path, and a complete ``Allow`` on a 405.
 
 Starlette's router stops at the first route whose path matches, so its 405 names only
-that route's methods (issue 14: ``OPTIONS /api/v1/lots`` answered 405 with
-``Allow: GET`` although ``POST`` exists too). Here the methods of every route of the
+that route's methods (``OPTIONS /api/v1/lots`` would answer 405 with ``Allow: GET``
+although ``POST`` exists too). Here the methods of every route of the
 path are collected.
 """
 

@@ -1,6 +1,6 @@
 """How many requests may hold a database session at once, and the fast 503 past that.
 
-The deadlock of issue 14: a sync route runs in one of anyio's worker threads (40 by
+The deadlock this prevents: a sync route runs in one of anyio's worker threads (40 by
 default), and FastAPI validates its response in another thread while the request's
 session still holds its pooled connection. With more requests than connections,
 threads waiting for a connection starve the validations that would free one.

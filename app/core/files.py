@@ -1,5 +1,5 @@
-"""The data directory's files private to the service's user (issue 14: the SQLite file, with
-the password hashes, was 0644).
+"""The data directory's files private to the service's user (the SQLite file holds the password
+hashes: with the default umask it would be 0644, readable by every local user).
 
 Directories are made 0700 and the SQLite database 0600 before SQLite first opens it
 (SQLite gives its ``-wal`` and ``-shm`` files the database's mode). Raw recordings are

@@ -1,4 +1,4 @@
-"""Security headers on every response (issue 14: no CSP, the pages could be framed).
+"""Security headers on every response (without them there is no CSP and the pages can be framed).
 
 - ``Content-Security-Policy``: scripts, styles, images, fonts and requests from this
   origin only (the pages load plotly.js from ``/vendor/plotly.min.js``, Swagger UI

@@ -1,4 +1,4 @@
-"""Every request body bounded before it is read (issue 14: 600 MB of JSON grew the server 1.7 GB).
+"""Every request body bounded before it is read (unbounded, 600 MB of JSON grew the server 1.7 GB).
 
 FastAPI reads a JSON or form body whole, and before the route's dependencies check
 the token. This ASGI middleware stands in front of that:

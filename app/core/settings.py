@@ -121,7 +121,7 @@ class Settings(BaseSettings):
         description="how long a running job's claim holds without its process renewing it "
         "(renewed every third of it); only then may another process re-queue the job",
     )
-    # Dask cluster (issue 10; app/jobs/cluster.py)
+    # Dask cluster (app/jobs/cluster.py)
     executor_timeout_s: float = Field(
         default=5.0, gt=0, description="seconds to wait for the Dask scheduler before giving up"
     )

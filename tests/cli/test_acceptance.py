@@ -1,4 +1,4 @@
-"""Refusals found by a black-box check of the CLI against docs/ARCHITECTURE.md and issues 2 and 4.
+"""Refusals found by a black-box check of the CLI against docs/ARCHITECTURE.md and the README.
 
 Each case used to end in a traceback (or ran a whole sweep first, or ran on
 nonsense input); now it is one `error:` line naming the key, option or

@@ -67,7 +67,7 @@ def test_every_format_is_read_and_verdicts_match_the_truth(lot, tmp_path, capsys
         3960,
     )
     assert js["summary"]["problems"] == []
-    # issue 12: each bearing's stiffness factor (the references' curves: no --design) rules, R
+    # Each bearing's stiffness factor (the references' curves: no --design) rules, R
     # and its verdict beside it; the table says so.
     for b in js["bearings"]:
         lo, hi = b["stiffness_factor_interval"]

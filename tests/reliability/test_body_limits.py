@@ -1,4 +1,4 @@
-"""Issue 14, items 2 and 3: every body bounded before it is read; every zip attack refused
+"""Every body bounded before it is read (app.core.limits); every zip attack refused
 or bounded, with the live server's memory measured (psutil, every 20 ms)."""
 
 from __future__ import annotations

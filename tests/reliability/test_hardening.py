@@ -1,4 +1,4 @@
-"""Issue 14, item 6: security headers, OPTIONS/Allow, server timeouts, private data files,
+"""Security headers, OPTIONS/Allow, server timeouts, private data files,
 and reference bearings for qa/admin only, against a live ``bearing-screen serve``."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Issue 14, item 5: login resists guessing (app.auth.throttle), failures are audited, and an
+"""Login resists guessing (app.auth.throttle), failures are audited, and an
 unknown name costs what a known one costs."""
 
 from __future__ import annotations

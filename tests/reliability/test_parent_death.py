@@ -1,8 +1,8 @@
-"""Issue 14, item 4: worker processes die with their server (app.jobs.lifeline).
+"""Worker processes die with their server (app.jobs.lifeline).
 
-Before, ``kill -9`` of the web process alone (what the OOM killer does) left the ingest
-and job workers running: after a restart the re-queued job ran beside its orphan
-(progress 0.64 -> 0.09 -> 0.91 -> 0.27). A SIGTERM to ``serve`` alone left a pool
+Without the lifeline, ``kill -9`` of the web process alone (what the OOM killer does) leaves
+the ingest and job workers running: after a restart the re-queued job runs beside its orphan
+(progress 0.64 -> 0.09 -> 0.91 -> 0.27), and a SIGTERM to ``serve`` alone leaves a pool
 worker and the resource tracker behind.
 """
 

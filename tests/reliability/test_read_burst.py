@@ -1,6 +1,6 @@
-"""Issue 14, item 1: 200 concurrent reads against a live server neither deadlock nor 500.
+"""200 concurrent reads against a live server neither deadlock nor 500.
 
-Before the fix, 150 concurrent ``GET /api/v1/lots/{code}`` held every pooled connection
+Without database slots, 150 concurrent ``GET /api/v1/lots/{code}`` held every pooled connection
 while waiting for a thread to validate their responses: 500s after 30-90 s and a
 ``/healthz`` that hung. Now a request takes a database slot first (app.core.capacity)
 and /healthz has its own connection and threads (app.core.health).
@@ -48,7 +48,7 @@ while True:
     time.sleep(0.1)
 """
 """Polls /healthz every 100 ms and prints each answer's seconds: a process of its own, as
-the issue's `curl` was, so what it measures is the server, not this test's busy client."""
+a `curl` in a shell loop would be, so what it measures is the server, not this test's busy client."""
 
 
 def _start_health_poller(base: str) -> subprocess.Popen:

@@ -240,7 +240,7 @@ def test_every_write_is_audited(prepared) -> None:  # noqa: ANN001
 
 
 def test_openapi_documents_401_and_403_on_every_guarded_route(service) -> None:  # noqa: ANN001
-    """/openapi.json describes every error a route can answer (issue 4): every route but
+    """/openapi.json describes every error a route can answer (a client reads them there): every route but
     /healthz needs credentials and may refuse a role."""
     missing = [
         f"{method.upper()} {path}: {sorted({'401', '403'} - set(op.get('responses', {})))}"
