@@ -240,8 +240,8 @@ def test_every_write_is_audited(prepared) -> None:  # noqa: ANN001
 
 
 def test_openapi_documents_401_and_403_on_every_guarded_route(service) -> None:  # noqa: ANN001
-    """/openapi.json describes every error a route can answer (a client reads them there): every route but
-    /healthz needs credentials and may refuse a role."""
+    """/openapi.json describes every error a route can answer, for the clients that read it:
+    every route but /healthz needs credentials and may refuse a role."""
     missing = [
         f"{method.upper()} {path}: {sorted({'401', '403'} - set(op.get('responses', {})))}"
         for path, ops in service.app.openapi()["paths"].items()
