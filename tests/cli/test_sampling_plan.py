@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -10,7 +11,7 @@ from app.cli import main, sampling_plan
 from engine import sampling
 
 
-def test_the_published_example(tmp_path, capsys) -> None:  # noqa: ANN001
+def test_the_published_example(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "plan.json"
     assert main(["sampling-plan", "--lot-size", "2000", "--level", "II", "--aql", "1.0",
                  "--json", str(out)]) == 0  # fmt: skip
@@ -26,7 +27,9 @@ def test_the_published_example(tmp_path, capsys) -> None:  # noqa: ANN001
     assert (plan["severity"], plan["level"], plan["aql"]) == ("normal", "II", 1.0)
 
 
-def test_json_is_the_plan_after_the_arrows(tmp_path, capsys) -> None:  # noqa: ANN001
+def test_json_is_the_plan_after_the_arrows(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "plan.json"
     argv = ["sampling-plan", "--lot-size", "2000", "--aql", "0.25", "--json", str(out)]
     assert main(argv) == 0
@@ -45,7 +48,7 @@ def test_json_is_the_plan_after_the_arrows(tmp_path, capsys) -> None:  # noqa: A
     ("severity", "expected"),
     [("normal", ("K", 125, 3, 4)), ("tightened", ("K", 125, 2, 3)), ("reduced", ("K", 50, 1, 2))],
 )
-def test_severity(tmp_path, severity: str, expected: tuple) -> None:  # noqa: ANN001
+def test_severity(tmp_path: Path, severity: str, expected: tuple) -> None:
     out = tmp_path / "plan.json"
     argv = ["sampling-plan", "--lot-size", "3000", "--aql", "1", "--severity", severity]
     assert main([*argv, "--json", str(out)]) == 0
@@ -54,7 +57,9 @@ def test_severity(tmp_path, severity: str, expected: tuple) -> None:  # noqa: AN
     assert plan["severity"] == severity
 
 
-def test_a_sample_as_big_as_the_lot_is_100_percent(tmp_path, capsys) -> None:  # noqa: ANN001
+def test_a_sample_as_big_as_the_lot_is_100_percent(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "plan.json"
     assert main(["sampling-plan", "--lot-size", "6", "--aql", "1.0", "--json", str(out)]) == 0
     assert "inspect all 6 units" in capsys.readouterr().out
@@ -73,7 +78,9 @@ def test_a_sample_as_big_as_the_lot_is_100_percent(tmp_path, capsys) -> None:  #
         (["--lot-size", "100", "--aql", "1", "--severity", "strict"], "normal, tightened, reduced"),
     ],
 )
-def test_bad_input_exits_2_with_one_line(tmp_path, capsys, argv, allowed: str) -> None:  # noqa: ANN001
+def test_bad_input_exits_2_with_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str], allowed: str
+) -> None:
     out = tmp_path / "plan.json"
     assert main(["sampling-plan", *argv, "--json", str(out)]) == 2
     captured = capsys.readouterr()

@@ -25,6 +25,7 @@ import zipfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import httpx
 import pytest
@@ -54,7 +55,7 @@ class Installed:
         )
 
 
-def _check(cmd: list[str], **kwargs) -> str:  # noqa: ANN003
+def _check(cmd: list[str], **kwargs: Any) -> str:
     """Run ``cmd``; its output, or a failure that shows it."""
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300, **kwargs)
     assert done.returncode == 0, f"{' '.join(cmd)} failed:\n{done.stdout}\n{done.stderr}"

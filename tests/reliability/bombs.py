@@ -11,13 +11,14 @@ import struct
 import zipfile
 import zlib
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 MANIFEST = "manifest.csv"
 
 
-def _stream_member(zf: zipfile.ZipFile, name: str, chunk: bytes, total: int, **kw) -> None:  # noqa: ANN003
+def _stream_member(zf: zipfile.ZipFile, name: str, chunk: bytes, total: int, **kw: Any) -> None:
     info = zipfile.ZipInfo(name)
     info.compress_type = kw.get("compress_type", zipfile.ZIP_DEFLATED)
     with zf.open(info, "w", force_zip64=total > 2**31 - 1) as out:

@@ -16,13 +16,16 @@ from tests.reliability import bombs
 from tests.reliability.conftest import rss_bytes, token_header
 from tests.reliability.memory import PeakRss, send_huge_body
 
+Live = tuple[LiveServer, dict, dict]
+"""The module's server, its qa header and its rig header."""
+
 ZIP = {"Content-Type": "application/zip"}
 BODY_MB = 600
 GROWTH_LIMIT_MB = 50
 
 
 @pytest.fixture(scope="module")
-def live(tmp_path_factory) -> Iterator[tuple[LiveServer, dict, dict]]:  # noqa: ANN001
+def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Live]:
     data = tmp_path_factory.mktemp("limits") / "data"
     server = start_server(data, env={"BEARING_SCREEN_MAX_LOT_MIB": "10"})
     try:
@@ -42,7 +45,7 @@ def live(tmp_path_factory) -> Iterator[tuple[LiveServer, dict, dict]]:  # noqa: 
 
 @pytest.mark.parametrize("chunked", [True, False], ids=["chunked", "content-length"])
 @pytest.mark.parametrize("who", ["nobody", "qa"])
-def test_600_mb_json_body_is_refused_before_it_is_read(live, who: str, chunked: bool) -> None:  # noqa: ANN001
+def test_600_mb_json_body_is_refused_before_it_is_read(live: Live, who: str, chunked: bool) -> None:
     server, qa, _ = live
     headers = qa if who == "qa" else {}
     before = rss_bytes(server.process.pid)
@@ -60,7 +63,7 @@ def test_600_mb_json_body_is_refused_before_it_is_read(live, who: str, chunked: 
     assert sent < 50 * 10**6  # refused long before the end of the body
 
 
-def test_json_limit_names_its_setting(live) -> None:  # noqa: ANN001
+def test_json_limit_names_its_setting(live: Live) -> None:
     server, qa, _ = live
     r = httpx.post(
         server.url + "/api/v1/lots",
@@ -110,7 +113,14 @@ def _wait_job(server: LiveServer, job_id: int, headers: dict) -> dict:
 @pytest.mark.parametrize(
     ("name", "recipe", "status", "fragment"), ATTACKS, ids=[a[0] for a in ATTACKS]
 )
-def test_zip_attack_is_refused_or_bounded(live, tmp_path, name, recipe, status, fragment) -> None:  # noqa: ANN001
+def test_zip_attack_is_refused_or_bounded(
+    live: Live,
+    tmp_path: Path,
+    name: str,
+    recipe: Callable[[Path], Path],
+    status: int,
+    fragment: str,
+) -> None:
     server, _, rig = live
     path = recipe(tmp_path / "attack.zip")
     before = _stored(server.data_dir)

@@ -10,6 +10,7 @@ import stat
 import time
 import zipfile
 from collections.abc import Iterator
+from pathlib import Path
 from urllib.parse import urlsplit
 
 import httpx
@@ -21,9 +22,12 @@ from tests.app.conftest import LiveServer, start_server, stop_server
 from tests.pg import database_url_for
 from tests.reliability.conftest import token_header
 
+Live = tuple[LiveServer, dict, dict]
+"""The module's server, its qa header and its rig header."""
+
 
 @pytest.fixture(scope="module")
-def live(tmp_path_factory) -> Iterator[tuple[LiveServer, dict, dict]]:  # noqa: ANN001
+def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Live]:
     # The service makes its data directory (the harness's own would keep its mode).
     data = tmp_path_factory.mktemp("hardening") / "data" / "made-by-serve"
     env = {
@@ -43,7 +47,7 @@ def live(tmp_path_factory) -> Iterator[tuple[LiveServer, dict, dict]]:  # noqa: 
 
 
 @pytest.mark.parametrize("path", ["/login", "/healthz", "/docs", "/static/app.js", "/nope"])
-def test_every_answer_carries_the_security_headers(live, path: str) -> None:  # noqa: ANN001
+def test_every_answer_carries_the_security_headers(live: Live, path: str) -> None:
     server, _, _ = live
     r = httpx.get(server.url + path)
     assert r.headers["x-frame-options"] == "DENY"
@@ -62,7 +66,7 @@ def test_every_answer_carries_the_security_headers(live, path: str) -> None:  # 
         assert all(f'nonce="{nonce}"' in attrs for attrs in inline), inline
 
 
-def test_options_lists_every_method_and_405_too(live) -> None:  # noqa: ANN001
+def test_options_lists_every_method_and_405_too(live: Live) -> None:
     server, qa, _ = live
     r = httpx.options(server.url + "/api/v1/lots")
     assert r.status_code == 204 and r.headers["allow"] == "GET, OPTIONS, POST"
@@ -72,7 +76,7 @@ def test_options_lists_every_method_and_405_too(live) -> None:  # noqa: ANN001
     assert httpx.options(server.url + "/api/v1/nothing-here").status_code == 404
 
 
-def test_data_files_are_the_service_users_alone(live) -> None:  # noqa: ANN001
+def test_data_files_are_the_service_users_alone(live: Live) -> None:
     server, _, rig = live
     body = np.random.default_rng(1).normal(size=8192).astype("<f4").tobytes()
     r = httpx.post(
@@ -89,7 +93,7 @@ def test_data_files_are_the_service_users_alone(live) -> None:  # noqa: ANN001
     assert r.status_code == 201, r.text
     data = server.data_dir
 
-    def mode(p) -> int:  # noqa: ANN001
+    def mode(p: Path) -> int:
         return stat.S_IMODE(p.stat().st_mode)
 
     assert mode(data) == 0o700
@@ -101,7 +105,7 @@ def test_data_files_are_the_service_users_alone(live) -> None:  # noqa: ANN001
     assert raw and all(mode(p) == 0o400 for p in raw)
 
 
-def test_only_qa_or_admin_add_reference_bearings(live) -> None:  # noqa: ANN001
+def test_only_qa_or_admin_add_reference_bearings(live: Live) -> None:
     server, qa, rig = live
     with httpx.Client(base_url=server.url, timeout=30) as c:
         r = c.post(
@@ -150,7 +154,7 @@ def _raw(server: LiveServer) -> socket.socket:
     return socket.create_connection((url.hostname, url.port), timeout=15)
 
 
-def test_idle_keep_alive_connections_are_closed(live) -> None:  # noqa: ANN001
+def test_idle_keep_alive_connections_are_closed(live: Live) -> None:
     server, _, _ = live
     with _raw(server) as sock:
         sock.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
@@ -167,7 +171,7 @@ def test_idle_keep_alive_connections_are_closed(live) -> None:  # noqa: ANN001
     assert 4 <= idle_s <= 8
 
 
-def test_a_stalled_body_is_a_408(live) -> None:  # noqa: ANN001
+def test_a_stalled_body_is_a_408(live: Live) -> None:
     server, qa, _ = live
     with _raw(server) as sock:
         head = (
@@ -182,7 +186,7 @@ def test_a_stalled_body_is_a_408(live) -> None:  # noqa: ANN001
     assert time.monotonic() - t0 < 8
 
 
-def test_oversized_request_headers_are_refused(live) -> None:  # noqa: ANN001
+def test_oversized_request_headers_are_refused(live: Live) -> None:
     server, _, _ = live
     with _raw(server) as sock:
         # 20 kB of header that never ends: h11 keeps at most 16 KiB of an unfinished head.

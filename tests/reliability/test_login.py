@@ -6,9 +6,11 @@ from __future__ import annotations
 import datetime as dt
 import statistics
 import time
+from pathlib import Path
 
 import httpx
 from sqlalchemy import func, select
+from sqlalchemy.orm import Session, sessionmaker
 
 from app.auth import service
 from app.auth.throttle import Lockout, LoginThrottle
@@ -25,7 +27,7 @@ def _login(client: httpx.Client, name: str, password: str) -> httpx.Response:
     return client.post("/login", data={"username": name, "password": password})
 
 
-def _audit_counts(data_dir) -> dict[str, int]:  # noqa: ANN001
+def _audit_counts(data_dir: Path) -> dict[str, int]:
     """Audit rows per action, in the data dir's database (SQLite or PostgreSQL)."""
     engine = make_engine(database_url_for(data_dir))
     try:
@@ -38,7 +40,7 @@ def _audit_counts(data_dir) -> dict[str, int]:  # noqa: ANN001
     return dict(rows)
 
 
-def test_guessing_one_account_is_slowed_exponentially_and_audited(tmp_path) -> None:  # noqa: ANN001
+def test_guessing_one_account_is_slowed_exponentially_and_audited(tmp_path: Path) -> None:
     data = tmp_path / "data"
     server = start_server(data)
     try:
@@ -70,7 +72,7 @@ def test_guessing_one_account_is_slowed_exponentially_and_audited(tmp_path) -> N
         stop_server(server)
 
 
-def test_one_address_guessing_many_names_is_locked(tmp_path) -> None:  # noqa: ANN001
+def test_one_address_guessing_many_names_is_locked(tmp_path: Path) -> None:
     with running_service(tmp_path / "data", login_free_failures=1000) as svc:
         codes = [
             svc.client.post("/login", data={"username": f"u{i}", "password": "x"}).status_code
@@ -90,7 +92,7 @@ def test_one_address_guessing_many_names_is_locked(tmp_path) -> None:  # noqa: A
         assert r.status_code == 303, r.text
 
 
-def _cpu_seconds(factory, name: str, tries: int = 9) -> float:  # noqa: ANN001
+def _cpu_seconds(factory: sessionmaker[Session], name: str, tries: int = 9) -> float:
     times = []
     with session_scope(factory) as s:
         for _ in range(tries):
@@ -100,7 +102,7 @@ def _cpu_seconds(factory, name: str, tries: int = 9) -> float:  # noqa: ANN001
     return statistics.median(times)
 
 
-def test_an_unknown_name_costs_what_a_known_one_costs(tmp_path) -> None:  # noqa: ANN001
+def test_an_unknown_name_costs_what_a_known_one_costs(tmp_path: Path) -> None:
     with running_service(tmp_path / "data") as svc:
         _cpu_seconds(svc.factory, "nobody", tries=1)  # the dummy hash is made once
         known = _cpu_seconds(svc.factory, "alice")
@@ -121,7 +123,7 @@ class _Clock:
         return self.now
 
 
-def test_faded_counts_are_pruned_and_a_success_clears_its_account(tmp_path) -> None:  # noqa: ANN001
+def test_faded_counts_are_pruned_and_a_success_clears_its_account(tmp_path: Path) -> None:
     url = database_url_for(tmp_path / "data")
     (tmp_path / "data").mkdir()
     upgrade(url)

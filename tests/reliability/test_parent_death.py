@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import signal
 import time
+from pathlib import Path
 
 import httpx
 import psutil
@@ -54,7 +55,9 @@ def _wait_until_running(url: str, job_id: int, headers: dict) -> None:
         time.sleep(0.05)
 
 
-def test_kill9_of_the_web_process_alone_takes_its_workers_and_runs_no_job_twice(tmp_path) -> None:  # noqa: ANN001
+def test_kill9_of_the_web_process_alone_takes_its_workers_and_runs_no_job_twice(
+    tmp_path: Path,
+) -> None:
     data = tmp_path / "data"
     server = start_server(data, env=DIAGNOSTIC)
     qa = token_header(data, "qa")
@@ -92,7 +95,7 @@ def test_kill9_of_the_web_process_alone_takes_its_workers_and_runs_no_job_twice(
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
-def test_a_signal_to_serve_alone_leaves_nothing_behind(tmp_path, sig) -> None:  # noqa: ANN001
+def test_a_signal_to_serve_alone_leaves_nothing_behind(tmp_path: Path, sig: signal.Signals) -> None:
     data = tmp_path / "data"
     server = start_server(data)
     try:

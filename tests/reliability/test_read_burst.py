@@ -13,6 +13,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import httpx
 
@@ -72,7 +73,7 @@ async def _burst(base: str, headers: dict) -> list[tuple[int, float]]:
         )
 
 
-def test_200_concurrent_reads_answer_200_or_503_within_10_s(tmp_path) -> None:  # noqa: ANN001
+def test_200_concurrent_reads_answer_200_or_503_within_10_s(tmp_path: Path) -> None:
     data = tmp_path / "data"
     server = start_server(data)
     try:

@@ -13,11 +13,11 @@ from app.auth.service import create_user, hash_password, verify_password
 from app.core.db import make_engine, make_sessionmaker, session_scope
 from app.core.errors import Invalid
 from app.core.models import ApiToken, AuditEntry, User
-from tests.app.conftest import cli, running_service
+from tests.app.conftest import Service, cli, running_service
 from tests.pg import database_url_for
 
 
-def test_token_create_prints_token_once_and_stores_only_hash(tmp_path) -> None:  # noqa: ANN001
+def test_token_create_prints_token_once_and_stores_only_hash(tmp_path: Path) -> None:
     data = tmp_path / "data"
     out = cli(data, "token", "create", "--role", "rig", "--name", "rig-07")
     assert out.returncode == 0, out.stderr
@@ -42,7 +42,7 @@ def test_token_create_prints_token_once_and_stores_only_hash(tmp_path) -> None: 
         assert r.status_code == 401 and "unknown or revoked" in r.json()["detail"]
 
 
-def test_user_create_from_stdin_and_password_hash(tmp_path) -> None:  # noqa: ANN001
+def test_user_create_from_stdin_and_password_hash(tmp_path: Path) -> None:
     data = tmp_path / "data"
     out = cli(
         data,
@@ -88,7 +88,7 @@ def login_token(html: str) -> str:
     return found.group(1)
 
 
-def test_login_form_needs_its_csrf_token(tmp_path) -> None:  # noqa: ANN001
+def test_login_form_needs_its_csrf_token(tmp_path: Path) -> None:
     """Login CSRF: a browser's login form posted without the token of its own GET /login,
     or from another site, is refused with a 403 that says why; with it, it works."""
     with running_service(tmp_path / "data") as svc:
@@ -165,7 +165,7 @@ def test_login_form_needs_its_csrf_token(tmp_path) -> None:  # noqa: ANN001
         )
 
 
-def test_login_cookie_csrf_logout(tmp_path) -> None:  # noqa: ANN001
+def test_login_cookie_csrf_logout(tmp_path: Path) -> None:
     with running_service(tmp_path / "data") as svc:
         c = svc.client
         page = c.get("/login")
@@ -238,7 +238,7 @@ def test_login_cookie_csrf_logout(tmp_path) -> None:  # noqa: ANN001
         c.cookies.clear()
 
 
-def test_token_routes_and_revocation(service) -> None:  # noqa: ANN001
+def test_token_routes_and_revocation(service: Service) -> None:
     c, h = service.client, service.headers
     r = c.post("/api/v1/tokens", json={"name": "rig-99", "role": "rig"}, headers=h["admin"])
     assert r.status_code == 201
@@ -254,7 +254,7 @@ def test_token_routes_and_revocation(service) -> None:  # noqa: ANN001
 
 
 @pytest.mark.parametrize("header", ["Basic abc", "Bearer", "Bearer    "])
-def test_malformed_authorization(service, header: str) -> None:  # noqa: ANN001
+def test_malformed_authorization(service: Service, header: str) -> None:
     r = service.client.get("/api/v1/lots", headers={"Authorization": header})
     assert r.status_code == 401 and "Bearer" in r.json()["detail"]
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import itertools
 import zipfile
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from sqlalchemy import select
 
 from app.core.db import session_scope
 from app.core.models import AuditEntry
+from tests.app.conftest import Service
 
 READ = ("viewer", "rig", "qa", "admin")
 RIG = ("rig", "qa", "admin")
@@ -164,7 +166,7 @@ PUBLIC = {("GET", "/healthz")}
 
 
 @pytest.fixture(scope="module")
-def prepared(service):  # noqa: ANN001, ANN201
+def prepared(service: Service) -> Service:
     """A lot M1 with a bearing B1, a recording, a design and a job to address."""
     c, qa = service.client, service.headers["qa"]
     assert c.post("/api/v1/designs", json={"name": "d"}, headers=qa).status_code == 201
@@ -179,7 +181,7 @@ def prepared(service):  # noqa: ANN001, ANN201
     return service
 
 
-def test_matrix_covers_every_route(service) -> None:  # noqa: ANN001
+def test_matrix_covers_every_route(service: Service) -> None:
     """A new API route cannot be added without deciding who may call it (the OpenAPI
     schema lists every route of every router, whoever wrote it)."""
     declared = {(m, p) for m, p, *_ in ROUTES}
@@ -200,7 +202,14 @@ def test_matrix_covers_every_route(service) -> None:  # noqa: ANN001
 @pytest.mark.parametrize(
     "method,template,path,kwargs,allowed", ROUTES, ids=[f"{r[0]} {r[1]}" for r in ROUTES]
 )
-def test_route_role_matrix(prepared, method, template, path, kwargs, allowed) -> None:  # noqa: ANN001
+def test_route_role_matrix(
+    prepared: Service,
+    method: str,
+    template: str,
+    path: str,
+    kwargs: Callable[[], dict],
+    allowed: tuple[str, ...],
+) -> None:
     c = prepared.client
     r = c.request(method, path, **kwargs())
     assert r.status_code == 401, f"no token: {r.status_code} {r.text}"
@@ -219,12 +228,12 @@ def test_route_role_matrix(prepared, method, template, path, kwargs, allowed) ->
             assert prepared.snapshot() == before  # refused: nothing written
 
 
-def test_healthz_needs_no_token(service) -> None:  # noqa: ANN001
+def test_healthz_needs_no_token(service: Service) -> None:
     r = service.client.get("/healthz")
     assert r.status_code == 200 and r.json() == {"status": "ok"}
 
 
-def test_every_write_is_audited(prepared) -> None:  # noqa: ANN001
+def test_every_write_is_audited(prepared: Service) -> None:
     with session_scope(prepared.factory, read_only=True) as s:
         rows = s.execute(select(AuditEntry.actor, AuditEntry.action, AuditEntry.target)).all()
     actions = {a for _, a, _ in rows}
@@ -239,7 +248,7 @@ def test_every_write_is_audited(prepared) -> None:  # noqa: ANN001
     assert ("token:test-qa", "lot.create", "lot:M1") in rows
 
 
-def test_openapi_documents_401_and_403_on_every_guarded_route(service) -> None:  # noqa: ANN001
+def test_openapi_documents_401_and_403_on_every_guarded_route(service: Service) -> None:
     """/openapi.json describes every error a route can answer, for the clients that read it:
     every route but /healthz needs credentials and may refuse a role."""
     missing = [
@@ -252,7 +261,7 @@ def test_openapi_documents_401_and_403_on_every_guarded_route(service) -> None: 
     assert not missing, missing
 
 
-def test_unknown_route_and_wrong_method_say_where_to_look(service) -> None:  # noqa: ANN001
+def test_unknown_route_and_wrong_method_say_where_to_look(service: Service) -> None:
     c, qa = service.client, service.headers["qa"]
     r = c.get("/api/v1/lot", headers=qa)
     assert (

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import threading
 import time
+from pathlib import Path
 
 import pytest
 from alembic import command
@@ -12,6 +13,7 @@ from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 from sqlalchemy import insert, inspect, select, text
 from sqlalchemy.exc import IntegrityError, OperationalError
+from sqlalchemy.orm import Session
 
 from app.core.db import make_engine, make_sessionmaker, session_scope
 from app.core.migrate import alembic_config, upgrade
@@ -25,7 +27,7 @@ sqlite_only = pytest.mark.skipif(on_postgres(), reason="SQLite's own set-up (pra
 
 
 @pytest.fixture
-def db_url(tmp_path) -> str:  # noqa: ANN001
+def db_url(tmp_path: Path) -> str:
     url = database_url_for(tmp_path)
     upgrade(url)
     return url
@@ -104,7 +106,7 @@ def test_write_transactions_begin_immediate(db_url: str) -> None:
         t.join()
 
 
-def _lot_bearing(s) -> Bearing:  # noqa: ANN001
+def _lot_bearing(s: Session) -> Bearing:
     lot = Lot(code="L", created_by="t")
     s.add(lot)
     s.flush()
@@ -141,7 +143,7 @@ def test_the_database_keeps_repeats_unique(db_url: str) -> None:
         s.execute(insert(Recording), _recording(bearing_id, "b" * 64, 1))
 
 
-def test_migration_renumbers_repeats_that_collided_before(tmp_path) -> None:  # noqa: ANN001
+def test_migration_renumbers_repeats_that_collided_before(tmp_path: Path) -> None:
     """Rows stored before the unique key with a repeat taken twice keep their data; the
     later one moves past the bearing's last repeat at that speed."""
     url = database_url_for(tmp_path)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import threading
 import time
+from pathlib import Path
 
 import httpx
 import numpy as np
@@ -23,13 +24,13 @@ PER_CLIENT = 6
 F32 = {"Content-Type": "application/octet-stream"}
 
 
-def _token(data_dir, role: str = "qa") -> dict[str, str]:  # noqa: ANN001
+def _token(data_dir: Path, role: str = "qa") -> dict[str, str]:
     out = cli(data_dir, "token", "create", "--role", role, "--name", f"live-{role}")
     assert out.returncode == 0, out.stderr
     return {"Authorization": f"Bearer {out.stdout.strip().splitlines()[-1]}"}
 
 
-def _stored(data) -> tuple[list[tuple], list[str]]:  # noqa: ANN001
+def _stored(data: Path) -> tuple[list[tuple], list[str]]:
     """(serial, speed, sha256) of every recording, and every blob's sha256."""
     factory = make_sessionmaker(make_engine(database_url_for(data)))
     with session_scope(factory, read_only=True) as s:
@@ -41,7 +42,7 @@ def _stored(data) -> tuple[list[tuple], list[str]]:  # noqa: ANN001
         return [tuple(row) for row in rows], list(s.scalars(select(Blob.sha256)))
 
 
-def test_sixteen_concurrent_rigs_store_every_upload_exactly_once(tmp_path) -> None:  # noqa: ANN001
+def test_sixteen_concurrent_rigs_store_every_upload_exactly_once(tmp_path: Path) -> None:
     data = tmp_path / "data"
     server = start_server(data)
     try:
@@ -119,11 +120,13 @@ def test_sixteen_concurrent_rigs_store_every_upload_exactly_once(tmp_path) -> No
 
 
 @pytest.fixture
-def diagnostic(monkeypatch):  # noqa: ANN001, ANN201
+def diagnostic(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("BEARING_SCREEN_DIAGNOSTIC_TASKS", "1")
 
 
-def test_kill9_keeps_accepted_uploads_and_requeues_running_jobs(tmp_path, diagnostic) -> None:  # noqa: ANN001
+def test_kill9_keeps_accepted_uploads_and_requeues_running_jobs(
+    tmp_path: Path, diagnostic: None
+) -> None:
     data = tmp_path / "data"
     server = start_server(data)
     qa = _token(data)
