@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 from collections.abc import AsyncIterator
 from contextlib import ExitStack, asynccontextmanager
+from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exception_handlers import http_exception_handler
@@ -51,7 +52,7 @@ from app.trends.router import router as trends_router
 log = logging.getLogger("bearing_screen")
 
 
-def _location(loc: tuple | list) -> str:
+def _location(loc: tuple[Any, ...] | list[Any]) -> str:
     parts = [str(p) for p in loc]
     if parts and parts[0] in ("body", "query", "path", "header", "cookie"):
         where, rest = parts[0], parts[1:]
@@ -61,7 +62,7 @@ def _location(loc: tuple | list) -> str:
     return ".".join(parts)
 
 
-def _one_problem(err: dict) -> str:
+def _one_problem(err: dict[str, Any]) -> str:
     loc = list(err.get("loc", ()))
     kind = err.get("type")
     msg = err.get("msg", "invalid")
@@ -275,27 +276,29 @@ def _install_error_schema(app: FastAPI) -> None:
     (FastAPI documents its default, a list), ``errors`` the list."""
     generate = app.openapi
 
-    def openapi() -> dict:
-        if app.openapi_schema is None:
-            schemas = generate().get("components", {}).get("schemas", {})
-            if "HTTPValidationError" in schemas:
-                schemas["HTTPValidationError"] = {
-                    "title": "HTTPValidationError",
-                    "type": "object",
-                    "required": ["detail"],
-                    "properties": {
-                        "detail": {
-                            "type": "string",
-                            "title": "Detail",
-                            "description": "what was wrong and how to fix it, one sentence per field",
-                        },
-                        "errors": {
-                            "type": "array",
-                            "items": {"$ref": "#/components/schemas/ValidationError"},
-                        },
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is not None:
+            return app.openapi_schema
+        schema = generate()  # FastAPI keeps it as app.openapi_schema: patched once
+        schemas = schema.get("components", {}).get("schemas", {})
+        if "HTTPValidationError" in schemas:
+            schemas["HTTPValidationError"] = {
+                "title": "HTTPValidationError",
+                "type": "object",
+                "required": ["detail"],
+                "properties": {
+                    "detail": {
+                        "type": "string",
+                        "title": "Detail",
+                        "description": "what was wrong and how to fix it, one sentence per field",
                     },
-                }
-        return app.openapi_schema
+                    "errors": {
+                        "type": "array",
+                        "items": {"$ref": "#/components/schemas/ValidationError"},
+                    },
+                },
+            }
+        return schema
 
     app.openapi = openapi  # type: ignore[method-assign]
 

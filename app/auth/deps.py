@@ -44,7 +44,8 @@ async def _check_csrf(request: Request, principal: Principal) -> None:
     content_type = request.headers.get("content-type", "")
     if sent is None and content_type.startswith("application/x-www-form-urlencoded"):
         # Starlette caches the parsed form, so the route can still read it.
-        sent = (await request.form()).get("csrf_token")  # type: ignore[assignment]
+        field = (await request.form()).get("csrf_token")
+        sent = field if isinstance(field, str) else None  # a form field, never a file here
     if not sent or not hmac.compare_digest(str(sent), principal.csrf_token or ""):
         raise HTTPException(
             status_code=403,

@@ -29,9 +29,10 @@ import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import cast
 
 from fastapi import Request
-from sqlalchemy import Connection, Insert, case, delete, func, select, update
+from sqlalchemy import Connection, Engine, Insert, Table, case, delete, func, select, update
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
@@ -40,7 +41,7 @@ from app.core import audit
 from app.core.db import read_only_bind
 from app.core.models import LoginFailure, User, utcnow
 
-_TABLE = LoginFailure.__table__
+_TABLE = cast(Table, LoginFailure.__table__)  # declared a FromClause; a mapped class's is a Table
 _MAKING = threading.Lock()
 
 
@@ -199,7 +200,9 @@ def attempt_login(
     LoginAttempt
     """
     # A read of its own (on SQLite it begins DEFERRED): a locked login takes no write lock.
-    with read_only_bind(session.get_bind()).connect() as conn:
+    with read_only_bind(
+        cast(Engine, session.get_bind())
+    ).connect() as conn:  # sessions bind engines
         wait = throttle.retry_after(conn, name, address)
     if wait > 0:  # refused before any hashing: a locked key costs the server nothing
         return LoginAttempt(None, max(1, math.ceil(wait)))

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from typing import Any
 
 from pydantic import ValidationError
 from sqlalchemy.exc import ArgumentError, OperationalError
@@ -38,7 +39,7 @@ class ConfigError(UsageError):
     """The settings or the database they name cannot be used; the message says how to fix it."""
 
 
-def load_settings(**overrides: object) -> Settings:
+def load_settings(**overrides: Any) -> Settings:
     """``Settings(**overrides)``, a bad ``BEARING_SCREEN_*`` variable raised as a ConfigError naming it.
 
     Raises
@@ -47,7 +48,7 @@ def load_settings(**overrides: object) -> Settings:
         Every variable that cannot be used, with its value and what is wrong.
     """
     try:
-        return Settings(**overrides)  # type: ignore[arg-type]
+        return Settings(**overrides)
     except ValidationError as exc:
         problems = []
         for err in exc.errors():

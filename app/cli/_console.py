@@ -16,7 +16,7 @@ import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeAlias, overload
 
 __all__ = [
     "CommandError",
@@ -30,7 +30,11 @@ __all__ = [
     "port_in_use",
     "read_new_password",
     "subcommands_or_help",
+    "SubParsers",
 ]
+
+SubParsers: TypeAlias = "argparse._SubParsersAction[argparse.ArgumentParser]"
+"""What ``add_subparsers`` returns: each command module's ``add_parser`` registers on it."""
 
 
 class CommandError(Exception):
@@ -106,6 +110,10 @@ class JsonFileError(Exception):
         self.problem = problem
 
 
+@overload
+def load_json_file(path: Path, what: str) -> dict[str, Any]: ...
+@overload
+def load_json_file(path: Path | None, what: str) -> dict[str, Any] | None: ...
 def load_json_file(path: Path | None, what: str) -> dict[str, Any] | None:
     """The JSON object in a file, or None without a path.
 
@@ -177,7 +185,7 @@ def fraction_bar(desc: str, *, disable: bool = False) -> Iterator[Callable[[floa
 @contextmanager
 def count_bar(
     total: int, desc: str, unit: str, *, disable: bool = False
-) -> Iterator[Callable[[int], object]]:
+) -> Iterator[Callable[[int], None]]:
     """A progress bar of ``total`` items on stderr; yields the callback that counts items done.
 
     Parameters
@@ -198,10 +206,14 @@ def count_bar(
     from tqdm import tqdm
 
     with tqdm(total=total, desc=desc, unit=unit, disable=disable) as bar:
-        yield bar.update
+
+        def advance(n: int) -> None:
+            bar.update(n)
+
+        yield advance
 
 
-def subcommands_or_help(parser: argparse.ArgumentParser, dest: str) -> argparse._SubParsersAction:
+def subcommands_or_help(parser: argparse.ArgumentParser, dest: str) -> SubParsers:
     """The subcommands of a command group (``token``, ``user``); the group given alone
     prints its help (its commands) and exits 0, instead of "required: token_command".
 
@@ -214,7 +226,7 @@ def subcommands_or_help(parser: argparse.ArgumentParser, dest: str) -> argparse.
 
     Returns
     -------
-    argparse._SubParsersAction
+    SubParsers
         Add the group's commands to it.
     """
 

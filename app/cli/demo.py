@@ -11,10 +11,10 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from app.cli._console import UsageError, port_in_use
+from app.cli._console import SubParsers, UsageError, port_in_use
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: SubParsers) -> None:
     """Register `demo`."""
     p = sub.add_parser(
         "demo",

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 from app.cli._console import (
     JsonFileError,
+    SubParsers,
     UsageError,
     format_optional,
     load_json_file,
@@ -33,7 +34,7 @@ _or_na = partial(format_optional, missing="n/a")
 """A number of the report, or "n/a" when it could not be measured."""
 
 
-def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+def add_parser(sub: SubParsers) -> argparse.ArgumentParser:
     """Register the ``inspect`` subcommand (``func=inspect_command``) on ``sub``."""
     p = sub.add_parser(
         "inspect",

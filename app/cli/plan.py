@@ -21,6 +21,7 @@ from typing import Any
 
 from app.cli._console import (
     JsonFileError,
+    SubParsers,
     UsageError,
     fraction_bar,
     load_json_file,
@@ -30,7 +31,7 @@ from app.cli._console import (
 __all__ = ["add_parser", "plan_command"]
 
 
-def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+def add_parser(sub: SubParsers) -> argparse.ArgumentParser:
     """Register ``plan`` on the subcommand parsers of ``bearing-screen``."""
     p = sub.add_parser(
         "plan",
@@ -83,7 +84,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     return p
 
 
-def _numbers(text: str, option: str, kind: type) -> list:
+def _numbers(text: str, option: str, kind: type[int] | type[float]) -> list[float]:
     """A comma list of positive numbers of ``kind``, named by its option when it is not one."""
     try:
         values = [kind(x) for x in text.split(",") if x.strip()]

@@ -14,7 +14,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from app.cli._console import UsageError, output_file_problem
+from app.cli._console import SubParsers, UsageError, output_file_problem
 
 __all__ = ["LEVELS", "SEVERITIES", "add_parser", "sampling_plan_command"]
 
@@ -23,7 +23,7 @@ LEVELS = ("S-1", "S-2", "S-3", "S-4", "I", "II", "III")
 SEVERITIES = ("normal", "tightened", "reduced")
 
 
-def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+def add_parser(sub: SubParsers) -> argparse.ArgumentParser:
     """Register the ``sampling-plan`` subcommand (``func=sampling_plan_command``) on ``sub``."""
     p = sub.add_parser(
         "sampling-plan",

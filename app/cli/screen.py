@@ -40,6 +40,7 @@ from typing import TYPE_CHECKING, Any
 
 from app.cli._console import (
     JsonFileError,
+    SubParsers,
     UsageError,
     count_bar,
     format_optional,
@@ -56,7 +57,7 @@ if TYPE_CHECKING:
 __all__ = ["add_parser", "print_result", "screen_command"]
 
 
-def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+def add_parser(sub: SubParsers) -> argparse.ArgumentParser:
     """Register ``screen`` on the subcommand parsers of ``bearing-screen``."""
     p = sub.add_parser(
         "screen",

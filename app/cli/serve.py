@@ -14,13 +14,13 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from fastapi import FastAPI
 
-from app.cli._console import UsageError, port_in_use
+from app.cli._console import SubParsers, UsageError, port_in_use
 
 WORKER_HEALTHCHECK_S = 60
 """How long ``serve --workers N``'s supervisor waits for a web process to answer its ping."""
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: SubParsers) -> None:
     """Register `serve`."""
     serve = sub.add_parser(
         "serve",

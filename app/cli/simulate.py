@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 from app.cli._console import (
     CommandError,
     JsonFileError,
+    SubParsers,
     UsageError,
     fraction_bar,
     load_json_file,
@@ -28,7 +29,7 @@ KERNELS = ("auto", "numpy", "compiled")
 ``bearing-screen --help`` does not import the engine."""
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: SubParsers) -> None:
     """Register `simulate`."""
     p = sub.add_parser(
         "simulate",

@@ -10,10 +10,10 @@ from __future__ import annotations
 import argparse
 
 from app.auth.roles import USER_ROLES
-from app.cli._console import UsageError, subcommands_or_help
+from app.cli._console import SubParsers, UsageError, subcommands_or_help
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: SubParsers) -> None:
     """Register `token create`."""
     token = subcommands_or_help(
         sub.add_parser("token", help="API tokens", description="API tokens."), "token_command"

@@ -10,10 +10,10 @@ from __future__ import annotations
 import argparse
 
 from app.auth.roles import USER_ROLES
-from app.cli._console import UsageError, read_new_password, subcommands_or_help
+from app.cli._console import SubParsers, UsageError, read_new_password, subcommands_or_help
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: SubParsers) -> None:
     """Register `user create`."""
     user = subcommands_or_help(
         sub.add_parser("user", help="browser users", description="Browser users."), "user_command"

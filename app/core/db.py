@@ -44,7 +44,7 @@ def _install_sqlite_hooks(engine: Engine, busy_timeout_ms: int) -> None:
     # processes (job workers) still meet at SQLite's lock, with busy_timeout.
     write_lock = threading.Lock()
 
-    def _release(info: dict) -> None:
+    def _release(info: dict[str, Any]) -> None:
         if info.pop("holds_write_lock", False):
             write_lock.release()
 

@@ -53,7 +53,8 @@ def too_large(limit_bytes: int, received: str) -> str:
 
 
 def _header(scope: Scope, name: bytes) -> str | None:
-    for key, value in scope.get("headers", ()):
+    headers: list[tuple[bytes, bytes]] = scope.get("headers", [])  # ASGI: (name, value) pairs
+    for key, value in headers:
         if key == name:
             return value.decode("latin-1")
     return None
