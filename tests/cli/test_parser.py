@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from app.auth.roles import USER_ROLES
 from app.cli import simulate
 from engine.dynamics import KERNELS
 
@@ -30,3 +31,14 @@ def test_the_parser_imports_nothing_heavy() -> None:
 def test_the_parser_choices_are_the_ones_of_the_code_they_name() -> None:
     # Written out in app.cli so that --help imports neither the engine nor the ORM.
     assert simulate.KERNELS == KERNELS
+
+
+def test_the_role_choices_are_the_user_roles() -> None:
+    # token create and user create offer exactly the roles app.auth.roles decides about.
+    from app.cli import build_parser
+
+    commands = build_parser()._subparsers._group_actions[0].choices
+    for group in ("token", "user"):
+        create = commands[group]._subparsers._group_actions[0].choices["create"]
+        role = next(a for a in create._actions if a.dest == "role")
+        assert tuple(role.choices) == USER_ROLES
