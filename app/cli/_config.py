@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import argparse
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 from pydantic import ValidationError
@@ -21,7 +23,8 @@ from sqlalchemy.exc import ArgumentError, OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.cli._console import UsageError
-from app.core.db import make_engine, make_sessionmaker
+from app.core.db import make_engine, make_sessionmaker, session_scope
+from app.core.errors import ServiceError
 from app.core.migrate import upgrade
 from app.core.settings import Settings
 
@@ -30,6 +33,7 @@ __all__ = [
     "describe_database_error",
     "load_settings",
     "migrated_sessions",
+    "service_session",
     "settings_of",
     "upgrade_database",
 ]
@@ -136,3 +140,23 @@ def migrated_sessions(settings: Settings) -> sessionmaker[Session]:
     """Sessions on the settings' database, upgraded to the Alembic head first."""
     upgrade_database(settings)
     return make_sessionmaker(make_engine(settings.resolved_database_url))
+
+
+@contextmanager
+def service_session(args: argparse.Namespace) -> Iterator[Session]:
+    """A session on the database of the command's settings (``--data-dir`` honoured),
+    upgraded to the Alembic head first, committed at the end.
+
+    Raises
+    ------
+    ConfigError
+        The settings or the database cannot be used.
+    UsageError
+        The service refused what the command asked (a ``ServiceError``), with its detail.
+    """
+    settings = settings_of(args)
+    try:
+        with session_scope(migrated_sessions(settings)) as session:
+            yield session
+    except ServiceError as exc:
+        raise UsageError(exc.detail) from None

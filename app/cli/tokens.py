@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 
 from app.auth.roles import USER_ROLES
-from app.cli._console import SubParsers, UsageError, subcommands_or_help
+from app.cli._console import SubParsers, subcommands_or_help
 
 
 def add_parser(sub: SubParsers) -> None:
@@ -35,17 +35,11 @@ def token_create_command(args: argparse.Namespace) -> int:
     """Create a token; the token is the last line of stdout, printed this once."""
     # lazy: SQLAlchemy/pydantic (the ORM, the settings)
     from app.auth.service import CLI, create_token
-    from app.cli._config import migrated_sessions, settings_of
-    from app.core.db import session_scope
-    from app.core.errors import ServiceError
+    from app.cli._config import service_session
 
-    settings = settings_of(args)
-    try:
-        with session_scope(migrated_sessions(settings)) as session:
-            row, plaintext = create_token(session, role=args.role, name=args.name, actor=CLI.actor)
-            token_id = row.id
-    except ServiceError as exc:
-        raise UsageError(exc.detail) from None
+    with service_session(args) as session:
+        row, plaintext = create_token(session, role=args.role, name=args.name, actor=CLI.actor)
+        token_id = row.id
     print(
         f"token {token_id} for {args.name!r}, role {args.role}; only its hash is stored, copy it now:"
     )

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 
 from app.auth.roles import USER_ROLES
-from app.cli._console import SubParsers, UsageError, read_new_password, subcommands_or_help
+from app.cli._console import SubParsers, read_new_password, subcommands_or_help
 
 
 def add_parser(sub: SubParsers) -> None:
@@ -36,16 +36,10 @@ def user_create_command(args: argparse.Namespace) -> int:
     """Create a browser user; the password comes from stdin or an interactive prompt."""
     # lazy: SQLAlchemy/pydantic (the ORM, the settings)
     from app.auth.service import CLI, create_user
-    from app.cli._config import migrated_sessions, settings_of
-    from app.core.db import session_scope
-    from app.core.errors import ServiceError
+    from app.cli._config import service_session
 
     password = read_new_password(args.password_stdin)
-    settings = settings_of(args)
-    try:
-        with session_scope(migrated_sessions(settings)) as session:
-            create_user(session, name=args.name, role=args.role, password=password, actor=CLI.actor)
-    except ServiceError as exc:
-        raise UsageError(exc.detail) from None
+    with service_session(args) as session:
+        create_user(session, name=args.name, role=args.role, password=password, actor=CLI.actor)
     print(f"user {args.name!r} ({args.role}) created; log in at /login")
     return 0
