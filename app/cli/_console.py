@@ -101,13 +101,17 @@ def format_optional(value: float | None, spec: str, missing: str = "-") -> str:
 class JsonFileError(Exception):
     """A JSON file an option names cannot be used; ``what`` names the option without ``--``.
 
-    ``str()`` is ``"{what}: {problem}"``; commands that name the option add ``--``.
+    ``str()`` is ``"{what}: {problem}"``; :meth:`option_error` is the usage error that adds ``--``.
     """
 
     def __init__(self, what: str, problem: str) -> None:
         super().__init__(f"{what}: {problem}")
         self.what = what
         self.problem = problem
+
+    def option_error(self) -> UsageError:
+        """The usage error that names the option: ``--{what}: {problem}``."""
+        return UsageError(f"--{self.what}: {self.problem}")
 
 
 @overload

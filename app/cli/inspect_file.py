@@ -97,7 +97,7 @@ def _load_design(path: Path | None) -> BearingDesign:
     try:
         return design_from_json(load_json_file(path, "design"))
     except JsonFileError as exc:
-        raise UsageError(f"--{exc.what}: {exc.problem}") from None
+        raise exc.option_error() from None
     except ParameterError as exc:
         raise UsageError(f"--design {path}: {exc}") from None
 

@@ -128,7 +128,7 @@ def _noise(args: argparse.Namespace) -> tuple[Any, Any, str]:
     try:
         data = load_json_file(args.noise, "noise")
     except JsonFileError as exc:
-        raise UsageError(f"--{exc.what}: {exc.problem}") from None
+        raise exc.option_error() from None
     try:
         population = population_from_json(data)
         if args.lot_dir is not None:
@@ -194,7 +194,7 @@ def _family(args: argparse.Namespace, population: Any) -> tuple[Any, str]:
         speeds = parse_speeds(args.speeds)
         factors = parse_factors(args.factors) if args.factors else DEFAULT_FAMILY_FACTORS
     except JsonFileError as exc:
-        raise UsageError(f"--{exc.what}: {exc.problem}") from None
+        raise exc.option_error() from None
     except ModelJsonError as exc:
         raise UsageError(f"--{exc.part}: {exc}") from None
     except ParameterError as exc:

@@ -484,7 +484,7 @@ def screen_command(args: argparse.Namespace) -> int:
     except LotZipError as exc:
         raise UsageError(f"{args.lot}: {exc}") from None
     except JsonFileError as exc:
-        raise UsageError(f"--{exc.what}: {exc.problem}") from None
+        raise exc.option_error() from None
     except (CriterionError, ScreeningInputError) as exc:
         raise UsageError(str(exc)) from None
     except ValueError as exc:  # e.g. one serial with two roles in the manifest
