@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 from collections.abc import AsyncIterator
 from contextlib import ExitStack, asynccontextmanager
+from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exception_handlers import http_exception_handler
@@ -31,6 +32,7 @@ from app.core.headers import SecurityHeadersMiddleware, with_nonce
 from app.core.health import close_healthz, install_healthz
 from app.core.limits import BodyLimitMiddleware
 from app.core.migrate import upgrade
+from app.core.openapi import API_PREFIX
 from app.core.resources import static_dir
 from app.core.settings import Settings, get_settings
 from app.designs.router import router as designs_router
@@ -50,7 +52,7 @@ from app.trends.router import router as trends_router
 log = logging.getLogger("bearing_screen")
 
 
-def _location(loc: tuple | list) -> str:
+def _location(loc: tuple[Any, ...] | list[Any]) -> str:
     parts = [str(p) for p in loc]
     if parts and parts[0] in ("body", "query", "path", "header", "cookie"):
         where, rest = parts[0], parts[1:]
@@ -60,7 +62,7 @@ def _location(loc: tuple | list) -> str:
     return ".".join(parts)
 
 
-def _one_problem(err: dict) -> str:
+def _one_problem(err: dict[str, Any]) -> str:
     loc = list(err.get("loc", ()))
     kind = err.get("type")
     msg = err.get("msg", "invalid")
@@ -208,6 +210,7 @@ def create_app(
 ) -> FastAPI:
     """The application for ``settings`` (default: from the environment)."""
     settings = settings or get_settings()
+    settings.make_data_dir()  # the SQLite file, the recordings and the secret key live there
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -254,15 +257,12 @@ def create_app(
     install_healthz(app, settings)
 
     app.include_router(auth_router.pages)
-    app.include_router(auth_router.api)
-    app.include_router(lots_router)
-    app.include_router(recordings_router)
-    app.include_router(designs_router)
-    app.include_router(jobs_router)
-    app.include_router(quality_router)
-    app.include_router(reports_router)
-    app.include_router(trends_router)
-    app.include_router(period_router)
+    rest_routers = (
+        auth_router.api, lots_router, recordings_router, designs_router, jobs_router,
+        quality_router, reports_router, trends_router, period_router,
+    )  # fmt: skip
+    for rest_router in rest_routers:  # their paths start after the prefix
+        app.include_router(rest_router, prefix=API_PREFIX)
     app.include_router(pages_router)
     app.include_router(trends_page_router)
     app.mount("/static", StaticFiles(directory=static_dir()), name="static")
@@ -276,27 +276,29 @@ def _install_error_schema(app: FastAPI) -> None:
     (FastAPI documents its default, a list), ``errors`` the list."""
     generate = app.openapi
 
-    def openapi() -> dict:
-        if app.openapi_schema is None:
-            schemas = generate().get("components", {}).get("schemas", {})
-            if "HTTPValidationError" in schemas:
-                schemas["HTTPValidationError"] = {
-                    "title": "HTTPValidationError",
-                    "type": "object",
-                    "required": ["detail"],
-                    "properties": {
-                        "detail": {
-                            "type": "string",
-                            "title": "Detail",
-                            "description": "what was wrong and how to fix it, one sentence per field",
-                        },
-                        "errors": {
-                            "type": "array",
-                            "items": {"$ref": "#/components/schemas/ValidationError"},
-                        },
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is not None:
+            return app.openapi_schema
+        schema = generate()  # FastAPI keeps it as app.openapi_schema: patched once
+        schemas = schema.get("components", {}).get("schemas", {})
+        if "HTTPValidationError" in schemas:
+            schemas["HTTPValidationError"] = {
+                "title": "HTTPValidationError",
+                "type": "object",
+                "required": ["detail"],
+                "properties": {
+                    "detail": {
+                        "type": "string",
+                        "title": "Detail",
+                        "description": "what was wrong and how to fix it, one sentence per field",
                     },
-                }
-        return app.openapi_schema
+                    "errors": {
+                        "type": "array",
+                        "items": {"$ref": "#/components/schemas/ValidationError"},
+                    },
+                },
+            }
+        return schema
 
     app.openapi = openapi  # type: ignore[method-assign]
 

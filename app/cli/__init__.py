@@ -7,8 +7,20 @@ Every command is a thin layer over functions that the service calls too
 from __future__ import annotations
 
 import argparse
+import sys
 
-from app.cli import demo, inspect, plan, sampling_plan, screen, service, simulate
+from app.cli import (
+    demo,
+    inspect_file,
+    plan,
+    sampling_plan,
+    screen,
+    serve,
+    simulate,
+    tokens,
+    users,
+)
+from app.cli._console import CommandError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -20,9 +32,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     # Each module registers its own subcommand(s) and sets `func`.
     simulate.add_parser(sub)
-    service.add_parser(sub)
+    serve.add_parser(sub)
+    tokens.add_parser(sub)
+    users.add_parser(sub)
     screen.add_parser(sub)
-    inspect.add_parser(sub)
+    inspect_file.add_parser(sub)
     demo.add_parser(sub)
     plan.add_parser(sub)
     sampling_plan.add_parser(sub)
@@ -30,7 +44,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the console script; returns the exit code."""
+    """Entry point of the console script; returns the exit code.
+
+    A command that cannot go on raises :class:`~app.cli._console.CommandError` (a
+    :class:`~app.cli._console.UsageError` for bad input): its message is printed here as
+    one ``error: ...`` line on stderr, and its status (2 for bad input) is the exit code.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
-    return int(args.func(args) or 0)
+    try:
+        return int(args.func(args) or 0)
+    except CommandError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.status

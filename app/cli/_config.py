@@ -2,8 +2,9 @@
 
 ``serve``, ``token create``, ``user create`` and ``demo`` read the settings
 (``BEARING_SCREEN_*`` environment variables) and open the database they name;
-a bad variable or an unusable database is a :class:`ConfigError` whose message
-names the variable, printed as one ``error:`` line with exit status 2.
+a bad variable or an unusable database is a :class:`ConfigError` (a usage error) whose
+message names the variable, printed by :func:`app.cli.main` as one ``error:`` line with
+exit status 2.
 
 Imported by the commands' run functions (pydantic, SQLAlchemy and Alembic are
 not needed by ``bearing-screen --help``).
@@ -13,12 +14,17 @@ from __future__ import annotations
 
 import argparse
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
 
 from pydantic import ValidationError
 from sqlalchemy.exc import ArgumentError, OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.core.db import make_engine, make_sessionmaker
+from app.cli._console import UsageError
+from app.core.db import make_engine, make_sessionmaker, session_scope
+from app.core.errors import ServiceError
 from app.core.migrate import upgrade
 from app.core.settings import Settings
 
@@ -27,16 +33,17 @@ __all__ = [
     "describe_database_error",
     "load_settings",
     "migrated_sessions",
+    "service_session",
     "settings_of",
     "upgrade_database",
 ]
 
 
-class ConfigError(Exception):
+class ConfigError(UsageError):
     """The settings or the database they name cannot be used; the message says how to fix it."""
 
 
-def load_settings(**overrides: object) -> Settings:
+def load_settings(**overrides: Any) -> Settings:
     """``Settings(**overrides)``, a bad ``BEARING_SCREEN_*`` variable raised as a ConfigError naming it.
 
     Raises
@@ -45,7 +52,7 @@ def load_settings(**overrides: object) -> Settings:
         Every variable that cannot be used, with its value and what is wrong.
     """
     try:
-        return Settings(**overrides)  # type: ignore[arg-type]
+        return Settings(**overrides)
     except ValidationError as exc:
         problems = []
         for err in exc.errors():
@@ -102,11 +109,10 @@ def settings_of(args: argparse.Namespace) -> Settings:
     ConfigError
         A bad variable, or a data directory that cannot be created.
     """
-    if getattr(args, "data_dir", None):
-        os.environ["BEARING_SCREEN_DATA_DIR"] = args.data_dir
-    settings = load_settings()
+    data_dir = getattr(args, "data_dir", None)
+    settings = load_settings(data_dir=data_dir) if data_dir else load_settings()
     try:
-        settings.resolved_data_dir  # noqa: B018 -- creates the folder
+        settings.make_data_dir()
     except OSError as exc:
         raise ConfigError(
             f"BEARING_SCREEN_DATA_DIR (or --data-dir): cannot create {settings.data_dir} "
@@ -134,3 +140,23 @@ def migrated_sessions(settings: Settings) -> sessionmaker[Session]:
     """Sessions on the settings' database, upgraded to the Alembic head first."""
     upgrade_database(settings)
     return make_sessionmaker(make_engine(settings.resolved_database_url))
+
+
+@contextmanager
+def service_session(args: argparse.Namespace) -> Iterator[Session]:
+    """A session on the database of the command's settings (``--data-dir`` honoured),
+    upgraded to the Alembic head first, committed at the end.
+
+    Raises
+    ------
+    ConfigError
+        The settings or the database cannot be used.
+    UsageError
+        The service refused what the command asked (a ``ServiceError``), with its detail.
+    """
+    settings = settings_of(args)
+    try:
+        with session_scope(migrated_sessions(settings)) as session:
+            yield session
+    except ServiceError as exc:
+        raise UsageError(exc.detail) from None

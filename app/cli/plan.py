@@ -14,14 +14,14 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import tempfile
 import zipfile
 from pathlib import Path
 from typing import Any
 
-from app.cli._common import (
+from app.cli._console import (
     JsonFileError,
+    SubParsers,
     UsageError,
     fraction_bar,
     load_json_file,
@@ -31,7 +31,7 @@ from app.cli._common import (
 __all__ = ["add_parser", "plan_command"]
 
 
-def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+def add_parser(sub: SubParsers) -> argparse.ArgumentParser:
     """Register ``plan`` on the subcommand parsers of ``bearing-screen``."""
     p = sub.add_parser(
         "plan",
@@ -84,7 +84,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     return p
 
 
-def _numbers(text: str, option: str, kind: type) -> list:
+def _numbers(text: str, option: str, kind: type[int] | type[float]) -> list[float]:
     """A comma list of positive numbers of ``kind``, named by its option when it is not one."""
     try:
         values = [kind(x) for x in text.split(",") if x.strip()]
@@ -128,7 +128,7 @@ def _noise(args: argparse.Namespace) -> tuple[Any, Any, str]:
     try:
         data = load_json_file(args.noise, "noise")
     except JsonFileError as exc:
-        raise UsageError(f"--{exc.what}: {exc.problem}") from None
+        raise exc.option_error() from None
     try:
         population = population_from_json(data)
         if args.lot_dir is not None:
@@ -194,7 +194,7 @@ def _family(args: argparse.Namespace, population: Any) -> tuple[Any, str]:
         speeds = parse_speeds(args.speeds)
         factors = parse_factors(args.factors) if args.factors else DEFAULT_FAMILY_FACTORS
     except JsonFileError as exc:
-        raise UsageError(f"--{exc.what}: {exc.problem}") from None
+        raise exc.option_error() from None
     except ModelJsonError as exc:
         raise UsageError(f"--{exc.part}: {exc}") from None
     except ParameterError as exc:
@@ -248,13 +248,9 @@ def print_advice(advice: Any, family_text: str, noise_text: str) -> None:
 
 def plan_command(args: argparse.Namespace) -> int:
     """Check the options, build the family and the noise model, advise, print, write."""
-    try:
-        grid = _check(args)
-        noise, population, noise_text = _noise(args)
-        family, family_text = _family(args, population)
-    except UsageError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    grid = _check(args)
+    noise, population, noise_text = _noise(args)
+    family, family_text = _family(args, population)
     # lazy: numpy/scipy (the engine)
     from engine.advisor import RigTimes, advise, candidate_plans
 

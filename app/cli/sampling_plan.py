@@ -11,11 +11,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
-from app.cli._common import UsageError, output_file_problem
+from app.cli._console import SubParsers, UsageError, output_file_problem
 
 __all__ = ["LEVELS", "SEVERITIES", "add_parser", "sampling_plan_command"]
 
@@ -24,7 +23,7 @@ LEVELS = ("S-1", "S-2", "S-3", "S-4", "I", "II", "III")
 SEVERITIES = ("normal", "tightened", "reduced")
 
 
-def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+def add_parser(sub: SubParsers) -> argparse.ArgumentParser:
     """Register the ``sampling-plan`` subcommand (``func=sampling_plan_command``) on ``sub``."""
     p = sub.add_parser(
         "sampling-plan",
@@ -104,9 +103,8 @@ def sampling_plan_command(args: argparse.Namespace) -> int:
                 f"--aql {args.aql}: not a column of ISO 2859-1 Table 2-A; use one of {allowed}"
             )
         plan = sampling_plan(lot_size, args.level, aql, args.severity)
-    except (UsageError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     _print_plan(plan)
     if args.json_out is not None:
         args.json_out.write_text(json.dumps(plan.to_json(), indent=2) + "\n")

@@ -38,8 +38,9 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from app.cli._common import (
+from app.cli._console import (
     JsonFileError,
+    SubParsers,
     UsageError,
     count_bar,
     format_optional,
@@ -56,7 +57,7 @@ if TYPE_CHECKING:
 __all__ = ["add_parser", "print_result", "screen_command"]
 
 
-def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+def add_parser(sub: SubParsers) -> argparse.ArgumentParser:
     """Register ``screen`` on the subcommand parsers of ``bearing-screen``."""
     p = sub.add_parser(
         "screen",
@@ -481,17 +482,13 @@ def screen_command(args: argparse.Namespace) -> int:
             unmeasured=reading.unmeasured,
         )
     except LotZipError as exc:
-        print(f"error: {args.lot}: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(f"{args.lot}: {exc}") from None
     except JsonFileError as exc:
-        print(f"error: --{exc.what}: {exc.problem}", file=sys.stderr)
-        return 2
-    except (CriterionError, ScreeningInputError, UsageError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        raise exc.option_error() from None
+    except (CriterionError, ScreeningInputError) as exc:
+        raise UsageError(str(exc)) from None
     except ValueError as exc:  # e.g. one serial with two roles in the manifest
-        print(f"error: {args.lot}: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(f"{args.lot}: {exc}") from None
     print_result(result, reading.problems, reading.n_rows)
     _write_outputs(args, result, reading)
     return 0

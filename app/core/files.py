@@ -1,5 +1,5 @@
-"""The data directory's files private to the service's user (issue 14: the SQLite file, with
-the password hashes, was 0644).
+"""The data directory's files private to the service's user (the SQLite file holds the password
+hashes: with the default umask it would be 0644, readable by every local user).
 
 Directories are made 0700 and the SQLite database 0600 before SQLite first opens it
 (SQLite gives its ``-wal`` and ``-shm`` files the database's mode). Raw recordings are
@@ -27,7 +27,7 @@ def private_dir(path: Path) -> Path:
 
 def precreate_sqlite(url: str) -> None:
     """Create an SQLite URL's database file empty and 0600 if it does not exist yet (in a
-    folder that exists: the data directory is made by the settings).
+    folder that exists: the data directory is made by ``Settings.make_data_dir``).
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""Every request body bounded before it is read (issue 14: 600 MB of JSON grew the server 1.7 GB).
+"""Every request body bounded before it is read (unbounded, 600 MB of JSON grew the server 1.7 GB).
 
 FastAPI reads a JSON or form body whole, and before the route's dependencies check
 the token. This ASGI middleware stands in front of that:
@@ -32,8 +32,10 @@ from fastapi import HTTPException
 from fastapi.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from app.core.openapi import API_PREFIX
+
 UPLOAD_PATHS = re.compile(
-    r"^/api/v1/(lots/[^/]+/bearings/[^/]+/recordings|lots/[^/]+/uploads|designs/[^/]+/impact)/?$"
+    rf"^{API_PREFIX}/(lots/[^/]+/bearings/[^/]+/recordings|lots/[^/]+/uploads|designs/[^/]+/impact)/?$"
 )
 """The routes that stream their body to a temp file after authentication."""
 SESSION_COOKIE = "bearing_screen_session"
@@ -51,7 +53,8 @@ def too_large(limit_bytes: int, received: str) -> str:
 
 
 def _header(scope: Scope, name: bytes) -> str | None:
-    for key, value in scope.get("headers", ()):
+    headers: list[tuple[bytes, bytes]] = scope.get("headers", [])  # ASGI: (name, value) pairs
+    for key, value in headers:
         if key == name:
             return value.decode("latin-1")
     return None

@@ -121,15 +121,34 @@ class Settings(BaseSettings):
         description="how long a running job's claim holds without its process renewing it "
         "(renewed every third of it); only then may another process re-queue the job",
     )
-    # Dask cluster (issue 10; app/jobs/cluster.py)
+    # Dask cluster (app/jobs/cluster.py)
     executor_timeout_s: float = Field(
         default=5.0, gt=0, description="seconds to wait for the Dask scheduler before giving up"
     )
 
     @cached_property
     def resolved_data_dir(self) -> Path:
-        """The data directory as an absolute path, created (0700) if missing."""
-        return private_dir(self.data_dir.expanduser().resolve())  # 0700 when made
+        """The data directory as an absolute path (resolved once; not created: that is
+        :meth:`make_data_dir`, called where the data directory is needed)."""
+        return self.data_dir.expanduser().resolve()
+
+    def make_data_dir(self) -> Path:
+        """Create the data directory (0700, with its missing parents) if it is missing.
+
+        Called by the app's start-up and the CLI commands that use the data directory,
+        before the database (SQLite's default file is in it) or the stored recordings.
+
+        Returns
+        -------
+        Path
+            :attr:`resolved_data_dir`.
+
+        Raises
+        ------
+        OSError
+            The folder cannot be created (a file in the way, no permission).
+        """
+        return private_dir(self.resolved_data_dir)  # 0700 when made
 
     @property
     def resolved_database_url(self) -> str:

@@ -1,8 +1,8 @@
-"""Issue 14, item 4: worker processes die with their server (app.jobs.lifeline).
+"""Worker processes die with their server (app.jobs.lifeline).
 
-Before, ``kill -9`` of the web process alone (what the OOM killer does) left the ingest
-and job workers running: after a restart the re-queued job ran beside its orphan
-(progress 0.64 -> 0.09 -> 0.91 -> 0.27). A SIGTERM to ``serve`` alone left a pool
+Without the lifeline, ``kill -9`` of the web process alone (what the OOM killer does) leaves
+the ingest and job workers running: after a restart the re-queued job runs beside its orphan
+(progress 0.64 -> 0.09 -> 0.91 -> 0.27), and a SIGTERM to ``serve`` alone leaves a pool
 worker and the resource tracker behind.
 """
 
@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import signal
 import time
+from pathlib import Path
 
 import httpx
 import psutil
@@ -54,7 +55,9 @@ def _wait_until_running(url: str, job_id: int, headers: dict) -> None:
         time.sleep(0.05)
 
 
-def test_kill9_of_the_web_process_alone_takes_its_workers_and_runs_no_job_twice(tmp_path) -> None:  # noqa: ANN001
+def test_kill9_of_the_web_process_alone_takes_its_workers_and_runs_no_job_twice(
+    tmp_path: Path,
+) -> None:
     data = tmp_path / "data"
     server = start_server(data, env=DIAGNOSTIC)
     qa = token_header(data, "qa")
@@ -92,7 +95,7 @@ def test_kill9_of_the_web_process_alone_takes_its_workers_and_runs_no_job_twice(
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
-def test_a_signal_to_serve_alone_leaves_nothing_behind(tmp_path, sig) -> None:  # noqa: ANN001
+def test_a_signal_to_serve_alone_leaves_nothing_behind(tmp_path: Path, sig: signal.Signals) -> None:
     data = tmp_path / "data"
     server = start_server(data)
     try:

@@ -1,6 +1,6 @@
-"""Issue 14, item 1: 200 concurrent reads against a live server neither deadlock nor 500.
+"""200 concurrent reads against a live server neither deadlock nor 500.
 
-Before the fix, 150 concurrent ``GET /api/v1/lots/{code}`` held every pooled connection
+Without database slots, 150 concurrent ``GET /api/v1/lots/{code}`` held every pooled connection
 while waiting for a thread to validate their responses: 500s after 30-90 s and a
 ``/healthz`` that hung. Now a request takes a database slot first (app.core.capacity)
 and /healthz has its own connection and threads (app.core.health).
@@ -13,6 +13,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import httpx
 
@@ -48,7 +49,7 @@ while True:
     time.sleep(0.1)
 """
 """Polls /healthz every 100 ms and prints each answer's seconds: a process of its own, as
-the issue's `curl` was, so what it measures is the server, not this test's busy client."""
+a `curl` in a shell loop would be, so what it measures is the server, not this test's busy client."""
 
 
 def _start_health_poller(base: str) -> subprocess.Popen:
@@ -72,7 +73,7 @@ async def _burst(base: str, headers: dict) -> list[tuple[int, float]]:
         )
 
 
-def test_200_concurrent_reads_answer_200_or_503_within_10_s(tmp_path) -> None:  # noqa: ANN001
+def test_200_concurrent_reads_answer_200_or_503_within_10_s(tmp_path: Path) -> None:
     data = tmp_path / "data"
     server = start_server(data)
     try:

@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from app.cli._common import (
+from app.cli._console import (
     JsonFileError,
+    SubParsers,
     UsageError,
     format_optional,
     load_json_file,
@@ -34,7 +34,7 @@ _or_na = partial(format_optional, missing="n/a")
 """A number of the report, or "n/a" when it could not be measured."""
 
 
-def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+def add_parser(sub: SubParsers) -> argparse.ArgumentParser:
     """Register the ``inspect`` subcommand (``func=inspect_command``) on ``sub``."""
     p = sub.add_parser(
         "inspect",
@@ -97,7 +97,7 @@ def _load_design(path: Path | None) -> BearingDesign:
     try:
         return design_from_json(load_json_file(path, "design"))
     except JsonFileError as exc:
-        raise UsageError(f"--{exc.what}: {exc.problem}") from None
+        raise exc.option_error() from None
     except ParameterError as exc:
         raise UsageError(f"--design {path}: {exc}") from None
 
@@ -179,11 +179,9 @@ def inspect_command(args: argparse.Namespace) -> int:
             "sample_rate_hz": " (on the command line: --sample-rate-hz N)",
             "variable": " (on the command line: --variable NAME)",
         }.get(exc.field or "", "")
-        print(f"error: {args.file}: {exc}{hint}", file=sys.stderr)
-        return 2
-    except (UsageError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(f"{args.file}: {exc}{hint}") from None
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     _print_report(args.file, result, FAULT_LINES)
     if args.json_out is not None:
         args.json_out.write_text(json.dumps(result, indent=2) + "\n")

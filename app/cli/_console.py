@@ -1,4 +1,4 @@
-"""What the command modules share: their usage error, an output file's check, a JSON file
+"""What the command modules share: their usage error (the one way a command reports one), an output file's check, a JSON file
 that an option names, a number or a placeholder, a progress bar.
 
 Light enough for the top of the command modules: ``bearing-screen --help`` imports it,
@@ -16,9 +16,10 @@ import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeAlias, overload
 
 __all__ = [
+    "CommandError",
     "JsonFileError",
     "UsageError",
     "count_bar",
@@ -29,11 +30,27 @@ __all__ = [
     "port_in_use",
     "read_new_password",
     "subcommands_or_help",
+    "SubParsers",
 ]
 
+SubParsers: TypeAlias = "argparse._SubParsersAction[argparse.ArgumentParser]"
+"""What ``add_subparsers`` returns: each command module's ``add_parser`` registers on it."""
 
-class UsageError(Exception):
-    """Bad input on the command line or in a file it names; printed as 'error: ...', exit code 2."""
+
+class CommandError(Exception):
+    """A command cannot go on: :func:`app.cli.main` prints ``error: <message>`` on stderr and
+    exits with ``status``; the command raises it instead of printing and returning."""
+
+    def __init__(self, message: str, status: int = 2) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+class UsageError(CommandError):
+    """Bad input on the command line, in a file it names or in the settings: exit code 2."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message, 2)
 
 
 def output_file_problem(path: Path, option: str) -> str | None:
@@ -84,7 +101,7 @@ def format_optional(value: float | None, spec: str, missing: str = "-") -> str:
 class JsonFileError(Exception):
     """A JSON file an option names cannot be used; ``what`` names the option without ``--``.
 
-    ``str()`` is ``"{what}: {problem}"``; commands that name the option add ``--``.
+    ``str()`` is ``"{what}: {problem}"``; :meth:`option_error` is the usage error that adds ``--``.
     """
 
     def __init__(self, what: str, problem: str) -> None:
@@ -92,7 +109,15 @@ class JsonFileError(Exception):
         self.what = what
         self.problem = problem
 
+    def option_error(self) -> UsageError:
+        """The usage error that names the option: ``--{what}: {problem}``."""
+        return UsageError(f"--{self.what}: {self.problem}")
 
+
+@overload
+def load_json_file(path: Path, what: str) -> dict[str, Any]: ...
+@overload
+def load_json_file(path: Path | None, what: str) -> dict[str, Any] | None: ...
 def load_json_file(path: Path | None, what: str) -> dict[str, Any] | None:
     """The JSON object in a file, or None without a path.
 
@@ -164,7 +189,7 @@ def fraction_bar(desc: str, *, disable: bool = False) -> Iterator[Callable[[floa
 @contextmanager
 def count_bar(
     total: int, desc: str, unit: str, *, disable: bool = False
-) -> Iterator[Callable[[int], object]]:
+) -> Iterator[Callable[[int], None]]:
     """A progress bar of ``total`` items on stderr; yields the callback that counts items done.
 
     Parameters
@@ -185,10 +210,14 @@ def count_bar(
     from tqdm import tqdm
 
     with tqdm(total=total, desc=desc, unit=unit, disable=disable) as bar:
-        yield bar.update
+
+        def advance(n: int) -> None:
+            bar.update(n)
+
+        yield advance
 
 
-def subcommands_or_help(parser: argparse.ArgumentParser, dest: str) -> argparse._SubParsersAction:
+def subcommands_or_help(parser: argparse.ArgumentParser, dest: str) -> SubParsers:
     """The subcommands of a command group (``token``, ``user``); the group given alone
     prints its help (its commands) and exits 0, instead of "required: token_command".
 
@@ -201,7 +230,7 @@ def subcommands_or_help(parser: argparse.ArgumentParser, dest: str) -> argparse.
 
     Returns
     -------
-    argparse._SubParsersAction
+    SubParsers
         Add the group's commands to it.
     """
 
