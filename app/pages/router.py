@@ -9,6 +9,7 @@ path, one check, one audit.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Coroutine
 from typing import Annotated, Any
 from urllib.parse import quote
 
@@ -19,6 +20,7 @@ from fastapi.responses import (
     RedirectResponse,
     Response,
 )
+from fastapi.routing import APIRoute
 from fastapi.templating import Jinja2Templates
 
 from app.auth.deps import get_current_user
@@ -41,7 +43,6 @@ from app.reports.wording import (
 )
 from engine.screening import MARGINAL_K
 
-router = APIRouter(include_in_schema=False)
 templates = Jinja2Templates(directory=str(templates_dir("app.pages")))
 templates.env.filters["num"] = format_number
 templates.env.filters["when"] = format_time
@@ -64,17 +65,55 @@ async def optional_user(request: Request) -> Principal | None:
         raise
 
 
-PageUser = Annotated[Principal | None, Depends(optional_user)]
+OptionalUser = Annotated[Principal | None, Depends(optional_user)]
 
 
-def _login_redirect(request: Request) -> RedirectResponse:
+class LoginRequired(Exception):
+    """A page was asked for without a session: :class:`PageRoute` answers with the login."""
+
+
+def page_user(user: OptionalUser) -> Principal:
+    """The logged-in user of a page (:class:`LoginRequired` when there is none)."""
+    if user is None:
+        raise LoginRequired
+    return user
+
+
+PageUser = Annotated[Principal, Depends(page_user)]
+"""A page's user: without one, the page answers with :func:`login_redirect` (its route is a
+:class:`PageRoute`)."""
+
+
+def login_redirect(request: Request) -> RedirectResponse:
+    """303 to ``/login``, whose ``next`` brings the browser back to this page."""
     target = request.url.path + (f"?{request.url.query}" if request.url.query else "")
     return RedirectResponse(f"/login?next={quote(target, safe='')}", status_code=303)
 
 
-def _render(
+class PageRoute(APIRoute):
+    """A page's route: :class:`LoginRequired`, raised by :data:`PageUser`, becomes
+    :func:`login_redirect` (the page routers use it as their ``route_class``)."""
+
+    def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
+        handler = super().get_route_handler()
+
+        async def handle(request: Request) -> Response:
+            try:
+                return await handler(request)
+            except LoginRequired:
+                return login_redirect(request)
+
+        return handle
+
+
+router = APIRouter(include_in_schema=False, route_class=PageRoute)
+
+
+def render(
     request: Request, user: Principal, name: str, context: dict[str, Any], status_code: int = 200
 ) -> HTMLResponse:
+    """``name`` rendered with ``context`` and what every page's frame needs: the user, what
+    they may do, the CSRF token of their session."""
     context = {
         **context,
         "user": user,
@@ -86,7 +125,7 @@ def _render(
 
 
 def _error(request: Request, user: Principal, exc: ServiceError) -> HTMLResponse:
-    return _render(
+    return render(
         request,
         user,
         "error.html",
@@ -109,9 +148,7 @@ def lots_page(
     q: Annotated[str | None, Query(max_length=100)] = None,
 ) -> Response:
     """Every lot, newest first; ``q`` filters by code, design or notes."""
-    if user is None:
-        return _login_redirect(request)
-    return _render(
+    return render(
         request,
         user,
         "lots.html",
@@ -126,21 +163,17 @@ def lots_page(
 @router.get("/lots/{code}", response_class=HTMLResponse)
 def lot_page(code: str, request: Request, session: SessionDep, user: PageUser) -> Response:
     """A lot: criterion and provenance, the figures, the per-bearing table, actions."""
-    if user is None:
-        return _login_redirect(request)
     try:
         view = service.lot_page(session, code)
         view["quality"] = lot_quality(session, code, request.app.state.settings)
     except ServiceError as exc:
         return _error(request, user, exc)
-    return _render(request, user, "lot.html", view)
+    return render(request, user, "lot.html", view)
 
 
 @router.get("/lots/{code}/results.csv")
 def lot_csv(code: str, request: Request, session: SessionDep, user: PageUser) -> Response:
     """The results CSV, as a plain link can fetch it."""
-    if user is None:
-        return _login_redirect(request)
     try:
         return reports.lot_csv_response(session, code)
     except ServiceError as exc:
@@ -153,7 +186,7 @@ def job_recordings(
     job_id: IdPath,
     request: Request,
     session: SessionDep,
-    user: PageUser,
+    user: OptionalUser,
 ) -> list[JobRecordingOut]:
     """JSON for the upload page: the recordings an ingest job stored."""
     if user is None:
@@ -171,15 +204,13 @@ def bearing_page(
     recording: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None,
 ) -> Response:
     """A bearing: its recordings, rms against speed, spectra of the chosen recording."""
-    if user is None:
-        return _login_redirect(request)
     try:
         view = bearing.bearing_page(
             session, request.app.state.settings.resolved_data_dir, code, serial, recording
         )
     except ServiceError as exc:
         return _error(request, user, exc)
-    return _render(request, user, "bearing.html", view)
+    return render(request, user, "bearing.html", view)
 
 
 @router.get("/upload", response_class=HTMLResponse)
@@ -190,9 +221,7 @@ def upload_page(
     lot: Annotated[str | None, Query(max_length=100)] = None,
 ) -> Response:
     """Drop a lot zip or recordings; follow the upload and the ingest job."""
-    if user is None:
-        return _login_redirect(request)
-    return _render(request, user, "upload.html", service.upload_page(session, lot))
+    return render(request, user, "upload.html", service.upload_page(session, lot))
 
 
 @router.get("/designs/{design_id}", response_class=HTMLResponse)
@@ -204,13 +233,11 @@ def design_page(
     speed: Annotated[float | None, Query(gt=0, le=MAX_SPEED_RPM)] = None,
 ) -> Response:
     """A design: geometry, k_b, frequencies, simulated sweep, impact test, calibration."""
-    if user is None:
-        return _login_redirect(request)
     try:
         view = design.design_page(session, design_id, speed)
     except ServiceError as exc:
         return _error(request, user, exc)
-    return _render(request, user, "design.html", view)
+    return render(request, user, "design.html", view)
 
 
 @router.get("/vendor/plotly.min.js")

@@ -20,14 +20,14 @@ from sqlalchemy.orm import Session
 from app.core.deps import MAX_ID, SessionDep
 from app.pages import service as pages
 from app.pages._parts import figure_card
-from app.pages.router import PageUser, _login_redirect, _render
+from app.pages.router import PageRoute, PageUser, render
 from app.quality import switching
 from app.reports.trend_figures import control_chart_figure
 from app.trends import service as trends
 
 __all__ = ["router", "trends_page"]
 
-router = APIRouter(include_in_schema=False)
+router = APIRouter(include_in_schema=False, route_class=PageRoute)
 
 PERIOD_DAYS = 90
 """The period report the page offers by default: the last 90 days."""
@@ -96,7 +96,5 @@ def trends_route(
     supplier: Annotated[str | None, Query(max_length=200)] = None,
 ) -> Response:
     """Control charts of the lots across time, per design and supplier."""
-    if user is None:
-        return _login_redirect(request)
     view = trends_page(session, design_id, supplier or None)
-    return _render(request, user, "trends.html", view)
+    return render(request, user, "trends.html", view)
