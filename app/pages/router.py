@@ -33,24 +33,9 @@ from app.pages.quality import lot_quality
 from app.pages.schemas import JobRecordingOut
 from app.recordings.formats import MAX_SPEED_RPM
 from app.reports import service as reports
-from app.reports.wording import (
-    VERDICT_EXPLANATION,
-    VERDICT_ORDER,
-    format_number,
-    format_time,
-    role_word,
-    verdict_rule,
-)
-from engine.screening import MARGINAL_K
+from app.reports.templating import page_environment
 
-templates = Jinja2Templates(directory=str(templates_dir("app.pages")))
-templates.env.filters["num"] = format_number
-templates.env.filters["when"] = format_time
-templates.env.globals["verdict_order"] = VERDICT_ORDER
-templates.env.globals["verdict_rule"] = verdict_rule
-templates.env.globals["verdict_k"] = MARGINAL_K
-templates.env.filters["role"] = role_word
-templates.env.globals["verdict_explanation"] = VERDICT_EXPLANATION
+templates = Jinja2Templates(env=page_environment(templates_dir("app.pages")))
 
 ROLE_WRITES = {"qa": True, "admin": True, "rig": False, "viewer": False}
 

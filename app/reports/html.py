@@ -18,54 +18,28 @@ from __future__ import annotations
 import datetime as dt
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from functools import lru_cache
 from typing import Any
 
-from jinja2 import Environment, FileSystemLoader, select_autoescape
 from markupsafe import Markup
-from plotly.offline import get_plotlyjs
 
-from app.core.headers import csp_nonce
-from app.core.resources import static_dir, templates_dir
 from app.reports import figures
 from app.reports.aggregates import lot_figures
 from app.reports.quality_figures import oc_figure
 from app.reports.table import bearing_rows
+from app.reports.templating import render_report
 from app.reports.wording import (
     BOX_RULE,
-    VERDICT_EXPLANATION,
     VERDICT_WORDS,
     criterion_facts,
-    format_number,
     format_time,
     references_line,
     role_summary,
-    role_word,
     verdict_counts,
     verdict_rule,
 )
 from engine import finite_or_none
 
-__all__ = ["LotReportData", "build_lot_report_html", "plotly_js"]
-
-_TEMPLATES = templates_dir("app.reports")
-
-
-@lru_cache(maxsize=1)
-def plotly_js() -> str:
-    """The plotly.js bundle that ships inside the plotly package (never a CDN).
-
-    Returns
-    -------
-    str
-        The minified JavaScript (read once, then cached).
-    """
-    return get_plotlyjs()
-
-
-def _script_safe(js: str) -> str:
-    """JS text that cannot end the inline <script> element it is put in."""
-    return js.replace("</script", "<\\/script").replace("</SCRIPT", "<\\/SCRIPT")
+__all__ = ["LotReportData", "build_lot_report_html"]
 
 
 @dataclass
@@ -138,21 +112,6 @@ def _print_figure(fig: Any, name: str) -> Markup:
     return Markup(figures.figure_div(fig, f"report-{name}", height_px=height + 20 * rows))
 
 
-@lru_cache(maxsize=1)
-def _environment() -> Environment:
-    env = Environment(
-        loader=FileSystemLoader(str(_TEMPLATES)),
-        autoescape=select_autoescape(["html"]),
-        trim_blocks=True,
-        lstrip_blocks=True,
-    )
-    env.globals["csp_nonce"] = csp_nonce  # <script nonce=...>: app.core.headers
-    env.filters["num"] = format_number
-    env.filters["when"] = format_time
-    env.filters["role"] = role_word
-    return env
-
-
 def build_lot_report_html(
     result: Mapping[str, Any],
     data: LotReportData | None = None,
@@ -188,8 +147,8 @@ def build_lot_report_html(
     oc_html = None
     if quality is not None and quality.get("oc_curve") is not None:
         oc_html = _print_figure(oc_figure(quality["oc_curve"], quality["plan"]), "oc")
-    template = _environment().get_template("report.html")
-    return template.render(
+    return render_report(
+        "report.html",
         quality=quality,
         oc_figure=oc_html,
         data=data,
@@ -199,14 +158,11 @@ def build_lot_report_html(
         counts=verdict_counts(summary.get("counts")),
         to_screen=roles["to_screen"],
         references_line=references_line(roles["references"]),
-        verdict_rule=verdict_rule(finite_or_none(criterion.get("threshold"))),
-        verdict_explanation=VERDICT_EXPLANATION,
+        criterion_rule=verdict_rule(finite_or_none(criterion.get("threshold"))),
         verdict_words=VERDICT_WORDS,
         verdict_colours=figures.VERDICT_COLOURS,
         rows=bearing_rows(result),
         figures=fig_html,
         box_rule=BOX_RULE,
         generated_at=format_time((generated_at or dt.datetime.now(dt.UTC)).isoformat()),
-        css=Markup(_script_safe((static_dir() / "report.css").read_text())),
-        plotly_js=Markup(_script_safe(plotly_js())),
     )

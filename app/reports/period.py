@@ -22,10 +22,9 @@ from sqlalchemy.orm import Session
 
 from app.core.errors import Invalid
 from app.core.models import Design, Disposition, Lot
-from app.core.resources import static_dir
 from app.reports import figures
-from app.reports.html import _environment, _script_safe, plotly_js
 from app.reports.pdf import html_to_pdf
+from app.reports.templating import render_report
 from app.reports.trend_figures import control_chart_figure
 from app.reports.wording import format_time
 from app.trends import service as trends
@@ -227,14 +226,12 @@ def build_period_html(data: dict[str, Any], *, generated_at: dt.datetime | None 
     str
         The HTML document.
     """
-    template = _environment().get_template("period.html")
-    return template.render(
+    return render_report(
+        "period.html",
         data=data,
         charts=_chart_html(data),
         titles=trends.SERIES,
         generated_at=format_time((generated_at or dt.datetime.now(dt.UTC)).isoformat()),
-        css=Markup(_script_safe((static_dir() / "report.css").read_text())),
-        plotly_js=Markup(_script_safe(plotly_js())),
     )
 
 
