@@ -2,7 +2,7 @@
 
 The numbers are those of ``GET /api/v1/lots/{code}/disposition``
 (:func:`app.quality.service.disposition_view`); the OC curve is
-:func:`app.reports.quality_figures.oc_figure` of its ``oc_curve``.
+:func:`app.reports.figures.oc_figure` of its ``oc_curve``.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from sqlalchemy.orm import Session
 from app.core.settings import Settings
 from app.pages._parts import figure_card
 from app.quality.service import disposition_view
-from app.reports.quality_figures import oc_figure
+from app.reports.figures import oc_figure
 from engine import sampling
 
 __all__ = ["DECISION_CLASSES", "lot_quality"]

@@ -3,7 +3,7 @@ supplier, their out-of-control lots listed, and the period report a click away.
 
 The numbers are :func:`app.trends.service.trends`'s (the page embeds the same JSON as
 ``GET /api/v1/trends`` answers, so a browser test compares them); the figures are
-:func:`app.reports.trend_figures.control_chart_figure`'s.
+:func:`app.reports.figures.control_chart_figure`'s.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from app.pages import service as pages
 from app.pages._parts import figure_card
 from app.pages.router import PageRoute, PageUser, render
 from app.quality import switching
-from app.reports.trend_figures import control_chart_figure
+from app.reports.figures import control_chart_figure
 from app.trends import service as trends
 
 __all__ = ["router", "trends_page"]

@@ -24,7 +24,6 @@ from markupsafe import Markup
 
 from app.reports import figures
 from app.reports.aggregates import lot_figures
-from app.reports.quality_figures import oc_figure
 from app.reports.table import bearing_rows
 from app.reports.templating import render_report
 from app.reports.wording import (
@@ -146,7 +145,7 @@ def build_lot_report_html(
     fig_html = {name: _print_figure(fig, name) for name, fig in figs.items()}
     oc_html = None
     if quality is not None and quality.get("oc_curve") is not None:
-        oc_html = _print_figure(oc_figure(quality["oc_curve"], quality["plan"]), "oc")
+        oc_html = _print_figure(figures.oc_figure(quality["oc_curve"], quality["plan"]), "oc")
     return render_report(
         "report.html",
         quality=quality,

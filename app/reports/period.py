@@ -5,7 +5,7 @@ It covers the lots created in the period that were screened (a lot's date is its
 as on the trends page): how many, how many accepted and rejected (the lot's latest
 disposition, where one was recorded), bearings screened and failed, the control charts of
 each design's lots in the period (:func:`app.trends.service.trends`, drawn by
-:func:`app.reports.trend_figures.control_chart_figure`) and the suppliers ranked by fraction
+:func:`app.reports.figures.control_chart_figure`) and the suppliers ranked by fraction
 failed. plotly.js and the CSS are inlined as in the lot report, so the file opens offline;
 the PDF is the same HTML printed by :func:`app.reports.pdf.html_to_pdf`.
 """
@@ -23,9 +23,9 @@ from sqlalchemy.orm import Session
 from app.core.errors import Invalid
 from app.core.models import Design, Disposition, Lot
 from app.reports import figures
+from app.reports.figures import control_chart_figure
 from app.reports.pdf import html_to_pdf
 from app.reports.templating import render_report
-from app.reports.trend_figures import control_chart_figure
 from app.reports.wording import format_time
 from app.trends import service as trends
 from app.trends.service import LotPoint

@@ -10,10 +10,10 @@ they reach the browser (:func:`reduce_for_display`), so a lot of a thousand
 bearings or a ten-second recording stays a small page.
 
 One private module per family: ``_screening`` (a lot and a bearing), ``_stiffness`` (the
-stiffness factor per bearing),
-``_sweep`` (the simulation), ``_spectra``, ``_calibration``; ``_style`` and
-``_builder`` hold what they share (colours, layout, the dict-built figure and
-its HTML).
+stiffness factor per bearing), ``_sweep`` (the simulation), ``_spectra``, ``_calibration``,
+``_quality`` (a sampling plan's OC curve), ``_trends`` (control charts of the lots across
+time); ``_style`` and ``_builder`` hold what they share (colours, layout, the dict-built
+figure and its HTML). Import the names from here, never from a private module.
 """
 
 from app.reports.figures._builder import figure_div
@@ -21,6 +21,7 @@ from app.reports.figures._calibration import (
     calibration_factor_figure,
     calibration_ratio_figure,
 )
+from app.reports.figures._quality import oc_figure
 from app.reports.figures._screening import (
     bearing_rms_figure,
     fault_feature_figure,
@@ -38,6 +39,7 @@ from app.reports.figures._spectra import (
 from app.reports.figures._stiffness import stiffness_factor_figure
 from app.reports.figures._style import GROUP_COLOURS, VERDICT_COLOURS, group_colour
 from app.reports.figures._sweep import FACTOR_COLOURS, PAPER_PEAKS_RPM, sweep_figure
+from app.reports.figures._trends import control_chart_figure
 
 __all__ = [
     "FACTOR_COLOURS",
@@ -49,9 +51,11 @@ __all__ = [
     "bearing_rms_figure",
     "calibration_factor_figure",
     "calibration_ratio_figure",
+    "control_chart_figure",
     "fault_feature_figure",
     "figure_div",
     "group_colour",
+    "oc_figure",
     "reduce_for_display",
     "rms_box_figure",
     "roc_figure",
