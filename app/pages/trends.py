@@ -21,7 +21,7 @@ from app.core.deps import MAX_ID, SessionDep
 from app.pages import service as pages
 from app.pages._parts import figure_card
 from app.pages.router import PageRoute, PageUser, render
-from app.quality import switching
+from app.quality import switching_states
 from app.reports.figures import control_chart_figure
 from app.trends import service as trends
 
@@ -54,7 +54,7 @@ def trends_page(
         ``designs``, ``suppliers``, ``design_id``, ``supplier``, ``data`` (the trends
         answer), ``data_json`` (the same as JSON for the page's script), ``figures``
         (series name -> figure), ``inspection`` (the suppliers' ISO 2859-1 switching
-        states, :func:`app.quality.switching.design_states`), ``period`` (``from`` and
+        states, :func:`app.quality.switching_states.design_states`), ``period`` (``from`` and
         ``to`` of the report button).
     """
     designs = pages.designs_overview(session)
@@ -78,7 +78,7 @@ def trends_page(
         "data": data,
         "data_json": Markup(json.dumps(data).replace("<", "\\u003c")),
         "figures": figures,
-        "inspection": switching.design_states(session, design_id, supplier),
+        "inspection": switching_states.design_states(session, design_id, supplier),
         "titles": trends.SERIES,
         "period": {
             "from": (today - dt.timedelta(days=PERIOD_DAYS)).isoformat(),

@@ -8,7 +8,13 @@ from app.auth.deps import AdminOnly, QAWriter, Reader
 from app.core.deps import SessionDep
 from app.core.openapi import AUTH_ERRORS, Responses
 from app.quality import service
-from app.quality.schemas import DispositionOut, DispositionView, OverrideIn, PlanIn, PlanOut
+from app.quality.schemas import (
+    DispositionOut,
+    DispositionView,
+    InspectionPlanIn,
+    InspectionPlanOut,
+    OverrideIn,
+)
 
 router = APIRouter(prefix="/api/v1", tags=["quality"])
 
@@ -21,24 +27,26 @@ ERRORS: Responses = {
 }  # fmt: skip
 
 
-@router.get("/lots/{code}/plan", response_model=PlanOut, responses=ERRORS)
-def get_plan(code: str, request: Request, session: SessionDep, principal: Reader) -> PlanOut:
+@router.get("/lots/{code}/plan", response_model=InspectionPlanOut, responses=ERRORS)
+def get_inspection_plan(
+    code: str, request: Request, session: SessionDep, principal: Reader
+) -> InspectionPlanOut:
     """The lot's inspection plan in force (``stored: false``: the one the settings give)."""
     view = service.disposition_view(session, code, request.app.state.settings)
     return view.plan
 
 
-@router.put("/lots/{code}/plan", response_model=PlanOut, responses=ERRORS)
-def put_plan(
-    code: str, body: PlanIn, request: Request, session: SessionDep, principal: QAWriter
-) -> PlanOut:
+@router.put("/lots/{code}/plan", response_model=InspectionPlanOut, responses=ERRORS)
+def put_inspection_plan(
+    code: str, body: InspectionPlanIn, request: Request, session: SessionDep, principal: QAWriter
+) -> InspectionPlanOut:
     """Set the lot's plan: 100 % or ISO 2859-1 sampling; what is not sent comes from the
     settings, the severity from the supplier's switching state."""
     changes = body.model_dump(exclude_none=True)
-    row = service.set_plan(
+    row = service.set_inspection_plan(
         session, code, request.app.state.settings, changes, actor=principal.actor
     )
-    return service.plan_out(row)
+    return service.inspection_plan_out(row)
 
 
 @router.get("/lots/{code}/disposition", response_model=DispositionView, responses=ERRORS)

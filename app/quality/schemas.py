@@ -12,7 +12,7 @@ MAX_LOT_SIZE = 10**9
 """Largest lot size accepted (Table 1's last range is open; this bounds the integer)."""
 
 
-class PlanIn(BaseModel):
+class InspectionPlanIn(BaseModel):
     """``PUT /lots/{code}/plan``: the fields not sent come from the settings (per supplier,
     per design, or the default); the severity from the supplier's switching state."""
 
@@ -34,7 +34,7 @@ class PlanIn(BaseModel):
     )
 
 
-class PlanOut(BaseModel):
+class InspectionPlanOut(BaseModel):
     """The inspection plan of a lot (``stored``: false for the one the settings would give)."""
 
     model_config = ConfigDict(from_attributes=True)
@@ -107,7 +107,7 @@ class DispositionView(BaseModel):
     """``GET /lots/{code}/disposition``: the plan, the counts, the decision now, the stored one."""
 
     lot: str
-    plan: PlanOut
+    plan: InspectionPlanOut
     counts: Counts
     proposed: Literal["accept", "reject", "incomplete"]
     proposed_reason: str

@@ -4,7 +4,7 @@ A lot's plan is 100 % screening (the default) or ISO 2859-1 single sampling, fro
 the settings (``BEARING_SCREEN_QUALITY_*``: per supplier, per design, or the
 default) unless ``PUT /lots/{code}/plan`` says otherwise; a sampling plan's
 severity is the switching state of the lot's supplier and design
-(:mod:`app.quality.switching`). The decision (:mod:`app.quality.decision`) comes
+(:mod:`app.quality.switching_states`). The decision (:mod:`app.quality.decision`) comes
 from the latest screening's verdicts of the lot's bearings to screen; it is stored
 with who decided and from which plan, audited, and an admin can override it with a
 reason (audited too).
@@ -23,23 +23,23 @@ from app.core.errors import Conflict, Invalid, NotFound
 from app.core.models import Bearing, Disposition, InspectionPlan, Lot, Screening
 from app.core.settings import Settings
 from app.lots.service import get_lot
-from app.quality import switching
+from app.quality import switching_states
 from app.quality.decision import MARGINAL_WORDS, SampleCounts, decide, sample_counts
-from app.quality.schemas import DispositionOut, DispositionView, OcCurve, PlanOut
+from app.quality.schemas import DispositionOut, DispositionView, InspectionPlanOut, OcCurve
 from engine import sampling
 
 __all__ = [
-    "current_plan",
+    "current_inspection_plan",
     "decide_lot",
     "disposition_view",
+    "inspection_plan_settings",
     "oc_points",
     "override_lot",
-    "plan_settings",
-    "set_plan",
+    "set_inspection_plan",
 ]
 
 
-def plan_settings(settings: Settings, lot: Lot) -> dict[str, Any]:
+def inspection_plan_settings(settings: Settings, lot: Lot) -> dict[str, Any]:
     """The plan the settings give a lot: ``{"mode", "level", "aql", "source"}``.
 
     ``BEARING_SCREEN_QUALITY_PLANS`` keys ``supplier:<name>`` (first) and
@@ -80,7 +80,7 @@ def _build_plan(
             f"lot_size: lot {lot.code!r} has {lot_size} bearings to screen; sampling needs a lot "
             "of at least 2 units: give lot_size (the production lot's size)"
         )
-    state = switching.state_for(session, lot)
+    state = switching_states.state_for(session, lot)
     severity = state.severity if state is not None else "normal"
     try:
         plan = sampling.sampling_plan(lot_size, choice["level"], float(choice["aql"]), severity)
@@ -94,7 +94,7 @@ def _build_plan(
     return row
 
 
-def current_plan(session: Session, lot: Lot) -> InspectionPlan | None:
+def current_inspection_plan(session: Session, lot: Lot) -> InspectionPlan | None:
     """The lot's stored plan in force (the latest), or None."""
     return session.scalar(
         select(InspectionPlan)
@@ -104,12 +104,12 @@ def current_plan(session: Session, lot: Lot) -> InspectionPlan | None:
     )
 
 
-def set_plan(
+def set_inspection_plan(
     session: Session, code: str, settings: Settings, changes: dict[str, Any], *, actor: str
 ) -> InspectionPlan:
     """Store a lot's plan: the fields in ``changes``, the rest from the settings (audited)."""
     lot = get_lot(session, code)
-    choice = {**plan_settings(settings, lot), **changes}
+    choice = {**inspection_plan_settings(settings, lot), **changes}
     if changes:
         choice["source"] = f"set by {actor}"
     row = _build_plan(session, lot, settings, choice, actor)
@@ -126,10 +126,10 @@ def _plan_detail(row: InspectionPlan) -> dict[str, Any]:
 
 def _plan_in_force(session: Session, lot: Lot, settings: Settings) -> InspectionPlan:
     """The stored plan, or the one the settings give (not stored)."""
-    row = current_plan(session, lot)
+    row = current_inspection_plan(session, lot)
     if row is not None:
         return row
-    return _build_plan(session, lot, settings, plan_settings(settings, lot), None)
+    return _build_plan(session, lot, settings, inspection_plan_settings(settings, lot), None)
 
 
 def _latest_screening(session: Session, lot: Lot) -> Screening | None:
@@ -172,9 +172,9 @@ def decide_lot(session: Session, code: str, settings: Settings, *, actor: str) -
     names the plan it came from).
     """
     lot = get_lot(session, code)
-    plan = current_plan(session, lot)
+    plan = current_inspection_plan(session, lot)
     if plan is None:
-        plan = set_plan(session, code, settings, {}, actor=actor)
+        plan = set_inspection_plan(session, code, settings, {}, actor=actor)
     counts, screening = _counts(session, lot, plan, settings)
     decision, reason = decide(plan.mode, counts, plan.accept, plan.reject)
     row = Disposition(
@@ -194,7 +194,7 @@ def decide_lot(session: Session, code: str, settings: Settings, *, actor: str) -
         session, actor, "disposition.decide", f"lot:{code}", decision=decision, plan_id=plan.id,
         **counts.to_json(),
     )  # fmt: skip
-    switching.update(session, lot, settings)
+    switching_states.update(session, lot, settings)
     return row
 
 
@@ -258,9 +258,9 @@ def oc_points(
     }
 
 
-def plan_out(row: InspectionPlan) -> PlanOut:
+def inspection_plan_out(row: InspectionPlan) -> InspectionPlanOut:
     """The API view of a plan (stored or not)."""
-    return PlanOut(
+    return InspectionPlanOut(
         id=row.id,
         stored=row.id is not None,
         mode=row.mode,
@@ -292,13 +292,13 @@ def disposition_view(session: Session, code: str, settings: Settings) -> Disposi
         oc = OcCurve(**oc_points(plan.sample_size, plan.accept, observed))
     return DispositionView(
         lot=code,
-        plan=plan_out(plan),
+        plan=inspection_plan_out(plan),
         counts=counts.to_json(),
         proposed=proposed,
         proposed_reason=why,
         marginal=MARGINAL_WORDS[settings.quality_marginal],
         disposition=DispositionOut.model_validate(stored) if stored else None,
-        switching=switching.state_out(session, lot),
+        switching=switching_states.state_out(session, lot),
         oc_curve=oc,
     )
 

@@ -168,7 +168,9 @@ def _set_plan(where: _Where, spec: TrendLotSpec) -> None:
     """The lot's plan (:data:`PLAN`) stored, dated with the lot; its severity is the
     supplier's switching state after the lots decided so far."""
     with session_scope(where.factory) as session:
-        plan = quality.set_plan(session, spec.code, where.settings, dict(PLAN), actor=where.actor)
+        plan = quality.set_inspection_plan(
+            session, spec.code, where.settings, dict(PLAN), actor=where.actor
+        )
         plan.created_at = spec.created_at
 
 
