@@ -175,7 +175,8 @@ def criterion_json(lot: Lot) -> dict[str, Any] | None:
     return out
 
 
-def _latest_screening(session: Session, lot: Lot) -> Screening | None:
+def latest_screening_of(session: Session, lot: Lot) -> Screening | None:
+    """The lot's latest screening (the highest id), or None when it was never screened."""
     return session.scalar(
         select(Screening).where(Screening.lot_id == lot.id).order_by(Screening.id.desc()).limit(1)
     )
@@ -209,7 +210,7 @@ def lot_out(session: Session, lot: Lot) -> LotOut:
         What ``GET /lots/{code}`` sends.
     """
     n_bearings, n_recordings = lot_counts(session, lot)
-    screening = _latest_screening(session, lot)
+    screening = latest_screening_of(session, lot)
     return LotOut.model_validate(
         RowWith(
             lot,
@@ -297,7 +298,7 @@ def bearing_out(session: Session, bearing: Bearing, code: str) -> BearingOut:
             recordings=[
                 recording_json(r, lot_code=code, serial=bearing.serial) for r in recordings
             ],
-            result=_verdict(_latest_screening(session, bearing.lot), bearing.serial),
+            result=_verdict(latest_screening_of(session, bearing.lot), bearing.serial),
         )
     )
 
@@ -538,7 +539,7 @@ def _band_rms(
 def latest_screening(session: Session, code: str) -> Screening:
     """The lot's latest screening (409 if never screened)."""
     lot = get_lot(session, code)
-    screening = _latest_screening(session, lot)
+    screening = latest_screening_of(session, lot)
     if screening is None:
         raise Conflict(
             f"lot {code!r} has not been screened yet; POST /api/v1/lots/{code}/screen first"

@@ -192,9 +192,7 @@ def lot_page(session: Session, code: str) -> dict[str, Any]:
     """
     lot = lots.get_lot(session, code)
     criterion = lots.criterion_json(lot)
-    screening = session.scalar(
-        select(Screening).where(Screening.lot_id == lot.id).order_by(Screening.id.desc()).limit(1)
-    )
+    screening = lots.latest_screening_of(session, lot)
     result = screening.result_json if screening is not None else None
     active, failed = _lot_jobs(session, lot)
     view: dict[str, Any] = {

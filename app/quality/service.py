@@ -22,7 +22,7 @@ from app.core import audit
 from app.core.errors import Conflict, Invalid, NotFound
 from app.core.models import Bearing, Disposition, InspectionPlan, Lot, Screening
 from app.core.settings import Settings
-from app.lots.service import get_lot
+from app.lots.service import get_lot, latest_screening_of
 from app.quality import switching_states
 from app.quality.decision import MARGINAL_WORDS, SampleCounts, decide, sample_counts
 from app.quality.schemas import DispositionOut, DispositionView, InspectionPlanOut, OcCurve
@@ -132,17 +132,11 @@ def _plan_in_force(session: Session, lot: Lot, settings: Settings) -> Inspection
     return _build_plan(session, lot, settings, inspection_plan_settings(settings, lot), None)
 
 
-def _latest_screening(session: Session, lot: Lot) -> Screening | None:
-    return session.scalar(
-        select(Screening).where(Screening.lot_id == lot.id).order_by(Screening.id.desc()).limit(1)
-    )
-
-
 def _counts(
     session: Session, lot: Lot, plan: InspectionPlan, settings: Settings
 ) -> tuple[SampleCounts, Screening | None]:
     """The sample's counts from the latest screening (the plan's first n bearings to screen)."""
-    screening = _latest_screening(session, lot)
+    screening = latest_screening_of(session, lot)
     verdict = {}
     if screening is not None:
         verdict = {

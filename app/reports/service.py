@@ -14,7 +14,7 @@ from fastapi.responses import PlainTextResponse
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from app.core.models import AuditEntry, Bearing, Design, Lot, Recording, Screening
+from app.core.models import AuditEntry, Bearing, Design, Lot, Recording
 from app.core.settings import Settings
 from app.lots import service as lots
 from app.quality.service import disposition_view
@@ -55,16 +55,6 @@ def _criterion_entry(session: Session, lot: Lot) -> AuditEntry | None:
         .order_by(AuditEntry.id.desc())
         .limit(1)
     )
-
-
-def _latest_screening(session: Session, lot: Lot) -> Any:
-    """Who screened the lot last, and when: a ``(created_by, created_at)`` row or None."""
-    return session.execute(
-        select(Screening.created_by, Screening.created_at)
-        .where(Screening.lot_id == lot.id)
-        .order_by(Screening.id.desc())
-        .limit(1)
-    ).first()
 
 
 def _measurements(session: Session, lot: Lot) -> list[dict[str, Any]]:
@@ -116,7 +106,7 @@ def lot_facts(session: Session, lot: Lot) -> LotReportData:
     """
     design = session.get(Design, lot.design_id) if lot.design_id is not None else None
     set_entry = _criterion_entry(session, lot)
-    screening = _latest_screening(session, lot)
+    screening = lots.latest_screening_of(session, lot)
     return LotReportData(
         code=lot.code,
         design=design.name if design is not None else None,
