@@ -158,9 +158,9 @@ def lot_page(code: str, request: Request, session: SessionDep, user: PageUser) -
 
 @router.get("/lots/{code}/results.csv")
 def lot_csv(code: str, request: Request, session: SessionDep, user: PageUser) -> Response:
-    """The results CSV, as a plain link can fetch it."""
+    """The report CSV (as ``GET /api/v1/lots/{code}/report.csv``), as a plain link can fetch it."""
     try:
-        return reports.lot_csv_response(session, code)
+        return reports.report_csv_response(session, code)
     except ServiceError as exc:
         return _error(request, user, exc)
 

@@ -1,4 +1,4 @@
-"""``/api/v1`` routes of the reports: the lot report (HTML) and the results CSV beside it.
+"""``/api/v1`` routes of the reports: the lot report (HTML) and the report CSV beside it.
 Thin: the builders are in ``app.reports.service``."""
 
 from __future__ import annotations
@@ -35,4 +35,4 @@ def lot_report(code: str, request: Request, session: SessionDep, principal: Read
 @router.get("/lots/{code}/report.csv", response_class=PlainTextResponse, responses=ERRORS)
 def lot_report_csv(code: str, session: SessionDep, principal: Reader) -> PlainTextResponse:
     """The results beside the report: one row per bearing (R, u_R, verdict, rms per speed)."""
-    return reports.lot_csv_response(session, code)
+    return reports.report_csv_response(session, code)

@@ -1,7 +1,7 @@
 """The lot report of a stored lot: its screening and facts gathered from the database.
 
 :func:`lot_report_data` / :func:`lot_report_html` serve ``GET /api/v1/lots/{code}/report``,
-:func:`lot_csv_response` the results CSV (the API's ``report.csv``, the pages' ``results.csv``);
+:func:`report_csv_response` the report CSV (the API's ``report.csv``, the pages' ``results.csv``);
 the HTML itself is written by :func:`app.reports.html.build_lot_report_html`, which needs
 no database (the offline CLI writes the same report).
 """
@@ -19,10 +19,10 @@ from app.core.settings import Settings
 from app.lots import service as lots
 from app.quality.service import disposition_view
 from app.reports.html import LotReportData, build_lot_report_html
-from app.reports.table import build_results_csv
+from app.reports.table import build_report_csv
 from app.reports.wording import iso_time, report_filename
 
-__all__ = ["lot_csv_response", "lot_facts", "lot_report_data", "lot_report_html"]
+__all__ = ["report_csv_response", "lot_facts", "lot_report_data", "lot_report_html"]
 
 
 def lot_report_data(session: Session, code: str) -> tuple[dict[str, Any], LotReportData]:
@@ -144,8 +144,8 @@ def lot_report_html(session: Session, code: str, settings: Settings | None = Non
     return build_lot_report_html(result, data, quality=quality)
 
 
-def lot_csv_response(session: Session, code: str) -> PlainTextResponse:
-    """The results CSV of a stored lot as a download (one row per bearing).
+def report_csv_response(session: Session, code: str) -> PlainTextResponse:
+    """The report CSV of a stored lot as a download (one row per bearing of the report's table).
 
     Parameters
     ----------
@@ -157,12 +157,12 @@ def lot_csv_response(session: Session, code: str) -> PlainTextResponse:
     Returns
     -------
     PlainTextResponse
-        ``text/csv`` (:func:`app.reports.table.build_results_csv`), as an attachment
+        ``text/csv`` (:func:`app.reports.table.build_report_csv`), as an attachment
         named by :func:`app.reports.wording.report_filename`.
     """
     result, _facts = lot_report_data(session, code)
     return PlainTextResponse(
-        build_results_csv(result),
+        build_report_csv(result),
         media_type="text/csv",
         headers={"Content-Disposition": f'attachment; filename="{report_filename(code, "csv")}"'},
     )

@@ -1,4 +1,5 @@
-"""The per-bearing table of a screened lot, and the results CSV beside the report."""
+"""The per-bearing table of a screened lot, and the report CSV: that table as CSV, beside
+the report (docs/INTERFACES.md sets it beside the verdicts' results CSV)."""
 
 from __future__ import annotations
 
@@ -10,9 +11,9 @@ from typing import Any
 from engine import finite_or_none
 from engine.screening import speed_key
 
-__all__ = ["CSV_COLUMNS", "bearing_rows", "build_results_csv"]
+__all__ = ["REPORT_CSV_COLUMNS", "bearing_rows", "build_report_csv"]
 
-CSV_COLUMNS = (
+REPORT_CSV_COLUMNS = (
     "serial",
     "role",
     "grease_fraction",
@@ -27,7 +28,11 @@ CSV_COLUMNS = (
     "stiffness_verdict",
     "verdict_basis",
 )
-"""The CSV's first columns; one ``rms_m_s2_at_<speed>_rpm`` column a speed follows.
+"""The first columns of the report CSV (``GET /api/v1/lots/{code}/report.csv``, the lot
+page's ``results.csv`` link), read by people beside the report; one
+``rms_m_s2_at_<speed>_rpm`` column a speed follows. It is the report's table, so it has the
+table's ``recordings`` and ``note``, which the verdicts' CSV
+(:data:`engine.screening.RESULTS_CSV_COLUMNS`) has not.
 
 ``stiffness_factor_interval`` is ``[lo, hi]`` (docs/MODEL.md section 7)."""
 
@@ -129,8 +134,8 @@ def _interval_cell(iv: tuple[float, float] | None) -> str:
     return "" if iv is None else f"[{iv[0]!r}, {iv[1]!r}]"
 
 
-def build_results_csv(result: Mapping[str, Any]) -> str:
-    """The CSV beside the report: one row per bearing, then the rms at every speed.
+def build_report_csv(result: Mapping[str, Any]) -> str:
+    """The report CSV: one row per bearing of the report's table, then the rms at every speed.
 
     Parameters
     ----------
@@ -140,7 +145,7 @@ def build_results_csv(result: Mapping[str, Any]) -> str:
     Returns
     -------
     str
-        The CSV text: :data:`CSV_COLUMNS`, then ``rms_m_s2_at_<speed>_rpm`` [m/s²] for
+        The CSV text: :data:`REPORT_CSV_COLUMNS`, then ``rms_m_s2_at_<speed>_rpm`` [m/s²] for
         every speed any bearing was measured at, ascending.
     """
     speeds = sorted(
@@ -149,12 +154,12 @@ def build_results_csv(result: Mapping[str, Any]) -> str:
     keys = [speed_key(s) for s in speeds]
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
-    writer.writerow([*CSV_COLUMNS, *[f"rms_m_s2_at_{k}_rpm" for k in keys]])
+    writer.writerow([*REPORT_CSV_COLUMNS, *[f"rms_m_s2_at_{k}_rpm" for k in keys]])
     for b, row in zip(result.get("bearings", []), bearing_rows(result), strict=True):
         rms = b.get("rms_by_speed_rpm") or {}
         writer.writerow(
             [
-                *[_cell(row[c]) for c in CSV_COLUMNS[:6]],
+                *[_cell(row[c]) for c in REPORT_CSV_COLUMNS[:6]],
                 row["recordings"],  # a count, always there
                 _cell(row["note"]),
                 _cell(row["ratio_verdict"]),

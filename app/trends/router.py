@@ -78,7 +78,7 @@ def trends_csv(
     date_from: FromQuery = None,
     date_to: ToQuery = None,
 ) -> PlainTextResponse:
-    """The trends as CSV: one row per lot (``app.trends.service.CSV_COLUMNS``)."""
+    """The trends as CSV: one row per lot (``app.trends.service.TRENDS_CSV_COLUMNS``)."""
     data = service.trends(
         session, design_id=design_id, supplier=supplier, date_from=date_from, date_to=date_to
     )

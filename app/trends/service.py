@@ -367,7 +367,7 @@ def suppliers(session: Session, design_id: int | None = None) -> list[str]:
     return sorted(s for s in session.scalars(query) if s)
 
 
-CSV_COLUMNS = (
+TRENDS_CSV_COLUMNS = (
     "lot", "supplier", "date", "screened", "failed", "fraction_failed", "p_lcl", "p_ucl",
     "p_flags", "reference_ratio", "n_references", "r_lcl", "r_ucl", "r_flags",
     "stiffness_factor", "k_lcl", "k_ucl", "k_flags",
@@ -386,7 +386,7 @@ def trends_csv(data: dict[str, Any]) -> str:
     Returns
     -------
     str
-        CSV text with :data:`CSV_COLUMNS`; a series a lot is not on leaves its cells empty.
+        CSV text with :data:`TRENDS_CSV_COLUMNS`; a series a lot is not on leaves its cells empty.
     """
     rows: dict[str, dict[str, Any]] = {}
     prefixes = {"fraction_failed": "p", "reference_ratio": "r", "stiffness_factor": "k"}
@@ -403,8 +403,8 @@ def trends_csv(data: dict[str, Any]) -> str:
             elif name == "reference_ratio":
                 row["n_references"] = p["n"]
     buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=CSV_COLUMNS, lineterminator="\n")
+    writer = csv.DictWriter(buf, fieldnames=TRENDS_CSV_COLUMNS, lineterminator="\n")
     writer.writeheader()
     for row in sorted(rows.values(), key=lambda r: r["date"]):
-        writer.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in CSV_COLUMNS})
+        writer.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in TRENDS_CSV_COLUMNS})
     return buf.getvalue()

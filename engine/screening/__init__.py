@@ -94,8 +94,8 @@ from engine.screening._stiffness import (
     widen_by_repeats,
 )
 from engine.screening._verdicts import (
-    CSV_HEAD,
     MARGINAL_K,
+    RESULTS_CSV_COLUMNS,
     VERDICTS,
     BearingResult,
     ScreeningResult,
@@ -104,7 +104,7 @@ from engine.screening._verdicts import (
 
 __all__ = [
     "CRITERION_SOURCES",
-    "CSV_HEAD",
+    "RESULTS_CSV_COLUMNS",
     "DEFAULT_COVERAGE",
     "DEFAULT_FAMILY_FACTORS",
     "FAMILY_SOURCES",

@@ -136,7 +136,7 @@ def _pair(p: tuple[float, float] | None) -> list[float] | None:
     return None if p is None else [float(p[0]), float(p[1])]
 
 
-CSV_HEAD = (
+RESULTS_CSV_COLUMNS = (
     "serial",
     "role",
     "grease_fraction",
@@ -189,9 +189,10 @@ class ScreeningResult:
         }
 
     def to_csv(self) -> str:
-        """One row per bearing: :data:`CSV_HEAD` (the interval as ``"[lo, hi]"``), rms per speed."""
+        """One row per bearing: :data:`RESULTS_CSV_COLUMNS` (the interval as ``"[lo, hi]"``),
+        then the rms per speed."""
         speeds = self.speeds_rpm
-        head = [*CSV_HEAD, *[f"rms_m_s2_at_{speed_key(v)}_rpm" for v in speeds]]
+        head = [*RESULTS_CSV_COLUMNS, *[f"rms_m_s2_at_{speed_key(v)}_rpm" for v in speeds]]
         lines = [",".join(head)]
 
         def cell(x: object) -> str:
@@ -203,7 +204,7 @@ class ScreeningResult:
             return f'"{text}"' if any(c in text for c in ',"\n') else text
 
         for b in self.bearings:
-            row = [getattr(b, name) for name in CSV_HEAD]
+            row = [getattr(b, name) for name in RESULTS_CSV_COLUMNS]
             row += [b.rms_by_speed_rpm.get(v) for v in speeds]
             lines.append(",".join(cell(x) for x in row))
         return "\n".join(lines) + "\n"

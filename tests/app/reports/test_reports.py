@@ -18,7 +18,7 @@ from app.core.settings import Settings
 from app.main import create_app
 from app.reports import html as report_html
 from app.reports.aggregates import group_labels, lot_box_stats
-from app.reports.table import build_results_csv
+from app.reports.table import build_report_csv
 from app.reports.wording import VERDICT_ORDER
 from app.simulation.demo import prepare_data_dir, set_up_demo
 
@@ -102,7 +102,7 @@ def test_report_is_self_contained_and_escapes_text() -> None:
     for name in ("box", "shift", "feature"):
         assert f'id="report-{name}"' in html
     assert "@media print" in html and "size: A4" in html
-    rows = list(csv.DictReader(io.StringIO(build_results_csv(result))))
+    rows = list(csv.DictReader(io.StringIO(build_report_csv(result))))
     assert len(rows) == len(result["bearings"])
     assert rows[0]["verdict"] == "pass" and rows[0]["rms_m_s2_at_3800_rpm"]
 
