@@ -45,7 +45,7 @@ def inspection_plan_settings(settings: Settings, lot: Lot) -> dict[str, Any]:
     ``BEARING_SCREEN_QUALITY_PLANS`` keys ``supplier:<name>`` (first) and
     ``design:<id>``, else the default ``QUALITY_MODE``/``LEVEL``/``AQL``.
     """
-    base = {"mode": settings.quality_mode, "level": settings.quality_level}
+    base: dict[str, Any] = {"mode": settings.quality_mode, "level": settings.quality_level}
     base["aql"] = settings.quality_aql
     for key in (f"supplier:{lot.supplier}" if lot.supplier else None, f"design:{lot.design_id}"):
         if key and key in settings.quality_plans:

@@ -95,7 +95,7 @@ def plotly_js() -> str:
     str
         The minified JavaScript (read once, then cached).
     """
-    return get_plotlyjs()
+    return str(get_plotlyjs())
 
 
 def script_safe(js: str) -> str:

@@ -121,9 +121,8 @@ def iso_time(value: Any) -> str | None:
     if value is None:
         return None
     if isinstance(value, dt.datetime):
-        if value.tzinfo is None:
-            value = value.replace(tzinfo=dt.UTC)
-        return value.isoformat()
+        t: dt.datetime = value if value.tzinfo is not None else value.replace(tzinfo=dt.UTC)
+        return t.isoformat()
     return str(value)
 
 

@@ -4,7 +4,7 @@ Thin: the series are built by :func:`app.trends.service.trends`."""
 from __future__ import annotations
 
 import datetime as dt
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import PlainTextResponse
@@ -34,7 +34,7 @@ ToQuery = Annotated[
 ]
 
 
-def _csv(data: dict) -> PlainTextResponse:
+def _csv(data: dict[str, Any]) -> PlainTextResponse:
     return PlainTextResponse(
         service.trends_csv(data),
         media_type="text/csv",
@@ -56,7 +56,7 @@ def trends(
     supplier: SupplierQuery = None,
     date_from: FromQuery = None,
     date_to: ToQuery = None,
-) -> Response | dict:
+) -> Response | dict[str, Any]:
     """Control charts across lots: the p-chart of the fraction failed, the I-MR chart of the
     nominal references' median R (the rig's health) and, where stored, of the median
     stiffness factor; each point with its limits and Western Electric flags. CSV with

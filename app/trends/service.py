@@ -149,8 +149,9 @@ def _nominal_ratios(session: Session, sids: list[int]) -> dict[int, list[float]]
         )
     )
     for sid, ratio in rows:
-        if finite_or_none(ratio) is not None:
-            out[sid].append(float(ratio))
+        value = finite_or_none(ratio)
+        if value is not None:
+            out[sid].append(value)
     return out
 
 

@@ -108,7 +108,7 @@ def group_colour(
     str
         A CSS colour.
     """
-    if colours and group in colours:
+    if colours and group is not None and group in colours:
         return colours[group]
     return GROUP_COLOURS[index % len(GROUP_COLOURS)]
 
