@@ -9,8 +9,10 @@ Per lot (its latest screening; the lot's date is when it was created):
   Nominal bearings should give the same R lot after lot; a drift there means the rig or
   the measurement moved, not the bearings. Charted as an individuals / moving-range chart.
 - **stiffness factor**: the median per-bearing ``stiffness_factor`` of the bearings to
-  screen, where the stored screening carries one (the curve fit of issue 12); lots
-  without it are left out of that series, and the series is absent when no lot has it.
+  screen, where the stored screening carries one (a bearing's factor is fitted to its whole
+  rms-speed curve, :func:`engine.screening.fit_stiffness`; a screening stored before that
+  fit, or of too few speeds, has none); lots without it are left out of that series, and
+  the series is absent when no lot has it.
 
 Everything is read with portable SQL (SQLite and PostgreSQL); medians are taken here.
 """
