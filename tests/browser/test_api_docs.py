@@ -6,6 +6,7 @@ from pathlib import Path
 
 import httpx
 import pytest
+from playwright.sync_api import Page
 
 from tests.browser.conftest import LiveServer
 
@@ -13,8 +14,8 @@ pytestmark = pytest.mark.browser
 
 
 def test_docs_lists_the_operations_of_openapi_json(
-    page, live_server: LiveServer, artifacts: Path
-) -> None:  # type: ignore[no-untyped-def]
+    page: Page, live_server: LiveServer, artifacts: Path
+) -> None:
     spec = httpx.get(f"{live_server.url}/openapi.json", timeout=10).json()
     assert spec["openapi"].startswith("3.1")
     operations = {

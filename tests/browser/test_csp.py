@@ -3,13 +3,15 @@ scripts carry the answer's nonce and run; a script smuggled into the same answer
 
 from __future__ import annotations
 
+from playwright.sync_api import Browser, Route
+
 from tests.browser.conftest import LiveServer
 
 
 def test_the_lot_page_draws_and_a_smuggled_script_does_not_run(
-    browser: object, live_server: LiveServer
+    browser: Browser, live_server: LiveServer
 ) -> None:
-    context = browser.new_context()  # type: ignore[attr-defined]
+    context = browser.new_context()
     page = context.new_page()
     blocked: list[str] = []
     page.on("console", lambda m: blocked.append(m.text) if "Content Security" in m.text else None)
@@ -22,11 +24,11 @@ def test_the_lot_page_draws_and_a_smuggled_script_does_not_run(
     page.wait_for_selector(".plotly-graph-div .main-svg")
     assert not blocked, blocked
 
-    def smuggle(route: object) -> None:
+    def smuggle(route: Route) -> None:
         """The same answer, headers and all, with a script that has no nonce added."""
-        response = route.fetch()  # type: ignore[attr-defined]
+        response = route.fetch()
         body = response.text().replace("</main>", "<script>window.smuggled = 1</script></main>")
-        route.fulfill(response=response, body=body)  # type: ignore[attr-defined]
+        route.fulfill(response=response, body=body)
 
     page.route(f"{live_server.url}/lots/{live_server.lot_code}", smuggle)
     page.goto(f"{live_server.url}/lots/{live_server.lot_code}")

@@ -9,6 +9,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
+from playwright.sync_api import Browser, Page, Route
 
 import app.simulation as lotsim
 from engine.design import design_from_json
@@ -20,18 +21,21 @@ pytestmark = pytest.mark.browser
 LOT_FIGURES = ("#fig-box", "#fig-shift", "#fig-feature")
 
 
-def _figure_traces(page, selector: str) -> int:  # type: ignore[no-untyped-def]
-    return page.evaluate(
+def _figure_traces(page: Page, selector: str) -> int:
+    n: int = page.evaluate(
         "(sel) => { const d = document.querySelector(sel); return d && d.data ? d.data.length : 0; }",
         selector,
     )
+    return n
 
 
 def test_login_required_and_lots_page_lists_the_lot(
-    page, live_server: LiveServer, artifacts: Path
-) -> None:  # type: ignore[no-untyped-def]
+    page: Page, live_server: LiveServer, artifacts: Path
+) -> None:
     # Logged out, a page sends the browser to the login form.
-    fresh = page.context.browser.new_page()
+    browser = page.context.browser
+    assert browser is not None
+    fresh = browser.new_page()
     fresh.goto(f"{live_server.url}/lots/{live_server.lot_code}")
     assert "/login" in fresh.url
     fresh.close()
@@ -47,8 +51,8 @@ def test_login_required_and_lots_page_lists_the_lot(
 
 
 def test_lot_page_draws_three_figures_and_a_sortable_table(
-    page, live_server: LiveServer, artifacts: Path
-) -> None:  # type: ignore[no-untyped-def]
+    page: Page, live_server: LiveServer, artifacts: Path
+) -> None:
     page.goto(f"{live_server.url}/lots/{live_server.lot_code}")
     for sel in LOT_FIGURES:
         page.wait_for_function(
@@ -83,8 +87,8 @@ def test_lot_page_draws_three_figures_and_a_sortable_table(
 
 
 def test_bearing_page_shows_recordings_and_spectra(
-    page, live_server: LiveServer, artifacts: Path
-) -> None:  # type: ignore[no-untyped-def]
+    page: Page, live_server: LiveServer, artifacts: Path
+) -> None:
     page.goto(f"{live_server.url}/lots/{live_server.lot_code}")
     page.locator("#bearings-table tbody tr td:first-child a").first.click()
     page.wait_for_url(re.compile(r"/bearings/"))
@@ -152,8 +156,8 @@ def upload_zip(
 
 
 def test_upload_zip_shows_progress_and_lists_new_recordings(
-    page, live_server: LiveServer, upload_zip, artifacts: Path
-) -> None:  # type: ignore[no-untyped-def]
+    page: Page, live_server: LiveServer, upload_zip: tuple[Path, list[str]], artifacts: Path
+) -> None:
     path, serials = upload_zip
     page.goto(f"{live_server.url}/upload?lot={live_server.lot_code}")
     page.set_input_files("#file-input", str(path))
@@ -183,8 +187,8 @@ def test_upload_zip_shows_progress_and_lists_new_recordings(
 
 
 def test_bad_file_shows_its_error_next_to_it(
-    page, live_server: LiveServer, tmp_path: Path, artifacts: Path
-) -> None:  # type: ignore[no-untyped-def]
+    page: Page, live_server: LiveServer, tmp_path: Path, artifacts: Path
+) -> None:
     good = tmp_path / "UP-X_3800rpm.csv"
     good.write_text("\n".join(f"{0.01 * ((i * 7919) % 13 - 6):.4f}" for i in range(4096)) + "\n")
     bad = tmp_path / "UP-X_4000rpm.csv"
@@ -208,8 +212,8 @@ def test_bad_file_shows_its_error_next_to_it(
 
 
 def test_report_downloads_and_renders_offline(
-    page, browser, live_server: LiveServer, tmp_path: Path, artifacts: Path
-) -> None:  # type: ignore[no-untyped-def]
+    page: Page, browser: Browser, live_server: LiveServer, tmp_path: Path, artifacts: Path
+) -> None:
     page.goto(f"{live_server.url}/lots/{live_server.lot_code}")
     with page.expect_download() as info:
         page.click("#report-link")
@@ -219,9 +223,12 @@ def test_report_downloads_and_renders_offline(
 
     context = browser.new_context()
     requests: list[str] = []
-    context.route(
-        re.compile(r"^https?://"), lambda route: (requests.append(route.request.url), route.abort())
-    )
+
+    def refuse(route: Route) -> None:
+        requests.append(route.request.url)
+        route.abort()
+
+    context.route(re.compile(r"^https?://"), refuse)
     context.set_offline(True)
     offline = context.new_page()
     offline.goto(report.as_uri())
@@ -247,7 +254,7 @@ def test_report_downloads_and_renders_offline(
     assert lines[0].startswith("serial,role,") and len(lines) == 1 + live_server.n_bearings
 
 
-def test_screen_again_follows_the_job(page, live_server: LiveServer) -> None:  # type: ignore[no-untyped-def]
+def test_screen_again_follows_the_job(page: Page, live_server: LiveServer) -> None:
     page.goto(f"{live_server.url}/lots/{live_server.lot_code}")
     before = page.inner_text(".crumbs")
     with page.expect_navigation(timeout=60_000):
@@ -258,7 +265,7 @@ def test_screen_again_follows_the_job(page, live_server: LiveServer) -> None:  #
     assert page.locator("#bearings-table tbody tr").count() >= live_server.n_bearings
 
 
-def test_new_lot_form_and_empty_lot_page(page, live_server: LiveServer) -> None:  # type: ignore[no-untyped-def]
+def test_new_lot_form_and_empty_lot_page(page: Page, live_server: LiveServer) -> None:
     page.goto(f"{live_server.url}/lots")
     page.fill("#new-lot input[name=code]", "EMPTY-1")
     page.fill("#new-lot input[name=notes]", "made by the browser test")
@@ -279,7 +286,9 @@ def test_new_lot_form_and_empty_lot_page(page, live_server: LiveServer) -> None:
     assert "already exists" in error.inner_text()
 
 
-def test_design_page_runs_a_simulation(page, live_server: LiveServer, artifacts: Path) -> None:  # type: ignore[no-untyped-def]
+def test_design_page_runs_a_simulation(
+    page: Page, live_server: LiveServer, artifacts: Path
+) -> None:
     page.goto(f"{live_server.url}/lots/{live_server.lot_code}")
     page.locator("a[href^='/designs/']").first.click()
     page.wait_for_url(re.compile(r"/designs/\d+"))

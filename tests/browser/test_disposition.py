@@ -10,32 +10,36 @@ with who decided.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
+from playwright.sync_api import Browser, Page
 
 from tests.browser.conftest import LiveServer
 
 pytestmark = pytest.mark.browser
 
 
-def _api(page, live_server: LiveServer) -> dict:  # type: ignore[no-untyped-def]
+def _api(page: Page, live_server: LiveServer) -> dict[str, Any]:
     r = page.request.get(f"{live_server.url}/api/v1/lots/{live_server.lot_code}/disposition")
     assert r.ok, r.text()
-    return r.json()
+    view: dict[str, Any] = r.json()
+    return view
 
 
-def _trace(page, name_start: str) -> dict | None:  # type: ignore[no-untyped-def]
-    return page.evaluate(
+def _trace(page: Page, name_start: str) -> dict[str, Any] | None:
+    trace: dict[str, Any] | None = page.evaluate(
         "(start) => { const d = document.querySelector('#fig-oc');"
         " const t = d && d.data ? d.data.find(t => t.name.startsWith(start)) : null;"
         " return t ? {x: t.x, y: t.y} : null; }",
         name_start,
     )
+    return trace
 
 
 def test_lot_page_shows_the_disposition_and_the_oc_curve(
-    page, live_server: LiveServer, artifacts: Path
-) -> None:  # type: ignore[no-untyped-def]
+    page: Page, live_server: LiveServer, artifacts: Path
+) -> None:
     url = f"{live_server.url}/lots/{live_server.lot_code}"
     page.goto(url)
     card = page.locator("#disposition")
@@ -91,8 +95,8 @@ def test_lot_page_shows_the_disposition_and_the_oc_curve(
 
 
 def test_lot_report_opens_with_the_disposition_offline(
-    page, browser, live_server: LiveServer, artifacts: Path
-) -> None:  # type: ignore[no-untyped-def]
+    page: Page, browser: Browser, live_server: LiveServer, artifacts: Path
+) -> None:
     api = _api(page, live_server)
     r = page.request.get(f"{live_server.url}/api/v1/lots/{live_server.lot_code}/report")
     assert r.ok

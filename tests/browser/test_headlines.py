@@ -6,8 +6,10 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
+from typing import Any
 
 import pytest
+from playwright.sync_api import Page
 
 from tests.browser.conftest import LiveServer, save_report
 
@@ -16,17 +18,18 @@ pytestmark = pytest.mark.browser
 VERDICTS = ("pass", "fail", "marginal", "incomplete")
 
 
-def _api_summary(page, live_server: LiveServer) -> dict:  # type: ignore[no-untyped-def]
+def _api_summary(page: Page, live_server: LiveServer) -> dict[str, Any]:
     r = page.request.get(f"{live_server.url}/api/v1/lots/{live_server.lot_code}")
     assert r.ok, r.text()
-    return r.json()["summary"]
+    summary: dict[str, Any] = r.json()["summary"]
+    return summary
 
 
 def _rate(rate: float | None) -> str:
     return "–" if rate is None else f"{100 * rate:.1f} %"
 
 
-def test_the_api_summary_splits_the_roles(page, live_server: LiveServer) -> None:  # type: ignore[no-untyped-def]
+def test_the_api_summary_splits_the_roles(page: Page, live_server: LiveServer) -> None:
     summary = _api_summary(page, live_server)
     to_screen, refs = summary["to_screen"], summary["references"]
     results = page.request.get(f"{live_server.url}/api/v1/lots/{live_server.lot_code}/results")
@@ -51,8 +54,8 @@ def test_the_api_summary_splits_the_roles(page, live_server: LiveServer) -> None
 
 
 def test_lots_page_shows_the_bearings_to_screen(
-    page, live_server: LiveServer, artifacts: Path
-) -> None:  # type: ignore[no-untyped-def]
+    page: Page, live_server: LiveServer, artifacts: Path
+) -> None:
     summary = _api_summary(page, live_server)
     to_screen, refs = summary["to_screen"], summary["references"]
     page.goto(f"{live_server.url}/lots")
@@ -66,11 +69,14 @@ def test_lots_page_shows_the_bearings_to_screen(
     page.screenshot(path=str(artifacts / "lots-headline.png"), full_page=True)
 
 
-def test_lot_page_tiles_and_rule(page, live_server: LiveServer, artifacts: Path) -> None:  # type: ignore[no-untyped-def]
+def test_lot_page_tiles_and_rule(page: Page, live_server: LiveServer, artifacts: Path) -> None:
     summary = _api_summary(page, live_server)
     to_screen, refs = summary["to_screen"], summary["references"]
     page.goto(f"{live_server.url}/lots/{live_server.lot_code}")
-    tile = lambda key: page.locator(f"#summary-cards [data-stat={key}] .n").inner_text()  # noqa: E731
+
+    def tile(key: str) -> str:
+        return page.locator(f"#summary-cards [data-stat={key}] .n").inner_text()
+
     assert tile("pass_rate") == _rate(to_screen["pass_rate"])
     for v in VERDICTS:
         assert int(tile(v)) == to_screen["counts"][v]
@@ -86,8 +92,8 @@ def test_lot_page_tiles_and_rule(page, live_server: LiveServer, artifacts: Path)
 
 
 def test_report_headline_is_the_bearings_to_screen(
-    page, live_server: LiveServer, tmp_path: Path
-) -> None:  # type: ignore[no-untyped-def]
+    page: Page, live_server: LiveServer, tmp_path: Path
+) -> None:
     summary = _api_summary(page, live_server)
     to_screen, refs = summary["to_screen"], summary["references"]
     page.goto(save_report(page, live_server, tmp_path / "report.html").as_uri())

@@ -5,28 +5,35 @@ from __future__ import annotations
 import json
 import re
 from pathlib import Path
+from typing import Any
+
+from playwright.sync_api import Page
 
 from app.cli import main
 from app.designs.plan import PAGE_BEARINGS, PAGE_RECORD_S, PAGE_REPEATS, PAGE_SPEED_COUNTS
 from tests.browser.conftest import LiveServer
 
 
-def _open_design_page(page, live_server: LiveServer) -> int:  # type: ignore[no-untyped-def]
+def _open_design_page(page: Page, live_server: LiveServer) -> int:
     page.goto(f"{live_server.url}/lots/{live_server.lot_code}")
     page.locator("a[href^='/designs/']").first.click()
     page.wait_for_url(re.compile(r"/designs/\d+"))
-    return int(re.search(r"/designs/(\d+)", page.url).group(1))  # type: ignore[union-attr]
+    design = re.search(r"/designs/(\d+)", page.url)
+    assert design is not None
+    return int(design.group(1))
 
 
-def _cli_advice(page, live_server: LiveServer, design_id: int, tmp: Path) -> dict:  # type: ignore[no-untyped-def]
+def _cli_advice(page: Page, live_server: LiveServer, design_id: int, tmp: Path) -> dict[str, Any]:
     """`bearing-screen plan` on the page's sweep (from the jobs API) and its noise model."""
     section = page.locator("#plan")
     job = page.request.get(
         f"{live_server.url}/api/v1/jobs/{section.get_attribute('data-sweep-job')}"
     )
     design = page.request.get(f"{live_server.url}/api/v1/designs/{design_id}").json()
-    noise = {**json.loads(section.get_attribute("data-noise")),
-             **json.loads(section.get_attribute("data-population"))}  # fmt: skip
+    noise_json, population_json = (section.get_attribute(f"data-{name}")
+                                   for name in ("noise", "population"))  # fmt: skip
+    assert noise_json is not None and population_json is not None
+    noise = {**json.loads(noise_json), **json.loads(population_json)}
     for name, data in (("sweep", job.json()["result"]), ("noise", noise),
                        ("design", design["design"]), ("params", design["params"])):  # fmt: skip
         (tmp / f"{name}.json").write_text(json.dumps(data))
@@ -39,11 +46,12 @@ def _cli_advice(page, live_server: LiveServer, design_id: int, tmp: Path) -> dic
         "--bearings", str(PAGE_BEARINGS), "--quiet", "--json", str(tmp / "advice.json"),
     ])  # fmt: skip
     assert code == 0
-    return json.loads((tmp / "advice.json").read_text())
+    advice: dict[str, Any] = json.loads((tmp / "advice.json").read_text())
+    return advice
 
 
-def test_design_page_shows_the_plan_advice_the_cli_gives(  # type: ignore[no-untyped-def]
-    page, live_server: LiveServer, artifacts: Path, tmp_path: Path
+def test_design_page_shows_the_plan_advice_the_cli_gives(
+    page: Page, live_server: LiveServer, artifacts: Path, tmp_path: Path
 ) -> None:
     design_id = _open_design_page(page, live_server)
     assert "No advice yet" in page.inner_text("#plan")  # no sweep with >= 2 factors x 4 speeds

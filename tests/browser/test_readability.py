@@ -8,16 +8,18 @@ from __future__ import annotations
 import re
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+from playwright.sync_api import APIResponse, Page
 
 from tests.browser.conftest import LiveServer, save_report
 
 pytestmark = pytest.mark.browser
 
 
-def _wait_figure(page, sel: str) -> None:  # type: ignore[no-untyped-def]
+def _wait_figure(page: Page, sel: str) -> None:
     page.wait_for_function(
         "(sel) => { const d = document.querySelector(sel); return d && d._fullLayout; }",
         arg=sel,
@@ -25,7 +27,7 @@ def _wait_figure(page, sel: str) -> None:  # type: ignore[no-untyped-def]
     )
 
 
-def _api(page, live_server: LiveServer, method: str, path: str, **kw):  # type: ignore[no-untyped-def]
+def _api(page: Page, live_server: LiveServer, method: str, path: str, **kw: Any) -> APIResponse:
     """A call of the REST API with the page's session (writes carry the CSRF header)."""
     csrf = page.request.get(f"{live_server.url}/api/v1/auth/me").json()["csrf_token"]
     return page.request.fetch(
@@ -34,12 +36,14 @@ def _api(page, live_server: LiveServer, method: str, path: str, **kw):  # type: 
 
 
 def test_spectrum_opens_on_the_markers_harmonics(
-    page, live_server: LiveServer, artifacts: Path
-) -> None:  # type: ignore[no-untyped-def]
+    page: Page, live_server: LiveServer, artifacts: Path
+) -> None:
     serial = live_server.serials[0]
     page.goto(f"{live_server.url}/lots/{live_server.lot_code}/bearings/{serial}")
     _wait_figure(page, "#fig-spectrum")
-    bpfi = float(re.search(r"BPFI ([\d.]+) Hz", page.inner_text("#spectra")).group(1))  # type: ignore[union-attr]
+    bpfi_text = re.search(r"BPFI ([\d.]+) Hz", page.inner_text("#spectra"))
+    assert bpfi_text is not None, "the spectra name BPFI"
+    bpfi = float(bpfi_text.group(1))
     x_range = page.evaluate("() => document.querySelector('#fig-spectrum')._fullLayout.xaxis.range")
     assert x_range[0] == pytest.approx(0.0, abs=1e-6)
     assert x_range[1] == pytest.approx(10 * bpfi, rel=0.02)
@@ -65,7 +69,7 @@ def test_spectrum_opens_on_the_markers_harmonics(
     assert full[1] == pytest.approx(last, rel=0.01)
 
 
-def test_no_recording_hides_and_roles_read_to_screen(page, live_server: LiveServer) -> None:  # type: ignore[no-untyped-def]
+def test_no_recording_hides_and_roles_read_to_screen(page: Page, live_server: LiveServer) -> None:
     results = page.request.get(f"{live_server.url}/api/v1/lots/{live_server.lot_code}/results")
     unknown = next(b for b in results.json()["bearings"] if b["role"] == "unknown")
     page.goto(f"{live_server.url}/lots/{live_server.lot_code}/bearings/{unknown['serial']}")
@@ -90,8 +94,8 @@ def test_no_recording_hides_and_roles_read_to_screen(page, live_server: LiveServ
 
 
 def test_lot_table_serials_do_not_wrap_and_say_to_screen(
-    page, live_server: LiveServer, tmp_path: Path
-) -> None:  # type: ignore[no-untyped-def]
+    page: Page, live_server: LiveServer, tmp_path: Path
+) -> None:
     page.set_viewport_size({"width": 1024, "height": 800})
     page.goto(f"{live_server.url}/lots/{live_server.lot_code}")
     lines = page.evaluate(
@@ -115,7 +119,9 @@ def _nan_csv(path: Path) -> Path:
     return path
 
 
-def test_a_refused_upload_leaves_no_bearing(page, live_server: LiveServer, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def test_a_refused_upload_leaves_no_bearing(
+    page: Page, live_server: LiveServer, tmp_path: Path
+) -> None:
     code = live_server.lot_code
     before = page.request.get(f"{live_server.url}/api/v1/lots/{code}").json()["bearings"]
     bad = _nan_csv(tmp_path / "B0900_3800rpm.csv")
@@ -135,7 +141,9 @@ def test_a_refused_upload_leaves_no_bearing(page, live_server: LiveServer, tmp_p
     assert page.locator("#bearings-table tbody tr", has_text="B0900").count() == 0
 
 
-def test_a_bearing_without_recordings_is_listed_incomplete(page, live_server: LiveServer) -> None:  # type: ignore[no-untyped-def]
+def test_a_bearing_without_recordings_is_listed_incomplete(
+    page: Page, live_server: LiveServer
+) -> None:
     code = "NOREC-1"
     assert _api(page, live_server, "POST", "/lots", data={"code": code}).status == 201
     rng = np.random.default_rng(5)
@@ -171,7 +179,7 @@ def test_a_bearing_without_recordings_is_listed_incomplete(page, live_server: Li
     assert lot["summary"]["to_screen"]["counts"]["incomplete"] == 1
 
 
-def _screen(page, live_server: LiveServer, code: str) -> None:  # type: ignore[no-untyped-def]
+def _screen(page: Page, live_server: LiveServer, code: str) -> None:
     job = _api(page, live_server, "POST", f"/lots/{code}/screen").json()
     deadline = time.monotonic() + 60
     while True:

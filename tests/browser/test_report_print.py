@@ -4,8 +4,10 @@ printable width of A4, and every bearing's marker (every box, every point) is in
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
+from playwright.sync_api import Browser, Page
 
 from tests.browser.conftest import LiveServer, save_report
 
@@ -35,19 +37,25 @@ POINTS_JS = """(sel) => {
 }"""
 
 
-def _figure_report(page, selector: str) -> dict:  # type: ignore[no-untyped-def]
+def _figure_report(page: Page, selector: str) -> dict[str, Any]:
     page.wait_for_function(
         "(sel) => { const d = document.querySelector(sel); return d && d._fullLayout; }",
         arg=selector,
         timeout=20_000,
     )
-    return page.evaluate(POINTS_JS, selector)
+    report: dict[str, Any] = page.evaluate(POINTS_JS, selector)
+    return report
 
 
 @pytest.mark.parametrize("width", [1366, 1920])
 def test_report_prints_every_figure_whole(
-    page, browser, live_server: LiveServer, tmp_path: Path, artifacts: Path, width: int
-) -> None:  # type: ignore[no-untyped-def]
+    page: Page,
+    browser: Browser,
+    live_server: LiveServer,
+    tmp_path: Path,
+    artifacts: Path,
+    width: int,
+) -> None:
     report = save_report(page, live_server, tmp_path / "report.html")
     context = browser.new_context(viewport={"width": width, "height": 1000})
     printing = context.new_page()

@@ -9,8 +9,10 @@ and the period report must open from a file with no network at all.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
+from playwright.sync_api import Browser, Page
 
 from tests.browser.conftest import LiveServer
 
@@ -19,7 +21,7 @@ pytestmark = pytest.mark.browser
 CHARTS = ("#trend-fraction_failed", "#trend-reference_ratio")
 
 
-def _wait_drawn(page, selector: str) -> None:  # type: ignore[no-untyped-def]
+def _wait_drawn(page: Page, selector: str) -> None:
     page.wait_for_function(
         "(sel) => { const d = document.querySelector(sel);"
         " return d && d.data && d.data.length > 0 && d.querySelector('.main-svg'); }",
@@ -27,23 +29,25 @@ def _wait_drawn(page, selector: str) -> None:  # type: ignore[no-untyped-def]
     )
 
 
-def _trace(page, selector: str, name: str) -> dict | None:  # type: ignore[no-untyped-def]
-    return page.evaluate(
+def _trace(page: Page, selector: str, name: str) -> dict[str, Any] | None:
+    trace: dict[str, Any] | None = page.evaluate(
         "([sel, name]) => { const t = document.querySelector(sel).data.find(t => t.name === name);"
         " return t ? {x: t.x, y: t.y} : null; }",
         [selector, name],
     )
+    return trace
 
 
-def _api(page, live_server: LiveServer, path: str) -> dict:  # type: ignore[no-untyped-def]
+def _api(page: Page, live_server: LiveServer, path: str) -> Any:
+    """The JSON of ``GET path`` with the page's session."""
     r = page.request.get(f"{live_server.url}{path}")
     assert r.ok, r.text()
     return r.json()
 
 
 def test_trends_page_draws_the_charts_with_the_apis_numbers(
-    page, live_server: LiveServer, artifacts: Path
-) -> None:  # type: ignore[no-untyped-def]
+    page: Page, live_server: LiveServer, artifacts: Path
+) -> None:
     page.goto(f"{live_server.url}/lots")
     page.click("nav a[href='/trends']")
     page.wait_for_url(f"{live_server.url}/trends")
@@ -81,7 +85,7 @@ def test_trends_page_draws_the_charts_with_the_apis_numbers(
     page.screenshot(path=str(artifacts / "trends.png"), full_page=True)
 
 
-def test_trends_page_per_supplier(page, live_server: LiveServer) -> None:  # type: ignore[no-untyped-def]
+def test_trends_page_per_supplier(page: Page, live_server: LiveServer) -> None:
     page.goto(f"{live_server.url}/trends")
     options = page.locator("#trend-supplier option").all_inner_texts()
     assert len(options) == 4 and options[0] == "all suppliers"  # the demo's 3 suppliers
@@ -99,8 +103,8 @@ def test_trends_page_per_supplier(page, live_server: LiveServer) -> None:  # typ
 
 
 def test_period_report_opens_offline(
-    page, live_server: LiveServer, browser, artifacts: Path
-) -> None:  # type: ignore[no-untyped-def]
+    page: Page, live_server: LiveServer, browser: Browser, artifacts: Path
+) -> None:
     page.goto(f"{live_server.url}/trends")
     seen: list[str] = []
     page.on("request", lambda req: seen.append(req.url))
@@ -139,8 +143,8 @@ def test_period_report_opens_offline(
 
 
 def test_trends_page_shows_each_suppliers_inspection_and_rejected_lots(
-    page, live_server: LiveServer, artifacts: Path
-) -> None:  # type: ignore[no-untyped-def]
+    page: Page, live_server: LiveServer, artifacts: Path
+) -> None:
     """The demo's lots are decided on sampling plans: the drifting supplier's are rejected
     and its inspection tightened, at the top of /trends, and the lot page says so too."""
     page.goto(f"{live_server.url}/trends")

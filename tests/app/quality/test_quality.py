@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Any
+
 import pytest
 from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
@@ -10,10 +13,10 @@ from app.core.db import session_scope
 from app.core.models import AuditEntry, Lot, Screening, SwitchingState
 from app.quality.decision import decide, sample_counts
 from engine import sampling
-from tests.app.conftest import running_service
+from tests.app.conftest import Service, running_service
 
 
-def test_lot_supplier_fields_round_trip(service) -> None:  # noqa: ANN001
+def test_lot_supplier_fields_round_trip(service: Service) -> None:
     c, qa = service.client, service.headers["qa"]
     body = {"code": "SUP-1", "supplier": "  Acme  ", "batch": "B7", "date_code": "2026-W50"}
     r = c.post("/api/v1/lots", json=body, headers=qa)
@@ -35,7 +38,7 @@ def test_lot_supplier_fields_round_trip(service) -> None:  # noqa: ANN001
 # --- helpers -------------------------------------------------------------------------------
 
 
-def _lot(service, code: str, serials: int, supplier: str | None = None) -> None:  # noqa: ANN001
+def _lot(service: Service, code: str, serials: int, supplier: str | None = None) -> None:
     c, qa = service.client, service.headers["qa"]
     body = {"code": code} | ({"supplier": supplier} if supplier else {})
     assert c.post("/api/v1/lots", json=body, headers=qa).status_code == 201
@@ -44,14 +47,14 @@ def _lot(service, code: str, serials: int, supplier: str | None = None) -> None:
         assert r.status_code == 201, r.text
 
 
-def _screened(service, code: str, verdicts: list[str]) -> None:  # noqa: ANN001
+def _screened(service: Service, code: str, verdicts: list[str]) -> None:
     """A screening stored as the screen job stores it, with these verdicts for B000, B001..."""
     bearings = [
         {"serial": f"B{i:03d}", "role": "unknown", "verdict": v} for i, v in enumerate(verdicts)
     ]
     bearings.append({"serial": "REF1", "role": "reference", "verdict": "fail"})  # not counted
     with session_scope(service.factory) as s:
-        lot = s.scalar(select(Lot).where(Lot.code == code))
+        lot = s.scalars(select(Lot).where(Lot.code == code)).one()
         s.add(
             Screening(
                 lot_id=lot.id,
@@ -63,7 +66,7 @@ def _screened(service, code: str, verdicts: list[str]) -> None:  # noqa: ANN001
         )
 
 
-def _audit(service, action: str, target: str) -> list[AuditEntry]:  # noqa: ANN001
+def _audit(service: Service, action: str, target: str) -> list[AuditEntry]:
     with session_scope(service.factory, read_only=True) as s:
         rows = s.scalars(
             select(AuditEntry).where(AuditEntry.action == action, AuditEntry.target == target)
@@ -79,7 +82,7 @@ SAMPLING_8 = {"mode": "sampling", "lot_size": 50, "level": "II", "aql": 6.5}
 # --- 100 % (the default) -------------------------------------------------------------------
 
 
-def test_default_plan_is_100_percent_and_decides_when_all_screened(service) -> None:  # noqa: ANN001
+def test_default_plan_is_100_percent_and_decides_when_all_screened(service: Service) -> None:
     c, qa = service.client, service.headers["qa"]
     _lot(service, "FULL-1", 4)
     view = c.get("/api/v1/lots/FULL-1/disposition", headers=service.headers["viewer"]).json()
@@ -105,7 +108,7 @@ def test_default_plan_is_100_percent_and_decides_when_all_screened(service) -> N
 # --- ISO 2859-1 sampling -------------------------------------------------------------------
 
 
-def test_sampling_plan_and_its_decisions(service) -> None:  # noqa: ANN001
+def test_sampling_plan_and_its_decisions(service: Service) -> None:
     c, qa = service.client, service.headers["qa"]
     _lot(service, "SMP-1", 8)
     r = c.put("/api/v1/lots/SMP-1/plan", json=SAMPLING_8, headers=qa)
@@ -132,7 +135,7 @@ def test_sampling_plan_and_its_decisions(service) -> None:  # noqa: ANN001
     assert d["decision"] == "reject" and "Re 2" in d["reason"] and d["plan_id"] == plan["id"]
 
 
-def test_marginal_pending_can_still_accept(service) -> None:  # noqa: ANN001
+def test_marginal_pending_can_still_accept(service: Service) -> None:
     c, qa = service.client, service.headers["qa"]
     _lot(service, "SMP-2", 8)
     assert c.put("/api/v1/lots/SMP-2/plan", json=SAMPLING_8, headers=qa).status_code == 200
@@ -150,7 +153,9 @@ def test_marginal_pending_can_still_accept(service) -> None:  # noqa: ANN001
         ({"mode": "sometimes"}, "mode", "'100%' or 'sampling'"),
     ],
 )
-def test_bad_plans_are_refused_and_nothing_is_written(service, body, field, allowed) -> None:  # noqa: ANN001
+def test_bad_plans_are_refused_and_nothing_is_written(
+    service: Service, body: dict[str, Any], field: str, allowed: str
+) -> None:
     c, qa = service.client, service.headers["qa"]
     if c.get("/api/v1/lots/BAD-1", headers=qa).status_code == 404:
         _lot(service, "BAD-1", 3)
@@ -160,7 +165,7 @@ def test_bad_plans_are_refused_and_nothing_is_written(service, body, field, allo
     assert _audit(service, "plan.set", "lot:BAD-1") == []
 
 
-def test_unknown_lot_is_404(service) -> None:  # noqa: ANN001
+def test_unknown_lot_is_404(service: Service) -> None:
     r = service.client.get("/api/v1/lots/NOPE/disposition", headers=service.headers["qa"])
     assert r.status_code == 404 and "POST /api/v1/lots" in r.json()["detail"]
 
@@ -168,7 +173,7 @@ def test_unknown_lot_is_404(service) -> None:  # noqa: ANN001
 # --- roles and the override ----------------------------------------------------------------
 
 
-def test_roles(service) -> None:  # noqa: ANN001
+def test_roles(service: Service) -> None:
     c, h = service.client, service.headers
     _lot(service, "ROLE-1", 2)
     _screened(service, "ROLE-1", ["pass", "pass"])
@@ -185,7 +190,7 @@ def test_roles(service) -> None:  # noqa: ANN001
     assert c.put("/api/v1/lots/ROLE-1/disposition", headers={}).status_code == 401
 
 
-def test_override_by_admin_with_reason_is_audited(service) -> None:  # noqa: ANN001
+def test_override_by_admin_with_reason_is_audited(service: Service) -> None:
     c, h = service.client, service.headers
     url = "/api/v1/lots/OVR-1/disposition/override"
     _lot(service, "OVR-1", 2)
@@ -219,7 +224,7 @@ def test_override_by_admin_with_reason_is_audited(service) -> None:  # noqa: ANN
 # --- switching across a supplier's lots ----------------------------------------------------
 
 
-def test_two_rejected_lots_tighten_the_next_plan(service) -> None:  # noqa: ANN001
+def test_two_rejected_lots_tighten_the_next_plan(service: Service) -> None:
     c, qa = service.client, service.headers["qa"]
     for i, verdicts in enumerate([["fail", "fail"] + ["pass"] * 6, ["pass"] * 8]):
         code = f"SW-{i}"
@@ -244,7 +249,7 @@ def test_two_rejected_lots_tighten_the_next_plan(service) -> None:  # noqa: ANN0
     assert other["switching"]["severity"] == "normal"  # another supplier ("")
 
 
-def test_one_switching_state_for_lots_without_supplier_or_design(service) -> None:  # noqa: ANN001
+def test_one_switching_state_for_lots_without_supplier_or_design(service: Service) -> None:
     """A null design_id would never collide in the unique key: design_key 0 stands for it."""
     c, qa = service.client, service.headers["qa"]
     for code in ("NUL-1", "NUL-2"):
@@ -263,7 +268,7 @@ def test_one_switching_state_for_lots_without_supplier_or_design(service) -> Non
         assert s.scalar(select(func.count()).select_from(SwitchingState).where(*none)) == 1
 
 
-def test_plans_from_the_settings_per_supplier(tmp_path) -> None:  # noqa: ANN001
+def test_plans_from_the_settings_per_supplier(tmp_path: Path) -> None:
     plans = {"supplier:Acme": {"mode": "sampling", "level": "II", "aql": 1.0}}
     with running_service(tmp_path / "data", quality_plans=plans) as svc:
         c, qa = svc.client, svc.headers["qa"]

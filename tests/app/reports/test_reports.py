@@ -5,7 +5,9 @@ from __future__ import annotations
 import csv
 import io
 import re
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -20,12 +22,17 @@ from app.reports import html as report_html
 from app.reports.aggregates import group_labels, lot_box_stats
 from app.reports.table import build_report_csv
 from app.reports.wording import VERDICT_ORDER
-from app.simulation.demo import prepare_data_dir, set_up_demo
+from app.simulation.demo import DemoSetup, prepare_data_dir, set_up_demo
 
 PASSWORD = "report-test-pw"
 
+Demo = tuple[TestClient, DemoSetup, dict[str, dict[str, str]]]
+"""The demo fixture: a client of the app on the demo's data, the demo, a bearer header per role."""
 
-def _result(serials_by_verdict: dict[str, int], speeds=(3700.0, 3800.0, 3900.0)) -> dict:
+
+def _result(
+    serials_by_verdict: dict[str, int], speeds: tuple[float, ...] = (3700.0, 3800.0, 3900.0)
+) -> dict[str, Any]:
     rng = np.random.default_rng(3)
     bearings = []
     for verdict, n in serials_by_verdict.items():
@@ -108,7 +115,7 @@ def test_report_is_self_contained_and_escapes_text() -> None:
 
 
 @pytest.fixture(scope="module")
-def demo(tmp_path_factory: pytest.TempPathFactory):  # noqa: ANN201
+def demo(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Demo]:
     data_dir = prepare_data_dir(tmp_path_factory.mktemp("reports") / "data")
     setup = set_up_demo(
         data_dir,
@@ -132,7 +139,7 @@ def demo(tmp_path_factory: pytest.TempPathFactory):  # noqa: ANN201
         yield client, setup, {r: {"Authorization": f"Bearer {t}"} for r, t in tokens.items()}
 
 
-def test_report_route_roles_and_content(demo) -> None:  # noqa: ANN001
+def test_report_route_roles_and_content(demo: Demo) -> None:
     client, setup, headers = demo
     url = f"/api/v1/lots/{setup.lot_code}/report"
     assert client.get(url).status_code == 401
@@ -146,7 +153,7 @@ def test_report_route_roles_and_content(demo) -> None:  # noqa: ANN001
     assert {row["serial"] for row in rows} >= {"REF-N01", "REF-U01", "B0001"}
 
 
-def test_calibrate_route_needs_qa_and_a_known_lot(demo) -> None:  # noqa: ANN001
+def test_calibrate_route_needs_qa_and_a_known_lot(demo: Demo) -> None:
     client, setup, headers = demo
     url = f"/api/v1/designs/{setup.design_id}/calibrate"
     for role in ("viewer", "rig"):
@@ -158,13 +165,15 @@ def test_calibrate_route_needs_qa_and_a_known_lot(demo) -> None:  # noqa: ANN001
     assert r.status_code == 202 and r.json()["kind"] == "calibrate"
 
 
-def test_pages_redirect_to_login_then_render(demo) -> None:  # noqa: ANN001
+def test_pages_redirect_to_login_then_render(demo: Demo) -> None:
     client, setup, _headers = demo
     client.cookies.clear()
     r = client.get(f"/lots/{setup.lot_code}", follow_redirects=False)
     assert r.status_code == 303 and r.headers["location"].startswith("/login?next=")
     form = client.get(r.headers["location"]).text
-    token = re.search(r'name="csrf_token" value="([^"]+)"', form).group(1)  # type: ignore[union-attr]
+    csrf = re.search(r'name="csrf_token" value="([^"]+)"', form)
+    assert csrf is not None, "the login form carries its CSRF token"
+    token = csrf.group(1)
     r = client.post(
         "/login",
         data={"username": setup.username, "password": PASSWORD, "csrf_token": token},

@@ -12,6 +12,7 @@ import math
 import statistics
 
 import pytest
+from sqlalchemy.orm import Session
 
 from app.core.db import session_scope
 from app.core.models import Bearing, Disposition, InspectionPlan, Result, Screening
@@ -24,8 +25,11 @@ from app.trends import service as trends
 from tests.app.conftest import Service
 
 START = dt.datetime(2026, 9, 1, 8, 0, tzinfo=dt.UTC)
-# lot code -> (supplier, days after START, failed of 20 screened, nominal references' R)
-LOTS = {
+
+LotSpec = tuple[str, int, int, list[float]]
+"""(supplier, days after START, failed of 20 screened, nominal references' R)."""
+
+LOTS: dict[str, LotSpec] = {
     "TR-A1": ("Acme", 0, 1, [1.30, 1.32, 1.31]),
     "TR-B1": ("Bolt", 3, 2, [1.29, 1.33, 1.30]),
     "TR-A2": ("Acme", 10, 2, [1.31, 1.30, 1.32]),
@@ -37,7 +41,9 @@ LOTS = {
 }
 
 
-def _screened_lot(session, design_id: int, code: str, spec: tuple, stiffness: bool) -> None:  # noqa: ANN001
+def _screened_lot(
+    session: Session, design_id: int, code: str, spec: LotSpec, stiffness: bool
+) -> None:
     """A lot with its bearings and one stored screening (rows as the screening job writes)."""
     supplier, days, failed, ref_ratios = spec
     lot = lots.create_lot(
@@ -45,7 +51,9 @@ def _screened_lot(session, design_id: int, code: str, spec: tuple, stiffness: bo
     )
     lot.created_at = START + dt.timedelta(days=days)
     verdicts = ["fail"] * failed + ["pass"] * (20 - failed) + ["incomplete"]
-    bearings = [("unknown", None, v, 1.2 if v == "pass" else 0.8) for v in verdicts]
+    bearings: list[tuple[str, float | None, str, float]] = [
+        ("unknown", None, v, 1.2 if v == "pass" else 0.8) for v in verdicts
+    ]
     bearings += [("reference", 1.0, "pass", r) for r in ref_ratios]
     bearings += [("reference", 0.5, "fail", 0.7)]  # an under-lubricated one: not in the R chart
     rows = [
@@ -175,7 +183,7 @@ def test_trends_api_json_csv_and_roles(service: Service, design_id: int) -> None
     assert bad.status_code == 422 and "from" in bad.json()["detail"]
 
 
-def _dispose(session, code: str, decision: str) -> None:  # noqa: ANN001
+def _dispose(session: Session, code: str, decision: str) -> None:
     """A disposition row for the lot, as the quality room stores one (with its plan)."""
     lot = lots.get_lot(session, code)
     plan = InspectionPlan(lot_id=lot.id, mode="100%", lot_size=25, sample_size=25, created_by="t")
