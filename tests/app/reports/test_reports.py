@@ -8,6 +8,7 @@ import re
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+from urllib.parse import quote
 
 import numpy as np
 import pytest
@@ -21,6 +22,7 @@ from app.main import create_app
 from app.reports import html as report_html
 from app.reports.aggregates import group_labels, lot_box_stats
 from app.reports.table import build_report_csv
+from app.reports.templating import script_safe, style_safe
 from app.reports.wording import VERDICT_ORDER
 from app.simulation.demo import DemoSetup, prepare_data_dir, set_up_demo
 
@@ -96,6 +98,18 @@ def test_box_statistics_are_the_bearings_percentiles() -> None:
         "to screen: pass",
         "to screen: fail",
     ]
+
+
+def test_inlined_css_and_js_cannot_end_their_element() -> None:
+    # An end tag in any case ends the element to an HTML parser; each escaping guards its own.
+    css = "a::after { content: '</style><script>alert(1)</script>'; } /* </STYLE */"
+    assert (
+        style_safe(css)
+        == "a::after { content: '<\\/style><script>alert(1)</script>'; } /* <\\/STYLE */"
+    )
+    js = 'const s = "</script>" + "</SCRIPT" + "</Script>";'
+    assert script_safe(js) == 'const s = "<\\/script>" + "<\\/SCRIPT" + "<\\/Script>";'
+    assert style_safe("p { color: red; }") == "p { color: red; }"
 
 
 def test_report_is_self_contained_and_escapes_text() -> None:
@@ -199,6 +213,21 @@ def test_pages_redirect_to_login_then_render(demo: Demo) -> None:
         f"/lots/{setup.lot_code}/jobs/{huge}/recordings",
     ):
         assert client.get(path).status_code == 422, path
+    # Every page, logged out, answers the same 303 to the login with the page to come back to.
+    logged_out = TestClient(client.app)
+    for path in (
+        "/lots?q=a%20b",
+        f"/lots/{setup.lot_code}",
+        f"/lots/{setup.lot_code}/results.csv",
+        f"/lots/{setup.lot_code}/bearings/REF-N01?recording=1",
+        "/upload",
+        f"/designs/{setup.design_id}",
+        "/trends?supplier=a%2Fb",
+    ):
+        r = logged_out.get(path, follow_redirects=False)
+        assert r.status_code == 303 and r.content == b"", path
+        assert r.headers["location"] == f"/login?next={quote(path, safe='')}", path
+    assert logged_out.get(f"/lots/{setup.lot_code}/jobs/1/recordings").status_code == 401
     js = client.get("/vendor/plotly.min.js")
     assert js.status_code == 200 and len(js.content) > 1_000_000
     assert Path(plotly_js_path()).read_bytes()[:100] == js.content[:100]
