@@ -3,7 +3,7 @@ supplier, their out-of-control lots listed, and the period report a click away.
 
 The numbers are :func:`app.trends.service.trends`'s (the page embeds the same JSON as
 ``GET /api/v1/trends`` answers, so a browser test compares them); the figures are
-:func:`app.reports.trend_figures.control_chart_figure`'s.
+:func:`app.reports.figures.control_chart_figure`'s.
 """
 
 from __future__ import annotations
@@ -20,14 +20,14 @@ from sqlalchemy.orm import Session
 from app.core.deps import MAX_ID, SessionDep
 from app.pages import service as pages
 from app.pages._parts import figure_card
-from app.pages.router import PageUser, _login_redirect, _render
-from app.quality import switching
-from app.reports.trend_figures import control_chart_figure
+from app.pages.router import PageRoute, PageUser, render
+from app.quality import switching_states
+from app.reports.figures import control_chart_figure
 from app.trends import service as trends
 
 __all__ = ["router", "trends_page"]
 
-router = APIRouter(include_in_schema=False)
+router = APIRouter(include_in_schema=False, route_class=PageRoute)
 
 PERIOD_DAYS = 90
 """The period report the page offers by default: the last 90 days."""
@@ -54,7 +54,7 @@ def trends_page(
         ``designs``, ``suppliers``, ``design_id``, ``supplier``, ``data`` (the trends
         answer), ``data_json`` (the same as JSON for the page's script), ``figures``
         (series name -> figure), ``inspection`` (the suppliers' ISO 2859-1 switching
-        states, :func:`app.quality.switching.design_states`), ``period`` (``from`` and
+        states, :func:`app.quality.switching_states.design_states`), ``period`` (``from`` and
         ``to`` of the report button).
     """
     designs = pages.designs_overview(session)
@@ -78,7 +78,7 @@ def trends_page(
         "data": data,
         "data_json": Markup(json.dumps(data).replace("<", "\\u003c")),
         "figures": figures,
-        "inspection": switching.design_states(session, design_id, supplier),
+        "inspection": switching_states.design_states(session, design_id, supplier),
         "titles": trends.SERIES,
         "period": {
             "from": (today - dt.timedelta(days=PERIOD_DAYS)).isoformat(),
@@ -96,7 +96,5 @@ def trends_route(
     supplier: Annotated[str | None, Query(max_length=200)] = None,
 ) -> Response:
     """Control charts of the lots across time, per design and supplier."""
-    if user is None:
-        return _login_redirect(request)
     view = trends_page(session, design_id, supplier or None)
-    return _render(request, user, "trends.html", view)
+    return render(request, user, "trends.html", view)

@@ -5,7 +5,7 @@ It covers the lots created in the period that were screened (a lot's date is its
 as on the trends page): how many, how many accepted and rejected (the lot's latest
 disposition, where one was recorded), bearings screened and failed, the control charts of
 each design's lots in the period (:func:`app.trends.service.trends`, drawn by
-:func:`app.reports.trend_figures.control_chart_figure`) and the suppliers ranked by fraction
+:func:`app.reports.figures.control_chart_figure`) and the suppliers ranked by fraction
 failed. plotly.js and the CSS are inlined as in the lot report, so the file opens offline;
 the PDF is the same HTML printed by :func:`app.reports.pdf.html_to_pdf`.
 """
@@ -22,11 +22,10 @@ from sqlalchemy.orm import Session
 
 from app.core.errors import Invalid
 from app.core.models import Design, Disposition, Lot
-from app.core.resources import static_dir
 from app.reports import figures
-from app.reports.html import _environment, _script_safe, plotly_js
+from app.reports.figures import control_chart_figure
 from app.reports.pdf import html_to_pdf
-from app.reports.trend_figures import control_chart_figure
+from app.reports.templating import render_report
 from app.reports.wording import format_time
 from app.trends import service as trends
 from app.trends.service import LotPoint
@@ -227,14 +226,12 @@ def build_period_html(data: dict[str, Any], *, generated_at: dt.datetime | None 
     str
         The HTML document.
     """
-    template = _environment().get_template("period.html")
-    return template.render(
+    return render_report(
+        "period.html",
         data=data,
         charts=_chart_html(data),
         titles=trends.SERIES,
         generated_at=format_time((generated_at or dt.datetime.now(dt.UTC)).isoformat()),
-        css=Markup(_script_safe((static_dir() / "report.css").read_text())),
-        plotly_js=Markup(_script_safe(plotly_js())),
     )
 
 

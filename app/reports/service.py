@@ -1,7 +1,7 @@
 """The lot report of a stored lot: its screening and facts gathered from the database.
 
 :func:`lot_report_data` / :func:`lot_report_html` serve ``GET /api/v1/lots/{code}/report``,
-:func:`lot_csv_response` the results CSV (the API's ``report.csv``, the pages' ``results.csv``);
+:func:`report_csv_response` the report CSV (the API's ``report.csv``, the pages' ``results.csv``);
 the HTML itself is written by :func:`app.reports.html.build_lot_report_html`, which needs
 no database (the offline CLI writes the same report).
 """
@@ -14,15 +14,15 @@ from fastapi.responses import PlainTextResponse
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from app.core.models import AuditEntry, Bearing, Design, Lot, Recording, Screening
+from app.core.models import AuditEntry, Bearing, Design, Lot, Recording
 from app.core.settings import Settings
 from app.lots import service as lots
 from app.quality.service import disposition_view
 from app.reports.html import LotReportData, build_lot_report_html
-from app.reports.table import build_results_csv
+from app.reports.table import build_report_csv
 from app.reports.wording import iso_time, report_filename
 
-__all__ = ["lot_csv_response", "lot_facts", "lot_report_data", "lot_report_html"]
+__all__ = ["report_csv_response", "lot_facts", "lot_report_data", "lot_report_html"]
 
 
 def lot_report_data(session: Session, code: str) -> tuple[dict[str, Any], LotReportData]:
@@ -55,16 +55,6 @@ def _criterion_entry(session: Session, lot: Lot) -> AuditEntry | None:
         .order_by(AuditEntry.id.desc())
         .limit(1)
     )
-
-
-def _latest_screening(session: Session, lot: Lot) -> Any:
-    """Who screened the lot last, and when: a ``(created_by, created_at)`` row or None."""
-    return session.execute(
-        select(Screening.created_by, Screening.created_at)
-        .where(Screening.lot_id == lot.id)
-        .order_by(Screening.id.desc())
-        .limit(1)
-    ).first()
 
 
 def _measurements(session: Session, lot: Lot) -> list[dict[str, Any]]:
@@ -116,7 +106,7 @@ def lot_facts(session: Session, lot: Lot) -> LotReportData:
     """
     design = session.get(Design, lot.design_id) if lot.design_id is not None else None
     set_entry = _criterion_entry(session, lot)
-    screening = _latest_screening(session, lot)
+    screening = lots.latest_screening_of(session, lot)
     return LotReportData(
         code=lot.code,
         design=design.name if design is not None else None,
@@ -154,8 +144,8 @@ def lot_report_html(session: Session, code: str, settings: Settings | None = Non
     return build_lot_report_html(result, data, quality=quality)
 
 
-def lot_csv_response(session: Session, code: str) -> PlainTextResponse:
-    """The results CSV of a stored lot as a download (one row per bearing).
+def report_csv_response(session: Session, code: str) -> PlainTextResponse:
+    """The report CSV of a stored lot as a download (one row per bearing of the report's table).
 
     Parameters
     ----------
@@ -167,12 +157,12 @@ def lot_csv_response(session: Session, code: str) -> PlainTextResponse:
     Returns
     -------
     PlainTextResponse
-        ``text/csv`` (:func:`app.reports.table.build_results_csv`), as an attachment
+        ``text/csv`` (:func:`app.reports.table.build_report_csv`), as an attachment
         named by :func:`app.reports.wording.report_filename`.
     """
     result, _facts = lot_report_data(session, code)
     return PlainTextResponse(
-        build_results_csv(result),
+        build_report_csv(result),
         media_type="text/csv",
         headers={"Content-Disposition": f'attachment; filename="{report_filename(code, "csv")}"'},
     )

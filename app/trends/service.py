@@ -9,8 +9,10 @@ Per lot (its latest screening; the lot's date is when it was created):
   Nominal bearings should give the same R lot after lot; a drift there means the rig or
   the measurement moved, not the bearings. Charted as an individuals / moving-range chart.
 - **stiffness factor**: the median per-bearing ``stiffness_factor`` of the bearings to
-  screen, where the stored screening carries one (the curve fit of issue 12); lots
-  without it are left out of that series, and the series is absent when no lot has it.
+  screen, where the stored screening carries one (a bearing's factor is fitted to its whole
+  rms-speed curve, :func:`engine.screening.fit_stiffness`; a screening stored before that
+  fit, or of too few speeds, has none); lots without it are left out of that series, and
+  the series is absent when no lot has it.
 
 Everything is read with portable SQL (SQLite and PostgreSQL); medians are taken here.
 """
@@ -149,8 +151,9 @@ def _nominal_ratios(session: Session, sids: list[int]) -> dict[int, list[float]]
         )
     )
     for sid, ratio in rows:
-        if finite_or_none(ratio) is not None:
-            out[sid].append(float(ratio))
+        value = finite_or_none(ratio)
+        if value is not None:
+            out[sid].append(value)
     return out
 
 
@@ -367,7 +370,7 @@ def suppliers(session: Session, design_id: int | None = None) -> list[str]:
     return sorted(s for s in session.scalars(query) if s)
 
 
-CSV_COLUMNS = (
+TRENDS_CSV_COLUMNS = (
     "lot", "supplier", "date", "screened", "failed", "fraction_failed", "p_lcl", "p_ucl",
     "p_flags", "reference_ratio", "n_references", "r_lcl", "r_ucl", "r_flags",
     "stiffness_factor", "k_lcl", "k_ucl", "k_flags",
@@ -386,7 +389,7 @@ def trends_csv(data: dict[str, Any]) -> str:
     Returns
     -------
     str
-        CSV text with :data:`CSV_COLUMNS`; a series a lot is not on leaves its cells empty.
+        CSV text with :data:`TRENDS_CSV_COLUMNS`; a series a lot is not on leaves its cells empty.
     """
     rows: dict[str, dict[str, Any]] = {}
     prefixes = {"fraction_failed": "p", "reference_ratio": "r", "stiffness_factor": "k"}
@@ -403,8 +406,8 @@ def trends_csv(data: dict[str, Any]) -> str:
             elif name == "reference_ratio":
                 row["n_references"] = p["n"]
     buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=CSV_COLUMNS, lineterminator="\n")
+    writer = csv.DictWriter(buf, fieldnames=TRENDS_CSV_COLUMNS, lineterminator="\n")
     writer.writeheader()
     for row in sorted(rows.values(), key=lambda r: r["date"]):
-        writer.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in CSV_COLUMNS})
+        writer.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in TRENDS_CSV_COLUMNS})
     return buf.getvalue()

@@ -5,7 +5,10 @@ from __future__ import annotations
 import csv
 import io
 import re
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
+from urllib.parse import quote
 
 import numpy as np
 import pytest
@@ -18,14 +21,20 @@ from app.core.settings import Settings
 from app.main import create_app
 from app.reports import html as report_html
 from app.reports.aggregates import group_labels, lot_box_stats
-from app.reports.table import build_results_csv
+from app.reports.table import build_report_csv
+from app.reports.templating import script_safe, style_safe
 from app.reports.wording import VERDICT_ORDER
-from app.simulation.demo import prepare_data_dir, set_up_demo
+from app.simulation.demo import DemoSetup, prepare_data_dir, set_up_demo
 
 PASSWORD = "report-test-pw"
 
+Demo = tuple[TestClient, DemoSetup, dict[str, dict[str, str]]]
+"""The demo fixture: a client of the app on the demo's data, the demo, a bearer header per role."""
 
-def _result(serials_by_verdict: dict[str, int], speeds=(3700.0, 3800.0, 3900.0)) -> dict:
+
+def _result(
+    serials_by_verdict: dict[str, int], speeds: tuple[float, ...] = (3700.0, 3800.0, 3900.0)
+) -> dict[str, Any]:
     rng = np.random.default_rng(3)
     bearings = []
     for verdict, n in serials_by_verdict.items():
@@ -91,6 +100,18 @@ def test_box_statistics_are_the_bearings_percentiles() -> None:
     ]
 
 
+def test_inlined_css_and_js_cannot_end_their_element() -> None:
+    # An end tag in any case ends the element to an HTML parser; each escaping guards its own.
+    css = "a::after { content: '</style><script>alert(1)</script>'; } /* </STYLE */"
+    assert (
+        style_safe(css)
+        == "a::after { content: '<\\/style><script>alert(1)</script>'; } /* <\\/STYLE */"
+    )
+    js = 'const s = "</script>" + "</SCRIPT" + "</Script>";'
+    assert script_safe(js) == 'const s = "<\\/script>" + "<\\/SCRIPT" + "<\\/Script>";'
+    assert style_safe("p { color: red; }") == "p { color: red; }"
+
+
 def test_report_is_self_contained_and_escapes_text() -> None:
     result = _result({"pass": 3, "fail": 2})
     result["bearings"][0]["serial"] = "<script>alert(1)</script>"
@@ -102,13 +123,13 @@ def test_report_is_self_contained_and_escapes_text() -> None:
     for name in ("box", "shift", "feature"):
         assert f'id="report-{name}"' in html
     assert "@media print" in html and "size: A4" in html
-    rows = list(csv.DictReader(io.StringIO(build_results_csv(result))))
+    rows = list(csv.DictReader(io.StringIO(build_report_csv(result))))
     assert len(rows) == len(result["bearings"])
     assert rows[0]["verdict"] == "pass" and rows[0]["rms_m_s2_at_3800_rpm"]
 
 
 @pytest.fixture(scope="module")
-def demo(tmp_path_factory: pytest.TempPathFactory):  # noqa: ANN201
+def demo(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Demo]:
     data_dir = prepare_data_dir(tmp_path_factory.mktemp("reports") / "data")
     setup = set_up_demo(
         data_dir,
@@ -132,7 +153,7 @@ def demo(tmp_path_factory: pytest.TempPathFactory):  # noqa: ANN201
         yield client, setup, {r: {"Authorization": f"Bearer {t}"} for r, t in tokens.items()}
 
 
-def test_report_route_roles_and_content(demo) -> None:  # noqa: ANN001
+def test_report_route_roles_and_content(demo: Demo) -> None:
     client, setup, headers = demo
     url = f"/api/v1/lots/{setup.lot_code}/report"
     assert client.get(url).status_code == 401
@@ -146,7 +167,7 @@ def test_report_route_roles_and_content(demo) -> None:  # noqa: ANN001
     assert {row["serial"] for row in rows} >= {"REF-N01", "REF-U01", "B0001"}
 
 
-def test_calibrate_route_needs_qa_and_a_known_lot(demo) -> None:  # noqa: ANN001
+def test_calibrate_route_needs_qa_and_a_known_lot(demo: Demo) -> None:
     client, setup, headers = demo
     url = f"/api/v1/designs/{setup.design_id}/calibrate"
     for role in ("viewer", "rig"):
@@ -158,13 +179,15 @@ def test_calibrate_route_needs_qa_and_a_known_lot(demo) -> None:  # noqa: ANN001
     assert r.status_code == 202 and r.json()["kind"] == "calibrate"
 
 
-def test_pages_redirect_to_login_then_render(demo) -> None:  # noqa: ANN001
+def test_pages_redirect_to_login_then_render(demo: Demo) -> None:
     client, setup, _headers = demo
     client.cookies.clear()
     r = client.get(f"/lots/{setup.lot_code}", follow_redirects=False)
     assert r.status_code == 303 and r.headers["location"].startswith("/login?next=")
     form = client.get(r.headers["location"]).text
-    token = re.search(r'name="csrf_token" value="([^"]+)"', form).group(1)  # type: ignore[union-attr]
+    csrf = re.search(r'name="csrf_token" value="([^"]+)"', form)
+    assert csrf is not None, "the login form carries its CSRF token"
+    token = csrf.group(1)
     r = client.post(
         "/login",
         data={"username": setup.username, "password": PASSWORD, "csrf_token": token},
@@ -190,6 +213,21 @@ def test_pages_redirect_to_login_then_render(demo) -> None:  # noqa: ANN001
         f"/lots/{setup.lot_code}/jobs/{huge}/recordings",
     ):
         assert client.get(path).status_code == 422, path
+    # Every page, logged out, answers the same 303 to the login with the page to come back to.
+    logged_out = TestClient(client.app)
+    for path in (
+        "/lots?q=a%20b",
+        f"/lots/{setup.lot_code}",
+        f"/lots/{setup.lot_code}/results.csv",
+        f"/lots/{setup.lot_code}/bearings/REF-N01?recording=1",
+        "/upload",
+        f"/designs/{setup.design_id}",
+        "/trends?supplier=a%2Fb",
+    ):
+        r = logged_out.get(path, follow_redirects=False)
+        assert r.status_code == 303 and r.content == b"", path
+        assert r.headers["location"] == f"/login?next={quote(path, safe='')}", path
+    assert logged_out.get(f"/lots/{setup.lot_code}/jobs/1/recordings").status_code == 401
     js = client.get("/vendor/plotly.min.js")
     assert js.status_code == 200 and len(js.content) > 1_000_000
     assert Path(plotly_js_path()).read_bytes()[:100] == js.content[:100]
