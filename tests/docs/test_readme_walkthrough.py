@@ -78,8 +78,8 @@ def test_the_readme_walkthrough_runs_as_written(tmp_path: Path) -> None:
     }
     logs = tmp_path / "logs"
     logs.mkdir()
-    # Files, not pipes: the server's job and ingest pools may outlive it (a known issue,
-    # "workers that die with their server"), and would hold a pipe open.
+    # Files, not pipes: the server's job and ingest pool processes may outlive it for a
+    # moment (they notice their parent's death on their own), and would hold a pipe open.
     with (logs / "out").open("w") as stdout, (logs / "err").open("w") as stderr:
         proc = subprocess.run(
             ["bash", "-c", "\n".join(blocks)],
