@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 # The demo installs only what the service needs; the tests' tools (pytest, playwright,
-# ruff, hatchling) come with the first `make test`, `make lint` or `make wheel`.
+# ruff, mypy, hatchling) come with the first `make test`, `make lint` or `make wheel`.
 TEST_STAMP := $(VENV)/.installed-test
 
 .PHONY: demo test lint bench wheel clean
@@ -22,12 +22,14 @@ $(TEST_STAMP): $(STAMP)
 demo: $(STAMP)
 	$(BIN)/bearing-screen demo --data-dir demo-data
 
-# The whole suite on SQLite, then the service and concurrency tests again on a throwaway
-# PostgreSQL server (tests/pg.py; skipped without PostgreSQL's binaries, a failure in CI),
-# with the Dask worker killed under a job (the job table's rules on PostgreSQL too).
+# ruff, mypy ([tool.mypy] of pyproject.toml: strict on engine/), the whole suite on SQLite,
+# then the service and concurrency tests again on a throwaway PostgreSQL server (tests/pg.py;
+# skipped without PostgreSQL's binaries, a failure in CI), with the Dask worker killed under
+# a job (the job table's rules on PostgreSQL too).
 test: $(TEST_STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	$(BIN)/mypy
 	$(BIN)/python -m pytest -q --durations=15
 	$(BIN)/python -m pytest -q --durations=10 --postgres tests/app tests/concurrency \
 		tests/cluster/test_cluster_jobs.py::test_a_killed_worker_is_one_attempt_and_the_job_ends_done
@@ -35,6 +37,7 @@ test: $(TEST_STAMP)
 lint: $(TEST_STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	$(BIN)/mypy
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_sweep.py
