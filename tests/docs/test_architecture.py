@@ -2,8 +2,8 @@
 
 - the rooms: every module of app/ and engine/ (each ``.py`` file but ``__init__.py``) is
   named in "The rooms" table, in the row of its folder (a name like ``service.py`` is that
-  row's folder's; one starting with ``app/``, ``engine/`` or ``tests/`` is from the top of
-  the repository), and every module named there exists;
+  row's folder's; one starting with the row's own top folder, ``app/`` in an ``app/...``
+  row, is from the top of the repository), and every module named there exists;
 - the picture: the mermaid flowchart's arrows (``a --> b & c``) are the imports between
   rooms (tests/structure_graph.py's graph: a room is a folder of app/, with
   app/recordings/formats a room of its own, app/main.py and engine/), the arrows into
@@ -28,7 +28,6 @@ from tests.structure_graph import ROOT, modules, room_edges, room_of
 DOC = ROOT / "docs" / "ARCHITECTURE.md"
 LEFT_OUT = ("core", "auth")
 """The rooms whose incoming arrows the picture leaves out (the doc says so)."""
-TOPS = ("app/", "engine/", "tests/", "benchmarks/", "migrations/", "static/")
 TICKED = re.compile(r"`([^`]+)`")
 
 
@@ -55,8 +54,10 @@ def _room_rows() -> Iterator[tuple[str, str]]:
 
 
 def _resolve(folder: str, name: str) -> str:
-    """A name of a row, as a path from the repository's top."""
-    return name if name.startswith(TOPS) else folder + name
+    """A name of a row, as a path from the repository's top: from the row's folder, or from
+    the top when it starts with the row's own top folder (``app/`` in an ``app/...`` row)."""
+    top = folder.split("/")[0] + "/"
+    return name if name.startswith(top) else folder + name
 
 
 def _named_files() -> dict[str, str]:
