@@ -55,8 +55,12 @@ NUMBERED_ISSUE = re.compile(r"\b[Ii]ssues?" + r" ?#?\d+|\b[Tt]he issue" + "'s")
 """A reference to a numbered issue (the word, then a number, a ``#`` allowed between), or
 to the issue in the possessive, as if the reader had it at hand."""
 NOQA_ANN = re.compile(r"#\s*noqa\b[^\n]*\b" + "ANN")
-ISSUE_PLACES = ("app", "engine", "benchmarks", "tests", "docs", "README.md", "Makefile")
-"""Where a numbered-issue reference is looked for (text files, each whole)."""
+ISSUE_PLACES = (
+    *("app", "engine", "benchmarks", "tests", "migrations", "static", "docs", ".ci"),
+    *("README.md", "Makefile", "pyproject.toml"),
+)
+"""Where a numbered-issue reference is looked for (text files, each whole; not the vendored
+files of static/vendor/)."""
 TEXT_SUFFIXES = {".py", ".md", ".html", ".js", ".css", ".txt", ".toml", ".cfg", ".ini", ".sh"}
 
 
@@ -168,7 +172,8 @@ def _text_files(*places: str) -> list[Path]:
             for f in found
             if f.is_file()
             and "__pycache__" not in f.parts
-            and (f.suffix in TEXT_SUFFIXES or f.name == "Makefile")
+            and "vendor" not in f.parts
+            and (f.suffix in TEXT_SUFFIXES or f.name in ("Makefile", "run"))
         ]
     return files
 
