@@ -61,12 +61,12 @@ def _resolve(folder: str, name: str) -> str:
 
 
 def _named_files() -> dict[str, str]:
-    """Path of each ``.py`` the rooms table names -> the row that names it."""
+    """Path of each ``.py`` the rooms table names -> the first row that names it."""
     named = {}
     for folder, rest in _room_rows():
         for token in TICKED.findall(rest):
             if re.fullmatch(r"[\w./]+\.py", token):
-                named[_resolve(folder, token)] = folder
+                named.setdefault(_resolve(folder, token), folder)
     return named
 
 
