@@ -11,18 +11,15 @@ bearing and speed are stored once (200 with the existing id), and an
 from __future__ import annotations
 
 import datetime as dt
-from dataclasses import dataclass
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from fastapi.concurrency import run_in_threadpool
-from sqlalchemy import Connection, bindparam, func, insert, select
-from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.core.db import insert_or_ignore
 from app.core.errors import Conflict, Invalid
-from app.core.models import AuditEntry, Blob, IdempotencyKey, Recording, utcnow
+from app.core.models import IdempotencyKey, Recording
 from app.jobs.pool import IngestPool
 from app.lots.service import create_bearing, get_bearing
 from app.recordings import store as _store_module
@@ -33,16 +30,9 @@ from app.recordings.service import (
     bearing_id_of,
     check_content_type,
     discard_new_blob,
-    lock_bearing,
-    lock_blob,
 )
 from app.recordings.store import BlobStore, Upload, fsync_path
-
-
-def _next_repeat(db: Session | Connection, bearing_id: int, speed_rpm: float) -> int:
-    # MAX over the unique key's index (bearing_id, speed_rpm, ...); no repeat yet: 1.
-    top = db.scalar(_MAX_REPEAT, {"bearing_id": bearing_id, "speed_rpm": speed_rpm})
-    return (top or 0) + 1
+from app.recordings.write import RecordingMeta, next_repeat, retrying, write_recording
 
 
 def replay_idempotent(
@@ -102,46 +92,6 @@ def remember_idempotent(
         )
 
 
-@dataclass(frozen=True)
-class RecordingMeta:
-    """What the client says about a recording (query parameters or manifest columns)."""
-
-    speed_rpm: float
-    units: str = "m/s^2"
-    repeat: int | None = None
-    measured_speed_rpm: float | None = None
-    axis: str | None = None
-    rig: str | None = None
-    operator: str | None = None
-    measured_at: Any = None
-    filename: str | None = None
-    new_bearing: tuple[str, float | None] | None = None
-    """(role, grease_fraction) of the bearing to create, in the recording's transaction,
-    when it does not exist yet; None: the bearing must exist (404)."""
-
-
-# The statements of every upload, built once: building a select() costs 0.3-0.5 ms of
-# CPU, more than SQLite takes to run it (about 0.06 ms for these indexed look-ups).
-_AT_SPEED = (
-    Recording.bearing_id == bindparam("bearing_id"),
-    Recording.speed_rpm == bindparam("speed_rpm"),
-)
-_SAME_RECORDING = select(Recording.id).where(*_AT_SPEED, Recording.sha256 == bindparam("sha256"))
-_REPEAT_TAKEN = select(Recording.id).where(*_AT_SPEED, Recording.repeat == bindparam("repeat"))
-_MAX_REPEAT = select(func.max(Recording.repeat)).where(*_AT_SPEED)
-_INSERT_RECORDING = insert(Recording)
-_INSERT_AUDIT = insert(AuditEntry)
-
-
-def _same_recording_id(
-    db: Session | Connection, bearing_id: int, speed_rpm: float, sha256: str
-) -> int | None:
-    """The recording with these bytes at this bearing and speed (the unique key), if any."""
-    return db.scalar(
-        _SAME_RECORDING, {"bearing_id": bearing_id, "speed_rpm": speed_rpm, "sha256": sha256}
-    )
-
-
 def _answer_existing(
     session: Session,
     recording_id: int,
@@ -176,20 +126,15 @@ def store_recording(
     bytes at the same bearing and speed, or the replay of an ``Idempotency-Key``.
 
     The raw file was linked into the store before (outside the write lock,
-    :meth:`BlobStore.link_file`); here, holding the blob
-    (:func:`app.recordings.service.lock_blob`), it is checked to be still there. If no
-    row ends up referring to it, :func:`app.recordings.service.discard_new_blob`
-    removes it again.
+    :meth:`BlobStore.link_file`); :func:`app.recordings.write.write_recording` holds the
+    bearing and the blob, places the file again if a clean-up removed it meanwhile, and
+    writes the rows (the same bytes, the repeat, the blob reference, the recording and
+    its audit entry), as it does for a lot zip's recordings. If no row ends up referring
+    to the file, :func:`app.recordings.service.discard_new_blob` removes it again.
 
-    One transaction at a time decides for a bearing
-    (:func:`app.recordings.service.lock_bearing`: the bearing's row lock on PostgreSQL,
-    the write lock on SQLite): "the same bytes at the same bearing and speed"
-    (``uq_recordings_bearing_speed_sha``) and the next repeat
-    (``uq_recordings_bearing_speed_repeat``) are looked up, then inserted, with no other
-    upload to that bearing in between. The unique keys stay the last word: an
-    ``IntegrityError`` (e.g. the same ``Idempotency-Key`` sent twice at once) makes
-    :func:`store_recording_retrying` roll back and call again, and that call answers
-    from the committed row.
+    The unique keys stay the last word: an ``IntegrityError`` (e.g. the same
+    ``Idempotency-Key`` sent twice at once) makes :func:`store_recording_retrying` roll
+    back and call again, and that call answers from the committed row.
 
     The hot path is Core statements (a handful of indexed look-ups and three
     inserts), no ORM unit of work: ingest is the busiest write of the service.
@@ -206,36 +151,41 @@ def store_recording(
     bearing_id = bearing_id_of(conn, lot_code, serial) or _new_bearing_id(
         session, lot_code, serial, meta, actor
     )
-    lock_bearing(conn, bearing_id)  # PostgreSQL: one upload per bearing decides at a time
-    same = _same_recording_id(conn, bearing_id, meta.speed_rpm, upload.sha256)
-    if same is not None:
+    meta = meta if meta.filename else replace(meta, filename=upload.filename)
+    written = write_recording(
+        conn,
+        store,
+        bearing_id=bearing_id,
+        sha256=upload.sha256,
+        size=upload.size,
+        analysis=analysis,
+        meta=meta,
+        actor=actor,
+        place=lambda: store.ensure_placed(upload.path, upload.sha256),
+        audit_target=f"lot:{lot_code}/bearing:{serial}",
+    )
+    if written.outcome == "duplicate":
         upload.discard()
         return _answer_existing(
             session,
-            same,
+            written.recording_id,
             lot_code=lot_code,
             serial=serial,
             actor=actor,
             idempotency_key=idempotency_key,
             request_path=request_path,
         )
-    if meta.repeat is not None:
-        _check_repeat_free(conn, bearing_id, serial, meta)
-    lock_blob(conn, upload.sha256)  # no clean-up removes the file from here to the commit
-    store.ensure_placed(upload.path, upload.sha256)
-    conn.execute(
-        insert_or_ignore(Blob.__table__, conn.dialect.name),
-        {
-            "sha256": upload.sha256,
-            "size_bytes": upload.size,
-            "path": store.relative_path(upload.sha256),
-            "created_at": utcnow(),
-        },
-    )
-    row = _recording_row(conn, bearing_id, upload, analysis, meta, actor)
-    rec_id = _insert_recording(conn, row, target=f"lot:{lot_code}/bearing:{serial}")
+    if written.outcome == "repeat_taken":
+        # As the offline lot manifest: one recording per bearing, speed and repeat.
+        raise Conflict(
+            f"repeat: bearing {serial!r} already has repeat {meta.repeat} at {meta.speed_rpm:g} rpm "
+            f"(recording {written.recording_id}, other bytes); leave repeat out to store this one "
+            f"as repeat {next_repeat(conn, bearing_id, meta.speed_rpm)}, or give an unused repeat "
+            "number"
+        )
+    assert written.row is not None
     body = RecordingOut.of(
-        row | {"id": rec_id}, lot=lot_code, serial=serial, duplicate=False
+        written.row | {"id": written.recording_id}, lot=lot_code, serial=serial, duplicate=False
     ).model_dump()
     remember_idempotent(session, actor, idempotency_key, "POST", request_path, 201, body)
     return 201, body
@@ -275,93 +225,26 @@ def utc_time(value: dt.datetime | None) -> dt.datetime | None:
     return value.replace(tzinfo=dt.UTC) if value.tzinfo is None else value.astimezone(dt.UTC)
 
 
-def _check_repeat_free(conn: Connection, bearing_id: int, serial: str, meta: RecordingMeta) -> None:
-    """409 when the bearing has the given repeat at this speed already (with other bytes)."""
-    taken = conn.scalar(
-        _REPEAT_TAKEN,
-        {"bearing_id": bearing_id, "speed_rpm": meta.speed_rpm, "repeat": meta.repeat},
-    )
-    if taken is not None:
-        # As the offline lot manifest: one recording per bearing, speed and repeat.
-        raise Conflict(
-            f"repeat: bearing {serial!r} already has repeat {meta.repeat} at {meta.speed_rpm:g} rpm "
-            f"(recording {taken}, other bytes); leave repeat out to store this one as repeat "
-            f"{_next_repeat(conn, bearing_id, meta.speed_rpm)}, or give an unused repeat number"
-        )
-
-
-def _recording_row(
-    conn: Connection,
-    bearing_id: int,
-    upload: Upload,
-    analysis: Analysis,
-    meta: RecordingMeta,
-    actor: str,
-) -> dict[str, Any]:
-    """The ``recordings`` row of an upload (the next repeat when none was given)."""
-    return {
-        "bearing_id": bearing_id,
-        "speed_rpm": meta.speed_rpm,
-        "measured_speed_rpm": meta.measured_speed_rpm,
-        "repeat": meta.repeat or _next_repeat(conn, bearing_id, meta.speed_rpm),
-        "sample_rate_hz": analysis.sample_rate_hz,
-        "units": meta.units,
-        "axis": meta.axis,
-        "rig": meta.rig,
-        "operator": meta.operator,
-        "measured_at": meta.measured_at,
-        "sha256": upload.sha256,
-        "filename": meta.filename or upload.filename,
-        "source_format": analysis.source_format,
-        "n_samples": analysis.n_samples,
-        "rms_m_s2": analysis.rms_m_s2,
-        "features_json": analysis.features,
-        "created_at": utcnow(),
-        "created_by": actor,
-    }
-
-
-def _insert_recording(conn: Connection, row: dict[str, Any], *, target: str) -> int:
-    """Insert the row and its audit entry (``target`` names the bearing); the new id."""
-    rec_id = conn.execute(_INSERT_RECORDING, row).inserted_primary_key[0]
-    conn.execute(
-        _INSERT_AUDIT,
-        {
-            "at": row["created_at"],
-            "actor": row["created_by"],
-            "action": "recording.create",
-            "target": f"{target}/recording:{rec_id}",
-            "detail_json": {"sha256": row["sha256"], "speed_rpm": row["speed_rpm"]},
-        },
-    )
-    return rec_id
-
-
-STORE_ATTEMPTS = 4
-"""Tries of one upload's transaction when a unique key was taken concurrently."""
-
-
 def store_recording_retrying(
     session: Session, *args: Any, **kwargs: Any
 ) -> tuple[int, dict[str, Any]]:
-    """:func:`store_recording` and commit; again in a new transaction after an
-    ``IntegrityError`` (a concurrent request committed the same unique key, recording,
-    repeat or Idempotency-Key, first), up to :data:`STORE_ATTEMPTS` times: the retry
-    answers as for a repeat (200, existing id, or the stored Idempotency-Key answer), or
-    takes the next free repeat. A 201 is only returned for a committed row."""
-    for attempt in range(1, STORE_ATTEMPTS + 1):
+    """:func:`store_recording` and commit, in one transaction that
+    :func:`app.recordings.write.retrying` tries again after an ``IntegrityError`` (a
+    concurrent request committed the same unique key, recording, repeat or
+    Idempotency-Key, first): the retry answers as for a repeat (200, existing id, or the
+    stored Idempotency-Key answer), or takes the next free repeat. A 201 is only returned
+    for a committed row."""
+
+    def transaction() -> tuple[int, dict[str, Any]]:
         try:
             result = store_recording(session, *args, **kwargs)
             session.commit()
             return result
-        except IntegrityError:
-            session.rollback()
-            if attempt == STORE_ATTEMPTS:
-                raise
         except BaseException:
             session.rollback()
             raise
-    raise AssertionError("unreachable")  # pragma: no cover
+
+    return retrying(transaction)
 
 
 def store_upload(

@@ -298,11 +298,21 @@ def ensure_blob_row(session: Session, store: BlobStore, sha256: str, size: int) 
             "stored; nothing was stored, send the request again"
         )
     session.flush()
-    conn = session.connection()
+    insert_blob_row(session.connection(), store, sha256, size)
+
+
+def insert_blob_row(conn: Connection, store: BlobStore, sha256: str, size: int) -> None:
+    """The ``blobs`` row of a raw file in the store, unless it is there
+    (``INSERT ... ON CONFLICT DO NOTHING``: a concurrent transaction adding it is no
+    error). The caller holds the blob (:func:`lock_blob`) and saw the file placed."""
     conn.execute(
         insert_or_ignore(Blob.__table__, conn.dialect.name),
-        {"sha256": sha256, "size_bytes": size, "path": store.relative_path(sha256)}
-        | {"created_at": utcnow()},
+        {
+            "sha256": sha256,
+            "size_bytes": size,
+            "path": store.relative_path(sha256),
+            "created_at": utcnow(),
+        },
     )
 
 

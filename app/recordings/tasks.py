@@ -14,29 +14,20 @@ from pathlib import Path
 from typing import Any
 
 from sqlalchemy import select
-from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from app.core import audit
 from app.core.db import insert_or_ignore
-from app.core.models import Bearing, Lot, Recording, utcnow
+from app.core.models import Bearing, Lot, utcnow
 from app.jobs.tasks import TaskContext
 from app.lots.service import get_lot
 from app.recordings import formats
-from app.recordings.service import (
-    Analysis,
-    ensure_blob_row,
-    features_of,
-    lock_bearing,
-    lock_blob,
-)
+from app.recordings.service import Analysis, features_of, lock_bearing
 from app.recordings.store import BlobStore
+from app.recordings.write import RecordingMeta, retrying, write_recording
 
 BATCH = 25
 """Zip entries written per transaction (short transactions leave room for rig uploads)."""
-
-BATCH_ATTEMPTS = 4
-"""Tries of a batch's transaction when a concurrent ingest took one of its unique keys."""
 
 BLOB_WRITERS = 8
 """Threads that write a batch's raw files: fsync waits for the disk, and several at once
@@ -155,7 +146,7 @@ def _write_batch(
     """Place the batch's raw files (in parallel), then store its rows in one transaction;
     empties ``batch``.
 
-    The transaction is tried again (up to :data:`BATCH_ATTEMPTS` times) when a unique
+    The transaction is tried again (:func:`app.recordings.write.retrying`) when a unique
     key was taken by a concurrent transaction (the same zip uploaded twice at once): the
     retry finds the other's rows and counts them as duplicates. It is the job's
     (:meth:`~app.jobs.tasks.TaskContext.write`): a superseded run stops at its next
@@ -165,25 +156,22 @@ def _write_batch(
     list(writers.map(lambda item: store.put_bytes(item.entry.data), batch))
     if not batch:
         return
-    for attempt in range(1, BATCH_ATTEMPTS + 1):
+
+    def transaction() -> IngestCounts:
         tried = IngestCounts()
-        try:
-            with ctx.write() as session:  # only while this attempt holds the job
-                _store_batch(session, store, lot_code, batch, ctx.actor, tried)
-                audit.record(
-                    session,
-                    ctx.actor,
-                    "recording.create_batch",
-                    f"lot:{lot_code}",
-                    job_id=ctx.job_id,
-                    count=len(batch),
-                )
-        except IntegrityError:
-            if attempt == BATCH_ATTEMPTS:
-                raise
-            continue
-        counts.add(tried)
-        break
+        with ctx.write() as session:  # only while this attempt holds the job
+            _store_batch(session, store, lot_code, batch, ctx.actor, tried)
+            audit.record(
+                session,
+                ctx.actor,
+                "recording.create_batch",
+                f"lot:{lot_code}",
+                job_id=ctx.job_id,
+                count=len(batch),
+            )
+        return tried
+
+    counts.add(retrying(transaction))
     batch.clear()
 
 
@@ -220,8 +208,9 @@ def _store_entry(
     actor: str,
     counts: IngestCounts,
 ) -> None:
-    """One entry's recording row, unless the same bytes are there (or its repeat is taken
-    by other bytes: refused, with the manifest line)."""
+    """One entry's recording row (:func:`app.recordings.write.write_recording`), unless the
+    same bytes are there (a duplicate) or its repeat is taken by other bytes (refused, with
+    the manifest line). A raw file removed by a concurrent clean-up is placed again."""
     entry, analysis = item.entry, item.analysis
     if bearing.role != entry.role:
         counts.refuse(
@@ -231,43 +220,33 @@ def _store_entry(
             f"bearing {entry.serial} is a {bearing.role} bearing in this lot, "
             f"the manifest says {entry.role}; the recording was stored, the role kept",
         )
-    at_speed = (Recording.bearing_id == bearing.id, Recording.speed_rpm == entry.speed_rpm)
-    dup = session.scalar(select(Recording.id).where(*at_speed, Recording.sha256 == entry.sha256))
-    if dup is not None:
+    written = write_recording(
+        session.connection(),
+        store,
+        bearing_id=bearing.id,
+        sha256=entry.sha256,
+        size=len(entry.data),
+        analysis=analysis,
+        meta=RecordingMeta(
+            speed_rpm=entry.speed_rpm, units=entry.units, repeat=entry.repeat, filename=entry.file
+        ),
+        actor=actor,
+        place=lambda: store.exists(entry.sha256) or store.put_bytes(entry.data),
+        audit_target=None,  # one audit row for the batch
+    )
+    if written.outcome == "duplicate":
         counts.duplicates += 1
-        return
-    taken = session.scalar(select(Recording.id).where(*at_speed, Recording.repeat == entry.repeat))
-    if taken is not None:
+    elif written.outcome == "repeat_taken":
         counts.refuse(
             entry.file,
             entry.row,
             "repeat",
             f"bearing {entry.serial} already has repeat {entry.repeat} at {entry.speed_rpm:g} "
-            f"rpm (recording {taken}, other bytes); give this line an unused repeat number",
+            f"rpm (recording {written.recording_id}, other bytes); give this line an unused "
+            "repeat number",
         )
-        return
-    lock_blob(session, entry.sha256)
-    if not store.exists(entry.sha256):  # removed by a concurrent clean-up: place it again
-        store.put_bytes(entry.data)
-    ensure_blob_row(session, store, entry.sha256, len(entry.data))
-    session.add(
-        Recording(
-            bearing_id=bearing.id,
-            speed_rpm=entry.speed_rpm,
-            repeat=entry.repeat,
-            sample_rate_hz=analysis.sample_rate_hz,
-            units=entry.units,
-            sha256=entry.sha256,
-            filename=entry.file,
-            source_format=analysis.source_format,
-            n_samples=analysis.n_samples,
-            rms_m_s2=analysis.rms_m_s2,
-            features_json=analysis.features,
-            created_by=actor,
-        )
-    )
-    session.flush()  # a unique key taken concurrently fails here, inside the batch's retry
-    counts.created += 1
+    else:
+        counts.created += 1
 
 
 def _get_or_create_bearing(

@@ -477,7 +477,7 @@ def test_a_concurrent_identical_upload_meets_the_unique_key_and_gets_200(lot, mo
     # the second insert then hits uq_recordings_bearing_speed_sha. Simulated here by
     # hiding the first recording from the look-up once: the answer must be the 200 of
     # a repeat, with the existing id, and nothing new stored.
-    from app.recordings import ingest
+    from app.recordings import write
 
     body = sample_signal(seed=41).astype("<f4").tobytes()
     url = f"{REC}?speed_rpm=3515&sample_rate_hz={FS:g}"
@@ -485,13 +485,13 @@ def test_a_concurrent_identical_upload_meets_the_unique_key_and_gets_200(lot, mo
     first = lot.client.post(url, content=body, headers=h)
     assert first.status_code == 201, first.text
     before = lot.snapshot()
-    real, calls = ingest._same_recording_id, []
+    real, calls = write._same_recording_id, []
 
     def missed_once(*args):  # noqa: ANN002, ANN202
         calls.append(args)
         return None if len(calls) == 1 else real(*args)
 
-    monkeypatch.setattr(ingest, "_same_recording_id", missed_once)
+    monkeypatch.setattr(write, "_same_recording_id", missed_once)
     again = lot.client.post(url, content=body, headers=h)
     assert len(calls) == 2  # the insert failed on the unique key, the retry found the row
     assert again.status_code == 200, again.text
