@@ -4,7 +4,7 @@ Prints the ingest features (rms, peak, crest factor, kurtosis, ISO velocity
 bands), then the envelope spectrum (kurtosis-selected band unless ``--band``
 is given): the kinematic fault lines scored as the shared data README does,
 and the strongest peaks named by the characteristic frequency they match.
-The work is :func:`app.recordings.inspect.inspect_recording`; this module
+The work is :func:`app.recordings.recording_report.inspect_recording`; this module
 reads the file, maps the options to its parameters and prints.
 """
 
@@ -151,7 +151,7 @@ def inspect_command(args: argparse.Namespace) -> int:
     """Run ``inspect``: print the report, write ``--json``; exit code 0, or 2 on bad input."""
     # lazy: numpy/scipy (the parsers, the signal features)
     from app.recordings.formats import RecordingError
-    from app.recordings.inspect import inspect_recording
+    from app.recordings.recording_report import inspect_recording
     from engine.signals import FAULT_LINES
 
     try:

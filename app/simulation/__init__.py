@@ -11,6 +11,7 @@ Why it lives in ``app``: ``bearing-screen demo`` needs it, and ``tests/`` is
 not installed. :mod:`app.simulation.demo` builds the demo from it.
 """
 
+from app.simulation._family_lots import lot_from_family
 from app.simulation._lot import (
     NOMINAL,
     UNDER,
@@ -56,6 +57,7 @@ __all__ = [
     "SimulatedLot",
     "SimulatedRecording",
     "encode_recording",
+    "lot_from_family",
     "lot_measurements",
     "lot_zip_bytes",
     "make_test_lot",

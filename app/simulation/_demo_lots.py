@@ -1,7 +1,7 @@
 """The demo's lots across time: 12 small lots of 3 suppliers over the last 3 months, one
 supplier drifting (``bearing-screen demo``; the trends page shows them at once).
 
-Each lot is drawn from the demo lot's family of curves (:func:`app.simulation._family.
+Each lot is drawn from the demo lot's family of curves (:func:`app.simulation._family_lots.
 lot_from_family`: no model run), measured at the demo criterion's two speeds only, and
 goes the way a real lot goes: created with its supplier, its zip ingested by the ingest
 job, the criterion put in force by hand (the demo lot's speeds) and screened by the
@@ -28,7 +28,7 @@ from app.lots import service as lots
 from app.quality import service as quality
 from app.recordings.service import check_lot_zip, queue_lot_zip
 from app.recordings.store import BlobStore
-from app.simulation._family import lot_from_family
+from app.simulation._family_lots import lot_from_family
 from app.simulation._lot import SimulatedLot
 from app.simulation._zip import lot_zip_bytes
 

@@ -16,7 +16,7 @@ names exported here.
 
 from __future__ import annotations
 
-from app.recordings.formats._common import (
+from app.recordings.formats._decoded import (
     G_M_S2,
     MIN_SAMPLES,
     ParsedRecording,

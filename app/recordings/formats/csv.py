@@ -15,7 +15,7 @@ import warnings
 
 import numpy as np
 
-from app.recordings.formats._common import Decoded, RecordingError, describe_nonfinite
+from app.recordings.formats._decoded import Decoded, RecordingError, describe_nonfinite
 
 _DELIMITERS = (";", "\t", ",")
 """Tried in this order: a semicolon or tab file may use decimal commas inside its fields."""

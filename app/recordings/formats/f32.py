@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.recordings.formats._common import Decoded, RecordingError
+from app.recordings.formats._decoded import Decoded, RecordingError
 
 
 def decode(data: bytes) -> Decoded:

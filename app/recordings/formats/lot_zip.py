@@ -15,7 +15,7 @@ from typing import BinaryIO
 
 import numpy as np
 
-from app.recordings.formats._common import RecordingError
+from app.recordings.formats._decoded import RecordingError
 from app.recordings.formats.manifest import (
     ZIP_READ_ERRORS,
     LotError,

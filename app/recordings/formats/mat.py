@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from app.recordings.formats._common import Decoded, RecordingError, vector_or_none
+from app.recordings.formats._decoded import Decoded, RecordingError, vector_or_none
 
 MAX_MAT_INFLATED_BYTES = 64 << 20
 """Most bytes the compressed variables of one .mat file may inflate to (a zlib bomb: scipy

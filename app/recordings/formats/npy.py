@@ -8,7 +8,7 @@ import math
 import numpy as np
 from numpy.lib import format as npy_format
 
-from app.recordings.formats._common import Decoded, RecordingError, vector_or_none
+from app.recordings.formats._decoded import Decoded, RecordingError, vector_or_none
 
 
 def decode(data: bytes) -> Decoded:

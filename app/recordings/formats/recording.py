@@ -25,7 +25,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from app.recordings.formats import csv, f32, mat, npy, tdms, wav
-from app.recordings.formats._common import (
+from app.recordings.formats._decoded import (
     Decoded,
     ParsedRecording,
     RecordingError,

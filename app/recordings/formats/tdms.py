@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from app.recordings.formats._common import Decoded, RecordingError
+from app.recordings.formats._decoded import Decoded, RecordingError
 
 
 def decode(data: bytes, variable: str | None) -> Decoded:

@@ -11,7 +11,7 @@ import struct
 
 import numpy as np
 
-from app.recordings.formats._common import TRUNCATED, Decoded, RecordingError
+from app.recordings.formats._decoded import TRUNCATED, Decoded, RecordingError
 
 _WAVE_PCM, _WAVE_FLOAT, _WAVE_EXTENSIBLE = 1, 3, 0xFFFE
 

@@ -18,8 +18,7 @@ from app.core.models import Bearing, Disposition, InspectionPlan, Result, Screen
 from app.designs import service as designs
 from app.lots import service as lots
 from app.reports import pdf, period
-from app.simulation import make_test_lot
-from app.simulation._family import lot_from_family
+from app.simulation import lot_from_family, make_test_lot
 from app.trends import service as trends
 from tests.app.conftest import Service
 
