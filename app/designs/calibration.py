@@ -20,6 +20,7 @@ from app.core.errors import Invalid
 from app.core.models import Bearing, Job, Recording
 from app.designs.service import get_design
 from app.jobs.service import enqueue
+from app.lots.bearing_roles import REFERENCE
 from app.lots.service import get_lot
 from engine.screening import Measurement, group_medians, group_of
 
@@ -89,11 +90,11 @@ def calibration_targets(measurements: Sequence[Measurement]) -> dict[str, dict[f
         -> speed [rpm] -> median rms [m/s²].
     """
     groups = sorted(
-        {group_of(m) for m in measurements if m.role == "reference"}, key=lambda g: -float(g)
+        {group_of(m) for m in measurements if m.role == REFERENCE}, key=lambda g: -float(g)
     )
     if not groups:
         return {"all bearings": group_medians(measurements)}
     return {
-        g: group_medians(measurements, lambda m, g=g: m.role == "reference" and group_of(m) == g)
+        g: group_medians(measurements, lambda m, g=g: m.role == REFERENCE and group_of(m) == g)
         for g in groups
     }

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from app.lots.bearing_roles import REFERENCE
 from app.recordings.formats import LotEntry, LotError, iter_lot_zip, read_lot_manifest
 from engine.design import BearingDesign
 from engine.dynamics import ModelParams
@@ -108,13 +109,13 @@ def count_rows(path: Path) -> tuple[int, int]:
 
 def _role_conflict(item: LotEntry, first: tuple[str, float | None, int]) -> LotError:
     """The warning for a line that gives its bearing another role than the bearing's first line."""
-    role, grease_first, line = first
-    grease = item.grease_fraction if item.role == "reference" else None
+    bearing_role, grease_first, line = first
+    grease = item.grease_fraction if item.role == REFERENCE else None
     return LotError(
         item.file,
         item.row,
-        "role" if role != item.role else "grease_fraction",
-        f"Bearing {item.serial} is role {role} (grease_fraction {grease_first}) on manifest "
+        "role" if bearing_role != item.role else "grease_fraction",
+        f"Bearing {item.serial} is role {bearing_role} (grease_fraction {grease_first}) on manifest "
         f"line {line}, but this line says role {item.role} (grease_fraction "
         f"{grease}); one bearing has one role. The recording was used "
         f"with the first line's role; correct the manifest.",
@@ -197,15 +198,15 @@ def read_lot(
     measurements: list[Measurement] = []
     problems: list[LotError] = []
     first_line: dict[tuple[str, float, str], int] = {}  # (serial, speed, sha256) -> manifest line
-    roles: dict[str, tuple[str, float | None, int]] = {}  # serial -> (role, grease, first line)
+    bearing_roles: dict[str, tuple[str, float | None, int]] = {}  # serial -> (role, grease, line)
     for item in iter_lot_zip(path):
         if isinstance(item, LotError):
             problems.append(item)  # the manifest's own problems come first
             if len(problems) > n_manifest_errors and progress is not None:
                 progress(1)
             continue
-        grease = item.grease_fraction if item.role == "reference" else None  # else ignored
-        first = roles.setdefault(item.serial, (item.role, grease, item.row))
+        grease = item.grease_fraction if item.role == REFERENCE else None  # else ignored
+        first = bearing_roles.setdefault(item.serial, (item.role, grease, item.row))
         if first[:2] != (item.role, grease):
             problems.append(_role_conflict(item, first))
             item = replace(item, role=first[0], grease_fraction=first[1])
@@ -219,12 +220,12 @@ def read_lot(
             progress(1)
     problems.sort(key=lambda p: (p.row is not None, p.row or 0))  # lot-wide first, then by line
     measured = {m.serial for m in measurements}
-    unmeasured = [b for b in _manifest_bearings(path, roles) if b[0] not in measured]
+    unmeasured = [b for b in _manifest_bearings(path, bearing_roles) if b[0] not in measured]
     return LotReading(measurements, problems, n_rows, unmeasured)
 
 
 def _manifest_bearings(
-    path: Path, roles: dict[str, tuple[str, float | None, int]]
+    path: Path, bearing_roles: dict[str, tuple[str, float | None, int]]
 ) -> list[tuple[str, str, float | None]]:
     """(serial, role, grease_fraction) of every bearing the manifest names, in the order of
     their first line: the roles read with their recordings, the manifest's for the others
@@ -236,8 +237,9 @@ def _manifest_bearings(
         rows = []
     out: dict[str, tuple[str, str, float | None]] = {}
     for row in rows:
-        role, grease, _ = roles.get(row.serial, (row.role, row.grease_fraction, 0))
-        out.setdefault(row.serial, (row.serial, role, grease if role == "reference" else None))
+        bearing_role, grease, _ = bearing_roles.get(row.serial, (row.role, row.grease_fraction, 0))
+        grease = grease if bearing_role == REFERENCE else None
+        out.setdefault(row.serial, (row.serial, bearing_role, grease))
     return list(out.values())
 
 
@@ -245,12 +247,12 @@ def _manifest_bearings(
 def _reference_counts(measurements: list[Measurement]) -> tuple[int, int]:
     """(nominal references, under-lubricated references) by distinct serial."""
     nominal = {
-        m.serial for m in measurements if m.role == "reference" and (m.grease_fraction or 0) >= 1
+        m.serial for m in measurements if m.role == REFERENCE and (m.grease_fraction or 0) >= 1
     }
     under = {
         m.serial
         for m in measurements
-        if m.role == "reference" and m.grease_fraction is not None and m.grease_fraction < 1
+        if m.role == REFERENCE and m.grease_fraction is not None and m.grease_fraction < 1
     }
     return len(nominal), len(under)
 

@@ -78,7 +78,7 @@ def create_bearing(
         session,
         code=code,
         serial=body.serial,
-        role=body.role,
+        bearing_role=body.role,
         grease_fraction=body.grease_fraction,
         actor=principal.actor,
     )

@@ -7,6 +7,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from app.core.deps import MAX_ID, IsoTime
+from app.lots.bearing_roles import TO_SCREEN, BearingRole
 from app.recordings.formats import MAX_SPEED_RPM
 
 
@@ -120,7 +121,7 @@ class BearingCreate(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     serial: str = Field(min_length=1, max_length=100, examples=["B0001"])
-    role: Literal["unknown", "reference"] = "unknown"
+    role: BearingRole = TO_SCREEN
     grease_fraction: float | None = Field(
         default=None,
         gt=0,

@@ -20,6 +20,7 @@ from app.core.deps import RowWith
 from app.core.errors import Conflict, Invalid, NotFound
 from app.core.models import Bearing, Design, Job, Lot, Recording, Screening
 from app.jobs.service import enqueue
+from app.lots.bearing_roles import REFERENCE
 from app.lots.schemas import BearingOut, LotOut
 from app.recordings import formats
 from app.recordings.schemas import check_speed, recording_json
@@ -233,14 +234,15 @@ def create_bearing(
     *,
     code: str,
     serial: str,
-    role: str,
+    bearing_role: str,
     grease_fraction: float | None,
     actor: str,
 ) -> Bearing:
-    """A bearing in an existing lot (409 for a serial already in it)."""
+    """A bearing in an existing lot (409 for a serial already in it); ``bearing_role`` is
+    :data:`~app.lots.bearing_roles.REFERENCE` or :data:`~app.lots.bearing_roles.TO_SCREEN`."""
     lot = get_lot(session, code)
     _check_code(serial, "serial")
-    if role == "reference" and grease_fraction is None:
+    if bearing_role == REFERENCE and grease_fraction is None:
         raise Invalid(
             "grease_fraction: a reference bearing needs its known grease fraction "
             "(1.0 nominal; e.g. 0.5 or 0.25 under-lubricated)"
@@ -251,12 +253,18 @@ def create_bearing(
             f"(GET /api/v1/lots/{code}/bearings/{serial} shows it)"
         )
     bearing = Bearing(
-        lot_id=lot.id, serial=serial, role=role, grease_fraction=grease_fraction, created_by=actor
+        lot_id=lot.id,
+        serial=serial,
+        role=bearing_role,
+        grease_fraction=grease_fraction,
+        created_by=actor,
     )
     session.add(bearing)
     session.flush()
     lot.updated_at = bearing.created_at
-    audit.record(session, actor, "bearing.create", f"lot:{code}/bearing:{serial}", role=role)
+    audit.record(
+        session, actor, "bearing.create", f"lot:{code}/bearing:{serial}", role=bearing_role
+    )
     return bearing
 
 
@@ -365,7 +373,7 @@ def _check_references(session: Session, lot: Lot) -> None:
     rows = (
         session.execute(
             select(Bearing.grease_fraction).where(
-                Bearing.lot_id == lot.id, Bearing.role == "reference"
+                Bearing.lot_id == lot.id, Bearing.role == REFERENCE
             )
         )
         .scalars()
@@ -465,7 +473,7 @@ def lot_measurements(
     out = []
     for (
         serial,
-        role,
+        bearing_role,
         grease,
         speed,
         repeat,
@@ -496,7 +504,7 @@ def lot_measurements(
         out.append(
             Measurement(
                 serial=serial,
-                role=role,
+                role=bearing_role,
                 grease_fraction=grease,
                 speed_rpm=speed,
                 repeat=repeat or 1,

@@ -199,9 +199,14 @@ def _new_bearing_id(
     if meta.new_bearing is None:
         get_bearing(session, lot_code, serial)  # the 404 naming what is missing
         raise AssertionError("unreachable")  # pragma: no cover
-    role, grease = meta.new_bearing
+    bearing_role, grease = meta.new_bearing
     bearing = create_bearing(
-        session, code=lot_code, serial=serial, role=role, grease_fraction=grease, actor=actor
+        session,
+        code=lot_code,
+        serial=serial,
+        bearing_role=bearing_role,
+        grease_fraction=grease,
+        actor=actor,
     )
     return bearing.id
 

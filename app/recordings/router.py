@@ -9,7 +9,7 @@ holds the database's write lock.
 from __future__ import annotations
 
 import datetime as dt
-from typing import Annotated, Literal
+from typing import Annotated
 
 from fastapi import APIRouter, Header, Query, Request
 from fastapi.concurrency import run_in_threadpool
@@ -19,6 +19,7 @@ from app.auth.deps import Reader, RigWriter
 from app.core.deps import IdPath, SessionDep
 from app.core.openapi import UPLOAD_ERRORS, file_body_doc
 from app.jobs.schemas import JobOut
+from app.lots.bearing_roles import BearingRole
 from app.recordings import ingest, service
 from app.recordings.formats import MAX_REPEAT, MAX_SPEED_RPM
 from app.recordings.schemas import BODY_DOC, RecordingOut, Units
@@ -37,7 +38,7 @@ def _store(request: Request) -> BlobStore:
 
 
 NewBearingRole = Annotated[
-    Literal["unknown", "reference"] | None,
+    BearingRole | None,
     Query(
         description="create the bearing with this role if it does not exist yet, in the "
         "recording's own transaction (a refused upload leaves no bearing); without it an "

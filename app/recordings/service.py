@@ -24,6 +24,7 @@ from app.core.errors import Conflict, Invalid, NotFound, TooLarge, UnsupportedMe
 from app.core.models import Bearing, Blob, Job, Lot, Recording, utcnow
 from app.core.settings import Settings
 from app.jobs.service import enqueue
+from app.lots.bearing_roles import REFERENCE
 from app.lots.references import REFERENCE_ROLES, reference_refusal
 from app.lots.service import CODE_RE, get_bearing, get_lot
 from app.recordings import formats
@@ -178,6 +179,7 @@ def check_new_bearing_target(
     lot_code, serial : str
         The upload's lot and bearing.
     bearing_role : {"unknown", "reference"} or None
+        (:data:`~app.lots.bearing_roles.TO_SCREEN`, :data:`~app.lots.bearing_roles.REFERENCE`)
         The role of the bearing to create if it does not exist yet; None: it must exist.
     grease_fraction : float or None
         The known grease fraction of a new reference bearing.
@@ -194,12 +196,12 @@ def check_new_bearing_target(
             raise Invalid("grease_fraction: goes with bearing_role=reference; give both or neither")
         check_upload_target(session_factory, lot_code, serial)
         return None
-    if bearing_role == "reference" and grease_fraction is None:
+    if bearing_role == REFERENCE and grease_fraction is None:
         raise Invalid(
             "grease_fraction: a new reference bearing needs its known grease fraction "
             "(1.0 nominal; e.g. 0.5 or 0.25 under-lubricated)"
         )
-    if bearing_role != "reference" and grease_fraction is not None:
+    if bearing_role != REFERENCE and grease_fraction is not None:
         raise Invalid("grease_fraction: only a reference bearing has one; leave it out")
     if not CODE_RE.match(serial):
         raise Invalid(
@@ -369,7 +371,7 @@ def check_lot_zip(
                 if p
             )
             raise Invalid(f"{where or 'zip'}: {exc.message}") from None
-    references = [row for row in rows if row.role == "reference"]
+    references = [row for row in rows if row.role == REFERENCE]
     if references and uploader_role is not None and uploader_role not in REFERENCE_ROLES:
         raise reference_refusal(uploader_role, f"manifest.csv line {references[0].row}")
     warnings = [e for e in errors if e.warning]

@@ -15,6 +15,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from app.lots.bearing_roles import REFERENCE, TO_SCREEN
 from app.simulation._lot import (
     Scatter,
     SerialNames,
@@ -112,17 +113,17 @@ def lot_from_family(
     truths = [False] * (n_unknown - n_under) + [True] * n_under
     rng.shuffle(truths)
     plan = [
-        (serials.nominal_reference.format(i + 1), "reference", 1.0, False)
+        (serials.nominal_reference.format(i + 1), REFERENCE, 1.0, False)
         for i in range(n_nominal_refs)
     ]
     plan += [
-        (serials.under_reference.format(i + 1), "reference", 0.5, True) for i in range(n_under_refs)
+        (serials.under_reference.format(i + 1), REFERENCE, 0.5, True) for i in range(n_under_refs)
     ]
-    plan += [(serials.unknown.format(i + 1), "unknown", None, u) for i, u in enumerate(truths)]  # fmt: skip
+    plan += [(serials.unknown.format(i + 1), TO_SCREEN, None, u) for i, u in enumerate(truths)]  # fmt: skip
     bearings: list[SimulatedBearing] = []
     recordings: list[SimulatedRecording] = []
     records: dict[str, dict[float, np.ndarray]] = {}
-    for serial, role, grease, under in plan:
+    for serial, bearing_role, grease, under in plan:
         template = pools[under][int(rng.integers(len(pools[under])))]
         if template.serial not in records:
             records[template.serial] = _record(family, template, speeds)
@@ -130,7 +131,7 @@ def lot_from_family(
         bearings.append(
             SimulatedBearing(
                 serial,
-                role,
+                bearing_role,
                 grease,
                 under,
                 template.stiffness_factor,

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from app.lots.bearing_roles import REFERENCE, TO_SCREEN
 from engine.design import BearingDesign
 from engine.dynamics import ModelParams, simulate
 from engine.screening import Measurement
@@ -99,7 +100,7 @@ class SimulatedBearing:
     """One bearing of a simulated lot and its hidden truth."""
 
     serial: str
-    role: str  # "reference" or "unknown"
+    role: str  # the bearing role: REFERENCE or TO_SCREEN (app.lots.bearing_roles)
     grease_fraction: float | None  # known for references only
     under_lubricated: bool  # the truth
     stiffness_factor: float
@@ -174,7 +175,7 @@ class _BearingDraw:
         return float(max(0.2, 1.0 + self.scatter.damping * self.rng.standard_normal()))
 
     def __call__(
-        self, serial: str, role: str, grease: float | None, under: bool, base: float
+        self, serial: str, bearing_role: str, grease: float | None, under: bool, base: float
     ) -> SimulatedBearing:
         """One bearing of stiffness factor ``base`` before its scatter."""
         if self.scatter.levels:
@@ -190,7 +191,7 @@ class _BearingDraw:
         if self.scatter.gain:
             gain = float(np.exp(self.scatter.gain * self.rng.standard_normal()))
         stiffness = float(base * (1.0 + self.scatter.stiffness * z))
-        return SimulatedBearing(serial, role, grease, under, stiffness, damping, gain)
+        return SimulatedBearing(serial, bearing_role, grease, under, stiffness, damping, gain)
 
 
 def _draw_bearings(
@@ -209,24 +210,24 @@ def _draw_bearings(
     """The lot's bearings, drawn in the order they are listed (module docstring)."""
     draw = _BearingDraw(rng, scatter)
     out = [
-        draw(serials.nominal_reference.format(i + 1), "reference", 1.0, False, 1.0)
+        draw(serials.nominal_reference.format(i + 1), REFERENCE, 1.0, False, 1.0)
         for i in range(n_nominal_refs)
     ]
     for i in range(n_under_refs):
         grease = under_grease_fractions[i % len(under_grease_fractions)]
         out.append(
-            draw(serials.under_reference.format(i + 1), "reference", grease, True, under_factor)
+            draw(serials.under_reference.format(i + 1), REFERENCE, grease, True, under_factor)
         )
     n_under = int(round(under_share_unknown * n_unknown))
     truths = [False] * (n_unknown - n_under) + [True] * n_under
     rng.shuffle(truths)
     for i, under in enumerate(truths):
         base = under_factor if under else 1.0
-        out.append(draw(serials.unknown.format(i + 1), "unknown", None, under, base))
+        out.append(draw(serials.unknown.format(i + 1), TO_SCREEN, None, under, base))
     for i in range(n_borderline):  # half the grease loss: R near 1, the hard cases
         out.append(
             draw(
-                serials.borderline.format(i + 1), "unknown", None, True, 0.5 * (1.0 + under_factor)
+                serials.borderline.format(i + 1), TO_SCREEN, None, True, 0.5 * (1.0 + under_factor)
             )
         )
     return out

@@ -18,6 +18,7 @@ import zlib
 from dataclasses import dataclass
 from typing import Any
 
+from app.lots.bearing_roles import BEARING_ROLES, REFERENCE, TO_SCREEN
 from app.recordings.formats._decoded import RecordingError, units_factor
 from app.recordings.formats.zip_limits import (
     LotZipError,
@@ -34,7 +35,6 @@ MANIFEST_NAME = "manifest.csv"
 REQUIRED_COLUMNS = ("serial", "speed_rpm", "file")
 OPTIONAL_COLUMNS = ("sample_rate_hz", "units", "repeat", "role", "grease_fraction", "variable")
 KNOWN_COLUMNS = REQUIRED_COLUMNS + OPTIONAL_COLUMNS
-ROLES = ("reference", "unknown")
 MAX_SPEED_RPM = 100_000
 """Fastest shaft speed set point accepted [rpm] (manifest, upload and screening)."""
 MAX_REPEAT = 1_000_000
@@ -127,7 +127,7 @@ class ManifestRow:
     sample_rate_hz: float | None = None
     units: str = "m/s^2"
     repeat: int = 1
-    role: str = "unknown"
+    role: str = TO_SCREEN
     grease_fraction: float | None = None
     variable: str | None = None
     row: int = 0
@@ -214,8 +214,8 @@ class _RowReader:
         member = self.member()
         rate = self.sample_rate_hz()
         units = self.units()
-        role = self.role()
-        grease = self.grease_fraction(role)
+        bearing_role = self.role()
+        grease = self.grease_fraction(bearing_role)
         repeat = self.repeat()
         return {
             "serial": serial,
@@ -225,7 +225,7 @@ class _RowReader:
             "sample_rate_hz": rate,
             "units": units,
             "repeat": repeat,
-            "role": role,
+            "role": bearing_role,
             "grease_fraction": grease,
             "variable": self.cell("variable") or None,
             "row": self.row_no,
@@ -305,17 +305,17 @@ class _RowReader:
 
     def role(self) -> str:
         """``reference`` or ``unknown`` (the default), lower case."""
-        role = (self.cell("role") or "unknown").lower()
-        if role not in ROLES:
+        bearing_role = (self.cell("role") or TO_SCREEN).lower()
+        if bearing_role not in BEARING_ROLES:
             self.bad(
                 "role",
                 f"The role {self.cell('role')!r} is not one of reference, unknown. "
                 f"Use 'reference' for a bearing of known grease, 'unknown' for one "
                 f"to screen.",
             )
-        return role
+        return bearing_role
 
-    def grease_fraction(self, role: str) -> float | None:
+    def grease_fraction(self, bearing_role: str) -> float | None:
         """The known grease fraction in (0, 1]; a reference needs one."""
         grease_text = self.cell("grease_fraction")
         if grease_text:
@@ -327,7 +327,7 @@ class _RowReader:
                     f"(0, 1]; give e.g. 1.0 (nominal), 0.5 or 0.25.",
                 )
             return grease
-        if role == "reference":
+        if bearing_role == REFERENCE:
             self.bad(
                 "grease_fraction",
                 "A reference bearing needs its grease_fraction (1.0 for "
