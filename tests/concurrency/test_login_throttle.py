@@ -51,7 +51,7 @@ def _failures(url: str) -> dict[str, int]:
 def test_failures_over_two_servers_lock_the_account_on_both(tmp_path) -> None:  # noqa: ANN001
     # Imported here: the spawned processes of the other test import this module, lightly.
     from tests.app.conftest import cli, start_server, stop_server
-    from tests.concurrency.test_two_servers import start_two
+    from tests.concurrency.helpers import start_two
 
     data = tmp_path / "data"
     env = {"BEARING_SCREEN_LOGIN_LOCKOUT_BASE_S": str(LOCKOUT_S)}

@@ -10,19 +10,11 @@ from __future__ import annotations
 import threading
 
 import httpx
-import numpy as np
 
-from tests.app.conftest import cli, start_server, stop_server
+from tests.app.conftest import start_server, stop_server
+from tests.concurrency.helpers import F32, signal, token
 
-F32 = {"Content-Type": "application/octet-stream"}
 POSTS = 8
-
-
-def token(data_dir, role: str = "qa") -> dict[str, str]:  # noqa: ANN001
-    """A bearer header of a new token (``bearing-screen token create``)."""
-    out = cli(data_dir, "token", "create", "--role", role, "--name", f"conc-{role}")
-    assert out.returncode == 0, out.stderr
-    return {"Authorization": f"Bearer {out.stdout.strip().splitlines()[-1]}"}
 
 
 def post_at_once(url: str, requests: list[tuple[str, bytes]], headers: dict) -> list:
@@ -42,10 +34,6 @@ def post_at_once(url: str, requests: list[tuple[str, bytes]], headers: dict) -> 
     for t in threads:
         t.join()
     return out
-
-
-def signal(seed: int) -> bytes:
-    return np.random.default_rng(seed).normal(size=8192).astype("<f4").tobytes()
 
 
 def test_concurrent_posts_get_distinct_repeats(tmp_path) -> None:  # noqa: ANN001

@@ -27,38 +27,13 @@ from app.core.db import make_engine, make_sessionmaker, session_scope
 from app.core.models import Bearing, Job, Recording
 from app.jobs import service as jobs
 from tests.app.conftest import LiveServer, start_server, stop_server
-from tests.app.jobs.test_jobs import _lot_zip
 from tests.cluster.local import executor_env
-from tests.concurrency.test_repeats import F32, signal, token
-from tests.concurrency.test_zips import ZIP, wait_jobs
+from tests.concurrency.helpers import F32, ZIP, signal, start_two, token, wait_jobs
+from tests.lot_zips import lot_zip
 from tests.pg import database_url_for
 
 POSTERS, PER_POSTER, ZIPPERS = 12, 4, 4
 SHARED = "/api/v1/lots/TWO/bearings/SHARED/recordings?speed_rpm=3800&sample_rate_hz=25600"
-
-
-def start_two(data, env: dict[str, str] | None = None) -> list[LiveServer]:  # noqa: ANN001
-    """Two servers on one data dir and database, started at once (both migrate)."""
-    servers: list = [None, None]
-    errors: list[BaseException] = []
-
-    def start(i: int) -> None:
-        try:
-            servers[i] = start_server(data, env=env)
-        except BaseException as exc:  # noqa: BLE001
-            errors.append(exc)
-
-    threads = [threading.Thread(target=start, args=(i,)) for i in range(2)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    if errors:
-        for server in servers:
-            if server is not None:
-                stop_server(server)
-        raise errors[0]
-    return servers
 
 
 def _clients(urls: list[str], qa: dict, body_zip: bytes) -> tuple[list, list[str]]:
@@ -116,7 +91,7 @@ def _sixteen_clients(data, servers: list[LiveServer]) -> None:  # noqa: ANN001
             assert c.post("/api/v1/lots", json={"code": "TWO"}, headers=qa).status_code == 201
             r = c.post("/api/v1/lots/TWO/bearings", json={"serial": "SHARED"}, headers=qa)
             assert r.status_code == 201
-        body_zip = _lot_zip(n_bearings=5, speeds=(3700.0, 3900.0))  # 10 recordings
+        body_zip = lot_zip(n_bearings=5, speeds=(3700.0, 3900.0))  # 10 recordings
         answers, errors = _clients(urls, qa, body_zip)
         assert not errors, errors
         posts = [a for a in answers if a[0] == "post"]

@@ -9,33 +9,12 @@ same time) on the run's database. On PostgreSQL the second job used to fail with
 from __future__ import annotations
 
 import threading
-import time
 
 import httpx
 
 from tests.app.conftest import start_server, stop_server
-from tests.app.jobs.test_jobs import _lot_zip
-from tests.concurrency.test_repeats import token
-
-ZIP = {"Content-Type": "application/zip"}
-
-
-def wait_jobs(url: str, ids: list[int], headers: dict, timeout_s: float = 120) -> list[dict]:
-    """Poll GET /jobs/{id} until each is done or failed; the jobs."""
-    deadline = time.monotonic() + timeout_s
-    out = []
-    with httpx.Client(base_url=url, timeout=30) as c:
-        for job_id in ids:
-            while (job := c.get(f"/api/v1/jobs/{job_id}", headers=headers).json())[
-                "status"
-            ] not in (
-                "done",
-                "failed",
-            ):
-                assert time.monotonic() < deadline, job
-                time.sleep(0.1)
-            out.append(job)
-    return out
+from tests.concurrency.helpers import ZIP, token, wait_jobs
+from tests.lot_zips import lot_zip
 
 
 def test_identical_zips_uploaded_at_once_both_succeed(tmp_path) -> None:  # noqa: ANN001
@@ -45,7 +24,7 @@ def test_identical_zips_uploaded_at_once_both_succeed(tmp_path) -> None:  # noqa
         qa = token(data)
         with httpx.Client(base_url=server.url, timeout=30) as c:
             assert c.post("/api/v1/lots", json={"code": "ZZ"}, headers=qa).status_code == 201
-        body = _lot_zip(n_bearings=6, speeds=(3700.0, 3800.0, 3900.0))
+        body = lot_zip(n_bearings=6, speeds=(3700.0, 3800.0, 3900.0))
         answers: list = [None, None]
         start = threading.Barrier(2)
 

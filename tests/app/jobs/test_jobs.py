@@ -2,11 +2,8 @@
 
 from __future__ import annotations
 
-import io
-import zipfile
 from pathlib import Path
 
-import numpy as np
 import pytest
 from sqlalchemy import select
 
@@ -17,33 +14,14 @@ from app.core.models import Job
 from app.jobs import service as jobs
 from app.jobs.tasks import TASKS, TaskContext, resolve, run_task
 from tests.app.conftest import running_service
+from tests.lot_zips import lot_zip
 from tests.pg import database_url_for
-
-FS = 10_000.0
-
-
-def _lot_zip(n_bearings: int = 3, speeds=(3815.0, 3960.0), bad: bool = False) -> bytes:  # noqa: ANN001
-    rng = np.random.default_rng(0)
-    rows = ["serial,speed_rpm,file,sample_rate_hz,role,grease_fraction"]
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w") as zf:
-        for b in range(n_bearings):
-            for s in speeds:
-                name = f"rec/Z{b}_{s:g}.f32"
-                x = rng.normal(scale=1 + b, size=2048).astype("<f4")
-                if bad and b == 0 and s == speeds[0]:
-                    x[5] = np.nan
-                zf.writestr(name, x.tobytes())
-                role = "reference,1.0" if b == 0 else "unknown,"
-                rows.append(f"Z{b},{s:g},{name},{FS:g},{role}")
-        zf.writestr("manifest.csv", "\n".join(rows) + "\n")
-    return buf.getvalue()
 
 
 def test_zip_upload_job_creates_bearings_and_is_idempotent(service) -> None:  # noqa: ANN001
     c, qa, rig = service.client, service.headers["qa"], service.headers["rig"]
     assert c.post("/api/v1/lots", json={"code": "Z1"}, headers=qa).status_code == 201
-    body = _lot_zip(bad=True)  # with a reference bearing: posted by QA (a rig's is a 403)
+    body = lot_zip(bad=True)  # with a reference bearing: posted by QA (a rig's is a 403)
     r = c.post(
         "/api/v1/lots/Z1/uploads", content=body, headers=qa | {"Content-Type": "application/zip"}
     )

@@ -19,7 +19,7 @@ from app.lots import service as lots
 from app.lots.router import wants_csv
 from app.simulation import FAST_PARAMS, NOMINAL, write_test_lot
 from engine.dynamics import params_to_json
-from tests.app.lots.test_screening_service import _upload_lot
+from tests.app.lots.helpers import upload_lot
 
 
 @pytest.mark.parametrize(
@@ -277,7 +277,7 @@ def test_screening_a_lot_with_a_design_fits_each_bearings_stiffness_factor(
     c, qa, rig = service.client, service.headers["qa"], service.headers["rig"]
     params = params_to_json(FAST_PARAMS)
     design_id = c.post("/api/v1/designs", json={"params": params}, headers=qa).json()["id"]
-    assert _upload_lot(service, small_lot, "K-1")["status"] == "done"
+    assert upload_lot(service, small_lot, "K-1")["status"] == "done"
     assert c.patch("/api/v1/lots/K-1", json={"design_id": design_id}, headers=qa).status_code == 200
     r = c.put("/api/v1/lots/K-1/criterion", json={"source": "references"}, headers=qa)
     assert service.wait_job(r.json())["status"] == "done"

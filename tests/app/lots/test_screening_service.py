@@ -21,6 +21,7 @@ from engine.screening import (
     manual_criterion,
     screen,
 )
+from tests.app.lots.helpers import upload_lot
 
 
 @pytest.fixture(scope="module")
@@ -66,20 +67,6 @@ def _compare(service_json: dict, offline: dict) -> None:
     assert ss["problems"] == os_["problems"] == []
 
 
-def _upload_lot(service, lot, code: str) -> dict:  # noqa: ANN001
-    """Lot ``code`` made by QA, the simulated zip posted by QA too (it holds reference
-    bearings, which a rig token may not add); the finished ingest job."""
-    c, qa = service.client, service.headers["qa"]
-    assert c.post("/api/v1/lots", json={"code": code}, headers=qa).status_code == 201
-    r = c.post(
-        f"/api/v1/lots/{code}/uploads",
-        content=lot.path.read_bytes(),
-        headers=qa | {"Content-Type": "application/zip"},
-    )
-    assert r.status_code == 202, r.text
-    return service.wait_job(r.json(), timeout=120)
-
-
 def _screened(service, code: str) -> None:  # noqa: ANN001
     """Screen lot ``code`` (a job) and wait until it is done."""
     r = service.client.post(f"/api/v1/lots/{code}/screen", headers=service.headers["qa"])
@@ -104,7 +91,7 @@ def _csv_equals_offline(service, lot, tmp_path, code: str) -> None:  # noqa: ANN
 
 def test_service_verdicts_equal_offline_screen(service, lot, tmp_path) -> None:  # noqa: ANN001
     c, qa, rig = service.client, service.headers["qa"], service.headers["rig"]
-    ingest = _upload_lot(service, lot, "SIM-1")
+    ingest = upload_lot(service, lot, "SIM-1")
     assert ingest["status"] == "done", ingest
     assert (
         ingest["result"]["recordings_created"] == lot.n_recordings
@@ -207,7 +194,7 @@ def test_model_band_measured_rms_service_equals_offline(service, lot, tmp_path) 
     c, qa, rig = service.client, service.headers["qa"], service.headers["rig"]
     params = {**params_to_json(FAST_PARAMS), "band_hz": BAND_HZ}
     design_id = c.post("/api/v1/designs", json={"params": params}, headers=qa).json()["id"]
-    assert _upload_lot(service, lot, "BAND-1")["status"] == "done"
+    assert upload_lot(service, lot, "BAND-1")["status"] == "done"
     assert (
         c.patch("/api/v1/lots/BAND-1", json={"design_id": design_id}, headers=qa).status_code == 200
     )
