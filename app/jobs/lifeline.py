@@ -1,4 +1,4 @@
-"""Worker processes die with their server (issue 14: orphans of a ``kill -9`` ran jobs twice).
+"""Worker processes die with their server: orphans of a ``kill -9`` would run jobs twice.
 
 A pool worker calls :func:`die_with_parent` as it starts (:func:`start_worker`, the
 pools' initializer). It asks the kernel for

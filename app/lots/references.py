@@ -1,4 +1,4 @@
-"""Who may make a bearing a reference: only qa and admin (issue 14).
+"""Who may make a bearing a reference: only qa and admin.
 
 Reference bearings steer a criterion derived "from the references", so a rig token,
 which only records, may not add one (neither by ``POST /lots/{code}/bearings`` nor by a

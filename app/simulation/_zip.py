@@ -30,7 +30,7 @@ __all__ = [
 ]
 
 FORMATS = ("csv", "wav", "npy", "f32", "tdms", "mat")
-"""Every recording format of the lot zip (issue 3), as :func:`encode_recording` writes them."""
+"""Every recording format a lot zip may hold, as :func:`encode_recording` writes them."""
 MANIFEST_COLUMNS = (
     "serial",
     "speed_rpm",

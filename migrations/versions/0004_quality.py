@@ -14,7 +14,7 @@ from alembic import op
 ID = sa.BigInteger().with_variant(sa.Integer(), "sqlite")
 
 revision: str = "0004_quality"
-down_revision: str | None = "0003_concurrency"  # chained after issue 10's schema
+down_revision: str | None = "0003_concurrency"  # after 0003: unique repeats, job leases, 64-bit ids
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 

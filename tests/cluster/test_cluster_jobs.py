@@ -1,5 +1,5 @@
 """Jobs of the service on a LocalCluster: a sweep and a calibration split over its workers,
-and a worker killed under a job (issue 10).
+and a worker killed under a job.
 
 The service runs in this process (``running_service``, real HTTP through the ASGI app)
 with ``BEARING_SCREEN_EXECUTOR`` set to the cluster; each job runs on a Dask worker,

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import threading
 import time
+from pathlib import Path
 
 from sqlalchemy import select
 
@@ -24,7 +25,7 @@ from tests.pg import database_url_for
 HOLD_S = 1.0
 
 
-def test_discard_waits_for_an_uncommitted_reference(tmp_path) -> None:  # noqa: ANN001
+def test_discard_waits_for_an_uncommitted_reference(tmp_path: Path) -> None:
     url = database_url_for(tmp_path)
     upgrade(url)
     factory = make_sessionmaker(make_engine(url))
@@ -54,7 +55,7 @@ def test_discard_waits_for_an_uncommitted_reference(tmp_path) -> None:  # noqa: 
     assert store.exists(sha)
 
 
-def test_discard_removes_a_file_nothing_refers_to(tmp_path) -> None:  # noqa: ANN001
+def test_discard_removes_a_file_nothing_refers_to(tmp_path: Path) -> None:
     url = database_url_for(tmp_path)
     upgrade(url)
     factory = make_sessionmaker(make_engine(url))

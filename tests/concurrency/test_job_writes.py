@@ -1,4 +1,4 @@
-"""A job's writes are its attempt's only, enforced by the database (issue 10).
+"""A job's writes are its attempt's only, enforced by the database.
 
 A run whose lease expired while it ran (the job was re-queued and claimed again, by
 another process) used to store its screening anyway, so the lot got two. Now a job

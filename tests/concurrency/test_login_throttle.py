@@ -1,4 +1,4 @@
-"""The login throttle's counts are the database's, shared by every web process (issue 10).
+"""The login throttle's counts are the database's, shared by every web process.
 
 - Failed logins spread over two ``bearing-screen serve`` processes on one database lock
   the account for both, and a restart keeps the lock (before: each process counted only
@@ -15,6 +15,7 @@ from __future__ import annotations
 import datetime as dt
 import multiprocessing
 from multiprocessing.synchronize import Barrier
+from pathlib import Path
 
 import httpx
 from sqlalchemy import select
@@ -48,7 +49,7 @@ def _failures(url: str) -> dict[str, int]:
         engine.dispose()
 
 
-def test_failures_over_two_servers_lock_the_account_on_both(tmp_path) -> None:  # noqa: ANN001
+def test_failures_over_two_servers_lock_the_account_on_both(tmp_path: Path) -> None:
     # Imported here: the spawned processes of the other test import this module, lightly.
     from tests.app.conftest import cli, start_server, stop_server
     from tests.concurrency.helpers import start_two
@@ -106,7 +107,7 @@ def _fail_many(url: str, start: Barrier, worker: int) -> None:
     engine.dispose()
 
 
-def test_simultaneous_failures_in_several_processes_all_count(tmp_path) -> None:  # noqa: ANN001
+def test_simultaneous_failures_in_several_processes_all_count(tmp_path: Path) -> None:
     url = database_url_for(tmp_path / "data")
     (tmp_path / "data").mkdir()
     upgrade(url)
@@ -131,7 +132,7 @@ def test_simultaneous_failures_in_several_processes_all_count(tmp_path) -> None:
 
 
 def test_a_failure_counts_against_the_forwarded_address_only_behind_a_trusted_proxy(
-    tmp_path,  # noqa: ANN001
+    tmp_path: Path,
 ) -> None:
     """Behind a proxy every login comes from the proxy's address: X-Forwarded-For must name
     the client there (else one address's free failures lock everyone out), and must be

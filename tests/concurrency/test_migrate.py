@@ -11,6 +11,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 from alembic.script import ScriptDirectory
 from sqlalchemy import inspect, text
@@ -31,7 +32,7 @@ upgrade(url)
 """
 
 
-def test_processes_migrating_an_empty_database_at_once_all_succeed(tmp_path) -> None:  # noqa: ANN001
+def test_processes_migrating_an_empty_database_at_once_all_succeed(tmp_path: Path) -> None:
     url = database_url_for(tmp_path)
     start_at = time.time() + 3.0  # after every interpreter has imported the app
     procs = [

@@ -8,6 +8,7 @@ unique key and the bearing's row lock they got ``[1, 2, 2, 3, 3, 4, 4, 5]``.
 from __future__ import annotations
 
 import threading
+from pathlib import Path
 
 import httpx
 
@@ -36,7 +37,7 @@ def post_at_once(url: str, requests: list[tuple[str, bytes]], headers: dict) -> 
     return out
 
 
-def test_concurrent_posts_get_distinct_repeats(tmp_path) -> None:  # noqa: ANN001
+def test_concurrent_posts_get_distinct_repeats(tmp_path: Path) -> None:
     data = tmp_path / "data"
     server = start_server(data, env={"BEARING_SCREEN_INGEST_WORKERS": "2"})
     try:

@@ -27,7 +27,7 @@ sys.stdin.read()  # alive until the test closes stdin or kills it
 """
 
 
-def test_clean_up_keeps_a_live_process_s_part_file(tmp_path) -> None:  # noqa: ANN001
+def test_clean_up_keeps_a_live_process_s_part_file(tmp_path: Path) -> None:
     data = tmp_path / "data"
     child = subprocess.Popen(
         [sys.executable, "-c", CHILD, str(data)],

@@ -17,11 +17,13 @@ from __future__ import annotations
 import hashlib
 import threading
 import time
+from pathlib import Path
 
 import httpx
 import numpy as np
 import pytest
 from sqlalchemy import select
+from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.db import make_engine, make_sessionmaker, session_scope
 from app.core.models import Bearing, Job, Recording
@@ -60,7 +62,7 @@ def _clients(urls: list[str], qa: dict, body_zip: bytes) -> tuple[list, list[str
         with lock:
             answers.append(("zip", None, r.status_code, r.json()))
 
-    def guarded(fn, i: int) -> None:  # noqa: ANN001
+    def guarded(fn, i: int) -> None:
         try:
             fn(i)
         except BaseException as exc:  # noqa: BLE001
@@ -76,14 +78,14 @@ def _clients(urls: list[str], qa: dict, body_zip: bytes) -> tuple[list, list[str
 
 
 @pytest.mark.parametrize("executor", ["processes", "dask"])
-def test_sixteen_clients_on_two_servers(tmp_path, executor: str) -> None:  # noqa: ANN001
+def test_sixteen_clients_on_two_servers(tmp_path: Path, executor: str) -> None:
     """Each server's jobs on its local pool, or both on one Dask LocalCluster of two workers."""
     data = tmp_path / "data"
     with executor_env(executor) as env:
         _sixteen_clients(data, start_two(data, env))
 
 
-def _sixteen_clients(data, servers: list[LiveServer]) -> None:  # noqa: ANN001
+def _sixteen_clients(data: Path, servers: list[LiveServer]) -> None:
     try:
         urls = [s.url for s in servers]
         qa = token(data)
@@ -108,7 +110,7 @@ def _sixteen_clients(data, servers: list[LiveServer]) -> None:  # noqa: ANN001
             stop_server(server)
 
 
-def _check_stored(data, posts: list, done: list[dict]) -> None:  # noqa: ANN001
+def _check_stored(data: Path, posts: list, done: list[dict]) -> None:
     """Every repeat unique, every accepted upload stored once, every job run once."""
     factory = make_sessionmaker(make_engine(database_url_for(data)))
     with session_scope(factory, read_only=True) as s:
@@ -137,7 +139,7 @@ def _check_stored(data, posts: list, done: list[dict]) -> None:  # noqa: ANN001
 def _slow_upload(url: str, qa: dict, body: bytes, release: threading.Event, out: list) -> None:
     """POST ``body`` in two halves, the second sent once ``release`` is set."""
 
-    def halves():  # noqa: ANN202
+    def halves():
         yield body[: len(body) // 2]
         release.wait(60)
         yield body[len(body) // 2 :]
@@ -147,7 +149,7 @@ def _slow_upload(url: str, qa: dict, body: bytes, release: threading.Event, out:
         out.append(c.post(path, content=halves(), headers=qa | F32))
 
 
-def test_a_second_server_starting_disturbs_neither_upload_nor_job(tmp_path) -> None:  # noqa: ANN001
+def test_a_second_server_starting_disturbs_neither_upload_nor_job(tmp_path: Path) -> None:
     data = tmp_path / "data"
     env = {"BEARING_SCREEN_DIAGNOSTIC_TASKS": "1"}
     first = start_server(data, env=env)
@@ -192,10 +194,10 @@ def test_a_second_server_starting_disturbs_neither_upload_nor_job(tmp_path) -> N
                 stop_server(server)
 
 
-def _parts(data) -> list:  # noqa: ANN001
+def _parts(data: Path) -> list:
     return list((data / "tmp").glob("*/*.part"))
 
 
-def _job(factory, job_id: int) -> Job:  # noqa: ANN001
+def _job(factory: sessionmaker[Session], job_id: int) -> Job:
     with session_scope(factory, read_only=True) as s:
         return s.get(Job, job_id)

@@ -9,6 +9,7 @@ same time) on the run's database. On PostgreSQL the second job used to fail with
 from __future__ import annotations
 
 import threading
+from pathlib import Path
 
 import httpx
 
@@ -17,7 +18,7 @@ from tests.concurrency.helpers import ZIP, token, wait_jobs
 from tests.lot_zips import lot_zip
 
 
-def test_identical_zips_uploaded_at_once_both_succeed(tmp_path) -> None:  # noqa: ANN001
+def test_identical_zips_uploaded_at_once_both_succeed(tmp_path: Path) -> None:
     data = tmp_path / "data"
     server = start_server(data, env={"BEARING_SCREEN_WORKERS": "2"})
     try:

@@ -2,7 +2,7 @@
 
 A zip's declared sizes are the sender's word. Python's ``zipfile`` stops a member at
 its declared size, but ``ZipFile.read`` asks zlib for up to 2 GiB at once before it
-cuts, so a 57-byte manifest that inflates to 1.9 GB cost 2 GB of memory (issue 14).
+cuts, so a 57-byte manifest that inflates to 1.9 GB cost 2 GB of memory.
 Here a member is read in 1 MiB pieces, the bytes that actually come out are counted,
 and the reading stops past the limit or past the compression ratio: at most one
 piece over the limit is ever in memory. Only stored and deflated members are read

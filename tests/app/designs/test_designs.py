@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,12 +19,12 @@ from app.simulation import write_test_lot as simulate_lot
 from engine.design import design_from_json, design_to_json
 from engine.dynamics import in_phase_mode_frequency_hz, params_from_json, params_to_json
 from engine.sweep import sweep, sweep_to_json
-from tests.app.conftest import make_settings, tokens_for
+from tests.app.conftest import Service, make_settings, tokens_for
 
 FAST = params_to_json(FAST_PARAMS)
 
 
-def test_design_create_read_and_errors(service) -> None:  # noqa: ANN001
+def test_design_create_read_and_errors(service: Service) -> None:
     c, qa, viewer = service.client, service.headers["qa"], service.headers["viewer"]
     r = c.post(
         "/api/v1/designs",
@@ -85,7 +86,7 @@ def test_design_create_read_and_errors(service) -> None:  # noqa: ANN001
     assert service.snapshot() == before
 
 
-def _assert_close(got, expected, path: str = "") -> None:  # noqa: ANN001
+def _assert_close(got, expected, path: str = "") -> None:
     """Same keys and values; floats to 1e-9 (summation order may differ between processes)."""
     if isinstance(expected, dict):
         assert set(got) == set(expected), path
@@ -101,7 +102,7 @@ def _assert_close(got, expected, path: str = "") -> None:  # noqa: ANN001
         assert got == expected, path
 
 
-def test_simulate_job_matches_engine_json(service) -> None:  # noqa: ANN001
+def test_simulate_job_matches_engine_json(service: Service) -> None:
     c, qa = service.client, service.headers["qa"]
     params = {**FAST, "settle_s": 0.02, "record_s": 0.02}
     design_id = c.post("/api/v1/designs", json={"params": params}, headers=qa).json()["id"]
@@ -124,7 +125,7 @@ def test_simulate_job_matches_engine_json(service) -> None:  # noqa: ANN001
     assert listed[-1]["job_id"] == done["id"] and listed[-1]["status"] == "done"
 
 
-def test_impact_test_identifies_the_fixture(service) -> None:  # noqa: ANN001
+def test_impact_test_identifies_the_fixture(service: Service) -> None:
     c, qa = service.client, service.headers["qa"]
     design_id = c.post("/api/v1/designs", json={}, headers=qa).json()["id"]
     design = design_from_json({})
@@ -156,7 +157,7 @@ def test_impact_test_identifies_the_fixture(service) -> None:  # noqa: ANN001
     assert service.snapshot() == before
 
 
-def test_impact_on_unknown_design_is_404_before_the_body(service) -> None:  # noqa: ANN001
+def test_impact_on_unknown_design_is_404_before_the_body(service: Service) -> None:
     """The design is checked first: an unknown design is 404 whatever the body, even one
     that is unreadable or over the upload limit (which would be 422 or 413 if it were read)."""
     c, qa = service.client, service.headers["qa"]
@@ -188,20 +189,22 @@ def test_impact_on_unknown_design_is_404_before_the_body(service) -> None:  # no
 
 
 @pytest.fixture(scope="module")
-def lot_without_references(tmp_path_factory):  # noqa: ANN001, ANN201
+def lot_without_references(tmp_path_factory: pytest.TempPathFactory):
     return simulate_lot(
         tmp_path_factory.mktemp("lot") / "norefs.zip", 0, 0, 12, 6, repeats=2, seed=4
     )
 
 
-def test_criterion_from_the_model_equals_offline(service, lot_without_references, tmp_path) -> None:  # noqa: ANN001
+def test_criterion_from_the_model_equals_offline(
+    service: Service, lot_without_references, tmp_path: Path
+) -> None:
     c, qa = service.client, service.headers["qa"]
     lot = lot_without_references
     r = c.post("/api/v1/lots", json={"code": "NOREF"}, headers=qa)
     r = c.put("/api/v1/lots/NOREF/criterion", json={"source": "model"}, headers=qa)
     assert r.status_code == 422 and "design" in r.json()["detail"]
     design_id = c.post("/api/v1/designs", json={"params": FAST}, headers=qa).json()["id"]
-    # A lot made without a design, its recordings in, then given its design (issue 4).
+    # A lot made without a design, its recordings in, then given its design later.
     assert c.post("/api/v1/lots", json={"code": "MODEL-1"}, headers=qa).status_code == 201
     ingest = service.wait_job(
         c.post(
@@ -266,7 +269,7 @@ def test_criterion_from_the_model_equals_offline(service, lot_without_references
     assert r.status_code == 409 and "clear_criterion" in r.json()["detail"]
 
 
-def test_design_json_file_as_the_whole_body(service) -> None:  # noqa: ANN001
+def test_design_json_file_as_the_whole_body(service: Service) -> None:
     """docs/ARCHITECTURE.md: POST /designs takes "the design and params JSON of bearing-screen simulate";
     a user posting the --design file itself (params keys beside it) gets the same design."""
     c, qa = service.client, service.headers["qa"]
@@ -301,7 +304,7 @@ def test_design_json_file_as_the_whole_body(service) -> None:  # noqa: ANN001
     assert service.snapshot() == before
 
 
-def test_sweep_output_as_body_and_simulate_without_body(tmp_path) -> None:  # noqa: ANN001
+def test_sweep_output_as_body_and_simulate_without_body(tmp_path: Path) -> None:
     """The `simulate --json` output holds its design and params: POST /designs takes it. A
     simulate without a body is the CLI's default sweep (no workers here: the job only queues)."""
 

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 from sqlalchemy import select
+from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.db import make_engine, make_sessionmaker, session_scope
 from app.core.errors import Invalid
@@ -13,12 +14,12 @@ from app.core.migrate import upgrade
 from app.core.models import Job
 from app.jobs import service as jobs
 from app.jobs.tasks import TASKS, TaskContext, resolve, run_task
-from tests.app.conftest import running_service
+from tests.app.conftest import Service, running_service
 from tests.lot_zips import lot_zip
 from tests.pg import database_url_for
 
 
-def test_zip_upload_job_creates_bearings_and_is_idempotent(service) -> None:  # noqa: ANN001
+def test_zip_upload_job_creates_bearings_and_is_idempotent(service: Service) -> None:
     c, qa, rig = service.client, service.headers["qa"], service.headers["rig"]
     assert c.post("/api/v1/lots", json={"code": "Z1"}, headers=qa).status_code == 201
     body = lot_zip(bad=True)  # with a reference bearing: posted by QA (a rig's is a 403)
@@ -51,7 +52,7 @@ def test_zip_upload_job_creates_bearings_and_is_idempotent(service) -> None:  # 
     assert after["recordings"] == before["recordings"] and after["raw_files"] == before["raw_files"]
 
 
-def test_job_rows_only_after_commit(service) -> None:  # noqa: ANN001
+def test_job_rows_only_after_commit(service: Service) -> None:
     """A job created in a transaction that rolls back never exists, so never runs."""
     with pytest.raises(RuntimeError), session_scope(service.factory) as s:
         job = jobs.enqueue(s, "screen", {"lot": "nope"}, actor="test")
@@ -61,7 +62,7 @@ def test_job_rows_only_after_commit(service) -> None:  # noqa: ANN001
         assert s.get(Job, job_id) is None
 
 
-def test_enqueue_wakes_the_dispatcher_once_the_job_is_committed(tmp_path) -> None:  # noqa: ANN001
+def test_enqueue_wakes_the_dispatcher_once_the_job_is_committed(tmp_path: Path) -> None:
     """The hook wakes only after a commit that queued a job, and the job is visible then."""
     url = database_url_for(tmp_path)
     upgrade(url)
@@ -90,19 +91,19 @@ def test_enqueue_wakes_the_dispatcher_once_the_job_is_committed(tmp_path) -> Non
     assert woken == [1]
 
 
-def test_unknown_job_is_404(service) -> None:  # noqa: ANN001
+def test_unknown_job_is_404(service: Service) -> None:
     r = service.client.get("/api/v1/jobs/987654", headers=service.headers["viewer"])
     assert r.status_code == 404 and "987654" in r.json()["detail"]
 
 
-def test_ids_past_32_bits_are_404_not_500(service) -> None:  # noqa: ANN001
+def test_ids_past_32_bits_are_404_not_500(service: Service) -> None:
     """The id columns are 64-bit on both databases (PostgreSQL's int4 answered 500)."""
     for path in (f"/api/v1/jobs/{2**31}", f"/api/v1/recordings/{2**63 - 1}"):
         r = service.client.get(path, headers=service.headers["viewer"])
         assert r.status_code == 404, (path, r.text)
 
 
-def test_job_id_beyond_the_database_range_is_422_not_500(service) -> None:  # noqa: ANN001
+def test_job_id_beyond_the_database_range_is_422_not_500(service: Service) -> None:
     r = service.client.get(f"/api/v1/jobs/{2**63}", headers=service.headers["viewer"])
     assert r.status_code == 422, r.text
     assert "job_id" in r.json()["detail"] and "9223372036854775807" in r.json()["detail"]
@@ -111,18 +112,18 @@ def test_job_id_beyond_the_database_range_is_422_not_500(service) -> None:  # no
 
 
 @pytest.fixture
-def diagnostic(monkeypatch):  # noqa: ANN001, ANN201
+def diagnostic(monkeypatch: pytest.MonkeyPatch):
     # Spawned workers inherit the environment: it enables the diagnostic task kinds.
     monkeypatch.setenv("BEARING_SCREEN_DIAGNOSTIC_TASKS", "1")
 
 
-def _queue(svc, kind: str, payload: dict) -> dict:  # noqa: ANN001
+def _queue(svc: Service, kind: str, payload: dict) -> dict:
     with session_scope(svc.factory) as s:
         job_id = jobs.enqueue(s, kind, payload, actor="test").id
     return {"id": job_id}  # the commit woke the dispatcher
 
 
-def test_worker_crash_recreates_pool_and_retries(tmp_path, diagnostic) -> None:  # noqa: ANN001
+def test_worker_crash_recreates_pool_and_retries(tmp_path: Path, diagnostic) -> None:
     with running_service(tmp_path / "data") as svc:
         once = _queue(svc, "diagnostic.crash", {"only_first_attempt": True})
         done = svc.wait_job(once)
@@ -140,7 +141,7 @@ def test_worker_crash_recreates_pool_and_retries(tmp_path, diagnostic) -> None: 
         assert ok["status"] == "done"
 
 
-def test_job_left_running_is_requeued_at_startup(tmp_path, diagnostic) -> None:  # noqa: ANN001
+def test_job_left_running_is_requeued_at_startup(tmp_path: Path, diagnostic) -> None:
     data = tmp_path / "data"
     with running_service(
         data,
@@ -161,7 +162,7 @@ def test_job_left_running_is_requeued_at_startup(tmp_path, diagnostic) -> None: 
             assert s.scalar(select(Job.status).where(Job.id == job_id)) == "done"
 
 
-def test_failed_task_reports_its_error(service) -> None:  # noqa: ANN001
+def test_failed_task_reports_its_error(service: Service) -> None:
     c, qa = service.client, service.headers["qa"]
     assert c.post("/api/v1/lots", json={"code": "EMPTY"}, headers=qa).status_code == 201
     r = c.put(
@@ -186,18 +187,18 @@ def test_every_registered_task_resolves(kind: str) -> None:
 
 
 @pytest.fixture
-def job_db(tmp_path):  # noqa: ANN001, ANN201
+def job_db(tmp_path: Path):
     url = database_url_for(tmp_path)
     upgrade(url)
     return make_sessionmaker(make_engine(url))
 
 
-def _new_job(factory) -> int:  # noqa: ANN001
+def _new_job(factory: sessionmaker[Session]) -> int:
     with session_scope(factory) as s:
         return jobs.enqueue(s, "diagnostic.sleep", {}, actor="test").id
 
 
-def test_recovery_re_queues_only_jobs_whose_lease_expired(job_db) -> None:  # noqa: ANN001
+def test_recovery_re_queues_only_jobs_whose_lease_expired(job_db) -> None:
     held, lapsed = _new_job(job_db), _new_job(job_db)
     with session_scope(job_db) as s:
         assert jobs.claim(s, held, owner="live-process", lease_s=60) == 1
@@ -212,7 +213,7 @@ def test_recovery_re_queues_only_jobs_whose_lease_expired(job_db) -> None:  # no
         assert jobs.renew_leases(s, "dead-process", [held, lapsed], 60) == set()
 
 
-def test_a_superseded_attempt_writes_neither_progress_nor_outcome(job_db) -> None:  # noqa: ANN001
+def test_a_superseded_attempt_writes_neither_progress_nor_outcome(job_db) -> None:
     job_id = _new_job(job_db)
     with session_scope(job_db) as s:
         assert jobs.claim_next(s, 5, owner="hung-process", lease_s=0) == [(job_id, 1)]
@@ -239,7 +240,9 @@ def _refused_by_a_service(ctx: TaskContext, payload: dict) -> dict:
     raise Invalid("fault_speed_rpm must differ from reference_speed_rpm; measure another speed")
 
 
-def test_a_service_refusal_fails_the_job_with_its_message_alone(job_db, monkeypatch) -> None:  # noqa: ANN001
+def test_a_service_refusal_fails_the_job_with_its_message_alone(
+    job_db, monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.setitem(TASKS, "test.refused", f"{__name__}:_refused_by_a_service")
     job_id = _new_job(job_db)
     with session_scope(job_db) as s:

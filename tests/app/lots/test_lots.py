@@ -1,11 +1,12 @@
 """Lots over HTTP: the results' content negotiation, the criterion's early refusals, and the
-stiffness factor the screening job fits with the lot's design (issue 12)."""
+stiffness factor the screening job fits with the lot's design."""
 
 from __future__ import annotations
 
 import csv
 import io
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,6 +20,7 @@ from app.lots import service as lots
 from app.lots.router import wants_csv
 from app.simulation import FAST_PARAMS, NOMINAL, write_test_lot
 from engine.dynamics import params_to_json
+from tests.app.conftest import Service
 from tests.app.lots.helpers import upload_lot
 
 
@@ -40,7 +42,7 @@ def test_csv_only_when_preferred(accept: str, csv: bool) -> None:
     assert wants_csv(accept) is csv
 
 
-def test_results_json_wins_when_preferred(service) -> None:  # noqa: ANN001
+def test_results_json_wins_when_preferred(service: Service) -> None:
     c, qa = service.client, service.headers["qa"]
     assert c.post("/api/v1/lots", json={"code": "NEG-1"}, headers=qa).status_code == 201
     assert (
@@ -73,7 +75,9 @@ def test_results_json_wins_when_preferred(service) -> None:  # noqa: ANN001
     assert r.headers["content-type"].startswith("text/csv") and r.text.startswith("serial,")
 
 
-def test_criterion_from_references_without_references_is_422_not_a_failed_job(service) -> None:  # noqa: ANN001
+def test_criterion_from_references_without_references_is_422_not_a_failed_job(
+    service: Service,
+) -> None:
     c, qa = service.client, service.headers["qa"]
     assert c.post("/api/v1/lots", json={"code": "NOREF"}, headers=qa).status_code == 201
     assert (
@@ -106,7 +110,7 @@ def test_criterion_from_references_without_references_is_422_not_a_failed_job(se
     assert service.snapshot() == before  # no job queued
 
 
-def _audit(service, action: str) -> list[tuple[str, str, dict]]:  # noqa: ANN001
+def _audit(service: Service, action: str) -> list[tuple[str, str, dict]]:
     with session_scope(service.factory, read_only=True) as s:
         rows = s.execute(
             select(AuditEntry.actor, AuditEntry.target, AuditEntry.detail_json)
@@ -116,7 +120,7 @@ def _audit(service, action: str) -> list[tuple[str, str, dict]]:  # noqa: ANN001
     return [tuple(r) for r in rows]
 
 
-def test_patch_lot_sets_design_and_notes(service) -> None:  # noqa: ANN001
+def test_patch_lot_sets_design_and_notes(service: Service) -> None:
     c, qa, rig = service.client, service.headers["qa"], service.headers["rig"]
     design_id = c.post("/api/v1/designs", json={"name": "d"}, headers=qa).json()["id"]
     assert c.post("/api/v1/lots", json={"code": "PATCH-1"}, headers=qa).status_code == 201
@@ -143,7 +147,7 @@ def test_patch_lot_sets_design_and_notes(service) -> None:  # noqa: ANN001
     assert r.status_code == 200 and r.json()["design_id"] is None
 
 
-def test_patch_lot_refusals_say_how_to_fix(service) -> None:  # noqa: ANN001
+def test_patch_lot_refusals_say_how_to_fix(service: Service) -> None:
     c, qa, rig = service.client, service.headers["qa"], service.headers["rig"]
     assert c.post("/api/v1/lots", json={"code": "PATCH-2"}, headers=qa).status_code == 201
     r = c.patch("/api/v1/lots/NO-SUCH-LOT", json={"notes": "x"}, headers=qa)
@@ -168,7 +172,7 @@ def test_patch_lot_refusals_say_how_to_fix(service) -> None:  # noqa: ANN001
     assert r.status_code == 422 and "PATCH /api/v1/lots/PATCH-2" in r.json()["detail"]
 
 
-def test_numbers_the_database_cannot_hold_are_422_and_change_nothing(service) -> None:  # noqa: ANN001
+def test_numbers_the_database_cannot_hold_are_422_and_change_nothing(service: Service) -> None:
     """A design_id past SQLite's INTEGER range, and a threshold of Infinity (JSON accepts it
     from Python clients), were a 500 and a stored null threshold."""
     c, qa = service.client, service.headers["qa"]
@@ -191,7 +195,7 @@ def test_numbers_the_database_cannot_hold_are_422_and_change_nothing(service) ->
     assert lot["criterion"] is None and lot["design_id"] is None
 
 
-def test_patch_design_under_a_model_criterion_is_409_unless_cleared(service) -> None:  # noqa: ANN001
+def test_patch_design_under_a_model_criterion_is_409_unless_cleared(service: Service) -> None:
     c, qa = service.client, service.headers["qa"]
     d1 = c.post("/api/v1/designs", json={"name": "d1"}, headers=qa).json()["id"]
     d2 = c.post("/api/v1/designs", json={"name": "d2"}, headers=qa).json()["id"]
@@ -240,7 +244,7 @@ def test_patch_design_under_a_model_criterion_is_409_unless_cleared(service) -> 
     assert r.status_code == 409 and "no criterion yet" in r.json()["detail"]
 
 
-def test_patch_design_while_a_criterion_job_is_queued_is_409(service) -> None:  # noqa: ANN001
+def test_patch_design_while_a_criterion_job_is_queued_is_409(service: Service) -> None:
     c, qa = service.client, service.headers["qa"]
     d1 = c.post("/api/v1/designs", json={"name": "d1"}, headers=qa).json()["id"]
     assert c.post("/api/v1/lots", json={"code": "PATCH-4"}, headers=qa).status_code == 201
@@ -260,7 +264,7 @@ def test_patch_design_while_a_criterion_job_is_queued_is_409(service) -> None:  
 
 
 @pytest.fixture(scope="module")
-def small_lot(tmp_path_factory):  # noqa: ANN001, ANN201
+def small_lot(tmp_path_factory: pytest.TempPathFactory):
     """3 + 3 references and 6 bearings to screen, 6 speeds x 2 repeats (the model's FAST_PARAMS)."""
     return write_test_lot(tmp_path_factory.mktemp("lot") / "lot.zip", 3, 3, 6, 6, repeats=2, seed=5)
 
@@ -268,9 +272,9 @@ def small_lot(tmp_path_factory):  # noqa: ANN001, ANN201
 def test_screening_a_lot_with_a_design_fits_each_bearings_stiffness_factor(
     service,
     small_lot,
-    tmp_path,  # noqa: ANN001
+    tmp_path: Path,
 ) -> None:
-    """issue 12: with the lot's design, the screening job fits each bearing's stiffness factor
+    """With the lot's design, the screening job fits each bearing's stiffness factor
     to the model's curves (one batched sweep, kept for the next screening) and carries
     stiffness_factor, stiffness_factor_interval and verdict_basis beside the existing fields, in
     the JSON and the CSV; `bearing-screen screen --design` gives the same numbers offline."""

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import statistics
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,18 +22,19 @@ from engine.screening import (
     manual_criterion,
     screen,
 )
+from tests.app.conftest import Service
 from tests.app.lots.helpers import upload_lot
 
 
 @pytest.fixture(scope="module")
-def lot(tmp_path_factory):  # noqa: ANN001, ANN201
+def lot(tmp_path_factory: pytest.TempPathFactory):
     """4 + 4 references and 16 bearings to screen, 6 speeds x 2 repeats, in every file format."""
     return write_test_lot(
         tmp_path_factory.mktemp("lot") / "lot.zip", 4, 4, 10, 6, repeats=2, seed=3
     )
 
 
-def _offline(lot, tmp_path, *args: str) -> dict:  # noqa: ANN001
+def _offline(lot, tmp_path: Path, *args: str) -> dict:
     out = tmp_path / "offline.json"
     assert cli_main(["screen", str(lot.path), *args, "--json", str(out), "--quiet"]) == 0
     return json.loads(out.read_text())
@@ -67,13 +69,13 @@ def _compare(service_json: dict, offline: dict) -> None:
     assert ss["problems"] == os_["problems"] == []
 
 
-def _screened(service, code: str) -> None:  # noqa: ANN001
+def _screened(service: Service, code: str) -> None:
     """Screen lot ``code`` (a job) and wait until it is done."""
     r = service.client.post(f"/api/v1/lots/{code}/screen", headers=service.headers["qa"])
     assert service.wait_job(r.json())["status"] == "done"
 
 
-def _csv_equals_offline(service, lot, tmp_path, code: str) -> None:  # noqa: ANN001
+def _csv_equals_offline(service: Service, lot, tmp_path: Path, code: str) -> None:
     """The results CSV of the service has the rows of `bearing-screen screen --csv`."""
     rig = service.headers["rig"]
     csv = service.client.get(f"/api/v1/lots/{code}/results", headers=rig | {"Accept": "text/csv"})
@@ -89,7 +91,7 @@ def _csv_equals_offline(service, lot, tmp_path, code: str) -> None:  # noqa: ANN
     assert s_rows == o_rows
 
 
-def test_service_verdicts_equal_offline_screen(service, lot, tmp_path) -> None:  # noqa: ANN001
+def test_service_verdicts_equal_offline_screen(service: Service, lot, tmp_path: Path) -> None:
     c, qa, rig = service.client, service.headers["qa"], service.headers["rig"]
     ingest = upload_lot(service, lot, "SIM-1")
     assert ingest["status"] == "done", ingest
@@ -158,7 +160,7 @@ BAND_HZ = [400.0, 3000.0]
 """A measurement band inside the lot's 10 kHz recordings (Nyquist 5 kHz)."""
 
 
-def _plain_rms_by_speed(service, code: str, serial: str) -> dict[str, list[float]]:  # noqa: ANN001
+def _plain_rms_by_speed(service: Service, code: str, serial: str) -> dict[str, list[float]]:
     """speed -> the plain rms stored at ingest of each of the bearing's recordings."""
     bearing = service.client.get(
         f"/api/v1/lots/{code}/bearings/{serial}", headers=service.headers["rig"]
@@ -169,7 +171,7 @@ def _plain_rms_by_speed(service, code: str, serial: str) -> dict[str, list[float
     return plain
 
 
-def _add_slow_bearing(service, code: str, ref: float, fault: float) -> None:  # noqa: ANN001
+def _add_slow_bearing(service: Service, code: str, ref: float, fault: float) -> None:
     """Bearing SLOW1 with a recording at s_ref too slow for the band and one at s_fault fine."""
     c, rig = service.client, service.headers["rig"]
     assert (
@@ -186,8 +188,10 @@ def _add_slow_bearing(service, code: str, ref: float, fault: float) -> None:  # 
         assert r.status_code == 201, r.text
 
 
-def test_model_band_measured_rms_service_equals_offline(service, lot, tmp_path) -> None:  # noqa: ANN001
-    """issue 4: with a model whose params set band_hz, the measured rms are taken in that band
+def test_model_band_measured_rms_service_equals_offline(
+    service: Service, lot, tmp_path: Path
+) -> None:
+    """With a model whose params set band_hz, the measured rms are taken in that band
     (docs/MODEL.md section 4: simulated and measured rms compare like with like) by the offline
     screen and by the service alike (the one engine.screening.measurement_rms), so the
     criterion, every rms, ratio and verdict agree."""

@@ -13,6 +13,8 @@ import scipy.io
 from nptdms import ChannelObject, TdmsWriter
 from scipy.io import wavfile
 
+from tests.app.conftest import Service
+
 FS = 10_000.0
 REC = "/api/v1/lots/R1/bearings/B1/recordings"
 
@@ -64,7 +66,7 @@ FORMATS = {
 }
 
 
-def make_lot(service):  # noqa: ANN001, ANN201
+def make_lot(service: Service):
     """Lot R1 with bearing B1 in ``service`` (each test module has its own service)."""
     c, qa = service.client, service.headers["qa"]
     assert c.post("/api/v1/lots", json={"code": "R1"}, headers=qa).status_code == 201

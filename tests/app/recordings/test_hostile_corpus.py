@@ -25,7 +25,7 @@ def _case_id(case: dict) -> str:
 
 
 @pytest.fixture(scope="module")
-def hostile(tmp_path_factory) -> Iterator[Service]:  # noqa: ANN001
+def hostile(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Service]:
     # The real limits (not the 5 MB of make_settings): the bombs must meet the zip limits.
     with running_service(tmp_path_factory.mktemp("hostile") / "data", max_upload_mb=256) as svc:
         c, qa, rig = svc.client, svc.headers["qa"], svc.headers["rig"]
@@ -43,7 +43,9 @@ def test_the_corpus_is_complete() -> None:
 
 
 @pytest.mark.parametrize("case", CASES, ids=[_case_id(c) for c in CASES])
-def test_hostile_input_is_refused_with_its_reason(hostile: Service, case: dict, tmp_path) -> None:  # noqa: ANN001
+def test_hostile_input_is_refused_with_its_reason(
+    hostile: Service, case: dict, tmp_path: Path
+) -> None:
     if "file" in case:
         body = (HOSTILE / case["file"]).read_bytes()
     else:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tests.app.conftest import Service
 from tests.app.recordings.samples import FS, csv_bytes, make_lot, sample_signal
 
 CSV = {"Content-Type": "text/csv"}
@@ -14,7 +15,7 @@ BASE = "/api/v1/lots/R1/bearings"
 
 
 @pytest.fixture(scope="module")
-def lot(service):  # noqa: ANN001, ANN201
+def lot(service: Service):
     return make_lot(service)
 
 
@@ -24,7 +25,7 @@ def _nan_csv() -> bytes:
     return csv_bytes(x)
 
 
-def test_a_refused_upload_for_a_new_serial_leaves_no_bearing(lot) -> None:  # noqa: ANN001
+def test_a_refused_upload_for_a_new_serial_leaves_no_bearing(lot) -> None:
     c, rig = lot.client, lot.headers["rig"]
     before = lot.snapshot()
     r = c.post(
@@ -40,7 +41,7 @@ def test_a_refused_upload_for_a_new_serial_leaves_no_bearing(lot) -> None:  # no
     assert lot_json["bearings"] == 1  # B1 alone
 
 
-def test_a_good_upload_makes_the_bearing_with_its_role(lot) -> None:  # noqa: ANN001
+def test_a_good_upload_makes_the_bearing_with_its_role(lot) -> None:
     c, rig = lot.client, lot.headers["rig"]
     r = c.post(
         f"{BASE}/R0901/recordings?speed_rpm=3800&sample_rate_hz={FS}"
@@ -70,7 +71,7 @@ def test_a_good_upload_makes_the_bearing_with_its_role(lot) -> None:  # noqa: AN
         ("bearing_role=maybe", "bearing_role"),
     ],
 )
-def test_a_bad_new_bearing_is_refused_before_anything_is_written(lot, query, word) -> None:  # noqa: ANN001
+def test_a_bad_new_bearing_is_refused_before_anything_is_written(lot, query, word) -> None:
     c, rig = lot.client, lot.headers["rig"]
     before = lot.snapshot()
     r = c.post(
@@ -83,7 +84,7 @@ def test_a_bad_new_bearing_is_refused_before_anything_is_written(lot, query, wor
     assert lot.snapshot() == before
 
 
-def test_without_bearing_role_an_unknown_serial_is_still_a_404(lot) -> None:  # noqa: ANN001
+def test_without_bearing_role_an_unknown_serial_is_still_a_404(lot) -> None:
     r = lot.client.post(
         f"{BASE}/B0903/recordings?speed_rpm=3800&sample_rate_hz={FS}",
         content=csv_bytes(sample_signal(seed=14)),
@@ -95,7 +96,7 @@ def test_without_bearing_role_an_unknown_serial_is_still_a_404(lot) -> None:  # 
 @pytest.mark.parametrize(
     "sent", ["2026-01-02T03:04:05", "2026-01-02T03:04:05Z", "2026-01-02T05:04:05+02:00"]
 )
-def test_measured_at_is_the_same_iso_text_in_the_201_and_the_get(lot, sent) -> None:  # noqa: ANN001
+def test_measured_at_is_the_same_iso_text_in_the_201_and_the_get(lot, sent) -> None:
     c, rig = lot.client, lot.headers["rig"]
     seed = 20 + len(sent)
     r = c.post(

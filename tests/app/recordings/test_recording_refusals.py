@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import io
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from tests.app.conftest import Service
 from tests.app.recordings.samples import (
     FS,
     REC,
@@ -21,7 +23,7 @@ from tests.app.recordings.samples import (
 
 
 @pytest.fixture(scope="module")
-def lot(service):  # noqa: ANN001, ANN201
+def lot(service: Service):
     return make_lot(service)
 
 
@@ -273,7 +275,7 @@ BAD = [
 
 
 @pytest.mark.parametrize("name,url,kwargs,status,words", BAD, ids=[b[0] for b in BAD])
-def test_bad_input_is_explained_and_leaves_nothing(lot, name, url, kwargs, status, words) -> None:  # noqa: ANN001
+def test_bad_input_is_explained_and_leaves_nothing(lot, name, url, kwargs, status, words) -> None:
     before = lot.snapshot()
     kwargs = dict(kwargs)
     headers = {**kwargs.pop("headers", {}), **lot.headers["rig"]}
@@ -286,11 +288,11 @@ def test_bad_input_is_explained_and_leaves_nothing(lot, name, url, kwargs, statu
     assert lot.snapshot() == before
 
 
-def test_body_over_limit_streamed_without_length(lot) -> None:  # noqa: ANN001
+def test_body_over_limit_streamed_without_length(lot) -> None:
     """A chunked body (no Content-Length) is cut off at the limit while streaming."""
     before = lot.snapshot()
 
-    def chunks():  # noqa: ANN202
+    def chunks():
         for _ in range(60):
             yield b"\0" * 100_000
 
@@ -303,7 +305,7 @@ def test_body_over_limit_streamed_without_length(lot) -> None:  # noqa: ANN001
     assert lot.snapshot() == before
 
 
-def test_duplicate_serial_and_lot_code(lot) -> None:  # noqa: ANN001
+def test_duplicate_serial_and_lot_code(lot) -> None:
     c, qa = lot.client, lot.headers["qa"]
     before = lot.snapshot()
     r = c.post("/api/v1/lots/R1/bearings", json={"serial": "B1"}, headers=qa)
@@ -313,7 +315,7 @@ def test_duplicate_serial_and_lot_code(lot) -> None:  # noqa: ANN001
     assert lot.snapshot() == before
 
 
-def test_body_validation_names_the_field(lot) -> None:  # noqa: ANN001
+def test_body_validation_names_the_field(lot) -> None:
     c, qa = lot.client, lot.headers["qa"]
     r = c.post("/api/v1/lots", json={"notes": "x"}, headers=qa)
     assert r.status_code == 422 and r.json()["detail"].startswith("code (body): is required")
@@ -335,7 +337,7 @@ def test_body_validation_names_the_field(lot) -> None:  # noqa: ANN001
     assert r.status_code == 422 and "json" in r.json()["detail"].lower()
 
 
-def test_explicit_repeat_taken_by_other_bytes_is_409(lot) -> None:  # noqa: ANN001
+def test_explicit_repeat_taken_by_other_bytes_is_409(lot) -> None:
     """As the offline manifest: one recording per bearing, speed and repeat; the same bytes
     with the same repeat are still the idempotent 200."""
     h = lot.headers["rig"] | F32
@@ -372,7 +374,7 @@ def test_explicit_repeat_taken_by_other_bytes_is_409(lot) -> None:  # noqa: ANN0
         ("speed_rpm=3815&sample_rate_hz=nan", ["sample_rate_hz (query)", "finite"]),
     ],
 )
-def test_query_errors_say_what_is_allowed(lot, query: str, words: list[str]) -> None:  # noqa: ANN001
+def test_query_errors_say_what_is_allowed(lot, query: str, words: list[str]) -> None:
     """No regular expression and no 'less than 100000' for NaN in what a rig operator reads."""
     before = lot.snapshot()
     r = lot.client.post(
@@ -388,7 +390,7 @@ def test_query_errors_say_what_is_allowed(lot, query: str, words: list[str]) -> 
     assert lot.snapshot() == before
 
 
-def test_whole_body_errors_read_as_sentences(lot) -> None:  # noqa: ANN001
+def test_whole_body_errors_read_as_sentences(lot) -> None:
     c, qa = lot.client, lot.headers["qa"]
     r = c.put("/api/v1/lots/R1/criterion", json={"reference_speed_rpm": 3815}, headers=qa)
     detail = r.json()["detail"]
@@ -416,7 +418,7 @@ def test_whole_body_errors_read_as_sentences(lot) -> None:  # noqa: ANN001
     assert r.status_code == 201 and r.json()["notes"] == "", r.text
 
 
-def test_zip_problems_are_one_sentence_each(lot) -> None:  # noqa: ANN001
+def test_zip_problems_are_one_sentence_each(lot) -> None:
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w") as zf:
         zf.writestr(
@@ -433,7 +435,9 @@ def test_zip_problems_are_one_sentence_each(lot) -> None:  # noqa: ANN001
     assert lot.snapshot() == before
 
 
-def test_zip_warnings_are_told_by_their_flag_not_their_wording(tmp_path, monkeypatch) -> None:  # noqa: ANN001
+def test_zip_warnings_are_told_by_their_flag_not_their_wording(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     from app.recordings import formats, service
 
     path = tmp_path / "lot.zip"
@@ -447,7 +451,7 @@ def test_zip_warnings_are_told_by_their_flag_not_their_wording(tmp_path, monkeyp
     )
     real = formats.read_lot_manifest
 
-    def with_extra(zf, *a, **k):  # noqa: ANN001, ANN002, ANN003, ANN202
+    def with_extra(zf, *a, **k):
         rows, errors = real(zf, *a, **k)
         return rows, [
             *errors,
@@ -460,7 +464,7 @@ def test_zip_warnings_are_told_by_their_flag_not_their_wording(tmp_path, monkeyp
         "manifest.csv, manifest line 1: A note; nothing is left out."
     ]
 
-    def with_fatal(zf, *a, **k):  # noqa: ANN001, ANN002, ANN003, ANN202
+    def with_fatal(zf, *a, **k):
         rows, errors = real(zf, *a, **k)
         return rows, [
             *errors,
@@ -472,7 +476,9 @@ def test_zip_warnings_are_told_by_their_flag_not_their_wording(tmp_path, monkeyp
         service.check_lot_zip(path)
 
 
-def test_a_concurrent_identical_upload_meets_the_unique_key_and_gets_200(lot, monkeypatch) -> None:  # noqa: ANN001
+def test_a_concurrent_identical_upload_meets_the_unique_key_and_gets_200(
+    lot, monkeypatch: pytest.MonkeyPatch
+) -> None:
     # Two identical uploads racing on a server database can both miss the repeat look-up;
     # the second insert then hits uq_recordings_bearing_speed_sha. Simulated here by
     # hiding the first recording from the look-up once: the answer must be the 200 of
@@ -487,7 +493,7 @@ def test_a_concurrent_identical_upload_meets_the_unique_key_and_gets_200(lot, mo
     before = lot.snapshot()
     real, calls = write._same_recording_id, []
 
-    def missed_once(*args):  # noqa: ANN002, ANN202
+    def missed_once(*args):
         calls.append(args)
         return None if len(calls) == 1 else real(*args)
 
@@ -499,7 +505,9 @@ def test_a_concurrent_identical_upload_meets_the_unique_key_and_gets_200(lot, mo
     assert lot.snapshot() == before
 
 
-def test_ingest_workers_0_analyses_in_threads(tmp_path, monkeypatch) -> None:  # noqa: ANN001
+def test_ingest_workers_0_analyses_in_threads(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     import asyncio
 
     from app.core.settings import Settings
@@ -526,7 +534,7 @@ def test_ingest_workers_0_analyses_in_threads(tmp_path, monkeypatch) -> None:  #
 
 
 @pytest.mark.parametrize("path", ["/api/v1/recordings/{}", "/api/v1/recordings/{}/raw"])
-def test_recording_id_beyond_the_database_range_is_422(lot, path: str) -> None:  # noqa: ANN001
+def test_recording_id_beyond_the_database_range_is_422(lot, path: str) -> None:
     """An id over SQLite's INTEGER range is refused naming the field, not a 500."""
     r = lot.client.get(path.format(2**63), headers=lot.headers["viewer"])
     assert r.status_code == 422, r.text
@@ -543,7 +551,7 @@ def test_recording_id_beyond_the_database_range_is_422(lot, path: str) -> None: 
 )
 def test_json_body_that_is_not_text_is_a_422_that_says_so(
     lot, body: bytes, words: list[str]
-) -> None:  # noqa: ANN001
+) -> None:
     """FastAPI's bare 400 'There was an error parsing the body' (undocumented, says nothing
     of the fix) is a 422 like any other invalid JSON body."""
     before = lot.snapshot()

@@ -12,16 +12,17 @@ import pytest
 
 from app.recordings.formats import G_M_S2
 from engine.signals import recording_features
+from tests.app.conftest import Service
 from tests.app.recordings.samples import FORMATS, FS, REC, make_lot, sample_signal
 
 
 @pytest.fixture(scope="module")
-def lot(service):  # noqa: ANN001, ANN201
+def lot(service: Service):
     return make_lot(service)
 
 
 @pytest.mark.parametrize("fmt", list(FORMATS))
-def test_every_format_raw_and_multipart(lot, fmt: str) -> None:  # noqa: ANN001
+def test_every_format_raw_and_multipart(lot, fmt: str) -> None:
     ctype, encode, needs_rate = FORMATS[fmt]
     x = sample_signal(seed=hash(fmt) % 1000)
     body = encode(x)
@@ -57,7 +58,7 @@ def test_every_format_raw_and_multipart(lot, fmt: str) -> None:  # noqa: ANN001
     assert r2.json()["sha256"] == got["sha256"] and r2.json()["filename"] == f"rec.{fmt}"
 
 
-def test_units_g(lot) -> None:  # noqa: ANN001
+def test_units_g(lot) -> None:
     x = sample_signal(seed=5)
     r = lot.client.post(
         f"{REC}?speed_rpm=4100&sample_rate_hz={FS:g}&units=g",
@@ -69,7 +70,7 @@ def test_units_g(lot) -> None:  # noqa: ANN001
     assert r.json()["rms_m_s2"] == pytest.approx(expected, rel=1e-5)
 
 
-def test_same_bytes_same_bearing_and_speed_stored_once(lot) -> None:  # noqa: ANN001
+def test_same_bytes_same_bearing_and_speed_stored_once(lot) -> None:
     body = sample_signal(seed=11).astype("<f4").tobytes()
     url = f"{REC}?speed_rpm=3650&sample_rate_hz={FS:g}"
     h = lot.headers["rig"] | {"Content-Type": "application/octet-stream"}
@@ -82,7 +83,7 @@ def test_same_bytes_same_bearing_and_speed_stored_once(lot) -> None:  # noqa: AN
     assert lot.snapshot() == before
 
 
-def test_idempotency_key_replays_the_first_answer(lot) -> None:  # noqa: ANN001
+def test_idempotency_key_replays_the_first_answer(lot) -> None:
     url = f"{REC}?speed_rpm=3480&sample_rate_hz={FS:g}"
     h = lot.headers["rig"] | {
         "Content-Type": "application/octet-stream",

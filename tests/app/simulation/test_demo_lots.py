@@ -22,7 +22,7 @@ from engine.switching import LotOutcome, run_switching
 
 
 @pytest.fixture(scope="module")
-def demo_factory(tmp_path_factory: pytest.TempPathFactory):  # noqa: ANN201
+def demo_factory(tmp_path_factory: pytest.TempPathFactory):
     data_dir: Path = prepare_data_dir(tmp_path_factory.mktemp("demo-lots") / "data")
     set_up_demo(
         data_dir, n_unknown=3, n_references=2, repeats=2,
@@ -33,7 +33,7 @@ def demo_factory(tmp_path_factory: pytest.TempPathFactory):  # noqa: ANN201
     return make_sessionmaker(make_engine(settings.resolved_database_url)), settings
 
 
-def _decided(session) -> list[tuple[Lot, Disposition, InspectionPlan]]:  # noqa: ANN001
+def _decided(session) -> list[tuple[Lot, Disposition, InspectionPlan]]:
     return list(
         session.execute(
             select(Lot, Disposition, InspectionPlan)
@@ -45,7 +45,7 @@ def _decided(session) -> list[tuple[Lot, Disposition, InspectionPlan]]:  # noqa:
 
 
 def test_every_lot_across_time_is_decided_on_its_sampling_plan_in_date_order(
-    demo_factory,  # noqa: ANN001
+    demo_factory,
 ) -> None:
     factory, settings = demo_factory
     with session_scope(factory, read_only=True) as session:
@@ -68,7 +68,7 @@ def test_every_lot_across_time_is_decided_on_its_sampling_plan_in_date_order(
         assert demo_view.disposition is None and demo_view.plan.mode == "100%"
 
 
-def test_switching_state_per_supplier_follows_its_decisions(demo_factory) -> None:  # noqa: ANN001
+def test_switching_state_per_supplier_follows_its_decisions(demo_factory) -> None:
     factory, _settings = demo_factory
     with session_scope(factory, read_only=True) as session:
         rows = _decided(session)

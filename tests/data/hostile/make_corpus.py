@@ -20,7 +20,7 @@ GOOD = RNG.normal(size=4096).astype("<f4").tobytes()
 MANIFEST = "serial,speed_rpm,file,sample_rate_hz\n"
 
 
-def _zip(files: dict[str, bytes], **info_kw) -> bytes:  # noqa: ANN003
+def _zip(files: dict[str, bytes], **info_kw) -> bytes:
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
         for name, data in files.items():
