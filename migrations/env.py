@@ -8,6 +8,7 @@ and transactional DDL as the service.
 from __future__ import annotations
 
 from alembic import context
+from sqlalchemy import Connection
 
 from app.core.db import make_engine
 from app.core.models import Base
@@ -49,7 +50,7 @@ def run_migrations_online() -> None:
         engine.dispose()
 
 
-def _run(connection) -> None:  # type: ignore[no-untyped-def]
+def _run(connection: Connection) -> None:
     context.configure(
         connection=connection,
         target_metadata=target_metadata,

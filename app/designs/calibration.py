@@ -11,7 +11,7 @@ result on the job, where the design page reads it.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
@@ -94,7 +94,8 @@ def calibration_targets(measurements: Sequence[Measurement]) -> dict[str, dict[f
     )
     if not groups:
         return {"all bearings": group_medians(measurements)}
-    return {
-        g: group_medians(measurements, lambda m, g=g: m.role == REFERENCE and group_of(m) == g)
-        for g in groups
-    }
+
+    def of_group(g: str) -> Callable[[Measurement], bool]:
+        return lambda m: m.role == REFERENCE and group_of(m) == g
+
+    return {g: group_medians(measurements, of_group(g)) for g in groups}

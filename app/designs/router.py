@@ -3,7 +3,8 @@ calibration job behind the design page's Figs. 8-9."""
 
 from __future__ import annotations
 
-from typing import Annotated
+from enum import Enum
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Request
 from fastapi.concurrency import run_in_threadpool
@@ -24,13 +25,13 @@ from app.recordings.store import BlobStore, receive_upload
 
 router = APIRouter(prefix="/api/v1")
 
-TAGS = ["designs"]
+TAGS: list[str | Enum] = ["designs"]
 """The OpenAPI tag of the design routes (set per route: the calibration keeps ``reports``)."""
 
-CALIBRATION_TAGS = ["reports"]
+CALIBRATION_TAGS: list[str | Enum] = ["reports"]
 """The calibration's OpenAPI tag, as when the route lived in the reports room."""
 
-CALIBRATION_ERRORS: dict[int | str, dict] = {
+CALIBRATION_ERRORS: dict[int | str, dict[str, Any]] = {
     **AUTH_ERRORS,
     404: {"description": "no such lot or design"},
     409: {"description": "the lot has not been screened yet"},
@@ -125,7 +126,7 @@ async def impact(
     await run_in_threadpool(_check_design, request, design_id)
     if (band_lo_hz is None) != (band_hi_hz is None):
         raise Invalid("band_lo_hz, band_hi_hz: give both ends of the band, or neither")
-    band = (band_lo_hz, band_hi_hz) if band_lo_hz is not None else None
+    band = (band_lo_hz, band_hi_hz) if band_lo_hz is not None and band_hi_hz is not None else None
     upload = await receive_upload(request, store, settings.max_upload_bytes)
     try:
         check_content_type(upload.content_type, upload.filename)

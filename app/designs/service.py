@@ -124,7 +124,8 @@ def design_out(session: Session, row: Design) -> DesignOut:
 
 def design_json(session: Session, row: Design) -> dict[str, Any]:
     """:func:`design_out` as a plain dict, NaN as None (what the dashboard pages read)."""
-    return finite_json(design_out(session, row).model_dump())
+    out: dict[str, Any] = finite_json(design_out(session, row).model_dump())
+    return out
 
 
 def start_simulation(

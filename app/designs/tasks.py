@@ -56,7 +56,8 @@ def simulate(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
             executor=executor,
             n_parts=n_parts,
         )
-    return finite_json(sweep_to_json(result, design, params))
+    out: dict[str, Any] = finite_json(sweep_to_json(result, design, params))
+    return out
 
 
 def calibrate(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:

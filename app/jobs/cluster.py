@@ -131,7 +131,7 @@ def check_scheduler(address: str, timeout_s: float) -> None:
 
 def _forbid_recomputation(dask_scheduler: Any) -> int:
     """On the scheduler: a task whose worker dies is an error at once (no silent re-run)."""
-    before = dask_scheduler.allowed_failures
+    before: int = dask_scheduler.allowed_failures
     dask_scheduler.allowed_failures = 0
     return before
 

@@ -23,7 +23,7 @@ from collections.abc import Callable, Collection, Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from sqlalchemy import event, or_, select, update
+from sqlalchemy import CursorResult, Update, event, or_, select, update
 from sqlalchemy.orm import Session, SessionTransaction, sessionmaker
 
 from app.core import audit
@@ -33,6 +33,13 @@ from app.core.process import process_tag
 
 _ENQUEUED = "app.jobs.enqueued"
 """``session.info`` key: this session's transaction queued a job (wake the dispatcher on commit)."""
+
+
+def _rows_changed(session: Session, statement: Update) -> int:
+    """Run an UPDATE in the session's transaction; the number of rows it changed."""
+    result = session.execute(statement)
+    assert isinstance(result, CursorResult)  # what an UPDATE returns
+    return result.rowcount
 
 
 def enqueue(
@@ -155,7 +162,8 @@ def claim(
     lease_s
         How long the claim holds without a renewal (:func:`renew_leases`) [s].
     """
-    result = session.execute(
+    claimed = _rows_changed(
+        session,
         update(Job)
         .where(Job.id == job_id, Job.status == "queued")
         .values(
@@ -165,9 +173,9 @@ def claim(
             error=None,
             owner=owner or process_tag(),
             lease_expires_at=_lease_until(lease_s),
-        )
+        ),
     )
-    if result.rowcount != 1:
+    if claimed != 1:
         return None
     return session.scalar(select(Job.attempts).where(Job.id == job_id))
 
@@ -244,10 +252,10 @@ def hold(session: Session, job_id: int, attempt: int | None) -> bool:
             and row.status == "running"
             and (attempt is None or row.attempts == attempt)
         )
-    held = session.execute(
-        update(Job).where(*_this_attempt(job_id, attempt)).values(attempts=Job.attempts)
+    held = _rows_changed(
+        session, update(Job).where(*_this_attempt(job_id, attempt)).values(attempts=Job.attempts)
     )
-    return held.rowcount == 1
+    return held == 1
 
 
 def set_progress(
@@ -277,8 +285,10 @@ def finish(
         values.update(status="done", progress=1.0, result_json=result or {})
     else:
         values.update(status="failed", error=error)
-    done = session.execute(update(Job).where(*_this_attempt(job_id, attempt)).values(**values))
-    return done.rowcount == 1
+    done = _rows_changed(
+        session, update(Job).where(*_this_attempt(job_id, attempt)).values(**values)
+    )
+    return done == 1
 
 
 def requeue_or_fail(
@@ -301,7 +311,7 @@ def requeue_or_fail(
     if row is None:
         return "missing"
     if row.status != "running" or (attempt is not None and row.attempts != attempt):
-        return row.status
+        return str(row.status)
     where = _this_attempt(job_id, row.attempts)
     if expired_before is not None:
         where.append(or_(Job.lease_expires_at.is_(None), Job.lease_expires_at < expired_before))
@@ -318,8 +328,8 @@ def requeue_or_fail(
             "error": f"{reason}; re-queued (attempt {row.attempts} of {max_attempts})",
         }
     values.update(owner=None, lease_expires_at=None)
-    changed = session.execute(update(Job).where(*where).values(**values)).rowcount
-    return values["status"] if changed == 1 else "running"
+    changed = _rows_changed(session, update(Job).where(*where).values(**values))
+    return str(values["status"]) if changed == 1 else "running"
 
 
 def recover(session: Session, *, max_attempts: int, keep: Collection[int] = ()) -> list[int]:

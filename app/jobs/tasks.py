@@ -131,7 +131,8 @@ Task = Callable[[TaskContext, dict[str, Any]], dict[str, Any]]
 def resolve(kind: str) -> Task:
     """The task function of a job kind."""
     module, _, name = TASKS[kind].partition(":")
-    return getattr(importlib.import_module(module), name)
+    task: Task = getattr(importlib.import_module(module), name)
+    return task
 
 
 def run_job(job_id: int, database_url: str, data_dir: str, attempt: int = 1) -> str:

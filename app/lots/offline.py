@@ -417,7 +417,7 @@ def _problem_json(p: LotError) -> dict[str, Any]:
 
 def result_json(result: ScreeningResult, problems: list[LotError]) -> dict[str, Any]:
     """``result.to_json()`` with the unusable recordings listed in ``summary.problems``."""
-    out = result.to_json()
+    out: dict[str, Any] = result.to_json()
     out["summary"] = {**out["summary"], "problems": [_problem_json(p) for p in problems]}
     return out
 

@@ -108,11 +108,13 @@ def put_criterion(
             202  # committed by SessionDep before it goes out; the commit wakes the dispatcher
         )
         return JobOut.model_validate(job)
+    # CriterionIn refuses a manual criterion without both speeds.
+    assert body.reference_speed_rpm is not None and body.fault_speed_rpm is not None
     lot = service.set_criterion(
         session,
         code,
-        reference_speed_rpm=body.reference_speed_rpm,  # type: ignore[arg-type]
-        fault_speed_rpm=body.fault_speed_rpm,  # type: ignore[arg-type]
+        reference_speed_rpm=body.reference_speed_rpm,
+        fault_speed_rpm=body.fault_speed_rpm,
         threshold=body.threshold or 1.0,
         source="manual",
         details=None,

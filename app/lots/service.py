@@ -487,7 +487,7 @@ def lot_measurements(
     ) in rows:
         if speed is None:
             continue  # a bearing without recordings: listed as incomplete by the results
-        if store is not None:
+        if store is not None and band_hz is not None:  # the store is opened for a band
             try:
                 rms = _band_rms(store, sha256, filename, fmt, rate, units, band_hz)
             except ValueError as exc:

@@ -35,7 +35,7 @@ from engine.screening import (
     family_from_model,
 )
 
-_FAMILIES: OrderedDict[tuple, CurveFamily] = OrderedDict()
+_FAMILIES: OrderedDict[tuple[Any, ...], CurveFamily] = OrderedDict()
 """The model's curve families of the designs screened lately in this worker process, by
 (design JSON, params JSON, speeds, band): one batched sweep per design serves all its lots."""
 _FAMILIES_KEPT = 8
@@ -115,7 +115,7 @@ def _lot_criterion(lot: Lot) -> Criterion:
 
 def ingest_problems(session: Session, lot: Lot) -> list[dict[str, Any]]:
     """Recordings refused by the lot's zip ingests (file, row, column, message), once each."""
-    seen: dict[tuple, dict[str, Any]] = {}
+    seen: dict[tuple[Any, ...], dict[str, Any]] = {}
     jobs = session.scalars(
         select(Job)
         .where(Job.lot_id == lot.id, Job.kind == "ingest_zip", Job.status == "done")
@@ -130,7 +130,9 @@ def ingest_problems(session: Session, lot: Lot) -> list[dict[str, Any]]:
 
 def _screening_input(
     ctx: TaskContext, code: str
-) -> tuple[Criterion, list[Measurement], dict[str, int], list[dict[str, Any]], tuple | None]:
+) -> tuple[
+    Criterion, list[Measurement], dict[str, int], list[dict[str, Any]], tuple[Any, ...] | None
+]:
     """The criterion, the measurements (plain, or in the criterion's band as offline), the
     bearing ids by serial, the problems (refused at ingest, or not measurable in the band) and
     the lot's design as (design JSON, params JSON) or None; progress 0.2 once read, then a
@@ -167,7 +169,7 @@ def _under_factor(criterion: Criterion) -> float:
 
 def lot_family(
     ctx: TaskContext,
-    design: tuple | None,
+    design: tuple[Any, ...] | None,
     measurements: list[Measurement],
     criterion: Criterion,
 ) -> CurveFamily | None:
@@ -177,7 +179,7 @@ def lot_family(
     if design is None:
         return None
     speeds = tuple(sorted({round(float(m.speed_rpm), 6) for m in measurements}))
-    band = None if criterion.band_hz is None else tuple(criterion.band_hz)
+    band = None if criterion.band_hz is None else (criterion.band_hz[0], criterion.band_hz[1])
     under = _under_factor(criterion)
     key = (json.dumps(design, sort_keys=True), speeds, band, under)
     with _FAMILIES_LOCK:

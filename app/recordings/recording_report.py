@@ -161,4 +161,5 @@ def inspect_recording(
         "fault_lines": envelope["fault_lines"],
         "fault_line": envelope["fault_line"],
     }
-    return finite_json(out)
+    report: dict[str, Any] = finite_json(out)
+    return report

@@ -24,6 +24,7 @@ from app.recordings import ingest, service
 from app.recordings.formats import MAX_REPEAT, MAX_SPEED_RPM
 from app.recordings.schemas import BODY_DOC, RecordingOut, Units
 from app.recordings.store import BlobStore, receive_upload
+from app.recordings.write import RecordingMeta
 
 router = APIRouter(prefix="/api/v1", tags=["recordings"])
 
@@ -34,7 +35,8 @@ ZIP_DOC = file_body_doc(
 
 
 def _store(request: Request) -> BlobStore:
-    return request.app.state.blob_store
+    store: BlobStore = request.app.state.blob_store
+    return store
 
 
 NewBearingRole = Annotated[
@@ -112,7 +114,7 @@ async def post_recording(
     upload = await receive_upload(
         request, _store(request), request.app.state.settings.max_upload_bytes, fsync=False
     )
-    meta = ingest.RecordingMeta(
+    meta = RecordingMeta(
         speed_rpm=speed_rpm,
         units=units,
         repeat=repeat,

@@ -86,9 +86,8 @@ class RecordingOut(BaseModel):
         -------
         RecordingOut
         """
-        if isinstance(row, Mapping):
-            row = SimpleNamespace(**row)
-        return cls.model_validate(RowWith(row, lot=lot, serial=serial, duplicate=duplicate))
+        source = SimpleNamespace(**row) if isinstance(row, Mapping) else row
+        return cls.model_validate(RowWith(source, lot=lot, serial=serial, duplicate=duplicate))
 
 
 def recording_json(rec: Recording, *, lot_code: str, serial: str) -> dict[str, Any]:

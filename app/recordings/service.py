@@ -53,7 +53,8 @@ class Analysis:
 
 def features_of(samples_m_s2: np.ndarray, sample_rate_hz: float) -> dict[str, Any]:
     """The ingest features (``engine.signals.recording_features``), JSON-safe."""
-    return finite_json(recording_features(samples_m_s2, sample_rate_hz))
+    features: dict[str, Any] = finite_json(recording_features(samples_m_s2, sample_rate_hz))
+    return features
 
 
 def check_content_type(content_type: str | None, filename: str | None) -> None:

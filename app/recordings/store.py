@@ -378,6 +378,7 @@ async def receive_upload(
                     out.write(chunk)
                     hasher.update(chunk)
             if parser is not None:
+                assert sink is not None  # made with the parser
                 _finish(parser, sink)
             out.flush()
             if fsync and FSYNC_UPLOADS:

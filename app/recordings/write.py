@@ -185,7 +185,9 @@ def write_recording(
         "created_at": utcnow(),
         "created_by": actor,
     }
-    rec_id = conn.execute(_INSERT_RECORDING, row).inserted_primary_key[0]
+    key = conn.execute(_INSERT_RECORDING, row).inserted_primary_key
+    assert key is not None  # an INSERT of one row
+    rec_id = int(key[0])
     if audit_target is not None:
         conn.execute(
             _INSERT_AUDIT,

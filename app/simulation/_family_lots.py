@@ -112,7 +112,7 @@ def lot_from_family(
     n_under = int(round(under_share_unknown * n_unknown))
     truths = [False] * (n_unknown - n_under) + [True] * n_under
     rng.shuffle(truths)
-    plan = [
+    plan: list[tuple[str, str, float | None, bool]] = [
         (serials.nominal_reference.format(i + 1), REFERENCE, 1.0, False)
         for i in range(n_nominal_refs)
     ]

@@ -410,14 +410,17 @@ def _queue_background_jobs(demo: _Demo) -> None:
 def _lots_across_time(demo: _Demo, family: SimulatedLot, criterion: dict[str, Any]) -> int:
     """The 12 lots of 3 suppliers over 3 months (:mod:`app.simulation._demo_lots`), drawn
     from the demo lot's curves at its criterion's speeds; how many were made."""
-    speeds = (criterion.get("reference_speed_rpm"), criterion.get("fault_speed_rpm"))
+    reference_rpm, fault_rpm = (
+        criterion.get("reference_speed_rpm"),
+        criterion.get("fault_speed_rpm"),
+    )
     truths = {b.under_lubricated for b in family.bearings}
-    if None in speeds or truths != {True, False}:
+    if reference_rpm is None or fault_rpm is None or truths != {True, False}:
         demo.say("[demo] no lots across time: the demo lot has no criterion or lacks a group")
         return 0
     made = seed_lots_across_time(
         family,
-        (float(speeds[0]), float(speeds[1])),  # type: ignore[arg-type]
+        (float(reference_rpm), float(fault_rpm)),
         factory=demo.factory,
         store=demo.store,
         data_dir=demo.data_dir,

@@ -128,7 +128,8 @@ def _full_scale(raw: np.ndarray, tag: int, bits: int) -> np.ndarray:
             # 24-bit: little-endian bytes into the top of an int32, then shift back (sign kept)
             wide = np.zeros((n, 4), dtype=np.uint8)
             wide[:, 1:] = raw
-            return (wide.view("<i4").reshape(-1) >> 8).astype(np.float64) / float(1 << 23)
+            shifted: np.ndarray = wide.view("<i4").reshape(-1) >> 8
+            return shifted.astype(np.float64) / float(1 << 23)
         raise RecordingError(f"{bits}-bit PCM WAV is not supported; export 16, 24 or 32-bit.")
     if tag == _WAVE_FLOAT and width in (4, 8):
         return np.ascontiguousarray(raw).view(f"<f{width}").reshape(-1).astype(np.float64)
