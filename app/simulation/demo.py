@@ -58,7 +58,8 @@ from app.jobs.tasks import run_job
 from app.lots import service as lots
 from app.recordings.service import check_lot_zip, ensure_blob_row, queue_lot_zip
 from app.recordings.store import BlobStore
-from app.simulation._demo_lots import seed_lots_across_time
+from app.simulation._demo_lots import DRIFTING_SUPPLIER, SUPPLIERS, seed_lots_across_time
+from app.simulation._demo_lots import PLAN as TREND_LOTS_INSPECTION_PLAN
 from app.simulation._lot import Scatter, SimulatedLot, simulate_lot
 from app.simulation._zip import lot_zip_bytes
 from engine.design import BearingDesign
@@ -68,14 +69,17 @@ from engine.dynamics import (
     in_phase_mode_frequency_hz,
 )
 
-__all__ = [
+__all__ = [  # the lots across time's suppliers and inspection plan too: their tests read them
     "DEMO_DESIGN",
     "DEMO_LOT",
     "DEMO_SEED",
     "DEMO_SPEEDS_RPM",
     "DEMO_USER",
+    "DRIFTING_SUPPLIER",
     "MARKER",
     "SCATTER_LEVELS",
+    "SUPPLIERS",
+    "TREND_LOTS_INSPECTION_PLAN",
     "DemoError",
     "DemoSetup",
     "prepare_data_dir",

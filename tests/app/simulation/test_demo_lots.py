@@ -16,8 +16,14 @@ from app.core.models import Disposition, InspectionPlan, Lot, SwitchingState
 from app.core.settings import Settings
 from app.quality import service as quality
 from app.reports import period
-from app.simulation._demo_lots import DRIFTING_SUPPLIER, PLAN, SUPPLIERS
-from app.simulation.demo import DEMO_LOT, prepare_data_dir, set_up_demo
+from app.simulation.demo import (
+    DEMO_LOT,
+    DRIFTING_SUPPLIER,
+    SUPPLIERS,
+    TREND_LOTS_INSPECTION_PLAN,
+    prepare_data_dir,
+    set_up_demo,
+)
 from engine.switching import LotOutcome, run_switching
 
 
@@ -53,9 +59,10 @@ def test_every_lot_across_time_is_decided_on_its_sampling_plan_in_date_order(
         assert len(rows) == 12 and DEMO_LOT not in {lot.code for lot, _d, _p in rows}
         dates = [lot.created_at for lot, _d, _p in rows]
         assert dates == sorted(dates)  # decided in date order
+        expected = TREND_LOTS_INSPECTION_PLAN
         for lot, decision, plan in rows:
             assert (plan.mode, plan.level, plan.aql, plan.lot_size) == (
-                PLAN["mode"], PLAN["level"], PLAN["aql"], 16,
+                expected["mode"], expected["level"], expected["aql"], 16,
             )  # fmt: skip
             assert (plan.code_letter, plan.sample_size, plan.accept, plan.reject) == ("D", 8, 1, 2)
             assert plan.severity == "normal"  # the drift tightens only after the last lot
