@@ -250,9 +250,9 @@ def _store_entry(
 
 
 def _get_or_create_bearing(
-    session: Session, lot: Lot, serial: str, role: str, grease: float | None, actor: str
+    session: Session, lot: Lot, serial: str, bearing_role: str, grease: float | None, actor: str
 ) -> tuple[Bearing, bool]:
-    """The lot's bearing of that serial, made (role and grease from the manifest) if new;
+    """The lot's bearing of that serial, made (bearing role and grease from the manifest) if new;
     ``INSERT ... ON CONFLICT DO NOTHING``, so a concurrent ingest making the same bearing
     is no error (whoever inserted it, both then use it)."""
     conn = session.connection()
@@ -261,7 +261,7 @@ def _get_or_create_bearing(
         {
             "lot_id": lot.id,
             "serial": serial,
-            "role": role,
+            "role": bearing_role,
             "grease_fraction": grease,
             "created_at": utcnow(),
             "created_by": actor,
@@ -277,7 +277,7 @@ def _get_or_create_bearing(
             actor,
             "bearing.create",
             f"lot:{lot.code}/bearing:{serial}",
-            role=role,
+            role=bearing_role,
             source="zip",
         )
     return bearing, made is not None
