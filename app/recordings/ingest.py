@@ -3,7 +3,8 @@
 ``POST /lots/{code}/bearings/{serial}/recordings`` receives the body
 (``app.recordings.store.receive_upload``) and measures it
 (:func:`app.recordings.service.analyse`); :func:`store_upload` then places the
-raw file and writes the rows in one transaction. The same bytes at the same
+raw file and writes the rows in one transaction (the recording's row with
+:func:`app.recordings.write.write_recording`, as a lot zip's are). The same bytes at the same
 bearing and speed are stored once (200 with the existing id), and an
 ``Idempotency-Key`` replays its first answer.
 """

@@ -5,7 +5,7 @@ CLI. Parsing is ``app.recordings.formats`` (the same code as the offline
 ``bearing-screen screen``); features are ``engine.signals.recording_features``,
 computed once, here, and stored with the row. Writing one uploaded recording
 (deduplicated, idempotent) is ``app.recordings.ingest``; the zip's job is
-``app.recordings.tasks``.
+``app.recordings.tasks``; both write their rows with ``app.recordings.write``.
 """
 
 from __future__ import annotations
