@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import pytest
 from sqlalchemy import func, select
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.db import make_engine, make_sessionmaker, session_scope
@@ -321,6 +322,35 @@ def test_a_superseded_ingest_stops_at_its_next_batch_and_the_next_run_completes_
         lot_db.zip_recordings - batch,
         batch,
     )
+
+
+def test_a_batch_whose_unique_key_was_taken_is_written_again_and_counts_the_duplicates(
+    lot_db: LotDb, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The zip ingest's batches and the uploads share one retry
+    (``app.recordings.write.retrying``): a batch meeting an ``IntegrityError`` (a
+    concurrent ingest committed one of its rows first) is rolled back and written again
+    in a new transaction, which finds the stored rows and counts them as duplicates."""
+    payload = {"lot": REFS, "zip_sha256": lot_db.zip_sha256}  # lot C holds the zip already
+    job_id = _claimed_job(lot_db.factory, "ingest_zip", payload)
+    store_batch, calls = recording_tasks._store_batch, []
+
+    def taken_the_first_time(*args: Any) -> None:
+        calls.append(len(args[3]))
+        store_batch(*args)
+        if len(calls) == 1:
+            raise IntegrityError("INSERT", {}, Exception("a concurrent ingest took the key"))
+
+    monkeypatch.setattr(recording_tasks, "_store_batch", taken_the_first_time)
+    assert run_job(job_id, lot_db.url, str(lot_db.data_dir), attempt=1) == "done"
+    assert calls[0] == calls[1]  # the same batch, twice
+    result = _job(lot_db.factory, job_id).result_json
+    assert (result["recordings_created"], result["duplicates"], result["refused"]) == (
+        0,
+        lot_db.zip_recordings,
+        0,
+    )
+    assert _lot(lot_db.factory, REFS)[1] == lot_db.zip_recordings
 
 
 def _part_lost(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
