@@ -4,7 +4,7 @@ Prints the ingest features (rms, peak, crest factor, kurtosis, ISO velocity
 bands), then the envelope spectrum (kurtosis-selected band unless ``--band``
 is given): the kinematic fault lines scored as the shared data README does,
 and the strongest peaks named by the characteristic frequency they match.
-The work is :func:`app.recordings.recording_report.inspect_recording`; this module
+The work is :func:`app.recordings.inspect.inspect_recording`; this module
 reads the file, maps the options to its parameters and prints.
 """
 
