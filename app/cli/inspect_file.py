@@ -151,7 +151,7 @@ def inspect_command(args: argparse.Namespace) -> int:
     """Run ``inspect``: print the report, write ``--json``; exit code 0, or 2 on bad input."""
     # lazy: numpy/scipy (the parsers, the signal features)
     from app.recordings.formats import RecordingError
-    from app.recordings.inspect import inspect_recording
+    from app.recordings.recording_report import inspect_recording
     from engine.signals import FAULT_LINES
 
     try:

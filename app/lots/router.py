@@ -78,7 +78,7 @@ def create_bearing(
         session,
         code=code,
         serial=body.serial,
-        role=body.role,
+        bearing_role=body.role,
         grease_fraction=body.grease_fraction,
         actor=principal.actor,
     )
@@ -108,11 +108,13 @@ def put_criterion(
             202  # committed by SessionDep before it goes out; the commit wakes the dispatcher
         )
         return JobOut.model_validate(job)
+    # CriterionIn refuses a manual criterion without both speeds.
+    assert body.reference_speed_rpm is not None and body.fault_speed_rpm is not None
     lot = service.set_criterion(
         session,
         code,
-        reference_speed_rpm=body.reference_speed_rpm,  # type: ignore[arg-type]
-        fault_speed_rpm=body.fault_speed_rpm,  # type: ignore[arg-type]
+        reference_speed_rpm=body.reference_speed_rpm,
+        fault_speed_rpm=body.fault_speed_rpm,
         threshold=body.threshold or 1.0,
         source="manual",
         details=None,

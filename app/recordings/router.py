@@ -9,7 +9,7 @@ holds the database's write lock.
 from __future__ import annotations
 
 import datetime as dt
-from typing import Annotated, Literal
+from typing import Annotated
 
 from fastapi import APIRouter, Header, Query, Request
 from fastapi.concurrency import run_in_threadpool
@@ -19,10 +19,12 @@ from app.auth.deps import Reader, RigWriter
 from app.core.deps import IdPath, SessionDep
 from app.core.openapi import UPLOAD_ERRORS, file_body_doc
 from app.jobs.schemas import JobOut
+from app.lots.bearing_roles import BearingRole
 from app.recordings import ingest, service
 from app.recordings.formats import MAX_REPEAT, MAX_SPEED_RPM
 from app.recordings.schemas import BODY_DOC, RecordingOut, Units
 from app.recordings.store import BlobStore, receive_upload
+from app.recordings.write import RecordingMeta
 
 router = APIRouter(tags=["recordings"])
 
@@ -33,11 +35,12 @@ ZIP_DOC = file_body_doc(
 
 
 def _store(request: Request) -> BlobStore:
-    return request.app.state.blob_store
+    store: BlobStore = request.app.state.blob_store
+    return store
 
 
 NewBearingRole = Annotated[
-    Literal["unknown", "reference"] | None,
+    BearingRole | None,
     Query(
         description="create the bearing with this role if it does not exist yet, in the "
         "recording's own transaction (a refused upload leaves no bearing); without it an "
@@ -111,7 +114,7 @@ async def post_recording(
     upload = await receive_upload(
         request, _store(request), request.app.state.settings.max_upload_bytes, fsync=False
     )
-    meta = ingest.RecordingMeta(
+    meta = RecordingMeta(
         speed_rpm=speed_rpm,
         units=units,
         repeat=repeat,

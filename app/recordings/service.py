@@ -5,7 +5,7 @@ CLI. Parsing is ``app.recordings.formats`` (the same code as the offline
 ``bearing-screen screen``); features are ``engine.signals.recording_features``,
 computed once, here, and stored with the row. Writing one uploaded recording
 (deduplicated, idempotent) is ``app.recordings.ingest``; the zip's job is
-``app.recordings.tasks``.
+``app.recordings.tasks``; both write their rows with ``app.recordings.write``.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from app.core.errors import Conflict, Invalid, NotFound, TooLarge, UnsupportedMe
 from app.core.models import Bearing, Blob, Job, Lot, Recording, utcnow
 from app.core.settings import Settings
 from app.jobs.service import enqueue
+from app.lots.bearing_roles import REFERENCE
 from app.lots.references import reference_refusal
 from app.lots.service import CODE_RE, get_bearing, get_lot
 from app.recordings import formats
@@ -53,7 +54,8 @@ class Analysis:
 
 def features_of(samples_m_s2: np.ndarray, sample_rate_hz: float) -> dict[str, Any]:
     """The ingest features (``engine.signals.recording_features``), JSON-safe."""
-    return finite_json(recording_features(samples_m_s2, sample_rate_hz))
+    features: dict[str, Any] = finite_json(recording_features(samples_m_s2, sample_rate_hz))
+    return features
 
 
 def check_content_type(content_type: str | None, filename: str | None) -> None:
@@ -179,6 +181,7 @@ def check_new_bearing_target(
     lot_code, serial : str
         The upload's lot and bearing.
     bearing_role : {"unknown", "reference"} or None
+        (:data:`~app.lots.bearing_roles.TO_SCREEN`, :data:`~app.lots.bearing_roles.REFERENCE`)
         The role of the bearing to create if it does not exist yet; None: it must exist.
     grease_fraction : float or None
         The known grease fraction of a new reference bearing.
@@ -195,12 +198,12 @@ def check_new_bearing_target(
             raise Invalid("grease_fraction: goes with bearing_role=reference; give both or neither")
         check_upload_target(session_factory, lot_code, serial)
         return None
-    if bearing_role == "reference" and grease_fraction is None:
+    if bearing_role == REFERENCE and grease_fraction is None:
         raise Invalid(
             "grease_fraction: a new reference bearing needs its known grease fraction "
             "(1.0 nominal; e.g. 0.5 or 0.25 under-lubricated)"
         )
-    if bearing_role != "reference" and grease_fraction is not None:
+    if bearing_role != REFERENCE and grease_fraction is not None:
         raise Invalid("grease_fraction: only a reference bearing has one; leave it out")
     if not CODE_RE.match(serial):
         raise Invalid(
@@ -299,11 +302,21 @@ def ensure_blob_row(session: Session, store: BlobStore, sha256: str, size: int) 
             "stored; nothing was stored, send the request again"
         )
     session.flush()
-    conn = session.connection()
+    insert_blob_row(session.connection(), store, sha256, size)
+
+
+def insert_blob_row(conn: Connection, store: BlobStore, sha256: str, size: int) -> None:
+    """The ``blobs`` row of a raw file in the store, unless it is there
+    (``INSERT ... ON CONFLICT DO NOTHING``: a concurrent transaction adding it is no
+    error). The caller holds the blob (:func:`lock_blob`) and saw the file placed."""
     conn.execute(
         insert_or_ignore(Blob.__table__, conn.dialect.name),
-        {"sha256": sha256, "size_bytes": size, "path": store.relative_path(sha256)}
-        | {"created_at": utcnow()},
+        {
+            "sha256": sha256,
+            "size_bytes": size,
+            "path": store.relative_path(sha256),
+            "created_at": utcnow(),
+        },
     )
 
 
@@ -360,7 +373,7 @@ def check_lot_zip(
                 if p
             )
             raise Invalid(f"{where or 'zip'}: {exc.message}") from None
-    references = [row for row in rows if row.role == "reference"]
+    references = [row for row in rows if row.role == REFERENCE]
     if references and uploader_role is not None and not may_add_reference(uploader_role):
         raise reference_refusal(uploader_role, f"manifest.csv line {references[0].row}")
     warnings = [e for e in errors if e.warning]

@@ -58,7 +58,8 @@ from app.jobs.tasks import run_job
 from app.lots import service as lots
 from app.recordings.service import check_lot_zip, ensure_blob_row, queue_lot_zip
 from app.recordings.store import BlobStore
-from app.simulation._demo_lots import seed_lots_across_time
+from app.simulation._demo_lots import DRIFTING_SUPPLIER, SUPPLIERS, seed_lots_across_time
+from app.simulation._demo_lots import PLAN as TREND_LOTS_INSPECTION_PLAN
 from app.simulation._lot import Scatter, SimulatedLot, simulate_lot
 from app.simulation._zip import lot_zip_bytes
 from engine.design import BearingDesign
@@ -68,14 +69,17 @@ from engine.dynamics import (
     in_phase_mode_frequency_hz,
 )
 
-__all__ = [
+__all__ = [  # the lots across time's suppliers and inspection plan too: their tests read them
     "DEMO_DESIGN",
     "DEMO_LOT",
     "DEMO_SEED",
     "DEMO_SPEEDS_RPM",
     "DEMO_USER",
+    "DRIFTING_SUPPLIER",
     "MARKER",
     "SCATTER_LEVELS",
+    "SUPPLIERS",
+    "TREND_LOTS_INSPECTION_PLAN",
     "DemoError",
     "DemoSetup",
     "prepare_data_dir",
@@ -410,14 +414,17 @@ def _queue_background_jobs(demo: _Demo) -> None:
 def _lots_across_time(demo: _Demo, family: SimulatedLot, criterion: dict[str, Any]) -> int:
     """The 12 lots of 3 suppliers over 3 months (:mod:`app.simulation._demo_lots`), drawn
     from the demo lot's curves at its criterion's speeds; how many were made."""
-    speeds = (criterion.get("reference_speed_rpm"), criterion.get("fault_speed_rpm"))
+    reference_rpm, fault_rpm = (
+        criterion.get("reference_speed_rpm"),
+        criterion.get("fault_speed_rpm"),
+    )
     truths = {b.under_lubricated for b in family.bearings}
-    if None in speeds or truths != {True, False}:
+    if reference_rpm is None or fault_rpm is None or truths != {True, False}:
         demo.say("[demo] no lots across time: the demo lot has no criterion or lacks a group")
         return 0
     made = seed_lots_across_time(
         family,
-        (float(speeds[0]), float(speeds[1])),  # type: ignore[arg-type]
+        (float(reference_rpm), float(fault_rpm)),
         factory=demo.factory,
         store=demo.store,
         data_dir=demo.data_dir,

@@ -24,9 +24,9 @@ from pathlib import Path
 
 import httpx
 import pytest
-from playwright.sync_api import sync_playwright
+from playwright.sync_api import Browser, Page, sync_playwright
 
-from app.simulation.demo import prepare_data_dir, set_up_demo
+from app.simulation.demo import DemoSetup, prepare_data_dir, set_up_demo
 
 ROOT = Path(__file__).resolve().parents[2]
 PASSWORD = "browser-test-pw"
@@ -156,22 +156,24 @@ def live_server(
             proc.kill()
 
 
-def _results(url: str, setup: object) -> dict:
+def _results(url: str, setup: DemoSetup) -> dict:
     with httpx.Client(base_url=url, timeout=10) as client:
         form = client.get("/login").text  # the form's CSRF token and its cookie
-        token = re.search(r'name="csrf_token" value="([^"]+)"', form).group(1)  # type: ignore[union-attr]
+        found = re.search(r'name="csrf_token" value="([^"]+)"', form)
+        assert found, f"no CSRF token in the login form: {form[:300]}"
+        token = found.group(1)
         r = client.post(
             "/login",
-            data={"username": setup.username, "password": PASSWORD, "csrf_token": token},  # type: ignore[attr-defined]
+            data={"username": setup.username, "password": PASSWORD, "csrf_token": token},
         )
         assert r.status_code in (200, 303), r.text
-        r = client.get(f"/api/v1/lots/{setup.lot_code}/results")  # type: ignore[attr-defined]
+        r = client.get(f"/api/v1/lots/{setup.lot_code}/results")
         r.raise_for_status()
         return r.json()
 
 
 @pytest.fixture(scope="session")
-def browser(chromium_executable: str) -> Iterator[object]:
+def browser(chromium_executable: str) -> Iterator[Browser]:
     with sync_playwright() as p:
         b = p.chromium.launch(executable_path=chromium_executable, args=CHROMIUM_ARGS)
         yield b
@@ -179,9 +181,9 @@ def browser(chromium_executable: str) -> Iterator[object]:
 
 
 @pytest.fixture()
-def page(browser: object, live_server: LiveServer) -> Iterator[object]:
+def page(browser: Browser, live_server: LiveServer) -> Iterator[Page]:
     """A logged-in page (a fresh context per test)."""
-    context = browser.new_context(viewport={"width": 1366, "height": 900}, accept_downloads=True)  # type: ignore[attr-defined]
+    context = browser.new_context(viewport={"width": 1366, "height": 900}, accept_downloads=True)
     pg = context.new_page()
     errors: list[str] = []
     pg.on("pageerror", lambda exc: errors.append(str(exc)))
@@ -200,10 +202,10 @@ def page(browser: object, live_server: LiveServer) -> Iterator[object]:
     assert not errors, f"JavaScript errors on the page: {errors}"
 
 
-def save_report(page: object, server: LiveServer, path: Path) -> Path:
+def save_report(page: Page, server: LiveServer, path: Path) -> Path:
     """The lot's report (``GET /api/v1/lots/{code}/report``, a download) saved at ``path``,
     fetched with the logged-in page's session; open it with ``page.goto(path.as_uri())``."""
-    r = page.request.get(f"{server.url}/api/v1/lots/{server.lot_code}/report")  # type: ignore[attr-defined]
+    r = page.request.get(f"{server.url}/api/v1/lots/{server.lot_code}/report")
     assert r.ok, r.text()
     path.write_bytes(r.body())
     return path

@@ -16,13 +16,19 @@ from app.core.models import Disposition, InspectionPlan, Lot, SwitchingState
 from app.core.settings import Settings
 from app.quality import service as quality
 from app.reports import period
-from app.simulation._demo_lots import DRIFTING_SUPPLIER, PLAN, SUPPLIERS
-from app.simulation.demo import DEMO_LOT, prepare_data_dir, set_up_demo
+from app.simulation.demo import (
+    DEMO_LOT,
+    DRIFTING_SUPPLIER,
+    SUPPLIERS,
+    TREND_LOTS_INSPECTION_PLAN,
+    prepare_data_dir,
+    set_up_demo,
+)
 from engine.switching import LotOutcome, run_switching
 
 
 @pytest.fixture(scope="module")
-def demo_factory(tmp_path_factory: pytest.TempPathFactory):  # noqa: ANN201
+def demo_factory(tmp_path_factory: pytest.TempPathFactory):
     data_dir: Path = prepare_data_dir(tmp_path_factory.mktemp("demo-lots") / "data")
     set_up_demo(
         data_dir, n_unknown=3, n_references=2, repeats=2,
@@ -33,7 +39,7 @@ def demo_factory(tmp_path_factory: pytest.TempPathFactory):  # noqa: ANN201
     return make_sessionmaker(make_engine(settings.resolved_database_url)), settings
 
 
-def _decided(session) -> list[tuple[Lot, Disposition, InspectionPlan]]:  # noqa: ANN001
+def _decided(session) -> list[tuple[Lot, Disposition, InspectionPlan]]:
     return list(
         session.execute(
             select(Lot, Disposition, InspectionPlan)
@@ -45,7 +51,7 @@ def _decided(session) -> list[tuple[Lot, Disposition, InspectionPlan]]:  # noqa:
 
 
 def test_every_lot_across_time_is_decided_on_its_sampling_plan_in_date_order(
-    demo_factory,  # noqa: ANN001
+    demo_factory,
 ) -> None:
     factory, settings = demo_factory
     with session_scope(factory, read_only=True) as session:
@@ -53,9 +59,10 @@ def test_every_lot_across_time_is_decided_on_its_sampling_plan_in_date_order(
         assert len(rows) == 12 and DEMO_LOT not in {lot.code for lot, _d, _p in rows}
         dates = [lot.created_at for lot, _d, _p in rows]
         assert dates == sorted(dates)  # decided in date order
+        expected = TREND_LOTS_INSPECTION_PLAN
         for lot, decision, plan in rows:
             assert (plan.mode, plan.level, plan.aql, plan.lot_size) == (
-                PLAN["mode"], PLAN["level"], PLAN["aql"], 16,
+                expected["mode"], expected["level"], expected["aql"], 16,
             )  # fmt: skip
             assert (plan.code_letter, plan.sample_size, plan.accept, plan.reject) == ("D", 8, 1, 2)
             assert plan.severity == "normal"  # the drift tightens only after the last lot
@@ -68,7 +75,7 @@ def test_every_lot_across_time_is_decided_on_its_sampling_plan_in_date_order(
         assert demo_view.disposition is None and demo_view.plan.mode == "100%"
 
 
-def test_switching_state_per_supplier_follows_its_decisions(demo_factory) -> None:  # noqa: ANN001
+def test_switching_state_per_supplier_follows_its_decisions(demo_factory) -> None:
     factory, _settings = demo_factory
     with session_scope(factory, read_only=True) as session:
         rows = _decided(session)
