@@ -361,14 +361,14 @@ def private_crossings(tops: tuple[str, ...] = ALL_TOPS) -> list[str]:
 
 
 def is_test_module(module: str) -> bool:
-    """A module pytest collects: ``tests/**/test_*.py``."""
+    """A module pytest collects (``tests/**/test_*.py``) or loads itself (a ``conftest``)."""
     parts = module.split(".")
-    return parts[0] == "tests" and parts[-1].startswith("test_")
+    return parts[0] == "tests" and (parts[-1].startswith("test_") or parts[-1] == "conftest")
 
 
 def imports_of_test_modules() -> list[str]:
-    """Where a module of ours imports a test module (shared helpers belong in a conftest or a
-    helpers module, never in a module pytest collects)."""
+    """Where a module of ours imports a test module or a conftest (shared helpers belong in a
+    helpers module, never in a module pytest collects or loads by itself)."""
     graph = modules(ALL_TOPS)
     problems = []
     for name, module in sorted(graph.items()):

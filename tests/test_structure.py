@@ -158,7 +158,8 @@ def test_private_names_stay_in_their_module() -> None:
 def test_no_test_module_is_imported() -> None:
     problems = imports_of_test_modules()
     assert not problems, _report(
-        problems, "imports of a test module (move the shared helper into a conftest or helpers)"
+        problems,
+        "imports of a test module or a conftest (move the shared helper into a helpers module)",
     )
 
 

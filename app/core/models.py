@@ -29,6 +29,8 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
+from app.core.bearing_roles import TO_SCREEN
+
 NAMING = {
     "ix": "ix_%(column_0_label)s",
     "uq": "uq_%(table_name)s_%(column_0_name)s",
@@ -38,7 +40,6 @@ NAMING = {
 }
 
 JOB_STATUSES = ("queued", "running", "done", "failed")
-BEARING_ROLES = ("unknown", "reference")
 INSPECTION_MODES = ("100%", "sampling")
 SEVERITIES = ("normal", "tightened", "reduced")
 DECISIONS = ("accept", "reject", "incomplete")
@@ -142,7 +143,7 @@ class Bearing(Base):
     id: Mapped[int] = mapped_column(primary_key=True)
     lot_id: Mapped[int] = mapped_column(ForeignKey("lots.id"), index=True)
     serial: Mapped[str] = mapped_column(String(100))
-    role: Mapped[str] = mapped_column(String(20), default="unknown")
+    role: Mapped[str] = mapped_column(String(20), default=TO_SCREEN)
     grease_fraction: Mapped[float | None] = mapped_column(Float)
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
     created_by: Mapped[str] = mapped_column(String(200))

@@ -16,11 +16,11 @@ from collections.abc import Callable, Sequence
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
+from app.core.bearing_roles import REFERENCE
 from app.core.errors import Invalid
 from app.core.models import Bearing, Job, Recording
 from app.designs.service import get_design
 from app.jobs.service import enqueue
-from app.lots.bearing_roles import REFERENCE
 from app.lots.service import get_lot
 from engine.screening import Measurement, group_medians, group_of
 

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from app.lots.bearing_roles import REFERENCE
+from app.core.bearing_roles import REFERENCE
 from app.recordings.formats import LotEntry, LotError, iter_lot_zip, read_lot_manifest
 from engine.design import BearingDesign
 from engine.dynamics import ModelParams

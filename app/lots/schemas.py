@@ -6,8 +6,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from app.core.bearing_roles import TO_SCREEN, BearingRole
 from app.core.deps import MAX_ID, IsoTime
-from app.lots.bearing_roles import TO_SCREEN, BearingRole
 from app.recordings.formats import MAX_SPEED_RPM
 
 

@@ -16,11 +16,11 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app.core import audit
+from app.core.bearing_roles import REFERENCE
 from app.core.deps import RowWith
 from app.core.errors import Conflict, Invalid, NotFound
 from app.core.models import Bearing, Design, Job, Lot, Recording, Screening
 from app.jobs.service import enqueue
-from app.lots.bearing_roles import REFERENCE
 from app.lots.schemas import BearingOut, LotOut
 from app.recordings import formats
 from app.recordings.schemas import check_speed, recording_json
@@ -240,7 +240,7 @@ def create_bearing(
     actor: str,
 ) -> Bearing:
     """A bearing in an existing lot (409 for a serial already in it); ``bearing_role`` is
-    :data:`~app.lots.bearing_roles.REFERENCE` or :data:`~app.lots.bearing_roles.TO_SCREEN`."""
+    :data:`~app.core.bearing_roles.REFERENCE` or :data:`~app.core.bearing_roles.TO_SCREEN`."""
     lot = get_lot(session, code)
     _check_code(serial, "serial")
     if bearing_role == REFERENCE and grease_fraction is None:

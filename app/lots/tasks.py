@@ -249,7 +249,7 @@ def _store_screening(
     )
 
 
-def _unmeasured_bearings(
+def unmeasured_bearings(
     ctx: TaskContext, code: str, measurements: list[Measurement]
 ) -> list[tuple[str, str, float | None]]:
     """(serial, role, grease_fraction) of the lot's bearings without a usable recording,
@@ -287,7 +287,7 @@ def screen(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
         in_force,
         family=family,
         under_lubrication_factor=_under_factor(in_force),
-        unmeasured=_unmeasured_bearings(ctx, code, measurements),
+        unmeasured=unmeasured_bearings(ctx, code, measurements),
     )
     result = finite_json(outcome.to_json())
     # As `bearing-screen screen --json`: the recordings that could not be used.

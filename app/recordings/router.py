@@ -16,10 +16,10 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, JSONResponse
 
 from app.auth.deps import Reader, RigWriter
+from app.core.bearing_roles import BearingRole
 from app.core.deps import IdPath, SessionDep
 from app.core.openapi import UPLOAD_ERRORS, file_body_doc
 from app.jobs.schemas import JobOut
-from app.lots.bearing_roles import BearingRole
 from app.recordings import ingest, service
 from app.recordings.formats import MAX_REPEAT, MAX_SPEED_RPM
 from app.recordings.schemas import BODY_DOC, RecordingOut, Units

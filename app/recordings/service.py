@@ -20,12 +20,12 @@ from sqlalchemy import Connection, bindparam, func, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.auth.roles import may_add_reference
+from app.core.bearing_roles import REFERENCE
 from app.core.db import insert_or_ignore, read_connection, session_scope
 from app.core.errors import Conflict, Invalid, NotFound, TooLarge, UnsupportedMediaType
 from app.core.models import Bearing, Blob, Job, Lot, Recording, utcnow
 from app.core.settings import Settings
 from app.jobs.service import enqueue
-from app.lots.bearing_roles import REFERENCE
 from app.lots.references import reference_refusal
 from app.lots.service import CODE_RE, get_bearing, get_lot
 from app.recordings import formats
@@ -181,7 +181,7 @@ def check_new_bearing_target(
     lot_code, serial : str
         The upload's lot and bearing.
     bearing_role : {"unknown", "reference"} or None
-        (:data:`~app.lots.bearing_roles.TO_SCREEN`, :data:`~app.lots.bearing_roles.REFERENCE`)
+        (:data:`~app.core.bearing_roles.TO_SCREEN`, :data:`~app.core.bearing_roles.REFERENCE`)
         The role of the bearing to create if it does not exist yet; None: it must exist.
     grease_fraction : float or None
         The known grease fraction of a new reference bearing.

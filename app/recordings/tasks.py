@@ -113,9 +113,9 @@ def ingest_zip(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
             batch.append(_Analysed(item, _analyse(item)))
             done += 1
             if len(batch) >= BATCH:
-                _write_batch(ctx, store, writers, lot_code, batch, counts)
+                write_batch(ctx, store, writers, lot_code, batch, counts)
             ctx.progress(min(done / total, 0.99))
-        _write_batch(ctx, store, writers, lot_code, batch, counts)
+        write_batch(ctx, store, writers, lot_code, batch, counts)
     return counts.result(lot_code)
 
 
@@ -135,7 +135,7 @@ def _analyse(entry: formats.LotEntry) -> Analysis:
     )
 
 
-def _write_batch(
+def write_batch(
     ctx: TaskContext,
     store: BlobStore,
     writers: Executor,
@@ -160,7 +160,7 @@ def _write_batch(
     def transaction() -> IngestCounts:
         tried = IngestCounts()
         with ctx.write() as session:  # only while this attempt holds the job
-            _store_batch(session, store, lot_code, batch, ctx.actor, tried)
+            store_batch(session, store, lot_code, batch, ctx.actor, tried)
             audit.record(
                 session,
                 ctx.actor,
@@ -175,7 +175,7 @@ def _write_batch(
     batch.clear()
 
 
-def _store_batch(
+def store_batch(
     session: Session,
     store: BlobStore,
     lot_code: str,

@@ -88,7 +88,7 @@ def next_repeat(conn: Connection, bearing_id: int, speed_rpm: float) -> int:
     return (top or 0) + 1
 
 
-def _same_recording_id(
+def same_recording_id(
     conn: Connection, bearing_id: int, speed_rpm: float, sha256: str
 ) -> int | None:
     """The recording with these bytes at this bearing and speed (the unique key), if any."""
@@ -152,7 +152,7 @@ def write_recording(
         Created, a duplicate of a stored recording, or refused for a taken repeat.
     """
     lock_bearing(conn, bearing_id)
-    same = _same_recording_id(conn, bearing_id, meta.speed_rpm, sha256)
+    same = same_recording_id(conn, bearing_id, meta.speed_rpm, sha256)
     if same is not None:
         return Written("duplicate", same)
     if meta.repeat is not None:

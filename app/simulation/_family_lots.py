@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from app.lots.bearing_roles import REFERENCE, TO_SCREEN
+from app.core.bearing_roles import REFERENCE, TO_SCREEN
 from app.simulation._lot import (
     Scatter,
     SerialNames,

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from app.lots.bearing_roles import REFERENCE, TO_SCREEN
+from app.core.bearing_roles import REFERENCE, TO_SCREEN
 from engine.design import BearingDesign
 from engine.dynamics import ModelParams, simulate
 from engine.screening import Measurement
@@ -100,7 +100,7 @@ class SimulatedBearing:
     """One bearing of a simulated lot and its hidden truth."""
 
     serial: str
-    role: str  # the bearing role: REFERENCE or TO_SCREEN (app.lots.bearing_roles)
+    role: str  # the bearing role: REFERENCE or TO_SCREEN (app.core.bearing_roles)
     grease_fraction: float | None  # known for references only
     under_lubricated: bool  # the truth
     stiffness_factor: float

@@ -19,7 +19,6 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import httpx
@@ -27,6 +26,7 @@ import pytest
 from playwright.sync_api import Browser, Page, sync_playwright
 
 from app.simulation.demo import DemoSetup, prepare_data_dir, set_up_demo
+from tests.browser.helpers import LiveServer
 
 ROOT = Path(__file__).resolve().parents[2]
 PASSWORD = "browser-test-pw"
@@ -67,18 +67,6 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
-
-
-@dataclass
-class LiveServer:
-    url: str
-    data_dir: Path
-    lot_code: str
-    n_bearings: int
-    serials: list[str]
-    username: str
-    password: str
-    log: Path
 
 
 @pytest.fixture(scope="session")
@@ -200,12 +188,3 @@ def page(browser: Browser, live_server: LiveServer) -> Iterator[Page]:
     yield pg
     context.close()
     assert not errors, f"JavaScript errors on the page: {errors}"
-
-
-def save_report(page: Page, server: LiveServer, path: Path) -> Path:
-    """The lot's report (``GET /api/v1/lots/{code}/report``, a download) saved at ``path``,
-    fetched with the logged-in page's session; open it with ``page.goto(path.as_uri())``."""
-    r = page.request.get(f"{server.url}/api/v1/lots/{server.lot_code}/report")
-    assert r.ok, r.text()
-    path.write_bytes(r.body())
-    return path

@@ -8,7 +8,7 @@ import httpx
 import pytest
 from playwright.sync_api import Page
 
-from tests.browser.conftest import LiveServer
+from tests.browser.helpers import LiveServer
 
 pytestmark = pytest.mark.browser
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from playwright.sync_api import Browser, Route
 
-from tests.browser.conftest import LiveServer
+from tests.browser.helpers import LiveServer
 
 
 def test_the_lot_page_draws_and_a_smuggled_script_does_not_run(

@@ -14,7 +14,7 @@ from playwright.sync_api import Browser, Page, Route
 import app.simulation as lotsim
 from engine.design import design_from_json
 from engine.dynamics import params_from_json
-from tests.browser.conftest import LiveServer
+from tests.browser.helpers import LiveServer
 
 pytestmark = pytest.mark.browser
 

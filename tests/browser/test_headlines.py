@@ -11,7 +11,7 @@ from typing import Any
 import pytest
 from playwright.sync_api import Page
 
-from tests.browser.conftest import LiveServer, save_report
+from tests.browser.helpers import LiveServer, save_report
 
 pytestmark = pytest.mark.browser
 

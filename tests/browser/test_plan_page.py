@@ -11,7 +11,7 @@ from playwright.sync_api import Page
 
 from app.cli import main
 from app.designs.advisor import PAGE_BEARINGS, PAGE_RECORD_S, PAGE_REPEATS, PAGE_SPEED_COUNTS
-from tests.browser.conftest import LiveServer
+from tests.browser.helpers import LiveServer
 
 
 def _open_design_page(page: Page, live_server: LiveServer) -> int:

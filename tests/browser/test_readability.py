@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from playwright.sync_api import APIResponse, Page
 
-from tests.browser.conftest import LiveServer, save_report
+from tests.browser.helpers import LiveServer, save_report
 
 pytestmark = pytest.mark.browser
 

@@ -17,7 +17,7 @@ import pytest
 
 from app.cli import main
 from app.simulation import encode_recording
-from tests.cli.conftest import FAST
+from tests.cli.helpers import FAST
 
 
 def _simulate(argv, capsys):

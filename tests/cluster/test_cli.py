@@ -18,7 +18,7 @@ import pytest
 from app.cli import main
 from app.simulation import FAST_PARAMS, write_test_lot
 from engine.dynamics import params_to_json
-from tests.app.conftest import ROOT, cli, free_port, server_env
+from tests.servers import ROOT, cli, free_port, server_env
 
 FAST = {"settle_s": 0.06, "record_s": 0.02}
 

@@ -26,7 +26,7 @@ from app.lots.service import get_lot, lot_measurements
 from app.simulation import FAST_PARAMS, write_test_lot
 from engine import finite_json, screening
 from engine.dynamics import TASKS_PER_PART, params_to_json
-from tests.app.conftest import Service, running_service
+from tests.servers import Service, running_service
 
 FAST = params_to_json(FAST_PARAMS)
 LONG = {**FAST, "settle_s": 1.2, "record_s": 0.05}

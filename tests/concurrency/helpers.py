@@ -13,7 +13,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from tests.app.conftest import LiveServer, cli, start_server, stop_server
+from tests.servers import LiveServer, start_server, stop_server, token_header
 
 F32 = {"Content-Type": "application/octet-stream"}
 """The Content-Type of a raw ``.f32`` recording posted as the body."""
@@ -23,10 +23,8 @@ ZIP = {"Content-Type": "application/zip"}
 
 
 def token(data_dir: Path, role: str = "qa") -> dict[str, str]:
-    """A bearer header of a new token (``bearing-screen token create``) of user role ``role``."""
-    out = cli(data_dir, "token", "create", "--role", role, "--name", f"conc-{role}")
-    assert out.returncode == 0, out.stderr
-    return {"Authorization": f"Bearer {out.stdout.strip().splitlines()[-1]}"}
+    """A bearer header of a new token of user role ``role`` (qa unless said)."""
+    return token_header(data_dir, role, name=f"conc-{role}")
 
 
 def signal(seed: int) -> bytes:

@@ -32,8 +32,8 @@ from app.lots import tasks as lot_tasks
 from app.recordings import tasks as recording_tasks
 from app.recordings.store import BlobStore
 from app.simulation import write_test_lot
-from tests.app.conftest import running_service
 from tests.pg import database_url_for
+from tests.servers import running_service
 
 LOT = "W"
 REFS = "C"  # a simulated lot with reference bearings, ingested by the app
@@ -144,14 +144,14 @@ def test_a_run_superseded_in_the_middle_writes_no_screening_and_no_outcome(
 ) -> None:
     job_id = _claimed_job(lot_db.factory)
     before = _counts(lot_db.factory, job_id)
-    unmeasured = lot_tasks._unmeasured_bearings
+    unmeasured = lot_tasks.unmeasured_bearings
 
     def claimed_again_meanwhile(*args: Any) -> Any:
         # The verdicts are being computed when another process claims the job (attempt 2).
         _claim_again(lot_db.factory, job_id, 1)
         return unmeasured(*args)
 
-    monkeypatch.setattr(lot_tasks, "_unmeasured_bearings", claimed_again_meanwhile)
+    monkeypatch.setattr(lot_tasks, "unmeasured_bearings", claimed_again_meanwhile)
     assert run_job(job_id, lot_db.url, str(lot_db.data_dir), attempt=1) == "superseded"
     assert _counts(lot_db.factory, job_id) == before  # no screening, no result, no audit
     job = _job(lot_db.factory, job_id)
@@ -300,7 +300,7 @@ def test_a_superseded_ingest_stops_at_its_next_batch_and_the_next_run_completes_
     monkeypatch.setattr(recording_tasks, "BATCH", batch)
     payload = {"lot": EMPTY, "zip_sha256": lot_db.zip_sha256}
     job_id = _claimed_job(lot_db.factory, "ingest_zip", payload)
-    write_batch = recording_tasks._write_batch
+    write_batch = recording_tasks.write_batch
     batches = []
 
     def claimed_again_after_the_first_batch(*args: Any) -> Any:
@@ -309,12 +309,12 @@ def test_a_superseded_ingest_stops_at_its_next_batch_and_the_next_run_completes_
         batches.append(len(args[4]))
         return write_batch(*args)
 
-    monkeypatch.setattr(recording_tasks, "_write_batch", claimed_again_after_the_first_batch)
+    monkeypatch.setattr(recording_tasks, "write_batch", claimed_again_after_the_first_batch)
     assert run_job(job_id, lot_db.url, str(lot_db.data_dir), attempt=1) == "superseded"
     assert batches == [batch, batch]  # the second batch was refused: the run stopped
     assert _lot(lot_db.factory, EMPTY)[1] == batch
     assert _job(lot_db.factory, job_id).result_json is None
-    monkeypatch.setattr(recording_tasks, "_write_batch", write_batch)
+    monkeypatch.setattr(recording_tasks, "write_batch", write_batch)
     assert run_job(job_id, lot_db.url, str(lot_db.data_dir), attempt=2) == "done"
     assert _lot(lot_db.factory, EMPTY)[1] == lot_db.zip_recordings
     result = _job(lot_db.factory, job_id).result_json
@@ -333,7 +333,7 @@ def test_a_batch_whose_unique_key_was_taken_is_written_again_and_counts_the_dupl
     in a new transaction, which finds the stored rows and counts them as duplicates."""
     payload = {"lot": REFS, "zip_sha256": lot_db.zip_sha256}  # lot C holds the zip already
     job_id = _claimed_job(lot_db.factory, "ingest_zip", payload)
-    store_batch, calls = recording_tasks._store_batch, []
+    store_batch, calls = recording_tasks.store_batch, []
 
     def taken_the_first_time(*args: Any) -> None:
         calls.append(len(args[3]))
@@ -341,7 +341,7 @@ def test_a_batch_whose_unique_key_was_taken_is_written_again_and_counts_the_dupl
         if len(calls) == 1:
             raise IntegrityError("INSERT", {}, Exception("a concurrent ingest took the key"))
 
-    monkeypatch.setattr(recording_tasks, "_store_batch", taken_the_first_time)
+    monkeypatch.setattr(recording_tasks, "store_batch", taken_the_first_time)
     assert run_job(job_id, lot_db.url, str(lot_db.data_dir), attempt=1) == "done"
     assert calls[0] == calls[1]  # the same batch, twice
     result = _job(lot_db.factory, job_id).result_json

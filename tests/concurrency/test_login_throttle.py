@@ -51,8 +51,8 @@ def _failures(url: str) -> dict[str, int]:
 
 def test_failures_over_two_servers_lock_the_account_on_both(tmp_path: Path) -> None:
     # Imported here: the spawned processes of the other test import this module, lightly.
-    from tests.app.conftest import cli, start_server, stop_server
     from tests.concurrency.helpers import start_two
+    from tests.servers import cli, start_server, stop_server
 
     data = tmp_path / "data"
     env = {"BEARING_SCREEN_LOGIN_LOCKOUT_BASE_S": str(LOCKOUT_S)}
@@ -137,7 +137,7 @@ def test_a_failure_counts_against_the_forwarded_address_only_behind_a_trusted_pr
     """Behind a proxy every login comes from the proxy's address: X-Forwarded-For must name
     the client there (else one address's free failures lock everyone out), and must be
     ignored from anyone else (else a client poses as any address)."""
-    from tests.app.conftest import start_server, stop_server
+    from tests.servers import start_server, stop_server
 
     forwarded = {"X-Forwarded-For": "203.0.113.7"}
     for trusted, counted in (("", "127.0.0.1"), ("127.0.0.1", "203.0.113.7")):

@@ -19,8 +19,8 @@ from sqlalchemy import inspect, text
 from app.core.db import make_engine
 from app.core.migrate import alembic_config
 from app.core.models import Base
-from tests.app.conftest import ROOT, server_env
 from tests.pg import database_url_for
+from tests.servers import ROOT, server_env
 
 PROCESSES = 4
 CHILD = """

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import httpx
 
-from tests.app.conftest import start_server, stop_server
 from tests.concurrency.helpers import F32, signal, token
+from tests.servers import start_server, stop_server
 
 POSTS = 8
 

@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 from app.recordings.store import STALE_TEMP_S, BlobStore
-from tests.app.conftest import ROOT
+from tests.servers import ROOT
 
 CHILD = """
 import sys

@@ -28,11 +28,11 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.core.db import make_engine, make_sessionmaker, session_scope
 from app.core.models import Bearing, Job, Recording
 from app.jobs import service as jobs
-from tests.app.conftest import LiveServer, start_server, stop_server
 from tests.cluster.local import executor_env
 from tests.concurrency.helpers import F32, ZIP, signal, start_two, token, wait_jobs
 from tests.lot_zips import lot_zip
 from tests.pg import database_url_for
+from tests.servers import LiveServer, start_server, stop_server
 
 POSTERS, PER_POSTER, ZIPPERS = 12, 4, 4
 SHARED = "/api/v1/lots/TWO/bearings/SHARED/recordings?speed_rpm=3800&sample_rate_hz=25600"

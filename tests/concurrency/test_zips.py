@@ -13,9 +13,9 @@ from pathlib import Path
 
 import httpx
 
-from tests.app.conftest import start_server, stop_server
 from tests.concurrency.helpers import ZIP, token, wait_jobs
 from tests.lot_zips import lot_zip
+from tests.servers import start_server, stop_server
 
 
 def test_identical_zips_uploaded_at_once_both_succeed(tmp_path: Path) -> None:

@@ -63,10 +63,10 @@ def lying_manifest(path: Path, inflated_bytes: int, declared_bytes: int = 57) ->
     directory) are overwritten with ``declared_bytes``.
     """
     long_manifest(path, max(1, inflated_bytes // 20))
-    return _patch_sizes(path, MANIFEST, declared_bytes)
+    return patch_sizes(path, MANIFEST, declared_bytes)
 
 
-def _patch_sizes(path: Path, name: str, declared: int) -> Path:
+def patch_sizes(path: Path, name: str, declared: int) -> Path:
     """Overwrite the member's uncompressed size in its local header and central directory
     entry (no zip64: the honest size stays under 2 GiB)."""
     data = bytearray(path.read_bytes())

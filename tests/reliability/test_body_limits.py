@@ -11,10 +11,10 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.app.conftest import LiveServer, start_server, stop_server
 from tests.reliability import bombs
-from tests.reliability.conftest import rss_bytes, token_header
+from tests.reliability.helpers import rss_bytes
 from tests.reliability.memory import PeakRss, send_huge_body
+from tests.servers import LiveServer, start_server, stop_server, token_header
 
 Live = tuple[LiveServer, dict, dict]
 """The module's server, its qa header and its rig header."""
@@ -76,7 +76,7 @@ def test_json_limit_names_its_setting(live: Live) -> None:
 
 def _lying_member(path: Path) -> Path:
     """A recording declared 16 KiB that inflates to 512 MiB (accepted; bounded in the job)."""
-    return bombs._patch_sizes(bombs.big_member(path, 512 << 20), "big.f32", 16384)
+    return bombs.patch_sizes(bombs.big_member(path, 512 << 20), "big.f32", 16384)
 
 
 ATTACKS: list[tuple[str, Callable[[Path], Path], int, str]] = [

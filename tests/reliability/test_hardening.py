@@ -18,9 +18,8 @@ import numpy as np
 import pytest
 
 from app.core.headers import policy_for
-from tests.app.conftest import LiveServer, start_server, stop_server
 from tests.pg import database_url_for
-from tests.reliability.conftest import token_header
+from tests.servers import LiveServer, start_server, stop_server, token_header
 
 Live = tuple[LiveServer, dict, dict]
 """The module's server, its qa header and its rig header."""

@@ -17,8 +17,8 @@ from app.auth.throttle import Lockout, LoginThrottle
 from app.core.db import make_engine, make_sessionmaker, session_scope
 from app.core.migrate import upgrade
 from app.core.models import AuditEntry, LoginFailure
-from tests.app.conftest import cli, running_service, start_server, stop_server
 from tests.pg import database_url_for
+from tests.servers import cli, running_service, start_server, stop_server
 
 PASSWORD = "correct horse battery"
 

@@ -19,8 +19,8 @@ import pytest
 
 from app.core.db import make_engine, make_sessionmaker, session_scope
 from app.jobs import service as jobs
-from tests.app.conftest import start_server, stop_server
-from tests.reliability.conftest import descendants, token_header
+from tests.reliability.helpers import descendants
+from tests.servers import start_server, stop_server, token_header
 
 DIAGNOSTIC = {"BEARING_SCREEN_DIAGNOSTIC_TASKS": "1"}
 GONE_WITHIN_S = 5.0

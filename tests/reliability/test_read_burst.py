@@ -17,8 +17,7 @@ from pathlib import Path
 
 import httpx
 
-from tests.app.conftest import start_server, stop_server
-from tests.reliability.conftest import token_header
+from tests.servers import start_server, stop_server, token_header
 
 BURST = 200
 DEADLINE_S = 10.0

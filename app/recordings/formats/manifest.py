@@ -18,7 +18,7 @@ import zlib
 from dataclasses import dataclass
 from typing import Any
 
-from app.lots.bearing_roles import BEARING_ROLES, REFERENCE, TO_SCREEN
+from app.core.bearing_roles import BEARING_ROLES, REFERENCE, TO_SCREEN
 from app.recordings.formats._decoded import RecordingError, units_factor
 from app.recordings.formats.zip_limits import (
     LotZipError,

@@ -13,8 +13,8 @@ from app.auth.service import create_user, hash_password, verify_password
 from app.core.db import make_engine, make_sessionmaker, session_scope
 from app.core.errors import Invalid
 from app.core.models import ApiToken, AuditEntry, User
-from tests.app.conftest import Service, cli, running_service
 from tests.pg import database_url_for
+from tests.servers import Service, cli, running_service
 
 
 def test_token_create_prints_token_once_and_stores_only_hash(tmp_path: Path) -> None:

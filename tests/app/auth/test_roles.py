@@ -13,7 +13,7 @@ from sqlalchemy import select
 
 from app.core.db import session_scope
 from app.core.models import AuditEntry
-from tests.app.conftest import Service
+from tests.servers import Service
 
 READ = ("viewer", "rig", "qa", "admin")
 RIG = ("rig", "qa", "admin")

@@ -16,8 +16,8 @@ from sqlalchemy import select
 from app.core.db import make_engine, make_sessionmaker, session_scope
 from app.core.models import Bearing, Blob, Recording
 from app.jobs import service as jobs
-from tests.app.conftest import cli, start_server, stop_server
 from tests.pg import database_url_for
+from tests.servers import cli, start_server, stop_server
 
 CLIENTS = 16
 PER_CLIENT = 6

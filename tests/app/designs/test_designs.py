@@ -19,7 +19,7 @@ from app.simulation import write_test_lot as simulate_lot
 from engine.design import design_from_json, design_to_json
 from engine.dynamics import in_phase_mode_frequency_hz, params_from_json, params_to_json
 from engine.sweep import sweep, sweep_to_json
-from tests.app.conftest import Service, make_settings, tokens_for
+from tests.servers import Service, make_settings, tokens_for
 
 FAST = params_to_json(FAST_PARAMS)
 

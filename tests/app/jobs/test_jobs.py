@@ -14,9 +14,9 @@ from app.core.migrate import upgrade
 from app.core.models import Job
 from app.jobs import service as jobs
 from app.jobs.tasks import TASKS, TaskContext, resolve, run_task
-from tests.app.conftest import Service, running_service
 from tests.lot_zips import lot_zip
 from tests.pg import database_url_for
+from tests.servers import Service, running_service
 
 
 def test_zip_upload_job_creates_bearings_and_is_idempotent(service: Service) -> None:

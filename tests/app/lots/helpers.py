@@ -8,7 +8,7 @@ from __future__ import annotations
 from typing import Any
 
 from app.simulation import LotZip
-from tests.app.conftest import Service
+from tests.servers import Service
 
 
 def upload_lot(service: Service, lot: LotZip, code: str) -> dict[str, Any]:

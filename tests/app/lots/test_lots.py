@@ -20,8 +20,8 @@ from app.lots import service as lots
 from app.lots.router import wants_csv
 from app.simulation import FAST_PARAMS, NOMINAL, write_test_lot
 from engine.dynamics import params_to_json
-from tests.app.conftest import Service
 from tests.app.lots.helpers import upload_lot
+from tests.servers import Service
 
 
 @pytest.mark.parametrize(

@@ -22,8 +22,8 @@ from engine.screening import (
     manual_criterion,
     screen,
 )
-from tests.app.conftest import Service
 from tests.app.lots.helpers import upload_lot
+from tests.servers import Service
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,7 @@ from app.core.db import session_scope
 from app.core.models import AuditEntry, Lot, Screening, SwitchingState
 from app.quality.decision import decide, sample_counts
 from engine import sampling
-from tests.app.conftest import Service, running_service
+from tests.servers import Service, running_service
 
 
 def test_lot_supplier_fields_round_trip(service: Service) -> None:

@@ -13,7 +13,7 @@ import scipy.io
 from nptdms import ChannelObject, TdmsWriter
 from scipy.io import wavfile
 
-from tests.app.conftest import Service
+from tests.servers import Service
 
 FS = 10_000.0
 REC = "/api/v1/lots/R1/bearings/B1/recordings"

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.app.conftest import Service, running_service
 from tests.reliability import bombs
+from tests.servers import Service, running_service
 
 HOSTILE = Path(__file__).resolve().parents[2] / "data" / "hostile"
 CASES = json.loads((HOSTILE / "cases.json").read_text())["cases"]

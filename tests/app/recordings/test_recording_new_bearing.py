@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.app.conftest import Service
 from tests.app.recordings.samples import FS, csv_bytes, make_lot, sample_signal
+from tests.servers import Service
 
 CSV = {"Content-Type": "text/csv"}
 BASE = "/api/v1/lots/R1/bearings"

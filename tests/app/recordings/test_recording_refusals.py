@@ -10,7 +10,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.app.conftest import Service
 from tests.app.recordings.samples import (
     FS,
     REC,
@@ -20,6 +19,7 @@ from tests.app.recordings.samples import (
     sample_signal,
     wav_bytes,
 )
+from tests.servers import Service
 
 
 @pytest.fixture(scope="module")
@@ -491,13 +491,13 @@ def test_a_concurrent_identical_upload_meets_the_unique_key_and_gets_200(
     first = lot.client.post(url, content=body, headers=h)
     assert first.status_code == 201, first.text
     before = lot.snapshot()
-    real, calls = write._same_recording_id, []
+    real, calls = write.same_recording_id, []
 
     def missed_once(*args):
         calls.append(args)
         return None if len(calls) == 1 else real(*args)
 
-    monkeypatch.setattr(write, "_same_recording_id", missed_once)
+    monkeypatch.setattr(write, "same_recording_id", missed_once)
     again = lot.client.post(url, content=body, headers=h)
     assert len(calls) == 2  # the insert failed on the unique key, the retry found the row
     assert again.status_code == 200, again.text

@@ -12,8 +12,8 @@ import pytest
 
 from app.recordings.formats import G_M_S2
 from engine.signals import recording_features
-from tests.app.conftest import Service
 from tests.app.recordings.samples import FORMATS, FS, REC, make_lot, sample_signal
+from tests.servers import Service
 
 
 @pytest.fixture(scope="module")

@@ -21,7 +21,7 @@ from app.lots import service as lots
 from app.reports import pdf, period
 from app.simulation import lot_from_family, make_test_lot
 from app.trends import service as trends
-from tests.app.conftest import Service
+from tests.servers import Service
 
 START = dt.datetime(2026, 9, 1, 8, 0, tzinfo=dt.UTC)
 
