@@ -18,7 +18,10 @@
   helpers live in a conftest or a helpers module;
 - no reference to a numbered issue in the code, the tests or the docs (the next maintainer
   cannot look it up: say why in the code's own words);
-- no ruff ``noqa`` for the ANN rules, which ruff does not select.
+- no ruff ``noqa`` for the ANN rules, which ruff does not select;
+- no two rooms hold a module (or a template) of the same name for different things: the
+  names every room may hold (``router``, ``schemas``, ...) and the few that name one thing
+  at two layers are listed in :data:`SHARED_NAMES` with the reason.
 
 The import graph is tests/structure_graph.py's, shared with tests/docs/test_architecture.py.
 """
@@ -31,14 +34,17 @@ from pathlib import Path
 
 from tests.structure_graph import (
     ALL_TOPS,
+    PACKAGES,
     ROOT,
     cycle,
     forbidden_imports,
     import_cycles,
     imports_of_test_modules,
     is_private,
+    module_name,
     private_crossings,
     private_module_problem,
+    room_of,
     source_files,
     strongly_connected,
     under,
@@ -200,6 +206,46 @@ def test_no_noqa_for_annotations() -> None:
     problems = _matches(NOQA_ANN, _text_files(*ALL_TOPS, "migrations"))
     assert not problems, _report(
         problems, "noqa comments for ANN rules, which ruff does not select (remove them)"
+    )
+
+
+SHARED_NAMES = {
+    "__init__": "a package",
+    "router": "a room's routes",
+    "schemas": "a room's pydantic answers",
+    "service": "a room's plain functions",
+    "tasks": "a room's job bodies",
+    "deps": "a room's FastAPI dependencies (core: the session; auth: who is asking)",
+    "demo": "the `demo` command (cli/) and what it sets up (simulation/)",
+    "advisor": "the rig-plan advisor (engine/) and a design's advice from it (designs/)",
+    "design": "a bearing design: its geometry (engine/) and its page (pages/)",
+    "_spectra": "spectra: computed (engine/) and drawn (reports/figures/)",
+    "_stiffness": "the stiffness factor: fitted (engine/screening/) and drawn (reports/figures/)",
+}
+"""Module and template names that more than one room may hold, with the reason."""
+
+
+def shared_module_names() -> list[str]:
+    """Each name of a module or template held by more than one room and not in SHARED_NAMES."""
+    rooms: dict[str, set[str]] = {}
+    for path in source_files(*PACKAGES):
+        room = room_of(module_name(path)) or "app"
+        rooms.setdefault(path.stem, set()).add(room)
+    for path in sorted((ROOT / "app").rglob("*.html")):
+        rooms.setdefault(path.name, set()).add(path.relative_to(ROOT / "app").parts[0])
+    return [
+        f"{name}: in {', '.join(sorted(held))}"
+        for name, held in sorted(rooms.items())
+        if len(held) > 1 and name not in SHARED_NAMES
+    ]
+
+
+def test_no_two_rooms_share_a_module_name() -> None:
+    problems = shared_module_names()
+    assert not problems, _report(
+        problems,
+        "names held by more than one room (rename one, or, if both name one thing at two "
+        "layers, add it to SHARED_NAMES with the reason)",
     )
 
 

@@ -73,9 +73,8 @@ def simulate(
     job = service.start_simulation(
         session, design_id, speeds=body.speeds, factors=body.factors, actor=principal.actor
     )
-    return JobOut.model_validate(
-        job
-    )  # committed by SessionDep before the 202; the commit wakes the dispatcher
+    # committed by SessionDep before the 202; the commit wakes the dispatcher
+    return JobOut.model_validate(job)
 
 
 @router.post(
@@ -94,9 +93,8 @@ def calibrate(
     """Calibrate the design's contact stiffness per speed and reference group on a lot
     (a job; the paper's Figs. 8-9 on the design page)."""
     job = calibration.start_calibration_job(session, design_id, body.lot, actor=principal.actor)
-    return JobOut.model_validate(
-        job
-    )  # committed by SessionDep before the 202; the commit wakes the dispatcher
+    # committed by SessionDep before the 202; the commit wakes the dispatcher
+    return JobOut.model_validate(job)
 
 
 @router.post(

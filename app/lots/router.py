@@ -127,9 +127,8 @@ def put_criterion(
 def screen(code: str, session: SessionDep, principal: QAWriter) -> JobOut:
     """Screen the lot with its criterion (a job; poll GET /jobs/{id})."""
     job = service.start_screen_job(session, code, actor=principal.actor)
-    return JobOut.model_validate(
-        job
-    )  # committed by SessionDep before the 202; the commit wakes the dispatcher
+    # committed by SessionDep before the 202; the commit wakes the dispatcher
+    return JobOut.model_validate(job)
 
 
 @router.get(
