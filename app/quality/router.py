@@ -27,7 +27,11 @@ ERRORS: Responses = {
 }  # fmt: skip
 
 
-@router.get("/lots/{code}/plan", response_model=InspectionPlanOut, responses=ERRORS)
+# The routes keep the names that made their operation ids (get_plan, put_plan): generated
+# clients name their functions by them.
+@router.get(
+    "/lots/{code}/plan", response_model=InspectionPlanOut, responses=ERRORS, name="get_plan"
+)
 def get_inspection_plan(
     code: str, request: Request, session: SessionDep, principal: Reader
 ) -> InspectionPlanOut:
@@ -36,7 +40,9 @@ def get_inspection_plan(
     return view.plan
 
 
-@router.put("/lots/{code}/plan", response_model=InspectionPlanOut, responses=ERRORS)
+@router.put(
+    "/lots/{code}/plan", response_model=InspectionPlanOut, responses=ERRORS, name="put_plan"
+)
 def put_inspection_plan(
     code: str, body: InspectionPlanIn, request: Request, session: SessionDep, principal: QAWriter
 ) -> InspectionPlanOut:
