@@ -1,4 +1,4 @@
-"""Database engine, sessions and the SQLite set-up docs/ARCHITECTURE.md's pitfalls ask for.
+"""Engines, sessions and the SQLite set-up (docs/RELIABILITY.md "SQLite under concurrency").
 
 SQLite: WAL (readers never block the writer), ``busy_timeout`` (a writer waits
 for the lock instead of failing), foreign keys on, and write transactions that

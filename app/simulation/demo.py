@@ -1,6 +1,6 @@
 """The demo: a fresh database with a screened lot simulated by the model (``bearing-screen demo``).
 
-What :func:`set_up_demo` does, in order (docs/ARCHITECTURE.md "CLI"; under a minute once
+What :func:`set_up_demo` does, in order (docs/ARCHITECTURE.md "The CLI contract"; under a minute once
 packages are installed):
 
 1. a fresh data directory's database, upgraded to the Alembic head;
