@@ -43,6 +43,7 @@ from engine.advisor import (  # noqa: E402
     candidate_plans,
     draw_bearings,
     evaluate_plan,
+    evaluate_plan_by_likelihood,
     evaluate_sequential,
     rig_plan_criterion,
     rig_plan_measurements,
@@ -82,6 +83,13 @@ LOTS = (
         "the demo's (factors 2 %, gain 10 %, rms 3 %, no jitter)",
         Population(nominal_scatter=0.02, under_factor=1.5, under_scatter=0.02),
         NoiseModel(gain_scatter=0.10, rms_noise=0.03, speed_jitter_rpm=0.0),
+    ),
+    # separable populations, noisy recordings: where one mounting's recordings may not
+    # suffice and repeats pay (a worn rig, a noisy plant floor)
+    Lot(
+        "noisy rig: 1.2 x, factors 2 %, gain 15 %, rms 25 %, jitter 20 rpm",
+        Population(nominal_scatter=0.02, under_factor=1.2, under_scatter=0.02),
+        NoiseModel(gain_scatter=0.15, rms_noise=0.25, speed_jitter_rpm=20.0),
     ),
 )
 
@@ -158,13 +166,9 @@ def cheapest_at(fixed, seq):  # type: ignore[no-untyped-def]
     """The fixed plan of least rig time whose false-accept and false-reject rates are no higher
     than the rule's within two standard errors of their difference (binomial), or None."""
 
-    def within(p_fixed: float, n_fixed: int, p_seq: float, n_seq: int) -> bool:
-        se = math.hypot(binomial_se(p_fixed, n_fixed), binomial_se(p_seq, n_seq))
-        return p_fixed <= p_seq + 2 * se
-
     ok = [r for r in fixed
-          if within(r.false_accept_rate, r.n_under, seq.false_accept_rate, seq.n_under)
-          and within(r.false_reject_rate, r.n_nominal, seq.false_reject_rate, seq.n_nominal)]  # fmt: skip
+          if no_worse(r.false_accept_rate, r.n_under, seq.false_accept_rate, seq.n_under)
+          and no_worse(r.false_reject_rate, r.n_nominal, seq.false_reject_rate, seq.n_nominal)]  # fmt: skip
     return min(ok, key=lambda r: r.rig_time_s) if ok else None
 
 
@@ -189,6 +193,7 @@ def main() -> None:
     rig = RigTimes()
     n_cal = max(n * 5 // 3, 100)  # a 1 % rate needs many bearings a try: 1000 see ~10
     rows, brute_rows, fixed_tables, features, floors = [], [], [], [], []
+    same_likelihood: list = []
     for lot in LOTS:
         pop = lot.population
         fam = replace(base, under_lubrication_factor=pop.under_factor)
@@ -208,28 +213,17 @@ def main() -> None:
         seq = evaluate_sequential(fam, rule, lot.noise, pop, n_per_group=n, seed=args.seed + 1)
         t_seq = time.perf_counter() - t0
         rows.append((lot, best, seq, "best fixed"))
+        by_likelihood = judged_by_likelihood(fam, plans, lot, n, args.seed + 1, rig)
+        same_likelihood.append((lot, seq, by_likelihood))
         # the thresholds calibrated by simulation (their own bearings) to the class targets,
         # the rates then measured on the same bearings as Wald's row
         cal = calibrate_sequential(fam, rule, lot.noise, pop, n_per_group=n_cal,
                                    seed=args.seed + 5).rule  # fmt: skip
         rows.append((lot, None, evaluate_sequential(fam, cal, lot.noise, pop, n_per_group=n,
                                                     seed=args.seed + 1), "calibrated"))  # fmt: skip
-        if best is None:  # the fixed plan nearest the targets, and the rule at its rates
-            near = min(fixed, key=lambda r: (max(r.false_accept_rate / TARGET_FA,
-                                                 r.false_reject_rate / TARGET_FR), r.rig_time_s))  # fmt: skip
-            at = sequential_rule_of(
-                longest,
-                pop,
-                target_false_accept=min(max(near.false_accept_rate, 0.005), 0.45),
-                target_false_reject=min(max(near.false_reject_rate, 0.005), 0.45),
-                rig=rig,
-            )
-            seq_at = evaluate_sequential(fam, at, lot.noise, pop, n_per_group=n, seed=args.seed + 1)
-            rows.append((lot, near, seq_at, "nearest fixed (targets not met)"))
-            cal_at = calibrate_sequential(fam, at, lot.noise, pop, n_per_group=n_cal,
-                                          seed=args.seed + 5).rule  # fmt: skip
-            rows.append((lot, near, evaluate_sequential(fam, cal_at, lot.noise, pop, n_per_group=n,
-                                                        seed=args.seed + 1), "calibrated"))  # fmt: skip
+        if best is None:
+            near = nearest_fixed(fixed)
+            rows += rows_at(fam, lot, longest, near, n, n_cal, args.seed, rig)
         floors.append((lot, rule.mount_s + 2 * (rule.speed_change_s + rule.record_s),
                        (best if best is not None else near).rig_time_s))  # fmt: skip
         fixed_tables.append((lot, fixed))
@@ -247,11 +241,54 @@ def main() -> None:
             print(f"  brute force {time.perf_counter() - t0:.1f} s: {bf}", flush=True)
     body = report(args, n, n_cal, rows, brute_rows, fixed_tables, floors, sweep_s,
                   time.perf_counter() - t_all)  # fmt: skip
+    body += same_likelihood_report(same_likelihood, n)
     body += combined_report(features, n)
     print(body)
     if write:
         replace_section("bench_sequential", body, DOC)
         print(f"wrote {DOC.relative_to(ROOT)}")
+
+
+def nearest_fixed(fixed):  # type: ignore[no-untyped-def]
+    """The fixed plan nearest the targets (the least of its rates' ratios to them)."""
+    return min(fixed, key=lambda r: (max(r.false_accept_rate / TARGET_FA,
+                                         r.false_reject_rate / TARGET_FR), r.rig_time_s))  # fmt: skip
+
+
+def rows_at(fam, lot, longest, near, n, n_cal, seed, rig) -> list:  # type: ignore[no-untyped-def]
+    """The rule, Wald's and calibrated, with the nearest fixed plan's rates as its targets."""
+    pop = lot.population
+    at = sequential_rule_of(
+        longest,
+        pop,
+        target_false_accept=min(max(near.false_accept_rate, 0.005), 0.45),
+        target_false_reject=min(max(near.false_reject_rate, 0.005), 0.45),
+        rig=rig,
+    )
+    seq_at = evaluate_sequential(fam, at, lot.noise, pop, n_per_group=n, seed=seed + 1)
+    cal_at = calibrate_sequential(fam, at, lot.noise, pop, n_per_group=n_cal, seed=seed + 5).rule
+    cal_rates = evaluate_sequential(fam, cal_at, lot.noise, pop, n_per_group=n, seed=seed + 1)
+    return [(lot, near, seq_at, "nearest fixed (targets not met)"),
+            (lot, near, cal_rates, "calibrated")]  # fmt: skip
+
+
+def judged_by_likelihood(fam, plans, lot, n, seed, rig) -> list:  # type: ignore[no-untyped-def]
+    """Every fixed plan judged by the rule's own likelihood and final call, on the same
+    bearings' factors as the rule's run: what is left between the two is the stopping alone."""
+    return [
+        evaluate_plan_by_likelihood(
+            fam,
+            p,
+            lot.noise,
+            lot.population,
+            target_false_accept=TARGET_FA,
+            target_false_reject=TARGET_FR,
+            n_per_group=n,
+            seed=seed,
+            rig=rig,
+        )  # fmt: skip
+        for p in plans
+    ]
 
 
 def rule_rows(rows, fixed_tables) -> list[str]:  # type: ignore[no-untyped-def]
@@ -368,6 +405,69 @@ def report(args, n, n_cal, rows, brute_rows, fixed_tables, floors, sweep_s, tota
                 f"{pct(small.false_reject_rate)} | {pct(small.marginal_rate)} | "
                 f"{small.rig_time_median_s:.0f} s | {small.rig_time_p95_s:.0f} s |"
             )
+    return "\n".join(out) + "\n"
+
+
+def no_worse(p_fixed: float, n_fixed: int, p_seq: float, n_seq: int) -> bool:
+    """The fixed plan's rate is no higher than the rule's within two standard errors of the
+    difference (binomial)."""
+    se = math.hypot(binomial_se(p_fixed, n_fixed), binomial_se(p_seq, n_seq))
+    return p_fixed <= p_seq + 2 * se
+
+
+def same_likelihood_report(same_likelihood, n) -> str:  # type: ignore[no-untyped-def]
+    """The table of the rule against each fixed plan judged by the rule's own likelihood."""
+    out = [
+        "",
+        "### The stopping alone: the rule against fixed plans judged by the same likelihood",
+        "",
+        f"The same lots and bearings' factors ({n} of each kind), every fixed plan's recordings "
+        "all taken and then judged by the rule's own likelihood and final call "
+        "(`engine.advisor.evaluate_plan_by_likelihood`, `engine.sequential.final_call`: the "
+        "rule whose maximum plan is that plan, never stopping early), targets "
+        f"{pct(TARGET_FA)} / {pct(TARGET_FR)} for both. The best fixed plan is the one of "
+        "least rig time whose false-accept, false-reject and marginal rates are each no higher "
+        "than the rule's within two binomial standard errors (a marginal bearing has no "
+        "verdict: it is a re-test). The cuts are the rule's median and mean rig time against "
+        "that plan's.",
+        "",
+        "| lot | sequential rule (false accept / false reject / marginal) | its median / 95th percentile / mean | best fixed plan, same likelihood | its rates | median cut | mean cut |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for lot, seq, fixed in same_likelihood:
+        ok = [
+            r for r in fixed
+            if no_worse(r.false_accept_rate, r.n_under, seq.false_accept_rate, seq.n_under)
+            and no_worse(r.false_reject_rate, r.n_nominal, seq.false_reject_rate, seq.n_nominal)
+            and no_worse(r.marginal_rate, r.n_under + r.n_nominal, seq.marginal_rate,
+                         seq.n_under + seq.n_nominal)
+        ]  # fmt: skip
+        best = min(ok, key=lambda r: r.rig_time_median_s) if ok else None
+        rates = " / ".join(pct(x) for x in (seq.false_accept_rate, seq.false_reject_rate,
+                                            seq.marginal_rate))  # fmt: skip
+        times = (f"{seq.rig_time_median_s:.0f} s / {seq.rig_time_p95_s:.0f} s / "
+                 f"{seq.rig_time_mean_s:.0f} s")  # fmt: skip
+        if best is None:
+            out.append(f"| {lot.name} | {rates} | {times} | none | | | |")
+            continue
+        t = best.rig_time_median_s
+        out.append(
+            f"| {lot.name} | {rates} | {times} | {len(best.rule.speeds_rpm)} x "
+            f"{best.rule.max_mounts} ({t:.0f} s) | "
+            + " / ".join(
+                pct(x) for x in (best.false_accept_rate, best.false_reject_rate, best.marginal_rate)
+            )  # fmt: skip
+            + f" | {pct(1 - seq.rig_time_median_s / t)} | {pct(1 - seq.rig_time_mean_s / t)} |"
+        )
+    out += ["", "Every fixed plan judged by the same likelihood (false accept / false reject / "
+            "marginal, rig time):", ""]  # fmt: skip
+    for lot, _seq, fixed in same_likelihood:
+        cells = "; ".join(
+            f"{len(r.rule.speeds_rpm)}x{r.rule.max_mounts}: {pct(r.false_accept_rate)} / "
+            f"{pct(r.false_reject_rate)} / {pct(r.marginal_rate)}, {r.rig_time_median_s:.0f} s"
+            for r in fixed
+        )
+        out.append(f"- {lot.name}: {cells}")
     return "\n".join(out) + "\n"
 
 

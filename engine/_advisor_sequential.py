@@ -7,6 +7,7 @@ and rig time on simulated bearings, drawn as :mod:`engine.advisor` draws them.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -21,12 +22,13 @@ from engine._advisor_model import (
 )
 from engine._json import finite_json
 from engine.screening import CurveFamily
-from engine.sequential import SequentialModel, SequentialRule, run_sequential
+from engine.sequential import SequentialModel, SequentialRule, final_call, run_sequential
 
 __all__ = [
     "Calibration",
     "SequentialRates",
     "calibrate_sequential",
+    "evaluate_plan_by_likelihood",
     "evaluate_sequential",
     "interp_rows",
     "sequential_rule_of",
@@ -121,26 +123,21 @@ def interp_rows(
     return out
 
 
-def evaluate_sequential(
+Measure = Callable[[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]], NDArray[np.float64]]
+
+
+def _draw_lot(
     family: CurveFamily,
     rule: SequentialRule,
     noise: NoiseModel,
     population: Population,
-    *,
-    n_per_group: int = 500,
-    seed: int = 0,
-) -> SequentialRates:
-    """The sequential rule's rates and rig time on simulated bearings (the module docstring's draw).
-
-    Each bearing is drawn as :func:`draw_bearings` draws (its factor, a gain per mounting,
-    each recording at the set point plus jitter, times its own scatter), recorded only where
-    the rule asks (:func:`engine.sequential.run_sequential`, all bearings at once); the
-    criterion's s_ref (:func:`rig_plan_criterion`) is the first set point.
-
-    Returns
-    -------
-    SequentialRates
-    """
+    n_per_group: int,
+    seed: int,
+) -> tuple[NDArray[np.bool_], Measure]:
+    """``n_per_group`` nominal then as many under-lubricated bearings, drawn as
+    :func:`draw_bearings` draws (a factor each, a gain per mounting), and the rig that records
+    them: ``measure(bearing, set point index of rule, mounting)`` -> rms [m/s^2], each
+    recording at the set point plus jitter, times its own scatter."""
     rng = np.random.default_rng(seed)
     under = np.r_[np.zeros(n_per_group, bool), np.ones(n_per_group, bool)]
     z = rng.standard_normal(under.size)
@@ -162,6 +159,30 @@ def evaluate_sequential(
         log_rms = interp_rows(grid, curves, b, actual) + gain[b, m]
         return np.exp(log_rms + sigma * rng.standard_normal(b.size))
 
+    return under, measure
+
+
+def evaluate_sequential(
+    family: CurveFamily,
+    rule: SequentialRule,
+    noise: NoiseModel,
+    population: Population,
+    *,
+    n_per_group: int = 500,
+    seed: int = 0,
+) -> SequentialRates:
+    """The sequential rule's rates and rig time on simulated bearings (the module docstring's draw).
+
+    Each bearing is drawn as :func:`draw_bearings` draws (its factor, a gain per mounting,
+    each recording at the set point plus jitter, times its own scatter), recorded only where
+    the rule asks (:func:`engine.sequential.run_sequential`, all bearings at once); the
+    criterion's s_ref (:func:`rig_plan_criterion`) is the first set point.
+
+    Returns
+    -------
+    SequentialRates
+    """
+    under, measure = _draw_lot(family, rule, noise, population, n_per_group, seed)
     criterion = rig_plan_criterion(family, population, rule.speeds_rpm)
     model = SequentialModel.of(family, noise, criterion, rule)
     run = run_sequential(model, measure, under.size)
@@ -176,6 +197,55 @@ def evaluate_sequential(
         rig_time_mean_s=float(np.mean(t)),
         max_plan_s=rule.max_plan_s(),
         recordings_median=float(np.median(run.n_recordings)),
+        n_nominal=int((~under).sum()),
+        n_under=int(under.sum()),
+    )
+
+
+def evaluate_plan_by_likelihood(
+    family: CurveFamily,
+    plan: RigPlan,
+    noise: NoiseModel,
+    population: Population,
+    *,
+    target_false_accept: float,
+    target_false_reject: float,
+    n_per_group: int = 500,
+    seed: int = 0,
+    rig: RigTimes = RigTimes(),
+) -> SequentialRates:
+    """A fixed plan judged by the sequential rule's likelihood and final call: every recording
+    of ``plan`` taken, then :func:`engine.sequential.final_call` (the rule whose maximum plan
+    is ``plan``, never stopping early). Against :func:`evaluate_sequential` with the same
+    targets and seed (the same bearings' factors), the difference is the stopping alone.
+
+    Returns
+    -------
+    SequentialRates
+        Its rig time is the plan's for every bearing (:meth:`RigPlan.rig_time_s`).
+    """
+    rule = sequential_rule_of(plan, population, target_false_accept=target_false_accept,
+                              target_false_reject=target_false_reject, rig=rig)  # fmt: skip
+    under, measure = _draw_lot(family, rule, noise, population, n_per_group, seed)
+    every = np.arange(under.size)
+    log_rms = np.full((under.size, rule.max_mounts, len(rule.speeds_rpm)), np.nan)
+    for m in range(rule.max_mounts):
+        for j in range(len(rule.speeds_rpm)):
+            at = np.full(every.size, j, dtype=np.intp)
+            log_rms[:, m, j] = np.log(measure(every, at, np.full_like(at, m)))
+    criterion = rig_plan_criterion(family, population, rule.speeds_rpm)
+    v, _ = final_call(SequentialModel.of(family, noise, criterion, rule), log_rms)
+    t = plan.rig_time_s(rig)
+    return SequentialRates(
+        rule=rule,
+        false_accept_rate=float(np.mean(v[under] == "pass")),
+        false_reject_rate=float(np.mean(v[~under] == "fail")),
+        marginal_rate=float(np.mean(v == "marginal")),
+        rig_time_median_s=t,
+        rig_time_p95_s=t,
+        rig_time_mean_s=t,
+        max_plan_s=t,
+        recordings_median=float(rule.max_mounts * len(rule.speeds_rpm)),
         n_nominal=int((~under).sum()),
         n_under=int(under.sum()),
     )

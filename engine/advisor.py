@@ -64,6 +64,7 @@ from engine._advisor_sequential import (
     Calibration,
     SequentialRates,
     calibrate_sequential,
+    evaluate_plan_by_likelihood,
     evaluate_sequential,
     sequential_rule_of,
 )
@@ -88,6 +89,7 @@ __all__ = [
     "family_rms",
     "draw_bearings",
     "evaluate_plan",
+    "evaluate_plan_by_likelihood",
     "evaluate_sequential",
     "fit_noise_model",
     "noise_model_from_json",

@@ -62,6 +62,7 @@ __all__ = [
     "SequentialRule",
     "SequentialRun",
     "Step",
+    "final_call",
     "next_step",
     "path_rig_time_s",
     "run_sequential",
@@ -318,6 +319,32 @@ def next_step(
         repeat, remount = mounts[-1], False
     return Step("measure", speed_rpm=float(rule.speeds_rpm[int(j[0])]), repeat=repeat,
                 remount=remount, likelihood_ratio=float(lr[0]), n_recordings=n)  # fmt: skip
+
+
+def final_call(
+    model: SequentialModel, log_rms: NDArray[np.float64]
+) -> tuple[NDArray[np.str_], NDArray[np.float64]]:
+    """The rule's final call on bearings whose recordings are all taken: a fixed plan judged
+    by the same likelihood and the same call as the rule at its maximum plan (module docstring).
+
+    Parameters
+    ----------
+    model : SequentialModel
+        Its rule's set points and mountings are the plan's.
+    log_rms : ndarray, (B, mountings, set points)
+        ln rms [ln(m/s^2)] of each bearing's recordings, NaN where none was taken.
+
+    Returns
+    -------
+    verdict : ndarray of str, (B,)
+        ``"pass"``, ``"fail"`` or ``"marginal"``.
+    error_probability : ndarray, (B,)
+        The posterior probability that the verdict is wrong.
+    """
+    y = np.asarray(log_rms, dtype=float)
+    log_ev = log_evidence(model, posterior(model, y))
+    verdict, err, _ = _verdicts(model, log_ev, np.ones(y.shape[0], dtype=bool))
+    return verdict, err
 
 
 def path_rig_time_s(rule: SequentialRule, taken: Sequence[Measurement]) -> float:

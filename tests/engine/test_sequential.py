@@ -225,3 +225,60 @@ def test_calibration_loosens_walds_thresholds_to_the_class_targets(fam):
     a, b = cal.rule.thresholds
     wald_a, wald_b = rule.thresholds
     assert a < wald_a and b > wald_b
+
+
+def test_final_call_is_the_rules_call_once_its_maximum_plan_is_taken(fam):
+    from engine.sequential import final_call
+
+    rule = _rule(repeats=2, nominal_scatter=0.02, under_scatter=0.02)
+    noise = NoiseModel(gain_scatter=0.2, rms_noise=0.25, speed_jitter_rpm=15.0)
+    fam_h = fam.__class__(fam.factors, fam.speeds_rpm, fam.log_rms, under_lubrication_factor=1.2)
+    model = SequentialModel.of(fam_h, noise, CRITERION, rule)
+    rng = np.random.default_rng(4)
+    factors = (1.0, 1.1, 1.12, 1.2, 1.05)
+    y = np.empty((len(factors), 2, len(SPEEDS)))
+    for i, f in enumerate(factors):
+        for m in range(2):
+            v = np.asarray(SPEEDS) + 15.0 * rng.standard_normal(len(SPEEDS))
+            y[i, m] = (
+                0.2 * rng.standard_normal() + log_curve(f, v) + 0.25 * rng.standard_normal(v.size)
+            )
+    verdict, err = final_call(model, y)
+    for i in range(len(factors)):
+        taken = [Measurement("B", "unknown", None, s, m + 1, math.exp(y[i, m, j]))
+                 for m in range(2) for j, s in enumerate(SPEEDS)]  # fmt: skip
+        step = next_step(fam_h, noise, CRITERION, rule, taken, model=model)
+        assert step.action == "done"  # the plan is exhausted: the rule's final call
+        assert step.verdict == verdict[i]
+        assert step.error_probability == pytest.approx(err[i], rel=1e-12)
+    assert set(verdict) <= {"pass", "fail", "marginal"} and np.all((err >= 0) & (err <= 0.5))
+
+
+def test_stopping_early_saves_rig_time_over_the_same_plan_judged_whole(fam):
+    from dataclasses import replace
+
+    from engine.advisor import (
+        Population,
+        RigPlan,
+        evaluate_plan_by_likelihood,
+        evaluate_sequential,
+        sequential_rule_of,
+    )
+
+    # separable populations (1 vs 1.2, scattering 2 %) recorded by a noisy rig: Wald's point,
+    # the same likelihood stopping when sure needs far fewer recordings than the plan whole
+    pop = Population(nominal_scatter=0.02, under_factor=1.2, under_scatter=0.02)
+    noise = NoiseModel(gain_scatter=0.15, rms_noise=0.25, speed_jitter_rpm=20.0)
+    fam_h = replace(fam, under_lubrication_factor=1.2)
+    plan = RigPlan(SPEEDS, 2, 1.0)
+    kw = {"target_false_accept": 0.01, "target_false_reject": 0.05}
+    whole = evaluate_plan_by_likelihood(fam_h, plan, noise, pop, n_per_group=150, seed=9, **kw)
+    rule = sequential_rule_of(plan, pop, **kw)
+    seq = evaluate_sequential(fam_h, rule, noise, pop, n_per_group=150, seed=9)
+    assert whole.rig_time_median_s == whole.rig_time_mean_s == plan.rig_time_s()
+    assert whole.recordings_median == 2 * len(SPEEDS)
+    se = math.sqrt(0.05 * 0.95 / 150)
+    for r in (whole, seq):  # both within their targets
+        assert r.false_accept_rate <= 0.01 + 2 * se and r.false_reject_rate <= 0.05 + 2 * se
+    assert seq.marginal_rate <= whole.marginal_rate + 0.05
+    assert seq.rig_time_mean_s < 0.6 * whole.rig_time_mean_s
