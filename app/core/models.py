@@ -240,6 +240,9 @@ class Screening(Base):
     summary_json: Mapped[dict[str, Any]]
     result_json: Mapped[dict[str, Any]]
     result_csv: Mapped[str] = mapped_column(Text, default="")
+    recordings_json: Mapped[dict[str, Any] | None] = mapped_column(JSON, default=None)
+    """The lot's recordings counted as the screening read them (``app.lots.reads``), so
+    that its first view need not count them again; null for screenings stored before."""
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
     created_by: Mapped[str] = mapped_column(String(200))
 

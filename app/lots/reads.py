@@ -2,7 +2,9 @@
 data cannot change: the latest screening without its JSON, a screening's verdicts (a
 stored screening is never changed) and the counts of the lot's recordings (a stored
 recording is never changed or removed, so the lot's highest recording id says whether
-counts kept earlier still hold).
+counts kept earlier still hold). The screening job stores the counts it saw with the
+screening (:func:`counted_recordings`), so that the first view of a new screening in a
+process need not count the lot's recordings again.
 
 Each cache is per database engine (a weak key: a disposed engine takes its cache along)
 and small (the lots viewed lately).
@@ -24,6 +26,7 @@ from app.core.models import Bearing, Lot, Recording, Screening
 
 __all__ = [
     "RecordingStats",
+    "counted_recordings",
     "forget_kept",
     "latest_screening_head",
     "recording_stats",
@@ -43,6 +46,7 @@ def latest_screening_head(session: Session, lot: Lot) -> Screening | None:
                 Screening.job_id,
                 Screening.created_at,
                 Screening.created_by,
+                Screening.recordings_json,  # a few hundred bytes
             )
         )
         .where(Screening.lot_id == lot.id)
@@ -122,45 +126,18 @@ class RecordingStats:
     groups: tuple[tuple[Any, ...], ...]
 
 
-_STATS: weakref.WeakKeyDictionary[Engine, OrderedDict[tuple[Any, ...], RecordingStats]] = (
-    weakref.WeakKeyDictionary()
-)
-"""Per database, the stats of the lots viewed lately, by (lot, count, highest recording id)."""
-_STATS_KEPT = 16
-_STATS_LOCK = threading.Lock()  # the server's threads share it
-
-
-def recording_stats(session: Session, lot: Lot) -> RecordingStats:
-    """The lot's recordings counted: how many, at which speeds, the newest, who measured what.
-
-    Counting 360 000 recordings takes the database most of a second. Nothing changes or
-    removes a stored recording, so the lot's highest recording id (one index look-up per
-    bearing) says whether the counts kept from an earlier view in this process still hold.
-
-    Parameters
-    ----------
-    session : Session
-        A database session.
-    lot : Lot
-        The lot's row.
-
-    Returns
-    -------
-    RecordingStats
-        The counts.
-    """
-    of_lot = select(Bearing.id).where(Bearing.lot_id == lot.id)
+def _top_recording(session: Session, lot: Lot) -> int | None:
+    """The lot's highest recording id (one index look-up per bearing), None without any."""
     newest_of_bearing = (
         select(func.max(Recording.id)).where(Recording.bearing_id == Bearing.id).scalar_subquery()
     )
     top = session.scalar(select(func.max(newest_of_bearing)).where(Bearing.lot_id == lot.id))
-    bind = session.get_bind()
-    key = (lot.id, lot.created_at, top)
-    with _STATS_LOCK:
-        kept = _STATS.setdefault(bind, OrderedDict()) if isinstance(bind, Engine) else None
-        if kept is not None and key in kept:
-            kept.move_to_end(key)
-            return kept[key]
+    return None if top is None else int(top)
+
+
+def _count_recordings(session: Session, lot: Lot) -> RecordingStats:
+    """The lot's recordings counted by the database: two scans of them."""
+    of_lot = select(Bearing.id).where(Bearing.lot_id == lot.id)
     when = func.coalesce(Recording.measured_at, Recording.created_at)
     groups = session.execute(
         select(
@@ -184,12 +161,108 @@ def recording_stats(session: Session, lot: Lot) -> RecordingStats:
         .order_by(Recording.speed_rpm)
     )
     newest = [g[7] for g in groups if g[7] is not None]
-    stats = RecordingStats(
+    return RecordingStats(
         recordings=sum(int(g[3]) for g in groups),
         speeds_rpm=tuple(float(v) for v in speeds),
         newest=max(newest) if newest else None,
         groups=tuple(tuple(g[:7]) for g in groups),
     )
+
+
+def _iso(value: dt.datetime | None) -> str | None:
+    return None if value is None else value.isoformat()
+
+
+def _time(text: str | None) -> dt.datetime | None:
+    return None if text is None else dt.datetime.fromisoformat(text)
+
+
+def counted_recordings(session: Session, lot: Lot) -> dict[str, Any]:
+    """The lot's recordings counted now, as JSON, for the screening to store
+    (``Screening.recordings_json``; :func:`recording_stats` reads it back while the lot's
+    highest recording id is the one stored with it).
+
+    The highest id is read first: a recording added while the counts are taken leaves the
+    stored id below the lot's, so a view counts again (read after, the id could stand for
+    counts that miss that recording).
+
+    Parameters
+    ----------
+    session : Session
+        A database session.
+    lot : Lot
+        The lot's row.
+
+    Returns
+    -------
+    dict
+        ``top`` (the highest recording id), ``recordings``, ``speeds_rpm``, ``newest``
+        (ISO) and ``groups`` (lists, times ISO).
+    """
+    top = _top_recording(session, lot)
+    stats = _count_recordings(session, lot)
+    return {
+        "top": top,
+        "recordings": stats.recordings,
+        "speeds_rpm": list(stats.speeds_rpm),
+        "newest": _iso(stats.newest),
+        "groups": [[*g[:5], _iso(g[5]), _iso(g[6])] for g in stats.groups],
+    }
+
+
+def _stored_stats(session: Session, lot: Lot, top: int | None) -> RecordingStats | None:
+    """The counts stored with the lot's latest screening, if they are of its recordings now."""
+    screening = latest_screening_head(session, lot)
+    stored = screening.recordings_json if screening is not None else None
+    if not stored or stored.get("top") != top:
+        return None
+    return RecordingStats(
+        recordings=int(stored["recordings"]),
+        speeds_rpm=tuple(float(v) for v in stored["speeds_rpm"]),
+        newest=_time(stored["newest"]),
+        groups=tuple((*g[:5], _time(g[5]), _time(g[6])) for g in stored["groups"]),
+    )
+
+
+_STATS: weakref.WeakKeyDictionary[Engine, OrderedDict[tuple[Any, ...], RecordingStats]] = (
+    weakref.WeakKeyDictionary()
+)
+"""Per database, the stats of the lots viewed lately, by (lot, count, highest recording id)."""
+_STATS_KEPT = 16
+_STATS_LOCK = threading.Lock()  # the server's threads share it
+
+
+def recording_stats(session: Session, lot: Lot) -> RecordingStats:
+    """The lot's recordings counted: how many, at which speeds, the newest, who measured what.
+
+    Counting 360 000 recordings takes the database most of a second. Nothing changes or
+    removes a stored recording, so the lot's highest recording id (one index look-up per
+    bearing) says whether counts kept from an earlier view in this process, or stored with
+    the lot's latest screening (:func:`counted_recordings`), still hold.
+
+    Parameters
+    ----------
+    session : Session
+        A database session.
+    lot : Lot
+        The lot's row.
+
+    Returns
+    -------
+    RecordingStats
+        The counts.
+    """
+    top = _top_recording(session, lot)
+    bind = session.get_bind()
+    key = (lot.id, lot.created_at, top)
+    with _STATS_LOCK:
+        kept = _STATS.setdefault(bind, OrderedDict()) if isinstance(bind, Engine) else None
+        if kept is not None and key in kept:
+            kept.move_to_end(key)
+            return kept[key]
+    stats = _stored_stats(session, lot, top)
+    if stats is None:
+        stats = _count_recordings(session, lot)
     if kept is not None:
         with _STATS_LOCK:
             kept[key] = stats

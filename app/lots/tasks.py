@@ -24,6 +24,7 @@ from app.designs.model import model_from_json
 from app.designs.service import design_objects, get_design
 from app.jobs.cluster import task_executor
 from app.jobs.tasks import TaskContext
+from app.lots import reads
 from app.lots.service import get_lot, lot_measurements, set_criterion
 from engine import finite_json, screening
 from engine.screening import (
@@ -216,9 +217,12 @@ def _store_screening(
     result: dict[str, Any],
     outcome: ScreeningResult,
     bearing_ids: dict[str, int],
+    counted: dict[str, Any] | None = None,
 ) -> None:
-    """The lot's latest screening, one Result row per known bearing, and the audit entry,
-    in ``session`` (the job's :meth:`~app.jobs.tasks.TaskContext.write`)."""
+    """The lot's latest screening (with ``counted``, the lot's recordings as
+    :func:`app.lots.reads.counted_recordings` counted them), one Result row per known
+    bearing, and the audit entry, in ``session`` (the job's
+    :meth:`~app.jobs.tasks.TaskContext.write`)."""
     lot = get_lot(session, code)
     row = Screening(
         lot_id=lot.id,
@@ -227,6 +231,7 @@ def _store_screening(
         summary_json=result.get("summary", {}),
         result_json=result,
         result_csv=outcome.to_csv(),
+        recordings_json=counted,
         created_by=ctx.actor,
     )
     session.add(row)
@@ -304,8 +309,11 @@ def screen(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
         "summary": result.get("summary", {}),
         "results": f"/api/v1/lots/{code}/results",
     }
+    # Counted before the write, not holding the database's write lock for the scans.
+    with session_scope(ctx.factory, read_only=True) as session:
+        counted = reads.counted_recordings(session, get_lot(session, code))
     # The screening and the job's outcome in one transaction, made only while this attempt
     # holds the job: a superseded run (its lease expired, the job claimed again) adds none.
     with ctx.write(done=done) as session:
-        _store_screening(session, ctx, code, result, outcome, bearing_ids)
+        _store_screening(session, ctx, code, result, outcome, bearing_ids, counted)
     return done

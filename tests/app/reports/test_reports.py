@@ -13,11 +13,15 @@ from urllib.parse import quote
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from sqlalchemy import event, select
 
 from app.auth.service import create_token
 from app.core.db import make_engine, make_sessionmaker, session_scope
+from app.core.models import Bearing, Blob, Recording, utcnow
 from app.core.resources import plotly_js_path
 from app.core.settings import Settings
+from app.lots import reads
+from app.lots import service as lots
 from app.main import create_app
 from app.reports import html as report_html
 from app.reports.aggregates import group_labels, lot_box_stats
@@ -272,3 +276,55 @@ def test_lot_table_pages_filters_and_refuses_a_wrong_page(demo: Demo) -> None:
     ):
         r = client.get(f"/lots/{code}?{query}")
         assert r.status_code == 422 and says in r.text, (query, r.text[:300])
+
+
+def test_the_screening_keeps_its_lots_counts_and_a_new_recording_recounts(demo: Demo) -> None:
+    _client, setup, _headers = demo
+    settings = Settings(data_dir=setup.data_dir, database_url="", workers=1, secret_key="k")
+    engine = make_engine(settings.resolved_database_url)
+    statements: list[str] = []
+    event.listen(engine, "before_cursor_execute", lambda *a: statements.append(a[2]))
+    factory = make_sessionmaker(engine)
+    try:
+        with session_scope(factory) as session:
+            lot = lots.get_lot(session, setup.lot_code)
+            stored = reads.latest_screening_head(session, lot).recordings_json
+            counted = reads.counted_recordings(session, lot)
+            assert stored == counted and counted["recordings"] > 0
+            statements.clear()
+            # The first count in a process: the stored counts, no scan of the recordings.
+            stats = reads.recording_stats(session, lot)
+            assert not [s for s in statements if "GROUP BY" in s or "DISTINCT" in s]
+            assert stats.recordings == counted["recordings"]
+            assert [g[:5] for g in stats.groups] == [tuple(g[:5]) for g in counted["groups"]]
+            assert stats.newest is not None and stats.newest.isoformat() == counted["newest"]
+            # A recording added since the screening: counted again, with it.
+            bearing = session.scalars(select(Bearing).where(Bearing.lot_id == lot.id)).first()
+            assert bearing is not None
+            session.add(Blob(sha256="f" * 64, size_bytes=4, path="raw/x", created_at=utcnow()))
+            session.add(
+                Recording(
+                    bearing_id=bearing.id,
+                    speed_rpm=9999.0,
+                    repeat=1,
+                    sample_rate_hz=1e4,
+                    units="m/s^2",
+                    sha256="f" * 64,
+                    source_format="f32",
+                    n_samples=1,
+                    rms_m_s2=1e-3,
+                    features_json={},
+                    rig="rig-new",
+                    created_by="token:new",
+                )  # fmt: skip
+            )
+            session.flush()
+            statements.clear()
+            again = reads.recording_stats(session, lot)
+            assert [s for s in statements if "GROUP BY" in s]
+            assert again.recordings == counted["recordings"] + 1
+            assert 9999.0 in again.speeds_rpm and "rig-new" in [g[1] for g in again.groups]
+            session.rollback()
+    finally:
+        reads.forget_kept()  # the recording rolled back: its id may come again
+        engine.dispose()
