@@ -243,6 +243,9 @@ class Screening(Base):
     recordings_json: Mapped[dict[str, Any] | None] = mapped_column(JSON, default=None)
     """The lot's recordings counted as the screening read them (``app.lots.reads``), so
     that its first view need not count them again; null for screenings stored before."""
+    view_json: Mapped[dict[str, Any] | None] = mapped_column(JSON, default=None)
+    """What the lot page shows of it, compact (``app.reports.table.lot_view_data``), so that
+    its first view need not read ``result_json`` whole; null for screenings stored before."""
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
     created_by: Mapped[str] = mapped_column(String(200))
 

@@ -26,6 +26,7 @@ from app.jobs.cluster import task_executor
 from app.jobs.tasks import TaskContext
 from app.lots import reads
 from app.lots.service import get_lot, lot_measurements, set_criterion
+from app.reports.table import lot_view_data
 from engine import finite_json, screening
 from engine.screening import (
     UNDER_LUBRICATION_FACTOR,
@@ -218,9 +219,11 @@ def _store_screening(
     outcome: ScreeningResult,
     bearing_ids: dict[str, int],
     counted: dict[str, Any] | None = None,
+    view: dict[str, Any] | None = None,
 ) -> None:
     """The lot's latest screening (with ``counted``, the lot's recordings as
-    :func:`app.lots.reads.counted_recordings` counted them), one Result row per known
+    :func:`app.lots.reads.counted_recordings` counted them, and ``view``, what the lot page
+    shows of it: :func:`app.reports.table.lot_view_data`), one Result row per known
     bearing, and the audit entry, in ``session`` (the job's
     :meth:`~app.jobs.tasks.TaskContext.write`)."""
     lot = get_lot(session, code)
@@ -232,6 +235,7 @@ def _store_screening(
         result_json=result,
         result_csv=outcome.to_csv(),
         recordings_json=counted,
+        view_json=view,
         created_by=ctx.actor,
     )
     session.add(row)
@@ -309,11 +313,12 @@ def screen(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
         "summary": result.get("summary", {}),
         "results": f"/api/v1/lots/{code}/results",
     }
-    # Counted before the write, not holding the database's write lock for the scans.
+    # Made before the write, not holding the database's write lock for the scans.
+    view = lot_view_data(result)
     with session_scope(ctx.factory, read_only=True) as session:
         counted = reads.counted_recordings(session, get_lot(session, code))
     # The screening and the job's outcome in one transaction, made only while this attempt
     # holds the job: a superseded run (its lease expired, the job claimed again) adds none.
     with ctx.write(done=done) as session:
-        _store_screening(session, ctx, code, result, outcome, bearing_ids, counted)
+        _store_screening(session, ctx, code, result, outcome, bearing_ids, counted, view)
     return done

@@ -29,9 +29,9 @@ from app.lots import service as lots
 from app.pages._parts import ACTIVE_JOB_STATUSES, figure_card, job_view
 from app.pages.bearing_table import TableQuery, table_page
 from app.pages.schemas import JobRecordingOut
-from app.reports.aggregates import MAX_FIGURE_POINTS, lot_figures
+from app.reports.aggregates import draw_lot_figures
 from app.reports.service import lot_facts
-from app.reports.table import bearing_rows
+from app.reports.table import bearing_rows, lot_view_data, view_rows, view_verdicts
 from app.reports.wording import (
     BOX_RULE,
     VERDICT_WORDS,
@@ -250,9 +250,10 @@ _VIEWS_LOCK = threading.Lock()
 def screening_view(session: Session, screening: Screening) -> dict[str, Any]:
     """What the lot page draws of a screening: figures, table rows, summary.
 
-    A screening is never changed once stored, so this is kept per screening id for the
-    process's next views (the JSON of a 10 000-bearing lot is 15 MB to read, its figures
-    a second to build); the table's search, filter, sort and page are made per request.
+    Drawn from the compact form the screening stored (:func:`app.reports.table.lot_view_data`;
+    for a screening stored before there was one, made from its whole JSON). A screening is
+    never changed once stored, so this is kept per screening id for the process's next
+    views; the table's search, filter, sort and page are made per request.
 
     Parameters
     ----------
@@ -277,21 +278,22 @@ def screening_view(session: Session, screening: Screening) -> dict[str, Any]:
             if screening.id in kept:
                 kept.move_to_end(screening.id)
                 return kept[screening.id]
-    result = screening.result_json
-    reads.screening_verdicts(session, screening, result)  # the disposition card's, read once
-    summary = with_role_summary(result.get("summary") or {}) or {}
-    bearings = result.get("bearings", [])
+    # The compact form the screening stored; an older screening's from its whole JSON.
+    data = screening.view_json or lot_view_data(screening.result_json)
+    reads.screening_verdicts(session, screening, view_verdicts(data))  # the disposition card's
+    summary = with_role_summary(data["summary"]) or {}
+    rows = view_rows(data)
     view = {
         "figures": {
             name: figure_card(fig, f"fig-{name}", nonce=False)
-            for name, fig in lot_figures(result).items()
+            for name, fig in draw_lot_figures(data["figures"]).items()
         },
-        "figures_per_group": len(bearings) > MAX_FIGURE_POINTS,
-        "rows": bearing_rows(result),
-        "serials": frozenset(b.get("serial") for b in bearings),
+        "figures_per_group": bool(data["figures"]["per_group"]),
+        "rows": rows,
+        "serials": frozenset(r["serial"] for r in rows),
         "summary": summary,
         "references_line": references_line(summary["references"]),
-        "result_criterion": result.get("criterion") or {},
+        "result_criterion": data["criterion"],
     }
     if kept is not None:
         with _VIEWS_LOCK:

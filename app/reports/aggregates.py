@@ -20,21 +20,25 @@ import plotly.graph_objects as go
 
 from app.reports import figures
 from app.reports.wording import VERDICT_ORDER
-from engine import finite_or_none
+from engine import finite_json, finite_or_none
 from engine.screening import box_stats
 from engine.sweep import refine_peak
 
 __all__ = [
+    "FIGURE_BEARING_KEYS",
     "MAX_FIGURE_POINTS",
     "NOMINAL_REFERENCE_COLOUR",
     "Pools",
     "UNDER_REFERENCE_COLOURS",
     "bearing_group",
+    "draw_lot_figures",
     "group_colours",
     "group_labels",
     "lot_box_stats",
+    "lot_figure_data",
     "lot_figures",
     "lot_group_medians",
+    "value_boxes",
 ]
 
 UNDER_REFERENCE_COLOURS = ("#7b3fa0", "#ad5fc6", "#4a2470")
@@ -208,9 +212,116 @@ def lot_group_medians(
     return out
 
 
-def lot_figures(result: Mapping[str, Any]) -> dict[str, go.Figure]:
+FIGURE_BEARING_KEYS = (
+    "serial",
+    "role",
+    "grease_fraction",
+    "verdict",
+    "ratio",
+    "stiffness_factor",
+    "stiffness_factor_interval",
+    "verdict_basis",
+)
+"""What the per-bearing figures of a lot up to :data:`MAX_FIGURE_POINTS` bearings read of each."""
+
+
+def lot_figure_data(result: Mapping[str, Any]) -> dict[str, Any]:
+    """What the lot's figures are drawn from, aggregated and JSON-safe
+    (:func:`draw_lot_figures` draws them; the screening stores it for the lot page).
+
+    Parameters
+    ----------
+    result : dict
+        The screening JSON (``criterion``, ``bearings``, ``summary``).
+
+    Returns
+    -------
+    dict
+        ``criterion``, ``threshold``, ``box`` (:func:`lot_box_stats`), ``medians``
+        (:func:`lot_group_medians`), ``per_group`` (True above :data:`MAX_FIGURE_POINTS`
+        bearings), ``feature`` and ``stiffness`` (boxes per group, :func:`value_boxes`, or
+        the bearings' :data:`FIGURE_BEARING_KEYS`; ``stiffness`` None when no factor was
+        fitted), ``stiffness_threshold`` and ``roc`` (None without one).
+    """
+    criterion = result.get("criterion") or {}
+    pools = _pools(result)
+    bearings = result.get("bearings", [])
+    big = len(bearings) > MAX_FIGURE_POINTS
+    fitted = any(finite_or_none(b.get("stiffness_factor")) is not None for b in bearings)
+    slim = None if big else [{k: b.get(k) for k in FIGURE_BEARING_KEYS} for b in bearings]
+    summary = result.get("summary") or {}
+    st = (summary.get("stiffness") or {}).get("threshold") or {}
+    roc = summary.get("roc")
+    data = {
+        "criterion": criterion,
+        "threshold": finite_or_none(criterion.get("threshold")) or 1.0,
+        "box": lot_box_stats(result, pools),
+        "medians": lot_group_medians(result, pools),
+        "per_group": big,
+        "feature": value_boxes(bearings, "ratio") if big else slim,
+        "stiffness": (value_boxes(bearings, "stiffness_factor") if big else slim)
+        if fitted
+        else None,
+        "stiffness_threshold": finite_or_none(st.get("value")),
+        "roc": _roc_points(roc) if roc else None,
+    }
+    return finite_json(data)
+
+
+def draw_lot_figures(data: Mapping[str, Any]) -> dict[str, go.Figure]:
     """The lot's figures: ``box`` (Fig. 4), ``shift``, ``feature`` (Fig. 5), ``stiffness`` (the
     factor k/k_b per bearing, when fitted) and ``roc`` if any.
+
+    Parameters
+    ----------
+    data : dict
+        :func:`lot_figure_data` of the screening.
+
+    Returns
+    -------
+    dict
+        name -> figure, in the order the report and the lot page show them.
+    """
+    criterion = data["criterion"]
+    medians = data["medians"]
+    colours = group_colours(list(medians))
+    out = {
+        "box": figures.rms_box_figure(data["box"], criterion, colours=colours),
+        "shift": figures.speed_shift_figure(
+            medians,
+            criterion,
+            colours=colours,
+            label_peaks=[g for g in medians if g.startswith("reference")] or None,
+        ),
+    }
+    if data["per_group"]:
+        out["feature"] = figures.per_bearing_box_figure(
+            data["feature"],
+            data["threshold"],
+            title="Fault feature R = rms(s_ref) / rms(s_fault) per group",
+            y_title="R",
+        )
+    else:
+        out["feature"] = figures.fault_feature_figure(data["feature"], data["threshold"])
+    if data["stiffness"] is not None:
+        if data["per_group"]:
+            out["stiffness"] = figures.per_bearing_box_figure(
+                data["stiffness"],
+                data["stiffness_threshold"],
+                title="Stiffness factor k/k_b per group, from each bearing's rms-speed curve",
+                y_title="k/k_b",
+            )
+        else:
+            out["stiffness"] = figures.stiffness_factor_figure(
+                data["stiffness"], data["stiffness_threshold"]
+            )
+    if data["roc"]:
+        out["roc"] = figures.roc_figure(data["roc"])
+    return out
+
+
+def lot_figures(result: Mapping[str, Any]) -> dict[str, go.Figure]:
+    """The lot's figures (:func:`draw_lot_figures` of :func:`lot_figure_data`).
 
     Parameters
     ----------
@@ -222,47 +333,7 @@ def lot_figures(result: Mapping[str, Any]) -> dict[str, go.Figure]:
     dict
         name -> figure, in the order the report and the lot page show them.
     """
-    criterion = result.get("criterion") or {}
-    threshold = finite_or_none(criterion.get("threshold")) or 1.0
-    pools = _pools(result)
-    medians = lot_group_medians(result, pools)
-    colours = group_colours(list(medians))
-    bearings = result.get("bearings", [])
-    out = {
-        "box": figures.rms_box_figure(lot_box_stats(result, pools), criterion, colours=colours),
-        "shift": figures.speed_shift_figure(
-            medians,
-            criterion,
-            colours=colours,
-            label_peaks=[g for g in medians if g.startswith("reference")] or None,
-        ),
-    }
-    big = len(bearings) > MAX_FIGURE_POINTS
-    if big:
-        out["feature"] = figures.per_bearing_box_figure(
-            value_boxes(bearings, "ratio"),
-            threshold,
-            title="Fault feature R = rms(s_ref) / rms(s_fault) per group",
-            y_title="R",
-        )
-    else:
-        out["feature"] = figures.fault_feature_figure(bearings, threshold)
-    if any(finite_or_none(b.get("stiffness_factor")) is not None for b in bearings):
-        st = ((result.get("summary") or {}).get("stiffness") or {}).get("threshold") or {}
-        st_value = finite_or_none(st.get("value"))
-        if big:
-            out["stiffness"] = figures.per_bearing_box_figure(
-                value_boxes(bearings, "stiffness_factor"),
-                st_value,
-                title="Stiffness factor k/k_b per group, from each bearing's rms-speed curve",
-                y_title="k/k_b",
-            )
-        else:
-            out["stiffness"] = figures.stiffness_factor_figure(bearings, st_value)
-    roc = (result.get("summary") or {}).get("roc")
-    if roc:
-        out["roc"] = figures.roc_figure(_roc_points(roc))
-    return out
+    return draw_lot_figures(lot_figure_data(result))
 
 
 def value_boxes(bearings: Sequence[Mapping[str, Any]], key: str) -> list[dict[str, Any]]:

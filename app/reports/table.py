@@ -8,10 +8,18 @@ import io
 from collections.abc import Mapping
 from typing import Any
 
-from engine import finite_or_none
+from app.reports.aggregates import lot_figure_data
+from engine import finite_json, finite_or_none
 from engine.screening import speed_key
 
-__all__ = ["REPORT_CSV_COLUMNS", "bearing_rows", "build_report_csv"]
+__all__ = [
+    "REPORT_CSV_COLUMNS",
+    "bearing_rows",
+    "build_report_csv",
+    "lot_view_data",
+    "view_rows",
+    "view_verdicts",
+]
 
 REPORT_CSV_COLUMNS = (
     "serial",
@@ -132,6 +140,85 @@ def _cell(v: Any) -> str:
 def _interval_cell(iv: tuple[float, float] | None) -> str:
     """``[lo, hi]`` with each number as Python writes it, '' for none."""
     return "" if iv is None else f"[{iv[0]!r}, {iv[1]!r}]"
+
+
+def lot_view_data(result: Mapping[str, Any]) -> dict[str, Any]:
+    """What the lot page shows of a screening, JSON-safe and compact: the screening stores
+    it, so that the page's first view neither reads the whole screening (15 MB for 10 000
+    bearings) nor walks its bearings. :func:`view_rows` and :func:`view_verdicts` read it.
+
+    Parameters
+    ----------
+    result : dict
+        The JSON of ``bearing-screen screen --json``.
+
+    Returns
+    -------
+    dict
+        ``rows`` (:func:`bearing_rows` as columns: key -> one value per bearing),
+        ``verdicts`` (each bearing's verdict as the screening gives it, None included),
+        ``figures`` (:func:`app.reports.aggregates.lot_figure_data`), ``summary`` and
+        ``criterion``.
+    """
+    rows = bearing_rows(result)
+    keys = list(rows[0]) if rows else []
+    view = {
+        "rows": {k: [r[k] for r in rows] for k in keys},
+        "verdicts": [b.get("verdict") for b in result.get("bearings", [])],
+        "figures": lot_figure_data(result),
+        "summary": result.get("summary") or {},
+        "criterion": result.get("criterion") or {},
+    }
+    return finite_json(view)
+
+
+def view_rows(view: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """The table rows of :func:`lot_view_data` (as :func:`bearing_rows` gives them).
+
+    Parameters
+    ----------
+    view : dict
+        :func:`lot_view_data` of the screening.
+
+    Returns
+    -------
+    list of dict
+        One row per bearing.
+    """
+    columns = view["rows"]
+    keys = list(columns)
+    rows = [dict(zip(keys, values, strict=True)) for values in zip(*columns.values(), strict=True)]
+    for row in rows:  # JSON has no tuples
+        iv = row.get("stiffness_factor_interval")
+        if iv is not None:
+            row["stiffness_factor_interval"] = (iv[0], iv[1])
+    return rows
+
+
+def view_verdicts(view: Mapping[str, Any]) -> dict[str, Any]:
+    """The bearings of :func:`lot_view_data` with only serial, role and verdict, as the
+    screening lists them (``{"bearings": [...]}``, what
+    :func:`app.lots.reads.screening_verdicts` reads).
+
+    Parameters
+    ----------
+    view : dict
+        :func:`lot_view_data` of the screening.
+
+    Returns
+    -------
+    dict
+        ``{"bearings": [{"serial", "role", "verdict"}, ...]}``.
+    """
+    columns = view["rows"]
+    return {
+        "bearings": [
+            {"serial": serial, "role": role, "verdict": verdict}
+            for serial, role, verdict in zip(
+                columns.get("serial", []), columns.get("role", []), view["verdicts"], strict=True
+            )
+        ]
+    }
 
 
 def build_report_csv(result: Mapping[str, Any]) -> str:

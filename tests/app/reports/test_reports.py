@@ -17,15 +17,16 @@ from sqlalchemy import event, select
 
 from app.auth.service import create_token
 from app.core.db import make_engine, make_sessionmaker, session_scope
-from app.core.models import Bearing, Blob, Recording, utcnow
+from app.core.models import Bearing, Blob, Recording, Screening, utcnow
 from app.core.resources import plotly_js_path
 from app.core.settings import Settings
 from app.lots import reads
 from app.lots import service as lots
 from app.main import create_app
+from app.pages import service as pages
 from app.reports import html as report_html
 from app.reports.aggregates import group_labels, lot_box_stats
-from app.reports.table import build_report_csv
+from app.reports.table import build_report_csv, lot_view_data
 from app.reports.templating import script_safe, style_safe
 from app.reports.wording import VERDICT_ORDER
 from app.simulation.demo import DemoSetup, prepare_data_dir, set_up_demo
@@ -327,4 +328,40 @@ def test_the_screening_keeps_its_lots_counts_and_a_new_recording_recounts(demo: 
             session.rollback()
     finally:
         reads.forget_kept()  # the recording rolled back: its id may come again
+        engine.dispose()
+
+
+def test_the_lot_page_draws_the_same_from_the_stored_view_as_from_the_whole_screening(
+    demo: Demo,
+) -> None:
+    client, setup, _headers = demo
+    _log_in(client, setup)
+    settings = Settings(data_dir=setup.data_dir, database_url="", workers=1, secret_key="k")
+    engine = make_engine(settings.resolved_database_url)
+    factory = make_sessionmaker(engine)
+
+    def latest(session: Any) -> Screening:
+        lot = lots.get_lot(session, setup.lot_code)
+        return session.scalars(
+            select(Screening).where(Screening.lot_id == lot.id).order_by(Screening.id.desc())
+        ).first()
+
+    def page() -> str:
+        pages.forget_kept()  # the first view in this process, each time
+        r = client.get(f"/lots/{setup.lot_code}?size=10")
+        assert r.status_code == 200
+        return re.sub(r'nonce="[^"]*"', 'nonce=""', r.text)
+
+    try:
+        with session_scope(factory) as session:
+            stored = latest(session).view_json
+            assert stored == lot_view_data(latest(session).result_json)
+        from_stored = page()
+        with session_scope(factory) as session:
+            latest(session).view_json = None  # as a screening stored before the compact form
+        assert page() == from_stored
+    finally:
+        with session_scope(factory) as session:
+            latest(session).view_json = stored
+        pages.forget_kept()
         engine.dispose()
