@@ -22,7 +22,10 @@ from typing import Any
 from sqlalchemy import Engine, func, select
 from sqlalchemy.orm import Session, load_only
 
+from app.core.errors import Conflict
 from app.core.models import Bearing, Lot, Recording, Screening
+from app.reports.bearing_table import TableQuery, table_page
+from app.reports.table import bearing_rows, lot_view_data, view_rows
 
 __all__ = [
     "RecordingStats",
@@ -30,7 +33,10 @@ __all__ = [
     "forget_kept",
     "latest_screening_head",
     "recording_stats",
+    "results_page",
+    "screening_rows",
     "screening_verdicts",
+    "unlisted_rows",
 ]
 
 
@@ -101,6 +107,127 @@ def screening_verdicts(
             while len(kept) > _VERDICTS_KEPT:
                 kept.popitem(last=False)
     return out
+
+
+_ROWS: weakref.WeakKeyDictionary[Engine, OrderedDict[int, list[dict[str, Any]]]] = (
+    weakref.WeakKeyDictionary()
+)
+"""Per database, the table rows of the screenings read lately, by screening id."""
+_ROWS_KEPT = 4
+_ROWS_LOCK = threading.Lock()
+
+
+def screening_rows(
+    session: Session, screening: Screening, view: dict[str, Any] | None = None
+) -> list[dict[str, Any]]:
+    """The per-bearing table of a screening (:func:`app.reports.table.bearing_rows`' rows),
+    kept per screening id for the process's next requests (a stored screening never changes).
+
+    Read from the compact form the screening stored (:func:`app.reports.table.lot_view_data`);
+    for a screening stored before there was one, made from its whole JSON.
+
+    Parameters
+    ----------
+    session : Session
+        A database session.
+    screening : Screening
+        The screening's row (its stored forms are read only when the rows are not kept).
+    view : dict, optional
+        Its compact form, when the caller has read it already.
+
+    Returns
+    -------
+    list of dict
+        One row per bearing the screening lists, in its order (shared: not to be changed).
+    """
+    bind = session.get_bind()
+    kept = None
+    if isinstance(bind, Engine):
+        with _ROWS_LOCK:
+            kept = _ROWS.setdefault(bind, OrderedDict())
+            if screening.id in kept:
+                kept.move_to_end(screening.id)
+                return kept[screening.id]
+    if view is None:
+        view = screening.view_json or lot_view_data(screening.result_json)
+    rows = view_rows(view)
+    if kept is not None:
+        with _ROWS_LOCK:
+            kept[screening.id] = rows
+            while len(kept) > _ROWS_KEPT:
+                kept.popitem(last=False)
+    return rows
+
+
+def unlisted_rows(
+    session: Session, lot: Lot, listed: frozenset[str | None]
+) -> list[dict[str, Any]]:
+    """Table rows for the lot's bearings that the latest screening does not list and that
+    have no recording (added since): incomplete, "no recordings".
+
+    Parameters
+    ----------
+    session : Session
+        A database session.
+    lot : Lot
+        The lot's row.
+    listed : frozenset of str
+        The serials the screening lists.
+
+    Returns
+    -------
+    list of dict
+        Rows as :func:`app.reports.table.bearing_rows` gives them, in the bearings' order.
+    """
+    bare = session.execute(
+        select(Bearing.serial, Bearing.role, Bearing.grease_fraction)
+        .outerjoin(Recording, Recording.bearing_id == Bearing.id)
+        .where(Bearing.lot_id == lot.id, Recording.id.is_(None))
+        .order_by(Bearing.id)
+    ).all()
+    unlisted = [
+        {"serial": serial, "role": role, "grease_fraction": grease, "note": "no recordings"}
+        for serial, role, grease in bare
+        if serial not in listed
+    ]
+    return bearing_rows({"bearings": unlisted})  # incomplete, every column of the table
+
+
+def results_page(session: Session, lot: Lot, query: TableQuery) -> dict[str, Any]:
+    """One page of the lot's per-bearing results, searched, filtered and sorted over the
+    whole lot as the lot page's table is (409 before the lot is screened; 422 for a page
+    past the last).
+
+    Parameters
+    ----------
+    session : Session
+        A database session.
+    lot : Lot
+        The lot's row.
+    query : TableQuery
+        Which page (:func:`app.reports.bearing_table.table_query`).
+
+    Returns
+    -------
+    dict
+        ``lot``, ``screening_id``, ``screened_at``, ``total``, ``matched``, ``page``,
+        ``pages``, ``size`` and ``bearings`` (this page's rows).
+    """
+    screening = latest_screening_head(session, lot)
+    if screening is None:
+        raise Conflict(
+            f"lot {lot.code!r} has not been screened yet; POST /api/v1/lots/{lot.code}/screen first"
+        )
+    rows = screening_rows(session, screening)
+    rows = rows + unlisted_rows(session, lot, frozenset(r["serial"] for r in rows))
+    table = table_page(rows, query)
+    return {
+        "lot": lot.code,
+        "screening_id": screening.id,
+        "screened_at": screening.created_at,
+        **{k: table[k] for k in ("total", "matched", "page", "pages", "size")},
+        "bearings": table["rows"],
+    }
 
 
 @dataclass(frozen=True)
@@ -277,3 +404,5 @@ def forget_kept() -> None:
         _STATS.clear()
     with _VERDICTS_LOCK:
         _VERDICTS.clear()
+    with _ROWS_LOCK:
+        _ROWS.clear()

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Request, Response
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import JSONResponse
 
 from app.auth.deps import QAWriter, Reader, RigWriter
@@ -10,17 +12,28 @@ from app.core.deps import LotCodePath, SerialPath, SessionDep
 from app.core.negotiation import CSV_CONTENT, CSVResponse, wants_csv
 from app.core.openapi import AUTH_ERRORS, BODY_ERRORS, Responses, error
 from app.jobs.schemas import JobOut
-from app.lots import service
+from app.lots import reads, service
 from app.lots.references import require_reference_right
 from app.lots.schemas import (
     EDITABLE,
     BearingCreate,
     BearingOut,
+    BearingResultOut,
+    BearingResultsPage,
     CriterionIn,
     LotCreate,
     LotOut,
     LotUpdate,
 )
+from app.reports.bearing_table import (
+    DEFAULT_PAGE_SIZE,
+    MAX_PAGE_SIZE,
+    MAX_QUERY_CHARS,
+    MIN_PAGE_SIZE,
+    SORT_COLUMNS,
+    table_query,
+)
+from app.reports.wording import VERDICT_ORDER
 
 router = APIRouter(tags=["lots"])
 
@@ -175,3 +188,46 @@ def get_results(
             headers={"Content-Disposition": f'attachment; filename="{code}-results.csv"'},
         )
     return JSONResponse(service.results(session, code))
+
+
+MAX_PAGE = 100_000
+"""Pages beyond any lot's (a million bearings at the smallest page size)."""
+VERDICT_PATTERN = f"^({'|'.join(VERDICT_ORDER)})$"
+SORT_PATTERN = f"^({'|'.join(SORT_COLUMNS)})$"
+
+
+@router.get(
+    "/lots/{code}/results/bearings",
+    response_model=BearingResultsPage,
+    responses={
+        **AUTH_ERRORS,
+        404: error("unknown lot"),
+        409: error("the lot has not been screened yet"),
+        422: error("a parameter is out of its bounds, or the page is past the last"),
+    },
+)
+def list_result_bearings(
+    code: LotCodePath,
+    session: SessionDep,
+    principal: Reader,
+    q: Annotated[str, Query(max_length=MAX_QUERY_CHARS, description="part of a serial")] = "",
+    verdict: Annotated[str | None, Query(pattern=VERDICT_PATTERN)] = None,
+    sort: Annotated[str | None, Query(pattern=SORT_PATTERN, description="a column")] = None,
+    order: Literal["asc", "desc"] = "asc",
+    page: Annotated[int, Query(ge=1, le=MAX_PAGE)] = 1,
+    size: Annotated[int, Query(ge=MIN_PAGE_SIZE, le=MAX_PAGE_SIZE)] = DEFAULT_PAGE_SIZE,
+) -> BearingResultsPage:
+    """The latest screening's bearings a page at a time, as the lot page's table: ``q``
+    searches serials, ``verdict`` filters, ``sort``/``order`` sort the whole lot (blanks
+    last), then ``page`` of ``size``."""
+    lot = service.get_lot(session, code)
+    answer = reads.results_page(session, lot, table_query(q, verdict, sort, order, page, size))
+    bearings = [
+        BearingResultOut(
+            **{k: v for k, v in row.items() if k not in ("rms_ref", "rms_fault")},
+            rms_ref_m_s2=row["rms_ref"],
+            rms_fault_m_s2=row["rms_fault"],
+        )
+        for row in answer["bearings"]
+    ]
+    return BearingResultsPage(**{**answer, "bearings": bearings})

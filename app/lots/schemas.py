@@ -227,3 +227,40 @@ class CriterionIn(BaseModel):
                 "give both reference_speed_rpm and fault_speed_rpm, or source: 'references' / 'model'"
             )
         return self
+
+
+class BearingResultOut(BaseModel):
+    """One bearing's row of the lot's results table (as the lot page's table shows it)."""
+
+    serial: str
+    role: str
+    grease_fraction: float | None
+    ratio: float | None = Field(description="R = rms(s_ref) / rms(s_fault)")
+    ratio_uncertainty: float | None
+    ratio_verdict: str | None
+    stiffness_factor: float | None = Field(description="k/k_b from the rms-speed curve")
+    stiffness_factor_interval: list[float] | None = Field(description="[lo, hi]")
+    stiffness_verdict: str | None
+    verdict: str = Field(description="pass, marginal, fail or incomplete")
+    verdict_basis: str
+    basis: str = Field(description="which verdict ruled: ratio or stiffness_factor")
+    disagreement: str | None = Field(description="when R's and k's verdicts differ, which ruled")
+    rms_ref_m_s2: float | None = Field(description="median rms at s_ref [m/s^2]")
+    rms_fault_m_s2: float | None = Field(description="median rms at s_fault [m/s^2]")
+    recordings: int
+    speeds: int
+    note: str | None
+
+
+class BearingResultsPage(BaseModel):
+    """``GET /lots/{code}/results/bearings``: one page of the latest screening's bearings."""
+
+    lot: str
+    screening_id: int
+    screened_at: IsoTime
+    total: int = Field(description="the bearings of the lot's table")
+    matched: int = Field(description="of them, those the search and the filter keep")
+    page: int
+    pages: int = Field(description="at least 1")
+    size: int
+    bearings: list[BearingResultOut]

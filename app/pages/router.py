@@ -30,12 +30,12 @@ from app.core.deps import MAX_ID, IdPath, SessionDep
 from app.core.errors import ServiceError
 from app.core.resources import plotly_js_path, templates_dir
 from app.pages import bearing, design, service
-from app.pages.bearing_table import MAX_QUERY_CHARS, table_query
 from app.pages.quality import lot_quality
 from app.pages.schemas import JobRecordingOut
 from app.pages.sequential import lot_sequential
 from app.recordings.formats import MAX_SPEED_RPM
 from app.reports import service as reports
+from app.reports.bearing_table import MAX_QUERY_CHARS, table_query
 from app.reports.templating import page_environment
 
 templates = Jinja2Templates(env=page_environment(templates_dir("app.pages")))

@@ -27,11 +27,11 @@ from app.core.models import Bearing, Design, Job, Lot, Recording, Screening
 from app.lots import reads
 from app.lots import service as lots
 from app.pages._parts import ACTIVE_JOB_STATUSES, figure_card, job_view
-from app.pages.bearing_table import TableQuery, table_page
 from app.pages.schemas import JobRecordingOut
 from app.reports.aggregates import draw_lot_figures
+from app.reports.bearing_table import TableQuery, table_page
 from app.reports.service import lot_facts
-from app.reports.table import bearing_rows, lot_view_data, view_rows, view_verdicts
+from app.reports.table import lot_view_data, view_verdicts
 from app.reports.wording import (
     BOX_RULE,
     VERDICT_WORDS,
@@ -203,7 +203,7 @@ def lot_page(session: Session, code: str, table: TableQuery | None = None) -> di
     dict
         The template's context: the lot, its provenance and criterion, and, once it is
         screened, its figures, summary and one page of the per-bearing table (``table``,
-        :func:`app.pages.bearing_table.table_page`; ``rows`` are that page's rows).
+        :func:`app.reports.bearing_table.table_page`; ``rows`` are that page's rows).
     """
     lot = lots.get_lot(session, code)
     criterion = lots.criterion_json(lot)
@@ -230,7 +230,7 @@ def lot_page(session: Session, code: str, table: TableQuery | None = None) -> di
     }
     if screening is not None:
         shown = screening_view(session, screening)
-        rows = shown["rows"] + _rows_without_recordings(session, lot, shown["serials"])
+        rows = shown["rows"] + reads.unlisted_rows(session, lot, shown["serials"])
         view.update({k: v for k, v in shown.items() if k not in ("rows", "serials", "figures")})
         view["figures"] = {k: Markup(with_nonce(str(v))) for k, v in shown["figures"].items()}
         view["table"] = table_page(rows, table or TableQuery())
@@ -282,7 +282,7 @@ def screening_view(session: Session, screening: Screening) -> dict[str, Any]:
     data = screening.view_json or lot_view_data(screening.result_json)
     reads.screening_verdicts(session, screening, view_verdicts(data))  # the disposition card's
     summary = with_role_summary(data["summary"]) or {}
-    rows = view_rows(data)
+    rows = reads.screening_rows(session, screening, data)
     view = {
         "figures": {
             name: figure_card(fig, f"fig-{name}", nonce=False)
@@ -309,25 +309,6 @@ def forget_kept() -> None:
     with _VIEWS_LOCK:
         _VIEWS.clear()
     reads.forget_kept()
-
-
-def _rows_without_recordings(
-    session: Session, lot: Lot, listed: frozenset[str | None]
-) -> list[dict[str, Any]]:
-    """Table rows for the lot's bearings that the latest screening does not list and that
-    have no recording (added since): incomplete, "no recordings"."""
-    bare = session.execute(
-        select(Bearing.serial, Bearing.role, Bearing.grease_fraction)
-        .outerjoin(Recording, Recording.bearing_id == Bearing.id)
-        .where(Bearing.lot_id == lot.id, Recording.id.is_(None))
-        .order_by(Bearing.id)
-    ).all()
-    unlisted = [
-        {"serial": serial, "role": role, "grease_fraction": grease, "note": "no recordings"}
-        for serial, role, grease in bare
-        if serial not in listed
-    ]
-    return bearing_rows({"bearings": unlisted})  # incomplete, every column of the table
 
 
 def _lot_info(session: Session, lot: Lot, stats: reads.RecordingStats) -> dict[str, Any]:

@@ -77,3 +77,28 @@ def test_filtered_searched_and_paged_table_shows_the_apis_verdicts(
             "cells => cells.map(c => c.dataset.value)"
         )
         assert [float(v) for v in values if v] == pytest.approx(ratios[:10])
+
+
+def test_the_paged_results_api_answers_what_the_table_shows(
+    page: Page, live_server: LiveServer
+) -> None:
+    url, code = live_server.url, live_server.lot_code
+    page.goto(f"{url}/lots/{code}")
+    verdict = Counter(b["verdict"] for b in _bearings(page, live_server)).most_common(1)[0][0]
+    for query in (
+        "size=10",
+        f"verdict={verdict}&size=10",
+        "sort=ratio&order=desc&size=10&page=2",
+        "q=s&sort=serial&order=desc&size=10",
+    ):
+        api = page.request.get(f"{url}/api/v1/lots/{code}/results/bearings?{query}")
+        if api.status == 422:  # a lot of 10 bearings or fewer has no page 2
+            assert "ask for page 1 to 1" in api.json()["detail"]
+            continue
+        assert api.ok, api.text()
+        answer = api.json()
+        page.goto(f"{url}/lots/{code}?{query}")
+        shown = list(_shown(page).items())
+        assert shown == [(b["serial"], b["verdict"]) for b in answer["bearings"]], query
+        matched = page.locator("#bearings-count").get_attribute("data-matched")
+        assert matched == str(answer["matched"]), query

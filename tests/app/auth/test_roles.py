@@ -103,6 +103,13 @@ ROUTES = [
     ("POST", "/api/v1/lots/{code}/screen", "/api/v1/lots/M1/screen", lambda: {}, QA),
     ("GET", "/api/v1/lots/{code}/results", "/api/v1/lots/M1/results", lambda: {}, READ),
     (
+        "GET",
+        "/api/v1/lots/{code}/results/bearings",
+        "/api/v1/lots/M1/results/bearings?verdict=fail&sort=ratio&order=desc&size=10",
+        lambda: {},
+        READ,
+    ),
+    (
         "POST",
         "/api/v1/lots/{code}/bearings/{serial}/recordings",
         "/api/v1/lots/M1/bearings/B1/recordings?speed_rpm=3815&sample_rate_hz=10000",

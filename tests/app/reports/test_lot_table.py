@@ -9,7 +9,8 @@ from typing import Any
 import pytest
 
 from app.core.errors import Invalid
-from app.pages.bearing_table import (
+from app.reports.aggregates import MAX_FIGURE_POINTS, lot_figures
+from app.reports.bearing_table import (
     DEFAULT_PAGE_SIZE,
     MAX_PAGE_SIZE,
     MIN_PAGE_SIZE,
@@ -17,7 +18,6 @@ from app.pages.bearing_table import (
     table_page,
     table_query,
 )
-from app.reports.aggregates import MAX_FIGURE_POINTS, lot_figures
 
 
 def _rows(n: int) -> list[dict[str, Any]]:

@@ -365,3 +365,38 @@ def test_the_lot_page_draws_the_same_from_the_stored_view_as_from_the_whole_scre
             latest(session).view_json = stored
         pages.forget_kept()
         engine.dispose()
+
+
+def test_the_paged_results_api_is_the_lots_table(demo: Demo) -> None:
+    client, setup, headers = demo
+    _log_in(client, setup)
+    code, viewer = setup.lot_code, headers["viewer"]
+    url = f"/api/v1/lots/{code}/results/bearings"
+    results = client.get(f"/api/v1/lots/{code}/results", headers=viewer).json()["bearings"]
+    whole = client.get(url, params={"size": 500}, headers=viewer)
+    assert whole.status_code == 200, whole.text
+    body = whole.json()
+    assert (body["total"], body["matched"], body["page"], body["pages"]) == (
+        len(results), len(results), 1, 1
+    )  # fmt: skip
+    assert [b["serial"] for b in body["bearings"]] == [b["serial"] for b in results]
+    for mine, theirs in zip(body["bearings"], results, strict=True):
+        assert (mine["verdict"], mine["ratio"]) == (theirs["verdict"], theirs["ratio"])
+        assert mine["stiffness_factor"] == theirs.get("stiffness_factor")
+    # As the page's table: filtered, sorted over the lot, page for page.
+    for query in ({"verdict": results[0]["verdict"]}, {"sort": "ratio", "order": "desc"}):
+        answer = client.get(url, params={**query, "size": 10}, headers=viewer).json()
+        shown = client.get(f"/lots/{code}", params={**query, "size": 10}).text
+        serials = re.findall(rf'href="/lots/{re.escape(code)}/bearings/([^"#?]+)"', shown)
+        assert serials == [b["serial"] for b in answer["bearings"]], query
+        assert f'data-matched="{answer["matched"]}"' in shown
+    for params, says in (
+        ({"page": 2}, "ask for page 1 to 1"),
+        ({"size": 5}, "greater than or equal to 10"),
+        ({"verdict": "good"}, "pattern"),
+        ({"sort": "colour"}, "pattern"),
+    ):
+        r = client.get(url, params=params, headers=viewer)
+        assert r.status_code == 422 and says in r.text, (params, r.text[:300])
+    missing = client.get("/api/v1/lots/NO-SUCH-LOT/results/bearings", headers=viewer)
+    assert missing.status_code == 404

@@ -5,7 +5,8 @@ A lot of 10 000 bearings is 10 000 rows; a browser lays that out in seconds, and
 reads it whole. The server does the search, the filter and the sort on the rows of
 :func:`app.reports.table.bearing_rows` (plain dicts, a few milliseconds for 10 000) and
 sends one page with links to the others. The query is checked here, so a wrong page
-number or page size is a 422 that says which values are allowed.
+number or page size is a 422 that says which values are allowed. The REST API's paged
+results (``GET /lots/{code}/results/bearings``) are the same pages.
 """
 
 from __future__ import annotations
