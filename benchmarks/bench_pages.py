@@ -20,8 +20,11 @@ Then the app (``create_app``, no worker pool) answers in this process over ASGI 
 Starlette's TestClient: the server's time plus microseconds of in-process transport):
 
 - ``GET /lots/{code}`` once cold (the first view after the screening, in a process that has
-  served a page before: its JSON read, figures built, the recordings counted) and ``--repeats`` times warm (what the process kept), and a
-  filtered, sorted later page of the table,
+  served a page before: what the screening stored for it read, the figures drawn) and
+  ``--repeats`` times warm (what the process kept), then once cold as a screening stored
+  before migration 0008 is viewed (nothing stored for it: the recordings counted, the whole
+  JSON read), and a filtered, sorted later page of the table, and the same page of the
+  paged results API (``/api/v1/lots/{code}/results/bearings``),
 - ``GET /api/v1/lots/{code}/report`` (the self-contained HTML, plotly.js inlined) and
   ``/report.csv``, and ``GET /lots``.
 
@@ -49,8 +52,9 @@ from typing import TypedDict
 
 import httpx
 import numpy as np
+from fastapi import FastAPI
 from fastapi.testclient import TestClient
-from sqlalchemy import insert, select
+from sqlalchemy import insert, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,7 +63,7 @@ sys.path.insert(0, str(ROOT))
 from app.auth import service as auth  # noqa: E402
 from app.core.db import make_engine, make_sessionmaker, session_scope  # noqa: E402
 from app.core.migrate import upgrade  # noqa: E402
-from app.core.models import Bearing, Blob, Recording, utcnow  # noqa: E402
+from app.core.models import Bearing, Blob, Lot, Recording, Screening, utcnow  # noqa: E402
 from app.core.settings import Settings  # noqa: E402
 from app.lots import service as lots  # noqa: E402
 from app.main import create_app  # noqa: E402
@@ -358,6 +362,35 @@ def browser_render(data_dir: Path, code: str, runs: int) -> BrowserTiming | None
     }
 
 
+def legacy_first_view(app: FastAPI, client: TestClient, code: str) -> float:
+    """The lot page's first view of the same screening as one stored before migration 0008
+    reads it (no stored counts nor compact view: the recordings counted, the whole JSON
+    read, the figures' data made from it), in the same process just after the stored one;
+    the screening's stored forms are put back after."""
+    factory = app.state.sessionmaker
+    with session_scope(factory) as session:
+        lot_id = session.scalar(select(Lot.id).where(Lot.code == code))
+        row = session.scalars(
+            select(Screening).where(Screening.lot_id == lot_id).order_by(Screening.id.desc())
+        ).first()
+        assert row is not None
+        sid, kept = row.id, (row.recordings_json, row.view_json)
+        row.recordings_json = row.view_json = None
+    pages.forget_kept()
+    t0 = time.perf_counter()
+    r = client.get(f"/lots/{code}")
+    seconds = time.perf_counter() - t0
+    assert r.status_code == 200, r.text[:300]
+    with session_scope(factory) as session:
+        session.execute(
+            update(Screening)
+            .where(Screening.id == sid)
+            .values(recordings_json=kept[0], view_json=kept[1])
+        )
+    pages.forget_kept()
+    return seconds
+
+
 class PagesRun(TypedDict):
     """What :func:`run` measured, and of what."""
 
@@ -366,8 +399,11 @@ class PagesRun(TypedDict):
     screening: JobTime
     page_first: float
     page: Timing
+    legacy_first: float
     paged_first: float
     paged: Timing
+    api_first: float
+    api: Timing
     report_first: float
     report: Timing
     csv_first: float
@@ -398,10 +434,18 @@ def run(n_bearings: int, repeats: int, browser_runs: int) -> PagesRun:
             paged_first, paged = time_get(
                 client, f"/lots/{code}?verdict=fail&sort=ratio&order=desc&page={later}", repeats
             )
+            api_first, api = time_get(
+                client,
+                f"/api/v1/lots/{code}/results/bearings?verdict=fail&sort=ratio&order=desc"
+                f"&page={later}",
+                repeats,
+            )
+            legacy_first = legacy_first_view(app, client, code)
             report_first, report = time_get(client, f"/api/v1/lots/{code}/report", repeats)
             csv_first, csv = time_get(client, f"/api/v1/lots/{code}/report.csv", repeats)
             _, lots_page = time_get(client, "/lots", repeats)
-        log(f"{n_bearings}: page {page_first:.2f} s cold, {page[1]:.3f} s warm; report "
+        log(f"{n_bearings}: page {page_first:.2f} s cold ({legacy_first:.2f} s without the "
+            f"stored view), {page[1]:.3f} s warm; report "
             f"{report_first:.2f} s; CSV {csv_first:.2f} s")  # fmt: skip
         browser = None
         if browser_runs:
@@ -419,8 +463,11 @@ def run(n_bearings: int, repeats: int, browser_runs: int) -> PagesRun:
         "screening": screening,
         "page_first": page_first,
         "page": page,
+        "legacy_first": legacy_first,
         "paged_first": paged_first,
         "paged": paged,
+        "api_first": api_first,
+        "api": api,
         "report_first": report_first,
         "report": report,
         "csv_first": csv_first,
@@ -432,7 +479,7 @@ def run(n_bearings: int, repeats: int, browser_runs: int) -> PagesRun:
     }
 
 
-LIMITS = {"page": 1.0, "paged": 1.0, "report": 3.0, "csv": 3.0, "lots": 1.0}
+LIMITS = {"page": 1.0, "paged": 1.0, "api": 1.0, "report": 3.0, "csv": 3.0, "lots": 1.0}
 """Seconds each GET must stay under; the browser's drawing 2 s, the screening 60 s."""
 
 
@@ -452,10 +499,14 @@ def section(runs: list[PagesRun]) -> str:
         "",
         f"Lots of {', '.join(str(r['n']) for r in runs)} bearings x {len(SPEEDS)} speeds x "
         f"{REPEATS} repeats in SQLite, stored in bulk and screened by the jobs' own code; each "
-        "GET over in-process ASGI: the first after the screening (cold: the screening's JSON "
-        "read, its figures built, the recordings counted) and, warm, the best and median of "
-        f"{head['repeats']} more (what the process keeps: a stored screening never changes, a "
-        "recording is only ever added). "
+        "GET over in-process ASGI: the first after the screening (cold: what the screening "
+        "stored for its first view read, the lot's recordings as it counted them and the "
+        "compact form of its table and figures' data, the figures drawn) and, warm, the best "
+        f"and median of {head['repeats']} more (what the process keeps: a stored screening "
+        "never changes, a recording is only ever added). Beside it, in the same process just "
+        "after, the first view of the same screening as one stored before migration 0008 "
+        "(nothing stored for it: the recordings counted, the whole JSON read, the figures' data "
+        "and the table made from it). "
         f"{dt.date.today().isoformat()}, {platform.processor() or platform.machine()}, "
         f"{os.cpu_count()} cores, Python {platform.python_version()}; load average "
         + ", ".join(f"{r['load']:.1f}" for r in runs)
@@ -468,6 +519,7 @@ def section(runs: list[PagesRun]) -> str:
     names = {
         "page": "`/lots/{code}` (the page: figures, first 100 rows)",
         "paged": "`/lots/{code}?verdict=fail&sort=ratio&order=desc&page=2`",
+        "api": "`/api/v1/lots/{code}/results/bearings?verdict=fail&sort=ratio&order=desc&page=2`",
         "report": "`/api/v1/lots/{code}/report` (HTML, plotly.js inlined)",
         "csv": "`/api/v1/lots/{code}/report.csv`",
     }
@@ -480,6 +532,12 @@ def section(runs: list[PagesRun]) -> str:
                 f"| {r['n']} | {name} | {_ms(first)} | {_ms(best)} | {_ms(med)} | "
                 f"{size / 1e6:.2f} | < {LIMITS[key]:g} s: {ok} |"
             )
+            if key == "page":
+                lines.append(
+                    f"| {r['n']} | the same, a screening stored before migration 0008 | "
+                    f"{_ms(r['legacy_first'])} ({r['legacy_first'] / r['page_first']:.1f} x) | "
+                    "| | | |"
+                )
         best, med, size = r["lots"]
         lines.append(f"| {r['n']} | `/lots` | | {_ms(best)} | {_ms(med)} | {size / 1e6:.2f} | |")
     lines += [
@@ -545,7 +603,7 @@ def main(argv: list[str] | None = None) -> int:
     missed = [
         (r["n"], key)
         for r in runs
-        for key in ("page", "paged", "report", "csv")
+        for key in ("page", "paged", "api", "report", "csv")
         if max(r[f"{key}_first"], r[key][1]) >= LIMITS[key]  # type: ignore[literal-required]
     ]
     missed += [(r["n"], "screening") for r in runs if r["screening"]["wall"] >= 60]
