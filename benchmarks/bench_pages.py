@@ -41,16 +41,13 @@ import os
 import platform
 import resource
 import shutil
-import socket
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import TypedDict
 
-import httpx
 import numpy as np
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
@@ -69,6 +66,7 @@ from app.lots import service as lots  # noqa: E402
 from app.main import create_app  # noqa: E402
 from app.pages import service as pages  # noqa: E402
 from app.simulation.demo import run_job_here as _run_job_here  # noqa: E402
+from benchmarks._pages_browser import BrowserTiming, browser_render  # noqa: E402
 from benchmarks.perfdoc import replace_section  # noqa: E402
 
 DOC = ROOT / "docs" / "PERFORMANCE.md"
@@ -77,9 +75,6 @@ SPEEDS = np.arange(3450.0, 4551.0, 100.0)  # 12 set points around both peaks
 REPEATS = 3
 CHUNK = 20_000  # rows an INSERT statement
 USER, PASSWORD = "bench", "bench-password"
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"]
-"""As tests/browser/conftest.py launches it."""
 
 
 def log(msg: str) -> None:
@@ -271,97 +266,6 @@ def time_get(client: TestClient, url: str, repeats: int) -> tuple[float, Timing]
     return first, (min(times), statistics.median(times), len(r.content))
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-class BrowserTiming(TypedDict):
-    """The lot page in chromium: seconds from the navigation, best and median of runs."""
-
-    drawn_best: float
-    drawn_median: float
-    load_median: float
-    rows: int
-    runs: int
-
-
-def browser_render(data_dir: Path, code: str, runs: int) -> BrowserTiming | None:
-    """The lot page opened by chromium from ``bearing-screen serve`` on this database (None
-    without chromium or Playwright): navigation to every figure drawn, and to the load event."""
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError:
-        log("no Playwright: the browser render is not measured")
-        return None
-    if not Path(CHROMIUM).exists():
-        log(f"no {CHROMIUM}: the browser render is not measured")
-        return None
-    port = _free_port()
-    env = {
-        **os.environ,
-        "BEARING_SCREEN_DATA_DIR": str(data_dir),
-        "BEARING_SCREEN_WORKERS": "1",
-        "BEARING_SCREEN_DATABASE_URL": "",
-        "PYTHONPATH": str(ROOT),
-    }
-    out = (data_dir / "serve.log").open("wb")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port", str(port),
-         "--log-level", "warning"],
-        cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT,
-    )  # fmt: skip
-    url = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + 90
-        while True:
-            try:
-                if httpx.get(f"{url}/healthz", timeout=2).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            if proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError("the server did not start: see serve.log")
-            time.sleep(0.3)
-        with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-            page = browser.new_page(viewport={"width": 1366, "height": 900})
-            page.set_default_timeout(180_000)  # a shared machine can be very slow
-            page.set_default_navigation_timeout(180_000)
-            page.goto(f"{url}/login?next=/lots")
-            page.fill("#username", USER)
-            page.fill("#password", PASSWORD)
-            page.click("button[type=submit]")
-            page.wait_for_url(f"{url}/lots")
-            page.goto(f"{url}/lots/{code}")  # the server's first view: not timed here
-            drawn, loaded = [], []
-            for _ in range(runs):
-                t0 = time.perf_counter()
-                page.goto(f"{url}/lots/{code}", wait_until="domcontentloaded")
-                for fig in ("#fig-box", "#fig-shift", "#fig-feature"):
-                    page.locator(f"{fig} .main-svg").first.wait_for(state="attached")
-                drawn.append(time.perf_counter() - t0)
-                page.wait_for_load_state("load")
-                loaded.append(time.perf_counter() - t0)
-            rows = page.locator("#bearings-table tbody tr").count()
-            browser.close()
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-        out.close()
-    return {
-        "drawn_best": min(drawn),
-        "drawn_median": statistics.median(drawn),
-        "load_median": statistics.median(loaded),
-        "rows": rows,
-        "runs": runs,
-    }
-
-
 def legacy_first_view(app: FastAPI, client: TestClient, code: str) -> float:
     """The lot page's first view of the same screening as one stored before migration 0008
     reads it (no stored counts nor compact view: the recordings counted, the whole JSON
@@ -450,7 +354,7 @@ def run(n_bearings: int, repeats: int, browser_runs: int) -> PagesRun:
         browser = None
         if browser_runs:
             try:
-                browser = browser_render(tmp, code, browser_runs)
+                browser = browser_render(tmp, code, browser_runs, USER, PASSWORD)
             except Exception as exc:  # noqa: BLE001 - the server's figures stand without it
                 log(f"{n_bearings}: the browser render was not measured: {exc!r}"[:300])
         if browser:
@@ -487,6 +391,39 @@ def _ms(seconds: float) -> str:
     return f"{1000 * seconds:.0f}"
 
 
+NAMES = {
+    "page": "`/lots/{code}` (the page: figures, first 100 rows)",
+    "paged": "`/lots/{code}?verdict=fail&sort=ratio&order=desc&page=2`",
+    "api": "`/api/v1/lots/{code}/results/bearings?verdict=fail&sort=ratio&order=desc&page=2`",
+    "report": "`/api/v1/lots/{code}/report` (HTML, plotly.js inlined)",
+    "csv": "`/api/v1/lots/{code}/report.csv`",
+}
+"""The timed GETs, as the section's table names them."""
+
+
+def _server_rows(runs: list[PagesRun]) -> list[str]:
+    """The rows of the section's table of GETs."""
+    lines = []
+    for r in runs:
+        for key, name in NAMES.items():
+            first = r[f"{key}_first"]  # type: ignore[literal-required]
+            best, med, size = r[key]  # type: ignore[literal-required]
+            ok = "yes" if max(first, med) < LIMITS[key] else "**no**"
+            lines.append(
+                f"| {r['n']} | {name} | {_ms(first)} | {_ms(best)} | {_ms(med)} | "
+                f"{size / 1e6:.2f} | < {LIMITS[key]:g} s: {ok} |"
+            )
+            if key == "page":
+                lines.append(
+                    f"| {r['n']} | the same, a screening stored before migration 0008 | "
+                    f"{_ms(r['legacy_first'])} ({r['legacy_first'] / r['page_first']:.1f} x) | "
+                    "| | | |"
+                )
+        best, med, size = r["lots"]
+        lines.append(f"| {r['n']} | `/lots` | | {_ms(best)} | {_ms(med)} | {size / 1e6:.2f} | |")
+    return lines
+
+
 def section(runs: list[PagesRun]) -> str:
     """The Markdown of this benchmark's section."""
     head = runs[0]
@@ -516,30 +453,7 @@ def section(runs: list[PagesRun]) -> str:
         "| lot | what | cold [ms] | warm best [ms] | warm median [ms] | size [MB] | limit |",
         "| --- | --- | ---: | ---: | ---: | ---: | --- |",
     ]
-    names = {
-        "page": "`/lots/{code}` (the page: figures, first 100 rows)",
-        "paged": "`/lots/{code}?verdict=fail&sort=ratio&order=desc&page=2`",
-        "api": "`/api/v1/lots/{code}/results/bearings?verdict=fail&sort=ratio&order=desc&page=2`",
-        "report": "`/api/v1/lots/{code}/report` (HTML, plotly.js inlined)",
-        "csv": "`/api/v1/lots/{code}/report.csv`",
-    }
-    for r in runs:
-        for key, name in names.items():
-            first = r[f"{key}_first"]  # type: ignore[literal-required]
-            best, med, size = r[key]  # type: ignore[literal-required]
-            ok = "yes" if max(first, med) < LIMITS[key] else "**no**"
-            lines.append(
-                f"| {r['n']} | {name} | {_ms(first)} | {_ms(best)} | {_ms(med)} | "
-                f"{size / 1e6:.2f} | < {LIMITS[key]:g} s: {ok} |"
-            )
-            if key == "page":
-                lines.append(
-                    f"| {r['n']} | the same, a screening stored before migration 0008 | "
-                    f"{_ms(r['legacy_first'])} ({r['legacy_first'] / r['page_first']:.1f} x) | "
-                    "| | | |"
-                )
-        best, med, size = r["lots"]
-        lines.append(f"| {r['n']} | `/lots` | | {_ms(best)} | {_ms(med)} | {size / 1e6:.2f} | |")
+    lines += _server_rows(runs)
     lines += [
         "",
         "| lot | screening job: wall [s] | CPU [s] | wall under 60 s | chromium: page drawn, "

@@ -179,6 +179,11 @@ def unlisted_rows(
     list of dict
         Rows as :func:`app.reports.table.bearing_rows` gives them, in the bearings' order.
     """
+    n_bearings = session.scalar(select(func.count(Bearing.id)).where(Bearing.lot_id == lot.id))
+    if (n_bearings or 0) <= len(listed):
+        # A screening lists every bearing of the lot it screened and none is ever removed:
+        # no bearing added since, and no look-up of every bearing's recordings.
+        return []
     bare = session.execute(
         select(Bearing.serial, Bearing.role, Bearing.grease_fraction)
         .outerjoin(Recording, Recording.bearing_id == Bearing.id)

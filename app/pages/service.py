@@ -212,7 +212,7 @@ def lot_page(session: Session, code: str, table: TableQuery | None = None) -> di
     active, failed = _lot_jobs(session, lot)
     view: dict[str, Any] = {
         "lot": _lot_info(session, lot, stats),
-        "facts": lot_facts(session, lot),
+        "facts": lot_facts(session, lot, stats),
         "criterion": criterion,
         "criterion_facts": criterion_facts(criterion) if criterion else [],
         "screened": screening is not None,

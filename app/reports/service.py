@@ -61,8 +61,11 @@ def _criterion_entry(session: Session, lot: Lot) -> AuditEntry | None:
     )
 
 
-def _measurements(session: Session, lot: Lot) -> list[dict[str, Any]]:
+def _measurements(
+    session: Session, lot: Lot, stats: reads.RecordingStats | None = None
+) -> list[dict[str, Any]]:
     """Who measured the lot's recordings, on which rig: counts and first and last times."""
+    stats = stats if stats is not None else reads.recording_stats(session, lot)
     return [
         {
             "who": who,
@@ -73,11 +76,13 @@ def _measurements(session: Session, lot: Lot) -> list[dict[str, Any]]:
             "first": iso_time(first),
             "last": iso_time(last),
         }
-        for who, rig, operator, n, nb, first, last in reads.recording_stats(session, lot).groups
+        for who, rig, operator, n, nb, first, last in stats.groups
     ]
 
 
-def lot_facts(session: Session, lot: Lot) -> LotReportData:
+def lot_facts(
+    session: Session, lot: Lot, stats: reads.RecordingStats | None = None
+) -> LotReportData:
     """A stored lot's provenance: design, who set the criterion and screened, who measured what.
 
     Parameters
@@ -86,6 +91,9 @@ def lot_facts(session: Session, lot: Lot) -> LotReportData:
         A database session.
     lot : Lot
         The lot's row.
+    stats : RecordingStats, optional
+        Its recordings counted (:func:`app.lots.reads.recording_stats`), when the caller
+        has them already.
 
     Returns
     -------
@@ -103,7 +111,7 @@ def lot_facts(session: Session, lot: Lot) -> LotReportData:
         criterion_set_at=set_entry.at.isoformat() if set_entry else None,
         screened_by=screening.created_by if screening else None,
         screened_at=screening.created_at.isoformat() if screening else None,
-        measurements=_measurements(session, lot),
+        measurements=_measurements(session, lot, stats),
     )
 
 
