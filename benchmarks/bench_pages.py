@@ -20,8 +20,11 @@ Then the app (``create_app``, no worker pool) answers in this process over ASGI 
 Starlette's TestClient: the server's time plus microseconds of in-process transport):
 
 - ``GET /lots/{code}`` once cold (the first view after the screening, in a process that has
-  served a page before: its JSON read, figures built, the recordings counted) and ``--repeats`` times warm (what the process kept), and a
-  filtered, sorted later page of the table,
+  served a page before: what the screening stored for it read, the figures drawn) and
+  ``--repeats`` times warm (what the process kept), then once cold as a screening stored
+  before migration 0008 is viewed (nothing stored for it: the recordings counted, the whole
+  JSON read), and a filtered, sorted later page of the table, and the same page of the
+  paged results API (``/api/v1/lots/{code}/results/bearings``),
 - ``GET /api/v1/lots/{code}/report`` (the self-contained HTML, plotly.js inlined) and
   ``/report.csv``, and ``GET /lots``.
 
@@ -38,19 +41,17 @@ import os
 import platform
 import resource
 import shutil
-import socket
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import TypedDict
 
-import httpx
 import numpy as np
+from fastapi import FastAPI
 from fastapi.testclient import TestClient
-from sqlalchemy import insert, select
+from sqlalchemy import insert, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,12 +60,13 @@ sys.path.insert(0, str(ROOT))
 from app.auth import service as auth  # noqa: E402
 from app.core.db import make_engine, make_sessionmaker, session_scope  # noqa: E402
 from app.core.migrate import upgrade  # noqa: E402
-from app.core.models import Bearing, Blob, Recording, utcnow  # noqa: E402
+from app.core.models import Bearing, Blob, Lot, Recording, Screening, utcnow  # noqa: E402
 from app.core.settings import Settings  # noqa: E402
 from app.lots import service as lots  # noqa: E402
 from app.main import create_app  # noqa: E402
 from app.pages import service as pages  # noqa: E402
 from app.simulation.demo import run_job_here as _run_job_here  # noqa: E402
+from benchmarks._pages_browser import BrowserTiming, browser_render  # noqa: E402
 from benchmarks.perfdoc import replace_section  # noqa: E402
 
 DOC = ROOT / "docs" / "PERFORMANCE.md"
@@ -73,9 +75,6 @@ SPEEDS = np.arange(3450.0, 4551.0, 100.0)  # 12 set points around both peaks
 REPEATS = 3
 CHUNK = 20_000  # rows an INSERT statement
 USER, PASSWORD = "bench", "bench-password"
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"]
-"""As tests/browser/conftest.py launches it."""
 
 
 def log(msg: str) -> None:
@@ -267,95 +266,33 @@ def time_get(client: TestClient, url: str, repeats: int) -> tuple[float, Timing]
     return first, (min(times), statistics.median(times), len(r.content))
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-class BrowserTiming(TypedDict):
-    """The lot page in chromium: seconds from the navigation, best and median of runs."""
-
-    drawn_best: float
-    drawn_median: float
-    load_median: float
-    rows: int
-    runs: int
-
-
-def browser_render(data_dir: Path, code: str, runs: int) -> BrowserTiming | None:
-    """The lot page opened by chromium from ``bearing-screen serve`` on this database (None
-    without chromium or Playwright): navigation to every figure drawn, and to the load event."""
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError:
-        log("no Playwright: the browser render is not measured")
-        return None
-    if not Path(CHROMIUM).exists():
-        log(f"no {CHROMIUM}: the browser render is not measured")
-        return None
-    port = _free_port()
-    env = {
-        **os.environ,
-        "BEARING_SCREEN_DATA_DIR": str(data_dir),
-        "BEARING_SCREEN_WORKERS": "1",
-        "BEARING_SCREEN_DATABASE_URL": "",
-        "PYTHONPATH": str(ROOT),
-    }
-    out = (data_dir / "serve.log").open("wb")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port", str(port),
-         "--log-level", "warning"],
-        cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT,
-    )  # fmt: skip
-    url = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + 90
-        while True:
-            try:
-                if httpx.get(f"{url}/healthz", timeout=2).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            if proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError("the server did not start: see serve.log")
-            time.sleep(0.3)
-        with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-            page = browser.new_page(viewport={"width": 1366, "height": 900})
-            page.set_default_timeout(180_000)  # a shared machine can be very slow
-            page.set_default_navigation_timeout(180_000)
-            page.goto(f"{url}/login?next=/lots")
-            page.fill("#username", USER)
-            page.fill("#password", PASSWORD)
-            page.click("button[type=submit]")
-            page.wait_for_url(f"{url}/lots")
-            page.goto(f"{url}/lots/{code}")  # the server's first view: not timed here
-            drawn, loaded = [], []
-            for _ in range(runs):
-                t0 = time.perf_counter()
-                page.goto(f"{url}/lots/{code}", wait_until="domcontentloaded")
-                for fig in ("#fig-box", "#fig-shift", "#fig-feature"):
-                    page.locator(f"{fig} .main-svg").first.wait_for(state="attached")
-                drawn.append(time.perf_counter() - t0)
-                page.wait_for_load_state("load")
-                loaded.append(time.perf_counter() - t0)
-            rows = page.locator("#bearings-table tbody tr").count()
-            browser.close()
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-        out.close()
-    return {
-        "drawn_best": min(drawn),
-        "drawn_median": statistics.median(drawn),
-        "load_median": statistics.median(loaded),
-        "rows": rows,
-        "runs": runs,
-    }
+def legacy_first_view(app: FastAPI, client: TestClient, code: str) -> float:
+    """The lot page's first view of the same screening as one stored before migration 0008
+    reads it (no stored counts nor compact view: the recordings counted, the whole JSON
+    read, the figures' data made from it), in the same process just after the stored one;
+    the screening's stored forms are put back after."""
+    factory = app.state.sessionmaker
+    with session_scope(factory) as session:
+        lot_id = session.scalar(select(Lot.id).where(Lot.code == code))
+        row = session.scalars(
+            select(Screening).where(Screening.lot_id == lot_id).order_by(Screening.id.desc())
+        ).first()
+        assert row is not None
+        sid, kept = row.id, (row.recordings_json, row.view_json)
+        row.recordings_json = row.view_json = None
+    pages.forget_kept()
+    t0 = time.perf_counter()
+    r = client.get(f"/lots/{code}")
+    seconds = time.perf_counter() - t0
+    assert r.status_code == 200, r.text[:300]
+    with session_scope(factory) as session:
+        session.execute(
+            update(Screening)
+            .where(Screening.id == sid)
+            .values(recordings_json=kept[0], view_json=kept[1])
+        )
+    pages.forget_kept()
+    return seconds
 
 
 class PagesRun(TypedDict):
@@ -366,8 +303,11 @@ class PagesRun(TypedDict):
     screening: JobTime
     page_first: float
     page: Timing
+    legacy_first: float
     paged_first: float
     paged: Timing
+    api_first: float
+    api: Timing
     report_first: float
     report: Timing
     csv_first: float
@@ -398,15 +338,23 @@ def run(n_bearings: int, repeats: int, browser_runs: int) -> PagesRun:
             paged_first, paged = time_get(
                 client, f"/lots/{code}?verdict=fail&sort=ratio&order=desc&page={later}", repeats
             )
+            api_first, api = time_get(
+                client,
+                f"/api/v1/lots/{code}/results/bearings?verdict=fail&sort=ratio&order=desc"
+                f"&page={later}",
+                repeats,
+            )
+            legacy_first = legacy_first_view(app, client, code)
             report_first, report = time_get(client, f"/api/v1/lots/{code}/report", repeats)
             csv_first, csv = time_get(client, f"/api/v1/lots/{code}/report.csv", repeats)
             _, lots_page = time_get(client, "/lots", repeats)
-        log(f"{n_bearings}: page {page_first:.2f} s cold, {page[1]:.3f} s warm; report "
+        log(f"{n_bearings}: page {page_first:.2f} s cold ({legacy_first:.2f} s without the "
+            f"stored view), {page[1]:.3f} s warm; report "
             f"{report_first:.2f} s; CSV {csv_first:.2f} s")  # fmt: skip
         browser = None
         if browser_runs:
             try:
-                browser = browser_render(tmp, code, browser_runs)
+                browser = browser_render(tmp, code, browser_runs, USER, PASSWORD)
             except Exception as exc:  # noqa: BLE001 - the server's figures stand without it
                 log(f"{n_bearings}: the browser render was not measured: {exc!r}"[:300])
         if browser:
@@ -419,8 +367,11 @@ def run(n_bearings: int, repeats: int, browser_runs: int) -> PagesRun:
         "screening": screening,
         "page_first": page_first,
         "page": page,
+        "legacy_first": legacy_first,
         "paged_first": paged_first,
         "paged": paged,
+        "api_first": api_first,
+        "api": api,
         "report_first": report_first,
         "report": report,
         "csv_first": csv_first,
@@ -432,12 +383,45 @@ def run(n_bearings: int, repeats: int, browser_runs: int) -> PagesRun:
     }
 
 
-LIMITS = {"page": 1.0, "paged": 1.0, "report": 3.0, "csv": 3.0, "lots": 1.0}
+LIMITS = {"page": 1.0, "paged": 1.0, "api": 1.0, "report": 3.0, "csv": 3.0, "lots": 1.0}
 """Seconds each GET must stay under; the browser's drawing 2 s, the screening 60 s."""
 
 
 def _ms(seconds: float) -> str:
     return f"{1000 * seconds:.0f}"
+
+
+NAMES = {
+    "page": "`/lots/{code}` (the page: figures, first 100 rows)",
+    "paged": "`/lots/{code}?verdict=fail&sort=ratio&order=desc&page=2`",
+    "api": "`/api/v1/lots/{code}/results/bearings?verdict=fail&sort=ratio&order=desc&page=2`",
+    "report": "`/api/v1/lots/{code}/report` (HTML, plotly.js inlined)",
+    "csv": "`/api/v1/lots/{code}/report.csv`",
+}
+"""The timed GETs, as the section's table names them."""
+
+
+def _server_rows(runs: list[PagesRun]) -> list[str]:
+    """The rows of the section's table of GETs."""
+    lines = []
+    for r in runs:
+        for key, name in NAMES.items():
+            first = r[f"{key}_first"]  # type: ignore[literal-required]
+            best, med, size = r[key]  # type: ignore[literal-required]
+            ok = "yes" if max(first, med) < LIMITS[key] else "**no**"
+            lines.append(
+                f"| {r['n']} | {name} | {_ms(first)} | {_ms(best)} | {_ms(med)} | "
+                f"{size / 1e6:.2f} | < {LIMITS[key]:g} s: {ok} |"
+            )
+            if key == "page":
+                lines.append(
+                    f"| {r['n']} | the same, a screening stored before migration 0008 | "
+                    f"{_ms(r['legacy_first'])} ({r['legacy_first'] / r['page_first']:.1f} x) | "
+                    "| | | |"
+                )
+        best, med, size = r["lots"]
+        lines.append(f"| {r['n']} | `/lots` | | {_ms(best)} | {_ms(med)} | {size / 1e6:.2f} | |")
+    return lines
 
 
 def section(runs: list[PagesRun]) -> str:
@@ -452,10 +436,14 @@ def section(runs: list[PagesRun]) -> str:
         "",
         f"Lots of {', '.join(str(r['n']) for r in runs)} bearings x {len(SPEEDS)} speeds x "
         f"{REPEATS} repeats in SQLite, stored in bulk and screened by the jobs' own code; each "
-        "GET over in-process ASGI: the first after the screening (cold: the screening's JSON "
-        "read, its figures built, the recordings counted) and, warm, the best and median of "
-        f"{head['repeats']} more (what the process keeps: a stored screening never changes, a "
-        "recording is only ever added). "
+        "GET over in-process ASGI: the first after the screening (cold: what the screening "
+        "stored for its first view read, the lot's recordings as it counted them and the "
+        "compact form of its table and figures' data, the figures drawn) and, warm, the best "
+        f"and median of {head['repeats']} more (what the process keeps: a stored screening "
+        "never changes, a recording is only ever added). Beside it, in the same process just "
+        "after, the first view of the same screening as one stored before migration 0008 "
+        "(nothing stored for it: the recordings counted, the whole JSON read, the figures' data "
+        "and the table made from it). "
         f"{dt.date.today().isoformat()}, {platform.processor() or platform.machine()}, "
         f"{os.cpu_count()} cores, Python {platform.python_version()}; load average "
         + ", ".join(f"{r['load']:.1f}" for r in runs)
@@ -465,23 +453,7 @@ def section(runs: list[PagesRun]) -> str:
         "| lot | what | cold [ms] | warm best [ms] | warm median [ms] | size [MB] | limit |",
         "| --- | --- | ---: | ---: | ---: | ---: | --- |",
     ]
-    names = {
-        "page": "`/lots/{code}` (the page: figures, first 100 rows)",
-        "paged": "`/lots/{code}?verdict=fail&sort=ratio&order=desc&page=2`",
-        "report": "`/api/v1/lots/{code}/report` (HTML, plotly.js inlined)",
-        "csv": "`/api/v1/lots/{code}/report.csv`",
-    }
-    for r in runs:
-        for key, name in names.items():
-            first = r[f"{key}_first"]  # type: ignore[literal-required]
-            best, med, size = r[key]  # type: ignore[literal-required]
-            ok = "yes" if max(first, med) < LIMITS[key] else "**no**"
-            lines.append(
-                f"| {r['n']} | {name} | {_ms(first)} | {_ms(best)} | {_ms(med)} | "
-                f"{size / 1e6:.2f} | < {LIMITS[key]:g} s: {ok} |"
-            )
-        best, med, size = r["lots"]
-        lines.append(f"| {r['n']} | `/lots` | | {_ms(best)} | {_ms(med)} | {size / 1e6:.2f} | |")
+    lines += _server_rows(runs)
     lines += [
         "",
         "| lot | screening job: wall [s] | CPU [s] | wall under 60 s | chromium: page drawn, "
@@ -545,7 +517,7 @@ def main(argv: list[str] | None = None) -> int:
     missed = [
         (r["n"], key)
         for r in runs
-        for key in ("page", "paged", "report", "csv")
+        for key in ("page", "paged", "api", "report", "csv")
         if max(r[f"{key}_first"], r[key][1]) >= LIMITS[key]  # type: ignore[literal-required]
     ]
     missed += [(r["n"], "screening") for r in runs if r["screening"]["wall"] >= 60]

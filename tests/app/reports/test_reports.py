@@ -13,15 +13,20 @@ from urllib.parse import quote
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from sqlalchemy import event, select
 
 from app.auth.service import create_token
 from app.core.db import make_engine, make_sessionmaker, session_scope
+from app.core.models import Bearing, Blob, Recording, Screening, utcnow
 from app.core.resources import plotly_js_path
 from app.core.settings import Settings
+from app.lots import reads
+from app.lots import service as lots
 from app.main import create_app
+from app.pages import service as pages
 from app.reports import html as report_html
 from app.reports.aggregates import group_labels, lot_box_stats
-from app.reports.table import build_report_csv
+from app.reports.table import build_report_csv, lot_view_data
 from app.reports.templating import script_safe, style_safe
 from app.reports.wording import VERDICT_ORDER
 from app.simulation.demo import DemoSetup, prepare_data_dir, set_up_demo
@@ -272,3 +277,126 @@ def test_lot_table_pages_filters_and_refuses_a_wrong_page(demo: Demo) -> None:
     ):
         r = client.get(f"/lots/{code}?{query}")
         assert r.status_code == 422 and says in r.text, (query, r.text[:300])
+
+
+def test_the_screening_keeps_its_lots_counts_and_a_new_recording_recounts(demo: Demo) -> None:
+    _client, setup, _headers = demo
+    settings = Settings(data_dir=setup.data_dir, database_url="", workers=1, secret_key="k")
+    engine = make_engine(settings.resolved_database_url)
+    statements: list[str] = []
+    event.listen(engine, "before_cursor_execute", lambda *a: statements.append(a[2]))
+    factory = make_sessionmaker(engine)
+    try:
+        with session_scope(factory) as session:
+            lot = lots.get_lot(session, setup.lot_code)
+            stored = reads.latest_screening_head(session, lot).recordings_json
+            counted = reads.counted_recordings(session, lot)
+            assert stored == counted and counted["recordings"] > 0
+            statements.clear()
+            # The first count in a process: the stored counts, no scan of the recordings.
+            stats = reads.recording_stats(session, lot)
+            assert not [s for s in statements if "GROUP BY" in s or "DISTINCT" in s]
+            assert stats.recordings == counted["recordings"]
+            assert [g[:5] for g in stats.groups] == [tuple(g[:5]) for g in counted["groups"]]
+            assert stats.newest is not None and stats.newest.isoformat() == counted["newest"]
+            # A recording added since the screening: counted again, with it.
+            bearing = session.scalars(select(Bearing).where(Bearing.lot_id == lot.id)).first()
+            assert bearing is not None
+            session.add(Blob(sha256="f" * 64, size_bytes=4, path="raw/x", created_at=utcnow()))
+            session.add(
+                Recording(
+                    bearing_id=bearing.id,
+                    speed_rpm=9999.0,
+                    repeat=1,
+                    sample_rate_hz=1e4,
+                    units="m/s^2",
+                    sha256="f" * 64,
+                    source_format="f32",
+                    n_samples=1,
+                    rms_m_s2=1e-3,
+                    features_json={},
+                    rig="rig-new",
+                    created_by="token:new",
+                )  # fmt: skip
+            )
+            session.flush()
+            statements.clear()
+            again = reads.recording_stats(session, lot)
+            assert [s for s in statements if "GROUP BY" in s]
+            assert again.recordings == counted["recordings"] + 1
+            assert 9999.0 in again.speeds_rpm and "rig-new" in [g[1] for g in again.groups]
+            session.rollback()
+    finally:
+        reads.forget_kept()  # the recording rolled back: its id may come again
+        engine.dispose()
+
+
+def test_the_lot_page_draws_the_same_from_the_stored_view_as_from_the_whole_screening(
+    demo: Demo,
+) -> None:
+    client, setup, _headers = demo
+    _log_in(client, setup)
+    settings = Settings(data_dir=setup.data_dir, database_url="", workers=1, secret_key="k")
+    engine = make_engine(settings.resolved_database_url)
+    factory = make_sessionmaker(engine)
+
+    def latest(session: Any) -> Screening:
+        lot = lots.get_lot(session, setup.lot_code)
+        return session.scalars(
+            select(Screening).where(Screening.lot_id == lot.id).order_by(Screening.id.desc())
+        ).first()
+
+    def page() -> str:
+        pages.forget_kept()  # the first view in this process, each time
+        r = client.get(f"/lots/{setup.lot_code}?size=10")
+        assert r.status_code == 200
+        return re.sub(r'nonce="[^"]*"', 'nonce=""', r.text)
+
+    try:
+        with session_scope(factory) as session:
+            stored = latest(session).view_json
+            assert stored == lot_view_data(latest(session).result_json)
+        from_stored = page()
+        with session_scope(factory) as session:
+            latest(session).view_json = None  # as a screening stored before the compact form
+        assert page() == from_stored
+    finally:
+        with session_scope(factory) as session:
+            latest(session).view_json = stored
+        pages.forget_kept()
+        engine.dispose()
+
+
+def test_the_paged_results_api_is_the_lots_table(demo: Demo) -> None:
+    client, setup, headers = demo
+    _log_in(client, setup)
+    code, viewer = setup.lot_code, headers["viewer"]
+    url = f"/api/v1/lots/{code}/results/bearings"
+    results = client.get(f"/api/v1/lots/{code}/results", headers=viewer).json()["bearings"]
+    whole = client.get(url, params={"size": 500}, headers=viewer)
+    assert whole.status_code == 200, whole.text
+    body = whole.json()
+    assert (body["total"], body["matched"], body["page"], body["pages"]) == (
+        len(results), len(results), 1, 1
+    )  # fmt: skip
+    assert [b["serial"] for b in body["bearings"]] == [b["serial"] for b in results]
+    for mine, theirs in zip(body["bearings"], results, strict=True):
+        assert (mine["verdict"], mine["ratio"]) == (theirs["verdict"], theirs["ratio"])
+        assert mine["stiffness_factor"] == theirs.get("stiffness_factor")
+    # As the page's table: filtered, sorted over the lot, page for page.
+    for query in ({"verdict": results[0]["verdict"]}, {"sort": "ratio", "order": "desc"}):
+        answer = client.get(url, params={**query, "size": 10}, headers=viewer).json()
+        shown = client.get(f"/lots/{code}", params={**query, "size": 10}).text
+        serials = re.findall(rf'href="/lots/{re.escape(code)}/bearings/([^"#?]+)"', shown)
+        assert serials == [b["serial"] for b in answer["bearings"]], query
+        assert f'data-matched="{answer["matched"]}"' in shown
+    for params, says in (
+        ({"page": 2}, "ask for page 1 to 1"),
+        ({"size": 5}, "greater than or equal to 10"),
+        ({"verdict": "good"}, "pattern"),
+        ({"sort": "colour"}, "pattern"),
+    ):
+        r = client.get(url, params=params, headers=viewer)
+        assert r.status_code == 422 and says in r.text, (params, r.text[:300])
+    missing = client.get("/api/v1/lots/NO-SUCH-LOT/results/bearings", headers=viewer)
+    assert missing.status_code == 404
