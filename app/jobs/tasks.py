@@ -41,7 +41,7 @@ TASKS: dict[str, str] = {
     "ingest_zip": "app.recordings.tasks:ingest_zip",
     "screen": "app.lots.tasks:screen",
     "criterion": "app.lots.tasks:criterion",
-    "sequential": "app.lots.sequential:prepare",
+    "sequential": "app.lots.sequential_tasks:prepare",
     "simulate": "app.designs.tasks:simulate",
     "calibrate": "app.designs.tasks:calibrate",
 }

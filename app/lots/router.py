@@ -21,6 +21,7 @@ from app.lots.schemas import (
     LotOut,
     LotUpdate,
 )
+from app.lots.sequential_verdicts import check_screenable
 
 router = APIRouter(tags=["lots"])
 
@@ -149,7 +150,10 @@ def put_criterion(
 
 @router.post("/lots/{code}/screen", status_code=202, response_model=JobOut, responses=ERRORS)
 def screen_lot(code: LotCodePath, session: SessionDep, principal: QAWriter) -> JobOut:
-    """Screen the lot with its criterion (a job; poll GET /jobs/{id})."""
+    """Screen the lot with its criterion (a job; poll GET /jobs/{id}). A lot screened
+    sequentially gets the sequential rule's call for each bearing to screen (409 while its
+    plan is not ready)."""
+    check_screenable(session, service.get_lot(session, code))
     job = service.start_screen_job(session, code, actor=principal.actor)
     # committed by SessionDep before the 202; the commit wakes the dispatcher
     return JobOut.model_validate(job)

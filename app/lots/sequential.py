@@ -2,7 +2,7 @@
 
 A lot opts in with its target error rates and the longest plan a bearing may take
 (:func:`set_plan`, ``PUT /lots/{code}/sequential``); the ``sequential`` job
-(:func:`prepare`) readies what the rule needs and does not change while the rig works:
+(``app.lots.sequential_tasks.prepare``) readies what the rule needs and does not change while the rig works:
 the model's curve family of the lot's design at the plan's set points in the criterion's
 band (``app.lots.tasks.lot_family``, the screening's family) and the noise model (fitted
 to the lot's own recordings when they allow it, else the advisor's defaults). Then the rig
@@ -10,8 +10,10 @@ asks :func:`next_step` (``GET /lots/{code}/bearings/{serial}/next``) after every
 it posts the usual way: ``engine.sequential.next_step`` on the bearing's recordings so far
 says which set point and repeat to measure next, or the verdict and its error probability.
 
-A lot without a plan keeps the fixed plan: nothing here runs for it. The lot page's
-section (``app/pages/sequential.py``) replays the rule on each bearing's recordings.
+A lot without a plan keeps the fixed plan: nothing here runs for it. A sequential lot's
+screening (``POST /lots/{code}/screen``) stores the rule's call for each bearing
+(``app.lots.sequential_verdicts``), and the lot page's section (``app/pages/sequential.py``)
+reads them from there.
 """
 
 from __future__ import annotations
@@ -26,21 +28,18 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.core import audit
-from app.core.bearing_roles import TO_SCREEN
-from app.core.db import session_scope
 from app.core.errors import Conflict, Invalid, NotFound
 from app.core.models import Bearing, Job, Lot, Recording, SequentialPlan
 from app.jobs.service import enqueue
-from app.jobs.tasks import TaskContext
 from app.lots.service import (
     criterion_json,
     get_bearing,
     get_lot,
+    lot_criterion,
     lot_measurements,
-    lot_noise_model,
 )
 from app.recordings.schemas import check_speed
-from engine.advisor import NoiseModel, noise_model_from_json
+from engine.advisor import NoiseModel, RigPlan, RigTimes, noise_model_from_json
 from engine.screening import Criterion, CurveFamily, Measurement
 from engine.sequential import SequentialModel, SequentialRule, Step
 from engine.sequential import next_step as rule_step
@@ -53,13 +52,16 @@ __all__ = [
     "MIN_RATE",
     "Prepared",
     "clear_plan",
+    "fixed_plan_recordings",
+    "fixed_plan_s",
     "get_plan",
+    "in_order",
     "measurements_so_far",
     "next_step",
     "plan_of",
     "plan_out",
-    "prepare",
     "prepared",
+    "recordings_in_order",
     "rule_step_of",
     "set_plan",
 ]
@@ -232,7 +234,7 @@ def plan_out(session: Session, plan: SequentialPlan, code: str) -> dict[str, Any
         "speeds_rpm": list(plan.speeds_rpm),
         "max_repeats": plan.max_repeats,
         "remount_allowed": plan.remount_allowed,
-        "fixed_plan_recordings": len(plan.speeds_rpm) * plan.max_repeats,
+        "fixed_plan_recordings": fixed_plan_recordings(plan),
         "status": status,
         "error": error,
         "job_id": plan.job_id,
@@ -243,23 +245,7 @@ def plan_out(session: Session, plan: SequentialPlan, code: str) -> dict[str, Any
     }
 
 
-# --- the job -----------------------------------------------------------------------------
-
-
-def _speed_marks(speeds: list[float]) -> list[Measurement]:
-    # lot_family reads only the speeds of the measurements it is given.
-    return [Measurement("set-point", TO_SCREEN, None, float(s), 1, 1.0) for s in speeds]
-
-
-def _family_json(family: CurveFamily) -> dict[str, Any]:
-    return {
-        "factors": family.factors.tolist(),
-        "speeds_rpm": family.speeds_rpm.tolist(),
-        "log_rms": family.log_rms.tolist(),
-        "source": family.source,
-        "nominal_factor": family.nominal_factor,
-        "under_lubrication_factor": family.under_lubrication_factor,
-    }
+# --- the rule ---------------------------------------------------------------------------
 
 
 def _family(data: dict[str, Any]) -> CurveFamily:
@@ -268,57 +254,6 @@ def _family(data: dict[str, Any]) -> CurveFamily:
         source=data["source"], nominal_factor=data["nominal_factor"],
         under_lubrication_factor=data["under_lubrication_factor"],
     )  # fmt: skip
-
-
-def _lot_noise(session: Session, lot: Lot) -> dict[str, Any]:
-    """The noise model fitted to the lot's recordings, else the advisor's defaults; with
-    where it came from."""
-    fitted = lot_noise_model(session, lot)
-    if fitted is not None:
-        return {**fitted.to_json(), "source": f"lot {lot.code}"}
-    return {**NoiseModel().to_json(), "source": "defaults"}
-
-
-def prepare(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
-    """Job ``sequential``: the lot's curve family and noise model, stored on its plan.
-
-    Parameters
-    ----------
-    ctx : TaskContext
-    payload : dict
-        ``{"lot": code}``.
-
-    Returns
-    -------
-    dict
-        ``{"lot", "speeds_rpm", "noise_source"}``. A plan replaced meanwhile (a newer PUT,
-        its own job) is left to its own job.
-    """
-    from app.designs.service import get_design
-    from app.lots.tasks import lot_criterion, lot_family
-
-    code = payload["lot"]
-    with session_scope(ctx.factory, read_only=True) as session:
-        lot = get_lot(session, code)
-        plan = get_plan(session, code)
-        design = get_design(session, lot.design_id)  # type: ignore[arg-type]
-        design_json = (design.design_json, design.params_json)
-        criterion = lot_criterion(lot)
-        speeds = sorted(set(plan.speeds_rpm))
-        noise = _lot_noise(session, lot)
-    ctx.progress(0.1)
-    family = lot_family(ctx, design_json, _speed_marks(speeds), criterion)
-    assert family is not None  # a design is given
-    outcome = {"lot": code, "speeds_rpm": speeds, "noise_source": noise["source"]}
-    with ctx.write(done=outcome) as session:
-        plan = get_plan(session, code)
-        if plan.job_id == ctx.job_id:
-            plan.family_json = _family_json(family)
-            plan.noise_json = noise
-    return outcome
-
-
-# --- the rule ----------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -342,8 +277,6 @@ _MODELS_LOCK = threading.Lock()
 def prepared(session: Session, lot: Lot, plan: SequentialPlan) -> Prepared:
     """The plan's rule on its family, noise model and the lot's criterion (409 while the plan
     is not ready, or when the criterion changed since it was prepared)."""
-    from app.lots.tasks import lot_criterion
-
     status, error = _status(session, plan)
     code = lot.code
     if status == "preparing":
@@ -406,27 +339,55 @@ def rule_step_of(model: Prepared, taken: list[Measurement], code: str, serial: s
         ) from None
 
 
+def recordings_in_order(
+    session: Session, lot: Lot, serial: str | None = None
+) -> list[tuple[str, float, int, int, Any]]:
+    """(serial, speed_rpm, repeat, recording id, created_at) of the lot's recordings (of one
+    bearing), in the order they were taken: the rule counts a set point change from the last
+    one, and the rig time follows the path."""
+    rows = session.execute(
+        select(Bearing.serial, Recording.speed_rpm, Recording.repeat, Recording.id,
+               Recording.created_at)
+        .join(Recording, Recording.bearing_id == Bearing.id)
+        .where(Bearing.lot_id == lot.id, *([Bearing.serial == serial] if serial else []))
+        .order_by(Recording.id)
+    ).all()  # fmt: skip
+    return [(s, float(v), int(r or 1), int(i), t) for s, v, r, i, t in rows]
+
+
+def in_order(
+    found: list[Measurement], order: list[tuple[str, float, int, int, Any]]
+) -> list[Measurement]:
+    """``found`` sorted as :func:`recordings_in_order` lists the recordings."""
+    index = {(s, v, r): i for i, (s, v, r, _, _) in enumerate(order)}
+    return sorted(found, key=lambda m: index.get((m.serial, m.speed_rpm, m.repeat), 0))
+
+
 def measurements_so_far(
     session: Session, lot: Lot, data_dir: Path, serial: str | None = None
 ) -> list[Measurement]:
     """The recordings so far (of one bearing, or of the lot), in the criterion's band when
-    it has one (from the raw files, as the screening takes them)."""
+    it has one (from the raw files, as the screening takes them), in the order taken."""
     stored = (criterion_json(lot) or {}).get("band_hz")
     band = (float(stored[0]), float(stored[1])) if stored else None
     found = lot_measurements(session, lot, band_hz=band, data_dir=data_dir, serial=serial)
-    # In the order they were taken (the rule counts a set point change from the last one).
-    order = {
-        (serial, float(v), int(r or 1)): i
-        for i, (serial, v, r) in enumerate(
-            session.execute(
-                select(Bearing.serial, Recording.speed_rpm, Recording.repeat)
-                .join(Recording, Recording.bearing_id == Bearing.id)
-                .where(Bearing.lot_id == lot.id, *([Bearing.serial == serial] if serial else []))
-                .order_by(Recording.id)
-            ).all()
-        )
-    }
-    return sorted(found, key=lambda m: order.get((m.serial, m.speed_rpm, m.repeat), 0))
+    return in_order(found, recordings_in_order(session, lot, serial))
+
+
+def fixed_plan_s(plan: SequentialPlan, model: Prepared | None) -> float:
+    """The fixed plan's rig time per bearing [s] (``RigPlan.rig_time_s``: every set point and
+    repeat) at the rule's times (its recording length, mounting and set point change; the
+    advisor's before the plan is ready)."""
+    rule = model.rule if model is not None else None
+    rig = RigTimes() if rule is None else RigTimes(rule.mount_s, rule.speed_change_s)
+    record_s = 1.0 if rule is None else rule.record_s
+    speeds = tuple(float(s) for s in plan.speeds_rpm)
+    return RigPlan(speeds, plan.max_repeats, record_s).rig_time_s(rig)
+
+
+def fixed_plan_recordings(plan: SequentialPlan) -> int:
+    """Recordings per bearing on the fixed plan: set points x repeats."""
+    return len(plan.speeds_rpm) * plan.max_repeats
 
 
 def next_step(session: Session, code: str, serial: str, *, data_dir: Path) -> dict[str, Any]:
@@ -458,5 +419,5 @@ def _step_json(step: Step, taken: int, plan: SequentialPlan) -> dict[str, Any]:
         "error_probability": step.error_probability,
         "likelihood_ratio": step.likelihood_ratio,
         "recordings_taken": taken,
-        "fixed_plan_recordings": len(plan.speeds_rpm) * plan.max_repeats,
+        "fixed_plan_recordings": fixed_plan_recordings(plan),
     }

@@ -28,7 +28,7 @@ from app.recordings.schemas import check_speed, recording_json
 from app.recordings.store import BlobStore
 from app.reports.wording import with_role_summary
 from engine.advisor import NoiseModel, fit_noise_model
-from engine.screening import Measurement
+from engine.screening import Criterion, Measurement
 
 CODE_RE = re.compile(CODE_PATTERN)
 CRITERION_SOURCES = ("references", "model")
@@ -192,6 +192,21 @@ def criterion_json(lot: Lot) -> dict[str, Any] | None:
         source=lot.criterion_source,
     )
     return out
+
+
+def lot_criterion(lot: Lot) -> Criterion:
+    """The lot's criterion in force as an ``engine.screening.Criterion`` (peaks and details kept)."""
+    stored = lot.criterion_json or {}
+    return Criterion(
+        reference_speed_rpm=lot.reference_speed_rpm,  # type: ignore[arg-type]
+        fault_speed_rpm=lot.fault_speed_rpm,  # type: ignore[arg-type]
+        threshold=lot.threshold,
+        source=lot.criterion_source or "manual",
+        reference_peak_rpm=stored.get("reference_peak_rpm"),
+        fault_peak_rpm=stored.get("fault_peak_rpm"),
+        details=stored.get("details") or {},
+        band_hz=stored.get("band_hz"),  # None for one stored before bands were kept: plain rms
+    )
 
 
 def latest_screening_of(session: Session, lot: Lot) -> Screening | None:

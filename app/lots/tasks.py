@@ -24,7 +24,8 @@ from app.designs.model import model_from_json
 from app.designs.service import design_objects, get_design
 from app.jobs.cluster import task_executor
 from app.jobs.tasks import TaskContext
-from app.lots.service import get_lot, lot_measurements, set_criterion
+from app.lots.sequential_verdicts import sequential_calls
+from app.lots.service import get_lot, lot_criterion, lot_measurements, set_criterion
 from engine import finite_json, screening
 from engine.screening import (
     UNDER_LUBRICATION_FACTOR,
@@ -96,21 +97,6 @@ def criterion(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
             actor=ctx.actor,
         )
     return outcome
-
-
-def lot_criterion(lot: Lot) -> Criterion:
-    """The lot's criterion in force as an ``engine.screening.Criterion`` (peaks and details kept)."""
-    stored = lot.criterion_json or {}
-    return Criterion(
-        reference_speed_rpm=lot.reference_speed_rpm,  # type: ignore[arg-type]
-        fault_speed_rpm=lot.fault_speed_rpm,  # type: ignore[arg-type]
-        threshold=lot.threshold,
-        source=lot.criterion_source or "manual",
-        reference_peak_rpm=stored.get("reference_peak_rpm"),
-        fault_peak_rpm=stored.get("fault_peak_rpm"),
-        details=stored.get("details") or {},
-        band_hz=stored.get("band_hz"),  # None for one stored before bands were kept: plain rms
-    )
 
 
 def ingest_problems(session: Session, lot: Lot) -> list[dict[str, Any]]:
@@ -295,7 +281,15 @@ def screen(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
         under_lubrication_factor=_under_factor(in_force),
         unmeasured=unmeasured_bearings(ctx, code, measurements),
     )
+    # A lot screened sequentially: its bearings to screen called by the rule (None: the
+    # fixed plan's screening, as it is).
+    with session_scope(ctx.factory, read_only=True) as session:
+        calls = sequential_calls(session, get_lot(session, code), measurements)
+    if calls is not None:
+        outcome = calls.screened(outcome)
     result = cast(dict[str, Any], outcome.to_json())  # JSON-safe: its parts were made so
+    if calls is not None:
+        calls.annotate(result)
     # As `bearing-screen screen --json`: the recordings that could not be used.
     result["summary"] = {**result["summary"], "problems": problems}
     ctx.progress(0.8)

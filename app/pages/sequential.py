@@ -24,7 +24,6 @@ from app.lots import sequential
 from app.lots.service import get_lot
 from app.pages._parts import figure_card
 from app.reports.figures import sequential_figure
-from engine.advisor import RigPlan, RigTimes
 from engine.screening import Measurement
 from engine.sequential import path_rig_time_s
 
@@ -51,15 +50,6 @@ def _path(
         "stopped_at": recs[-1].created_at if done else None,
         "rig_time_s": None if rule is None else path_rig_time_s(rule, taken),
     }
-
-
-def _fixed_plan_s(speeds_rpm: list[float], repeats: int, prepared: Any) -> float:
-    """The fixed plan's rig time per bearing [s] (``RigPlan.rig_time_s``) at the rule's times
-    (its recording length, mounting and set point change; the advisor's before it is ready)."""
-    rule = prepared.rule if prepared is not None else None
-    rig = RigTimes() if rule is None else RigTimes(rule.mount_s, rule.speed_change_s)
-    record_s = 1.0 if rule is None else rule.record_s
-    return RigPlan(tuple(float(s) for s in speeds_rpm), repeats, record_s).rig_time_s(rig)
 
 
 def lot_sequential(session: Session, code: str, data_dir: Path) -> dict[str, Any] | None:
@@ -118,8 +108,8 @@ def lot_sequential(session: Session, code: str, data_dir: Path) -> dict[str, Any
         rule = prepared.rule if prepared is not None else None
         paths.append(_path(serial, recs, step, taken.get(serial, []), rule))
     done = [p for p in paths if p["done"]]
-    n_fixed = len(plan.speeds_rpm) * plan.max_repeats
-    fixed_s = _fixed_plan_s(plan.speeds_rpm, plan.max_repeats, prepared)
+    n_fixed = sequential.fixed_plan_recordings(plan)
+    fixed_s = sequential.fixed_plan_s(plan, prepared)
     totals = {
         "done": len(done),
         "recordings": sum(p["recordings"] for p in done),

@@ -88,6 +88,9 @@ class BearingResult:
         ``"stiffness_factor: ..."`` or ``"ratio: ..."``: which verdict rules and why.
     stiffness_fit : StiffnessFit or None
         The fit's facts (speeds, repeats, degrees of freedom, residual).
+    error_probability : float or None
+        The chance that ``verdict`` is wrong, where the rule that made it says one (the
+        sequential rule, :mod:`engine.sequential`); None for the fixed plan's verdicts.
     """
 
     serial: str
@@ -106,9 +109,11 @@ class BearingResult:
     stiffness_verdict: str | None = None
     verdict_basis: str = "ratio"
     stiffness_fit: StiffnessFit | None = field(default=None, compare=False)
+    error_probability: float | None = None
 
     def to_json(self) -> dict[str, object]:
-        """One entry of ``bearings`` in ``bearing-screen screen --json``."""
+        """One entry of ``bearings`` in ``bearing-screen screen --json`` (``error_probability``
+        only where the verdict has one: the fixed plan's entries are as they were)."""
         out = finite_json(
             {
                 "serial": self.serial,
@@ -130,6 +135,8 @@ class BearingResult:
                 "verdict_basis": self.verdict_basis,
             }
         )
+        if self.error_probability is not None:
+            out["error_probability"] = finite_json(float(self.error_probability))
         # JSON-safe as it comes (its to_json says so): not walked a second time.
         out["stiffness_fit"] = None if self.stiffness_fit is None else self.stiffness_fit.to_json()
         return out
@@ -191,11 +198,42 @@ class ScreeningResult:
             "summary": self.summary,
         }
 
+    def with_bearings(self, bearings: Sequence[BearingResult]) -> ScreeningResult:
+        """The same screening with these bearings' results (another rule's verdicts, e.g. the
+        sequential rule's): the counts, the pass rate and the per-role counts counted again,
+        the rest of the summary (R's and the factor's own counts, the references' ROC and
+        agreement, the box statistics) as it was.
+
+        Parameters
+        ----------
+        bearings : sequence of BearingResult
+            One per bearing of :attr:`bearings`, in the same order (same serials).
+
+        Returns
+        -------
+        ScreeningResult
+        """
+        if [b.serial for b in bearings] != [b.serial for b in self.bearings]:
+            raise ValueError("with_bearings takes one result per bearing, in the same order")
+        counts = _counts_of(bearings)
+        summary = {
+            **self.summary,
+            "counts": counts["counts"],
+            "pass_rate": counts["pass_rate"],
+            "by_role": {
+                role: _counts_of([b for b in bearings if b.role == role])
+                for role in self.summary.get("by_role", {})
+            },
+        }
+        return replace(self, bearings=tuple(bearings), summary=finite_json(summary))
+
     def to_csv(self) -> str:
         """One row per bearing: :data:`RESULTS_CSV_COLUMNS` (the interval as ``"[lo, hi]"``),
-        then the rms per speed."""
+        ``error_probability`` when a verdict has one (:class:`BearingResult`), then the rms
+        per speed."""
         speeds = self.speeds_rpm
-        head = [*RESULTS_CSV_COLUMNS, *[f"rms_m_s2_at_{speed_key(v)}_rpm" for v in speeds]]
+        extra = ("error_probability",) if any(b.error_probability is not None for b in self.bearings) else ()  # fmt: skip
+        head = [*RESULTS_CSV_COLUMNS, *extra, *[f"rms_m_s2_at_{speed_key(v)}_rpm" for v in speeds]]
         lines = [",".join(head)]
 
         def cell(x: object) -> str:
@@ -207,7 +245,7 @@ class ScreeningResult:
             return f'"{text}"' if any(c in text for c in ',"\n') else text
 
         for b in self.bearings:
-            row = [getattr(b, name) for name in RESULTS_CSV_COLUMNS]
+            row = [getattr(b, name) for name in (*RESULTS_CSV_COLUMNS, *extra)]
             row += [b.rms_by_speed_rpm.get(v) for v in speeds]
             lines.append(",".join(cell(x) for x in row))
         return "\n".join(lines) + "\n"

@@ -3,6 +3,8 @@ and the lot page's section (in process; the rig over real HTTP: test_sequential_
 
 from __future__ import annotations
 
+import csv
+import io
 import re
 
 import pytest
@@ -89,7 +91,83 @@ def test_a_rig_loop_ends_with_the_truth(service: Service, lot: SimulatedLot, rea
     assert again["action"] == "done"
 
 
-def test_the_lot_page_shows_each_path_and_the_time_saved(service: Service, ready: dict) -> None:
+def _post_step(service: Service, lot: SimulatedLot, serial: str, source: str, step: dict) -> None:
+    """Post ``source``'s recording at the step's set point and repeat as ``serial``'s."""
+    (rec,) = [
+        x
+        for x in lot.recordings
+        if x.serial == source and x.speed_rpm == step["speed_rpm"] and x.repeat == step["repeat"]
+    ]
+    r = service.client.post(
+        f"/api/v1/lots/{CODE}/bearings/{serial}/recordings",
+        params={"speed_rpm": rec.speed_rpm, "sample_rate_hz": rec.sample_rate_hz,
+                "repeat": rec.repeat},
+        content=rec.samples_m_s2.astype("<f4").tobytes(),
+        headers=service.headers["rig"] | {"Content-Type": "application/octet-stream"},
+    )  # fmt: skip
+    assert r.status_code == 201, r.text
+
+
+def test_the_screening_stores_the_rules_calls(
+    service: Service, lot: SimulatedLot, ready: dict
+) -> None:
+    c, qa, rig = service.client, service.headers["qa"], service.headers["rig"]
+    serials = rig_bearings(lot)
+    # One more bearing, measured once: still being measured, so not screened yet.
+    assert c.post(f"/api/v1/lots/{CODE}/bearings", json={"serial": "HALF1"}, headers=rig)
+    first = c.get(f"/api/v1/lots/{CODE}/bearings/HALF1/next", headers=rig).json()
+    _post_step(service, lot, "HALF1", serials[0], first)
+    r = c.post(f"/api/v1/lots/{CODE}/screen", headers=qa)
+    assert r.status_code == 202, r.text
+    wait_job(c, qa, r.json())
+    results = c.get(f"/api/v1/lots/{CODE}/results", headers=qa).json()
+    by = {b["serial"]: b for b in results["bearings"]}
+    for serial in serials:
+        step = c.get(f"/api/v1/lots/{CODE}/bearings/{serial}/next", headers=rig).json()
+        b = by[serial]
+        assert b["verdict"] == step["verdict"] and b["error_probability"] == step["error_probability"]
+        assert b["sequential"]["action"] == "done"
+        assert b["sequential"]["recordings"] == step["recordings_taken"] == len(b["sequential"]["steps"])  # fmt: skip
+        assert b["verdict_basis"].startswith(f"sequential: {step['verdict']}")
+        assert b["note"].startswith(f"sequential: {step['verdict']} after")
+    half = by["HALF1"]
+    assert half["verdict"] == "incomplete" and "still being measured" in half["note"]
+    assert "error_probability" not in half and half["sequential"]["action"] == "measure"
+    for b in results["bearings"]:  # the references keep the fixed plan's verdicts
+        if b["role"] == "reference":
+            assert "sequential" not in b and "error_probability" not in b
+            assert not b["verdict_basis"].startswith("sequential")
+    to_screen = [by[s]["verdict"] for s in [*serials, "HALF1"]]
+    counts = results["summary"]["by_role"]["unknown"]["counts"]
+    assert counts == {v: to_screen.count(v) for v in ("pass", "fail", "marginal", "incomplete")}
+    assert counts["fail"] == sum(1 for s in serials if lot.bearing(s).truth != "nominal")
+    seq = results["summary"]["sequential"]
+    assert (seq["done"], seq["measuring"]) == (len(serials), 1)
+    assert seq["fixed_recordings"] == len(serials) * ready["fixed_plan_recordings"]
+    assert 0 < seq["saved"] < 1 and seq["recordings"] < seq["fixed_recordings"]
+    # The verdicts' CSV carries each call's error probability ...
+    text = c.get(f"/api/v1/lots/{CODE}/results", headers=qa | {"Accept": "text/csv"}).text
+    rows = {row["serial"]: row for row in csv.DictReader(io.StringIO(text))}
+    for serial in serials:
+        assert rows[serial]["verdict"] == by[serial]["verdict"]
+        assert float(rows[serial]["error_probability"]) == by[serial]["error_probability"]
+    assert rows["HALF1"]["error_probability"] == "" and rows["HALF1"]["verdict"] == "incomplete"
+    # ... the report's CSV and the report say it, and the disposition counts the calls.
+    text = c.get(f"/api/v1/lots/{CODE}/report.csv", headers=qa).text
+    report_rows = {row["serial"]: row for row in csv.DictReader(io.StringIO(text))}
+    assert report_rows[serials[0]]["verdict"] == by[serials[0]]["verdict"]
+    assert report_rows[serials[0]]["note"] == by[serials[0]]["note"]
+    report = c.get(f"/api/v1/lots/{CODE}/report", headers=qa).text
+    assert "sequential: " in report and "still being measured" in report
+    dispo = c.get(f"/api/v1/lots/{CODE}/disposition", headers=qa).json()
+    assert dispo["counts"]["nonconforming"] == counts["fail"]
+    assert dispo["counts"]["unscreened"] == counts["incomplete"] == 1
+    assert dispo["proposed"] != "accept"  # HALF1 is not screened yet
+
+
+def test_the_lot_page_shows_each_path_and_the_time_saved(
+    service: Service, lot: SimulatedLot, ready: dict
+) -> None:
     c = service.client
     form = c.get("/login").text
     token = re.search(r'name="csrf_token" value="([^"]+)"', form).group(1)  # type: ignore[union-attr]
@@ -103,7 +181,7 @@ def test_the_lot_page_shows_each_path_and_the_time_saved(service: Service, ready
     c.cookies.clear()
     assert 'id="sequential"' in page and 'id="fig-sequential"' in page
     rows = re.findall(r'<tr data-serial="([^"]+)">', page)
-    assert rows and all(s.startswith("U") for s in rows)  # the bearings to screen
+    assert rows == [*rig_bearings(lot), "HALF1"]  # the bearings to screen
     saved = re.search(r'data-total="saved">(\d+) % saved', page)
     assert saved and 0 < int(saved.group(1)) < 100, page[page.index('id="sequential"') :][:2000]
     assert "verdict-pass" in page and "verdict-fail" in page
@@ -215,3 +293,15 @@ def test_opting_out_and_in_again_is_audited(service: Service, ready: dict) -> No
         ).all()
     assert [a for a, _ in rows] == ["sequential.set", "sequential.clear", "sequential.set"]
     assert rows[0][1]["false_accept_rate"] == 0.01 and rows[-1][1]["max_repeats"] == 1
+
+
+def test_a_screening_waits_for_a_plan_that_can_call(service: Service, ready: dict) -> None:
+    c, qa = service.client, service.headers["qa"]
+    # The criterion by hand: the plan was prepared for the references' one.
+    crit = c.get(f"/api/v1/lots/{CODE}", headers=qa).json()["criterion"]
+    manual = {"reference_speed_rpm": crit["reference_speed_rpm"],
+              "fault_speed_rpm": crit["fault_speed_rpm"], "threshold": 1.05}  # fmt: skip
+    assert c.put(f"/api/v1/lots/{CODE}/criterion", json=manual, headers=qa).status_code == 200
+    r = c.post(f"/api/v1/lots/{CODE}/screen", headers=qa)
+    assert r.status_code == 409, r.text
+    assert "criterion" in r.json()["detail"] and f"/api/v1/lots/{CODE}/sequential" in r.json()["detail"]  # fmt: skip
