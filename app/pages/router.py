@@ -160,17 +160,20 @@ def lot_page(
     order: Annotated[str | None, Query(max_length=4)] = None,
     page: int | None = None,  # bounds checked by table_query: a 422 page that names them
     size: int | None = None,
+    seq_page: int | None = None,  # the sequential section's page (bounds: lot_sequential)
 ) -> Response:
     """A lot: criterion and provenance, the figures, the per-bearing table (one page of it:
     ``q`` searches serials, ``verdict`` filters, ``sort``/``order`` sort the whole lot,
-    ``page``/``size`` choose the page), actions."""
+    ``page``/``size`` choose the page), actions; a lot screened sequentially, its section
+    (``seq_page`` its page)."""
     try:
         table = table_query(q, verdict, sort, order, page, size)
         view = service.lot_page(session, code, table)
         view["quality"] = lot_quality(session, code, request.app.state.settings)
         view["sequential"] = lot_sequential(
-            session, code, request.app.state.settings.resolved_data_dir
-        )
+            session, code, request.app.state.settings.resolved_data_dir, seq_page,
+            request.query_params,
+        )  # fmt: skip
     except ServiceError as exc:
         return _error(request, user, exc)
     return render(request, user, "lot.html", view)

@@ -12,6 +12,7 @@ from sqlalchemy import select
 
 from app.core.db import session_scope
 from app.core.models import AuditEntry
+from app.pages import sequential as pages_sequential
 from app.simulation import SimulatedLot, make_test_lot
 from app.simulation.rig import rig_bearings
 from tests.app.lots.helpers import sequential_lot, wait_job
@@ -125,7 +126,9 @@ def test_the_screening_stores_the_rules_calls(
     for serial in serials:
         step = c.get(f"/api/v1/lots/{CODE}/bearings/{serial}/next", headers=rig).json()
         b = by[serial]
-        assert b["verdict"] == step["verdict"] and b["error_probability"] == step["error_probability"]
+        assert (
+            b["verdict"] == step["verdict"] and b["error_probability"] == step["error_probability"]
+        )
         assert b["sequential"]["action"] == "done"
         assert b["sequential"]["recordings"] == step["recordings_taken"] == len(b["sequential"]["steps"])  # fmt: skip
         assert b["verdict_basis"].startswith(f"sequential: {step['verdict']}")
@@ -165,9 +168,8 @@ def test_the_screening_stores_the_rules_calls(
     assert dispo["proposed"] != "accept"  # HALF1 is not screened yet
 
 
-def test_the_lot_page_shows_each_path_and_the_time_saved(
-    service: Service, lot: SimulatedLot, ready: dict
-) -> None:
+def _page(service: Service, query: str = "") -> tuple[int, str]:
+    """The lot page as alice (logged in for the one request)."""
     c = service.client
     form = c.get("/login").text
     token = re.search(r'name="csrf_token" value="([^"]+)"', form).group(1)  # type: ignore[union-attr]
@@ -177,14 +179,48 @@ def test_the_lot_page_shows_each_path_and_the_time_saved(
         follow_redirects=False,
     )
     assert r.status_code == 303, r.text
-    page = c.get(f"/lots/{CODE}").text
+    r = c.get(f"/lots/{CODE}{query}")
     c.cookies.clear()
+    return r.status_code, r.text
+
+
+def _rows(page: str) -> list[tuple[str, str]]:
+    return re.findall(r'<tr data-serial="([^"]+)" data-source="([^"]+)">', page)
+
+
+def test_the_lot_page_shows_each_path_and_the_time_saved(
+    service: Service, lot: SimulatedLot, ready: dict, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    status, page = _page(service)
+    assert status == 200
     assert 'id="sequential"' in page and 'id="fig-sequential"' in page
-    rows = re.findall(r'<tr data-serial="([^"]+)">', page)
-    assert rows == [*rig_bearings(lot), "HALF1"]  # the bearings to screen
+    # Every bearing to screen, each call read from the screening stored after the last recording.
+    serials = [*rig_bearings(lot), "HALF1"]
+    assert _rows(page) == [(s, "screening") for s in serials]
     saved = re.search(r'data-total="saved">(\d+) % saved', page)
     assert saved and 0 < int(saved.group(1)) < 100, page[page.index('id="sequential"') :][:2000]
+    assert re.search(r'data-total="done">(\d+)<', page).group(1) == str(len(serials) - 1)  # type: ignore[union-attr]
     assert "verdict-pass" in page and "verdict-fail" in page
+    # A page at a time, the totals over all of them.
+    monkeypatch.setattr(pages_sequential, "PAGE_SIZE", 2)
+    status, page = _page(service, "?seq_page=2")
+    assert status == 200 and [s for s, _ in _rows(page)] == serials[2:4]
+    assert "seq_page=3#sequential" in page and 'id="sequential-prev"' in page
+    assert re.search(r'data-total="done">(\d+)<', page).group(1) == str(len(serials) - 1)  # type: ignore[union-attr]
+    status, page = _page(service, "?seq_page=99")
+    assert status == 422 and "seq_page 99" in page, page[:500]
+    monkeypatch.setattr(pages_sequential, "PAGE_SIZE", 100)
+    # A bearing recorded since the screening: its call made again for the view ...
+    step = service.client.get(
+        f"/api/v1/lots/{CODE}/bearings/HALF1/next", headers=service.headers["rig"]
+    ).json()
+    _post_step(service, lot, "HALF1", rig_bearings(lot)[0], step)
+    status, page = _page(service)
+    assert _rows(page)[-1] == ("HALF1", "now") and _rows(page)[0][1] == "screening"
+    # ... or, past the replays one view makes, listed until the lot is screened again.
+    monkeypatch.setattr(pages_sequential, "MAX_REPLAYS", 0)
+    status, page = _page(service)
+    assert _rows(page)[-1] == ("HALF1", "unscreened") and 'id="sequential-unscreened"' in page
 
 
 @pytest.mark.parametrize(
