@@ -31,7 +31,7 @@ from sqlalchemy.orm import Session
 
 from app.core.bearing_roles import REFERENCE
 from app.core.errors import Conflict, Invalid
-from app.core.models import Bearing, Lot, Recording, Screening
+from app.core.models import Bearing, Lot, Recording, Screening, SequentialPlan
 from app.lots import sequential
 from app.lots.reads import latest_screening_head
 from app.lots.service import get_lot
@@ -174,6 +174,35 @@ def _row(serial: str, n: int, path: dict[str, Any] | None, source: str) -> dict[
     }
 
 
+def _rows(
+    session: Session,
+    lot: Lot,
+    plan: SequentialPlan,
+    model: sequential.Prepared | None,
+    measured: list[tuple[str, int, int]],
+    on_page: set[str],
+    data_dir: Path,
+) -> dict[str, dict[str, Any]]:
+    """serial -> row of every measured bearing: the stored call while the bearing has no later
+    recording, else made now (this page's first, at most :data:`MAX_REPLAYS`), else none."""
+    paths: dict[str, dict[str, Any]] = {}
+    source: dict[str, str] = {}
+    if model is not None:
+        stored = _stored_paths(session, latest_screening_head(session, lot), plan.job_id)
+        stale = []
+        for serial, _, last in measured:
+            kept = stored.get(serial)
+            if kept is not None and kept.get("last_recording_id") == last:
+                paths[serial], source[serial] = kept, "screening"
+            else:
+                stale.append(serial)
+        stale.sort(key=lambda s: s not in on_page)  # this page's first (a stable sort)
+        now = _replayed(session, lot, model, stale[:MAX_REPLAYS], data_dir)
+        paths.update(now)
+        source.update(dict.fromkeys(now, "now"))
+    return {s: _row(s, n, paths.get(s), source.get(s, "unscreened")) for s, n, _ in measured}
+
+
 def _page_link(query: Mapping[str, str], page: int) -> str:
     kept = [(k, v) for k, v in query.items() if k != "seq_page"]
     if page != 1:
@@ -238,23 +267,7 @@ def lot_sequential(
         )
     start = (page - 1) * PAGE_SIZE
     shown = measured[start : start + PAGE_SIZE]
-    paths: dict[str, dict[str, Any]] = {}
-    source: dict[str, str] = {}
-    if model is not None:
-        stored = _stored_paths(session, latest_screening_head(session, lot), plan.job_id)
-        stale = []
-        for serial, _, last in measured:
-            kept = stored.get(serial)
-            if kept is not None and kept.get("last_recording_id") == last:
-                paths[serial], source[serial] = kept, "screening"
-            else:
-                stale.append(serial)
-        on_page = {s for s, _, _ in shown}
-        stale.sort(key=lambda s: s not in on_page)  # this page's first (a stable sort)
-        now = _replayed(session, lot, model, stale[:MAX_REPLAYS], data_dir)
-        paths.update(now)
-        source.update(dict.fromkeys(now, "now"))
-    rows = {s: _row(s, n, paths.get(s), source.get(s, "unscreened")) for s, n, _ in measured}
+    rows = _rows(session, lot, plan, model, measured, {s for s, _, _ in shown}, data_dir)
     done = [r for r in rows.values() if r["done"]]
     n_fixed = sequential.fixed_plan_recordings(plan)
     fixed_s = sequential.fixed_plan_s(plan, model)
