@@ -6,10 +6,10 @@
 make the criterion) as a lot zip, derives the criterion from them, opts the lot in to
 sequential testing (its job prepares the rule), then plays the rig
 (:func:`app.simulation.rig.play_rig`) on its bearings to screen until each has its
-verdict. The bearings are drawn from the demo lot's curves
-(:func:`app.simulation.lot_from_family`: the model's recordings, new gains and noise), with
-the demo lot's two borderline bearings (the hard cases), so no model runs again but the
-rule's family.
+verdict, and screens the lot, which stores those calls as its verdicts. The bearings are
+drawn from the demo lot's curves (:func:`app.simulation.lot_from_family`: the model's
+recordings, new gains and noise), with the demo lot's two borderline bearings (the hard
+cases), so no model runs again but the rule's family.
 """
 
 from __future__ import annotations
@@ -141,6 +141,9 @@ def seed_sequential_lot(
                 f"recordings ({path} rpm)")  # fmt: skip
 
         runs = play_rig(RestClient(url, rig_token), SEQUENTIAL_LOT, lot, progress=progress)
+        # The screening stores each bearing's call: the results, report and disposition count them.
+        job = _post(qa, "POST", f"/api/v1/lots/{SEQUENTIAL_LOT}/screen", 202, "its screening")
+        _wait(qa, job, "its screening (the sequential calls stored)")
     taken = sum(len(r.steps) for r in runs)
     if runs:
         say(f"[demo] {SEQUENTIAL_LOT}: {len(runs)} bearings screened sequentially with {taken} "

@@ -13,7 +13,7 @@ import pytest
 from app.core.db import make_engine, make_sessionmaker
 from app.simulation import make_test_lot
 from app.simulation.rig import RestClient, RigRun, play_rig, rig_bearings
-from tests.app.lots.helpers import sequential_lot
+from tests.app.lots.helpers import sequential_lot, wait_job
 from tests.pg import database_url_for
 from tests.servers import LiveServer, start_server, stop_server, tokens_for
 
@@ -60,3 +60,9 @@ def test_a_simulated_rig_drives_bearings_to_their_verdicts(
             step = client.get(f"/api/v1/lots/{CODE}/bearings/{run.serial}/next").json()
             assert (step["action"], step["verdict"]) == ("done", run.verdict)
             assert step["recordings_taken"] == len(run.steps)
+        # Screened, the lot's results hold what the rig was told, each with its error probability.
+        wait_job(client, {}, client.post(f"/api/v1/lots/{CODE}/screen").json())
+        by = {b["serial"]: b for b in client.get(f"/api/v1/lots/{CODE}/results").json()["bearings"]}
+        for run in runs:
+            assert by[run.serial]["verdict"] == run.verdict
+            assert by[run.serial]["error_probability"] == run.error_probability

@@ -11,6 +11,7 @@ from sqlalchemy import func, select
 from app.core.db import make_engine, make_sessionmaker, session_scope
 from app.core.models import Bearing, Lot, Recording, SequentialPlan
 from app.core.settings import Settings
+from app.lots.service import latest_screening_of
 from app.main import create_app
 from app.simulation.demo import SEQUENTIAL_LOT, prepare_data_dir, set_up_demo
 
@@ -41,5 +42,11 @@ def test_the_demo_screens_a_lot_sequentially_beside_the_fixed_plan_one(
             .join(Bearing)
             .where(Bearing.lot_id == lot.id, Bearing.role == "unknown")
         )
+        screening = latest_screening_of(s, lot)
+        assert screening is not None  # the rig's calls stored as the lot's verdicts
+        called = [b for b in screening.result_json["bearings"] if b["role"] == "unknown"]
     engine.dispose()
+    assert len(called) == 6 and all(b["sequential"]["action"] == "done" for b in called)
+    assert all(b["verdict"] in ("pass", "fail", "marginal") for b in called), called
+    assert all(0 <= b["error_probability"] <= 0.5 for b in called), called
     assert 6 <= taken < 6 * len(plan.speeds_rpm) * plan.max_repeats
