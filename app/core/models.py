@@ -392,6 +392,9 @@ class SequentialPlan(Base):
     per set point, whether it may be remounted); ``criterion_json`` is the lot's criterion
     the plan was prepared for and ``family_json`` / ``noise_json`` the curve family and the
     noise model prepared for it by the ``sequential`` job ``job_id`` (null until it is done).
+    ``thresholds`` is ``wald`` (Wald's stopping thresholds) or ``calibrated``: then the job
+    also stores ``fail_scale`` / ``pass_scale``, the powers of Wald's thresholds that its
+    simulation of the lot calibrated (``engine.advisor.calibrate_sequential``).
     One row per lot; a lot without one keeps the fixed plan.
     """
 
@@ -406,6 +409,9 @@ class SequentialPlan(Base):
     criterion_json: Mapped[dict[str, Any]]
     family_json: Mapped[dict[str, Any] | None]
     noise_json: Mapped[dict[str, Any] | None]
+    thresholds: Mapped[str] = mapped_column(String(12), default="wald", server_default="wald")
+    fail_scale: Mapped[float | None] = mapped_column(Float)
+    pass_scale: Mapped[float | None] = mapped_column(Float)
     job_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id"))
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
     updated_at: Mapped[dt.datetime] = mapped_column(default=utcnow, onupdate=utcnow)

@@ -50,6 +50,7 @@ __all__ = [
     "MAX_REPEATS",
     "MAX_SET_POINTS",
     "MIN_RATE",
+    "THRESHOLDS",
     "Prepared",
     "clear_plan",
     "fixed_plan_recordings",
@@ -62,6 +63,7 @@ __all__ = [
     "plan_out",
     "prepared",
     "recordings_in_order",
+    "rule_of",
     "rule_step_of",
     "set_plan",
 ]
@@ -70,6 +72,13 @@ MIN_RATE = 0.001
 MAX_RATE = 0.2
 """The target false-accept and false-reject rates a lot may ask for: below 0.1 % no plan of
 a few recordings can promise it, above 20 % the verdict is hardly worth the rig time."""
+THRESHOLDS = ("wald", "calibrated")
+"""The stopping thresholds a plan may take: Wald's, A = (1 - beta) / alpha and B = beta /
+(1 - alpha), which hold each bearing's own error below the targets wherever it stops; or
+their powers A^fail_scale, B^pass_scale calibrated by simulating the lot until its class
+rates meet the targets (docs/MODEL.md section 8, "Calibrated thresholds"): fewer recordings,
+but a bearing unlike the simulated population (a borderline one) may be called on weaker
+evidence, its error probability saying so."""
 MAX_SET_POINTS = 16
 MAX_REPEATS = 5
 """The longest plan: at most 16 set points, each at most 5 times (mountings)."""
@@ -123,6 +132,7 @@ def set_plan(
     speeds_rpm: list[float] | None,
     max_repeats: int | None,
     remount_allowed: bool,
+    thresholds: str = "wald",
     actor: str,
 ) -> tuple[SequentialPlan, Job]:
     """Opt a lot in to sequential testing, or change its plan; queue the ``sequential`` job.
@@ -143,6 +153,9 @@ def set_plan(
         :data:`DEFAULT_REPEATS`).
     remount_allowed : bool
         Whether a bearing may be mounted again for a repeat (one mounting when not).
+    thresholds : str
+        ``wald`` (Wald's stopping thresholds) or ``calibrated`` (the job calibrates their
+        powers by simulating the lot, :data:`THRESHOLDS`).
     actor : str
 
     Returns
@@ -192,14 +205,16 @@ def set_plan(
     plan.max_repeats = repeats
     plan.remount_allowed = remount_allowed
     plan.criterion_json = criterion
-    plan.family_json = plan.noise_json = None
+    plan.thresholds = thresholds
+    plan.family_json = plan.noise_json = plan.fail_scale = plan.pass_scale = None
     session.flush()
     job = enqueue(session, "sequential", {"lot": code}, actor=actor, lot_id=lot.id)
     plan.job_id = job.id
     audit.record(
         session, actor, "sequential.set", f"lot:{code}",
         false_accept_rate=false_accept_rate, false_reject_rate=false_reject_rate,
-        speeds_rpm=speeds, max_repeats=repeats, remount_allowed=remount_allowed, job_id=job.id,
+        speeds_rpm=speeds, max_repeats=repeats, remount_allowed=remount_allowed,
+        thresholds=thresholds, job_id=job.id,
     )  # fmt: skip
     return plan, job
 
@@ -234,6 +249,9 @@ def plan_out(session: Session, plan: SequentialPlan, code: str) -> dict[str, Any
         "speeds_rpm": list(plan.speeds_rpm),
         "max_repeats": plan.max_repeats,
         "remount_allowed": plan.remount_allowed,
+        "thresholds": plan.thresholds,
+        "fail_scale": plan.fail_scale,
+        "pass_scale": plan.pass_scale,
         "fixed_plan_recordings": fixed_plan_recordings(plan),
         "status": status,
         "error": error,
@@ -274,6 +292,21 @@ _MODELS_KEPT = 16
 _MODELS_LOCK = threading.Lock()
 
 
+def rule_of(plan: SequentialPlan, noise: NoiseModel) -> SequentialRule:
+    """The plan's rule: its targets and longest plan at the noise model's recording length,
+    its thresholds Wald's or, once calibrated, their stored powers."""
+    return SequentialRule(
+        false_accept_rate=plan.false_accept_rate,
+        false_reject_rate=plan.false_reject_rate,
+        speeds_rpm=tuple(float(s) for s in plan.speeds_rpm),
+        max_repeats=plan.max_repeats,
+        max_mounts=plan.max_repeats if plan.remount_allowed else 1,
+        record_s=noise.record_s,  # the lot's recording length (the fit's), else 1 s
+        fail_scale=plan.fail_scale or 1.0,
+        pass_scale=plan.pass_scale or 1.0,
+    )
+
+
 def prepared(session: Session, lot: Lot, plan: SequentialPlan) -> Prepared:
     """The plan's rule on its family, noise model and the lot's criterion (409 while the plan
     is not ready, or when the criterion changed since it was prepared)."""
@@ -302,14 +335,7 @@ def prepared(session: Session, lot: Lot, plan: SequentialPlan) -> Prepared:
     stored = dict(plan.noise_json or {})
     stored.pop("source", None)
     noise = noise_model_from_json(stored)
-    rule = SequentialRule(
-        false_accept_rate=plan.false_accept_rate,
-        false_reject_rate=plan.false_reject_rate,
-        speeds_rpm=tuple(float(s) for s in plan.speeds_rpm),
-        max_repeats=plan.max_repeats,
-        max_mounts=plan.max_repeats if plan.remount_allowed else 1,
-        record_s=noise.record_s,  # the lot's recording length (the fit's), else 1 s
-    )
+    rule = rule_of(plan, noise)
     family, criterion = _family(plan.family_json or {}), lot_criterion(lot)
     try:
         tables = SequentialModel.of(family, noise, criterion, rule)

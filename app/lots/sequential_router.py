@@ -68,7 +68,7 @@ def put_sequential_plan(
         false_reject_rate=body.false_reject_rate,
         speeds_rpm=None if body.speeds_rpm is None else list(body.speeds_rpm),
         max_repeats=body.max_repeats, remount_allowed=body.remount_allowed,
-        actor=principal.actor,
+        thresholds=body.thresholds, actor=principal.actor,
     )  # fmt: skip
     return JobOut.model_validate(job)  # committed by SessionDep; the commit wakes the dispatcher
 

@@ -50,6 +50,13 @@ class SequentialPlanIn(BaseModel):
     remount_allowed: StrictBool = Field(
         default=True, description="a repeat may be taken on a new mounting of the bearing"
     )
+    thresholds: Literal["wald", "calibrated"] = Field(
+        default="wald",
+        description="the stopping thresholds: wald (Wald's, each bearing's own error below the "
+        "targets wherever it stops) or calibrated (their powers set by simulating the lot "
+        "until its class rates meet the targets: fewer recordings; the job takes seconds "
+        "longer)",
+    )
 
     @model_validator(mode="after")
     def _no_null(self) -> SequentialPlanIn:
@@ -76,6 +83,15 @@ class SequentialPlanOut(BaseModel):
     speeds_rpm: list[float] | None = None
     max_repeats: int | None = None
     remount_allowed: bool | None = None
+    thresholds: Literal["wald", "calibrated"] | None = None
+    fail_scale: float | None = Field(
+        default=None,
+        description="calibrated: the fail threshold is Wald's A to this power (null: Wald's, "
+        "or not calibrated yet)",
+    )
+    pass_scale: float | None = Field(
+        default=None, description="calibrated: the pass threshold is Wald's B to this power"
+    )
     fixed_plan_recordings: int | None = Field(
         default=None,
         description="recordings per bearing on the fixed plan: set points x repeats (a "

@@ -238,6 +238,7 @@ def test_the_lot_page_shows_each_path_and_the_time_saved(
         ({**RATES, "speeds": [3815.0, 3960.0]}, "speeds"),
         ({**RATES, "speeds_rpm": None}, "speeds_rpm"),
         ({**RATES, "max_repeats": None}, "max_repeats"),
+        ({**RATES, "thresholds": "loose"}, "thresholds"),
     ],
 )
 def test_a_bad_plan_is_refused_naming_its_field(
@@ -329,6 +330,36 @@ def test_opting_out_and_in_again_is_audited(service: Service, ready: dict) -> No
         ).all()
     assert [a for a, _ in rows] == ["sequential.set", "sequential.clear", "sequential.set"]
     assert rows[0][1]["false_accept_rate"] == 0.01 and rows[-1][1]["max_repeats"] == 1
+
+
+def test_calibrated_thresholds_are_prepared_and_used(
+    service: Service, lot: SimulatedLot, ready: dict
+) -> None:
+    c, qa, rig = service.client, service.headers["qa"], service.headers["rig"]
+    body = {**RATES, "speeds_rpm": ready["speeds_rpm"], "thresholds": "calibrated"}
+    r = c.put(f"/api/v1/lots/{CODE}/sequential", json=body, headers=qa)
+    assert r.status_code == 202, r.text
+    job = wait_job(c, qa, r.json())
+    plan = c.get(f"/api/v1/lots/{CODE}/sequential", headers=qa).json()
+    assert plan["status"] == "ready" and plan["thresholds"] == "calibrated"
+    assert 0.05 <= plan["fail_scale"] <= 2 and 0.05 <= plan["pass_scale"] <= 2
+    assert (job["result"]["fail_scale"], job["result"]["pass_scale"]) == (
+        plan["fail_scale"], plan["pass_scale"],
+    )  # fmt: skip
+    serial = rig_bearings(lot)[0]
+    step = c.get(f"/api/v1/lots/{CODE}/bearings/{serial}/next", headers=rig).json()
+    assert step["action"] == "done" and step["verdict"] == "pass"  # a clear nominal bearing
+    r = c.post(f"/api/v1/lots/{CODE}/screen", headers=qa)
+    wait_job(c, qa, r.json())
+    seq = c.get(f"/api/v1/lots/{CODE}/results", headers=qa).json()["summary"]["sequential"]
+    a, b = 0.99 / 0.05, 0.01 / 0.95  # Wald's (1 - beta) / alpha, beta / (1 - alpha)
+    assert seq["fail_threshold"] == pytest.approx(a ** plan["fail_scale"])
+    assert seq["pass_threshold"] == pytest.approx(b ** plan["pass_scale"])
+    # Back to Wald's: the scales are gone with the new preparation.
+    body["thresholds"] = "wald"
+    wait_job(c, qa, c.put(f"/api/v1/lots/{CODE}/sequential", json=body, headers=qa).json())
+    plan = c.get(f"/api/v1/lots/{CODE}/sequential", headers=qa).json()
+    assert (plan["thresholds"], plan["fail_scale"], plan["pass_scale"]) == ("wald", None, None)
 
 
 def test_a_screening_waits_for_a_plan_that_can_call(service: Service, ready: dict) -> None:

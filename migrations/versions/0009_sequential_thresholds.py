@@ -1,0 +1,33 @@
+"""sequential_plans: the stopping thresholds, Wald's or calibrated by simulation (their scales)
+
+Revision ID: 0009_sequential_thresholds
+Revises: 0007_sequential_plans
+Create Date: 2026-12-22
+"""
+
+from collections.abc import Sequence
+
+import sqlalchemy as sa
+from alembic import op
+
+revision: str = "0009_sequential_thresholds"
+down_revision: str | None = "0007_sequential_plans"
+branch_labels: str | Sequence[str] | None = None
+depends_on: str | Sequence[str] | None = None
+
+
+def upgrade() -> None:
+    with op.batch_alter_table("sequential_plans") as batch:
+        # The plans stored before: Wald's thresholds, as they were prepared.
+        batch.add_column(
+            sa.Column("thresholds", sa.String(length=12), nullable=False, server_default="wald")
+        )
+        batch.add_column(sa.Column("fail_scale", sa.Float(), nullable=True))
+        batch.add_column(sa.Column("pass_scale", sa.Float(), nullable=True))
+
+
+def downgrade() -> None:
+    with op.batch_alter_table("sequential_plans") as batch:
+        batch.drop_column("pass_scale")
+        batch.drop_column("fail_scale")
+        batch.drop_column("thresholds")
