@@ -158,7 +158,7 @@ def _row(serial: str, n: int, path: dict[str, Any] | None, source: str) -> dict[
     if path is None:
         return {"serial": serial, "steps": [], "recordings": n, "done": False, "verdict": None,
                 "error_probability": None, "next": None, "stopped_at": None,
-                "rig_time_s": None, "source": "unscreened"}  # fmt: skip
+                "rig_time_s": None, "source": "unscreened", "off_plan": False}  # fmt: skip
     done = path.get("action") == "done"
     return {
         "serial": serial,
@@ -171,6 +171,7 @@ def _row(serial: str, n: int, path: dict[str, Any] | None, source: str) -> dict[
         "stopped_at": path.get("stopped_at") if done else None,
         "rig_time_s": path.get("rig_time_s"),
         "source": source,
+        "off_plan": path.get("action") == "off_plan",
     }
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -114,6 +115,33 @@ def test_json_is_exactly_the_cli_shape_and_json_safe(lot) -> None:
         c["pass"] / (js["summary"]["n_bearings"] - 1)
     )
     assert "NaN" not in text
+
+
+def test_another_rules_verdicts_are_counted_again_and_only_they_carry_an_error_probability(
+    lot,
+) -> None:
+    ms, _ = lot
+    result = screen(ms, criterion_from_references(ms))
+    # The fixed plan's verdicts: no error_probability, in the JSON or as a CSV column.
+    assert all("error_probability" not in b for b in result.to_json()["bearings"])
+    assert "error_probability" not in result.to_csv().splitlines()[0]
+    # Every bearing to screen called "fail" by another rule, with its error probability.
+    called = [
+        replace(b, verdict="fail", error_probability=0.01) if b.role == "unknown" else b
+        for b in result.bearings
+    ]
+    again = result.with_bearings(called)
+    n_unknown = sum(1 for b in called if b.role == "unknown")
+    assert again.summary["by_role"]["unknown"]["counts"]["fail"] == n_unknown
+    assert again.summary["by_role"]["reference"] == result.summary["by_role"]["reference"]
+    assert again.summary["counts"]["fail"] == sum(1 for b in called if b.verdict == "fail")
+    assert again.summary["ratio_counts"] == result.summary["ratio_counts"]  # R's own, as they were
+    assert [b.get("error_probability") for b in again.to_json()["bearings"]] == [
+        0.01 if b.role == "unknown" else None for b in called
+    ]
+    assert "error_probability" in again.to_csv().splitlines()[0].split(",")
+    with pytest.raises(ValueError, match="same order"):
+        result.with_bearings(called[::-1])
 
 
 def _bearing(

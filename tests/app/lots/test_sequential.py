@@ -11,7 +11,7 @@ import pytest
 from sqlalchemy import select
 
 from app.core.db import session_scope
-from app.core.models import AuditEntry
+from app.core.models import AuditEntry, Lot, Screening
 from app.pages import sequential as pages_sequential
 from app.simulation import SimulatedLot, make_test_lot
 from app.simulation.rig import rig_bearings
@@ -118,9 +118,16 @@ def test_the_screening_stores_the_rules_calls(
     assert c.post(f"/api/v1/lots/{CODE}/bearings", json={"serial": "HALF1"}, headers=rig)
     first = c.get(f"/api/v1/lots/{CODE}/bearings/HALF1/next", headers=rig).json()
     _post_step(service, lot, "HALF1", serials[0], first)
-    r = c.post(f"/api/v1/lots/{CODE}/screen", headers=qa)
-    assert r.status_code == 202, r.text
-    wait_job(c, qa, r.json())
+    # Two screenings at once: each its own, with the same calls.
+    jobs = [c.post(f"/api/v1/lots/{CODE}/screen", headers=qa) for _ in range(2)]
+    assert [r.status_code for r in jobs] == [202, 202], [r.text for r in jobs]
+    for r in jobs:
+        wait_job(c, qa, r.json())
+    with session_scope(service.factory, read_only=True) as s:
+        stored = s.scalars(
+            select(Screening.result_json).join(Lot).where(Lot.code == CODE).order_by(Screening.id)
+        ).all()
+    assert len(stored) == 2 and stored[0]["bearings"] == stored[1]["bearings"]
     results = c.get(f"/api/v1/lots/{CODE}/results", headers=qa).json()
     by = {b["serial"]: b for b in results["bearings"]}
     for serial in serials:
@@ -305,6 +312,18 @@ def test_a_recording_off_the_plan_is_a_409_naming_the_set_points(
     assert r.status_code == 201, r.text
     r = c.get(f"/api/v1/lots/{CODE}/bearings/OFF1/next", headers=rig)
     assert r.status_code == 409 and "3333" in r.json()["detail"], r.text
+    # Screened, it is not called (not screened yet), and the page says why.
+    qa = service.headers["qa"]
+    wait_job(c, qa, c.post(f"/api/v1/lots/{CODE}/screen", headers=qa).json())
+    (off,) = [
+        b
+        for b in c.get(f"/api/v1/lots/{CODE}/results", headers=qa).json()["bearings"]
+        if b["serial"] == "OFF1"
+    ]
+    assert off["verdict"] == "incomplete" and "3333" in off["note"], off
+    assert off["sequential"]["action"] == "off_plan" and "error_probability" not in off
+    status, page = _page(service)
+    assert ("OFF1", "screening") in _rows(page) and "off the plan" in page
 
 
 def test_opting_out_and_in_again_is_audited(service: Service, ready: dict) -> None:
