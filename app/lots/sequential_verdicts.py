@@ -42,7 +42,7 @@ from app.lots.sequential import (
     rule_step_of,
 )
 from engine.screening import BearingResult, Measurement, ScreeningResult
-from engine.sequential import path_rig_time_s
+from engine.sequential import Step, path_rig_time_s
 
 __all__ = ["SequentialCalls", "check_screenable", "sequential_calls"]
 
@@ -137,10 +137,10 @@ def _plan_json(plan: SequentialPlan, model: Prepared) -> dict[str, Any]:
     }
 
 
-def _call(step: Any, n: int, n_fixed: int, lr_text: str) -> tuple[str, float | None, str, str]:
+def _call(step: Step, n: int, n_fixed: int, lr_text: str) -> tuple[str, float | None, str, str]:
     """(verdict, error probability, note, basis) of a bearing from the rule's step."""
     if step.action == "done":
-        p = float(step.error_probability)
+        p = float(step.error_probability or 0.0)
         note = f"sequential: {step.verdict} after {n} of {n_fixed} recordings, error probability {p:.2g}"  # fmt: skip
         basis = (
             f"sequential: {step.verdict} (error probability {p:.2g}) by Wald's test on all "

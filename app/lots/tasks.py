@@ -4,7 +4,9 @@ Run in a job worker (``app.jobs.tasks.TASKS``); queued by
 :func:`app.lots.service.start_criterion_job` and
 :func:`app.lots.service.start_screen_job`. The verdicts are ``engine.screening``'s on
 the lot's measured rms (:func:`app.lots.service.lot_measurements`), so they equal
-the offline ``bearing-screen screen`` on the same files.
+the offline ``bearing-screen screen`` on the same files; a lot screened sequentially has
+its bearings to screen called by the sequential rule instead
+(:mod:`app.lots.sequential_verdicts`).
 """
 
 from __future__ import annotations
