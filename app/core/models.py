@@ -240,6 +240,9 @@ class Screening(Base):
     summary_json: Mapped[dict[str, Any]]
     result_json: Mapped[dict[str, Any]]
     result_csv: Mapped[str] = mapped_column(Text, default="")
+    # A lot screened sequentially: each bearing's call and path as columns (the lot page's
+    # section reads these, not the whole JSON); null for the fixed plan.
+    sequential_json: Mapped[dict[str, Any] | None]
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
     created_by: Mapped[str] = mapped_column(String(200))
 

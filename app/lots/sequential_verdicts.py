@@ -86,6 +86,18 @@ class SequentialCalls:
             bearings.append(_called(b, verdict, error_probability, note, basis))
         return outcome.with_bearings(bearings)
 
+    def columns(self) -> dict[str, Any]:
+        """The paths as columns (``screenings.sequential_json``: the lot page's section reads
+        these, a tenth of the screening's JSON): ``plan_job_id``, ``serial`` and one list per
+        member of the paths (``action``, ``verdict``, ``error_probability``, ``recordings``,
+        ``steps``, ``next``, ``rig_time_s``, ``last_recording_id``, ``stopped_at``)."""
+        serials = list(self.paths)
+        names = ("action", "verdict", "error_probability", "recordings", "steps", "next",
+                 "rig_time_s", "last_recording_id", "stopped_at")  # fmt: skip
+        out: dict[str, Any] = {"plan_job_id": self.plan["plan_job_id"], "serial": serials}
+        out.update({n: [self.paths[s].get(n) for s in serials] for n in names})
+        return out
+
     def annotate(self, result: dict[str, Any]) -> None:
         """Each called bearing's path, and the totals, into the screening's JSON (in place)."""
         done = []

@@ -204,9 +204,11 @@ def _store_screening(
     result: dict[str, Any],
     outcome: ScreeningResult,
     bearing_ids: dict[str, int],
+    sequential: dict[str, Any] | None = None,
 ) -> None:
-    """The lot's latest screening, one Result row per known bearing, and the audit entry,
-    in ``session`` (the job's :meth:`~app.jobs.tasks.TaskContext.write`)."""
+    """The lot's latest screening (with ``sequential``, a sequential lot's calls as columns),
+    one Result row per known bearing, and the audit entry, in ``session`` (the job's
+    :meth:`~app.jobs.tasks.TaskContext.write`)."""
     lot = get_lot(session, code)
     row = Screening(
         lot_id=lot.id,
@@ -215,6 +217,7 @@ def _store_screening(
         summary_json=result.get("summary", {}),
         result_json=result,
         result_csv=outcome.to_csv(),
+        sequential_json=sequential,
         created_by=ctx.actor,
     )
     session.add(row)
@@ -303,5 +306,8 @@ def screen(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
     # The screening and the job's outcome in one transaction, made only while this attempt
     # holds the job: a superseded run (its lease expired, the job claimed again) adds none.
     with ctx.write(done=done) as session:
-        _store_screening(session, ctx, code, result, outcome, bearing_ids)
+        _store_screening(
+            session, ctx, code, result, outcome, bearing_ids,
+            None if calls is None else calls.columns(),
+        )  # fmt: skip
     return done

@@ -10,7 +10,7 @@ no section.
 Every bearing to screen that has recordings counts, a page of :data:`PAGE_SIZE` of them
 shown at a time (``seq_page``). The calls come from the lot's latest screening, which stores
 the rule's call and path of each bearing (``app.lots.sequential_verdicts``): reading them is
-one JSON per screening, kept per process. Only a bearing recorded since that screening (or
+one column of the screening (``screenings.sequential_json``), kept per process. Only a bearing recorded since that screening (or
 every one, before the first) has its call made again here, by the rule on its recordings
 (milliseconds apiece), at most :data:`MAX_REPLAYS` a request, this page's first; the rest are
 listed as measured since the screening until the lot is screened again.
@@ -61,8 +61,10 @@ _STORED_LOCK = threading.Lock()
 def _stored_paths(
     session: Session, screening: Screening | None, job_id: int | None
 ) -> dict[str, dict[str, Any]]:
-    """serial -> the ``sequential`` member of the latest screening's bearings, when it was made
-    on the plan prepared by ``job_id`` (another plan's calls are not this plan's)."""
+    """serial -> the call and path the latest screening stored for it (its
+    ``sequential_json`` columns, ``app.lots.sequential_verdicts.SequentialCalls.columns``),
+    when they were made on the plan prepared by ``job_id`` (another plan's are not this
+    plan's)."""
     if screening is None:
         return {}
     bind = session.get_bind()
@@ -74,12 +76,15 @@ def _stored_paths(
                 kept.move_to_end(screening.id)
                 made_on, out = kept[screening.id]
                 return out if made_on == job_id else {}
-    result = screening.result_json or {}
-    made_on = ((result.get("summary") or {}).get("sequential") or {}).get("plan_job_id")
+    # Only the calls' columns: the screening's JSON is ten times their size.
+    columns = (
+        session.scalar(select(Screening.sequential_json).where(Screening.id == screening.id)) or {}
+    )
+    made_on = columns.get("plan_job_id")
+    names = [n for n in columns if n not in ("plan_job_id", "serial")]
     out = {
-        b["serial"]: b["sequential"]
-        for b in result.get("bearings", [])
-        if b.get("sequential") and b.get("role") != REFERENCE
+        serial: {n: columns[n][i] for n in names}
+        for i, serial in enumerate(columns.get("serial", []))
     }
     if kept is not None:
         with _STORED_LOCK:

@@ -1,4 +1,5 @@
-"""sequential_plans: the stopping thresholds, Wald's or calibrated by simulation (their scales)
+"""sequential_plans: the stopping thresholds, Wald's or calibrated by simulation (their scales);
+screenings: a sequential lot's calls and paths as columns, for the lot page
 
 Revision ID: 0009_sequential_thresholds
 Revises: 0007_sequential_plans
@@ -24,9 +25,13 @@ def upgrade() -> None:
         )
         batch.add_column(sa.Column("fail_scale", sa.Float(), nullable=True))
         batch.add_column(sa.Column("pass_scale", sa.Float(), nullable=True))
+    with op.batch_alter_table("screenings") as batch:
+        batch.add_column(sa.Column("sequential_json", sa.JSON(), nullable=True))
 
 
 def downgrade() -> None:
+    with op.batch_alter_table("screenings") as batch:
+        batch.drop_column("sequential_json")
     with op.batch_alter_table("sequential_plans") as batch:
         batch.drop_column("pass_scale")
         batch.drop_column("fail_scale")

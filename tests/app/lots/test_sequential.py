@@ -128,6 +128,18 @@ def test_the_screening_stores_the_rules_calls(
             select(Screening.result_json).join(Lot).where(Lot.code == CODE).order_by(Screening.id)
         ).all()
     assert len(stored) == 2 and stored[0]["bearings"] == stored[1]["bearings"]
+    with session_scope(service.factory, read_only=True) as s:
+        columns = s.scalars(
+            select(Screening.sequential_json).join(Lot).where(Lot.code == CODE)
+        ).all()[-1]
+    # The lot page's columns: the same calls as the JSON's members.
+    assert columns["serial"] == [*serials, "HALF1"]
+    assert columns["verdict"] == [
+        b["sequential"]["verdict"]
+        for serial in columns["serial"]
+        for b in stored[-1]["bearings"]
+        if b["serial"] == serial
+    ]
     results = c.get(f"/api/v1/lots/{CODE}/results", headers=qa).json()
     by = {b["serial"]: b for b in results["bearings"]}
     for serial in serials:
