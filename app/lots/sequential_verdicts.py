@@ -110,7 +110,8 @@ class SequentialCalls:
         n_fixed, fixed_s = self.plan["fixed_plan_recordings"], self.plan["fixed_plan_rig_time_s"]
         totals = {
             "done": len(done),
-            "measuring": sum(1 for p in self.paths.values() if p["action"] != "done"),
+            "measuring": sum(1 for p in self.paths.values() if p["action"] == "measure"),
+            "off_plan": sum(1 for p in self.paths.values() if p["action"] == "off_plan"),
             "recordings": sum(p["recordings"] for p in done),
             "fixed_recordings": n_fixed * len(done),
             "rig_time_s": sum(p["rig_time_s"] for p in done),

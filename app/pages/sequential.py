@@ -279,7 +279,11 @@ def lot_sequential(
     fixed_s = sequential.fixed_plan_s(plan, model)
     totals: dict[str, Any] = {
         "done": len(done),
-        "measuring": sum(1 for r in rows.values() if r["source"] != "unscreened" and not r["done"]),
+        "measuring": sum(
+            1
+            for r in rows.values()
+            if r["source"] != "unscreened" and not r["done"] and not r["off_plan"]
+        ),
         "unscreened": sum(1 for r in rows.values() if r["source"] == "unscreened") if model else 0,
         "recordings": sum(r["recordings"] for r in done),
         "fixed_recordings": n_fixed * len(done),
