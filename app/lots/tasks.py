@@ -4,7 +4,9 @@ Run in a job worker (``app.jobs.tasks.TASKS``); queued by
 :func:`app.lots.service.start_criterion_job` and
 :func:`app.lots.service.start_screen_job`. The verdicts are ``engine.screening``'s on
 the lot's measured rms (:func:`app.lots.service.lot_measurements`), so they equal
-the offline ``bearing-screen screen`` on the same files.
+the offline ``bearing-screen screen`` on the same files; a lot screened sequentially has
+its bearings to screen called by the sequential rule instead
+(:mod:`app.lots.sequential_verdicts`).
 """
 
 from __future__ import annotations
@@ -25,7 +27,8 @@ from app.designs.service import design_objects, get_design
 from app.jobs.cluster import task_executor
 from app.jobs.tasks import TaskContext
 from app.lots import reads
-from app.lots.service import get_lot, lot_measurements, set_criterion
+from app.lots.sequential_verdicts import sequential_calls
+from app.lots.service import get_lot, lot_criterion, lot_measurements, set_criterion
 from app.reports.table import lot_view_data
 from engine import finite_json, screening
 from engine.screening import (
@@ -98,21 +101,6 @@ def criterion(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
             actor=ctx.actor,
         )
     return outcome
-
-
-def lot_criterion(lot: Lot) -> Criterion:
-    """The lot's criterion in force as an ``engine.screening.Criterion`` (peaks and details kept)."""
-    stored = lot.criterion_json or {}
-    return Criterion(
-        reference_speed_rpm=lot.reference_speed_rpm,  # type: ignore[arg-type]
-        fault_speed_rpm=lot.fault_speed_rpm,  # type: ignore[arg-type]
-        threshold=lot.threshold,
-        source=lot.criterion_source or "manual",
-        reference_peak_rpm=stored.get("reference_peak_rpm"),
-        fault_peak_rpm=stored.get("fault_peak_rpm"),
-        details=stored.get("details") or {},
-        band_hz=stored.get("band_hz"),  # None for one stored before bands were kept: plain rms
-    )
 
 
 def ingest_problems(session: Session, lot: Lot) -> list[dict[str, Any]]:
@@ -220,11 +208,13 @@ def _store_screening(
     bearing_ids: dict[str, int],
     counted: dict[str, Any] | None = None,
     view: dict[str, Any] | None = None,
+    sequential: dict[str, Any] | None = None,
 ) -> None:
     """The lot's latest screening (with ``counted``, the lot's recordings as
-    :func:`app.lots.reads.counted_recordings` counted them, and ``view``, what the lot page
-    shows of it: :func:`app.reports.table.lot_view_data`), one Result row per known
-    bearing, and the audit entry, in ``session`` (the job's
+    :func:`app.lots.reads.counted_recordings` counted them, ``view``, what the lot page
+    shows of it: :func:`app.reports.table.lot_view_data`, and ``sequential``, a sequential
+    lot's calls as columns), one Result row per known bearing, and the audit entry, in
+    ``session`` (the job's
     :meth:`~app.jobs.tasks.TaskContext.write`)."""
     lot = get_lot(session, code)
     row = Screening(
@@ -236,6 +226,7 @@ def _store_screening(
         result_csv=outcome.to_csv(),
         recordings_json=counted,
         view_json=view,
+        sequential_json=sequential,
         created_by=ctx.actor,
     )
     session.add(row)
@@ -304,7 +295,15 @@ def screen(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
         under_lubrication_factor=_under_factor(in_force),
         unmeasured=unmeasured_bearings(ctx, code, measurements),
     )
+    # A lot screened sequentially: its bearings to screen called by the rule (None: the
+    # fixed plan's screening, as it is).
+    with session_scope(ctx.factory, read_only=True) as session:
+        calls = sequential_calls(session, get_lot(session, code), measurements)
+    if calls is not None:
+        outcome = calls.screened(outcome)
     result = cast(dict[str, Any], outcome.to_json())  # JSON-safe: its parts were made so
+    if calls is not None:
+        calls.annotate(result)
     # As `bearing-screen screen --json`: the recordings that could not be used.
     result["summary"] = {**result["summary"], "problems": problems}
     ctx.progress(0.8)
@@ -320,5 +319,8 @@ def screen(ctx: TaskContext, payload: dict[str, Any]) -> dict[str, Any]:
     # The screening and the job's outcome in one transaction, made only while this attempt
     # holds the job: a superseded run (its lease expired, the job claimed again) adds none.
     with ctx.write(done=done) as session:
-        _store_screening(session, ctx, code, result, outcome, bearing_ids, counted, view)
+        _store_screening(
+            session, ctx, code, result, outcome, bearing_ids, counted, view,
+            None if calls is None else calls.columns(),
+        )  # fmt: skip
     return done

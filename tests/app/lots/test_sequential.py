@@ -3,13 +3,16 @@ and the lot page's section (in process; the rig over real HTTP: test_sequential_
 
 from __future__ import annotations
 
+import csv
+import io
 import re
 
 import pytest
 from sqlalchemy import select
 
 from app.core.db import session_scope
-from app.core.models import AuditEntry
+from app.core.models import AuditEntry, Lot, Screening
+from app.pages import sequential as pages_sequential
 from app.simulation import SimulatedLot, make_test_lot
 from app.simulation.rig import rig_bearings
 from tests.app.lots.helpers import sequential_lot, wait_job
@@ -89,7 +92,103 @@ def test_a_rig_loop_ends_with_the_truth(service: Service, lot: SimulatedLot, rea
     assert again["action"] == "done"
 
 
-def test_the_lot_page_shows_each_path_and_the_time_saved(service: Service, ready: dict) -> None:
+def _post_step(service: Service, lot: SimulatedLot, serial: str, source: str, step: dict) -> None:
+    """Post ``source``'s recording at the step's set point and repeat as ``serial``'s."""
+    (rec,) = [
+        x
+        for x in lot.recordings
+        if x.serial == source and x.speed_rpm == step["speed_rpm"] and x.repeat == step["repeat"]
+    ]
+    r = service.client.post(
+        f"/api/v1/lots/{CODE}/bearings/{serial}/recordings",
+        params={"speed_rpm": rec.speed_rpm, "sample_rate_hz": rec.sample_rate_hz,
+                "repeat": rec.repeat},
+        content=rec.samples_m_s2.astype("<f4").tobytes(),
+        headers=service.headers["rig"] | {"Content-Type": "application/octet-stream"},
+    )  # fmt: skip
+    assert r.status_code == 201, r.text
+
+
+def test_the_screening_stores_the_rules_calls(
+    service: Service, lot: SimulatedLot, ready: dict
+) -> None:
+    c, qa, rig = service.client, service.headers["qa"], service.headers["rig"]
+    serials = rig_bearings(lot)
+    # One more bearing, measured once: still being measured, so not screened yet.
+    assert c.post(f"/api/v1/lots/{CODE}/bearings", json={"serial": "HALF1"}, headers=rig)
+    first = c.get(f"/api/v1/lots/{CODE}/bearings/HALF1/next", headers=rig).json()
+    _post_step(service, lot, "HALF1", serials[0], first)
+    # Two screenings at once: each its own, with the same calls.
+    jobs = [c.post(f"/api/v1/lots/{CODE}/screen", headers=qa) for _ in range(2)]
+    assert [r.status_code for r in jobs] == [202, 202], [r.text for r in jobs]
+    for r in jobs:
+        wait_job(c, qa, r.json())
+    with session_scope(service.factory, read_only=True) as s:
+        stored = s.scalars(
+            select(Screening.result_json).join(Lot).where(Lot.code == CODE).order_by(Screening.id)
+        ).all()
+    assert len(stored) == 2 and stored[0]["bearings"] == stored[1]["bearings"]
+    with session_scope(service.factory, read_only=True) as s:
+        columns = s.scalars(
+            select(Screening.sequential_json).join(Lot).where(Lot.code == CODE)
+        ).all()[-1]
+    # The lot page's columns: the same calls as the JSON's members.
+    assert columns["serial"] == [*serials, "HALF1"]
+    assert columns["verdict"] == [
+        b["sequential"]["verdict"]
+        for serial in columns["serial"]
+        for b in stored[-1]["bearings"]
+        if b["serial"] == serial
+    ]
+    results = c.get(f"/api/v1/lots/{CODE}/results", headers=qa).json()
+    by = {b["serial"]: b for b in results["bearings"]}
+    for serial in serials:
+        step = c.get(f"/api/v1/lots/{CODE}/bearings/{serial}/next", headers=rig).json()
+        b = by[serial]
+        assert (
+            b["verdict"] == step["verdict"] and b["error_probability"] == step["error_probability"]
+        )
+        assert b["sequential"]["action"] == "done"
+        assert b["sequential"]["recordings"] == step["recordings_taken"] == len(b["sequential"]["steps"])  # fmt: skip
+        assert b["verdict_basis"].startswith(f"sequential: {step['verdict']}")
+        assert b["note"].startswith(f"sequential: {step['verdict']} after")
+    half = by["HALF1"]
+    assert half["verdict"] == "incomplete" and "still being measured" in half["note"]
+    assert "error_probability" not in half and half["sequential"]["action"] == "measure"
+    for b in results["bearings"]:  # the references keep the fixed plan's verdicts
+        if b["role"] == "reference":
+            assert "sequential" not in b and "error_probability" not in b
+            assert not b["verdict_basis"].startswith("sequential")
+    to_screen = [by[s]["verdict"] for s in [*serials, "HALF1"]]
+    counts = results["summary"]["by_role"]["unknown"]["counts"]
+    assert counts == {v: to_screen.count(v) for v in ("pass", "fail", "marginal", "incomplete")}
+    assert counts["fail"] == sum(1 for s in serials if lot.bearing(s).truth != "nominal")
+    seq = results["summary"]["sequential"]
+    assert (seq["done"], seq["measuring"]) == (len(serials), 1)
+    assert seq["fixed_recordings"] == len(serials) * ready["fixed_plan_recordings"]
+    assert 0 < seq["saved"] < 1 and seq["recordings"] < seq["fixed_recordings"]
+    # The verdicts' CSV carries each call's error probability ...
+    text = c.get(f"/api/v1/lots/{CODE}/results", headers=qa | {"Accept": "text/csv"}).text
+    rows = {row["serial"]: row for row in csv.DictReader(io.StringIO(text))}
+    for serial in serials:
+        assert rows[serial]["verdict"] == by[serial]["verdict"]
+        assert float(rows[serial]["error_probability"]) == by[serial]["error_probability"]
+    assert rows["HALF1"]["error_probability"] == "" and rows["HALF1"]["verdict"] == "incomplete"
+    # ... the report's CSV and the report say it, and the disposition counts the calls.
+    text = c.get(f"/api/v1/lots/{CODE}/report.csv", headers=qa).text
+    report_rows = {row["serial"]: row for row in csv.DictReader(io.StringIO(text))}
+    assert report_rows[serials[0]]["verdict"] == by[serials[0]]["verdict"]
+    assert report_rows[serials[0]]["note"] == by[serials[0]]["note"]
+    report = c.get(f"/api/v1/lots/{CODE}/report", headers=qa).text
+    assert "sequential: " in report and "still being measured" in report
+    dispo = c.get(f"/api/v1/lots/{CODE}/disposition", headers=qa).json()
+    assert dispo["counts"]["nonconforming"] == counts["fail"]
+    assert dispo["counts"]["unscreened"] == counts["incomplete"] == 1
+    assert dispo["proposed"] != "accept"  # HALF1 is not screened yet
+
+
+def _page(service: Service, query: str = "") -> tuple[int, str]:
+    """The lot page as alice (logged in for the one request)."""
     c = service.client
     form = c.get("/login").text
     token = re.search(r'name="csrf_token" value="([^"]+)"', form).group(1)  # type: ignore[union-attr]
@@ -99,14 +198,48 @@ def test_the_lot_page_shows_each_path_and_the_time_saved(service: Service, ready
         follow_redirects=False,
     )
     assert r.status_code == 303, r.text
-    page = c.get(f"/lots/{CODE}").text
+    r = c.get(f"/lots/{CODE}{query}")
     c.cookies.clear()
+    return r.status_code, r.text
+
+
+def _rows(page: str) -> list[tuple[str, str]]:
+    return re.findall(r'<tr data-serial="([^"]+)" data-source="([^"]+)">', page)
+
+
+def test_the_lot_page_shows_each_path_and_the_time_saved(
+    service: Service, lot: SimulatedLot, ready: dict, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    status, page = _page(service)
+    assert status == 200
     assert 'id="sequential"' in page and 'id="fig-sequential"' in page
-    rows = re.findall(r'<tr data-serial="([^"]+)">', page)
-    assert rows and all(s.startswith("U") for s in rows)  # the bearings to screen
+    # Every bearing to screen, each call read from the screening stored after the last recording.
+    serials = [*rig_bearings(lot), "HALF1"]
+    assert _rows(page) == [(s, "screening") for s in serials]
     saved = re.search(r'data-total="saved">(\d+) % saved', page)
     assert saved and 0 < int(saved.group(1)) < 100, page[page.index('id="sequential"') :][:2000]
+    assert re.search(r'data-total="done">(\d+)<', page).group(1) == str(len(serials) - 1)  # type: ignore[union-attr]
     assert "verdict-pass" in page and "verdict-fail" in page
+    # A page at a time, the totals over all of them.
+    monkeypatch.setattr(pages_sequential, "PAGE_SIZE", 2)
+    status, page = _page(service, "?seq_page=2")
+    assert status == 200 and [s for s, _ in _rows(page)] == serials[2:4]
+    assert "seq_page=3#sequential" in page and 'id="sequential-prev"' in page
+    assert re.search(r'data-total="done">(\d+)<', page).group(1) == str(len(serials) - 1)  # type: ignore[union-attr]
+    status, page = _page(service, "?seq_page=99")
+    assert status == 422 and "seq_page 99" in page, page[:500]
+    monkeypatch.setattr(pages_sequential, "PAGE_SIZE", 100)
+    # A bearing recorded since the screening: its call made again for the view ...
+    step = service.client.get(
+        f"/api/v1/lots/{CODE}/bearings/HALF1/next", headers=service.headers["rig"]
+    ).json()
+    _post_step(service, lot, "HALF1", rig_bearings(lot)[0], step)
+    status, page = _page(service)
+    assert _rows(page)[-1] == ("HALF1", "now") and _rows(page)[0][1] == "screening"
+    # ... or, past the replays one view makes, listed until the lot is screened again.
+    monkeypatch.setattr(pages_sequential, "MAX_REPLAYS", 0)
+    status, page = _page(service)
+    assert _rows(page)[-1] == ("HALF1", "unscreened") and 'id="sequential-unscreened"' in page
 
 
 @pytest.mark.parametrize(
@@ -124,6 +257,7 @@ def test_the_lot_page_shows_each_path_and_the_time_saved(service: Service, ready
         ({**RATES, "speeds": [3815.0, 3960.0]}, "speeds"),
         ({**RATES, "speeds_rpm": None}, "speeds_rpm"),
         ({**RATES, "max_repeats": None}, "max_repeats"),
+        ({**RATES, "thresholds": "loose"}, "thresholds"),
     ],
 )
 def test_a_bad_plan_is_refused_naming_its_field(
@@ -190,6 +324,18 @@ def test_a_recording_off_the_plan_is_a_409_naming_the_set_points(
     assert r.status_code == 201, r.text
     r = c.get(f"/api/v1/lots/{CODE}/bearings/OFF1/next", headers=rig)
     assert r.status_code == 409 and "3333" in r.json()["detail"], r.text
+    # Screened, it is not called (not screened yet), and the page says why.
+    qa = service.headers["qa"]
+    wait_job(c, qa, c.post(f"/api/v1/lots/{CODE}/screen", headers=qa).json())
+    (off,) = [
+        b
+        for b in c.get(f"/api/v1/lots/{CODE}/results", headers=qa).json()["bearings"]
+        if b["serial"] == "OFF1"
+    ]
+    assert off["verdict"] == "incomplete" and "3333" in off["note"], off
+    assert off["sequential"]["action"] == "off_plan" and "error_probability" not in off
+    status, page = _page(service)
+    assert ("OFF1", "screening") in _rows(page) and "off the plan" in page
 
 
 def test_opting_out_and_in_again_is_audited(service: Service, ready: dict) -> None:
@@ -215,3 +361,45 @@ def test_opting_out_and_in_again_is_audited(service: Service, ready: dict) -> No
         ).all()
     assert [a for a, _ in rows] == ["sequential.set", "sequential.clear", "sequential.set"]
     assert rows[0][1]["false_accept_rate"] == 0.01 and rows[-1][1]["max_repeats"] == 1
+
+
+def test_calibrated_thresholds_are_prepared_and_used(
+    service: Service, lot: SimulatedLot, ready: dict
+) -> None:
+    c, qa, rig = service.client, service.headers["qa"], service.headers["rig"]
+    body = {**RATES, "speeds_rpm": ready["speeds_rpm"], "thresholds": "calibrated"}
+    r = c.put(f"/api/v1/lots/{CODE}/sequential", json=body, headers=qa)
+    assert r.status_code == 202, r.text
+    job = wait_job(c, qa, r.json())
+    plan = c.get(f"/api/v1/lots/{CODE}/sequential", headers=qa).json()
+    assert plan["status"] == "ready" and plan["thresholds"] == "calibrated"
+    assert 0.05 <= plan["fail_scale"] <= 2 and 0.05 <= plan["pass_scale"] <= 2
+    assert (job["result"]["fail_scale"], job["result"]["pass_scale"]) == (
+        plan["fail_scale"], plan["pass_scale"],
+    )  # fmt: skip
+    serial = rig_bearings(lot)[0]
+    step = c.get(f"/api/v1/lots/{CODE}/bearings/{serial}/next", headers=rig).json()
+    assert step["action"] == "done" and step["verdict"] == "pass"  # a clear nominal bearing
+    r = c.post(f"/api/v1/lots/{CODE}/screen", headers=qa)
+    wait_job(c, qa, r.json())
+    seq = c.get(f"/api/v1/lots/{CODE}/results", headers=qa).json()["summary"]["sequential"]
+    a, b = 0.99 / 0.05, 0.01 / 0.95  # Wald's (1 - beta) / alpha, beta / (1 - alpha)
+    assert seq["fail_threshold"] == pytest.approx(a ** plan["fail_scale"])
+    assert seq["pass_threshold"] == pytest.approx(b ** plan["pass_scale"])
+    # Back to Wald's: the scales are gone with the new preparation.
+    body["thresholds"] = "wald"
+    wait_job(c, qa, c.put(f"/api/v1/lots/{CODE}/sequential", json=body, headers=qa).json())
+    plan = c.get(f"/api/v1/lots/{CODE}/sequential", headers=qa).json()
+    assert (plan["thresholds"], plan["fail_scale"], plan["pass_scale"]) == ("wald", None, None)
+
+
+def test_a_screening_waits_for_a_plan_that_can_call(service: Service, ready: dict) -> None:
+    c, qa = service.client, service.headers["qa"]
+    # The criterion by hand: the plan was prepared for the references' one.
+    crit = c.get(f"/api/v1/lots/{CODE}", headers=qa).json()["criterion"]
+    manual = {"reference_speed_rpm": crit["reference_speed_rpm"],
+              "fault_speed_rpm": crit["fault_speed_rpm"], "threshold": 1.05}  # fmt: skip
+    assert c.put(f"/api/v1/lots/{CODE}/criterion", json=manual, headers=qa).status_code == 200
+    r = c.post(f"/api/v1/lots/{CODE}/screen", headers=qa)
+    assert r.status_code == 409, r.text
+    assert "criterion" in r.json()["detail"] and f"/api/v1/lots/{CODE}/sequential" in r.json()["detail"]  # fmt: skip
