@@ -14,9 +14,9 @@ the token. This ASGI middleware stands in front of that:
   included.
 
 :func:`uvicorn_options` are the server's own bounds (``bearing-screen serve``):
-HTTP/1.1 by h11 with its 16 KiB limit on a request line and headers, idle keep-alive
-connections closed after 5 s, and what uvicorn cannot do by
-:class:`app.core.connections.GuardedH11Protocol`: a request head within
+HTTP/1.1 by httptools with a 16 KiB limit on a request
+line and headers, idle keep-alive connections closed after 5 s, and what uvicorn cannot
+do by :mod:`app.core.connections`' guarded protocols: a request head within
 ``BEARING_SCREEN_HEADER_TIMEOUT_S``, connection shares per client and in all
 (``BEARING_SCREEN_MAX_CONNECTIONS_PER_CLIENT``, ``BEARING_SCREEN_MAX_CONNECTIONS``: the
 oldest idle connection makes room), and past the limit a JSON 503 with ``Retry-After``
@@ -182,8 +182,10 @@ def uvicorn_options(settings: Any) -> dict[str, Any]:
 
     connections.configure(settings)  # this process's; each of --workers N reads its own
     return {
-        "http": "app.core.connections:GuardedH11Protocol",  # h11, with deadlines and shares
-        "h11_max_incomplete_event_size": 16 * 1024,
+        # httptools (C) with deadlines, shares and a head limit; GuardedH11Protocol is the same
+        # on h11, and the h11 option its head limit.
+        "http": "app.core.connections:GuardedHttpToolsProtocol",
+        "h11_max_incomplete_event_size": connections.MAX_HEAD_BYTES,
         "timeout_keep_alive": settings.keep_alive_s,
         "limit_concurrency": None,  # counted by the protocol: idle sockets lock nobody out
         "timeout_graceful_shutdown": 10,

@@ -194,3 +194,39 @@ def test_oversized_request_headers_are_refused(live: Live) -> None:
         sock.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\nX-Big: " + b"a" * 20_000)
         answer = sock.recv(65536)
     assert answer.startswith((b"HTTP/1.1 400", b"HTTP/1.1 431")), answer[:200]
+
+
+def test_a_whole_head_over_16_kib_is_refused_and_one_under_it_taken(live: Live) -> None:
+    server, _, _ = live
+    for size, status in ((20_000, b"HTTP/1.1 400"), (15_000, b"HTTP/1.1 200")):
+        with _raw(server) as sock:  # the head whole, in one send
+            sock.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\nX-Big: " + b"a" * size + b"\r\n\r\n")
+            answer = sock.recv(65536)
+        assert answer.startswith(status), (size, answer[:200])
+
+
+def test_bodies_on_a_kept_connection_are_not_counted_as_a_head(live: Live) -> None:
+    # The head limit counts a head's bytes only: two 1 MB recordings and a request sent
+    # right behind them (pipelined, its head in the last body's packets) on one
+    # connection are all answered.
+    server, _, rig = live
+    rng = np.random.default_rng(7)
+    bodies = [rng.normal(size=262_144).astype("<f4").tobytes() for _ in range(2)]
+    sent = b"".join(
+        f"POST /api/v1/lots/H/bearings/KEPT/recordings?speed_rpm={600 * (i + 1)}"
+        f"&sample_rate_hz=51200&bearing_role=unknown HTTP/1.1\r\nHost: x\r\n"
+        f"Authorization: {rig['Authorization']}\r\nContent-Type: application/octet-stream\r\n"
+        f"Content-Length: {len(body)}\r\n\r\n".encode()
+        + body
+        for i, body in enumerate(bodies)
+    )
+    with _raw(server) as sock:
+        sock.sendall(sent + b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+        sock.settimeout(30)
+        answer = b""
+        while answer.count(b"HTTP/1.1 ") < 3 or not answer.endswith(b"}"):
+            chunk = sock.recv(65536)
+            assert chunk, answer[-300:]
+            answer += chunk
+    statuses = re.findall(rb"HTTP/1.1 (\d{3})", answer)
+    assert statuses == [b"201", b"201", b"200"], answer[-500:]
