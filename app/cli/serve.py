@@ -96,7 +96,7 @@ def serve_command(args: argparse.Namespace) -> int:
         # One event per request from app.core.logs (request id, caller) instead of uvicorn's.
         log_config=logging_config(settings.log_format, args.log_level),
         access_log=False,
-        # h11 header limit, keep-alive, connection cap; on SIGTERM uvicorn stops accepting
+        # head size limit, keep-alive, connection cap; on SIGTERM uvicorn stops accepting
         # and gives the requests in flight timeout_graceful_shutdown, then the lifespan
         # hands the running jobs back (app.main) and the process exits.
         **uvicorn_options(settings),

@@ -119,7 +119,9 @@ class BodyLimitMiddleware:
             if complete:
                 return await receive()
             try:
-                message = await asyncio.wait_for(receive(), self.idle_s)
+                # A timeout, not wait_for: no task made for each piece of a body.
+                async with asyncio.timeout(self.idle_s):
+                    message = await receive()
             except TimeoutError:
                 raise HTTPException(
                     408,

@@ -109,9 +109,16 @@ async def post_recording(
     """One recording of one bearing at one speed: 201 with its id, sha256 and rms; 200 with the
     existing id when the same bytes were posted for this bearing and speed before."""
     factory = request.app.state.sessionmaker
-    new_bearing = await run_in_threadpool(
-        service.check_new_bearing_target, factory, code, serial, bearing_role, grease_fraction
-    )
+    if (
+        bearing_role is None
+        and grease_fraction is None
+        and service.known_upload_target(factory, code, serial)
+    ):
+        new_bearing = None  # found before (bearings are never deleted); no thread hop
+    else:
+        new_bearing = await run_in_threadpool(
+            service.check_new_bearing_target, factory, code, serial, bearing_role, grease_fraction
+        )
     # fsync'd later, in ingest.store_upload's thread, before the file is placed.
     upload = await receive_upload(
         request, _store(request), request.app.state.settings.max_upload_bytes, fsync=False

@@ -11,6 +11,7 @@ computed once, here, and stored with the row. Writing one uploaded recording
 from __future__ import annotations
 
 import logging
+import weakref
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -145,6 +146,21 @@ def bearing_id_of(db: Session | Connection, lot_code: str, serial: str) -> int |
     return db.scalar(_BEARING_ID, {"code": lot_code, "serial": serial})
 
 
+MAX_KNOWN_TARGETS = 100_000
+"""The lots and bearings :func:`check_upload_target` remembers per database, at most."""
+_KNOWN_TARGETS: weakref.WeakKeyDictionary[Any, set[tuple[str, str | None]]] = (
+    weakref.WeakKeyDictionary()
+)  # sessionmaker -> (lot code, serial or None) found there
+
+
+def known_upload_target(
+    session_factory: sessionmaker[Session], lot_code: str, serial: str | None
+) -> bool:
+    """Whether :func:`check_upload_target` found this lot (and bearing) before: no need to ask
+    again on the event loop's behalf."""
+    return (lot_code, serial) in _KNOWN_TARGETS.get(session_factory, ())
+
+
 def check_upload_target(
     session_factory: sessionmaker[Session], lot_code: str, serial: str | None
 ) -> None:
@@ -152,14 +168,24 @@ def check_upload_target(
     upload's body is read, so that a wrong URL fails fast without streaming megabytes.
 
     One Core query on a plain read-only connection; the ORM look-up only to word the
-    404. The write transaction checks again.
+    404. The write transaction checks again. A target found is remembered for the
+    database (lots and bearings are never deleted, nor their codes changed): the next
+    upload to it asks nothing here (every rig upload asked, a thread hop and a query,
+    about 0.3 ms of the web process's CPU).
     """
+    known = _KNOWN_TARGETS.setdefault(session_factory, set())
+    if (lot_code, serial) in known:
+        return
     with read_connection(session_factory) as conn:
         if serial is None:
             found = conn.scalar(_LOT_ID, {"code": lot_code})
         else:
             found = bearing_id_of(conn, lot_code, serial)
-    if found is None:
+    if found is not None:
+        if len(known) >= MAX_KNOWN_TARGETS:
+            known.clear()  # bounded: start again
+        known.add((lot_code, serial))
+    else:
         with session_scope(session_factory, read_only=True) as session:
             if serial is None:
                 get_lot(session, lot_code)
