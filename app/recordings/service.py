@@ -142,8 +142,20 @@ _RECORDING_AT = (
 
 
 def bearing_id_of(db: Session | Connection, lot_code: str, serial: str) -> int | None:
-    """The id of a lot's bearing, or None: one indexed Core query (every upload asks)."""
-    return db.scalar(_BEARING_ID, {"code": lot_code, "serial": serial})
+    """The id of a lot's bearing, or None: one indexed Core query (every upload asks), once
+    per database and bearing: an id found is remembered (bearings are never deleted, nor
+    their lot or serial changed; only ids of rows already there are kept, never one made in
+    a transaction that may yet roll back)."""
+    conn = db.connection() if isinstance(db, Session) else db
+    known = _BEARING_IDS.setdefault(conn.engine, {})
+    found = known.get((lot_code, serial))
+    if found is None:
+        found = conn.scalar(_BEARING_ID, {"code": lot_code, "serial": serial})
+        if found is not None:
+            if len(known) >= MAX_KNOWN_TARGETS:
+                known.clear()  # bounded: start again
+            known[(lot_code, serial)] = found
+    return found
 
 
 MAX_KNOWN_TARGETS = 100_000
@@ -151,6 +163,11 @@ MAX_KNOWN_TARGETS = 100_000
 _KNOWN_TARGETS: weakref.WeakKeyDictionary[Any, set[tuple[str, str | None]]] = (
     weakref.WeakKeyDictionary()
 )  # sessionmaker -> (lot code, serial or None) found there
+
+
+_BEARING_IDS: weakref.WeakKeyDictionary[Any, dict[tuple[str, str], int]] = (
+    weakref.WeakKeyDictionary()
+)  # engine -> (lot code, serial) -> bearing id
 
 
 def known_upload_target(

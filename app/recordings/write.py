@@ -21,7 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal, TypeVar
 
-from sqlalchemy import Connection, bindparam, func, insert, select
+from sqlalchemy import Connection, bindparam, case, func, insert, select
 from sqlalchemy.exc import IntegrityError
 
 from app.core.models import AuditEntry, Recording, utcnow
@@ -74,9 +74,13 @@ _AT_SPEED = (
     Recording.bearing_id == bindparam("bearing_id"),
     Recording.speed_rpm == bindparam("speed_rpm"),
 )
-_SAME_RECORDING = select(Recording.id).where(*_AT_SPEED, Recording.sha256 == bindparam("sha256"))
 _REPEAT_TAKEN = select(Recording.id).where(*_AT_SPEED, Recording.repeat == bindparam("repeat"))
 _MAX_REPEAT = select(func.max(Recording.repeat)).where(*_AT_SPEED)
+# The same bytes and the top repeat at once: one statement of every upload fewer.
+_SAME_AND_TOP = select(
+    func.max(case((Recording.sha256 == bindparam("sha256"), Recording.id))),
+    func.max(Recording.repeat),
+).where(*_AT_SPEED)
 _INSERT_RECORDING = insert(Recording)
 _INSERT_AUDIT = insert(AuditEntry)
 
@@ -88,13 +92,15 @@ def next_repeat(conn: Connection, bearing_id: int, speed_rpm: float) -> int:
     return (top or 0) + 1
 
 
-def same_recording_id(
+def same_recording_and_top_repeat(
     conn: Connection, bearing_id: int, speed_rpm: float, sha256: str
-) -> int | None:
-    """The recording with these bytes at this bearing and speed (the unique key), if any."""
-    return conn.scalar(
-        _SAME_RECORDING, {"bearing_id": bearing_id, "speed_rpm": speed_rpm, "sha256": sha256}
-    )
+) -> tuple[int | None, int | None]:
+    """The recording with these bytes at this bearing and speed (the unique key), if any,
+    and the largest repeat there (None: none yet), in one statement."""
+    same, top = conn.execute(
+        _SAME_AND_TOP, {"bearing_id": bearing_id, "speed_rpm": speed_rpm, "sha256": sha256}
+    ).one()
+    return same, top
 
 
 def write_recording(
@@ -152,7 +158,7 @@ def write_recording(
         Created, a duplicate of a stored recording, or refused for a taken repeat.
     """
     lock_bearing(conn, bearing_id)
-    same = same_recording_id(conn, bearing_id, meta.speed_rpm, sha256)
+    same, top = same_recording_and_top_repeat(conn, bearing_id, meta.speed_rpm, sha256)
     if same is not None:
         return Written("duplicate", same)
     if meta.repeat is not None:
@@ -169,7 +175,7 @@ def write_recording(
         "bearing_id": bearing_id,
         "speed_rpm": meta.speed_rpm,
         "measured_speed_rpm": meta.measured_speed_rpm,
-        "repeat": meta.repeat or next_repeat(conn, bearing_id, meta.speed_rpm),
+        "repeat": meta.repeat or (top or 0) + 1,  # as next_repeat, under the bearing's hold
         "sample_rate_hz": analysis.sample_rate_hz,
         "units": meta.units,
         "axis": meta.axis,

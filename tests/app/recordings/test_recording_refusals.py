@@ -491,13 +491,14 @@ def test_a_concurrent_identical_upload_meets_the_unique_key_and_gets_200(
     first = lot.client.post(url, content=body, headers=h)
     assert first.status_code == 201, first.text
     before = lot.snapshot()
-    real, calls = write.same_recording_id, []
+    real, calls = write.same_recording_and_top_repeat, []
 
     def missed_once(*args):
         calls.append(args)
-        return None if len(calls) == 1 else real(*args)
+        same, top = real(*args)
+        return (None, top) if len(calls) == 1 else (same, top)
 
-    monkeypatch.setattr(write, "same_recording_id", missed_once)
+    monkeypatch.setattr(write, "same_recording_and_top_repeat", missed_once)
     again = lot.client.post(url, content=body, headers=h)
     assert len(calls) == 2  # the insert failed on the unique key, the retry found the row
     assert again.status_code == 200, again.text
