@@ -31,10 +31,14 @@ def reproduce_command(args: argparse.Namespace) -> str:
     """The command line that repeats this run (it writes the section)."""
     workers = "" if args.ingest_workers is None else f" --ingest-workers {args.ingest_workers}"
     threads = " --also-threads" if args.also_threads else ""
+    baseline = ""
+    if getattr(args, "baseline_tree", None):
+        baseline = f" --baseline-tree {args.baseline_tree} --baseline-label '{args.baseline_label}'"
     databases = ",".join(args.databases)
     return (
         f".venv/bin/python benchmarks/bench_upload.py --seconds {args.seconds:g} "
         f"--clients {args.clients} --runs {args.runs} --databases {databases}{workers}{threads}"
+        f"{baseline}"
     )
 
 
@@ -92,6 +96,19 @@ parse and features in the web process's worker threads:
 
 Ratio to the limit, threads: {best_line(runs, "threads")}.
 """
+    baseline = ""
+    if getattr(args, "baseline_tree", None):
+        label = args.baseline_label or str(args.baseline_tree)
+        baseline = f"""
+**Side by side, the baseline**: the service of {label} (another checkout, `--baseline-tree`),
+right after each service run above, on the same database kind, the same bodies and the
+same limit:
+
+{HEADER}
+{run_rows(runs, "baseline")}
+
+Ratio to the limit, baseline: {best_line(runs, "baseline")}.
+"""
     return f"""## Upload throughput against the compute limit: 1 MB recordings from {args.clients} concurrent clients (benchmarks/bench_upload.py)
 
 Reproduce: `{reproduce_command(args)}` (writes this section).
@@ -120,7 +137,7 @@ synchronous commit on. Each phase has a 3 s warm-up that is not counted.
 service spent, web process and ingest pool, against the necessary steps): it does not
 depend on how much of the machine other work left to the service, and bounds the ratio
 the service could reach with both cores to itself ({cpu_bound(runs)}).
-{threads}"""
+{baseline}{threads}"""
 
 
 def reached(runs: list[dict]) -> str:
@@ -132,6 +149,7 @@ def reached(runs: list[dict]) -> str:
 def cpu_bound(runs: list[dict]) -> str:
     """The range of the CPU ratios over the runs, both placements."""
     ratios = [s["cpu_ratio"] for r in runs for k in ("service", "threads") for s in r[k].values()]
+    # (the baseline's are in its own table)
     return f"{min(ratios):.2f}-{max(ratios):.2f} here"
 
 

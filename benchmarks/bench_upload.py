@@ -25,6 +25,11 @@ each phase, since the machine may be shared. Usage:
     .venv/bin/python benchmarks/bench_upload.py [--seconds 15] [--clients 16] [--runs 2]
         [--databases sqlite,postgresql] [--ingest-workers N] [--also-threads] [--no-write]
     .venv/bin/python benchmarks/bench_upload.py --quick    # 1 s, 2 clients, 1 run; prints only
+    .venv/bin/python benchmarks/bench_upload.py --baseline-tree /tmp/base   # also that tree's service
+
+``--baseline-tree`` runs, after each service run, the service of another checkout of the
+project (e.g. ``git archive <commit> | tar -x -C /tmp/base``) on the same database kind,
+so a change is measured side by side with what it changes, in one run.
 
 ``--ingest-workers`` sets BEARING_SCREEN_INGEST_WORKERS for the service (default:
 its own default, one process per core; 0: parse and features in the web
@@ -225,20 +230,20 @@ def bearing_screen(*args: str) -> list[str]:
     return [str(script), *args] if script.exists() else [sys.executable, "-m", "app.cli", *args]
 
 
-def rig_token(env: dict[str, str]) -> str:
+def rig_token(env: dict[str, str], tree: Path = ROOT) -> str:
     """A new rig token for the service's database (``bearing-screen token create``)."""
     out = subprocess.run(
         bearing_screen("token", "create", "--role", "rig", "--name", "bench"),
-        cwd=ROOT, env=env, capture_output=True, text=True, check=True,
+        cwd=tree, env=env, capture_output=True, text=True, check=True,
     )  # fmt: skip
     return out.stdout.strip().splitlines()[-1]
 
 
-def start_service(env: dict[str, str], port: int) -> subprocess.Popen:
+def start_service(env: dict[str, str], port: int, tree: Path = ROOT) -> subprocess.Popen:
     """``bearing-screen serve`` on ``port``, in its own process group (to stop its pool)."""
     return subprocess.Popen(
         bearing_screen("serve", "--port", str(port), "--log-level", "warning"),
-        cwd=ROOT, env=env, start_new_session=True,
+        cwd=tree, env=env, start_new_session=True,
     )  # fmt: skip
 
 
@@ -265,12 +270,13 @@ def recording_paths(base: int) -> PathFor:
 
 
 def service_env(
-    data_dir: Path, ingest_workers: int | None, database_url: str = ""
+    data_dir: Path, ingest_workers: int | None, database_url: str = "", tree: Path = ROOT
 ) -> dict[str, str]:
     """The service's environment: a fresh data dir (and database), 64 MB uploads, the
-    ingest placement."""
+    ingest placement, the code of ``tree`` first on the path."""
     env = {
         **os.environ,
+        "PYTHONPATH": os.pathsep.join([str(tree), os.environ.get("PYTHONPATH", "")]),
         "BEARING_SCREEN_DATA_DIR": str(data_dir),
         "BEARING_SCREEN_MAX_UPLOAD_MB": "64",
         "BEARING_SCREEN_DATABASE_URL": database_url,
@@ -281,19 +287,20 @@ def service_env(
 
 
 def service_run(
-    bodies: list[list[bytes]], seconds: float, ingest_workers: int | None, pg_server: str = ""
-) -> dict:
-    """One run of ``bearing-screen serve`` on a fresh data dir (and, given ``pg_server``,
-    a fresh PostgreSQL database on it); counts the stored rows after."""
+    bodies: list[list[bytes]], seconds: float, ingest_workers: int | None, pg_server: str = "",
+    tree: Path = ROOT,
+) -> dict:  # fmt: skip
+    """One run of ``bearing-screen serve`` (of ``tree``'s code) on a fresh data dir (and,
+    given ``pg_server``, a fresh PostgreSQL database on it); counts the stored rows after."""
     tmp = Path(tempfile.mkdtemp(prefix="bench-upload-"))
     database_url = new_pg_database(pg_server) if pg_server else ""
-    env = service_env(tmp / "data", ingest_workers, database_url)
+    env = service_env(tmp / "data", ingest_workers, database_url, tree)
     headers = {
         "Content-Type": "application/octet-stream",
-        "Authorization": f"Bearer {rig_token(env)}",
+        "Authorization": f"Bearer {rig_token(env, tree)}",
     }
     port = free_port()
-    proc = start_service(env, port)
+    proc = start_service(env, port, tree)
     try:
         wait_up(port, "/healthz", proc)
         factory = make_sessionmaker(
@@ -373,6 +380,14 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="the service's databases, comma-separated (default: sqlite,postgresql)",
     )
     parser.add_argument("--no-write", action="store_true", help="do not update docs/PERFORMANCE.md")
+    parser.add_argument(
+        "--baseline-tree",
+        type=Path,
+        help="another checkout of the project: its service runs after each service run",
+    )
+    parser.add_argument(
+        "--baseline-label", default="", help="what the baseline tree is (e.g. 'main at 0aa75f0')"
+    )
     args = parser.parse_args(argv)
     if args.quick:
         args.seconds, args.clients, args.runs, args.no_write = 1.0, 2, 1, True
@@ -386,12 +401,18 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 def one_run(bodies: list[list[bytes]], args: argparse.Namespace, pg_server: str) -> dict:
     """The bare endpoint, then the service on each database (and, with --also-threads,
     the service with parse and features in the web process's threads)."""
-    run: dict = {"bare": bare_run(bodies, args.seconds), "service": {}, "threads": {}}
+    run: dict = {
+        "bare": bare_run(bodies, args.seconds), "service": {}, "threads": {}, "baseline": {},
+    }  # fmt: skip
     for db in args.databases:
         server = pg_server if db == "postgresql" else ""
         run["service"][db] = service_run(bodies, args.seconds, args.ingest_workers, server)
         if args.also_threads:
             run["threads"][db] = service_run(bodies, args.seconds, 0, server)
+        if args.baseline_tree:
+            run["baseline"][db] = service_run(
+                bodies, args.seconds, args.ingest_workers, server, args.baseline_tree.resolve()
+            )
     return run
 
 
@@ -403,8 +424,8 @@ def add_limits(runs: list[dict], floor: dict[str, float], cores: int) -> None:
         necessary_ms = steps + run["bare"]["server_cpu_ms"]
         run["necessary_ms"] = necessary_ms
         run["limit"] = 1e3 * cores / necessary_ms
-        for kind in ("service", "threads"):
-            for result in run[kind].values():
+        for kind in ("service", "threads", "baseline"):
+            for result in run.get(kind, {}).values():
                 result["ratio"] = result["rec_per_s"] / run["limit"]
                 spent = result["server_cpu_ms"] + result["children_cpu_ms"]
                 result["cpu_ratio"] = necessary_ms / spent if spent else 0.0
@@ -436,12 +457,14 @@ def main(argv: list[str] | None = None) -> int:
     add_limits(runs, floor, cores)
     print(json.dumps(floor, indent=1))
     for i, r in enumerate(runs):
-        for db, s in r["service"].items():
-            print(
-                f"run {i + 1} {db}: {s['rec_per_s']:.1f} rec/s, limit {r['limit']:.0f}/s "
-                f"({cores} cores x {r['necessary_ms']:.2f} ms): ratio {s['ratio']:.2f}, "
-                f"CPU ratio {s['cpu_ratio']:.2f}"
-            )
+        for kind in ("service", "threads", "baseline"):
+            for db, s in r[kind].items():
+                print(
+                    f"run {i + 1} {kind} {db}: {s['rec_per_s']:.1f} rec/s, limit "
+                    f"{r['limit']:.0f}/s ({cores} cores x {r['necessary_ms']:.2f} ms): ratio "
+                    f"{s['ratio']:.2f}, CPU ratio {s['cpu_ratio']:.2f}, web + pool CPU "
+                    f"{s['server_cpu_ms']:.2f} + {s['children_cpu_ms']:.2f} ms"
+                )
     if not args.no_write:
         write_section(runs, floor, args, cores)
     return 0
