@@ -154,18 +154,27 @@ def cpu_bound(runs: list[dict]) -> str:
 
 
 HOW = """How an upload is stored (`app.recordings.router`, `store.py`, `ingest.py`, `write.py`):
-the body streams to a temp file with sha256 on the event loop; the ingest pool reads the
-file again, parses it and computes its features; the web process places the raw file
-(fsync of the file and its folder) and commits one transaction per upload, each request
-answered after its own commit.
+uvicorn's httptools protocol, guarded by `app.core.connections` (head deadline, connection
+shares, a 16 KiB head limit, the JSON 503s); the rig token looked up (a read transaction in
+a worker thread); the lot and bearing checked before the body is read, once per database
+and bearing (lots and bearings are never deleted: a target found is remembered, and the
+write transaction checks again); the body streamed to a temp file with sha256 on the event
+loop; the ingest pool reads the file again, parses it and computes its features; a worker
+thread fsyncs the file, hard-links it into place with its folder's fsync, and commits one
+transaction per upload (SQLite: BEGIN, one query for "the same bytes" and the top repeat,
+the blob, recording and audit inserts; the bearing's id remembered as the target is), each
+request answered after its own commit.
 
-Where the time goes (py-spy on `serve` under this load, and a CPU count of each step in one
-process, on branch `uploads`): the second read and the hand-over to the pool; a folder
-fsync and a commit per upload, one after the other under the write lock (their waits, not
-CPU: fsyncs took 13 ms median on this shared disk); the rest is Python: uvicorn's h11,
-FastAPI's solving of the route's 17 parameters, the token look-up and the target check (a
-read transaction each), the rows' SQL (about 8 statements per upload), each a few tenths of
-a millisecond, on the web process's one GIL.
+Where the web process's CPU went before this path (branch `uploads2`, 2026-12-22, py-spy
+and the CPU of each thread from /proc, under this benchmark's load, not a benchmarks/
+script): the event loop's thread about 4.2 ms per recording (sha256 0.64 ms and the bare
+HTTP are in it; uvicorn's h11 about 0.5 ms more than httptools for a 1 MB body), the worker
+threads about 2.9 ms (`store_upload` alone, one thread, 60 uploads: 1.5-2.4 ms of CPU, of it
+about 1 ms in the kernel: the fsyncs, the link), the process pool's manager and feeder
+threads about 0.5 ms. What is left is spread thin: FastAPI's routing and its solving of
+the route's 17 parameters, the ASGI middlewares each piece of the body and the answer pass
+through, the token look-up's thread hop (about 0.1 ms) and query (about 0.2 ms), the
+session and 5 statements of the write; nothing of it above a few tenths of a millisecond.
 
 Tried and not merged (branch `uploads`, 2026-12-22): bodies up to 16 MiB held in memory and
 parsed, measured and hashed once from the bytes (no second read), a group committer (every
@@ -173,9 +182,16 @@ upload waiting at once: raw files hard-linked into place, one fsync per folder, 
 transaction with a savepoint per upload, each request answered after its group's commit),
 freed memory kept mapped in the web process. Side by side with main, this script, 10 s, 16
 clients, SQLite, load average about 2: main 103.3 recordings/s (0.27 of the limit, 8.4 ms
-of web-process CPU per recording), the branch 91.6 (0.27, 9.1 ms). No gain, so main keeps
-its path; the next attempt starts from the per-upload Python above (batching the rows' SQL
-across a group, fewer per-request steps), not from the fsyncs.
+of web-process CPU per recording), the branch 91.6 (0.27, 9.1 ms). No gain. Also measured
+on `uploads2` (`--also-threads`, 8 s, SQLite, load 5-6): parse and features in the web
+process's threads spend as much CPU as the pool (12.7 ms against 7.0 + 5.9 ms per
+recording) at a lower rate (39 against 49 recordings/s): the pool stays the default.
+
+Next, by the figures above: the ingest pool's hand-over without `ProcessPoolExecutor`'s two
+threads (a pipe per worker read on the event loop: about 0.5 ms), a write without an ORM
+Session on the hot path, the route's query parameters validated as one model; the compute
+limit's 0.6 needs the service's own CPU under about 7.5 ms per recording, of which the
+features in the pool are 3.6-4.8 already.
 """
 
 
