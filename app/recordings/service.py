@@ -141,41 +141,46 @@ _RECORDING_AT = (
 )
 
 
+MAX_KNOWN_IDS = 100_000
+"""The lots and bearings remembered per database, at most (:func:`known_ids`)."""
+_KNOWN_IDS: weakref.WeakKeyDictionary[Any, dict[tuple[str, str | None], int]] = (
+    weakref.WeakKeyDictionary()
+)  # engine -> (lot code, serial) -> bearing id, and (lot code, None) -> lot id
+
+
+def known_ids(engine: Any) -> dict[tuple[str, str | None], int]:
+    """The ids of lots and bearings found in ``engine``'s database before, remembered:
+    lots and bearings are never deleted, nor their codes and serials changed, so an id once
+    found holds (only ids of rows already committed are put here, never one made in a
+    transaction that may yet roll back). Every upload asks for its bearing twice (before
+    its body is read, and in its write transaction): a thread hop and two queries fewer."""
+    known = _KNOWN_IDS.get(engine)
+    if known is None:
+        known = _KNOWN_IDS.setdefault(engine, {})
+    if len(known) >= MAX_KNOWN_IDS:
+        known.clear()  # bounded: start again
+    return known
+
+
 def bearing_id_of(db: Session | Connection, lot_code: str, serial: str) -> int | None:
     """The id of a lot's bearing, or None: one indexed Core query (every upload asks), once
-    per database and bearing: an id found is remembered (bearings are never deleted, nor
-    their lot or serial changed; only ids of rows already there are kept, never one made in
-    a transaction that may yet roll back)."""
+    per database and bearing (:func:`known_ids`)."""
     conn = db.connection() if isinstance(db, Session) else db
-    known = _BEARING_IDS.setdefault(conn.engine, {})
+    known = known_ids(conn.engine)
     found = known.get((lot_code, serial))
     if found is None:
         found = conn.scalar(_BEARING_ID, {"code": lot_code, "serial": serial})
         if found is not None:
-            if len(known) >= MAX_KNOWN_TARGETS:
-                known.clear()  # bounded: start again
             known[(lot_code, serial)] = found
     return found
-
-
-MAX_KNOWN_TARGETS = 100_000
-"""The lots and bearings :func:`check_upload_target` remembers per database, at most."""
-_KNOWN_TARGETS: weakref.WeakKeyDictionary[Any, set[tuple[str, str | None]]] = (
-    weakref.WeakKeyDictionary()
-)  # sessionmaker -> (lot code, serial or None) found there
-
-
-_BEARING_IDS: weakref.WeakKeyDictionary[Any, dict[tuple[str, str], int]] = (
-    weakref.WeakKeyDictionary()
-)  # engine -> (lot code, serial) -> bearing id
 
 
 def known_upload_target(
     session_factory: sessionmaker[Session], lot_code: str, serial: str | None
 ) -> bool:
-    """Whether :func:`check_upload_target` found this lot (and bearing) before: no need to ask
-    again on the event loop's behalf."""
-    return (lot_code, serial) in _KNOWN_TARGETS.get(session_factory, ())
+    """Whether the lot (and bearing) was found before (:func:`known_ids`): the upload's
+    look before its body is read needs no thread hop."""
+    return (lot_code, serial) in _KNOWN_IDS.get(session_factory.kw["bind"], ())
 
 
 def check_upload_target(
@@ -184,30 +189,26 @@ def check_upload_target(
     """404 unless the lot (and the bearing, given ``serial``) exists: a look before an
     upload's body is read, so that a wrong URL fails fast without streaming megabytes.
 
-    One Core query on a plain read-only connection; the ORM look-up only to word the
-    404. The write transaction checks again. A target found is remembered for the
-    database (lots and bearings are never deleted, nor their codes changed): the next
-    upload to it asks nothing here (every rig upload asked, a thread hop and a query,
-    about 0.3 ms of the web process's CPU).
+    One Core query on a plain read-only connection, once per database and target
+    (:func:`known_ids`); the ORM look-up only to word the 404. The write transaction
+    checks again.
     """
-    known = _KNOWN_TARGETS.setdefault(session_factory, set())
+    known = known_ids(session_factory.kw["bind"])
     if (lot_code, serial) in known:
         return
     with read_connection(session_factory) as conn:
         if serial is None:
             found = conn.scalar(_LOT_ID, {"code": lot_code})
         else:
-            found = bearing_id_of(conn, lot_code, serial)
+            found = conn.scalar(_BEARING_ID, {"code": lot_code, "serial": serial})
     if found is not None:
-        if len(known) >= MAX_KNOWN_TARGETS:
-            known.clear()  # bounded: start again
-        known.add((lot_code, serial))
-    else:
-        with session_scope(session_factory, read_only=True) as session:
-            if serial is None:
-                get_lot(session, lot_code)
-            else:
-                get_bearing(session, lot_code, serial)
+        known[(lot_code, serial)] = found
+        return
+    with session_scope(session_factory, read_only=True) as session:
+        if serial is None:
+            get_lot(session, lot_code)
+        else:
+            get_bearing(session, lot_code, serial)
 
 
 def check_new_bearing_target(

@@ -570,3 +570,17 @@ def test_json_body_that_is_not_text_is_a_422_that_says_so(
     for word in words + ["application/json"]:
         assert word in detail, f"{word!r} not in {detail!r}"
     assert lot.snapshot() == before
+
+
+def test_a_target_not_found_is_asked_again_once_it_exists(lot) -> None:
+    # Found lots and bearings are remembered (they are never deleted); a miss is not: the
+    # upload to a bearing made after its 404 is taken, and the next one too.
+    c, qa, rig = lot.client, lot.headers["qa"], lot.headers["rig"] | F32
+    url = "/api/v1/lots/R1/bearings/LATER/recordings?speed_rpm={}&sample_rate_hz=" + f"{FS:g}"
+    missing = c.post(url.format(1200), content=GOOD, headers=rig)
+    assert missing.status_code == 404, missing.text
+    made = c.post("/api/v1/lots/R1/bearings", json={"serial": "LATER"}, headers=qa)
+    assert made.status_code == 201, made.text
+    for speed in (1200, 1300):
+        taken = c.post(url.format(speed), content=GOOD, headers=rig)
+        assert taken.status_code == 201, taken.text
