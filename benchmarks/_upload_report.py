@@ -159,9 +159,8 @@ shares, a 16 KiB head limit, the JSON 503s); the rig token looked up (a read tra
 a worker thread); the lot and bearing checked before the body is read, once per database
 and bearing (lots and bearings are never deleted: a target found is remembered, and the
 write transaction checks again); the body streamed to a temp file with sha256 on the event
-loop; the ingest pool (`app.jobs.pool.IngestPool`: a pipe per spawned worker, the call
-sent and its answer read on the event loop) reads the file again, parses it and computes
-its features; a worker thread fsyncs the file, hard-links it into place with its folder's fsync, and commits one
+loop; the ingest pool reads the file again, parses it and computes its features; a worker
+thread fsyncs the file, hard-links it into place with its folder's fsync, and commits one
 transaction per upload (SQLite: BEGIN, one query for "the same bytes" and the top repeat,
 the blob, recording and audit inserts; the bearing's id remembered as the target is), each
 request answered after its own commit.
@@ -171,10 +170,8 @@ and the CPU of each thread from /proc, under this benchmark's load, not a benchm
 script): the event loop's thread about 4.2 ms per recording (sha256 0.64 ms and the bare
 HTTP are in it; uvicorn's h11 about 0.5 ms more than httptools for a 1 MB body), the worker
 threads about 2.9 ms (`store_upload` alone, one thread, 60 uploads: 1.5-2.4 ms of CPU, of it
-about 1 ms in the kernel: the fsyncs, the link), `ProcessPoolExecutor`'s manager and feeder
-threads about 0.35 ms (gone with the pipes: that CPU moved to the event loop's reads and
-writes, and the rate rose about 20 % with fewer hand-overs between threads, 8 s runs
-alternated at load 5-6). What is left is spread thin: FastAPI's routing and its solving of
+about 1 ms in the kernel: the fsyncs, the link), the process pool's manager and feeder
+threads about 0.5 ms. What is left is spread thin: FastAPI's routing and its solving of
 the route's 17 parameters, the ASGI middlewares each piece of the body and the answer pass
 through, the token look-up's thread hop (about 0.1 ms) and query (about 0.2 ms), the
 session and 5 statements of the write; nothing of it above a few tenths of a millisecond.
@@ -190,9 +187,9 @@ on `uploads2` (`--also-threads`, 8 s, SQLite, load 5-6): parse and features in t
 process's threads spend as much CPU as the pool (12.7 ms against 7.0 + 5.9 ms per
 recording) at a lower rate (39 against 49 recordings/s): the pool stays the default.
 
-Next, by the figures above: a write without an ORM Session on the hot path (about 0.08 ms),
-the route's query parameters validated as one model, fewer ASGI middlewares around the
-upload route; the compute
+Next, by the figures above: the ingest pool's hand-over without `ProcessPoolExecutor`'s two
+threads (a pipe per worker read on the event loop: about 0.5 ms), a write without an ORM
+Session on the hot path, the route's query parameters validated as one model; the compute
 limit's 0.6 needs the service's own CPU under about 7.5 ms per recording, of which the
 features in the pool are 3.6-4.8 already.
 """
