@@ -98,29 +98,3 @@ def kill_workers(executor: object) -> None:
     for process in list((getattr(executor, "_processes", None) or {}).values()):
         with contextlib.suppress(OSError, ValueError):  # gone already, or closed
             process.kill()
-
-
-def serve_calls(conn: object, init: str) -> None:
-    """An ingest worker's whole life: :func:`start_worker`, then calls from ``conn`` (a
-    ``multiprocessing`` pipe end) answered on it, one at a time, until the pipe closes.
-
-    Each message is a picklable callable; the answer is ``(True, result)`` or
-    ``(False, exception)`` (an exception that does not pickle is sent as a
-    ``RuntimeError`` with its text).
-    """
-    start_worker(init)
-    while True:
-        try:
-            call = conn.recv()  # type: ignore[attr-defined]
-        except (EOFError, OSError):
-            return  # the server closed the pipe (or is gone)
-        try:
-            answer: tuple[bool, object] = (True, call())
-        except BaseException as exc:  # noqa: BLE001 - sent back to the caller to raise
-            answer = (False, exc)
-        try:
-            conn.send(answer)  # type: ignore[attr-defined]
-        except (EOFError, OSError):
-            return
-        except Exception as exc:  # noqa: BLE001 - an answer that does not pickle
-            conn.send((False, RuntimeError(f"{type(exc).__name__}: {exc}")))  # type: ignore[attr-defined]

@@ -25,8 +25,6 @@ is never left ``running`` with nothing running it.
 from __future__ import annotations
 
 import asyncio
-import collections
-import contextlib
 import ctypes
 import functools
 import itertools
@@ -48,7 +46,7 @@ from app.core.db import session_scope
 from app.core.process import process_tag
 from app.core.settings import Settings
 from app.jobs import cluster, service
-from app.jobs.lifeline import kill_workers, serve_calls, start_worker
+from app.jobs.lifeline import kill_workers, start_worker
 from app.jobs.tasks import run_job
 
 log = logging.getLogger(__name__)
@@ -371,215 +369,57 @@ def _warm_up() -> None:
     import engine.signals  # noqa: F401
 
 
-class _WorkerGone(Exception):
-    """An ingest worker's pipe closed: the process died (killed, out of memory)."""
-
-
-class _IngestWorker:
-    """One ingest process (:func:`app.jobs.lifeline.serve_calls`) and the server's end of
-    its pipe."""
-
-    def __init__(self, ctx: Any) -> None:
-        here, there = ctx.Pipe(duplex=True)
-        self.process = ctx.Process(
-            target=serve_calls,
-            args=(there, "app.jobs.pool:ingest_worker_init"),
-            name="bearing-screen-ingest",
-            daemon=True,
-        )
-        self.process.start()
-        there.close()
-        self.conn = here
-
-    def kill(self) -> None:
-        """SIGKILL the process and close the pipe (a call in it is abandoned)."""
-        with contextlib.suppress(OSError, ValueError, AttributeError):
-            self.process.kill()
-        with contextlib.suppress(OSError):
-            self.conn.close()
-
-
 class IngestPool:
     """A small spawn process pool for the per-request work of an upload (parse, features).
 
     Separate from the job executor so a long simulation never delays a rig's
     upload, and local even with a Dask cluster (an upload answers at once).
-    A worker that dies (killed) is replaced and the call retried once.
-
-    Not a ``ProcessPoolExecutor``: its manager and queue-feeder threads cost the web
-    process about 0.5 ms of CPU per upload (docs/PERFORMANCE.md, uploads). Here each
-    worker has a pipe: the event loop sends the call and reads the answer when the
-    pipe is readable (``loop.add_reader``), no thread in between; a request waiting
-    for a free worker is handed one as another call ends.
+    A broken pool (a worker killed) is recreated and the call retried once.
     """
 
     def __init__(self, workers: int) -> None:
         # 0: no processes, the work runs in the web process's worker threads (numpy and
         # pocketfft release the GIL for the heavy part; no 1 MB read in another process).
         self._workers = max(0, workers)
-        self._ctx = multiprocessing.get_context("spawn")
         self._lock = threading.Lock()
-        self._all: list[_IngestWorker] = []
-        self._idle: list[_IngestWorker] = []
-        self._waiting: collections.deque[tuple[asyncio.AbstractEventLoop, asyncio.Future[Any]]] = (
-            collections.deque()
+        self._pool = self._make() if self._workers else None
+
+    def _make(self) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(
+            max_workers=self._workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=functools.partial(start_worker, "app.jobs.pool:ingest_worker_init"),
         )
-        self._closed = False
 
     def warm_up(self) -> None:
-        """Start the workers now (each imports what ingest needs, in the background)."""
-        if not self._workers:
+        """Start the workers now (in the background)."""
+        if self._pool is None:
             ingest_worker_init()  # the analyses run in this process's threads
             _warm_up()
             return
         for _ in range(self._workers):
-            with self._lock:
-                if self._closed or len(self._all) >= self._workers:
-                    return
-                worker = _IngestWorker(self._ctx)
-                self._all.append(worker)
-            threading.Thread(
-                target=self._warm, args=(worker,), name="ingest-warm-up", daemon=True
-            ).start()
-
-    def _warm(self, worker: _IngestWorker) -> None:
-        try:
-            worker.conn.send(_warm_up)
-            worker.conn.recv()
-        except (EOFError, OSError):
-            self._discard(worker)
-            return
-        self._release(worker)
-
-    async def _acquire(self) -> _IngestWorker:
-        """A free worker (a new one while there are fewer than asked), or wait for one."""
-        with self._lock:
-            if self._closed:
-                raise BrokenProcessPool("the ingest pool is shut down")
-            if self._idle:
-                return self._idle.pop()
-            if len(self._all) < self._workers:
-                worker = _IngestWorker(self._ctx)
-                self._all.append(worker)
-                return worker
-            loop = asyncio.get_running_loop()
-            handed: asyncio.Future[Any] = loop.create_future()
-            self._waiting.append((loop, handed))
-        try:
-            given = await handed
-        except asyncio.CancelledError:
-            with self._lock, contextlib.suppress(ValueError):
-                self._waiting.remove((loop, handed))
-            raise
-        if given is None:
-            raise BrokenProcessPool("the ingest pool is shut down")
-        return given  # type: ignore[no-any-return]
-
-    def _release(self, worker: _IngestWorker) -> None:
-        """``worker`` is free: to the first request waiting (on its own loop), else idle."""
-        with self._lock:
-            if self._closed:
-                worker.kill()
-                return
-            while self._waiting:
-                loop, handed = self._waiting.popleft()
-                if handed.done():
-                    continue
-                try:
-                    loop.call_soon_threadsafe(self._hand, handed, worker)
-                except RuntimeError:  # that loop is closed
-                    continue
-                return
-            self._idle.append(worker)
-
-    def _hand(self, handed: asyncio.Future[Any], worker: _IngestWorker) -> None:
-        if handed.done():  # cancelled meanwhile: to the next
-            self._release(worker)
-        else:
-            handed.set_result(worker)
-
-    def _discard(self, worker: _IngestWorker) -> None:
-        """Kill a worker that died or holds an abandoned call; a replacement for a request
-        waiting (no call ending would free one for it)."""
-        worker.kill()
-        fresh = None
-        with self._lock:
-            if worker in self._all:
-                self._all.remove(worker)
-            if self._waiting and not self._closed:
-                fresh = _IngestWorker(self._ctx)
-                self._all.append(fresh)
-        if fresh is not None:
-            self._release(fresh)
-
-    @staticmethod
-    async def _call(worker: _IngestWorker, call: Callable[[], T]) -> T:
-        loop = asyncio.get_running_loop()
-        answer: asyncio.Future[tuple[bool, Any]] = loop.create_future()
-        fd = worker.conn.fileno()
-
-        def readable() -> None:
-            loop.remove_reader(fd)
-            if answer.done():
-                return
-            try:
-                answer.set_result(worker.conn.recv())
-            except (EOFError, OSError) as exc:
-                answer.set_exception(_WorkerGone(str(exc)))
-
-        try:
-            worker.conn.send(call)  # small (a function and its arguments): never blocks
-        except (BrokenPipeError, ConnectionResetError, EOFError) as exc:
-            raise _WorkerGone(str(exc)) from None
-        loop.add_reader(fd, readable)
-        try:
-            ok, value = await answer
-        finally:
-            loop.remove_reader(fd)
-        if not ok:
-            raise value
-        return value  # type: ignore[no-any-return]
+            self._pool.submit(_warm_up)
 
     async def run(self, fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
         """``fn(*args, **kwargs)`` in a worker process (fn and arguments picklable)."""
         call = functools.partial(fn, *args, **kwargs)
-        if not self._workers:
+        if self._pool is None:
             return await run_in_threadpool(call)
         for attempt in (1, 2):
-            worker = await self._acquire()
+            pool = self._pool
             try:
-                value = await self._call(worker, call)
-            except _WorkerGone:
-                self._discard(worker)
+                return await asyncio.wrap_future(pool.submit(call))
+            except BrokenProcessPool:
+                with self._lock:
+                    if self._pool is pool:
+                        self._pool = self._make()
+                        pool.shutdown(wait=False, cancel_futures=True)
                 if attempt == 2:
-                    raise BrokenProcessPool(
-                        "an ingest worker died twice running this upload's analysis"
-                    ) from None
-                continue
-            except asyncio.CancelledError:
-                self._discard(worker)  # its answer would come to the next call
-                raise
-            except BaseException:
-                self._release(worker)  # the call's own error: the worker is fine
-                raise
-            self._release(worker)
-            return value
+                    raise
         raise AssertionError("unreachable")
 
     def shutdown(self) -> None:
-        """Stop the workers (SIGKILL: a call in them is abandoned; the requests waiting
-        get a ``BrokenProcessPool``)."""
-        with self._lock:
-            self._closed = True
-            workers, self._all, self._idle = self._all, [], []
-            waiting, self._waiting = list(self._waiting), collections.deque()
-        for worker in workers:
-            worker.kill()
-        for loop, handed in waiting:
-            with contextlib.suppress(RuntimeError):
-                loop.call_soon_threadsafe(_give_none, handed)
-
-
-def _give_none(handed: asyncio.Future[Any]) -> None:
-    if not handed.done():
-        handed.set_result(None)
+        """Stop the workers."""
+        if self._pool is not None:
+            kill_workers(self._pool)  # first: shutdown() forgets the processes
+            self._pool.shutdown(wait=False, cancel_futures=True)

@@ -584,37 +584,3 @@ def test_a_target_not_found_is_asked_again_once_it_exists(lot) -> None:
     for speed in (1200, 1300):
         taken = c.post(url.format(speed), content=GOOD, headers=rig)
         assert taken.status_code == 201, taken.text
-
-
-def test_the_ingest_pool_answers_raises_and_replaces_a_killed_worker() -> None:
-    import asyncio
-    import functools
-    import os
-    import signal
-    import time
-    from concurrent.futures import ThreadPoolExecutor
-
-    from app.jobs.pool import IngestPool
-
-    pool = IngestPool(1)
-
-    async def scenario() -> None:
-        pid = await pool.run(os.getpid)
-        with pytest.raises(ValueError):
-            await pool.run(int, "not a number")  # the call's own error, as itself
-        assert await pool.run(os.getpid) == pid  # the same worker after it
-        # More calls than workers wait their turn, each answered.
-        assert await asyncio.gather(*(pool.run(abs, -i) for i in range(6))) == list(range(6))
-        # Killed while it runs a call: the call runs again on a new worker.
-        slow = asyncio.ensure_future(pool.run(functools.partial(time.sleep, 1.0)))
-        await asyncio.sleep(0.3)
-        os.kill(pid, signal.SIGKILL)
-        assert await slow is None
-        assert await pool.run(os.getpid) != pid
-
-    try:
-        # A loop of its own in a thread of its own (as the test above).
-        with ThreadPoolExecutor(1) as thread:
-            thread.submit(asyncio.run, scenario()).result(timeout=120)
-    finally:
-        pool.shutdown()
