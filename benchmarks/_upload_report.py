@@ -186,10 +186,16 @@ of web-process CPU per recording), the branch 91.6 (0.27, 9.1 ms). No gain. Also
 on `uploads2` (`--also-threads`, 8 s, SQLite, load 5-6): parse and features in the web
 process's threads spend as much CPU as the pool (12.7 ms against 7.0 + 5.9 ms per
 recording) at a lower rate (39 against 49 recordings/s): the pool stays the default.
+And an ingest pool without `ProcessPoolExecutor` (a pipe per spawned worker, the call sent
+and its answer read on the event loop, no manager or feeder thread): its threads' 0.35 ms
+moved to the event loop's thread, and side by side with this path (`--baseline-tree`, 10 s,
+16 clients, SQLite, 2 runs, load about 5) 72.1 / 82.3 recordings/s against 78.0 / 86.8,
+CPU ratio 0.44 / 0.42 against 0.45 / 0.45: a worker that finishes waits for the busy event
+loop to hand it the next call, where `ProcessPoolExecutor` has one queued. Not kept.
 
-Next, by the figures above: the ingest pool's hand-over without `ProcessPoolExecutor`'s two
-threads (a pipe per worker read on the event loop: about 0.5 ms), a write without an ORM
-Session on the hot path, the route's query parameters validated as one model; the compute
+Next, by the figures above: a write without an ORM Session on the hot path (about 0.08 ms),
+the route's query parameters validated as one model, fewer ASGI middlewares around the
+upload route; the compute
 limit's 0.6 needs the service's own CPU under about 7.5 ms per recording, of which the
 features in the pool are 3.6-4.8 already.
 """
