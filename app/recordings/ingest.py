@@ -29,11 +29,11 @@ from app.recordings.schemas import RecordingOut
 from app.recordings.service import (
     Analysis,
     analyse,
-    bearing_id_of,
     check_content_type,
     discard_new_blob,
 )
 from app.recordings.store import BlobStore, Upload, fsync_path
+from app.recordings.targets import bearing_id_of
 from app.recordings.write import RecordingMeta, next_repeat, retrying, write_recording
 
 log = logging.getLogger(__name__)

@@ -20,7 +20,7 @@ from app.core.bearing_roles import BearingRole
 from app.core.deps import IdPath, LotCodePath, SerialPath, SessionDep
 from app.core.openapi import UPLOAD_ERRORS, file_body_doc
 from app.jobs.schemas import JobOut
-from app.recordings import ingest, service
+from app.recordings import ingest, service, targets
 from app.recordings.formats import MAX_REPEAT, MAX_SPEED_RPM
 from app.recordings.schemas import BODY_DOC, RecordingOut, Units
 from app.recordings.store import BlobStore, receive_upload
@@ -112,12 +112,12 @@ async def post_recording(
     if (
         bearing_role is None
         and grease_fraction is None
-        and service.known_upload_target(factory, code, serial)
+        and targets.known_upload_target(factory, code, serial)
     ):
         new_bearing = None  # found before (bearings are never deleted); no thread hop
     else:
         new_bearing = await run_in_threadpool(
-            service.check_new_bearing_target, factory, code, serial, bearing_role, grease_fraction
+            targets.check_new_bearing_target, factory, code, serial, bearing_role, grease_fraction
         )
     # fsync'd later, in ingest.store_upload's thread, before the file is placed.
     upload = await receive_upload(
@@ -165,7 +165,7 @@ async def upload_lot_zip(
     """A lot zip (manifest.csv + recordings): checked at once (422 for a missing manifest, a
     missing file, a ``..`` path), then ingested by a job that creates missing bearings."""
     store = _store(request)
-    await run_in_threadpool(service.check_upload_target, request.app.state.sessionmaker, code, None)
+    await run_in_threadpool(targets.check_upload_target, request.app.state.sessionmaker, code, None)
     settings = request.app.state.settings
     upload = await receive_upload(request, store, settings.max_upload_bytes)
     try:
