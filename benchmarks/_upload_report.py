@@ -31,10 +31,14 @@ def reproduce_command(args: argparse.Namespace) -> str:
     """The command line that repeats this run (it writes the section)."""
     workers = "" if args.ingest_workers is None else f" --ingest-workers {args.ingest_workers}"
     threads = " --also-threads" if args.also_threads else ""
+    baseline = ""
+    if getattr(args, "baseline_tree", None):
+        baseline = f" --baseline-tree {args.baseline_tree} --baseline-label '{args.baseline_label}'"
     databases = ",".join(args.databases)
     return (
         f".venv/bin/python benchmarks/bench_upload.py --seconds {args.seconds:g} "
         f"--clients {args.clients} --runs {args.runs} --databases {databases}{workers}{threads}"
+        f"{baseline}"
     )
 
 
@@ -92,6 +96,19 @@ parse and features in the web process's worker threads:
 
 Ratio to the limit, threads: {best_line(runs, "threads")}.
 """
+    baseline = ""
+    if getattr(args, "baseline_tree", None):
+        label = args.baseline_label or str(args.baseline_tree)
+        baseline = f"""
+**Side by side, the baseline**: the service of {label} (another checkout, `--baseline-tree`),
+right after each service run above, on the same database kind, the same bodies and the
+same limit:
+
+{HEADER}
+{run_rows(runs, "baseline")}
+
+Ratio to the limit, baseline: {best_line(runs, "baseline")}.
+"""
     return f"""## Upload throughput against the compute limit: 1 MB recordings from {args.clients} concurrent clients (benchmarks/bench_upload.py)
 
 Reproduce: `{reproduce_command(args)}` (writes this section).
@@ -120,7 +137,7 @@ synchronous commit on. Each phase has a 3 s warm-up that is not counted.
 service spent, web process and ingest pool, against the necessary steps): it does not
 depend on how much of the machine other work left to the service, and bounds the ratio
 the service could reach with both cores to itself ({cpu_bound(runs)}).
-{threads}"""
+{baseline}{threads}"""
 
 
 def reached(runs: list[dict]) -> str:
@@ -132,22 +149,32 @@ def reached(runs: list[dict]) -> str:
 def cpu_bound(runs: list[dict]) -> str:
     """The range of the CPU ratios over the runs, both placements."""
     ratios = [s["cpu_ratio"] for r in runs for k in ("service", "threads") for s in r[k].values()]
+    # (the baseline's are in its own table)
     return f"{min(ratios):.2f}-{max(ratios):.2f} here"
 
 
 HOW = """How an upload is stored (`app.recordings.router`, `store.py`, `ingest.py`, `write.py`):
-the body streams to a temp file with sha256 on the event loop; the ingest pool reads the
-file again, parses it and computes its features; the web process places the raw file
-(fsync of the file and its folder) and commits one transaction per upload, each request
-answered after its own commit.
+uvicorn's httptools protocol, guarded by `app.core.connections` (head deadline, connection
+shares, a 16 KiB head limit, the JSON 503s); the rig token looked up (a read transaction in
+a worker thread); the lot and bearing checked before the body is read, once per database
+and bearing (lots and bearings are never deleted: a target found is remembered, and the
+write transaction checks again); the body streamed to a temp file with sha256 on the event
+loop; the ingest pool reads the file again, parses it and computes its features; a worker
+thread fsyncs the file, hard-links it into place with its folder's fsync, and commits one
+transaction per upload (SQLite: BEGIN, one query for "the same bytes" and the top repeat,
+the blob, recording and audit inserts; the bearing's id remembered as the target is), each
+request answered after its own commit.
 
-Where the time goes (py-spy on `serve` under this load, and a CPU count of each step in one
-process, on branch `uploads`): the second read and the hand-over to the pool; a folder
-fsync and a commit per upload, one after the other under the write lock (their waits, not
-CPU: fsyncs took 13 ms median on this shared disk); the rest is Python: uvicorn's h11,
-FastAPI's solving of the route's 17 parameters, the token look-up and the target check (a
-read transaction each), the rows' SQL (about 8 statements per upload), each a few tenths of
-a millisecond, on the web process's one GIL.
+Where the web process's CPU went before this path (branch `uploads2`, 2026-12-22, py-spy
+and the CPU of each thread from /proc, under this benchmark's load, not a benchmarks/
+script): the event loop's thread about 4.2 ms per recording (sha256 0.64 ms and the bare
+HTTP are in it; uvicorn's h11 about 0.5 ms more than httptools for a 1 MB body), the worker
+threads about 2.9 ms (`store_upload` alone, one thread, 60 uploads: 1.5-2.4 ms of CPU, of it
+about 1 ms in the kernel: the fsyncs, the link), the process pool's manager and feeder
+threads about 0.5 ms. What is left is spread thin: FastAPI's routing and its solving of
+the route's 17 parameters, the ASGI middlewares each piece of the body and the answer pass
+through, the token look-up's thread hop (about 0.1 ms) and query (about 0.2 ms), the
+session and 5 statements of the write; nothing of it above a few tenths of a millisecond.
 
 Tried and not merged (branch `uploads`, 2026-12-22): bodies up to 16 MiB held in memory and
 parsed, measured and hashed once from the bytes (no second read), a group committer (every
@@ -155,9 +182,22 @@ upload waiting at once: raw files hard-linked into place, one fsync per folder, 
 transaction with a savepoint per upload, each request answered after its group's commit),
 freed memory kept mapped in the web process. Side by side with main, this script, 10 s, 16
 clients, SQLite, load average about 2: main 103.3 recordings/s (0.27 of the limit, 8.4 ms
-of web-process CPU per recording), the branch 91.6 (0.27, 9.1 ms). No gain, so main keeps
-its path; the next attempt starts from the per-upload Python above (batching the rows' SQL
-across a group, fewer per-request steps), not from the fsyncs.
+of web-process CPU per recording), the branch 91.6 (0.27, 9.1 ms). No gain. Also measured
+on `uploads2` (`--also-threads`, 8 s, SQLite, load 5-6): parse and features in the web
+process's threads spend as much CPU as the pool (12.7 ms against 7.0 + 5.9 ms per
+recording) at a lower rate (39 against 49 recordings/s): the pool stays the default.
+And an ingest pool without `ProcessPoolExecutor` (a pipe per spawned worker, the call sent
+and its answer read on the event loop, no manager or feeder thread): its threads' 0.35 ms
+moved to the event loop's thread, and side by side with this path (`--baseline-tree`, 10 s,
+16 clients, SQLite, 2 runs, load about 5) 72.1 / 82.3 recordings/s against 78.0 / 86.8,
+CPU ratio 0.44 / 0.42 against 0.45 / 0.45: a worker that finishes waits for the busy event
+loop to hand it the next call, where `ProcessPoolExecutor` has one queued. Not kept.
+
+Next, by the figures above: a write without an ORM Session on the hot path (about 0.08 ms),
+the route's query parameters validated as one model, fewer ASGI middlewares around the
+upload route; the compute
+limit's 0.6 needs the service's own CPU under about 7.5 ms per recording, of which the
+features in the pool are 3.6-4.8 already.
 """
 
 
