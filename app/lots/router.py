@@ -25,6 +25,7 @@ from app.lots.schemas import (
     LotOut,
     LotUpdate,
 )
+from app.lots.sequential_verdicts import check_screenable
 from app.reports.bearing_table import (
     DEFAULT_PAGE_SIZE,
     MAX_PAGE_SIZE,
@@ -34,7 +35,6 @@ from app.reports.bearing_table import (
     table_query,
 )
 from app.reports.wording import VERDICT_ORDER
-from app.lots.sequential_verdicts import check_screenable
 
 router = APIRouter(tags=["lots"])
 
