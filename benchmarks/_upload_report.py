@@ -10,6 +10,7 @@ measured in the benchmark's process.
 from __future__ import annotations
 
 import argparse
+import statistics
 import time
 
 from benchmarks._procstat import load_text
@@ -72,9 +73,9 @@ def best_line(runs: list[dict], kind: str) -> str:
     """The best and median ratio per database."""
     parts = []
     for db in runs[0][kind]:
-        ratios = sorted(r[kind][db]["ratio"] for r in runs)
+        ratios = [r[kind][db]["ratio"] for r in runs]
         parts.append(
-            f"{DATABASE_NAMES[db]} {ratios[-1]:.2f} best, {ratios[len(ratios) // 2]:.2f} "
+            f"{DATABASE_NAMES[db]} {max(ratios):.2f} best, {statistics.median(ratios):.2f} "
             f"median of {len(runs)}"
         )
     return "; ".join(parts)

@@ -251,6 +251,12 @@ def evaluate_plan_by_likelihood(
     )
 
 
+MIN_SAVING = 0.01
+"""The least share of mean rig time that calibrated thresholds must save over the given ones, or
+of bearings they must decide that the given ones call marginal, to be taken
+(:func:`calibrate_sequential`)."""
+
+
 @dataclass(frozen=True)
 class Calibration:
     """The rule calibrated by simulation (:func:`calibrate_sequential`).
@@ -287,8 +293,11 @@ def calibrate_sequential(
     more than it needs to; a false accept falls as ``pass_scale`` grows, a false reject as
     ``fail_scale`` grows (each bearing's evidence against the other class must then be
     stronger). Each scale ends at the loosest value seen that met its target (the upper end of
-    ``scale_range`` if none did). The rates of the result are to be measured on other bearings
-    (another ``seed``): these are fitted to these.
+    ``scale_range`` if none did). Unless that saves at least :data:`MIN_SAVING` of the mean rig
+    time of ``rule`` as given, or calls that share fewer bearings marginal (on the same
+    bearings), ``rule`` is returned as it is. The rates
+    of the result are to be measured on other bearings (another ``seed``): these are fitted
+    to these.
 
     Returns
     -------
@@ -311,6 +320,17 @@ def calibrate_sequential(
             hi_p = math.log(k_p)
         else:
             lo_p = math.log(k_p)
-    return Calibration(
-        replace(rule, fail_scale=math.exp(hi_f), pass_scale=math.exp(hi_p)), tuple(steps)
+    calibrated = replace(rule, fail_scale=math.exp(hi_f), pass_scale=math.exp(hi_p))
+    # Looser thresholds are worth their weaker evidence only where they save rig time or
+    # decide more bearings: on a lot whose bearings all stop at once with a verdict under
+    # the given thresholds (a clear lot) every try meets the targets and the bisection runs
+    # to the loosest scale for nothing.
+    given, loose = (
+        evaluate_sequential(family, r, noise, population, n_per_group=n_per_group, seed=seed)
+        for r in (rule, calibrated)
     )
+    saves = loose.rig_time_mean_s < (1 - MIN_SAVING) * given.rig_time_mean_s
+    decides = loose.marginal_rate < given.marginal_rate - MIN_SAVING
+    if not (saves or decides):
+        calibrated = rule
+    return Calibration(calibrated, tuple(steps))

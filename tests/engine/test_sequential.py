@@ -282,3 +282,20 @@ def test_stopping_early_saves_rig_time_over_the_same_plan_judged_whole(fam):
         assert r.false_accept_rate <= 0.01 + 2 * se and r.false_reject_rate <= 0.05 + 2 * se
     assert seq.marginal_rate <= whole.marginal_rate + 0.05
     assert seq.rig_time_mean_s < 0.6 * whole.rig_time_mean_s
+
+
+def test_calibration_keeps_walds_thresholds_where_loosening_gains_nothing(fam):
+    from dataclasses import replace
+
+    from engine.advisor import Population, RigPlan, calibrate_sequential, sequential_rule_of
+
+    # a clear lot (1 x against 1.5 x, a quiet rig): every bearing stops at two recordings with
+    # its verdict under Wald's thresholds, so every try meets the targets; looser thresholds
+    # would only weaken the evidence each call rests on
+    pop = Population(nominal_scatter=0.02, under_factor=1.5, under_scatter=0.02)
+    fam_c = replace(fam, under_lubrication_factor=1.5)
+    rule = sequential_rule_of(RigPlan(SPEEDS, 2, 1.0), pop,
+                              target_false_accept=0.01, target_false_reject=0.05)  # fmt: skip
+    cal = calibrate_sequential(fam_c, rule, NOISE, pop, n_per_group=100, seed=3, iterations=4)
+    assert all(fa <= 0.01 and fr <= 0.05 for _, _, fa, fr in cal.steps)  # every try met them
+    assert cal.rule == rule  # Wald's kept
