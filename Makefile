@@ -18,13 +18,17 @@ FLOOR_STAMP := $(FLOOR_VENV)/.installed
 WORKERS ?= 2
 XDIST := -n $(WORKERS) --dist loadfile --no-loadscope-reorder
 # The floor pass's subset: the engine's kernels and signals, the service on SQLite
-# (database, recordings, lots, reports), the demo, a page in a browser, the imports.
+# (database, recordings, lots, reports), the demo, the guarded HTTP protocol's head limits
+# (it subclasses uvicorn's httptools protocol), a page in a browser, the imports.
 FLOOR_TESTS := tests/test_dependencies.py \
 	tests/engine/test_compiled_kernel.py tests/engine/test_dynamics.py \
 	tests/engine/test_signals.py tests/engine/test_screening.py \
 	tests/app/core/test_db.py tests/app/recordings/test_formats.py \
 	tests/app/lots/test_lots.py tests/app/reports/test_reports.py \
 	tests/cli/test_acceptance.py \
+	tests/reliability/test_hardening.py::test_oversized_request_headers_are_refused \
+	tests/reliability/test_hardening.py::test_a_whole_head_over_16_kib_is_refused_and_one_under_it_taken \
+	tests/reliability/test_hardening.py::test_bodies_on_a_kept_connection_are_not_counted_as_a_head \
 	tests/browser/test_dashboard.py::test_login_required_and_lots_page_lists_the_lot
 # The PostgreSQL pass: what differs by database. Every service and concurrency test, the
 # database's faults (a backend killed, placed files removed only where no row refers to
