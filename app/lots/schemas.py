@@ -243,7 +243,7 @@ class BearingResultOut(BaseModel):
     stiffness_verdict: str | None
     verdict: str = Field(description="pass, marginal, fail or incomplete")
     verdict_basis: str
-    basis: str = Field(description="which verdict ruled: ratio or stiffness_factor")
+    basis: str = Field(description="which verdict ruled: ratio, stiffness_factor or sequential")
     disagreement: str | None = Field(description="when R's and k's verdicts differ, which ruled")
     rms_ref_m_s2: float | None = Field(description="median rms at s_ref [m/s^2]")
     rms_fault_m_s2: float | None = Field(description="median rms at s_fault [m/s^2]")

@@ -27,6 +27,7 @@ from app.reports.aggregates import MAX_FIGURE_POINTS, lot_figures
 from app.reports.table import bearing_rows
 from app.reports.templating import render_report
 from app.reports.wording import (
+    BASIS_WORDS,
     BOX_RULE,
     VERDICT_WORDS,
     criterion_facts,
@@ -147,7 +148,7 @@ def bearing_rows_html(rows: Sequence[Mapping[str, Any]]) -> Markup:
         if r.get("disagreement"):
             note += ("; " if r.get("note") else "") + str(r["disagreement"])
         verdict = e(r.get("verdict"))
-        by = "k" if r.get("basis") == "stiffness_factor" else "R"
+        by = BASIS_WORDS.get(str(r.get("basis")), "R")
         out.append(
             f'<tr><td class="serial">{e(r.get("serial"))}</td><td>{role}</td>'
             f'<td class="num">{format_number(r.get("ratio"))}</td>'

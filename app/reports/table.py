@@ -9,6 +9,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from app.reports.aggregates import lot_figure_data
+from app.reports.wording import BASIS_WORDS
 from engine import finite_json, finite_or_none
 from engine.screening import speed_key
 
@@ -61,8 +62,10 @@ def _interval(value: Any) -> tuple[float, float] | None:
 
 
 def _basis(text: Any) -> str:
-    """``"stiffness_factor"`` or ``"ratio"``: which verdict ruled (the start of verdict_basis)."""
-    return "stiffness_factor" if str(text or "").startswith("stiffness_factor") else "ratio"
+    """``"stiffness_factor"``, ``"sequential"`` or ``"ratio"``: which verdict ruled (the start of
+    verdict_basis; a lot screened sequentially gives each bearing the rule's call)."""
+    start = str(text or "").split(":", 1)[0]
+    return start if start in ("stiffness_factor", "sequential") else "ratio"
 
 
 def _disagreement(b: Mapping[str, Any]) -> str | None:
@@ -70,7 +73,7 @@ def _disagreement(b: Mapping[str, Any]) -> str | None:
     r, k = b.get("ratio_verdict"), b.get("stiffness_verdict")
     if not r or not k or r == k or r == "incomplete":
         return None
-    rules = "k" if _basis(b.get("verdict_basis")) == "stiffness_factor" else "R"
+    rules = BASIS_WORDS[_basis(b.get("verdict_basis"))]
     return f"R says {r}, k says {k}: {rules} rules"
 
 
@@ -91,7 +94,7 @@ def bearing_rows(result: Mapping[str, Any]) -> list[dict[str, Any]]:
         ``verdict``, ``rms_ref``, ``rms_fault`` [m/s²], ``recordings``, ``speeds``,
         ``note``, ``ratio_verdict``, ``stiffness_factor``, ``stiffness_factor_interval``
         ((lo, hi) or None), ``stiffness_verdict``, ``verdict_basis`` (the text),
-        ``basis`` (``"stiffness_factor"`` or ``"ratio"``) and ``disagreement`` (a short text
+        ``basis`` (``"stiffness_factor"``, ``"ratio"`` or ``"sequential"``) and ``disagreement`` (a short text
         when R's and the factor's verdicts differ, else None); numbers that are not finite
         are None.
     """

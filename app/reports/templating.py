@@ -28,6 +28,7 @@ from plotly.offline import get_plotlyjs
 from app.core.headers import csp_nonce
 from app.core.resources import static_dir, templates_dir
 from app.reports.wording import (
+    BASIS_WORDS,
     VERDICT_EXPLANATION,
     VERDICT_ORDER,
     format_number,
@@ -68,6 +69,7 @@ def environment() -> Environment:
     env.filters["role"] = role_word
     env.globals["csp_nonce"] = csp_nonce  # <script nonce=...>: app.core.headers
     env.globals["verdict_order"] = VERDICT_ORDER
+    env.globals["basis_words"] = BASIS_WORDS
     env.globals["verdict_rule"] = verdict_rule
     env.globals["verdict_k"] = MARGINAL_K
     env.globals["verdict_explanation"] = VERDICT_EXPLANATION

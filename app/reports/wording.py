@@ -11,6 +11,7 @@ from engine import finite_or_none
 from engine.screening import MARGINAL_K
 
 __all__ = [
+    "BASIS_WORDS",
     "BOX_RULE",
     "ROLE_WORDS",
     "SOURCE_WORDS",
@@ -30,6 +31,9 @@ __all__ = [
     "verdict_rule",
     "with_role_summary",
 ]
+
+BASIS_WORDS = {"stiffness_factor": "k", "ratio": "R", "sequential": "the sequential rule"}
+"""Which verdict ruled, as the tables say it ("by k"): the start of a bearing's verdict_basis."""
 
 BOX_RULE = (
     "Boxes span the 25th to 75th percentile of the bearings' rms (each bearing: the median "

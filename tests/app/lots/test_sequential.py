@@ -181,6 +181,7 @@ def test_the_screening_stores_the_rules_calls(
     assert report_rows[serials[0]]["note"] == by[serials[0]]["note"]
     report = c.get(f"/api/v1/lots/{CODE}/report", headers=qa).text
     assert "sequential: " in report and "still being measured" in report
+    assert "by the sequential rule" in report  # which verdict ruled: the rule's call
     dispo = c.get(f"/api/v1/lots/{CODE}/disposition", headers=qa).json()
     assert dispo["counts"]["nonconforming"] == counts["fail"]
     assert dispo["counts"]["unscreened"] == counts["incomplete"] == 1
@@ -220,6 +221,8 @@ def test_the_lot_page_shows_each_path_and_the_time_saved(
     assert saved and 0 < int(saved.group(1)) < 100, page[page.index('id="sequential"') :][:2000]
     assert re.search(r'data-total="done">(\d+)<', page).group(1) == str(len(serials) - 1)  # type: ignore[union-attr]
     assert "verdict-pass" in page and "verdict-fail" in page
+    # the lot's bearing table says which verdict ruled: the rule's call, not R's
+    assert "by the sequential rule" in page
     # A page at a time, the totals over all of them.
     monkeypatch.setattr(pages_sequential, "PAGE_SIZE", 2)
     status, page = _page(service, "?seq_page=2")
