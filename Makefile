@@ -89,7 +89,7 @@ floor: $(FLOOR_STAMP)
 	$(FLOOR_VENV)/bin/python -m pytest -q $(XDIST) -p no:cacheprovider $(FLOOR_TESTS)
 
 # schemathesis against a live server on the demo database, every check, for FUZZ_SECONDS
-# (600: the long run of docs/RELIABILITY.md; make test runs the same test for 120 s). Its
+# (600: the long run of docs/RELIABILITY.md; make test runs the same test for 60 s). Its
 # configuration, with the rules a schema cannot state: tests/contract/schemathesis.toml.
 FUZZ_SECONDS ?= 600
 fuzz: $(TEST_STAMP)

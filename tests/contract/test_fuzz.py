@@ -15,9 +15,10 @@ from tests.contract.helpers import require
 from tests.servers import ROOT, cli, start_server, stop_server, token_header
 
 CONFIG = Path(__file__).with_name("schemathesis.toml")
-SECONDS = int(os.environ.get("FUZZ_SECONDS", "120"))
-"""The fuzzer's budget: 120 s in ``make test``; ``make fuzz`` sets ``FUZZ_SECONDS`` (600)
-(not a ``BEARING_SCREEN_`` variable: tests/conftest.py clears those)."""
+SECONDS = int(os.environ.get("FUZZ_SECONDS", "60"))
+"""The fuzzer's budget: 60 s in ``make test`` (kept short for the suite's time); ``make fuzz``
+sets ``FUZZ_SECONDS`` (600) for the long run (not a ``BEARING_SCREEN_`` variable:
+tests/conftest.py clears those)."""
 
 
 @pytest.mark.slow
